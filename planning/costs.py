@@ -1,0 +1,107 @@
+"""Cost terms of the formation path (paper, Section II and Eq. 9/11), vectorised over a swarm.
+
+Every function takes ``paths`` of shape (n, L+1, 3): n candidate centroid paths, each sampled
+at L+1 nodes P_{i,0..L} in ENU metres, and returns an (n,) array.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import cylinder_distance
+
+
+def path_length(paths: np.ndarray) -> np.ndarray:
+    """J1 (Eq. 3): sum of the L segment lengths, metres."""
+    d2 = 0.0
+    for c in range(3):
+        dc = np.diff(paths[..., c], axis=1)
+        d2 = d2 + dc * dc
+    return np.sqrt(d2).sum(axis=1)
+
+
+def obstacle_violation(paths: np.ndarray, obstacles: np.ndarray, safe_radius: np.ndarray) -> np.ndarray:
+    """J2 (Eq. 4): (1 / (L K)) sum_l sum_k max(1 - d_{l,k} / r^S_{l,k}, 0), dimensionless.
+
+    d_{l,k} is the distance from the midpoint of segment l to obstacle k
+    (:func:`planning.geometry.centre_distance`); ``safe_radius`` r^S_{l,k} broadcasts to (L, K)
+    (metres, from the obstacle's axis).  Zero exactly when every midpoint clears every safe radius.
+    """
+    n = paths.shape[0]
+    if obstacles.shape[0] == 0:
+        return np.zeros(n)
+    L, K = paths.shape[1] - 1, obstacles.shape[0]
+    sr = np.broadcast_to(safe_radius, (L, K))
+    # 2 x the segment midpoints, per component
+    sx = paths[:, 1:, 0] + paths[:, :-1, 0]
+    sy = paths[:, 1:, 1] + paths[:, :-1, 1]
+    # d_{l,k} >= the horizontal distance h, so only pairs with h < r^S can be violations.
+    # Screen every (obstacle, particle, sample) triple against the largest safe radius R_k of
+    # each obstacle with one small matrix product,
+    #   h^2 - R_k^2 = [-o_x, -o_y, 1/4, |o|^2 - R_k^2] . [s_x, s_y, s_x^2 + s_y^2, 1]
+    # (s = 2 m), then evaluate Eq. 4 exactly on the few candidates only.
+    nl = n * L
+    m_aug = np.empty((4, nl))
+    m_aug[0] = sx.ravel()
+    m_aug[1] = sy.ravel()
+    np.multiply(m_aug[0], m_aug[0], out=m_aug[2])
+    m_aug[2] += m_aug[1] * m_aug[1]
+    m_aug[3] = 1.0
+    o = obstacles
+    r_max = sr.max(axis=0)
+    o_aug = np.column_stack([-o[:, 0], -o[:, 1], np.full(K, 0.25),
+                             o[:, 0] ** 2 + o[:, 1] ** 2 - r_max * r_max - 1e-6])
+    flat = np.flatnonzero(o_aug @ m_aug < 0.0)
+    if flat.size == 0:
+        return np.zeros(n)
+    k, il = np.divmod(flat, nl)
+    i, l = np.divmod(il, L)
+    mz = 0.5 * (paths[i, l + 1, 2] + paths[i, l, 2])
+    ok = o[k]
+    d = cylinder_distance(0.5 * sx[i, l], 0.5 * sy[i, l], mz, ok[:, 0], ok[:, 1], ok[:, 2], ok[:, 3])
+    v = np.maximum(1.0 - d / sr[l, k], 0.0)
+    return np.bincount(i, weights=v, minlength=n) / (L * K)
+
+
+def altitude_cost(paths: np.ndarray, z_min: float, z_max: float) -> np.ndarray:
+    """J3 (Eq. 5): sum over segments of the altitude-band excess of the segment midpoint (m);
+    +inf when any midpoint is at or below the ground (z <= 0)."""
+    z = 0.5 * (paths[:, 1:, 2] + paths[:, :-1, 2])
+    delta = np.maximum(z - z_max, 0.0) + np.maximum(z_min - z, 0.0)
+    out = delta.sum(axis=1)
+    return np.where((z <= 0.0).any(axis=1), np.inf, out)
+
+
+def iwp_attraction(paths: np.ndarray, iwps_xy: np.ndarray) -> np.ndarray:
+    """J_R (Eq. 11): mean horizontal distance (m) from the path nodes P_{i,1..L} to the M IWPs,
+    normalised by L*M as in the paper.  Zero when there are no IWPs."""
+    n = paths.shape[0]
+    if iwps_xy.shape[0] == 0:
+        return np.zeros(n)
+    x, y = paths[:, 1:, 0], paths[:, 1:, 1]
+    acc = 0.0
+    for cx, cy in iwps_xy:
+        dx, dy = x - cx, y - cy
+        acc = acc + np.sqrt(dx * dx + dy * dy)
+    return acc.mean(axis=1) / iwps_xy.shape[0]
+
+
+def total_cost(terms: dict[str, np.ndarray], beta: tuple[float, float, float], beta_r: float) -> np.ndarray:
+    """J = beta1 J1 + beta2 J2 + beta3 J3 + beta_R J_R (Eq. 2 and 9).  ``terms`` holds J1, J2,
+    J3, JR arrays; a zero weight on an infinite term counts as zero, not NaN."""
+    out = np.zeros_like(terms["J1"], dtype=float)
+    for weight, key in zip((*beta, beta_r), ("J1", "J2", "J3", "JR")):
+        if weight:
+            out = out + weight * terms[key]
+    return out
+
+
+def cost_terms(paths: np.ndarray, obstacles: np.ndarray, safe_radius: np.ndarray,
+               z_band: tuple[float, float], iwps_xy: np.ndarray) -> dict[str, np.ndarray]:
+    """All four terms for a swarm of sampled paths."""
+    return {
+        "J1": path_length(paths),
+        "J2": obstacle_violation(paths, obstacles, safe_radius),
+        "J3": altitude_cost(paths, *z_band),
+        "JR": iwp_attraction(paths, iwps_xy),
+    }

@@ -1,0 +1,443 @@
+"""Mission model: a typed, validating view of ``missions/*.yaml``.
+
+Units throughout: metres, seconds, metres per second, degrees for latitude/longitude only.
+Positions in the mission are in the site's local ENU frame (east, north, up; ``up`` is height
+above the ENU origin, i.e. above ground on a flat site) unless given as ``lat``/``lon``.
+
+:func:`load_mission` is the only file I/O in :mod:`planning`.  Every problem is reported as a
+:class:`MissionError` whose ``problems`` each name the YAML field, the value and the rule broken.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .frames import LocalFrame
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Label = Annotated[str, Field(min_length=1, max_length=32)]
+
+
+class MissionProblem(BaseModel):
+    """One thing wrong with a mission: where (dotted YAML path), what value, which rule."""
+
+    field: str
+    value: Any = None
+    rule: str
+
+    def __str__(self) -> str:
+        return f"{self.field}: {self.value!r}: {self.rule}"
+
+
+class MissionError(ValueError):
+    """A mission file that cannot be flown as written; ``problems`` lists every reason."""
+
+    def __init__(self, source: str, problems: list[MissionProblem]):
+        self.source = source
+        self.problems = problems
+        lines = "\n".join(f"  - {p}" for p in problems)
+        super().__init__(f"{source}: invalid mission ({len(problems)} problem(s)):\n{lines}")
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class GeoPoint(_Model):
+    """A geodetic point: latitude and longitude in degrees, optional altitude in metres."""
+
+    lat: Annotated[float, Field(ge=-90, le=90, allow_inf_nan=False)]
+    lon: Annotated[float, Field(ge=-180, le=180, allow_inf_nan=False)]
+    alt: Finite = 0.0
+
+
+class Workspace(_Model):
+    """The flight area: a geodetic rectangle (two opposite corners) and the ENU origin."""
+
+    corners: tuple[GeoPoint, GeoPoint]
+    origin: GeoPoint | None = Field(
+        default=None, description="ENU origin; default: the south-west corner at altitude 0"
+    )
+
+    @property
+    def frame(self) -> LocalFrame:
+        if self.origin is not None:
+            return LocalFrame(self.origin.lat, self.origin.lon, self.origin.alt)
+        lat = min(c.lat for c in self.corners)
+        lon = min(c.lon for c in self.corners)
+        return LocalFrame(lat, lon, 0.0)
+
+    def bounds_enu(self) -> tuple[float, float, float, float]:
+        """(east_min, east_max, north_min, north_max) of the rectangle in the ENU frame, metres."""
+        f = self.frame
+        e, n, _ = f.to_enu([c.lat for c in self.corners], [c.lon for c in self.corners])
+        return float(min(e)), float(max(e)), float(min(n)), float(max(n))
+
+
+class HorizontalPoint(_Model):
+    """A horizontal position, either ``east``/``north`` (m, ENU) or ``lat``/``lon`` (deg)."""
+
+    east: Finite | None = None
+    north: Finite | None = None
+    lat: Annotated[float, Field(ge=-90, le=90, allow_inf_nan=False)] | None = None
+    lon: Annotated[float, Field(ge=-180, le=180, allow_inf_nan=False)] | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self):
+        enu = self.east is not None and self.north is not None
+        geo = self.lat is not None and self.lon is not None
+        partial = [k for k in ("east", "north", "lat", "lon") if getattr(self, k) is not None]
+        if enu == geo or len(partial) != 2:
+            raise ValueError("give exactly east+north (metres, ENU) or lat+lon (degrees)")
+        return self
+
+
+class Obstacle(HorizontalPoint):
+    """A vertical cylinder standing on the ground: centre, radius (m) and height (m)."""
+
+    label: Label
+    kind: Literal["pier", "pole", "light_pole", "power_pole", "tree", "other"]
+    radius: Positive
+    height: Positive
+
+
+class Point3(HorizontalPoint):
+    """A 3-D point: horizontal position plus ``up`` (m above the ENU origin)."""
+
+    up: Finite
+
+
+class Constraints(_Model):
+    """Flight constraints (metres, m/s, m/s^2)."""
+
+    z_min: Positive = 7.0
+    z_max: Positive = 15.0
+    r_q: Positive = Field(0.5, description="safe radius of one UAV")
+    d_com: Positive = Field(30.0, description="communication range between UAVs")
+    formation_safe_radius: Positive | None = Field(
+        None, description="safe radius of the formation; default r_F + r_Q"
+    )
+    ground_speed: Positive = 3.0
+    max_speed: Positive = 5.0
+    max_accel: Positive = 2.5
+    separation_margin: NonNeg = Field(
+        1.0, description="spacing kept beyond 2 r_Q when shapes are designed"
+    )
+    obstacle_margin: NonNeg = Field(
+        0.25, description="margin added to every safe radius while planning"
+    )
+    speed_ramp_s: Positive = Field(4.0, description="time to accelerate 0 -> ground speed")
+
+
+class Inspection(_Model):
+    """Standoff band to the inspected surfaces and standalone photo waypoints."""
+
+    d_min: NonNeg = 1.0
+    d_max: Positive = 5.0
+
+
+class Formation(_Model):
+    """Nominal offsets Delta T_n of each UAV from the centroid, formation frame (m).
+
+    Formation frame: x to the right of the direction of travel, y along it, z up.
+    """
+
+    offsets: list[tuple[Finite, Finite, Finite]] = Field(
+        default_factory=lambda: [(0.0, 2.0, 0.0), (-2.0, -1.0, 0.0), (2.0, -1.0, 0.0)],
+        min_length=2,
+        max_length=64,
+    )
+
+
+class ShapeKind(str, Enum):
+    alignment = "alignment"
+    rotation = "rotation"
+    shrink = "shrink"
+    auto = "auto"
+
+
+class Gap(_Model):
+    """A passage between two obstacles that the formation flies through, reshaped."""
+
+    between: tuple[Label, Label]
+    shape: ShapeKind = ShapeKind.auto
+    inspect: list[Label] = Field(
+        default_factory=list,
+        description="surfaces photographed while the shape is held (standoff checked)",
+    )
+
+
+class Reconfiguration(_Model):
+    """Where and how the formation reshapes (distances in metres along the path)."""
+
+    transition_distance: Positive = Field(1.0, description="t2 before / t3 after the IWP")
+    approach_distance: Positive = Field(15.0, description="waypoint before the IWP (t1)")
+    departure_distance: Positive = Field(15.0, description="waypoint after the IWP (t4)")
+    rotation_angle_deg: Annotated[float, Field(gt=0, le=90)] = 90.0
+    gaps: list[Gap] = Field(default_factory=list)
+
+
+class PlannerParams(_Model):
+    """theta-PSO parameters (paper: swarm 100, waypoints 7, iterations 150)."""
+
+    particles: Annotated[int, Field(ge=2, le=100000)] = 100
+    waypoints: Annotated[int, Field(ge=1, le=100)] = 7
+    iterations: Annotated[int, Field(ge=1, le=100000)] = 150
+    w: Annotated[float, Field(ge=0, le=2, allow_inf_nan=False)] = 0.7298
+    c1: Annotated[float, Field(ge=0, le=5, allow_inf_nan=False)] = 1.49618
+    c2: Annotated[float, Field(ge=0, le=5, allow_inf_nan=False)] = 1.49618
+    beta: tuple[NonNeg, NonNeg, NonNeg] = (1.0, 1.0e5, 100.0)
+    beta_r: NonNeg = 1.0
+    sample_spacing: Annotated[float, Field(gt=0.05, le=10, allow_inf_nan=False)] = 1.0
+    lateral_range: Positive = Field(40.0, description="max sideways excursion of a waypoint")
+    seed: Annotated[int, Field(ge=0)] = 1
+
+
+class TrajectoryParams(_Model):
+    rate_hz: Annotated[float, Field(ge=10, le=100, allow_inf_nan=False)] = 20.0
+    takeoff_speed: Positive = 1.5
+
+
+class Mission(_Model):
+    """A whole mission, validated.  Build with :func:`load_mission` or :func:`parse_mission`."""
+
+    name: Label
+    description: str = ""
+    workspace: Workspace
+    obstacles: list[Obstacle] = Field(default_factory=list)
+    start: Point3
+    goal: Point3
+    constraints: Constraints = Constraints()
+    inspection: Inspection = Inspection()
+    formation: Formation = Formation()
+    reconfiguration: Reconfiguration = Reconfiguration()
+    planner: PlannerParams = PlannerParams()
+    trajectory: TrajectoryParams = TrajectoryParams()
+
+    # -- derived quantities (all ENU metres) ------------------------------------------------
+    @property
+    def frame(self) -> LocalFrame:
+        return self.workspace.frame
+
+    def enu_xy(self, p: HorizontalPoint) -> np.ndarray:
+        if p.east is not None:
+            return np.array([p.east, p.north], dtype=float)
+        e, n, _ = self.frame.to_enu(p.lat, p.lon)
+        return np.array([float(e), float(n)])
+
+    def enu_xyz(self, p: Point3) -> np.ndarray:
+        return np.append(self.enu_xy(p), p.up)
+
+    def obstacle_array(self) -> np.ndarray:
+        """(K, 4) array of [east, north, radius, height] in metres."""
+        if not self.obstacles:
+            return np.zeros((0, 4))
+        return np.array([[*self.enu_xy(o), o.radius, o.height] for o in self.obstacles])
+
+    def obstacle_index(self, label: str) -> int:
+        for i, o in enumerate(self.obstacles):
+            if o.label == label:
+                return i
+        raise KeyError(label)
+
+    @property
+    def offsets(self) -> np.ndarray:
+        """(N, 3) nominal offsets of the UAVs from the centroid, formation frame, metres."""
+        return np.asarray(self.formation.offsets, dtype=float)
+
+    @property
+    def formation_radius(self) -> float:
+        """r_F = max_n |Delta T_n| (m)."""
+        return float(np.max(np.linalg.norm(self.offsets, axis=1)))
+
+    @property
+    def formation_safe_radius(self) -> float:
+        """r^S_F: the formation's safe radius (default r_F + r_Q), metres."""
+        c = self.constraints
+        return c.formation_safe_radius or (self.formation_radius + c.r_q)
+
+    @property
+    def min_spacing(self) -> float:
+        """The spacing reshaped formations keep between UAVs: 2 r_Q + margin (m)."""
+        return 2 * self.constraints.r_q + self.constraints.separation_margin
+
+
+def _semantic_problems(m: Mission) -> list[MissionProblem]:
+    """Rules that involve more than one field."""
+    p: list[MissionProblem] = []
+    c = m.constraints
+    if c.z_min >= c.z_max:
+        p.append(MissionProblem(field="constraints.z_min", value=c.z_min,
+                                rule=f"must be below constraints.z_max ({c.z_max})"))
+    if c.d_com < 2 * c.r_q:
+        p.append(MissionProblem(field="constraints.d_com", value=c.d_com,
+                                rule=f"must be at least 2*constraints.r_q ({2 * c.r_q})"))
+    if c.ground_speed > c.max_speed:
+        p.append(MissionProblem(field="constraints.ground_speed", value=c.ground_speed,
+                                rule=f"must not exceed constraints.max_speed ({c.max_speed})"))
+    if m.inspection.d_min >= m.inspection.d_max:
+        p.append(MissionProblem(field="inspection.d_min", value=m.inspection.d_min,
+                                rule=f"must be below inspection.d_max ({m.inspection.d_max})"))
+    if c.formation_safe_radius is not None and c.formation_safe_radius < m.formation_radius + c.r_q:
+        p.append(MissionProblem(
+            field="constraints.formation_safe_radius", value=c.formation_safe_radius,
+            rule=f"must be at least r_F + r_Q = {m.formation_radius + c.r_q:.3f} m"))
+
+    # formation: centroid at the origin, UAVs apart, within communication range
+    off = m.offsets
+    centroid = off.mean(axis=0)
+    if np.linalg.norm(centroid) > 1e-6:
+        p.append(MissionProblem(field="formation.offsets", value=[list(o) for o in off],
+                                rule=f"must have their centroid at [0,0,0] (is {centroid.round(3).tolist()})"))
+    for i, j in itertools.combinations(range(len(off)), 2):
+        d = float(np.linalg.norm(off[i] - off[j]))
+        if d < 2 * c.r_q:
+            p.append(MissionProblem(field=f"formation.offsets[{j}]", value=list(off[j]),
+                                    rule=f"is {d:.2f} m from UAV{i + 1}; must be at least 2*r_q = {2 * c.r_q} m"))
+        if d > c.d_com:
+            p.append(MissionProblem(field=f"formation.offsets[{j}]", value=list(off[j]),
+                                    rule=f"is {d:.2f} m from UAV{i + 1}; must be within d_com = {c.d_com} m"))
+
+    e0, e1, n0, n1 = m.workspace.bounds_enu()
+    if e1 - e0 < 1 or n1 - n0 < 1:
+        p.append(MissionProblem(field="workspace.corners", value=None,
+                                rule="the rectangle must be at least 1 m on each side"))
+    labels = [o.label for o in m.obstacles]
+    for i, o in enumerate(m.obstacles):
+        x, y = m.enu_xy(o)
+        if labels.count(o.label) > 1 and labels.index(o.label) != i:
+            p.append(MissionProblem(field=f"obstacles[{i}].label", value=o.label, rule="labels must be unique"))
+        if not (e0 <= x <= e1 and n0 <= y <= n1):
+            p.append(MissionProblem(
+                field=f"obstacles[{i}]", value={"label": o.label, "east": round(float(x), 2), "north": round(float(y), 2)},
+                rule=f"centre must lie inside the workspace (east {e0:.1f}..{e1:.1f}, north {n0:.1f}..{n1:.1f} m)"))
+
+    rs = m.formation_safe_radius
+    for name in ("start", "goal"):
+        pt: Point3 = getattr(m, name)
+        x, y = m.enu_xy(pt)
+        margin = m.formation_radius
+        if not (e0 + margin <= x <= e1 - margin and n0 + margin <= y <= n1 - margin):
+            p.append(MissionProblem(
+                field=name, value={"east": round(float(x), 2), "north": round(float(y), 2)},
+                rule=f"the whole formation (radius {margin:.2f} m) must fit inside the workspace"))
+        if not (c.z_min <= pt.up <= c.z_max):
+            p.append(MissionProblem(field=f"{name}.up", value=pt.up,
+                                    rule=f"must lie in [z_min, z_max] = [{c.z_min}, {c.z_max}]"))
+        for o in m.obstacles:
+            ox, oy = m.enu_xy(o)
+            d = math.hypot(x - ox, y - oy)
+            if d < o.radius + rs and pt.up <= o.height + rs:
+                p.append(MissionProblem(
+                    field=name, value={"east": round(float(x), 2), "north": round(float(y), 2)},
+                    rule=f"is inside obstacle {o.label!r}'s safe radius ({d:.2f} m from its centre, "
+                         f"needs {o.radius + rs:.2f} m)"))
+
+    for gi, g in enumerate(m.reconfiguration.gaps):
+        for lbl in (*g.between, *g.inspect):
+            if lbl not in labels:
+                p.append(MissionProblem(field=f"reconfiguration.gaps[{gi}]", value=lbl,
+                                        rule=f"names no obstacle (known: {', '.join(labels)})"))
+        if g.between[0] == g.between[1]:
+            p.append(MissionProblem(field=f"reconfiguration.gaps[{gi}].between", value=list(g.between),
+                                    rule="must name two different obstacles"))
+    return p
+
+
+def _format_loc(loc: tuple) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "<root>"
+
+
+def parse_mission(data: Any, source: str = "<mission>") -> Mission:
+    """Validate an already-parsed YAML document and return the :class:`Mission`.
+
+    Raises :class:`MissionError` listing every problem (field, value, rule).
+    """
+    if not isinstance(data, dict):
+        raise MissionError(source, [MissionProblem(field="<root>", value=type(data).__name__,
+                                                   rule="a mission must be a YAML mapping")])
+    try:
+        m = Mission.model_validate(data)
+    except ValidationError as exc:
+        problems = []
+        for err in exc.errors():
+            loc = tuple(x for x in err["loc"] if not (isinstance(x, str) and x.startswith("function-")))
+            rule = err["msg"]
+            if err["type"] == "extra_forbidden":
+                rule = "unknown key (check spelling; see missions/README.md for the schema)"
+            problems.append(MissionProblem(field=_format_loc(loc), value=err.get("input"), rule=rule))
+        raise MissionError(source, problems) from None
+    problems = _semantic_problems(m)
+    if problems:
+        raise MissionError(source, problems)
+    return m
+
+
+def load_mission(path: str | Path) -> Mission:
+    """Read and validate a mission YAML file (``yaml.safe_load``)."""
+    path = Path(path)
+    data = load_yaml_file(path)
+    if isinstance(data, dict) and "site" in data:
+        data = _merge_site(path, data)
+    return parse_mission(data, source=str(path))
+
+
+def _merge_site(path: Path, data: dict) -> dict:
+    """Resolve ``site: FILE`` (relative to the mission): the site file gives ``workspace`` and
+    ``obstacles``, which the mission itself must then not repeat."""
+    site_ref = data["site"]
+    if not isinstance(site_ref, str):
+        raise MissionError(str(path), [MissionProblem(field="site", value=site_ref,
+                                                      rule="must be the path of a site file")])
+    site_path = (path.parent / site_ref)
+    site = load_yaml_file(site_path)
+    problems = []
+    if not isinstance(site, dict):
+        problems.append(MissionProblem(field="site", value=site_ref, rule="the site file must be a YAML mapping"))
+        site = {}
+    for k in site:
+        if k not in ("workspace", "obstacles", "description"):
+            problems.append(MissionProblem(field=f"site:{k}", value=k,
+                                           rule="unknown key in site file (allowed: workspace, obstacles, description)"))
+    for k in ("workspace", "obstacles"):
+        if k in data and k in site:
+            problems.append(MissionProblem(field=k, value="(both)", rule=f"is given by the site file {site_ref!r}; remove it from the mission"))
+    if problems:
+        raise MissionError(str(path), problems)
+    merged = {k: v for k, v in data.items() if k != "site"}
+    for k in ("workspace", "obstacles"):
+        if k in site:
+            merged[k] = site[k]
+    return merged
+
+
+def load_yaml_file(path: Path):
+    """``yaml.safe_load`` a file, turning I/O and syntax errors into :class:`MissionError`."""
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise MissionError(str(path), [MissionProblem(field="<file>", value=str(path),
+                                                      rule=f"cannot be read: {exc.strerror}")]) from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "<file>"
+        raise MissionError(str(path), [MissionProblem(field=where, value=None,
+                                                      rule=f"is not valid YAML: {getattr(exc, 'problem', exc)}")]) from None

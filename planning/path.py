@@ -1,0 +1,210 @@
+"""Centroid path encoding: fixed nodes, free waypoints and the spline through them.
+
+The centroid path runs start -> [approach A_j, IWP_j, departure D_j for each gap j] -> goal.
+A_j and D_j lie on the gap's passage axis ``approach_distance`` before and ``departure_distance``
+after the IWP, so the formation crosses every gap straight and square, and they are the
+waypoints at which the reconfiguration starts (t1) and ends (t4).
+
+The ``waypoints`` free nodes (paper: 7) are shared out over the free legs (start -> A_1,
+D_j -> A_{j+1}, D_M -> goal) in proportion to leg length, at evenly spaced stations along each
+leg.  The decision vector holds, for each free node, its sideways offset from the leg (m,
+positive to the left) and its altitude (m), then one altitude per gap (A, IWP and D share it).
+
+The path is the natural cubic spline through all nodes with knots at the nominal chord lengths.
+Because the knots are fixed, a sampled path is a fixed linear map of the nodes: the swarm is
+decoded with one matrix product (:meth:`PathLayout.sample`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import make_interp_spline
+
+from .geometry import smoothstep5
+
+
+@dataclass(frozen=True)
+class GapPlan:
+    """A gap in the path: its geometry and chosen shape, with node indices and knot positions."""
+
+    index: int
+    labels: tuple[str, str]
+    iwp: np.ndarray            # (2,) ENU
+    axis: np.ndarray           # (2,) unit direction of travel through the gap
+    width: float
+    shape: object              # planning.formation.Shape
+    inspect: tuple[int, ...]   # obstacle indices photographed while the shape is held
+    node_a: int
+    node_iwp: int
+    node_d: int
+
+
+@dataclass
+class PathLayout:
+    """Everything needed to turn a decision vector into a sampled centroid path."""
+
+    nodes_fixed: np.ndarray      # (n_nodes, 3) with free entries as nominal values
+    free_nodes: np.ndarray       # (F,) node indices of free waypoints
+    free_base: np.ndarray        # (F, 2) station of each free waypoint on its leg
+    free_left: np.ndarray        # (F, 2) unit left vector of its leg
+    gap_nodes: np.ndarray        # (G, 3) node indices (A, IWP, D) of each gap
+    lower: np.ndarray
+    upper: np.ndarray
+    knots: np.ndarray            # (n_nodes,) nominal chord length at each node (m)
+    u_samples: np.ndarray        # (L+1,) spline parameter of each sample
+    basis: np.ndarray            # (L+1, n_nodes): samples = basis @ nodes
+    gaps: list[GapPlan]
+    blend: np.ndarray            # (G, L+1) reconfiguration blend factor of each sample
+
+    @property
+    def dimension(self) -> int:
+        return self.lower.size
+
+    def decode(self, x: np.ndarray) -> np.ndarray:
+        """Decision vectors (n, d) -> path nodes (n, n_nodes, 3), ENU metres."""
+        x = np.atleast_2d(x)
+        n = x.shape[0]
+        f = self.free_nodes.size
+        nodes = np.broadcast_to(self.nodes_fixed, (n, *self.nodes_fixed.shape)).copy()
+        if f:
+            lat = x[:, 0:2 * f:2]
+            nodes[:, self.free_nodes, :2] = self.free_base[None] + lat[..., None] * self.free_left[None]
+            nodes[:, self.free_nodes, 2] = x[:, 1:2 * f:2]
+        if self.gap_nodes.size:
+            nodes[:, self.gap_nodes, 2] = x[:, 2 * f:, None]
+        return nodes
+
+    def sample(self, x: np.ndarray) -> np.ndarray:
+        """Decision vectors (n, d) -> sampled paths (n, L+1, 3), ENU metres.
+
+        The result is a view of a component-major (3, n, L+1) array, so ``paths[..., c]`` is
+        contiguous: the cost terms work per component and run several times faster so."""
+        nodes = self.decode(x)
+        return np.moveaxis(np.matmul(nodes.transpose(2, 0, 1), self.basis.T), 0, -1)
+
+    def spline(self, x: np.ndarray):
+        """The centroid path for one decision vector as a scipy BSpline of the chord parameter."""
+        nodes = self.decode(x)[0]
+        return make_interp_spline(self.knots, nodes, k=min(3, len(self.knots) - 1),
+                                  bc_type="natural" if len(self.knots) > 3 else None)
+
+
+def _allocate(counts_total: int, lengths: list[float]) -> list[int]:
+    """Share ``counts_total`` waypoints over legs in proportion to length (largest remainder)."""
+    if not lengths:
+        return []
+    total = sum(lengths)
+    raw = [counts_total * L / total if total > 0 else 0 for L in lengths]
+    out = [int(np.floor(r)) for r in raw]
+    rest = counts_total - sum(out)
+    order = sorted(range(len(raw)), key=lambda i: raw[i] - out[i], reverse=True)
+    for i in order[:rest]:
+        out[i] += 1
+    return out
+
+
+def _lateral_bounds(base: np.ndarray, left: np.ndarray, box: tuple[float, float, float, float],
+                    limit: float) -> tuple[float, float]:
+    """Interval of t with base + t*left inside the box (e0, e1, n0, n1), capped at +-limit."""
+    lo, hi = -limit, limit
+    for k, (a, b) in enumerate(((box[0], box[1]), (box[2], box[3]))):
+        if abs(left[k]) < 1e-12:
+            continue
+        t1, t2 = (a - base[k]) / left[k], (b - base[k]) / left[k]
+        lo, hi = max(lo, min(t1, t2)), min(hi, max(t1, t2))
+    return lo, max(lo, hi)
+
+
+def build_layout(*, start: np.ndarray, goal: np.ndarray, gaps: list[dict], waypoints: int,
+                 z_band: tuple[float, float], box: tuple[float, float, float, float],
+                 lateral_range: float, approach: float, departure: float, transition: float,
+                 sample_spacing: float) -> PathLayout:
+    """Lay out the path nodes and the search box.
+
+    ``gaps`` is an ordered list of dicts with keys iwp, axis (already pointing the way of
+    travel), width, labels, shape, inspect.  ``box`` is the region waypoints must stay in
+    (the workspace shrunk by the formation radius), ENU metres.
+    """
+    anchors = [("start", start[:2])]
+    for g in gaps:
+        a = g["iwp"] - approach * g["axis"]
+        d = g["iwp"] + departure * g["axis"]
+        anchors += [("A", a), ("IWP", g["iwp"]), ("D", d)]
+    anchors.append(("goal", goal[:2]))
+    # free legs: between consecutive anchors except A->IWP and IWP->D
+    free_legs = [i for i in range(len(anchors) - 1) if anchors[i][0] in ("start", "D")]
+    lengths = [float(np.linalg.norm(anchors[i + 1][1] - anchors[i][1])) for i in free_legs]
+    counts = dict(zip(free_legs, _allocate(waypoints, lengths)))
+
+    nodes_xy, kinds, free_nodes, free_base, free_left, bounds = [], [], [], [], [], []
+    for i, (kind, p) in enumerate(anchors):
+        nodes_xy.append(p)
+        kinds.append(kind)
+        k = counts.get(i, 0)
+        if k:
+            q = anchors[i + 1][1]
+            leg = q - p
+            length = float(np.linalg.norm(leg))
+            direction = leg / length if length > 0 else np.array([1.0, 0.0])
+            left = np.array([-direction[1], direction[0]])
+            for s in range(1, k + 1):
+                base = p + leg * s / (k + 1)
+                free_nodes.append(len(nodes_xy))
+                free_base.append(base)
+                free_left.append(left)
+                bounds.append(_lateral_bounds(base, left, box, lateral_range))
+                nodes_xy.append(base)
+                kinds.append("free")
+    nodes_xy = np.array(nodes_xy)
+    n_nodes = len(nodes_xy)
+
+    # nominal altitude: linear from start to goal along the chain
+    chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(nodes_xy, axis=0), axis=1))])
+    z_nom = np.interp(chord, [0, chord[-1]], [start[2], goal[2]])
+    nodes_fixed = np.column_stack([nodes_xy, z_nom])
+    nodes_fixed[0, 2], nodes_fixed[-1, 2] = start[2], goal[2]
+    knots = chord
+    if np.any(np.diff(knots) <= 1e-6):
+        raise ValueError("two path nodes coincide (a gap's approach or departure point lies on another node)")
+
+    gap_nodes = []
+    idx = 0
+    gap_plans = []
+    for j, g in enumerate(gaps):
+        ia = kinds.index("A", idx)
+        gap_nodes.append((ia, ia + 1, ia + 2))
+        idx = ia + 3
+        gap_plans.append(GapPlan(index=j, labels=tuple(g["labels"]), iwp=g["iwp"], axis=g["axis"],
+                                 width=g["width"], shape=g["shape"], inspect=tuple(g["inspect"]),
+                                 node_a=ia, node_iwp=ia + 1, node_d=ia + 2))
+    gap_nodes = np.array(gap_nodes, dtype=int).reshape(-1, 3)
+
+    lower = []
+    upper = []
+    for lo, hi in bounds:
+        lower += [lo, z_band[0]]
+        upper += [hi, z_band[1]]
+    for _ in gaps:
+        lower.append(z_band[0])
+        upper.append(z_band[1])
+
+    n_samples = max(int(np.ceil(knots[-1] / sample_spacing)), 4)
+    u = np.union1d(np.linspace(0.0, knots[-1], n_samples + 1), knots)
+    spl = make_interp_spline(knots, np.eye(n_nodes), k=min(3, n_nodes - 1),
+                             bc_type="natural" if n_nodes > 3 else None)
+    basis = spl(u)
+
+    blend = np.zeros((len(gap_plans), u.size))
+    for j, gp in enumerate(gap_plans):
+        ua, ui, ud = knots[gp.node_a], knots[gp.node_iwp], knots[gp.node_d]
+        u2, u3 = ui - transition, ui + transition
+        rise = smoothstep5((u - ua) / max(u2 - ua, 1e-9))
+        fall = 1.0 - smoothstep5((u - u3) / max(ud - u3, 1e-9))
+        blend[j] = np.where(u < ui, rise, fall) * ((u >= ua) & (u <= ud))
+
+    return PathLayout(nodes_fixed=nodes_fixed, free_nodes=np.array(free_nodes, dtype=int),
+                      free_base=np.array(free_base).reshape(-1, 2), free_left=np.array(free_left).reshape(-1, 2),
+                      gap_nodes=gap_nodes, lower=np.array(lower, dtype=float), upper=np.array(upper, dtype=float),
+                      knots=knots, u_samples=u, basis=basis, gaps=gap_plans, blend=blend)

@@ -1,0 +1,181 @@
+"""Particle swarm optimisers: the angle-encoded theta-PSO of the paper (Eq. 1) and a standard
+Cartesian PSO used as its baseline.
+
+Both are generic box-constrained minimisers with the same front:
+``cost`` maps an (n, d) array of candidates to (n,) costs (``+inf`` allowed); the swarm is
+evaluated in one call per iteration, so the hot path has no Python loop over particles.
+Randomness comes only from the ``rng`` :class:`numpy.random.Generator` passed in.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+CostFn = Callable[[np.ndarray], np.ndarray]
+
+HALF_PI = np.pi / 2
+
+
+@dataclass
+class PSOState:
+    """What a callback sees after each iteration (iteration counts from 1)."""
+
+    iteration: int
+    best_x: np.ndarray
+    best_cost: float
+    nfev: int
+
+
+@dataclass
+class PSOResult:
+    """Outcome of a PSO run: best point, its cost and the per-iteration best-cost history.
+
+    ``history[k]`` is the global best cost after iteration k (``history[0]`` after the initial
+    swarm).  ``stopped_by_callback`` tells whether a callback ended the run early.
+    """
+
+    x: np.ndarray
+    cost: float
+    history: np.ndarray
+    nit: int
+    nfev: int
+    stopped_by_callback: bool = False
+    message: str = ""
+    extra: dict = field(default_factory=dict)
+
+
+def _check_args(lower, upper, particles, iterations, rng, w, c1, c2):
+    lower = np.asarray(lower, dtype=float)
+    upper = np.asarray(upper, dtype=float)
+    if lower.ndim != 1 or upper.shape != lower.shape or lower.size == 0:
+        raise ValueError(f"lower and upper must be 1-D arrays of one length, got shapes {lower.shape} and {upper.shape}")
+    if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
+        raise ValueError("lower and upper must be finite")
+    if np.any(upper < lower):
+        bad = int(np.flatnonzero(upper < lower)[0])
+        raise ValueError(f"upper[{bad}] = {upper[bad]} is below lower[{bad}] = {lower[bad]}")
+    if int(particles) != particles or particles < 2:
+        raise ValueError(f"particles must be an integer >= 2, got {particles!r}")
+    if int(iterations) != iterations or iterations < 1:
+        raise ValueError(f"iterations must be an integer >= 1, got {iterations!r}")
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
+    for name, v in (("w", w), ("c1", c1), ("c2", c2)):
+        if not np.isfinite(v) or v < 0:
+            raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+    return lower, upper, int(particles), int(iterations)
+
+
+def _evaluate(cost: CostFn, x: np.ndarray) -> np.ndarray:
+    c = np.asarray(cost(x), dtype=float)
+    if c.shape != (x.shape[0],):
+        raise ValueError(f"cost must return an array of shape ({x.shape[0]},), got {c.shape}")
+    # NaN would poison every comparison: treat it as the worst cost.
+    return np.where(np.isnan(c), np.inf, c)
+
+
+def angle_to_position(theta: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Eq. 1, third line: x = 1/2 [(x_max - x_min) sin(theta) + x_max + x_min].
+
+    Maps any theta to [lower, upper] (the bounds are reached at theta = -pi/2 and +pi/2)."""
+    return 0.5 * ((upper - lower) * np.sin(theta) + upper + lower)
+
+
+def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: int = 150,
+              rng: np.random.Generator, w: float = 0.7298, c1: float = 1.49618, c2: float = 1.49618,
+              callback: Callable[[PSOState], bool | None] | None = None) -> PSOResult:
+    """Minimise ``cost`` over the box [lower, upper] with the angle-encoded PSO (Eq. 1).
+
+    Each particle is a phase-angle vector theta in [-pi/2, pi/2]^d with increment Delta theta in
+    [-pi/2, pi/2]^d (both clamped after every update).  The update is
+
+        Delta theta <- w Delta theta + c1 r1 (lambda_i - theta) + c2 r2 (lambda_g - theta)
+        theta       <- theta + Delta theta
+        x           =  1/2 [(x_max - x_min) sin theta + x_max + x_min]
+
+    with r1, r2 uniform in [0, 1), drawn per particle and iteration as the paper's r^k_{1i}
+    indices say (the paper prints r_1 twice; the second is r_2).  lambda_i / lambda_g are the
+    personal / global best angles.  ``callback(state)`` runs after every iteration; returning
+    True stops the run.  Returns a :class:`PSOResult`; ``history`` has iterations + 1 entries.
+    """
+    lower, upper, n, iters = _check_args(lower, upper, particles, iterations, rng, w, c1, c2)
+    d = lower.size
+    theta = rng.uniform(-HALF_PI, HALF_PI, size=(n, d))
+    dtheta = rng.uniform(-HALF_PI, HALF_PI, size=(n, d))
+    x = angle_to_position(theta, lower, upper)
+    c = _evaluate(cost, x)
+    pbest_theta, pbest_cost = theta.copy(), c.copy()
+    g = int(np.argmin(pbest_cost))
+    history = [pbest_cost[g]]
+    nfev, stopped = n, False
+    it = 0
+    for it in range(1, iters + 1):
+        r1 = rng.random((n, 1))
+        r2 = rng.random((n, 1))
+        dtheta = w * dtheta + c1 * r1 * (pbest_theta - theta) + c2 * r2 * (pbest_theta[g] - theta)
+        np.clip(dtheta, -HALF_PI, HALF_PI, out=dtheta)
+        theta = np.clip(theta + dtheta, -HALF_PI, HALF_PI)
+        x = angle_to_position(theta, lower, upper)
+        c = _evaluate(cost, x)
+        nfev += n
+        better = c < pbest_cost
+        pbest_theta[better] = theta[better]
+        pbest_cost[better] = c[better]
+        g = int(np.argmin(pbest_cost))
+        history.append(pbest_cost[g])
+        if callback is not None and callback(PSOState(it, angle_to_position(pbest_theta[g], lower, upper),
+                                                      float(pbest_cost[g]), nfev)):
+            stopped = True
+            break
+    best_x = angle_to_position(pbest_theta[g], lower, upper)
+    return PSOResult(x=best_x, cost=float(pbest_cost[g]), history=np.asarray(history), nit=it, nfev=nfev,
+                     stopped_by_callback=stopped,
+                     message="stopped by callback" if stopped else "maximum number of iterations reached")
+
+
+def cartesian_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: int = 150,
+                  rng: np.random.Generator, w: float = 0.7298, c1: float = 1.49618, c2: float = 1.49618,
+                  vmax_fraction: float = 0.2,
+                  callback: Callable[[PSOState], bool | None] | None = None) -> PSOResult:
+    """Standard (Cartesian-encoded) global-best PSO on the same box, the paper's baseline.
+
+    Velocities are clamped to ``vmax_fraction`` of each dimension's range and positions are
+    clipped to the bounds (a particle hitting a wall loses that velocity component).  r1, r2 are
+    drawn per particle and dimension, the usual choice.  Same result type as :func:`theta_pso`.
+    """
+    lower, upper, n, iters = _check_args(lower, upper, particles, iterations, rng, w, c1, c2)
+    d = lower.size
+    span = upper - lower
+    vmax = vmax_fraction * span
+    x = rng.uniform(lower, upper, size=(n, d))
+    v = rng.uniform(-vmax, vmax, size=(n, d))
+    c = _evaluate(cost, x)
+    pbest_x, pbest_cost = x.copy(), c.copy()
+    g = int(np.argmin(pbest_cost))
+    history = [pbest_cost[g]]
+    nfev, stopped, it = n, False, 0
+    for it in range(1, iters + 1):
+        r1 = rng.random((n, d))
+        r2 = rng.random((n, d))
+        v = w * v + c1 * r1 * (pbest_x - x) + c2 * r2 * (pbest_x[g] - x)
+        np.clip(v, -vmax, vmax, out=v)
+        x = x + v
+        hit = (x < lower) | (x > upper)
+        v[hit] = 0.0
+        np.clip(x, lower, upper, out=x)
+        c = _evaluate(cost, x)
+        nfev += n
+        better = c < pbest_cost
+        pbest_x[better] = x[better]
+        pbest_cost[better] = c[better]
+        g = int(np.argmin(pbest_cost))
+        history.append(pbest_cost[g])
+        if callback is not None and callback(PSOState(it, pbest_x[g].copy(), float(pbest_cost[g]), nfev)):
+            stopped = True
+            break
+    return PSOResult(x=pbest_x[g].copy(), cost=float(pbest_cost[g]), history=np.asarray(history), nit=it,
+                     nfev=nfev, stopped_by_callback=stopped,
+                     message="stopped by callback" if stopped else "maximum number of iterations reached")

@@ -1,11 +1,11 @@
-# Shrink: the formation flies past pier 3 and shrinks toward its centroid to pass the 4.2 m gap
+# Shrink: the formation flies past pier 3 and shrinks toward its centroid to pass the 4.9 m gap
 # between tree 9 and power pole 8, keeping its triangular shape (photo overlap is preserved).
 # Site layout is illustrative (see light-rail-bridge.site.yaml).
 name: bridge-shrink
 description: Fly past pier 3, then through the tree 9 / power pole 8 gap as a shrunken triangle.
 site: light-rail-bridge.site.yaml
 start: {east: 12.0, north: 42.0, up: 10.0}
-goal:  {east: 128.0, north: 85.0, up: 10.0}
+goal:  {east: 130.0, north: 62.0, up: 10.0}
 constraints:
   z_min: 7.0
   z_max: 15.0

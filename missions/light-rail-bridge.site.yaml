@@ -24,8 +24,8 @@ obstacles:
   - {label: "5",  kind: pier,       east: 85.0,  north: 65.0,  radius: 1.0,  height: 16.0}
   - {label: "6",  kind: pier,       east: 85.0,  north: 90.0,  radius: 1.0,  height: 16.0}
   - {label: "7",  kind: pole,       east: 40.0,  north: 62.0,  radius: 0.2,  height: 8.0}
-  - {label: "8",  kind: power_pole, east: 115.0, north: 57.85, radius: 0.15, height: 16.0}
-  - {label: "9",  kind: tree,       east: 115.0, north: 52.0,  radius: 1.5,  height: 16.0}
+  - {label: "8",  kind: power_pole, east: 108.0, north: 56.55, radius: 0.15, height: 16.0}
+  - {label: "9",  kind: tree,       east: 108.0, north: 50.0,  radius: 1.5,  height: 16.0}
   - {label: "10", kind: power_pole, east: 120.0, north: 28.0,  radius: 0.15, height: 14.0}
   - {label: "11", kind: tree,       east: 30.0,  north: 32.0,  radius: 2.0,  height: 10.0}
   - {label: "12", kind: pole,       east: 60.0,  north: 95.0,  radius: 0.2,  height: 6.0}

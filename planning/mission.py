@@ -133,8 +133,8 @@ class Constraints(_Model):
     separation_margin: NonNeg = Field(
         1.0, description="spacing kept beyond 2 r_Q when shapes are designed"
     )
-    obstacle_margin: NonNeg = Field(
-        0.25, description="margin added to every safe radius while planning"
+    planning_margin: NonNeg = Field(
+        0.25, description="margin added to every safe radius and altitude limit while planning"
     )
     speed_ramp_s: Positive = Field(4.0, description="time to accelerate 0 -> ground speed")
 

@@ -31,7 +31,8 @@ class PlanningProblem:
     obstacles: np.ndarray           # (K, 4) [east, north, radius, height]
     safe_radius_plan: np.ndarray    # (L, K) r^S_{l,k} with the planning margin (m)
     safe_radius_true: np.ndarray    # (L, K) r^S_{l,k} without it (m)
-    z_band: tuple[float, float]     # centroid altitude band (m)
+    z_band: tuple[float, float]     # centroid altitude band with the planning margin (m)
+    z_band_true: tuple[float, float]  # ... and without it
     iwps_xy: np.ndarray             # (M, 2)
     candidate_gaps: list[GapGeometry]
     notes: list[str] = field(default_factory=list)
@@ -47,7 +48,8 @@ class PlanningProblem:
     def terms(self, x: np.ndarray, *, planning_margin: bool = True) -> dict[str, np.ndarray]:
         """J1, J2, J3, JR for decision vectors (n, d)."""
         sr = self.safe_radius_plan if planning_margin else self.safe_radius_true
-        return cost_terms(self.layout.sample(x), self.obstacles, sr, self.z_band, self.iwps_xy)
+        band = self.z_band if planning_margin else self.z_band_true
+        return cost_terms(self.layout.sample(x), self.obstacles, sr, band, self.iwps_xy)
 
     def cost(self, x: np.ndarray) -> np.ndarray:
         """J (Eq. 9) for decision vectors (n, d) -> (n,)."""
@@ -114,9 +116,11 @@ def build_problem(m: Mission) -> PlanningProblem:
         if geo.width >= 2 * rsf:
             notes.append(f"gap {g.between[0]}-{g.between[1]} is {geo.width:.2f} m wide: the nominal formation "
                          f"fits (2 r^S_F = {2 * rsf:.2f} m); reshaping anyway as the mission asks")
+        # photographed surfaces need every UAV at least d_min away, not only r_Q + margin
+        margin = c.planning_margin + (max(0.0, m.inspection.d_min - c.r_q) if g.inspect else 0.0)
         try:
             shape = design_shape(g.shape.value, m.offsets, gap_width=geo.width, r_q=c.r_q,
-                                 spacing=m.min_spacing, margin=c.obstacle_margin,
+                                 spacing=m.min_spacing, margin=margin,
                                  rotation_angle=np.radians(rc.rotation_angle_deg), vertical_room=vertical_room)
         except ShapeError as exc:
             problems.append(_gap_problem(f"{where}.shape", g.shape.value, str(exc)))
@@ -149,7 +153,13 @@ def build_problem(m: Mission) -> PlanningProblem:
         raise MissionError(m.name, problems)
 
     v = max([0.0] + [float(np.max(np.abs(m.offsets[:, 2])))] + [g["shape"].vertical_half_extent for g in gaps])
-    z_band = (c.z_min + v, c.z_max - v)
+    z_band_true = (c.z_min + v, c.z_max - v)
+    z_band = (c.z_min + v + c.planning_margin, c.z_max - v - c.planning_margin)
+    if z_band[0] >= z_band[1]:
+        raise MissionError(m.name, [MissionProblem(
+            field="constraints.z_max", value=c.z_max,
+            rule=f"the altitude band [{c.z_min}, {c.z_max}] m leaves no room for the centroid once the shapes' "
+                 f"vertical extent ({v:.2f} m) and the planning margin ({c.planning_margin} m) are taken off")])
 
     layout = build_layout(start=start, goal=goal,
                           gaps=[{k: g[k] for k in ("iwp", "axis", "width", "labels", "shape", "inspect")} for g in gaps],
@@ -164,12 +174,12 @@ def build_problem(m: Mission) -> PlanningProblem:
         half_width += layout.blend[j] * (gp.shape.lateral_half_width - rf)
     hw_mid = 0.5 * (half_width[1:] + half_width[:-1])
     true = obstacles[None, :, 2] + c.r_q + hw_mid[:, None] if obstacles.size else np.zeros((hw_mid.size, 0))
-    plan_sr = true + c.obstacle_margin
+    plan_sr = true + c.planning_margin
 
     candidates = find_iwps(obstacles, c.r_q, rsf) if obstacles.size else []
     iwps = np.array([g.iwp for g in layout.gaps]).reshape(-1, 2)
     return PlanningProblem(mission=m, layout=layout, obstacles=obstacles, safe_radius_plan=plan_sr,
-                           safe_radius_true=true, z_band=z_band, iwps_xy=iwps, candidate_gaps=candidates,
+                           safe_radius_true=true, z_band=z_band, z_band_true=z_band_true, iwps_xy=iwps, candidate_gaps=candidates,
                            notes=notes)
 
 
@@ -208,8 +218,8 @@ def finish_plan(problem: PlanningProblem, x: np.ndarray, res: PSOResult, elapsed
     reasons = []
     if true["J2"][0] > 0:
         reasons.append(f"the centroid path enters an obstacle's safe radius (J2 = {true['J2'][0]:.3g} without margin)")
-    if terms["J3"] > 0:
-        reasons.append(f"the centroid path leaves the altitude band {problem.z_band} (J3 = {terms['J3']:.3g} m)")
+    if true["J3"][0] > 0:
+        reasons.append(f"the centroid path leaves the altitude band {problem.z_band_true} m (J3 = {true['J3'][0]:.3g} m)")
     samples = problem.layout.sample(x[None])[0]
     return CentroidPlan(problem=problem, x=x, nodes=problem.layout.decode(x[None])[0], samples=samples,
                         terms=terms, cost=float(total_cost({k: np.array([v]) for k, v in terms.items()},

@@ -1,0 +1,224 @@
+"""Per-UAV trajectories from a centroid plan (paper, Section III-C): P*_n = P*_F + R_IF ΔP_n.
+
+Timeline (mission clock, seconds): the mission clock starts (t = 0) when the formation leaves its
+start slots.  Before it, during ``takeoff`` (t < 0), every UAV climbs straight up from the
+ground below its start slot.  The centroid then follows the planned path with a minimum-jerk
+speed ramp (0 -> ground speed over ``speed_ramp_s``), constant path speed, and a ramp back to 0 at
+the goal, after which the formation holds for ``HOLD_S`` seconds.
+
+At each gap the offsets blend nominal -> shape over [t1, t2] (transforming), stay on the shape
+over [t2, t3] (holding) and blend back over [t3, t4] (restoring), each blend a quintic
+smoothstep in time, so positions, velocities and accelerations are continuous.  t1 is at the
+approach waypoint A, t2/t3 ``transition_distance`` before/after the IWP, t4 at the departure
+waypoint D.
+
+Output: ENU metres, m/s, m/s^2 on a fixed-rate grid (``trajectory.rate_hz``), with t = 0 on a
+sample.  Nothing here is tied to three UAVs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .formation import Shape
+from .frames import LocalFrame
+from .geometry import formation_to_enu, heading_frame, smoothstep5, smoothstep5_integral
+from .mission import Mission, MissionError, MissionProblem
+from .planner import CentroidPlan
+
+PHASES = ("takeoff", "nominal", "transforming", "holding", "restoring", "hold")
+TAKEOFF, NOMINAL, TRANSFORMING, HOLDING, RESTORING, HOLD = range(len(PHASES))
+HOLD_S = 2.0
+OVERSAMPLE = 4  # internal samples per output sample, for accurate finite differences
+
+
+@dataclass
+class Transition:
+    """Timing and cost of one reconfiguration (seconds on the mission clock, metres, m/s).
+
+    ``delta_d_in``/``delta_d_out`` are the paper's Δd_n: how much farther (m) UAV n travels than
+    the centroid over [t1, t2] / [t3, t4]; ``delta_v_in``/``delta_v_out`` the mean ground-speed
+    increment ΔV_n (m/s) that it takes."""
+
+    gap_index: int
+    labels: tuple[str, str]
+    shape: Shape
+    t1: float
+    t2: float
+    t3: float
+    t4: float
+    inspect: tuple[int, ...] = ()
+    delta_d_in: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    delta_d_out: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    delta_v_in: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    delta_v_out: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    @property
+    def times(self) -> dict[str, float]:
+        return {"t1": self.t1, "t2": self.t2, "t3": self.t3, "t4": self.t4}
+
+
+@dataclass
+class Trajectories:
+    """Sampled trajectories of N UAVs (index n is UAV n+1 and formation slot n)."""
+
+    t: np.ndarray            # (T,) mission clock, s
+    phase: np.ndarray        # (T,) index into PHASES
+    pos: np.ndarray          # (N, T, 3) ENU m
+    vel: np.ndarray          # (N, T, 3) ENU m/s
+    acc: np.ndarray          # (N, T, 3) ENU m/s^2
+    centroid: np.ndarray     # (T, 3) ENU m
+    offsets: np.ndarray      # (T, N, 3) formation-frame offsets, m
+    transitions: list[Transition]
+    rate_hz: float
+    frame: LocalFrame
+    path_end_s: float        # when the centroid reaches the goal (s)
+
+    @property
+    def n_uavs(self) -> int:
+        return self.pos.shape[0]
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+    def geodetic(self, n: int) -> np.ndarray:
+        """(T, 3) [lat deg, lon deg, alt m] of UAV n (0-based)."""
+        return self.frame.enu_to_geodetic_array(self.pos[n])
+
+    def phase_names(self) -> list[str]:
+        return [PHASES[p] for p in self.phase]
+
+    def sample_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities (N, 3) at mission time t, linearly interpolated (ENU)."""
+        i = int(np.clip(np.searchsorted(self.t, t) - 1, 0, self.t.size - 2))
+        w = float(np.clip((t - self.t[i]) / (self.t[i + 1] - self.t[i]), 0.0, 1.0))
+        p = self.pos[:, i] * (1 - w) + self.pos[:, i + 1] * w
+        v = self.vel[:, i] * (1 - w) + self.vel[:, i + 1] * w
+        return p, v
+
+
+def _speed_profile(S: float, V: float, Tr: float):
+    """Arc length s(t) and speed for a rest-to-rest run of length S at cruise speed V with
+    minimum-jerk ramps of Tr seconds.  Returns (s_of_t, speed_of_t, total_time)."""
+    if S <= 0:
+        return (lambda t: np.zeros_like(t)), (lambda t: np.zeros_like(t)), 0.0
+    if S < V * Tr:  # too short to reach cruise speed: lower it
+        V = S / Tr
+    T = 2 * Tr + (S - V * Tr) / V
+
+    def s_of_t(t):
+        t = np.asarray(t, dtype=float)
+        up = V * Tr * smoothstep5_integral(t / Tr)
+        down = S - V * Tr * smoothstep5_integral((T - t) / Tr)
+        cruise = V * Tr / 2 + V * (t - Tr)
+        return np.where(t < Tr, up, np.where(t > T - Tr, down, cruise)).clip(0.0, S)
+
+    def v_of_t(t):
+        t = np.asarray(t, dtype=float)
+        return V * np.minimum(smoothstep5(t / Tr), smoothstep5((T - t) / Tr))
+
+    return s_of_t, v_of_t, T
+
+
+def build_trajectories(plan: CentroidPlan, *, rate_hz: float | None = None,
+                       offsets: np.ndarray | None = None) -> Trajectories:
+    """Turn a centroid plan into timed per-UAV trajectories.
+
+    ``offsets`` overrides the mission's nominal formation (used to scale to more UAVs; the
+    plan's shapes are then re-derived by the caller).  Raises :class:`MissionError` when two
+    gaps' reconfiguration windows overlap.
+    """
+    problem = plan.problem
+    m: Mission = problem.mission
+    layout = problem.layout
+    rate = float(rate_hz or m.trajectory.rate_hz)
+    dt = 1.0 / rate
+    dtf = dt / OVERSAMPLE
+    nominal = m.offsets if offsets is None else np.asarray(offsets, dtype=float)
+    N = nominal.shape[0]
+
+    spl = plan.spline()
+    dspl = spl.derivative()
+    U = layout.knots[-1]
+    u_d = np.linspace(0.0, U, max(2000, int(U / 0.05)))
+    p_d = spl(u_d)
+    s_d = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p_d, axis=0), axis=1))])
+    S = float(s_d[-1])
+    c = m.constraints
+    s_of_t, _, T_path = _speed_profile(S, c.ground_speed, c.speed_ramp_s)
+
+    # take-off: every UAV climbs from the ground under its start slot to the slot
+    start_centroid = spl(0.0)
+    fwd0, right0 = heading_frame(dspl(0.0)[None, :2])
+    slots0 = start_centroid[None] + formation_to_enu(nominal[None], fwd0, right0)[0]
+    climb = float(np.max(slots0[:, 2]))
+    T_to = np.ceil(1.875 * climb / m.trajectory.takeoff_speed / dt) * dt
+
+    t_f = np.arange(-round(T_to / dtf), round((T_path + HOLD_S) / dtf) + 1) * dtf
+    path_mask = t_f >= 0.0
+    tp = np.clip(t_f, 0.0, T_path)
+    s_t = s_of_t(tp)
+    u_t = np.interp(s_t, s_d, u_d)
+    centroid = spl(u_t)
+    fwd, right = heading_frame(dspl(u_t)[:, :2])
+
+    # reconfiguration windows
+    s_knot = np.interp(layout.knots, u_d, s_d)
+    td = m.reconfiguration.transition_distance
+    t_of_s = lambda s: float(np.interp(s, s_t[path_mask], t_f[path_mask]))  # noqa: E731
+    transitions: list[Transition] = []
+    offsets_f = np.broadcast_to(nominal, (t_f.size, N, 3)).copy()
+    phase = np.where(path_mask, NOMINAL, TAKEOFF)
+    for gp in layout.gaps:
+        s_i = s_knot[gp.node_iwp]
+        t1, t2 = t_of_s(s_knot[gp.node_a]), t_of_s(s_i - td)
+        t3, t4 = t_of_s(s_i + td), t_of_s(s_knot[gp.node_d])
+        if transitions and t1 < transitions[-1].t4:
+            prev = transitions[-1]
+            raise MissionError(m.name, [MissionProblem(
+                field="reconfiguration.approach_distance", value=m.reconfiguration.approach_distance,
+                rule=f"the reshaping for gap {'-'.join(gp.labels)} would start (t1 = {t1:.1f} s) before "
+                     f"gap {'-'.join(prev.labels)} is restored (t4 = {prev.t4:.1f} s); use shorter "
+                     "approach/departure distances or move the gaps apart")])
+        shape: Shape = gp.shape
+        if offsets is not None:
+            shape = Shape(shape.kind, nominal, shape.offsets, shape.angle, shape.scale, shape.reason)
+        sig = np.where(t_f < t3, smoothstep5((t_f - t1) / (t2 - t1)), 1.0 - smoothstep5((t_f - t3) / (t4 - t3)))
+        win = (t_f >= t1) & (t_f <= t4)
+        offsets_f[win] = shape.blend(sig[win])
+        phase = np.where((t_f >= t1) & (t_f < t2), TRANSFORMING, phase)
+        phase = np.where((t_f >= t2) & (t_f < t3), HOLDING, phase)
+        phase = np.where((t_f >= t3) & (t_f < t4), RESTORING, phase)
+        transitions.append(Transition(gap_index=gp.index, labels=gp.labels, shape=shape, t1=t1, t2=t2, t3=t3,
+                                      t4=t4, inspect=gp.inspect))
+    phase = np.where(t_f > T_path, HOLD, phase)
+
+    pos = centroid[None] + formation_to_enu(offsets_f, fwd, right).transpose(1, 0, 2)
+    pre = ~path_mask
+    if pre.any():
+        frac = smoothstep5((t_f[pre] + T_to) / T_to)
+        pos[:, pre, :2] = slots0[:, None, :2]
+        pos[:, pre, 2] = slots0[:, None, 2] * frac[None]
+        centroid[pre, :2] = start_centroid[:2]
+        centroid[pre, 2] = start_centroid[2] * frac
+    vel = np.gradient(pos, dtf, axis=1, edge_order=2)
+    acc = np.gradient(vel, dtf, axis=1, edge_order=2)
+
+    # paper's Delta d_n / Delta V_n per transition window
+    seg = np.linalg.norm(np.diff(pos, axis=1), axis=-1)
+    seg_c = np.linalg.norm(np.diff(centroid, axis=0), axis=-1)
+    for tr in transitions:
+        for a, b, dname, vname in ((tr.t1, tr.t2, "delta_d_in", "delta_v_in"), (tr.t3, tr.t4, "delta_d_out", "delta_v_out")):
+            w = (t_f[:-1] >= a) & (t_f[:-1] < b)
+            dd = seg[:, w].sum(axis=1) - seg_c[w].sum()
+            setattr(tr, dname, dd)
+            setattr(tr, vname, dd / max(b - a, 1e-9))
+
+    keep = slice(0, None, OVERSAMPLE)
+    # t = 0 must land on an output sample: the fine grid starts at an integer number of dt before 0
+    return Trajectories(t=np.round(t_f[keep], 9), phase=phase[keep], pos=pos[:, keep].copy(), vel=vel[:, keep].copy(),
+                        acc=acc[:, keep].copy(), centroid=centroid[keep].copy(), offsets=offsets_f[keep].copy(),
+                        transitions=transitions, rate_hz=rate, frame=m.frame, path_end_s=T_path)

@@ -107,14 +107,18 @@ def _allocate(counts_total: int, lengths: list[float]) -> list[int]:
 
 def _lateral_bounds(base: np.ndarray, left: np.ndarray, box: tuple[float, float, float, float],
                     limit: float) -> tuple[float, float]:
-    """Interval of t with base + t*left inside the box (e0, e1, n0, n1), capped at +-limit."""
+    """Symmetric interval [-r, r] of t with base + t*left inside the box (e0, e1, n0, n1) and
+    r <= limit.  Symmetric, so the straight leg is the centre of the angle encoding (theta = 0),
+    where x = f(theta) is steepest; a lopsided box would put the arcsine-shaped density of
+    theta-PSO's initial swarm far off to one side."""
     lo, hi = -limit, limit
     for k, (a, b) in enumerate(((box[0], box[1]), (box[2], box[3]))):
         if abs(left[k]) < 1e-12:
             continue
         t1, t2 = (a - base[k]) / left[k], (b - base[k]) / left[k]
         lo, hi = max(lo, min(t1, t2)), min(hi, max(t1, t2))
-    return lo, max(lo, hi)
+    r = max(0.0, min(-lo, hi))
+    return -r, r
 
 
 def build_layout(*, start: np.ndarray, goal: np.ndarray, gaps: list[dict], waypoints: int,

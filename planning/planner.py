@@ -201,9 +201,10 @@ def plan_path(m: Mission, *, seed: int | None = None, rng: np.random.Generator |
     if rng is None:
         rng = np.random.default_rng(m.planner.seed if seed is None else seed)
     p = m.planner
+    kwargs = {"w": p.w, "c1": p.c1, "c2": p.c2, "w_end": p.w_end} if optimiser == "theta" else {}
     t0 = time.perf_counter()
     res = OPTIMISERS[optimiser](problem.cost, problem.lower, problem.upper, particles=p.particles,
-                                iterations=p.iterations, rng=rng, w=p.w, c1=p.c1, c2=p.c2, callback=callback)
+                                iterations=p.iterations, rng=rng, callback=callback, **kwargs)
     elapsed = time.perf_counter() - t0
     return finish_plan(problem, res.x, res, elapsed, optimiser)
 

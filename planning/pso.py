@@ -85,7 +85,8 @@ def angle_to_position(theta: np.ndarray, lower: np.ndarray, upper: np.ndarray) -
 
 
 def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: int = 150,
-              rng: np.random.Generator, w: float = 0.7298, c1: float = 1.49618, c2: float = 1.49618,
+              rng: np.random.Generator, w: float = 0.7, c1: float = 1.5, c2: float = 1.5,
+              w_end: float | None = 0.2,
               callback: Callable[[PSOState], bool | None] | None = None) -> PSOResult:
     """Minimise ``cost`` over the box [lower, upper] with the angle-encoded PSO (Eq. 1).
 
@@ -96,12 +97,17 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
         theta       <- theta + Delta theta
         x           =  1/2 [(x_max - x_min) sin theta + x_max + x_min]
 
-    with r1, r2 uniform in [0, 1), drawn per particle and iteration as the paper's r^k_{1i}
-    indices say (the paper prints r_1 twice; the second is r_2).  lambda_i / lambda_g are the
-    personal / global best angles.  ``callback(state)`` runs after every iteration; returning
-    True stops the run.  Returns a :class:`PSOResult`; ``history`` has iterations + 1 entries.
+    with r1, r2 uniform in [0, 1), drawn independently per particle, dimension and iteration
+    (the paper prints r_1 twice; the second is r_2).  lambda_i / lambda_g are the personal /
+    global best angles.  The inertia weight falls linearly from ``w`` to ``w_end`` over the run
+    (``w_end=None`` keeps it constant).  ``callback(state)`` runs after every iteration;
+    returning True stops the run.  Returns a :class:`PSOResult`; ``history`` has
+    iterations + 1 entries.
     """
     lower, upper, n, iters = _check_args(lower, upper, particles, iterations, rng, w, c1, c2)
+    if w_end is not None and (not np.isfinite(w_end) or w_end < 0):
+        raise ValueError(f"w_end must be a finite number >= 0 or None, got {w_end!r}")
+    w_of = (lambda k: w) if w_end is None else (lambda k: w + (w_end - w) * (k - 1) / max(iters - 1, 1))
     d = lower.size
     theta = rng.uniform(-HALF_PI, HALF_PI, size=(n, d))
     dtheta = rng.uniform(-HALF_PI, HALF_PI, size=(n, d))
@@ -113,9 +119,9 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
     nfev, stopped = n, False
     it = 0
     for it in range(1, iters + 1):
-        r1 = rng.random((n, 1))
-        r2 = rng.random((n, 1))
-        dtheta = w * dtheta + c1 * r1 * (pbest_theta - theta) + c2 * r2 * (pbest_theta[g] - theta)
+        r1 = rng.random((n, d))
+        r2 = rng.random((n, d))
+        dtheta = w_of(it) * dtheta + c1 * r1 * (pbest_theta - theta) + c2 * r2 * (pbest_theta[g] - theta)
         np.clip(dtheta, -HALF_PI, HALF_PI, out=dtheta)
         theta = np.clip(theta + dtheta, -HALF_PI, HALF_PI)
         x = angle_to_position(theta, lower, upper)

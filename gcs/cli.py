@@ -1,0 +1,93 @@
+"""``formation-gcs`` command line: plan, sitl, run, tui.
+
+Exit codes: 0 success, 2 bad input (mission or arguments), 3 plan infeasible, 4 mission aborted,
+5 preflight refused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from planning.mission import MissionError, load_mission
+
+EXIT_OK, EXIT_BAD_INPUT, EXIT_INFEASIBLE, EXIT_ABORTED, EXIT_PREFLIGHT = 0, 2, 3, 4, 5
+
+
+def _cmd_plan(args) -> int:
+    from .mission_plan import plan_mission
+    from .plan_output import write_outputs
+
+    mission = load_mission(args.mission)
+    mp = plan_mission(mission, seed=args.seed)
+    files = write_outputs(mp, Path(args.out), plots=not args.no_plots)
+    p = mp.plan
+    print(f"mission {mission.name}: {'FEASIBLE' if mp.feasible else 'INFEASIBLE'}")
+    print(f"  θ-PSO: {mission.planner.particles} particles x {mission.planner.iterations} iterations, "
+          f"{p.layout.dimension} dimensions, planning time {p.planning_time_s:.3f} s")
+    print("  cost J = {:.3f} (J1 {:.2f} m, J2 {:.3g}, J3 {:.3g} m, JR {:.2f} m)".format(
+        p.cost, p.terms["J1"], p.terms["J2"], p.terms["J3"], p.terms["JR"]))
+    for g in p.layout.gaps:
+        print(f"  IWP {'-'.join(g.labels)} at ENU ({g.iwp[0]:.2f}, {g.iwp[1]:.2f}) m, gap {g.width:.2f} m, "
+              f"shape {g.shape.kind}")
+    for tr in mp.trajectories.transitions:
+        print(f"  transition {tr.shape.kind}: t1 {tr.t1:.2f} s, t2 {tr.t2:.2f} s, t3 {tr.t3:.2f} s, t4 {tr.t4:.2f} s")
+    c = mp.check
+    print(f"  trajectories: min separation {c.min_separation_m:.2f} m, max pair distance {c.max_pair_distance_m:.2f} m, "
+          f"min obstacle clearance {c.min_obstacle_clearance_m:.2f} m, altitude {c.altitude_range_m[0]:.2f}-"
+          f"{c.altitude_range_m[1]:.2f} m, max speed {c.max_speed_mps:.2f} m/s")
+    for note in p.problem.notes:
+        print(f"  note: {note}")
+    if not mp.feasible:
+        print("REFUSED: the plan breaks the mission's constraints:", file=sys.stderr)
+        for r in mp.reasons[:50]:
+            print(f"  - {r}", file=sys.stderr)
+    print(f"  wrote {len(files)} files to {args.out}")
+    return EXIT_OK if mp.feasible else EXIT_INFEASIBLE
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="formation-gcs", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("plan", help="plan a mission and write plan/report/trajectories/plots")
+    p.add_argument("mission", type=Path)
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--seed", type=int, default=None, help="override the mission's planner.seed")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.set_defaults(func=_cmd_plan)
+    _register_optional(sub)
+    return ap
+
+
+def _register_optional(sub) -> None:
+    """Subcommands whose modules land with later capabilities register themselves here."""
+    for modname in ("gcs.sitl_cli", "gcs.run_cli", "gcs.tui_cli"):
+        try:
+            mod = __import__(modname, fromlist=["register"])
+        except ModuleNotFoundError as exc:
+            if exc.name != modname:
+                raise
+            continue
+        mod.register(sub)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = build_parser()
+    try:
+        args = ap.parse_args(argv)
+    except SystemExit as exc:  # argparse: 2 on bad arguments, 0 on --help
+        return int(exc.code or 0)
+    try:
+        return int(args.func(args))
+    except MissionError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,39 @@
+"""Plan a whole mission: centroid path, per-UAV trajectories and their check, in one value.
+
+This is the single entry point the CLI, the headless runner and the TUI share, so all three fly
+exactly what ``formation-gcs plan`` writes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from planning.constraints import CheckReport, check_trajectories
+from planning.mission import Mission
+from planning.planner import CentroidPlan, plan_path
+from planning.trajectory import Trajectories, build_trajectories
+
+
+@dataclass
+class MissionPlan:
+    """A mission planned and checked: what preflight and the executor consume."""
+
+    mission: Mission
+    plan: CentroidPlan
+    trajectories: Trajectories
+    check: CheckReport
+
+    @property
+    def feasible(self) -> bool:
+        return self.plan.feasible and self.check.feasible
+
+    @property
+    def reasons(self) -> list[str]:
+        return list(self.plan.reasons) + [v.message for v in self.check.violations]
+
+
+def plan_mission(mission: Mission, *, seed: int | None = None, callback=None) -> MissionPlan:
+    """Plan (θ-PSO), build trajectories and check them.  Raises MissionError on bad input."""
+    plan = plan_path(mission, seed=seed, callback=callback)
+    traj = build_trajectories(plan)
+    return MissionPlan(mission=mission, plan=plan, trajectories=traj, check=check_trajectories(traj, mission))

@@ -193,10 +193,10 @@ class PlannerParams(_Model):
     particles: Annotated[int, Field(ge=2, le=100000)] = 100
     waypoints: Annotated[int, Field(ge=1, le=100)] = 7
     iterations: Annotated[int, Field(ge=1, le=100000)] = 150
-    w: Annotated[float, Field(ge=0, le=2, allow_inf_nan=False)] = 0.7
+    w: Annotated[float, Field(ge=0, le=2, allow_inf_nan=False)] = 0.6
     w_end: Annotated[float, Field(ge=0, le=2, allow_inf_nan=False)] | None = Field(
-        0.2, description="inertia at the last iteration (linear decrease from w); null: constant w")
-    c1: Annotated[float, Field(ge=0, le=5, allow_inf_nan=False)] = 1.5
+        0.1, description="inertia at the last iteration (linear decrease from w); null: constant w")
+    c1: Annotated[float, Field(ge=0, le=5, allow_inf_nan=False)] = 2.0
     c2: Annotated[float, Field(ge=0, le=5, allow_inf_nan=False)] = 1.5
     beta: tuple[NonNeg, NonNeg, NonNeg] = (1.0, 1.0e5, 100.0)
     beta_r: NonNeg = 1.0

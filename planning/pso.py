@@ -85,8 +85,8 @@ def angle_to_position(theta: np.ndarray, lower: np.ndarray, upper: np.ndarray) -
 
 
 def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: int = 150,
-              rng: np.random.Generator, w: float = 0.7, c1: float = 1.5, c2: float = 1.5,
-              w_end: float | None = 0.2,
+              rng: np.random.Generator, w: float = 0.6, c1: float = 2.0, c2: float = 1.5,
+              w_end: float | None = 0.1,
               callback: Callable[[PSOState], bool | None] | None = None) -> PSOResult:
     """Minimise ``cost`` over the box [lower, upper] with the angle-encoded PSO (Eq. 1).
 

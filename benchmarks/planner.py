@@ -1,0 +1,77 @@
+"""Planner benchmark: θ-PSO against a Cartesian PSO and scipy's differential evolution.
+
+For each shipped mission and 20 seeds, at the paper's setting (100 particles, 7 waypoints, 150
+iterations) and the same evaluation budget for every optimiser, prints the median and IQR of
+the final cost J and of the wall time, and the share of θ-PSO plans whose trajectories pass
+the pre-flight check.  Runs on one core (BLAS threads pinned to 1).
+
+    python benchmarks/planner.py [--seeds 20]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+from scipy.optimize import differential_evolution  # noqa: E402
+
+from planning.constraints import check_trajectories  # noqa: E402
+from planning.mission import load_mission  # noqa: E402
+from planning.planner import build_problem, plan_path  # noqa: E402
+from planning.trajectory import build_trajectories  # noqa: E402
+
+MISSIONS = Path(__file__).resolve().parents[1] / "missions"
+
+
+def iqr(a):
+    q1, q3 = np.percentile(a, [25, 75])
+    return q3 - q1
+
+
+def run_de(problem, budget, seed):
+    d = problem.layout.dimension
+    popsize = max(1, round(problem.mission.planner.particles / d))
+    maxiter = max(1, budget // (popsize * d) - 1)
+    t0 = time.perf_counter()
+    res = differential_evolution(lambda x: problem.cost(np.atleast_2d(x.T)), list(zip(problem.lower, problem.upper)),
+                                 popsize=popsize, maxiter=maxiter, tol=0, polish=False, vectorized=True,
+                                 rng=np.random.default_rng(seed), updating="deferred")
+    return float(res.fun), time.perf_counter() - t0, popsize * d * (maxiter + 1)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seeds", type=int, default=20)
+    args = ap.parse_args()
+    print(f"{'mission':18s} {'optimiser':10s} {'cost median':>12s} {'cost IQR':>9s} {'time median':>12s} "
+          f"{'time IQR':>9s} {'evals':>7s} {'feasible':>9s}")
+    for path in sorted(MISSIONS.glob("bridge-*.yaml")):
+        m = load_mission(path)
+        problem = build_problem(m)
+        budget = m.planner.particles * (m.planner.iterations + 1)
+        rows = {"theta-PSO": [], "cart-PSO": [], "scipy-DE": []}
+        feasible = 0
+        for seed in range(args.seeds):
+            p = plan_path(m, seed=seed, problem=problem)
+            rows["theta-PSO"].append((p.cost, p.planning_time_s, p.result.nfev))
+            traj = build_trajectories(p)
+            feasible += bool(p.feasible and check_trajectories(traj, m).feasible)
+            c = plan_path(m, seed=seed, problem=problem, optimiser="cartesian")
+            rows["cart-PSO"].append((c.cost, c.planning_time_s, c.result.nfev))
+            rows["scipy-DE"].append(run_de(problem, budget, seed))
+        for name, r in rows.items():
+            a = np.array(r)
+            feas = f"{100 * feasible / args.seeds:.0f} %" if name == "theta-PSO" else ""
+            print(f"{m.name:18s} {name:10s} {np.median(a[:, 0]):12.3f} {iqr(a[:, 0]):9.3f} "
+                  f"{np.median(a[:, 1]):11.3f}s {iqr(a[:, 1]):8.3f}s {int(np.median(a[:, 2])):7d} {feas:>9s}")
+
+
+if __name__ == "__main__":
+    main()

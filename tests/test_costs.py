@@ -1,0 +1,89 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from planning.costs import altitude_cost, iwp_attraction, obstacle_violation, path_length, total_cost
+from planning.geometry import centre_distance, surface_distance
+
+
+def paths(*pts):
+    return np.array([pts], dtype=float)
+
+
+def test_j1_hand_computed():
+    p = paths((0, 0, 0), (3, 4, 0), (3, 4, 12))
+    assert path_length(p)[0] == pytest.approx(5 + 12)
+
+
+def test_j2_hand_computed():
+    # one segment whose midpoint is (0, 1, 5); one obstacle at the origin, r^S = 4:
+    # max(1 - 1/4, 0) / (L K) = 0.75 / (1 * 1)
+    obs = np.array([[0.0, 0.0, 0.5, 10.0]])
+    p = paths((-1, 1, 5), (1, 1, 5))
+    assert obstacle_violation(p, obs, np.array([[4.0]]))[0] == pytest.approx(0.75)
+    # two obstacles, the second far away: the mean over K halves it
+    obs2 = np.vstack([obs, [[100.0, 100.0, 0.5, 10.0]]])
+    assert obstacle_violation(p, obs2, np.array([[4.0, 4.0]]))[0] == pytest.approx(0.375)
+    # above the cylinder's top the distance grows: midpoint 3 m above a 2 m-high pole
+    short = np.array([[0.0, 1.0, 0.5, 2.0]])
+    # d = r + sqrt(max(h - r, 0)^2 + over^2) = 0.5 + 3 = 3.5 -> 1 - 3.5/4 = 0.125
+    assert obstacle_violation(p, short, np.array([[4.0]]))[0] == pytest.approx(0.125)
+
+
+def test_cylinder_distance_beside_and_above():
+    obs = np.array([[0.0, 0.0, 1.0, 10.0]])
+    pts = np.array([[3.0, 4.0, 5.0], [3.0, 4.0, 13.0], [0.0, 0.0, 12.0]])
+    d = centre_distance(pts, obs)[:, 0]
+    assert d[0] == pytest.approx(5.0)
+    assert d[1] == pytest.approx(1.0 + np.hypot(4.0, 3.0))
+    assert surface_distance(pts, obs)[2, 0] == pytest.approx(2.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.floats(-20, 20), st.floats(-20, 20), st.floats(1, 20)), min_size=2, max_size=8),
+       st.floats(0.2, 6.0))
+def test_j2_zero_exactly_when_all_midpoints_clear(pts, rs):
+    p = np.array([pts], dtype=float)
+    obs = np.array([[0.0, 0.0, 0.1, 30.0], [5.0, -3.0, 0.3, 30.0]])
+    j2 = obstacle_violation(p, obs, np.full((1, 2), rs))[0]
+    mid = 0.5 * (p[0, 1:] + p[0, :-1])
+    clear = np.all(centre_distance(mid, obs) >= rs)
+    assert (j2 == 0.0) == clear
+    assert j2 >= 0.0
+
+
+def test_j2_matches_the_dense_formula_on_random_swarms():
+    rng = np.random.default_rng(0)
+    p = rng.uniform(0, 30, size=(50, 40, 3))
+    obs = np.column_stack([rng.uniform(0, 30, (6, 2)), rng.uniform(0.1, 2, 6), rng.uniform(5, 40, 6)])
+    sr = rng.uniform(2, 8, size=(39, 6))
+    mid = 0.5 * (p[:, 1:] + p[:, :-1])
+    dense = np.maximum(1 - centre_distance(mid, obs) / sr, 0).mean(axis=(1, 2))
+    assert np.allclose(obstacle_violation(p, obs, sr), dense, rtol=1e-12, atol=1e-15)
+
+
+def test_j3_band_and_ground():
+    inside = paths((0, 0, 8), (1, 0, 8))
+    high = paths((0, 0, 16), (1, 0, 18))   # midpoint 17 -> 2 over z_max 15
+    low = paths((0, 0, 5), (1, 0, 5))      # 2 under z_min 7
+    ground = paths((0, 0, 0), (1, 0, 0))
+    assert altitude_cost(inside, 7, 15)[0] == 0
+    assert altitude_cost(high, 7, 15)[0] == pytest.approx(2)
+    assert altitude_cost(low, 7, 15)[0] == pytest.approx(2)
+    assert altitude_cost(ground, 7, 15)[0] == np.inf
+    assert altitude_cost(paths((0, 0, 0.5), (1, 0, -0.5)), 7, 15)[0] == np.inf  # midpoint at 0
+
+
+def test_jr_hand_computed():
+    p = paths((0, 0, 10), (3, 4, 10), (6, 8, 10))
+    iwps = np.array([[0.0, 0.0], [6.0, 8.0]])
+    # nodes 1..L: (3,4): 5 and 5; (6,8): 10 and 0 -> (5+5+10+0) / (L=2 * M=2) = 5
+    assert iwp_attraction(p, iwps)[0] == pytest.approx(5.0)
+    assert iwp_attraction(p, np.zeros((0, 2)))[0] == 0.0
+
+
+def test_total_cost_weights_and_zero_weight_on_inf():
+    terms = {"J1": np.array([10.0]), "J2": np.array([0.1]), "J3": np.array([np.inf]), "JR": np.array([2.0])}
+    assert total_cost(terms, (1.0, 100.0, 0.0), 0.5)[0] == pytest.approx(10 + 10 + 1)
+    assert total_cost(terms, (1.0, 1.0, 1.0), 1.0)[0] == np.inf

@@ -1,0 +1,96 @@
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from planning.pso import angle_to_position, cartesian_pso, theta_pso
+
+
+def sphere(x):
+    return ((x - 0.3) ** 2).sum(axis=1)
+
+
+def test_angle_mapping_hand_values():
+    lo, hi = np.array([-2.0, 10.0]), np.array([4.0, 20.0])
+    assert np.allclose(angle_to_position(np.array([-np.pi / 2, -np.pi / 2]), lo, hi), lo)
+    assert np.allclose(angle_to_position(np.array([np.pi / 2, np.pi / 2]), lo, hi), hi)
+    assert np.allclose(angle_to_position(np.zeros(2), lo, hi), [1.0, 15.0])
+    # x = 1/2 [(xmax - xmin) sin(pi/6) + xmax + xmin] = 1/2 [6 * 0.5 + 2] = 2.5
+    assert angle_to_position(np.array([np.pi / 6]), lo[:1], hi[:1])[0] == pytest.approx(2.5)
+
+
+@given(theta=st.floats(-50, 50, allow_nan=False), lo=st.floats(-1e3, 1e3), width=st.floats(0, 1e3))
+def test_position_stays_in_bounds_for_any_theta(theta, lo, width):
+    x = angle_to_position(np.array([theta]), np.array([lo]), np.array([lo + width]))[0]
+    assert lo - 1e-9 * max(1, abs(lo)) <= x <= lo + width + 1e-9 * max(1, abs(lo + width))
+
+
+@pytest.mark.parametrize("opt", [theta_pso, cartesian_pso])
+def test_minimises_sphere_and_history_is_monotone(opt):
+    lo, hi = -np.ones(5), np.ones(5) * 2
+    res = opt(sphere, lo, hi, particles=40, iterations=120, rng=np.random.default_rng(3))
+    assert res.cost < 1e-3
+    assert np.allclose(res.x, 0.3, atol=0.05)
+    assert res.history.size == 121
+    assert np.all(np.diff(res.history) <= 0)
+    assert res.nfev == 40 * 121
+    assert np.all(res.x >= lo) and np.all(res.x <= hi)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_deterministic_for_a_seed(seed):
+    a = theta_pso(sphere, -np.ones(3), np.ones(3), particles=10, iterations=10, rng=np.random.default_rng(seed))
+    b = theta_pso(sphere, -np.ones(3), np.ones(3), particles=10, iterations=10, rng=np.random.default_rng(seed))
+    assert a.cost == b.cost and np.array_equal(a.x, b.x) and np.array_equal(a.history, b.history)
+
+
+def test_global_rng_is_not_used():
+    np.random.seed(0)
+    before = np.random.get_state()[1].copy()
+    theta_pso(sphere, -np.ones(2), np.ones(2), particles=5, iterations=3, rng=np.random.default_rng(1))
+    assert np.array_equal(before, np.random.get_state()[1])
+
+
+def test_callback_can_stop_the_run():
+    seen = []
+
+    def cb(state):
+        seen.append(state.iteration)
+        return state.iteration == 4
+
+    res = theta_pso(sphere, -np.ones(2), np.ones(2), particles=6, iterations=50, rng=np.random.default_rng(0), callback=cb)
+    assert seen == [1, 2, 3, 4]
+    assert res.stopped_by_callback and res.nit == 4 and res.history.size == 5
+
+
+def test_infinite_and_nan_costs_are_tolerated():
+    def cost(x):
+        c = sphere(x)
+        c[x[:, 0] < 0] = np.inf
+        c[x[:, 1] < -0.5] = np.nan
+        return c
+
+    res = theta_pso(cost, -np.ones(2), np.ones(2), particles=30, iterations=60, rng=np.random.default_rng(0))
+    assert np.isfinite(res.cost) and res.x[0] >= 0
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"lower": [0, 0], "upper": [1]}, "one length"),
+    ({"lower": [2.0], "upper": [1.0]}, "below"),
+    ({"lower": [0.0], "upper": [np.inf]}, "finite"),
+    ({"particles": 1}, "particles"),
+    ({"iterations": 0}, "iterations"),
+    ({"rng": 42}, "Generator"),
+    ({"w": -1.0}, "w must"),
+])
+def test_eager_value_errors(kwargs, match):
+    args = {"lower": [0.0], "upper": [1.0], "particles": 4, "iterations": 2, "rng": np.random.default_rng(0)}
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        theta_pso(sphere, args.pop("lower"), args.pop("upper"), **args)
+
+
+def test_cost_with_wrong_shape_is_an_error():
+    with pytest.raises(ValueError, match="shape"):
+        theta_pso(lambda x: x, [0.0, 0.0], [1.0, 1.0], particles=3, iterations=1, rng=np.random.default_rng(0))

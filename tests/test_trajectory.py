@@ -1,0 +1,83 @@
+import numpy as np
+import pytest
+
+from planning.trajectory import HOLDING, NOMINAL, TAKEOFF
+
+from .conftest import SHIPPED
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_centroid_of_uavs_is_the_planned_centroid(planned, name):
+    tr = planned(name).trajectories
+    assert np.allclose(tr.pos.mean(axis=0), tr.centroid, atol=1e-9)
+    # and the centroid follows the planned path: every centroid sample lies on the path samples
+    samples = planned(name).plan.samples
+    flying = tr.phase != TAKEOFF
+    d = np.min(np.linalg.norm(tr.centroid[flying][:, None, :] - samples[None], axis=-1), axis=1)
+    assert d.max() < 0.6  # path samples are about 1 m apart
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_offsets_follow_the_t1_t4_schedule(planned, name):
+    mp = planned(name)
+    tr = mp.trajectories
+    nominal = mp.mission.offsets
+    (x,) = tr.transitions
+    before = (tr.t < x.t1) | (tr.t > x.t4)
+    assert np.allclose(tr.offsets[before], nominal, atol=1e-9)
+    held = (tr.t >= x.t2) & (tr.t <= x.t3)
+    assert held.sum() >= 5
+    assert np.allclose(tr.offsets[held], x.shape.offsets, atol=1e-9)
+    inner = (tr.t > x.t2 + 1e-6) & (tr.t < x.t3 - 1e-6)
+    assert inner.any() and np.all(tr.phase[inner] == HOLDING)
+    assert (tr.phase[(tr.t > 0) & before & (tr.t < tr.path_end_s)] == NOMINAL).all()
+    assert x.t1 < x.t2 < x.t3 < x.t4
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_velocity_is_continuous(planned, name):
+    tr = planned(name).trajectories
+    dt = 1.0 / tr.rate_hz
+    dv = np.linalg.norm(np.diff(tr.vel, axis=1), axis=-1)
+    # a velocity step would show as a jump far beyond what max_accel allows in one sample
+    assert dv.max() <= planned(name).mission.constraints.max_accel * dt * 1.05
+    assert np.all(np.isfinite(tr.acc))
+    assert tr.rate_hz >= 10
+    assert np.allclose(np.diff(tr.t), dt, atol=1e-6)
+    assert 0.0 in np.round(tr.t, 6)
+
+
+def test_rotation_reproduces_the_paper_timing(planned):
+    mp = planned("bridge-rotation")
+    tr = mp.trajectories
+    (x,) = tr.transitions
+    assert x.shape.kind == "rotation"
+    for got, want in zip((x.t1, x.t2, x.t3, x.t4), (20, 26, 27, 35)):
+        assert abs(got - want) <= 1.5, (x.times, (20, 26, 27, 35))
+    win = (tr.t >= x.t1 - 2) & (tr.t <= x.t4 + 2)
+    z = tr.pos[:, win, 2]
+    centroid_z = tr.centroid[win, 2]
+    # UAV1 stays on the centroid's altitude; UAV2 climbs 2 m and UAV3 descends 2 m at the IWP
+    assert np.max(np.abs(z[0] - centroid_z)) < 1e-9
+    held = (tr.t >= x.t2) & (tr.t <= x.t3)
+    assert np.allclose(tr.pos[1, held, 2] - tr.centroid[held, 2], 2.0, atol=1e-6)
+    assert np.allclose(tr.pos[2, held, 2] - tr.centroid[held, 2], -2.0, atol=1e-6)
+
+
+def test_takeoff_climbs_vertically_to_the_start_slots(planned):
+    tr = planned("bridge-alignment").trajectories
+    to = tr.phase == TAKEOFF
+    assert to.any() and tr.t[to].max() < 0
+    assert np.allclose(tr.pos[:, to][:, 0, 2], 0.0)
+    for n in range(3):
+        assert np.ptp(tr.pos[n, to, 0]) < 1e-9 and np.ptp(tr.pos[n, to, 1]) < 1e-9
+    i0 = int(np.flatnonzero(np.isclose(tr.t, 0.0))[0])
+    assert np.allclose(tr.vel[:, i0], 0.0, atol=0.05)
+
+
+def test_delta_v_accounts_for_the_longer_routes(planned):
+    x = planned("bridge-alignment").trajectories.transitions[0]
+    # UAV1 (the leader) keeps its offset, the other two move: they need extra distance
+    assert abs(x.delta_d_in[0]) < 0.05
+    assert np.any(np.abs(x.delta_d_in[1:]) > 0.3)
+    assert np.allclose(x.delta_v_in, x.delta_d_in / (x.t2 - x.t1))

@@ -1,0 +1,82 @@
+"""Fault-injection specs shared by ``formation-gcs sitl`` and ``formation-gcs run --sim``.
+
+Syntax: ``KIND:SYSID@T[+DURATION][,key=value...]``; T and DURATION in seconds (T from vehicle
+launch for ``sitl``, on the mission clock for ``run --sim``).  Examples::
+
+    link-drop:2@30+10            packet-loss:1@0+60,pct=20     latency:1@5+20,ms=300
+    mode-change:3@25             gust:1@20+3,mps=6,dir=90      motor-failure:2@40
+    gps-loss:1@15+5              low-battery:3@20
+
+``gust`` pushes *toward* compass direction ``dir`` (degrees, 0 = north, 90 = east) at ``mps``.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+KINDS = {
+    "link-drop": {"duration": True, "keys": {}},
+    "packet-loss": {"duration": True, "keys": {"pct": 20.0}},
+    "latency": {"duration": True, "keys": {"ms": 300.0}},
+    "gps-loss": {"duration": True, "keys": {}},
+    "mode-change": {"duration": False, "keys": {"mode": "LOITER"}},
+    "low-battery": {"duration": False, "keys": {"pct": 15.0}},
+    "motor-failure": {"duration": False, "keys": {}},
+    "gust": {"duration": True, "keys": {"mps": 6.0, "dir": 0.0}},
+}
+
+_SPEC = re.compile(r"^(?P<kind>[a-z-]+):(?P<sysid>\d+)@(?P<t>\d+(\.\d*)?)(\+(?P<dur>\d+(\.\d*)?))?(?P<rest>(,[a-z_]+=[^,]+)*)$")
+
+
+class FaultSpecError(ValueError):
+    """A fault spec that cannot be parsed; the message quotes it and says what is wrong."""
+
+
+@dataclass(frozen=True)
+class Fault:
+    kind: str
+    sysid: int
+    at_s: float
+    duration_s: float | None = None
+    params: dict = field(default_factory=dict)
+
+    def to_spec(self) -> str:
+        s = f"{self.kind}:{self.sysid}@{self.at_s:g}"
+        if self.duration_s is not None:
+            s += f"+{self.duration_s:g}"
+        for k, v in self.params.items():
+            s += f",{k}={v}"
+        return s
+
+
+def parse_fault(spec: str) -> Fault:
+    """Parse one ``KIND:SYSID@T[+DURATION][,key=value...]`` spec."""
+    m = _SPEC.match(spec.strip())
+    if not m:
+        raise FaultSpecError(f"fault spec {spec!r}: expected KIND:SYSID@T[+DURATION][,key=value...], "
+                             f"e.g. link-drop:2@30+10")
+    kind = m["kind"]
+    if kind not in KINDS:
+        raise FaultSpecError(f"fault spec {spec!r}: unknown kind {kind!r} (known: {', '.join(KINDS)})")
+    info = KINDS[kind]
+    dur = float(m["dur"]) if m["dur"] else None
+    if info["duration"] and dur is None:
+        raise FaultSpecError(f"fault spec {spec!r}: {kind} needs a duration (@T+DURATION)")
+    if not info["duration"] and dur is not None:
+        raise FaultSpecError(f"fault spec {spec!r}: {kind} takes no duration")
+    params = dict(info["keys"])
+    for item in filter(None, (m["rest"] or "").split(",")):
+        k, v = item.split("=", 1)
+        if k not in info["keys"]:
+            raise FaultSpecError(f"fault spec {spec!r}: {kind} has no option {k!r} "
+                                 f"(options: {', '.join(info['keys']) or 'none'})")
+        default = info["keys"][k]
+        try:
+            params[k] = type(default)(v) if not isinstance(default, str) else v.upper()
+        except ValueError:
+            raise FaultSpecError(f"fault spec {spec!r}: {k}={v!r} is not a number") from None
+    sysid = int(m["sysid"])
+    if not 1 <= sysid <= 254:
+        raise FaultSpecError(f"fault spec {spec!r}: system id must be 1..254")
+    return Fault(kind=kind, sysid=sysid, at_s=float(m["t"]), duration_s=dur, params=params)

@@ -1,0 +1,59 @@
+"""ArduCopter parameters of the simulated vehicle, under either name generation.
+
+``4x`` (ArduCopter 4.7+): MAV_SYSID, MAV_GCS_SYSID, MAVn_*.  ``solo`` (3DR Solo, ArduCopter 3.3
+fork): SYSID_THISMAV, SYSID_MYGCS, SRn_*.  Units as ArduPilot's: cm, cm/s, cm/s^2, seconds.
+Values are stored as floats; ``kind`` says whether ArduPilot sends them as INT or REAL32.
+"""
+
+from __future__ import annotations
+
+REAL32, INT8, INT16, INT32 = 9, 2, 4, 6
+
+COMMON = {
+    "FS_GCS_ENABLE": (0, INT8),
+    "FS_GCS_TIMEOUT": (5.0, REAL32),
+    "FS_EKF_ACTION": (1, INT8),
+    "GUID_TIMEOUT": (3.0, REAL32),
+    "WPNAV_SPEED": (500.0, REAL32),
+    "WPNAV_ACCEL": (250.0, REAL32),
+    "WPNAV_SPEED_UP": (150.0, REAL32),
+    "WPNAV_SPEED_DN": (150.0, REAL32),
+    "LAND_SPEED": (50, INT16),
+    "LAND_SPEED_HIGH": (0, INT16),
+    "RTL_ALT": (1500, INT32),
+    "RTL_SPEED": (0, INT16),
+    "ANGLE_MAX": (3000, INT16),
+    "DISARM_DELAY": (10, INT8),
+    "BATT_MONITOR": (4, INT8),
+    "BATT_CAPACITY": (5200, INT32),
+    "BATT_LOW_VOLT": (14.0, REAL32),
+    "BATT_CRT_VOLT": (13.2, REAL32),
+    "BATT_FS_LOW_ACT": (0, INT8),
+    "BATT_FS_CRT_ACT": (0, INT8),
+    "FENCE_ENABLE": (0, INT8),
+    "ARMING_CHECK": (1, INT32),
+}
+
+STREAMS = ("RAW_SENS", "EXT_STAT", "RC_CHAN", "POSITION", "EXTRA1", "EXTRA2", "EXTRA3", "PARAMS")
+
+
+def default_params(firmware: str, sysid: int, gcs_sysid: int = 255) -> dict[str, tuple[float, int]]:
+    """The parameter table of a fresh vehicle: name -> (value, MAV_PARAM_TYPE)."""
+    p = {k: (float(v), t) for k, (v, t) in COMMON.items()}
+    if firmware == "solo":
+        p["SYSID_THISMAV"] = (float(sysid), INT16)
+        p["SYSID_MYGCS"] = (float(gcs_sysid), INT16)
+        for s in STREAMS:
+            p[f"SR0_{s}"] = (0.0, INT16)
+    elif firmware == "4x":
+        p["MAV_SYSID"] = (float(sysid), INT16)
+        p["MAV_GCS_SYSID"] = (float(gcs_sysid), INT16)
+        for s in STREAMS:
+            p[f"MAV1_{s}"] = (0.0, INT16)
+    else:
+        raise ValueError(f"firmware must be 'solo' or '4x', got {firmware!r}")
+    return p
+
+
+def gcs_sysid_param(firmware: str) -> str:
+    return "SYSID_MYGCS" if firmware == "solo" else "MAV_GCS_SYSID"

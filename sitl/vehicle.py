@@ -51,12 +51,12 @@ STREAM_GROUPS = {
     6: ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"),
     10: ("ATTITUDE",),
     11: ("VFR_HUD",),
-    12: ("BATTERY_STATUS", "SYSTEM_TIME"),
+    12: ("BATTERY_STATUS", "SYSTEM_TIME", "EKF_STATUS_REPORT"),
 }
 STREAM_GROUPS[0] = tuple(sorted({m for g in STREAM_GROUPS.values() for m in g}))
 TELEMETRY = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in (
     "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ATTITUDE", "VFR_HUD", "SYS_STATUS", "BATTERY_STATUS",
-    "GPS_RAW_INT", "HOME_POSITION", "GPS_GLOBAL_ORIGIN", "EXTENDED_SYS_STATE", "SYSTEM_TIME")}
+    "GPS_RAW_INT", "HOME_POSITION", "GPS_GLOBAL_ORIGIN", "EXTENDED_SYS_STATE", "SYSTEM_TIME", "EKF_STATUS_REPORT")}
 TELEMETRY_BY_ID = {v: k for k, v in TELEMETRY.items()}
 
 
@@ -240,6 +240,9 @@ class SimVehicle:
         """Control socket: ``inject SPEC`` (T relative to now), ``state`` or ``ping``."""
         if line == "ping":
             return "pong"
+        if line == "stats":
+            wall = time.monotonic() - self._run_started if getattr(self, "_run_started", None) else 0.0
+            return f"steps={self._steps} sim_s={self._sim_s:.3f} wall_s={wall:.3f}"
         if line == "state":
             return (f"mode={MODE_NAMES.get(self.mode, self.mode)} armed={int(self.armed)} landed={int(self.landed)} "
                     f"n={self.pos[0]:.3f} e={self.pos[1]:.3f} d={self.pos[2]:.3f}")
@@ -808,6 +811,13 @@ class SimVehicle:
             self.mav.gps_global_origin_send(int(home.lat * 1e7), int(home.lon * 1e7), int(home.alt * 1000))
         elif name == "EXTENDED_SYS_STATE":
             self.mav.extended_sys_state_send(M.MAV_VTOL_STATE_UNDEFINED, self._landed_state())
+        elif name == "EKF_STATUS_REPORT":
+            flags = M.EKF_ATTITUDE | M.EKF_VELOCITY_VERT | M.EKF_POS_VERT_ABS
+            if self.ready:
+                flags |= (M.EKF_VELOCITY_HORIZ | M.EKF_POS_HORIZ_REL | M.EKF_POS_HORIZ_ABS | M.EKF_PRED_POS_HORIZ_REL
+                          | M.EKF_PRED_POS_HORIZ_ABS | M.EKF_POS_VERT_AGL)
+            var = 0.1 if self.ready else 1.5
+            self.mav.ekf_status_report_send(flags, var, var, var, 0.05, 0.0)
         elif name == "SYSTEM_TIME":
             self.mav.system_time_send(int(time.time() * 1e6), ms)
 
@@ -832,7 +842,12 @@ class SimVehicle:
                          f"{int(self.armed)},{int(self.landed)}\n")
 
     # ---------------------------------------------------------------- main loop
+    _steps = 0
+    _sim_s = 0.0
+
     def step(self, dt: float) -> None:
+        self._steps += 1
+        self._sim_s += dt
         now = self.now()
         self._receive()
         self._apply_due_faults()
@@ -845,7 +860,7 @@ class SimVehicle:
     def run(self, rate_hz: float = 50.0, announce=None) -> None:
         dt = 1.0 / rate_hz
         parent = os.getppid()
-        next_t = time.monotonic()
+        next_t = self._run_started = time.monotonic()
         while True:
             self.step(dt * self.speedup)
             if announce and not self.ready_announced and self.ready:

@@ -1,0 +1,119 @@
+"""``formation-gcs sitl``: start a simulated (or ArduPilot SITL) fleet at a mission's start slots."""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from planning.mission import Mission, load_mission
+from sitl.faults import FaultSpecError, parse_fault
+from sitl.fleet import ArduPilotFleet, SimFleet, VehicleSpec, find_arducopter, free_udp_ports
+
+
+def start_slot_homes(mission: Mission, count: int | None = None) -> list[tuple[float, float, float, float]]:
+    """Home (lat, lon, alt AMSL, heading deg) of each vehicle: the ground below its start slot.
+
+    The slots are the planned trajectories' positions at mission time 0, so the take-off is the
+    vertical climb the plan expects.  Vehicles beyond the formation's size stand 5 m apart in a
+    row behind the start."""
+    from .mission_plan import plan_mission
+
+    mp = plan_mission(mission)
+    tr = mp.trajectories
+    i0 = int(np.argmin(np.abs(tr.t)))
+    xy = [tr.pos[n, i0, :2] for n in range(tr.n_uavs)]
+    count = count or tr.n_uavs
+    for k in range(tr.n_uavs, count):
+        xy.append(tr.pos[0, i0, :2] + np.array([5.0 * (k - tr.n_uavs + 1), -8.0]))
+    d = tr.pos[0, min(i0 + 20, tr.t.size - 1), :2] - tr.pos[0, i0, :2]
+    heading = float(np.degrees(np.arctan2(d[0], d[1])) % 360)
+    f = mission.frame
+    homes = []
+    for p in xy[:count]:
+        lat, lon, alt = f.to_geodetic(p[0], p[1], 0.0)
+        homes.append((float(lat), float(lon), float(alt), heading))
+    return homes
+
+
+def build_specs(homes, *, base_port: int | None = None, truth_dir: Path | None = None) -> list[VehicleSpec]:
+    ports = [base_port + i + 1 for i in range(len(homes))] if base_port else free_udp_ports(len(homes))
+    specs = []
+    for i, home in enumerate(homes):
+        truth = str(truth_dir / f"truth-{i + 1}.csv") if truth_dir else None
+        specs.append(VehicleSpec(sysid=i + 1, home=home, gcs_port=ports[i], slot=i, truth_log=truth))
+    return specs
+
+
+def _cmd_sitl(args) -> int:
+    from .cli import EXIT_BAD_INPUT, EXIT_OK
+
+    mission = load_mission(args.mission)
+    try:
+        faults = [parse_fault(s) for s in args.inject]
+    except FaultSpecError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    homes = start_slot_homes(mission, args.count)
+    truth_dir = Path(args.truth_dir) if args.truth_dir else None
+    if truth_dir:
+        truth_dir.mkdir(parents=True, exist_ok=True)
+    specs = build_specs(homes, base_port=args.base_port, truth_dir=truth_dir)
+    if args.ardupilot:
+        binary = find_arducopter(args.ardupilot)
+        if binary is None:
+            print(f"error: --ardupilot {args.ardupilot!r} is not an executable arducopter binary", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        fleet = ArduPilotFleet(specs, binary=binary, defaults=args.ardupilot_defaults, firmware=args.firmware)
+    else:
+        fleet = SimFleet(specs, firmware=args.firmware, ready_delay=args.ready_delay, faults=faults, seed=args.seed)
+    stop = threading.Event()
+
+    def on_signal(*_):
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    with fleet:
+        for s in specs:
+            print(f"vehicle {s.name}: sysid {s.sysid}, GCS URL udpin://127.0.0.1:{s.gcs_port}"
+                  + (f", control 127.0.0.1:{s.control_port}" if s.control_port else ""), flush=True)
+        missing = fleet.wait_ready(args.ready_timeout)
+        if missing:
+            print(f"error: vehicles {missing} not ready after {args.ready_timeout:.0f} s", file=sys.stderr)
+            for sysid in missing:
+                for line in fleet.output[sysid][-5:]:
+                    print(f"  [{sysid}] {line}", file=sys.stderr)
+            return 1
+        if args.fleet_out:
+            fleet.write_fleet_file(args.fleet_out)
+            print(f"fleet file written: {args.fleet_out}", flush=True)
+        print("all vehicles ready; Ctrl-C to stop", flush=True)
+        while not stop.wait(0.5):
+            dead = fleet.dead()
+            if dead:
+                print(f"error: vehicle process(es) ended: {dead}", file=sys.stderr)
+                return 1
+    print("fleet stopped", flush=True)
+    return EXIT_OK
+
+
+def register(sub) -> None:
+    p = sub.add_parser("sitl", help="start simulated (or ArduPilot SITL) vehicles at the mission's start slots")
+    p.add_argument("mission", type=Path)
+    p.add_argument("--count", type=int, default=None, help="number of vehicles (default: the formation's size)")
+    p.add_argument("--fleet-out", type=Path, default=None, help="write the fleet file here once all are ready")
+    p.add_argument("--inject", action="append", default=[], metavar="SPEC",
+                   help="fault KIND:SYSID@T[+DURATION][,key=value…], T from launch; repeatable")
+    p.add_argument("--firmware", choices=("4x", "solo"), default="4x", help="parameter-name generation")
+    p.add_argument("--ready-delay", type=float, default=5.0, help="simulated GPS/EKF warm-up, s (real: ~42 s)")
+    p.add_argument("--ready-timeout", type=float, default=120.0)
+    p.add_argument("--base-port", type=int, default=None, help="GCS ports base+1..base+N (default: free ports)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--truth-dir", default=None, help="folder for each vehicle's ground-truth CSV")
+    p.add_argument("--ardupilot", default=None, metavar="PATH/arducopter", help="run real ArduPilot SITL instead")
+    p.add_argument("--ardupilot-defaults", default=None, help="copter defaults file (default: from the ArduPilot tree)")
+    p.set_defaults(func=_cmd_sitl)

@@ -1,0 +1,277 @@
+"""Launch a fleet of vehicles, simulated or real ArduPilot SITL, one process each.
+
+Both launchers start N processes (sysids 1..N), each pushing MAVLink over UDP to its own port
+on 127.0.0.1, and describe them in the *fleet file* that ``formation-gcs run --fleet`` reads::
+
+    gcs_sysid: 255
+    vehicles:
+      - {name: sim-1, sysid: 1, url: "udpin://127.0.0.1:14551", slot: 0, control: "127.0.0.1:15551"}
+
+``control`` (simulated vehicles only) is the fault-injection socket.  Children get SIGTERM
+when the launcher dies (PR_SET_PDEATHSIG) and also exit on their own when their parent
+changes, so no vehicle outlives its launcher.  Nothing here imports the GCS.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+from .faults import Fault
+
+
+@dataclass
+class VehicleSpec:
+    """One vehicle to launch: identity, home (deg, deg, m AMSL, deg) and ports."""
+
+    sysid: int
+    home: tuple[float, float, float, float]
+    gcs_port: int
+    slot: int
+    control_port: int | None = None
+    name: str = ""
+    truth_log: str | None = None
+
+    def __post_init__(self):
+        self.name = self.name or f"sim-{self.sysid}"
+
+
+def free_udp_ports(n: int) -> list[int]:
+    """n distinct UDP ports on 127.0.0.1 that are free right now."""
+    socks, ports = [], []
+    try:
+        while len(ports) < n:
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind(("127.0.0.1", 0))
+            socks.append(s)
+            ports.append(s.getsockname()[1])
+    finally:
+        for s in socks:
+            s.close()
+    return ports
+
+
+def _preexec() -> None:
+    os.setsid()  # own process group: a Ctrl-C in the terminal reaches the launcher only
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+class _Fleet:
+    """Common process management; subclasses build each vehicle's command line."""
+
+    def __init__(self, specs: list[VehicleSpec], gcs_sysid: int = 255):
+        self.specs = specs
+        self.gcs_sysid = gcs_sysid
+        self.procs: dict[int, subprocess.Popen] = {}
+        self.ready: dict[int, threading.Event] = {s.sysid: threading.Event() for s in specs}
+        self.output: dict[int, list[str]] = {s.sysid: [] for s in specs}
+
+    def command(self, spec: VehicleSpec) -> tuple[list[str], str | None]:
+        raise NotImplementedError
+
+    def ready_marker(self, spec: VehicleSpec) -> str:
+        raise NotImplementedError
+
+    def start(self) -> None:
+        for spec in self.specs:
+            cmd, cwd = self.command(spec)
+            p = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                 preexec_fn=_preexec, bufsize=1)
+            self.procs[spec.sysid] = p
+            threading.Thread(target=self._reader, args=(spec, p), daemon=True).start()
+
+    def _reader(self, spec: VehicleSpec, p: subprocess.Popen) -> None:
+        marker = self.ready_marker(spec)
+        assert p.stdout is not None
+        for line in p.stdout:
+            buf = self.output[spec.sysid]
+            buf.append(line.rstrip())
+            del buf[:-200]
+            if marker in line:
+                self.ready[spec.sysid].set()
+
+    def wait_ready(self, timeout: float) -> list[int]:
+        """Wait until every vehicle is ready to arm; returns the sysids that are not (empty = all)."""
+        deadline = time.monotonic() + timeout
+        for sysid, ev in self.ready.items():
+            ev.wait(max(0.0, deadline - time.monotonic()))
+        return [s for s, ev in self.ready.items() if not ev.is_set()]
+
+    def dead(self) -> dict[int, int]:
+        """sysid -> exit code of vehicles whose process has ended."""
+        return {s: p.returncode for s, p in self.procs.items() if p.poll() is not None}
+
+    def fleet_dict(self) -> dict:
+        vehicles = []
+        for s in self.specs:
+            v = {"name": s.name, "sysid": s.sysid, "url": f"udpin://127.0.0.1:{s.gcs_port}", "slot": s.slot}
+            if s.control_port is not None:
+                v["control"] = f"127.0.0.1:{s.control_port}"
+            if s.truth_log:
+                v["truth_log"] = s.truth_log
+            vehicles.append(v)
+        return {"gcs_sysid": self.gcs_sysid, "vehicles": vehicles}
+
+    def write_fleet_file(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.write_text(yaml.safe_dump(self.fleet_dict(), sort_keys=False))
+        return path
+
+    def stop(self, timeout: float = 3.0) -> None:
+        """SIGTERM every vehicle, then SIGKILL what is left after ``timeout`` seconds."""
+        for p in self.procs.values():
+            if p.poll() is None:
+                try:
+                    os.killpg(p.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+        deadline = time.monotonic() + timeout
+        for p in self.procs.values():
+            try:
+                p.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(p.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                p.wait()
+
+    def __enter__(self):
+        self.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+class SimFleet(_Fleet):
+    """Simulated vehicles (:mod:`sitl.vehicle`), each with a control socket for faults."""
+
+    def __init__(self, specs: list[VehicleSpec], *, firmware: str = "4x", gcs_sysid: int = 255,
+                 ready_delay: float = 5.0, faults: list[Fault] | None = None, seed: int = 0,
+                 wind: tuple[float, float] = (0.0, 0.0), gps_noise: float = 0.15, params: list[str] | None = None):
+        super().__init__(specs, gcs_sysid)
+        self.firmware, self.ready_delay, self.seed = firmware, ready_delay, seed
+        self.faults, self.wind, self.gps_noise = faults or [], wind, gps_noise
+        self.params = params or []
+        ports = free_udp_ports(sum(1 for s in specs if s.control_port is None))
+        for s in specs:
+            if s.control_port is None:
+                s.control_port = ports.pop()
+
+    def command(self, spec):
+        cmd = [sys.executable, "-m", "sitl.vehicle", "--sysid", str(spec.sysid),
+               "--home=" + ",".join(f"{v:.8f}" for v in spec.home), "--gcs-port", str(spec.gcs_port),
+               "--firmware", self.firmware, "--gcs-sysid", str(self.gcs_sysid), "--ready-delay", str(self.ready_delay),
+               "--seed", str(self.seed * 100 + spec.sysid), "--wind", f"{self.wind[0]},{self.wind[1]}",
+               "--gps-noise", str(self.gps_noise), "--control-port", str(spec.control_port)]
+        if spec.truth_log:
+            cmd += ["--truth-log", spec.truth_log]
+        for f in self.faults:
+            if f.sysid == spec.sysid:
+                cmd += ["--inject", f.to_spec()]
+        for p in self.params:
+            cmd += ["--param", p]
+        return cmd, str(Path(__file__).resolve().parents[1])
+
+    def ready_marker(self, spec):
+        return f"vehicle {spec.sysid} READY"
+
+    def control(self, sysid: int, line: str, timeout: float = 1.0) -> str:
+        """Send a control-socket command (``inject SPEC``, ``state``, ``ping``) and return the reply."""
+        spec = next(s for s in self.specs if s.sysid == sysid)
+        return send_control(f"127.0.0.1:{spec.control_port}", line, timeout)
+
+
+def send_control(address: str, line: str, timeout: float = 1.0) -> str:
+    """One request/reply on a simulated vehicle's control socket (``host:port``)."""
+    host, port = address.rsplit(":", 1)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.settimeout(timeout)
+        s.sendto(line.encode(), (host, int(port)))
+        data, _ = s.recvfrom(4096)
+    return data.decode()
+
+
+# --------------------------------------------------------------------------- real ArduPilot SITL
+PARAM_NAMES = {
+    "4x": {"sysid": "MAV_SYSID", "gcs": "MAV_GCS_SYSID", "stream": "MAV1_{}"},
+    "solo": {"sysid": "SYSID_THISMAV", "gcs": "SYSID_MYGCS", "stream": "SR0_{}"},
+}
+
+
+def find_arducopter(explicit: str | None = None) -> str | None:
+    """The arducopter SITL binary: the given path, $ARDUPILOT_SITL, or ``arducopter`` on PATH."""
+    for cand in (explicit, os.environ.get("ARDUPILOT_SITL"), shutil.which("arducopter")):
+        if cand and os.path.isfile(cand) and os.access(cand, os.X_OK):
+            return cand
+    return None
+
+
+def copter_defaults_for(binary: str) -> Path | None:
+    """``…/build/sitl/bin/arducopter`` -> ``…/Tools/autotest/default_params/copter.parm``."""
+    p = Path(binary).resolve()
+    for up in p.parents:
+        cand = up / "Tools" / "autotest" / "default_params" / "copter.parm"
+        if cand.is_file():
+            return cand
+    return None
+
+
+class ArduPilotFleet(_Fleet):
+    """Real ``arducopter`` SITL instances, each in its own working directory."""
+
+    def __init__(self, specs: list[VehicleSpec], *, binary: str, defaults: str | None = None, firmware: str = "4x",
+                 gcs_sysid: int = 255, fs_gcs_enable: int = 1, fs_gcs_timeout: float = 5.0):
+        super().__init__(specs, gcs_sysid)
+        self.binary = binary
+        self.defaults = Path(defaults) if defaults else copter_defaults_for(binary)
+        if self.defaults is None:
+            raise FileNotFoundError(f"no copter.parm found above {binary}; pass --ardupilot-defaults")
+        self.firmware = firmware
+        self.fs = (fs_gcs_enable, fs_gcs_timeout)
+        self.workdir = Path(tempfile.mkdtemp(prefix="formation-sitl-"))
+
+    def extra_params(self, spec: VehicleSpec) -> str:
+        n = PARAM_NAMES[self.firmware]
+        lines = [f"{n['sysid']} {spec.sysid}", f"{n['gcs']} {self.gcs_sysid}",
+                 f"FS_GCS_ENABLE {self.fs[0]}", f"FS_GCS_TIMEOUT {self.fs[1]}"]
+        for stream, rate in (("POSITION", 10), ("EXTRA1", 10), ("EXTRA2", 4), ("EXT_STAT", 2), ("EXTRA3", 2)):
+            lines.append(f"{n['stream'].format(stream)} {rate}")
+        return "\n".join(lines) + "\n"
+
+    def command(self, spec):
+        wd = self.workdir / f"vehicle-{spec.sysid}"
+        wd.mkdir(parents=True, exist_ok=True)
+        extra = wd / "formation.parm"
+        extra.write_text(self.extra_params(spec))
+        home = ",".join(f"{v:.8f}" for v in spec.home)
+        cmd = [self.binary, "-I", str(spec.sysid - 1), f"--home={home}", "--model", "x", "-w",
+               "--defaults", f"{self.defaults},{extra}", "--sysid", str(spec.sysid),
+               "--serial0", f"udpclient:127.0.0.1:{spec.gcs_port}", "--serial1", "none", "--serial2", "none"]
+        return cmd, str(wd)
+
+    def ready_marker(self, spec):
+        # any output: the instance is up.  Whether it is ready to *arm* (GPS, EKF, home: about 42 s
+        # from a cold start) is for the GCS's preflight to find out, as with real aircraft.
+        return ""
+
+    def stop(self, timeout: float = 3.0) -> None:
+        super().stop(timeout)
+        shutil.rmtree(self.workdir, ignore_errors=True)

@@ -138,6 +138,7 @@ class SimVehicle:
         self.target_kind = None
         self.target_time = 0.0
         self.rtl_stage = None
+        self._rtl_alt: float | None = None
         self.land_touch_time = None
         self.armed_idle_since = None
         self.intervals: dict[int, float] = {}   # msg id -> interval s (streams off until asked)
@@ -449,6 +450,7 @@ class SimVehicle:
             self.target_kind = "hold"
         elif mode == RTL:
             self.rtl_stage = "climb"
+            self._rtl_alt = None  # return altitude fixed afresh by each RTL
         self.statustext(f"Mode {MODE_NAMES[mode]}")
         return True
 
@@ -579,7 +581,8 @@ class SimVehicle:
                     self.rtl_stage = "return"
                 return [est[0], est[1], -rtl_alt], [0, 0, 0], speed
             if self.rtl_stage == "return":
-                self._rtl_alt = getattr(self, "_rtl_alt", rtl_alt)
+                if self._rtl_alt is None:
+                    self._rtl_alt = rtl_alt
                 if math.hypot(est[0], est[1]) < 0.5:
                     self.rtl_stage = "land"
                 return [0.0, 0.0, -self._rtl_alt], [0, 0, 0], speed

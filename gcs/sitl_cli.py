@@ -14,15 +14,15 @@ from sitl.faults import FaultSpecError, parse_fault
 from sitl.fleet import ArduPilotFleet, SimFleet, VehicleSpec, find_arducopter, free_udp_ports
 
 
-def start_slot_homes(mission: Mission, count: int | None = None) -> list[tuple[float, float, float, float]]:
+def start_slot_homes(mission: Mission, count: int | None = None, *, mp=None) -> list[tuple[float, float, float, float]]:
     """Home (lat, lon, alt AMSL, heading deg) of each vehicle: the ground below its start slot.
 
     The slots are the planned trajectories' positions at mission time 0, so the take-off is the
-    vertical climb the plan expects.  Vehicles beyond the formation's size stand 5 m apart in a
-    row behind the start."""
+    vertical climb the plan expects (``mp``: an existing :class:`MissionPlan`, else the mission is
+    planned here).  Vehicles beyond the formation's size stand 5 m apart in a row behind the start."""
     from .mission_plan import plan_mission
 
-    mp = plan_mission(mission)
+    mp = mp or plan_mission(mission)
     tr = mp.trajectories
     i0 = int(np.argmin(np.abs(tr.t)))
     xy = [tr.pos[n, i0, :2] for n in range(tr.n_uavs)]

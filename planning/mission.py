@@ -210,6 +210,37 @@ class TrajectoryParams(_Model):
     takeoff_speed: Positive = 1.5
 
 
+class Execution(_Model):
+    """How the GCS flies the plan: setpoint stream, tolerances, safety limits, failsafes.
+
+    Distances in metres, times in seconds, battery in percent."""
+
+    setpoint_rate_hz: Annotated[float, Field(ge=5, le=50, allow_inf_nan=False)] = 20.0
+    takeoff_altitude: Positive = Field(2.5, description="NAV_TAKEOFF height before the climb to the start slots")
+    start_slot_tolerance: Positive = Field(3.0, description="preflight: max horizontal distance vehicle-start slot")
+    tracking_tolerance: Positive = Field(1.0, description="the clock slows beyond this; transitions wait for it")
+    tracking_abort: Positive = Field(3.0, description="abort when any UAV is farther than this from its setpoint")
+    lag_timeout: Positive = Field(10.0, description="abort when the clock has been slowed this long")
+    link_timeout: Positive = Field(1.5, description="link lost after this long without telemetry")
+    prediction_horizon: NonNeg = Field(1.0, description="separation predicted this far ahead from velocities")
+    separation_abort_margin: NonNeg = Field(0.2, description="abort below 2 r_q + this (measured or predicted)")
+    altitude_tolerance: NonNeg = Field(1.0, description="abort outside [z_min - this, z_max + this] in flight")
+    geofence_margin: NonNeg = Field(0.0, description="abort beyond the workspace rectangle by more than this")
+    battery_reserve_pct: Annotated[float, Field(ge=0, le=100)] = 30.0
+    battery_use_pct_per_min: Annotated[float, Field(ge=0, le=100)] = 5.0
+    battery_critical_pct: Annotated[float, Field(ge=0, le=100)] = 20.0
+    abort_action: Literal["rtl", "land"] = "rtl"
+    abort_hold_s: NonNeg = Field(2.0, description="hold (brake) this long before the abort RTL/land")
+    abort_split: NonNeg = Field(1.5, description="separation abort: the pair parts by this much up/down (m)")
+    end_action: Literal["rtl", "land", "hold"] = "rtl"
+    rtl_altitude: Positive = Field(20.0, description="RTL_ALT of formation slot 0; must clear every obstacle")
+    rtl_altitude_step: Positive = Field(3.0, description="RTL_ALT added per formation slot (staggered returns)")
+    fs_gcs_enable: Literal[1, 3, 4, 5] = Field(1, description="FS_GCS_ENABLE: 1 RTL, 3 SmartRTL/RTL, 4 SmartRTL/land, 5 land")
+    fs_gcs_timeout: Annotated[float, Field(ge=2, le=120, allow_inf_nan=False)] = 5.0
+    guid_timeout: Annotated[float, Field(ge=0.1, le=5, allow_inf_nan=False)] = 3.0
+    landed_timeout: Positive = Field(240.0, description="how long to wait for every vehicle to be on the ground")
+
+
 class Mission(_Model):
     """A whole mission, validated.  Build with :func:`load_mission` or :func:`parse_mission`."""
 
@@ -225,6 +256,7 @@ class Mission(_Model):
     reconfiguration: Reconfiguration = Reconfiguration()
     planner: PlannerParams = PlannerParams()
     trajectory: TrajectoryParams = TrajectoryParams()
+    execution: Execution = Execution()
 
     # -- derived quantities (all ENU metres) ------------------------------------------------
     @property
@@ -344,6 +376,19 @@ def _semantic_problems(m: Mission) -> list[MissionProblem]:
                     field=name, value={"east": round(float(x), 2), "north": round(float(y), 2)},
                     rule=f"is inside obstacle {o.label!r}'s safe radius ({d:.2f} m from its centre, "
                          f"needs {o.radius + rs:.2f} m)"))
+
+    x = m.execution
+    tallest = max((o.height for o in m.obstacles), default=0.0)
+    if x.rtl_altitude < max(tallest, c.z_max) + 2.0:
+        p.append(MissionProblem(field="execution.rtl_altitude", value=x.rtl_altitude,
+                                rule=f"must clear the tallest obstacle and z_max by 2 m (at least "
+                                     f"{max(tallest, c.z_max) + 2.0:.1f} m): returns fly straight home at it"))
+    if x.tracking_abort <= x.tracking_tolerance:
+        p.append(MissionProblem(field="execution.tracking_abort", value=x.tracking_abort,
+                                rule=f"must exceed execution.tracking_tolerance ({x.tracking_tolerance})"))
+    if x.battery_critical_pct >= x.battery_reserve_pct:
+        p.append(MissionProblem(field="execution.battery_critical_pct", value=x.battery_critical_pct,
+                                rule=f"must be below execution.battery_reserve_pct ({x.battery_reserve_pct})"))
 
     for gi, g in enumerate(m.reconfiguration.gaps):
         for lbl in (*g.between, *g.inspect):

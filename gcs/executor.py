@@ -1,0 +1,545 @@
+"""Mission executor: preflight, take-off, the setpoint stream on the mission clock, t1–t4, abort.
+
+Flight sequence (``phase``):
+
+``idle`` → ``preflight`` → ``ready`` (or ``refused``) → ``takeoff`` (arm, NAV_TAKEOFF to
+``execution.takeoff_altitude``, then GUIDED holding) → ``airborne`` → ``climb`` (the plan's
+vertical climb to the start slots, t < 0) → ``mission`` (t ≥ 0, the mission clock) → ``complete``
+→ ``returning``/``landing``/``holding`` → ``landed``.  An abort (safety monitor or operator)
+goes ``aborting`` → ``landed``/``aborted``.
+
+The stream: every tick (``execution.setpoint_rate_hz``, default 20 Hz) all UAVs get their
+position + velocity setpoint from :meth:`Trajectories.sample_at` in the same tick.  The clock
+advances at a *rate factor* in [0, 1]: 1 while every UAV is within ``tracking_tolerance`` of its
+setpoint, falling linearly to 0 (hold) at twice the tolerance, rate-limited so the formation
+slows and stops together; the velocity feed-forward is scaled by the same factor.  A pause sets
+the target factor to 0.  Before each transition boundary (t = 0, every t1 and t3) the clock waits
+for the whole formation to be within tolerance.  Slowed for longer than ``lag_timeout`` → abort.
+
+Abort: the stream stops; every vehicle still in GUIDED (or silent) gets a hold setpoint at its
+present position at once (no mode change, no ACK to wait for: the latency is one UDP send),
+then after ``abort_hold_s`` the mission's abort action (RTL at the per-slot staggered RTL_ALT set
+in preflight, or LAND).  A vehicle that left GUIDED by itself (pilot, failsafe) is left to it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from planning.trajectory import PHASES
+
+from .fleet_link import GUIDED, FleetLink, VehicleLink
+from .frames import heading_deg_enu
+from .mission_log import MissionLog
+from .mission_plan import MissionPlan
+from .preflight import PreflightReport, run_preflight
+from .safety import SafetyLimits, SafetyMonitor, Setpoint, Violation, extrapolated
+from .tasks import TaskScope
+
+FLIGHT_RULES = {"link_lost", "mode", "separation", "predicted_separation", "comm_range", "battery", "geofence"}
+RETURN_MODES = {"rtl": "RETURN_TO_LAUNCH", "land": "LAND"}
+FACTOR_RATE = 0.6  # rate factor change per second (3 m/s -> 0 in ~1.7 s: within max_accel)
+GATE_LOOKAHEAD_S = 2.0
+
+
+@dataclass
+class TransitionRecord:
+    shape: str
+    gap: str
+    planned: dict[str, float]
+    actual: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"shape": self.shape, "gap": self.gap, "planned": {k: round(v, 3) for k, v in self.planned.items()},
+                "actual": {k: round(v, 3) for k, v in self.actual.items()}}
+
+
+class FlightError(RuntimeError):
+    """A command the flight cannot go on without failed; the message names the vehicle(s)."""
+
+
+class MissionExecutor:
+    """Flies one :class:`MissionPlan` with the vehicles of a :class:`FleetLink`."""
+
+    def __init__(self, mp: MissionPlan, link: FleetLink, log: MissionLog, *, rate_hz: float | None = None):
+        self.mp, self.link, self.log = mp, link, log
+        self.mission = mp.mission
+        self.x = mp.mission.execution
+        self.traj = mp.trajectories
+        self.rate_hz = float(rate_hz or self.x.setpoint_rate_hz)
+        self.slot_of = {v.sysid: v.slot for v in link.config.vehicles}
+        self.limits = SafetyLimits.from_mission(mp.mission)
+        self.monitor = SafetyMonitor(link, self.limits, self._on_violation)
+        self.phase = "idle"
+        self.mission_phase = "takeoff"
+        self.clock = float(self.traj.t[0])
+        self.factor = 0.0
+        self.paused = False
+        self.tracking_error = 0.0
+        self.tracking_errors: dict[int, float] = {}
+        self.mission_t0: float | None = None
+        self.mission_elapsed: float | None = None  # wall seconds from t = 0 to the end of the stream
+        self.t_end = float(self.traj.t[-1])
+        self.outcome: str | None = None
+        self.abort_reason: str | None = None
+        self.abort_rule: str | None = None
+        self.abort_vehicles: list[int] = []
+        self.abort_latency_ms: float | None = None
+        self.preflight_report: PreflightReport | None = None
+        self.transitions = [TransitionRecord(tr.shape.kind, "-".join(tr.labels), tr.times) for tr in self.traj.transitions]
+        self.gates = sorted({0.0} | {t for tr in self.traj.transitions for t in (tr.t1, tr.t3)})
+        self.left_alone: dict[int, str] = {}
+        self.vehicle_results: dict[int, str] = {}
+        self.listeners: list[Callable[[str], None]] = []  # called with the new phase
+        self.mission_start_listeners: list[Callable[[], None]] = []
+        self.done = asyncio.Event()
+        self.tick_lateness_ms: list[float] = []
+        self.tick_times: list[float] = []
+        self._stop_stream = asyncio.Event()
+        self._aborting = False
+        self._lag_s = 0.0
+        self._scope = TaskScope("executor")
+        self._stream_task: asyncio.Task | None = None
+        self._yaw = self._yaw_table()
+        self._sp: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._end_task: asyncio.Task | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+    async def __aenter__(self) -> "MissionExecutor":
+        await self._scope.__aenter__()
+        self._scope.spawn(self.monitor.run(), "safety-monitor")
+        self._scope.spawn(self._log_telemetry(), "telemetry-log")
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        await self._scope.close()
+
+    def _set_phase(self, phase: str, **fields) -> None:
+        if phase != self.phase:
+            self.phase = phase
+            self.log.event("phase", phase=phase, mission_t=self.mission_time, **fields)
+            for cb in list(self.listeners):
+                cb(phase)
+
+    @property
+    def mission_time(self) -> float | None:
+        """Seconds since the mission clock started (wall time), None before."""
+        return None if self.mission_t0 is None else time.monotonic() - self.mission_t0
+
+    @property
+    def controlled(self) -> list[VehicleLink]:
+        return [self.link.vehicles[s] for s in sorted(self.link.vehicles) if s not in self.left_alone]
+
+    def _yaw_table(self) -> np.ndarray:
+        """Heading (deg) along the plan: the centroid's direction of travel, held when slow."""
+        v = np.gradient(self.traj.centroid, axis=0)
+        moving = np.hypot(v[:, 0], v[:, 1]) > 1e-4
+        last = heading_deg_enu(v[int(np.argmax(moving))]) if moving.any() else 0.0
+        yaw = np.empty(self.traj.t.size)
+        for i in range(yaw.size):
+            if moving[i]:
+                last = heading_deg_enu(v[i])
+            yaw[i] = last
+        return yaw
+
+    def yaw_at(self, t: float) -> float:
+        i = int(np.clip(np.searchsorted(self.traj.t, t), 0, self.traj.t.size - 1))
+        return float(self._yaw[i])
+
+    # ------------------------------------------------------------------ preflight
+    async def preflight(self, wait_s: float = 30.0) -> PreflightReport:
+        self._set_phase("preflight")
+        report = await run_preflight(self.link, self.mp, wait_s=wait_s)
+        self.preflight_report = report
+        for item in report.items:
+            self.log.event("preflight_item", name=item.name, ok=item.ok, reason=item.reason, sysid=item.sysid)
+        self.log.event("preflight", ok=report.ok, failures=[str(i) for i in report.failures])
+        self._set_phase("ready" if report.ok else "refused")
+        if not report.ok:
+            self.outcome = "refused"
+        return report
+
+    # ------------------------------------------------------------------ take-off
+    async def takeoff(self) -> None:
+        """Arm, take off to ``takeoff_altitude`` and hold in GUIDED under each start slot."""
+        if self.phase != "ready":
+            raise FlightError(f"take-off needs a passed preflight (phase is {self.phase})")
+        self._set_phase("takeoff")
+        self.monitor.sysids = list(self.link.vehicles)
+        self.monitor.rules = {"link_lost", "battery", "geofence", "separation"}
+        self.monitor.recording = True
+        alt = self.x.takeoff_altitude
+        res = await self.link.for_all("arm", lambda v: v.action.arm(), timeout=5.0)
+        bad = [r for r in res.values() if not r.ok]
+        if bad:
+            await self.link.for_all("disarm", lambda v: v.action.disarm(), timeout=3.0)
+            await self._finish_refused_takeoff("; ".join(str(r) for r in bad))
+            return
+        await self.link.for_all("set_takeoff_altitude", lambda v: v.action.set_takeoff_altitude(alt), timeout=3.0)
+        res = await self.link.for_all("takeoff", lambda v: v.action.takeoff(), timeout=5.0)
+        bad = [r for r in res.values() if not r.ok]
+        if bad:
+            await self.abort("take-off refused: " + "; ".join(str(r) for r in bad), [r.sysid for r in bad], "command")
+            return
+        deadline = time.monotonic() + 10.0 + 3.0 * alt
+        while time.monotonic() < deadline and not self._aborting:
+            low = [s for s in self.link.states.values() if not (s.rel_alt >= alt - 0.3)]
+            if not low:
+                break
+            await asyncio.sleep(0.1)
+        if self._aborting:
+            return
+        low = [s for s in self.link.states.values() if not (s.rel_alt >= alt - 0.3)]
+        if low:
+            await self.abort("take-off: " + ", ".join(f"{s.label} at {s.rel_alt:.1f} m, not {alt:.1f} m" for s in low),
+                             [s.sysid for s in low], "command")
+            return
+        # GUIDED with a position target at the take-off height, straight under each start slot
+        t_c0 = self._climb_start(alt)
+        self.clock = t_c0
+        pos, _ = self.traj.sample_at(t_c0)
+        res = await self.link.for_all("offboard_start", lambda v: v.enter_guided(pos[v.cfg.slot], self.yaw_at(t_c0)),
+                                      timeout=5.0)
+        bad = [r for r in res.values() if not r.ok]
+        if bad:
+            await self.abort("entering GUIDED failed: " + "; ".join(str(r) for r in bad), [r.sysid for r in bad], "command")
+            return
+        for v in self.link.vehicles.values():
+            self._sp[v.sysid] = (pos[v.cfg.slot], np.zeros(3))
+        await asyncio.sleep(1.5)  # heartbeat (1 Hz) shows GUIDED before the mode rule is armed
+        self.monitor.rules = set(FLIGHT_RULES)
+        self._set_phase("airborne", clock=t_c0)
+
+    def _climb_start(self, alt: float) -> float:
+        """First plan time (s, < 0) at which every UAV's planned climb has passed ``alt``."""
+        z = self.traj.pos[:, :, 2].min(axis=0)
+        pre = (self.traj.t <= 0) & (z >= alt)
+        return float(self.traj.t[np.argmax(pre)]) if pre.any() else 0.0
+
+    async def _finish_refused_takeoff(self, why: str) -> None:
+        self.outcome, self.abort_reason, self.abort_rule = "aborted", f"arming refused: {why}", "command"
+        self.log.event("abort", reason=self.abort_reason, rule="command")
+        self._set_phase("aborted")
+        self.done.set()
+
+    # ------------------------------------------------------------------ the stream
+    async def start(self) -> None:
+        """Climb to the start slots and fly the mission (returns at once; watch ``done``)."""
+        if self.phase != "airborne":
+            raise FlightError(f"start needs the formation airborne and holding (phase is {self.phase})")
+        self.monitor.rules = set(FLIGHT_RULES) | {"tracking"}
+        self._set_phase("climb" if self.clock < 0 else "mission")
+        self._stream_task = self._scope.spawn(self._stream(), "setpoint-stream")
+
+    def pause(self) -> bool:
+        if self.phase in ("climb", "mission") and not self.paused:
+            self.paused = True
+            self.log.event("pause", clock=self.clock)
+            return True
+        return False
+
+    def resume(self) -> bool:
+        if self.paused:
+            self.paused = False
+            self.log.event("resume", clock=self.clock)
+            return True
+        return False
+
+    def _errors(self, now: float) -> dict[int, float]:
+        errs = {}
+        for v in self.controlled:
+            sp = self._sp.get(v.sysid)
+            p = extrapolated(v.state, now)
+            if sp is not None and p is not None:
+                errs[v.sysid] = float(np.linalg.norm(p - sp[0]))
+        return errs
+
+    async def _stream(self) -> None:
+        period = 1.0 / self.rate_hz
+        t0 = time.monotonic()
+        k = 0
+        last = t0
+        tol = self.x.tracking_tolerance
+        while not self._stop_stream.is_set():
+            target_t = t0 + k * period
+            delay = target_t - time.monotonic()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            now = time.monotonic()
+            late = now - target_t
+            if late > period:  # fell behind by a whole tick: re-anchor the schedule, count it
+                t0, k = now, 0
+            self.tick_lateness_ms.append(late * 1000.0)
+            self.tick_times.append(now)
+            dt = min(now - last, 2 * period)
+            last = now
+            k += 1
+            if self._stop_stream.is_set():
+                break
+
+            errs = self._errors(now)
+            self.tracking_errors = errs
+            err = max(errs.values(), default=0.0)
+            self.tracking_error = err
+            target = 0.0 if self.paused else float(np.clip(1.0 - (err - tol) / tol, 0.0, 1.0))
+            gate = next((g for g in self.gates if self.clock < g <= self.clock + GATE_LOOKAHEAD_S), None)
+            if gate is not None and err > tol:
+                target = 0.0
+            self.factor += float(np.clip(target - self.factor, -FACTOR_RATE * dt, FACTOR_RATE * dt))
+            new_clock = min(self.clock + self.factor * dt, self.t_end)
+            if gate is not None and err > tol and new_clock >= gate:
+                new_clock = gate - 1e-6
+                self.factor = 0.0
+            self._lag_s = self._lag_s + dt if (target < 1.0 and not self.paused) else 0.0
+            if self._lag_s > self.x.lag_timeout:
+                worst = max(errs, key=errs.get)
+                await self.abort(f"{self.link.states[worst].label}: {errs[worst]:.1f} m behind its setpoint for "
+                                 f"{self._lag_s:.0f} s (lag timeout {self.x.lag_timeout:.0f} s)", [worst], "lag")
+                return
+            self._advance(self.clock, new_clock, now)
+            self.clock = new_clock
+
+            pos, vel = self.traj.sample_at(self.clock)
+            vel = vel * self.factor
+            yaw = self.yaw_at(self.clock)
+            ahead = [(tau, self.traj.sample_at(self.clock + tau * self.factor)[0])
+                     for tau in np.linspace(self.limits.prediction_horizon / 4, self.limits.prediction_horizon, 4)]
+            sends = []
+            for v in self.controlled:
+                n = v.cfg.slot
+                self._sp[v.sysid] = (pos[n], vel[n])
+                self.monitor.setpoints[v.sysid] = Setpoint(pos[n], vel[n], [(t, a[n]) for t, a in ahead])
+                sends.append(v.send_setpoint(pos[n], vel[n], yaw, unless=self._stop_stream))
+            results = await asyncio.gather(*sends, return_exceptions=True)
+            for v, r in zip(self.controlled, results):
+                if isinstance(r, Exception):
+                    self.log.event("setpoint_error", sysid=v.sysid, error=str(r))
+            if self.clock >= self.t_end:
+                self._end_task = asyncio.get_running_loop().create_task(self._complete(), name="complete")
+                return
+
+    def _advance(self, old: float, new: float, now: float) -> None:
+        """Record boundary crossings: mission start, t1..t4 of every transition, plan phases."""
+        if old < 0.0 <= new:
+            self.mission_t0 = now - (new - 0.0)
+            self.monitor.rules.add("altitude")
+            self._set_phase("mission")
+            self.log.event("mission_start", clock=new)
+            for cb in list(self.mission_start_listeners):
+                cb()
+        if self.mission_t0 is None:
+            return
+        elapsed = now - self.mission_t0
+        for rec in self.transitions:
+            for key, t in rec.planned.items():
+                if old < t <= new and key not in rec.actual:
+                    rec.actual[key] = elapsed
+                    self.log.event("transition", shape=rec.shape, gap=rec.gap, point=key, planned=t, actual=elapsed)
+        i = int(np.clip(np.searchsorted(self.traj.t, new), 0, self.traj.t.size - 1))
+        mp = PHASES[int(self.traj.phase[i])]
+        if mp != self.mission_phase:
+            self.mission_phase = mp
+            self.log.event("mission_phase", phase=mp, clock=new, mission_t=elapsed)
+
+    def _stop_formation_control(self) -> None:
+        """The stream ends: no more setpoints, rules or formation figures."""
+        self._stop_stream.set()
+        self.monitor.rules = set()
+        self.monitor.setpoints = {}
+        self.monitor.recording = False
+        if self.mission_t0 is not None and self.mission_elapsed is None:
+            self.mission_elapsed = time.monotonic() - self.mission_t0
+
+    async def _complete(self) -> None:
+        self._stop_formation_control()
+        self.outcome = "completed"
+        self.log.event("complete", clock=self.clock, mission_t=self.mission_time)
+        self._set_phase("complete")
+        action = self.x.end_action
+        if action == "hold":
+            self._set_phase("holding")
+            self.done.set()
+            return
+        await self._return(self.controlled, action)
+
+    # ------------------------------------------------------------------ abort and operator commands
+    async def _on_violation(self, v: Violation) -> None:
+        self.log.event("safety", **v.to_dict())
+        await self.abort(v.message, list(v.sysids), v.rule, sample_time=v.sample_time)
+
+    async def abort(self, reason: str, sysids: list[int] | None = None, rule: str = "operator",
+                    sample_time: float | None = None) -> None:
+        """Hold every GCS-controlled vehicle at once, then the mission's abort action."""
+        if self._aborting or self.phase in ("idle", "preflight", "ready", "refused", "landed", "aborted"):
+            if not self._aborting and self.phase in ("ready", "idle"):
+                self.log.event("abort_ignored", reason=reason, phase=self.phase)
+            return
+        self._aborting = True
+        t_detect = sample_time if sample_time is not None else time.monotonic()
+        self._stop_formation_control()
+        self.outcome, self.abort_reason, self.abort_rule = "aborted", reason, rule
+        self.abort_vehicles = list(sysids or [])
+        now = time.monotonic()
+        targets: list[VehicleLink] = []
+        for v in self.controlled:
+            st = v.state
+            silent = st.link_age(now) > self.limits.link_timeout
+            if st.flight_mode in (GUIDED, "UNKNOWN") or silent or self.phase == "takeoff":
+                targets.append(v)
+            elif st.armed:
+                self.left_alone[v.sysid] = st.flight_mode
+        hold_at = self._hold_targets(targets, rule, sysids or [], now)
+        holds = []
+        for v in targets:
+            p = hold_at.get(v.sysid)
+            if p is None or v.frame is None:
+                continue
+            holds.append(self.link.command(v.sysid, "hold_setpoint",
+                                           lambda vl, p=p: vl.send_setpoint(p, (0.0, 0.0, 0.0), vl.state.yaw_deg
+                                                                            if math.isfinite(vl.state.yaw_deg) else 0.0),
+                                           timeout=0.5))
+        results = await asyncio.gather(*holds)
+        t_sent = time.monotonic()
+        self.abort_latency_ms = (t_sent - t_detect) * 1000.0
+        self.log.event("abort", reason=reason, rule=rule, sysids=self.abort_vehicles,
+                       latency_ms=round(self.abort_latency_ms, 1), held=[r.sysid for r in results if r.ok],
+                       left_alone={str(k): m for k, m in self.left_alone.items()})
+        self._set_phase("aborting", reason=reason)
+        if self.x.abort_hold_s > 0:
+            await asyncio.sleep(self.x.abort_hold_s)
+        await self._return(targets, self.x.abort_action)
+
+    def _hold_targets(self, targets: list[VehicleLink], rule: str, sysids: list[int], now: float) -> dict[int, np.ndarray]:
+        """Where each vehicle holds: where it stops braking from its present position and velocity
+        at ``max_accel`` (its last setpoint if it is silent).
+
+        For a separation abort the two UAVs involved are also split apart: the one with the higher
+        formation slot (the higher RTL altitude) rises ``abort_split`` metres, the other descends as
+        much (not below 2 m) and both step away from each other horizontally by half that, so the
+        pair parts in the direction their staggered returns will take them."""
+        out: dict[int, np.ndarray] = {}
+        a_brake = self.mission.constraints.max_accel
+        for v in targets:
+            fresh = v.state.link_age(now) <= self.limits.link_timeout
+            p = extrapolated(v.state, now) if fresh else None
+            if p is not None and v.state.vel_enu is not None:
+                # where braking at max_accel ends, so it stops without overshooting and coming back
+                vh = np.array([*v.state.vel_enu[:2], 0.0])
+                p = p + vh * float(np.linalg.norm(vh)) / (2.0 * a_brake)
+            if p is None:
+                p = self._sp.get(v.sysid, (v.state.enu, None))[0]
+            if p is not None:
+                out[v.sysid] = np.array(p, dtype=float)
+        split = self.x.abort_split
+        if rule in ("separation", "predicted_separation") and len(sysids) == 2 and split > 0 and all(s in out for s in sysids):
+            lo, hi = sorted(sysids, key=lambda s: self.slot_of[s])
+            away = out[hi][:2] - out[lo][:2]
+            away = away / max(float(np.linalg.norm(away)), 1e-6)
+            out[hi] = out[hi] + np.array([*(away * split / 2), split])
+            out[lo] = out[lo] + np.array([*(-away * split / 2), 0.0])
+            out[lo][2] = max(out[lo][2] - split, 2.0)
+        return out
+
+    async def return_to_launch(self) -> None:
+        """Operator: stop the mission and bring everyone home (staggered RTL altitudes)."""
+        await self._operator_return("rtl")
+
+    async def land(self) -> None:
+        """Operator: stop the mission and land every vehicle where it is."""
+        await self._operator_return("land")
+
+    async def _operator_return(self, action: str) -> None:
+        if self.phase in ("idle", "preflight", "ready", "refused", "landed") or self._aborting:
+            return
+        self._aborting = True
+        self._stop_formation_control()
+        if self.outcome is None:
+            self.outcome, self.abort_rule = "aborted", "operator"
+            self.abort_reason = f"operator: {'return to launch' if action == 'rtl' else 'land'}"
+        self.log.event("operator", action=action)
+        await self._return(self.controlled, action)
+
+    async def _return(self, vehicles: list[VehicleLink], action: str) -> None:
+        """Command RTL/LAND and keep at it until every vehicle is down and disarmed."""
+        want = RETURN_MODES[action]
+        self._set_phase("returning" if action == "rtl" else "landing")
+        send = (lambda v: v.action.return_to_launch()) if action == "rtl" else (lambda v: v.action.land())
+        ids = [v.sysid for v in vehicles]
+        await self.link.for_all(action, send, sysids=ids, timeout=3.0)
+        deadline = time.monotonic() + self.x.landed_timeout
+        last_try = time.monotonic()
+        while time.monotonic() < deadline:
+            pending = [s for s in ids if self.link.states[s].armed is not False]
+            if not pending:
+                break
+            if time.monotonic() - last_try > 3.0:
+                last_try = time.monotonic()
+                retry = [s for s in pending if self.link.states[s].flight_mode not in (want, "RETURN_TO_LAUNCH", "LAND")
+                         and self.link.states[s].link_age() < self.limits.link_timeout]
+                if retry:
+                    await self.link.for_all(action, send, sysids=retry, timeout=3.0)
+            await asyncio.sleep(0.25)
+        for s in ids:
+            st = self.link.states[s]
+            self.vehicle_results[s] = ("landed, disarmed" if st.armed is False else
+                                       f"NOT confirmed down: {st.flight_mode}, armed {st.armed}, {st.rel_alt:.1f} m")
+        for s, mode in self.left_alone.items():
+            self.vehicle_results[s] = f"left to its pilot/failsafe in {mode}"
+        self.log.event("down", vehicles={str(k): v for k, v in self.vehicle_results.items()})
+        self._set_phase("landed" if all(self.link.states[s].armed is False for s in ids) else "aborted")
+        self.done.set()
+
+    # ------------------------------------------------------------------ logs and summary
+    async def _log_telemetry(self) -> None:
+        while True:
+            now = time.monotonic()
+            mt = self.mission_time
+            for st in self.link.states.values():
+                p = st.enu if st.enu is not None else np.full(3, np.nan)
+                v = st.vel_enu if st.vel_enu is not None else np.full(3, np.nan)
+                sp = self._sp.get(st.sysid, (np.full(3, np.nan), None))[0]
+                self.log.telemetry(st.sysid, {
+                    "t": round(time.time(), 3), "mission_t": "" if mt is None else f"{mt:.3f}",
+                    "east": p[0], "north": p[1], "up": p[2], "v_east": v[0], "v_north": v[1], "v_up": v[2],
+                    "sp_east": sp[0], "sp_north": sp[1], "sp_up": sp[2],
+                    "tracking_error": self.tracking_errors.get(st.sysid, math.nan), "mode": st.flight_mode,
+                    "armed": st.armed, "landed": st.landed, "battery_pct": st.battery_pct, "gps_fix": st.gps_fix,
+                    "satellites": st.satellites, "link_age": min(st.link_age(now), 1e6)})
+            await asyncio.sleep(0.1)
+
+    def stream_figures(self) -> dict[str, float]:
+        """Setpoint rate (Hz) and tick lateness p50/p99 (ms) over the stream so far."""
+        if len(self.tick_times) < 2:
+            return {"setpoint_rate_hz": 0.0, "setpoint_jitter_p50_ms": math.nan, "setpoint_jitter_p99_ms": math.nan}
+        span = self.tick_times[-1] - self.tick_times[0]
+        lat = np.asarray(self.tick_lateness_ms)
+        return {"setpoint_rate_hz": (len(self.tick_times) - 1) / span if span > 0 else 0.0,
+                "setpoint_jitter_p50_ms": float(np.percentile(lat, 50)),
+                "setpoint_jitter_p99_ms": float(np.percentile(lat, 99))}
+
+    def summary(self) -> dict:
+        m = self.monitor
+        return {
+            "mission": self.mission.name,
+            "outcome": self.outcome,
+            "abort_reason": self.abort_reason,
+            "abort_rule": self.abort_rule,
+            "abort_vehicles": self.abort_vehicles,
+            "abort_latency_ms": self.abort_latency_ms,
+            "min_separation_m": m.min_separation if math.isfinite(m.min_separation) else None,
+            "max_pair_distance_m": m.max_pair_distance,
+            "max_tracking_error_m": m.max_tracking_error,
+            "transitions": [r.to_dict() for r in self.transitions],
+            **self.stream_figures(),
+            "setpoint_ticks": len(self.tick_times),
+            "mission_clock_s": self.clock,
+            "mission_elapsed_s": self.mission_elapsed,
+            "vehicles": {str(s): r for s, r in self.vehicle_results.items()},
+            "preflight": self.preflight_report.to_list() if self.preflight_report else [],
+        }

@@ -1,0 +1,84 @@
+"""The fleet file: which vehicles to fly, how to reach them and which formation slot each takes.
+
+::
+
+    gcs_sysid: 255            # MAVLink system id of this GCS (the vehicles' SYSID_MYGCS / MAV_GCS_SYSID)
+    vehicles:
+      - {name: solo-1, sysid: 1, url: "udpin://0.0.0.0:14551", slot: 0}
+      - {name: solo-2, sysid: 2, url: "udpin://0.0.0.0:14552", slot: 1, control: "127.0.0.1:15552"}
+
+``slot`` n flies the mission's UAV n+1.  ``control`` (simulated vehicles only) is the fault
+injection socket.  Errors are :class:`planning.mission.MissionError` values naming the field.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from planning.mission import MissionError, MissionProblem
+
+
+class FleetVehicle(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    name: Annotated[str, Field(min_length=1, max_length=32)]
+    sysid: Annotated[int, Field(ge=1, le=254)]
+    url: Annotated[str, Field(pattern=r"^(udpin|udpout|udp|tcpin|tcpout|tcp|serial)://")]
+    slot: Annotated[int, Field(ge=0)]
+    control: str | None = None
+    truth_log: str | None = None
+
+
+class FleetConfig(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    gcs_sysid: Annotated[int, Field(ge=1, le=255)] = 255
+    vehicles: Annotated[list[FleetVehicle], Field(min_length=1)]
+
+    @model_validator(mode="after")
+    def _unique(self):
+        for key in ("sysid", "slot", "name", "url"):
+            vals = [getattr(v, key) for v in self.vehicles]
+            dup = {x for x in vals if vals.count(x) > 1}
+            if dup:
+                raise ValueError(f"vehicles: {key} must be unique, repeated: {sorted(dup)}")
+        if self.gcs_sysid in {v.sysid for v in self.vehicles}:
+            raise ValueError(f"gcs_sysid {self.gcs_sysid} is also a vehicle's sysid")
+        return self
+
+    def by_slot(self) -> list[FleetVehicle]:
+        return sorted(self.vehicles, key=lambda v: v.slot)
+
+    def check_formation(self, n_uavs: int, source: str = "fleet") -> None:
+        """Raise MissionError unless the slots are exactly 0..n_uavs-1."""
+        slots = sorted(v.slot for v in self.vehicles)
+        if slots != list(range(n_uavs)):
+            raise MissionError(source, [MissionProblem(
+                field="vehicles[].slot", value=slots,
+                rule=f"the mission's formation has {n_uavs} UAVs: slots must be exactly 0..{n_uavs - 1}")])
+
+
+def parse_fleet(data, source: str = "<fleet>") -> FleetConfig:
+    try:
+        return FleetConfig.model_validate(data)
+    except ValidationError as exc:
+        problems = []
+        for e in exc.errors():
+            loc = ".".join(str(x) for x in e["loc"]) or "(top level)"
+            problems.append(MissionProblem(field=loc, value=e.get("input"), rule=e["msg"]))
+        raise MissionError(source, problems) from None
+
+
+def load_fleet(path: str | Path) -> FleetConfig:
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise MissionError(str(path), [MissionProblem(field="(file)", value=str(path), rule=f"cannot read: {exc.strerror}")]) from None
+    except yaml.YAMLError as exc:
+        raise MissionError(str(path), [MissionProblem(field="(file)", value=str(path), rule=f"not valid YAML: {exc}")]) from None
+    return parse_fleet(data, str(path))

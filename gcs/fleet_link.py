@@ -1,0 +1,531 @@
+"""The fleet link: one MAVSDK 4.x ``Mavsdk`` (ground station) serving every vehicle of a fleet file.
+
+This is the only module that imports :mod:`mavsdk`.  It gives the rest of the GCS
+
+* :class:`VehicleState` per vehicle, kept current by one long-lived task per telemetry stream
+  (closed with :func:`contextlib.aclosing`, all under one :class:`asyncio.TaskGroup`), with the
+  time each sample arrived, so link loss is judged from the age of the last sample and not from
+  MAVSDK's late disconnect event or from setpoint calls that keep "succeeding";
+* telemetry rates requested after connecting and again whenever a connected vehicle sends no
+  telemetry (a reconnected or rebooted ArduCopter forgets them);
+* commands that return one :class:`CommandResult` per vehicle, so one vehicle's failure or
+  timeout never blocks the others;
+* parameters looked up under both name generations (``SYSID_MYGCS`` on Solo / ArduCopter < 4.7,
+  ``MAV_GCS_SYSID`` on 4.7+), the generation chosen from the autopilot's version;
+* MAVSDK's own log routed into :mod:`logging` (logger ``mavsdk``), never to stdout.
+
+Positions are reported in the mission's ENU frame (metres; heights above each vehicle's home);
+setpoints are given in the mission's ENU frame and converted to each vehicle's LOCAL_NED frame
+about its own EKF origin (:mod:`gcs.frames`).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import contextlib
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Awaitable, Callable
+
+import numpy as np
+from mavsdk import logging as mavsdk_logging
+from mavsdk.asyncio import Configuration, Mavsdk
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.info import InfoAsync
+from mavsdk.asyncio.plugins.offboard import OffboardAsync
+from mavsdk.asyncio.plugins.param import ParamAsync
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw
+
+from planning.frames import LocalFrame
+
+from .fleet_file import FleetConfig, FleetVehicle
+from .tasks import TaskScope
+from .frames import VehicleFrame, geodetic_to_mission, mission_to_vehicle_ned, ned_to_enu_vector
+
+log = logging.getLogger("gcs.link")
+_mavsdk_log = logging.getLogger("mavsdk")
+
+GUIDED = "OFFBOARD"  # how MAVSDK names ArduCopter's GUIDED mode
+
+# parameter names by generation: (ArduCopter 4.7+, Solo / older ArduCopter)
+PARAM_NAMES = {
+    "sysid": ("MAV_SYSID", "SYSID_THISMAV"),
+    "gcs_sysid": ("MAV_GCS_SYSID", "SYSID_MYGCS"),
+}
+INT_PARAMS = {"sysid", "gcs_sysid", "FS_GCS_ENABLE", "RTL_ALT", "LAND_SPEED"}
+
+
+# --------------------------------------------------------------------------- MAVSDK's log
+_LEVELS = {0: logging.DEBUG, 1: logging.INFO, 2: logging.WARNING, 3: logging.ERROR}
+_log_routed = False
+
+
+def route_mavsdk_log() -> None:
+    """Send MAVSDK's own log lines to the ``mavsdk`` logger instead of stdout (idempotent)."""
+    global _log_routed
+    if _log_routed:
+        return
+
+    last = {"msg": None, "t": 0.0, "repeats": 0}
+
+    def on_log(level, message, file, line) -> bool:
+        # a dead link makes MAVSDK repeat one line at the send rate: log it once per 5 s with a count
+        now = time.monotonic()
+        if message == last["msg"] and now - last["t"] < 5.0:
+            last["repeats"] += 1
+            return True
+        if last["repeats"]:
+            _mavsdk_log.log(logging.INFO, "(previous message repeated %d times)", last["repeats"])
+        last.update(msg=message, t=now, repeats=0)
+        _mavsdk_log.log(_LEVELS.get(int(level), logging.INFO), "%s", message)
+        return True  # suppress MAVSDK's default print
+
+    mavsdk_logging.log_subscribe(on_log)
+    _log_routed = True
+
+
+# --------------------------------------------------------------------------- state and results
+@dataclass
+class VehicleState:
+    """Latest telemetry of one vehicle.  Times are ``time.monotonic()`` seconds."""
+
+    sysid: int
+    name: str
+    slot: int
+    lat: float = math.nan
+    lon: float = math.nan
+    rel_alt: float = math.nan          # m above home
+    abs_alt: float = math.nan          # m AMSL
+    enu: np.ndarray | None = None      # mission ENU, m (height above home)
+    vel_enu: np.ndarray | None = None  # m/s
+    roll_deg: float = math.nan
+    pitch_deg: float = math.nan
+    yaw_deg: float = math.nan
+    flight_mode: str = "UNKNOWN"
+    armed: bool | None = None
+    landed: str = "UNKNOWN"
+    battery_pct: float = math.nan
+    voltage_v: float = math.nan
+    gps_fix: str = "UNKNOWN"
+    satellites: int = 0
+    health: dict[str, bool] = field(default_factory=dict)
+    home: tuple[float, float, float] | None = None    # lat, lon, alt AMSL
+    origin: tuple[float, float, float] | None = None  # EKF origin lat, lon, alt AMSL
+    discovered: bool = False
+    connected: bool = False
+    last_heard: float = -math.inf      # last position/velocity/attitude sample
+    last_position: float = -math.inf
+    position_samples: int = 0
+    rate_requests: int = 0
+
+    def link_age(self, now: float | None = None) -> float:
+        """Seconds since the last telemetry sample (inf if none yet)."""
+        return (time.monotonic() if now is None else now) - self.last_heard
+
+    @property
+    def ground_speed(self) -> float:
+        return float(np.hypot(*self.vel_enu[:2])) if self.vel_enu is not None else math.nan
+
+    @property
+    def label(self) -> str:
+        return f"{self.name} (sysid {self.sysid})"
+
+    @property
+    def in_air(self) -> bool:
+        return self.landed in ("IN_AIR", "TAKING_OFF", "LANDING")
+
+
+@dataclass
+class CommandResult:
+    """The outcome of one command to one vehicle."""
+
+    sysid: int
+    name: str
+    command: str
+    ok: bool
+    error: str = ""
+    elapsed_s: float = 0.0
+    value: Any = None
+
+    def __str__(self) -> str:
+        what = "ok" if self.ok else f"FAILED: {self.error}"
+        return f"{self.name} (sysid {self.sysid}): {self.command} {what}"
+
+
+@dataclass(frozen=True)
+class TelemetryRates:
+    """Requested stream rates, Hz."""
+
+    position: float = 10.0
+    attitude: float = 10.0
+    battery: float = 2.0
+    gps: float = 2.0
+    landed: float = 2.0
+    health: float = 2.0
+
+
+# --------------------------------------------------------------------------- one vehicle
+class VehicleLink:
+    """One vehicle: its MAVSDK plugins, latest state and commands (mission ENU in, vehicle NED out)."""
+
+    def __init__(self, fleet: "FleetLink", cfg: FleetVehicle, system):
+        self.fleet = fleet
+        self.cfg = cfg
+        self.system = system
+        self.telemetry = TelemetryAsync(system)
+        self.action = ActionAsync(system)
+        self.offboard = OffboardAsync(system)
+        self.param = ParamAsync(system)
+        self.info = InfoAsync(system)
+        self.state = fleet.states[cfg.sysid]
+        self.frame: VehicleFrame | None = None
+        self.generation: str | None = None
+        self._param_names: dict[str, str] = {}
+        self._setpoint_lock = asyncio.Lock()
+        self.setpoints_sent = 0
+
+    @property
+    def sysid(self) -> int:
+        return self.cfg.sysid
+
+    # -- telemetry ---------------------------------------------------------------------------
+    def stream_specs(self) -> list[tuple[str, Callable[[], Any], Callable[[Any], None]]]:
+        t, s = self.telemetry, self.state
+        mframe = self.fleet.mission_frame
+
+        def on_position(p):
+            if math.isnan(p.latitude_deg):
+                return
+            s.lat, s.lon, s.rel_alt, s.abs_alt = p.latitude_deg, p.longitude_deg, p.relative_altitude_m, p.absolute_altitude_m
+            s.enu = geodetic_to_mission(mframe, s.lat, s.lon, s.rel_alt)
+            now = time.monotonic()
+            s.last_heard = s.last_position = now
+            s.position_samples += 1
+            self.fleet._notify(self.sysid, now)
+
+        def on_pv(pv):
+            v = pv.velocity
+            if math.isnan(v.north_m_s):
+                return
+            s.vel_enu = ned_to_enu_vector([v.north_m_s, v.east_m_s, v.down_m_s])
+            s.last_heard = time.monotonic()
+
+        def on_att(a):
+            s.roll_deg, s.pitch_deg, s.yaw_deg = a.roll_deg, a.pitch_deg, a.yaw_deg
+            s.last_heard = time.monotonic()
+
+        def on_mode(m):
+            s.flight_mode = m.name
+            self.fleet._notify(self.sysid, time.monotonic())
+
+        def on_armed(a):
+            s.armed = bool(a)
+
+        def on_landed(ls):
+            s.landed = ls.name
+
+        def on_battery(b):
+            s.battery_pct, s.voltage_v = float(b.remaining_percent), float(b.voltage_v)
+
+        def on_gps(g):
+            s.gps_fix, s.satellites = g.fix_type.name, int(g.num_satellites)
+
+        def on_health(h):
+            s.health = {"global_position": h.is_global_position_ok, "home_position": h.is_home_position_ok,
+                        "local_position": h.is_local_position_ok, "armable": h.is_armable}
+
+        def on_home(h):
+            if not math.isnan(h.latitude_deg):
+                s.home = (h.latitude_deg, h.longitude_deg, h.absolute_altitude_m)
+
+        return [("position", t.subscribe_position, on_position),
+                ("position_velocity_ned", t.subscribe_position_velocity_ned, on_pv),
+                ("attitude", t.subscribe_attitude_euler, on_att),
+                ("flight_mode", t.subscribe_flight_mode, on_mode),
+                ("armed", t.subscribe_armed, on_armed),
+                ("landed_state", t.subscribe_landed_state, on_landed),
+                ("battery", t.subscribe_battery, on_battery),
+                ("gps_info", t.subscribe_gps_info, on_gps),
+                ("health", t.subscribe_health, on_health),
+                ("home", t.subscribe_home, on_home)]
+
+    async def consume(self, name: str, subscribe, apply) -> None:
+        """Keep one stream's latest value, for as long as the link lives."""
+        while True:
+            try:
+                async with contextlib.aclosing(subscribe()) as gen:
+                    async for sample in gen:
+                        apply(sample)
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:  # a stream that breaks is restarted, loudly
+                log.warning("%s: telemetry stream %s failed (%s); restarting", self.state.label, name, exc)
+                await asyncio.sleep(1.0)
+
+    async def request_rates(self) -> bool:
+        """Ask for every stream the GCS needs (MAV_CMD_SET_MESSAGE_INTERVAL).  True if all accepted."""
+        r, t = self.fleet.rates, self.telemetry
+        ok = True
+        for fn, hz in ((t.set_rate_position, r.position), (t.set_rate_position_velocity_ned, r.position),
+                       (t.set_rate_attitude_euler, r.attitude), (t.set_rate_battery, r.battery),
+                       (t.set_rate_gps_info, r.gps), (t.set_rate_landed_state, r.landed),
+                       (t.set_rate_health, r.health)):
+            try:
+                await asyncio.wait_for(fn(hz), 3.0)
+            except (asyncio.TimeoutError, Exception) as exc:  # noqa: PERF203 - per stream, logged
+                ok = False
+                log.info("%s: rate request %s failed: %s", self.state.label, fn.__name__, exc)
+        self.state.rate_requests += 1
+        self.fleet.event("rates_requested", sysid=self.sysid, ok=ok)
+        return ok
+
+    async def keep_rates(self) -> None:
+        """Re-request telemetry rates when a connected vehicle is silent (reconnect / reboot)."""
+        last_request = -math.inf
+        was_connected = False
+        while True:
+            connected = await self.system.is_connected()
+            self.state.connected = connected
+            now = time.monotonic()
+            silent = now - self.state.last_heard > 2.0
+            if connected and ((not was_connected) or silent) and now - last_request > 3.0:
+                last_request = now
+                if not was_connected and self.state.rate_requests:
+                    self.fleet.event("reconnected", sysid=self.sysid)
+                await self.request_rates()
+            was_connected = connected
+            await asyncio.sleep(0.5)
+
+    async def resolve_frame(self) -> VehicleFrame | None:
+        """The vehicle's LOCAL_NED frame (EKF origin + home altitude), or None if not set yet."""
+        if self.state.home is None:
+            return None
+        try:
+            o = await asyncio.wait_for(self.telemetry.get_gps_global_origin(), 3.0)
+            origin = (o.latitude_deg, o.longitude_deg, o.altitude_m)
+        except (asyncio.TimeoutError, Exception) as exc:
+            log.info("%s: no GPS_GLOBAL_ORIGIN (%s)", self.state.label, exc)
+            return None
+        if math.isnan(origin[0]):
+            return None
+        self.state.origin = origin
+        self.frame = VehicleFrame(origin[0], origin[1], origin[2], self.state.home[2])
+        return self.frame
+
+    # -- setpoints ---------------------------------------------------------------------------
+    def to_ned(self, enu) -> np.ndarray:
+        if self.frame is None:
+            raise RuntimeError(f"{self.state.label}: vehicle frame unknown (no home / EKF origin yet)")
+        return mission_to_vehicle_ned(self.fleet.mission_frame, self.frame, enu)
+
+    async def send_setpoint(self, pos_enu, vel_enu, yaw_deg: float, unless: asyncio.Event | None = None) -> bool:
+        """Position + velocity target (GUIDED, type mask 0x0DC0 plus yaw), mission ENU in.
+
+        ``unless``: skip the send if this event is set by the time the vehicle's setpoint lock
+        is ours (an abort's hold setpoint is never overwritten by a stream setpoint queued
+        before it).  Returns whether it was sent."""
+        n, e, d = (float(x) for x in self.to_ned(pos_enu))
+        vn, ve, vu = float(vel_enu[1]), float(vel_enu[0]), float(vel_enu[2])
+        async with self._setpoint_lock:
+            if unless is not None and unless.is_set():
+                return False
+            await self.offboard.set_position_velocity_ned(PositionNedYaw(n, e, d, yaw_deg),
+                                                          VelocityNedYaw(vn, ve, -vu, yaw_deg))
+        self.setpoints_sent += 1
+        return True
+
+    async def enter_guided(self, pos_enu, yaw_deg: float) -> None:
+        """Enter GUIDED with a first position target: setpoint first, then offboard start."""
+        await self.send_setpoint(pos_enu, (0.0, 0.0, 0.0), yaw_deg)
+        await self.offboard.start()
+
+    # -- parameters --------------------------------------------------------------------------
+    async def detect_generation(self) -> str:
+        """'4x' (ArduCopter 4.7+ names) or 'solo' (SYSID_MYGCS & co.), from AUTOPILOT_VERSION."""
+        if self.generation is None:
+            try:
+                v = await asyncio.wait_for(self.info.get_version(), 3.0)
+                self.generation = "4x" if (v.flight_sw_major, v.flight_sw_minor) >= (4, 7) else "solo"
+            except (asyncio.TimeoutError, Exception) as exc:
+                log.info("%s: no autopilot version (%s); trying new parameter names first", self.state.label, exc)
+                self.generation = "4x"
+        return self.generation
+
+    async def _param_candidates(self, key: str) -> list[str]:
+        if key in self._param_names:
+            return [self._param_names[key]]
+        if key not in PARAM_NAMES:
+            return [key]
+        new, old = PARAM_NAMES[key]
+        return [new, old] if await self.detect_generation() == "4x" else [old, new]
+
+    async def get_param(self, key: str) -> tuple[str, float]:
+        """(actual name, value) of a parameter by logical key, trying both name generations."""
+        last: Exception | None = None
+        for name in await self._param_candidates(key):
+            try:
+                if key in INT_PARAMS:
+                    val = float(await self.param.get_param_int(name))
+                else:
+                    val = float(await self.param.get_param_float(name))
+                self._param_names[key] = name
+                return name, val
+            except Exception as exc:  # unknown name on this firmware: try the other spelling
+                last = exc
+        raise RuntimeError(f"parameter {key} not readable ({last})")
+
+    async def set_param(self, key: str, value: float) -> str:
+        name, _ = await self.get_param(key) if key not in self._param_names else (self._param_names[key], None)
+        if key in INT_PARAMS:
+            await self.param.set_param_int(name, int(round(value)))
+        else:
+            await self.param.set_param_float(name, float(value))
+        return name
+
+
+# --------------------------------------------------------------------------- the fleet
+class FleetLink:
+    """All vehicles of a fleet file behind one ``Mavsdk``.  Use as ``async with FleetLink(...)``."""
+
+    def __init__(self, config: FleetConfig, mission_frame: LocalFrame, *, rates: TelemetryRates = TelemetryRates(),
+                 on_event: Callable[[str, dict], None] | None = None):
+        self.config = config
+        self.mission_frame = mission_frame
+        self.rates = rates
+        self.on_event = on_event
+        self.states: dict[int, VehicleState] = {v.sysid: VehicleState(v.sysid, v.name, v.slot) for v in config.vehicles}
+        self.vehicles: dict[int, VehicleLink] = {}
+        self.updated = asyncio.Event()  # set on every position / mode sample (the safety monitor waits on it)
+        self.last_update = 0.0
+        self._ignored: set[int] = set()
+        self._mavsdk: Mavsdk | None = None
+        self._scope = TaskScope("fleet-link")
+        self._pool: concurrent.futures.ThreadPoolExecutor | None = None
+
+    # -- events ------------------------------------------------------------------------------
+    def event(self, kind: str, **fields) -> None:
+        if self.on_event is not None:
+            self.on_event(kind, fields)
+
+    def _notify(self, sysid: int, now: float) -> None:
+        self.last_update = now
+        self.updated.set()
+
+    def by_slot(self) -> list[VehicleState]:
+        return sorted(self.states.values(), key=lambda s: s.slot)
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    async def __aenter__(self) -> "FleetLink":
+        route_mavsdk_log()
+        loop = asyncio.get_running_loop()
+        # MAVSDK's asyncio calls run in the default executor; a vehicle that stops answering
+        # holds a thread for the command timeout, so give the pool room for every vehicle.
+        self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=16 + 8 * len(self.states),
+                                                           thread_name_prefix="mavsdk")
+        loop.set_default_executor(self._pool)
+        self._mavsdk = Mavsdk(Configuration.create_manual(self.config.gcs_sysid, 190, True))
+        for v in self.config.vehicles:
+            await self._mavsdk.add_any_connection(v.url)
+            self.event("connection_added", sysid=v.sysid, url=v.url)
+        await self._scope.__aenter__()
+        self._scope.spawn(self._discover(), "discover")
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        await self.close()
+
+    async def close(self) -> None:
+        try:
+            await self._scope.close()
+        finally:
+            if self._mavsdk is not None:
+                self._mavsdk.destroy()
+                self._mavsdk = None
+
+    async def _discover(self) -> None:
+        by_sysid = {v.sysid: v for v in self.config.vehicles}
+        while True:
+            assert self._mavsdk is not None
+            for system in await self._mavsdk.get_systems():
+                sid = await system.get_system_id()
+                if sid in self.vehicles:
+                    continue
+                if sid not in by_sysid:
+                    if sid not in self._ignored:
+                        self._ignored.add(sid)
+                        log.warning("ignoring system %d: not in the fleet file", sid)
+                        self.event("unknown_system", sysid=sid)
+                    continue
+                self._attach(by_sysid[sid], system)
+            await asyncio.sleep(0.25 if len(self.vehicles) < len(by_sysid) else 2.0)
+
+    def _attach(self, cfg: FleetVehicle, system) -> None:
+        vl = VehicleLink(self, cfg, system)
+        self.vehicles[cfg.sysid] = vl
+        self.states[cfg.sysid].discovered = True
+        for name, sub, apply in vl.stream_specs():
+            self._scope.spawn(vl.consume(name, sub, apply), f"{cfg.sysid}-{name}")
+        self._scope.spawn(vl.keep_rates(), f"{cfg.sysid}-rates")
+        self.event("discovered", sysid=cfg.sysid, name=cfg.name)
+
+    async def wait_discovered(self, timeout: float) -> list[int]:
+        """Wait for every configured vehicle; returns the sysids still missing."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and len(self.vehicles) < len(self.states):
+            await asyncio.sleep(0.1)
+        return sorted(set(self.states) - set(self.vehicles))
+
+    async def wait_telemetry(self, timeout: float) -> list[int]:
+        """Wait until every discovered vehicle streams positions; returns the sysids that do not."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            silent = [s for s, st in self.states.items() if st.link_age() > 1.0]
+            if not silent:
+                return []
+            await asyncio.sleep(0.1)
+        return [s for s, st in self.states.items() if st.link_age() > 1.0]
+
+    # -- commands ----------------------------------------------------------------------------
+    async def command(self, sysid: int, name: str, fn: Callable[[VehicleLink], Awaitable[Any]],
+                      timeout: float = 5.0) -> CommandResult:
+        """Run ``fn(vehicle)`` with a timeout; never raises (the result says what happened)."""
+        st = self.states[sysid]
+        t0 = time.monotonic()
+        vl = self.vehicles.get(sysid)
+        if vl is None:
+            res = CommandResult(sysid, st.name, name, False, "vehicle not connected")
+        else:
+            try:
+                value = await asyncio.wait_for(fn(vl), timeout)
+                res = CommandResult(sysid, st.name, name, True, value=value)
+            except asyncio.TimeoutError:
+                res = CommandResult(sysid, st.name, name, False, f"no answer within {timeout:.1f} s")
+            except asyncio.CancelledError:
+                raise
+            except Exception as exc:  # MAVSDK ActionError/OffboardError/ParamError: reported per vehicle
+                res = CommandResult(sysid, st.name, name, False, str(exc) or type(exc).__name__)
+        res.elapsed_s = time.monotonic() - t0
+        self.event("command", sysid=sysid, command=name, ok=res.ok, error=res.error,
+                   elapsed_ms=round(res.elapsed_s * 1000, 1))
+        return res
+
+    async def for_all(self, name: str, fn: Callable[[VehicleLink], Awaitable[Any]], *, sysids=None,
+                      timeout: float = 5.0) -> dict[int, CommandResult]:
+        """The same command to several vehicles at once: one result each, none waits for another."""
+        ids = list(self.states) if sysids is None else list(sysids)
+        results = await asyncio.gather(*(self.command(s, name, fn, timeout) for s in ids))
+        return dict(zip(ids, results))
+
+    # -- convenience commands ----------------------------------------------------------------
+    async def hold(self, sysid: int) -> CommandResult:
+        return await self.command(sysid, "hold", lambda v: v.action.hold(), 3.0)
+
+    async def rtl(self, sysid: int) -> CommandResult:
+        return await self.command(sysid, "return_to_launch", lambda v: v.action.return_to_launch(), 3.0)
+
+    async def land(self, sysid: int) -> CommandResult:
+        return await self.command(sysid, "land", lambda v: v.action.land(), 3.0)

@@ -1,0 +1,133 @@
+"""One flight, end to end, shared by the headless runner and the TUI.
+
+:func:`simulated_fleet` starts simulated vehicles at the plan's start slots and yields the fleet
+config that describes them; :class:`FlightSession` opens the logs, the fleet link and the executor
+together (and closes them in the right order); :func:`fly` runs preflight → take-off → mission →
+return and writes ``summary.json``.  Faults for simulated vehicles are sent to their control
+sockets when the mission clock starts, with T counted on it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import AsyncIterator
+
+from sitl.faults import Fault
+from sitl.fleet import SimFleet, send_control
+
+from .executor import MissionExecutor
+from .fleet_file import FleetConfig, parse_fleet
+from .fleet_link import FleetLink
+from .mission_log import MissionLog
+from .mission_plan import MissionPlan
+
+log = logging.getLogger("gcs.run")
+
+EXIT_OK, EXIT_ABORTED, EXIT_PREFLIGHT = 0, 4, 5
+
+
+@contextlib.asynccontextmanager
+async def simulated_fleet(mp: MissionPlan, *, ready_delay: float = 1.5, firmware: str = "4x", seed: int = 0,
+                          truth_dir: Path | None = None, params: list[str] | None = None,
+                          wind: tuple[float, float] = (0.0, 0.0), ready_timeout: float = 60.0
+                          ) -> AsyncIterator[tuple[FleetConfig, SimFleet]]:
+    """Simulated vehicles (one process each) at the plan's start slots; stopped on exit, whatever happens."""
+    from .sitl_cli import build_specs, start_slot_homes
+
+    homes = start_slot_homes(mp.mission, mp=mp)
+    if truth_dir is not None:
+        truth_dir.mkdir(parents=True, exist_ok=True)
+    specs = build_specs(homes, truth_dir=truth_dir)
+    fleet = SimFleet(specs, firmware=firmware, ready_delay=ready_delay, seed=seed, params=params, wind=wind)
+    fleet.start()
+    try:
+        missing = await asyncio.to_thread(fleet.wait_ready, ready_timeout)
+        if missing:
+            tail = "; ".join(f"[{s}] {' | '.join(fleet.output[s][-3:])}" for s in missing)
+            raise RuntimeError(f"simulated vehicles {missing} did not start: {tail}")
+        yield parse_fleet(fleet.fleet_dict(), "simulated fleet"), fleet
+    finally:
+        await asyncio.to_thread(fleet.stop)
+
+
+class FlightSession:
+    """Logs + fleet link + executor for one mission, as one ``async with``."""
+
+    def __init__(self, mp: MissionPlan, fleet: FleetConfig, log_dir: Path | None, *, rate_hz: float | None = None):
+        fleet.check_formation(mp.trajectories.n_uavs)
+        self.mp, self.fleet = mp, fleet
+        self.log = MissionLog(log_dir, [v.sysid for v in fleet.vehicles])
+        self.link = FleetLink(fleet, mp.mission.frame, on_event=lambda kind, f: self.log.event(kind, **f))
+        self.executor: MissionExecutor | None = None
+        self.rate_hz = rate_hz
+
+    async def __aenter__(self) -> MissionExecutor:
+        await self.log.__aenter__()
+        self.log.event("session", mission=self.mp.mission.name, vehicles=[v.model_dump() for v in self.fleet.vehicles])
+        try:
+            await self.link.__aenter__()
+            self.executor = MissionExecutor(self.mp, self.link, self.log, rate_hz=self.rate_hz)
+            await self.executor.__aenter__()
+        except BaseException:
+            await self.link.close()
+            await self.log.close()
+            raise
+        return self.executor
+
+    async def __aexit__(self, *exc) -> None:
+        try:
+            if self.executor is not None:
+                await self.log.write_summary(self.executor.summary())
+                await self.executor.__aexit__(*exc)
+        finally:
+            try:
+                await self.link.close()
+            finally:
+                await self.log.close()
+
+
+def schedule_faults(ex: MissionExecutor, fleet: FleetConfig, faults: list[Fault]) -> None:
+    """Send each fault to its vehicle's control socket when the mission clock starts (T on that clock)."""
+    if not faults:
+        return
+    addr = {v.sysid: v.control for v in fleet.vehicles}
+    for f in faults:
+        if not addr.get(f.sysid):
+            raise ValueError(f"fault {f.to_spec()}: vehicle {f.sysid} has no control socket (simulated vehicles only)")
+
+    def on_start() -> None:
+        async def send_all():
+            for f in faults:
+                try:
+                    reply = await asyncio.to_thread(send_control, addr[f.sysid], f"inject {f.to_spec()}")
+                except OSError as exc:
+                    reply = f"error: {exc}"
+                ex.log.event("fault_injected", spec=f.to_spec(), reply=reply)
+        ex._fault_task = asyncio.get_running_loop().create_task(send_all(), name="faults")
+
+    ex.mission_start_listeners.append(on_start)
+
+
+@dataclass
+class FlightResult:
+    outcome: str
+    exit_code: int
+    summary: dict
+
+
+async def fly(ex: MissionExecutor, *, preflight_wait: float = 30.0) -> FlightResult:
+    """Preflight, take off, fly, return; the result says how it ended."""
+    report = await ex.preflight(wait_s=preflight_wait)
+    if not report.ok:
+        return FlightResult("refused", EXIT_PREFLIGHT, ex.summary())
+    await ex.takeoff()
+    if ex.phase == "airborne":
+        await ex.start()
+    await ex.done.wait()
+    outcome = ex.outcome or "aborted"
+    return FlightResult(outcome, EXIT_OK if outcome == "completed" else EXIT_ABORTED, ex.summary())
+

@@ -1,0 +1,242 @@
+"""Safety monitor: the flight rules checked on every telemetry update, in its own task.
+
+:func:`evaluate` is a pure function of the latest vehicle states (mission ENU metres, m/s,
+heights above home) and the executor's current setpoints; :class:`SafetyMonitor` runs it each
+time the fleet link reports a position or flight-mode sample (and at least every 50 ms, so a
+silent link is noticed too) and hands the first violation to the executor's abort.
+
+Rules (limits from the mission, :class:`SafetyLimits`):
+
+* ``separation``   – two UAVs closer than 2 r_Q + ``execution.separation_abort_margin``;
+* ``predicted_separation`` – the same, within ``execution.prediction_horizon`` seconds: each UAV's
+  planned setpoint ahead plus its present tracking error and error rate;
+* ``comm_range``   – two UAVs farther apart than d_com;
+* ``link_lost``    – no telemetry for ``execution.link_timeout`` seconds;
+* ``mode``         – a vehicle left GUIDED (a pilot or the vehicle's own failsafe took over);
+* ``tracking``     – a UAV farther than ``execution.tracking_abort`` from its setpoint;
+* ``altitude``     – outside [z_min, z_max] widened by ``execution.altitude_tolerance``;
+* ``battery``      – below ``execution.battery_critical_pct``;
+* ``geofence``     – outside the workspace rectangle by more than ``execution.geofence_margin``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import itertools
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Awaitable, Callable
+
+import numpy as np
+
+from planning.mission import Mission
+
+from .fleet_link import GUIDED, FleetLink, VehicleState
+
+ALL_RULES = ("separation", "predicted_separation", "comm_range", "link_lost", "mode", "tracking", "altitude",
+             "battery", "geofence")
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Abort thresholds, metres / seconds / percent."""
+
+    min_separation: float
+    d_com: float
+    link_timeout: float
+    prediction_horizon: float
+    tracking_abort: float
+    z_low: float
+    z_high: float
+    fence: tuple[float, float, float, float]  # east_min, east_max, north_min, north_max
+    battery_critical: float
+
+    @classmethod
+    def from_mission(cls, m: Mission) -> "SafetyLimits":
+        c, x = m.constraints, m.execution
+        e0, e1, n0, n1 = m.workspace.bounds_enu()
+        g = x.geofence_margin
+        return cls(min_separation=2 * c.r_q + x.separation_abort_margin, d_com=c.d_com, link_timeout=x.link_timeout,
+                   prediction_horizon=x.prediction_horizon, tracking_abort=x.tracking_abort,
+                   z_low=c.z_min - x.altitude_tolerance, z_high=c.z_max + x.altitude_tolerance,
+                   fence=(e0 - g, e1 + g, n0 - g, n1 + g), battery_critical=x.battery_critical_pct)
+
+
+@dataclass
+class Violation:
+    """One broken rule: which vehicles, the measured value against the limit, and when."""
+
+    rule: str
+    sysids: tuple[int, ...]
+    message: str
+    value: float
+    limit: float
+    sample_time: float  # monotonic time of the telemetry that showed it (or when a timeout ran out)
+    detected: float = field(default_factory=time.monotonic)
+
+    def to_dict(self) -> dict:
+        return {"rule": self.rule, "sysids": list(self.sysids), "message": self.message,
+                "value": round(self.value, 3), "limit": round(self.limit, 3)}
+
+
+@dataclass
+class Setpoint:
+    """The executor's current target for one UAV and its planned positions ahead (mission ENU)."""
+
+    pos: np.ndarray
+    vel: np.ndarray
+    ahead: list[tuple[float, np.ndarray]] = field(default_factory=list)  # (tau s, planned position)
+
+
+def extrapolated(s: VehicleState, now: float) -> np.ndarray | None:
+    """Position (ENU) advanced from its sample time to ``now`` with the measured velocity."""
+    if s.enu is None:
+        return None
+    if s.vel_enu is None:
+        return s.enu
+    return s.enu + s.vel_enu * min(max(now - s.last_position, 0.0), 0.5)
+
+
+def evaluate(states: list[VehicleState], limits: SafetyLimits, rules: set[str], now: float,
+             setpoints: dict[int, Setpoint] | None = None) -> tuple[list[Violation], dict[str, float]]:
+    """Check ``rules`` over the vehicles' latest states.
+
+    Returns the violations and the measured figures (``min_separation``, ``max_pair_distance``,
+    ``max_tracking_error`` in metres; NaN when not measurable)."""
+    out: list[Violation] = []
+    setpoints = setpoints or {}
+    pos = {s.sysid: extrapolated(s, now) for s in states}
+    figures = {"min_separation": math.nan, "max_pair_distance": math.nan, "max_tracking_error": math.nan}
+
+    for s in states:
+        if "link_lost" in rules and s.link_age(now) > limits.link_timeout:
+            age = s.link_age(now)
+            out.append(Violation("link_lost", (s.sysid,), f"{s.label}: no telemetry for "
+                                 f"{age:.1f} s (limit {limits.link_timeout:.1f} s): link lost",
+                                 age, limits.link_timeout, s.last_heard + limits.link_timeout))
+        if "mode" in rules and s.flight_mode != GUIDED and s.flight_mode != "UNKNOWN":
+            out.append(Violation("mode", (s.sysid,), f"{s.label}: left GUIDED, now {s.flight_mode} "
+                                 "(a pilot or the vehicle's failsafe took over)", 0.0, 0.0, now))
+        if "battery" in rules and s.battery_pct < limits.battery_critical:
+            out.append(Violation("battery", (s.sysid,), f"{s.label}: battery {s.battery_pct:.0f} % is below "
+                                 f"the critical {limits.battery_critical:.0f} %", s.battery_pct,
+                                 limits.battery_critical, now))
+        p = pos[s.sysid]
+        if p is None:
+            continue
+        if "altitude" in rules and not (limits.z_low <= p[2] <= limits.z_high):
+            out.append(Violation("altitude", (s.sysid,), f"{s.label}: height {p[2]:.1f} m outside "
+                                 f"[{limits.z_low:.1f}, {limits.z_high:.1f}] m", float(p[2]),
+                                 limits.z_low if p[2] < limits.z_low else limits.z_high, s.last_position))
+        e0, e1, n0, n1 = limits.fence
+        if "geofence" in rules and not (e0 <= p[0] <= e1 and n0 <= p[1] <= n1):
+            out.append(Violation("geofence", (s.sysid,), f"{s.label}: at ENU ({p[0]:.1f}, {p[1]:.1f}) m, outside "
+                                 f"the workspace (east {e0:.1f}..{e1:.1f}, north {n0:.1f}..{n1:.1f})",
+                                 0.0, 0.0, s.last_position))
+        sp = setpoints.get(s.sysid)
+        if sp is not None:
+            err = float(np.linalg.norm(p - sp.pos))
+            figures["max_tracking_error"] = np.nanmax([figures["max_tracking_error"], err])
+            if "tracking" in rules and err > limits.tracking_abort:
+                out.append(Violation("tracking", (s.sysid,), f"{s.label}: {err:.1f} m from its setpoint "
+                                     f"(limit {limits.tracking_abort:.1f} m)", err, limits.tracking_abort,
+                                     s.last_position))
+
+    fresh = [s for s in states if pos[s.sysid] is not None and s.link_age(now) <= limits.link_timeout]
+    dmin, dmax = math.inf, -math.inf
+    for a, b in itertools.combinations(fresh, 2):
+        pa, pb = pos[a.sysid], pos[b.sysid]
+        d = float(np.linalg.norm(pa - pb))
+        dmin, dmax = min(dmin, d), max(dmax, d)
+        t_sample = max(a.last_position, b.last_position)
+        if "separation" in rules and d < limits.min_separation:
+            out.append(Violation("separation", (a.sysid, b.sysid), f"{a.label} and {b.label} are {d:.2f} m apart "
+                                 f"(limit {limits.min_separation:.2f} m)", d, limits.min_separation, t_sample))
+        if "comm_range" in rules and d > limits.d_com:
+            out.append(Violation("comm_range", (a.sysid, b.sysid), f"{a.label} and {b.label} are {d:.1f} m apart, "
+                                 f"beyond the communication range {limits.d_com:.1f} m", d, limits.d_com, t_sample))
+        if "predicted_separation" in rules and limits.prediction_horizon > 0:
+            dp, tau = _predicted_min(a, b, pa, pb, setpoints, limits.prediction_horizon)
+            if dp < limits.min_separation and d >= limits.min_separation:
+                out.append(Violation("predicted_separation", (a.sysid, b.sysid),
+                                     f"{a.label} and {b.label} would be {dp:.2f} m apart in {tau:.1f} s "
+                                     f"(limit {limits.min_separation:.2f} m; now {d:.2f} m)", dp,
+                                     limits.min_separation, t_sample))
+    if dmin < math.inf:
+        figures["min_separation"], figures["max_pair_distance"] = dmin, dmax
+    return out, figures
+
+
+def _predicted_min(a: VehicleState, b: VehicleState, pa, pb, setpoints: dict[int, Setpoint],
+                   horizon: float) -> tuple[float, float]:
+    """Smallest predicted distance of a pair within the horizon, and when (s from now).
+
+    With setpoints: planned position ahead + present error + error rate x tau (the plan's own
+    manoeuvres are not mistaken for a collision course).  Without: straight-line motion."""
+    taus = np.linspace(horizon / 4, horizon, 4)
+    best, when = math.inf, 0.0
+    for tau in taus:
+        qa, qb = _predict(a, pa, setpoints.get(a.sysid), tau), _predict(b, pb, setpoints.get(b.sysid), tau)
+        d = float(np.linalg.norm(qa - qb))
+        if d < best:
+            best, when = d, float(tau)
+    return best, when
+
+
+def _predict(s: VehicleState, p: np.ndarray, sp: Setpoint | None, tau: float) -> np.ndarray:
+    v = s.vel_enu if s.vel_enu is not None else np.zeros(3)
+    if sp is None or not sp.ahead:
+        return p + v * tau
+    ahead = min(sp.ahead, key=lambda x: abs(x[0] - tau))[1]
+    return ahead + (p - sp.pos) + (v - sp.vel) * tau
+
+
+class SafetyMonitor:
+    """Runs :func:`evaluate` on every telemetry update and calls ``on_violation`` once.
+
+    ``rules`` is the set of rules in force (the executor widens it as the flight progresses);
+    ``setpoints`` the executor's current targets.  Figures are accumulated while ``recording``."""
+
+    def __init__(self, link: FleetLink, limits: SafetyLimits,
+                 on_violation: Callable[[Violation], Awaitable[None]]):
+        self.link = link
+        self.limits = limits
+        self.on_violation = on_violation
+        self.rules: set[str] = set()
+        self.setpoints: dict[int, Setpoint] = {}
+        self.recording = False
+        self.tripped: Violation | None = None
+        self.min_separation = math.inf
+        self.max_pair_distance = 0.0
+        self.max_tracking_error = 0.0
+        self.latest: dict[str, float] = {}
+        self.evaluations = 0
+        self.sysids: list[int] | None = None  # vehicles still under GCS control (None = all)
+        self._abort_task: asyncio.Task | None = None
+
+    async def run(self) -> None:
+        while True:
+            try:
+                await asyncio.wait_for(self.link.updated.wait(), 0.05)
+            except asyncio.TimeoutError:
+                pass
+            self.link.updated.clear()
+            self.check_now()
+
+    def check_now(self) -> list[Violation]:
+        now = time.monotonic()
+        states = [s for s in self.link.states.values() if self.sysids is None or s.sysid in self.sysids]
+        violations, fig = evaluate(states, self.limits, self.rules, now, self.setpoints)
+        self.evaluations += 1
+        self.latest = fig
+        if self.recording:
+            if not math.isnan(fig["min_separation"]):
+                self.min_separation = min(self.min_separation, fig["min_separation"])
+                self.max_pair_distance = max(self.max_pair_distance, fig["max_pair_distance"])
+            if not math.isnan(fig["max_tracking_error"]):
+                self.max_tracking_error = max(self.max_tracking_error, fig["max_tracking_error"])
+        if violations and self.tripped is None:
+            self.tripped = violations[0]
+            self._abort_task = asyncio.get_running_loop().create_task(self.on_violation(violations[0]), name="abort")
+        return violations

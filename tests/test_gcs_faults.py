@@ -1,0 +1,105 @@
+"""Safety monitor and abort against faults injected into the simulated fleet (issue: GCS core)."""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+
+from .gcs_helpers import fly_sim
+from .truth import common_grid, min_separation
+
+
+def _speed(tr, t0, t1):
+    m = (tr["t"] >= t0) & (tr["t"] <= t1)
+    p = tr["enu"][m]
+    return np.linalg.norm(np.diff(p, axis=0), axis=1).sum() / max(t1 - t0, 1e-6)
+
+
+async def test_link_drop_aborts_others_hold_then_rtl_all_land(planned, tmp_path):
+    mp = planned("bridge-alignment")
+    f = await fly_sim(mp, tmp_path, faults=("link-drop:2@4+8",))
+    assert f.result.outcome == "aborted" and f.result.exit_code == 4
+    s = f.summary
+    assert s["abort_rule"] == "link_lost" and s["abort_vehicles"] == [2]
+    assert "sim-2" in s["abort_reason"] and "link lost" in s["abort_reason"]
+    abort = f.events_of("abort")[0]
+    start = f.events_of("mission_start")[0]["t"]
+    assert abort["t"] - (start + 4.0) <= 2.0, "abort more than 2 s after the link dropped"
+    assert s["abort_latency_ms"] < 200
+    # the other two hold (GUIDED, nearly still) before their RTL, then everyone lands
+    for n in (0, 2):
+        tr = f.truth[n]
+        rtl = tr["t"][tr["mode"] == "RTL"]
+        assert rtl.size and rtl[0] >= abort["t"] + 1.5, f"UAV{n + 1} went home without holding first"
+        assert _speed(tr, rtl[0] - 0.5, rtl[0]) < 0.5
+    for n, tr in enumerate(f.truth):
+        assert tr["landed"][-1] == 1 and tr["armed"][-1] == 0, f"UAV{n + 1} not down"
+    # the dropped vehicle went home on its own GCS failsafe
+    assert "RTL" in set(f.truth[1]["mode"])
+    _, pos = common_grid(f.truth)
+    assert min_separation(pos) >= 1.0
+
+
+async def test_pilot_mode_change_aborts_and_leaves_that_vehicle_to_its_pilot(planned, tmp_path):
+    mp = planned("bridge-alignment")
+    f = await fly_sim(mp, tmp_path, faults=("mode-change:3@3",), abort_action="land")
+    assert f.result.outcome == "aborted"
+    s = f.summary
+    assert s["abort_rule"] == "mode" and s["abort_vehicles"] == [3]
+    assert "left GUIDED" in s["abort_reason"]
+    assert "pilot" in s["vehicles"]["3"]
+    for n in (0, 1):
+        assert f.truth[n]["landed"][-1] == 1 and "LAND" in set(f.truth[n]["mode"])
+    assert "LAND" not in set(f.truth[2]["mode"]), "the GCS must not take the vehicle back from its pilot"
+
+
+async def test_gust_toward_each_other_aborts_before_separation_is_lost(planned, tmp_path):
+    mp = planned("bridge-alignment")
+    # the formation flies east: UAV2 is on the north side, UAV3 on the south side
+    f = await fly_sim(mp, tmp_path, faults=("gust:2@6+3,mps=6,dir=180", "gust:3@6+3,mps=6,dir=0"),
+                      abort_action="land")
+    s = f.summary
+    assert s["outcome"] == "aborted"
+    assert s["abort_rule"] in ("separation", "predicted_separation", "tracking")
+    _, pos = common_grid(f.truth)
+    assert min_separation(pos) >= 2 * mp.mission.constraints.r_q, "the gust brought two UAVs within 2 r_Q"
+
+
+async def test_pause_resume_keeps_the_formation_together(planned, tmp_path):
+    mp = planned("bridge-alignment")
+    record = {}
+
+    async def operator(ex):
+        while (ex.mission_time or 0.0) < 5.0:
+            await asyncio.sleep(0.05)
+        assert ex.pause()
+        record["pause"] = (asyncio.get_running_loop().time(), ex.clock)
+        import time
+        record["pause_wall"] = time.time()
+        await asyncio.sleep(6.0)
+        record["resume_wall"] = time.time()
+        record["clock_at_resume"] = ex.clock
+        assert ex.resume()
+        while ex.clock < record["clock_at_resume"] + 5.0:
+            await asyncio.sleep(0.05)
+        record["factor_after"] = ex.factor
+        await ex.land()
+
+    f = await fly_sim(mp, tmp_path, operator=operator)
+    assert f.summary["abort_rule"] == "operator"
+    clock_pause = record["pause"][1]
+    # the clock stopped within the rate-limited slow-down, then went on after the resume
+    assert record["clock_at_resume"] - clock_pause < 2.5
+    assert record["factor_after"] > 0.99
+    grid, pos = common_grid(f.truth)
+    held = (grid > record["pause_wall"] + 3.0) & (grid < record["resume_wall"])
+    assert held.sum() > 20
+    vel = np.linalg.norm(np.diff(pos[:, held], axis=1), axis=-1) / 0.05
+    assert np.median(vel) < 0.3, "the formation did not hold still while paused"
+    # the shape held: pair distances during the pause match the nominal triangle's
+    off = mp.mission.offsets
+    for a, b in ((0, 1), (0, 2), (1, 2)):
+        d = np.linalg.norm(pos[a, held] - pos[b, held], axis=1)
+        assert np.abs(d - np.linalg.norm(off[a] - off[b])).max() < 0.6
+    assert f.events_of("pause") and f.events_of("resume")

@@ -1,0 +1,122 @@
+"""The GCS flies the shipped missions end to end against the simulated fleet (real mavsdk over
+127.0.0.1), judged on the simulators' ground truth (issue: GCS core)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from .gcs_helpers import SIM_FAST, fly_sim
+from .truth import common_grid, load_truth, min_separation, obstacle_intrusions
+
+
+def _judge_completed(flight, mp):
+    m = mp.mission
+    assert flight.result.outcome == "completed", flight.summary["abort_reason"]
+    assert flight.result.exit_code == 0
+    # every vehicle down and disarmed, on ground truth
+    for n, tr in enumerate(flight.truth):
+        assert tr["landed"][-1] == 1 and tr["armed"][-1] == 0, f"UAV{n + 1} did not end landed and disarmed"
+    _, pos = common_grid(flight.truth)
+    assert min_separation(pos) >= 2 * m.constraints.r_q
+    assert obstacle_intrusions(pos, m.obstacle_array()) == []
+    # t1..t4 on the mission clock within 1.5 s of plan, for every transition
+    assert len(flight.summary["transitions"]) == len(mp.trajectories.transitions) >= 1
+    for tr in flight.summary["transitions"]:
+        assert set(tr["actual"]) == {"t1", "t2", "t3", "t4"}
+        for k, planned in tr["planned"].items():
+            assert abs(tr["actual"][k] - planned) <= 1.5, (tr["shape"], k, planned, tr["actual"][k])
+    s = flight.summary
+    assert s["min_separation_m"] >= 2 * m.constraints.r_q
+    assert s["max_pair_distance_m"] <= m.constraints.d_com
+    assert s["max_tracking_error_m"] < m.execution.tracking_abort
+    assert 19.0 <= s["setpoint_rate_hz"] <= 21.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["bridge-alignment", "bridge-rotation"])
+async def test_mission_completes_end_to_end(name, planned, tmp_path):
+    mp = planned(name)
+    flight = await fly_sim(mp, tmp_path, end_action="land")
+    _judge_completed(flight, mp)
+    kinds = {e["kind"] for e in flight.events}
+    assert {"preflight", "phase", "command", "mission_start", "transition", "complete", "down"} <= kinds
+    if name == "bridge-rotation":
+        # in the rotation the triangle stands up: UAV2/UAV3 at different heights while holding the shape
+        tr = mp.trajectories.transitions[0]
+        t0 = flight.events_of("mission_start")[0]["t"]
+        grid, pos = common_grid(flight.truth)
+        hold = (grid - t0 > tr.t2 + 0.3) & (grid - t0 < tr.t3 - 0.1)
+        assert hold.any()
+        assert np.abs(pos[1, hold, 2] - pos[2, hold, 2]).min() > 3.0
+
+
+@pytest.mark.slow
+def test_run_cli_shrink_mission_with_rtl(tmp_path, mission_path):
+    """``formation-gcs run --sim`` end to end: exit 0, summary/events/telemetry files, RTL home."""
+    log = tmp_path / "log"
+    cmd = [sys.executable, "-m", "gcs.cli", "run", str(mission_path("bridge-shrink")), "--sim", "--log", str(log),
+           "--truth-dir", str(tmp_path / "truth"), "--ready-delay", "1"] + [a for p in SIM_FAST for a in ("--sim-param", p)]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=400)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "COMPLETED" in p.stdout and "transition shrink" in p.stdout
+    s = json.loads((log / "summary.json").read_text())
+    for key in ("outcome", "abort_reason", "min_separation_m", "max_pair_distance_m", "max_tracking_error_m",
+                "transitions", "setpoint_rate_hz", "setpoint_jitter_p99_ms"):
+        assert key in s
+    assert s["outcome"] == "completed" and s["abort_reason"] is None
+    assert s["setpoint_jitter_p99_ms"] < 10.0
+    events = [json.loads(x) for x in (log / "events.jsonl").read_text().splitlines()]
+    assert [e["point"] for e in events if e["kind"] == "transition"] == ["t1", "t2", "t3", "t4"]
+    assert any(e["kind"] == "command" and e["command"] == "rtl" for e in events)
+    for sysid in (1, 2, 3):
+        rows = (log / f"telemetry-{sysid}.csv").read_text().splitlines()
+        assert rows[0].startswith("t,mission_t,east,north,up") and len(rows) > 300
+    from planning.mission import load_mission
+    m = load_mission(mission_path("bridge-shrink"))
+    truth = [load_truth(tmp_path / "truth" / f"truth-{n}.csv", m.frame) for n in (1, 2, 3)]
+    _, pos = common_grid(truth)
+    assert min_separation(pos) >= 2 * m.constraints.r_q
+    assert obstacle_intrusions(pos, m.obstacle_array()) == []
+    for n, tr in enumerate(truth):
+        # RTL: came back to its own home (the ground below its start slot) and landed there
+        assert tr["landed"][-1] == 1 and tr["armed"][-1] == 0
+        assert "RTL" in set(tr["mode"])
+        assert np.hypot(*(tr["enu"][-1, :2] - tr["enu"][0, :2])) < 1.5, f"UAV{n + 1} did not land at home"
+
+
+def test_killed_run_leaves_readable_logs(tmp_path, mission_path):
+    """SIGKILL mid-flight: every logged line is whole, and at most about a second is lost."""
+    log = tmp_path / "log"
+    cmd = [sys.executable, "-m", "gcs.cli", "run", str(mission_path("bridge-alignment")), "--sim", "--log", str(log),
+           "--ready-delay", "1"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline:
+            ev = log / "events.jsonl"
+            if ev.exists() and '"phase": "climb"' in ev.read_text():
+                break
+            time.sleep(0.2)
+        else:
+            pytest.fail("the run never reached the climb")
+        time.sleep(3.0)
+        killed_at = time.time()
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait(10)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    events = [json.loads(x) for x in (log / "events.jsonl").read_text().splitlines()]  # every line parses
+    assert events[0]["kind"] == "session"
+    rows = (log / "telemetry-1.csv").read_text().splitlines()
+    last_t = float(rows[-1].split(",")[0])
+    assert killed_at - last_t < 1.5, f"lost {killed_at - last_t:.1f} s of telemetry"
+    assert all(len(r.split(",")) == len(rows[0].split(",")) for r in rows)

@@ -1,0 +1,54 @@
+"""Preflight against the simulated fleet: named refusals, unknown systems, Solo parameter names."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from gcs.fleet_file import parse_fleet
+from gcs.mission_run import FlightSession, fly
+from gcs.sitl_cli import build_specs, start_slot_homes
+from sitl.fleet import SimFleet
+
+
+async def test_preflight_refuses_missing_vehicle_by_name_and_ignores_unknown_sysid(planned, tmp_path):
+    mp = planned("bridge-alignment")
+    specs = build_specs(start_slot_homes(mp.mission, mp=mp))
+    specs[2].sysid, specs[2].name = 7, "stray-7"  # the third link carries a vehicle the fleet file does not list
+    fleet = SimFleet(specs, firmware="solo", ready_delay=1.0)
+    with fleet:
+        assert fleet.wait_ready(20) == []
+        d = fleet.fleet_dict()
+        d["vehicles"][2].update(sysid=3, name="solo-3")
+        cfg = parse_fleet(d)
+        async with FlightSession(mp, cfg, tmp_path / "log") as ex:
+            res = await fly(ex, preflight_wait=4.0)
+            states = {s: (st.armed, st.flight_mode) for s, st in ex.link.states.items()}
+    assert res.outcome == "refused" and res.exit_code == 5
+    report = ex.preflight_report
+    bad = [str(i) for i in report.failures]
+    assert any("solo-3" in b and "connected" in b and "not heard" in b for b in bad), bad
+    assert all(i.ok for i in report.items if i.sysid in (1, 2)), bad
+    # old firmware: the GCS system id lives in SYSID_MYGCS; it was found and checked on both vehicles
+    names = {(i.sysid, i.name) for i in report.items}
+    assert (1, "param SYSID_MYGCS") in names and (2, "param SYSID_MYGCS") in names
+    events = [json.loads(x) for x in (tmp_path / "log" / "events.jsonl").read_text().splitlines()]
+    assert any(e["kind"] == "unknown_system" and e["sysid"] == 7 for e in events)
+    assert not any(e["kind"] == "command" and e["command"] == "arm" for e in events), "armed after a refusal"
+    assert states[1][0] is False and states[2][0] is False
+
+
+def test_run_cli_bad_inputs_exit_2(tmp_path, mission_path):
+    bad_fleet = tmp_path / "fleet.yaml"
+    bad_fleet.write_text("vehicles:\n  - {name: a, sysid: 1, url: 'nowhere', slot: 0}\n")
+    p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", str(mission_path("bridge-alignment")),
+                        "--fleet", str(bad_fleet)], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "vehicles.0.url" in p.stderr and "Traceback" not in p.stderr
+    p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", str(mission_path("bridge-alignment")), "--sim",
+                        "--inject", "teleport:1@3"], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "unknown kind" in p.stderr
+    missing = tmp_path / "nope.yaml"
+    p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", str(missing), "--sim"], capture_output=True, text=True,
+                       timeout=60)
+    assert p.returncode == 2 and "Traceback" not in p.stderr

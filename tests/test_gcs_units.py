@@ -1,0 +1,145 @@
+"""Frames, safety rules and fleet files: the GCS's pure parts (issue: GCS core)."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from gcs.fleet_file import parse_fleet
+from gcs.fleet_link import VehicleState
+from gcs.frames import LATLON_TO_M, VehicleFrame, geodetic_to_mission, mission_to_vehicle_ned
+from gcs.safety import ALL_RULES, SafetyLimits, Setpoint, evaluate
+from planning.frames import LocalFrame
+from planning.mission import MissionError
+from sitl.vehicle import LATLON_TO_M as SIM_LATLON_TO_M
+
+SITE = LocalFrame(-33.8760, 151.1900, 20.0)
+
+
+def _vehicle_frame(east: float, north: float) -> VehicleFrame:
+    lat, lon, alt = SITE.to_geodetic(east, north, 0.0)
+    return VehicleFrame(float(lat), float(lon), float(alt), float(alt))
+
+
+def test_mission_enu_to_each_vehicles_ned_with_homes_metres_apart():
+    assert LATLON_TO_M == SIM_LATLON_TO_M  # the GCS and the simulated firmware share ArduPilot's constant
+    homes = [(10.0, 20.0), (14.0, 20.0), (10.0, 26.5)]
+    frames = [_vehicle_frame(*h) for h in homes]
+    target = np.array([30.0, 40.0, 10.0])
+    neds = [mission_to_vehicle_ned(SITE, f, target) for f in frames]
+    for (he, hn), ned in zip(homes, neds):
+        # the same mission point is a different NED point for each vehicle: relative to its own home
+        # (ArduPilot's flat-earth metres differ from WGS-84 ones by ~0.4 % here; the geodetic point is exact)
+        assert ned[0] == pytest.approx(40.0 - hn, rel=0.005)
+        assert ned[1] == pytest.approx(30.0 - he, rel=0.005)
+        assert ned[2] == pytest.approx(-10.0)
+    # identical NED setpoints to vehicles whose homes are 4 m apart are 4 m apart in the mission frame
+    back = [f.ned_to_geodetic(np.array([5.0, 5.0, -8.0])) for f in frames[:2]]
+    pts = [geodetic_to_mission(SITE, *b) for b in back]
+    assert np.linalg.norm(pts[1] - pts[0]) == pytest.approx(4.0, abs=0.03)
+    # round trip through the vehicle frame
+    lat, lon, up = frames[2].ned_to_geodetic(neds[2])
+    assert np.allclose(geodetic_to_mission(SITE, lat, lon, up), target, atol=1e-3)
+
+
+def test_home_altitude_differs_from_ekf_origin():
+    f = VehicleFrame(-33.876, 151.19, 20.0, 21.5)  # home 1.5 m above the EKF origin
+    ned = f.geodetic_to_ned(-33.876, 151.19, 10.0)  # 10 m above home
+    assert ned[2] == pytest.approx(-11.5)
+
+
+def _state(sysid, enu, vel=(0.0, 0.0, 0.0), mode="OFFBOARD", age=0.0, battery=90.0, now=None):
+    now = time.monotonic() if now is None else now
+    s = VehicleState(sysid=sysid, name=f"v{sysid}", slot=sysid - 1)
+    s.enu, s.vel_enu = np.array(enu, dtype=float), np.array(vel, dtype=float)
+    s.last_heard = s.last_position = now - age
+    s.flight_mode, s.battery_pct = mode, battery
+    return s
+
+
+LIMITS = SafetyLimits(min_separation=1.2, d_com=30.0, link_timeout=1.5, prediction_horizon=1.0, tracking_abort=3.0,
+                      z_low=6.0, z_high=16.0, fence=(0.0, 150.0, 0.0, 110.0), battery_critical=20.0)
+
+
+def _rules(states, now, setpoints=None):
+    v, fig = evaluate(states, LIMITS, set(ALL_RULES), now, setpoints)
+    return sorted({x.rule for x in v}), v, fig
+
+
+def test_safety_rules_each_fire_with_the_vehicle_named():
+    now = time.monotonic()
+    ok = [_state(1, (10, 10, 10), now=now), _state(2, (14, 10, 10), now=now), _state(3, (12, 14, 10), now=now)]
+    rules, _, fig = _rules(ok, now)
+    assert rules == []
+    assert fig["min_separation"] == pytest.approx(4.0) and fig["max_pair_distance"] == pytest.approx(math.hypot(2, 4))
+    cases = {
+        "separation": [_state(1, (10, 10, 10), now=now), _state(2, (11, 10, 10), now=now)],
+        "comm_range": [_state(1, (10, 10, 10), now=now), _state(2, (45, 10, 10), now=now)],
+        "link_lost": [_state(1, (10, 10, 10), now=now), _state(2, (14, 10, 10), age=1.6, now=now)],
+        "mode": [_state(1, (10, 10, 10), now=now), _state(2, (14, 10, 10), mode="HOLD", now=now)],
+        "altitude": [_state(1, (10, 10, 10), now=now), _state(2, (14, 10, 17.2), now=now)],
+        "battery": [_state(1, (10, 10, 10), now=now), _state(2, (14, 10, 10), battery=12, now=now)],
+        "geofence": [_state(1, (10, 10, 10), now=now), _state(2, (-2, 10, 10), now=now)],
+        # 4 m apart, closing at 3 m/s: 1 m apart in 1 s
+        "predicted_separation": [_state(1, (10, 10, 10), vel=(1.5, 0, 0), now=now),
+                                 _state(2, (14, 10, 10), vel=(-1.5, 0, 0), now=now)],
+    }
+    for rule, states in cases.items():
+        rules, v, _ = _rules(states, now)
+        assert rules == [rule], (rule, rules)
+        assert any("v2" in x.message or "v1" in x.message for x in v)
+    # tracking needs a setpoint
+    rules, v, fig = _rules(ok, now, {1: Setpoint(np.array([10, 13.5, 10.0]), np.zeros(3))})
+    assert rules == ["tracking"] and fig["max_tracking_error"] == pytest.approx(3.5)
+
+
+def test_predicted_separation_follows_the_plan_not_straight_lines():
+    """Two UAVs converging *as planned* (a reshaping) are not a collision course."""
+    now = time.monotonic()
+    a = _state(1, (10, 10, 10), vel=(1.5, 0, 0), now=now)
+    b = _state(2, (14, 10, 10), vel=(-1.5, 0, 0), now=now)
+    # the plan decelerates them to stop 2 m apart
+    sp = {1: Setpoint(a.enu.copy(), a.vel_enu.copy(), [(t, np.array([10 + 1.0 * t, 10, 10])) for t in (0.25, 0.5, 0.75, 1.0)]),
+          2: Setpoint(b.enu.copy(), b.vel_enu.copy(), [(t, np.array([14 - 1.0 * t, 10, 10])) for t in (0.25, 0.5, 0.75, 1.0)])}
+    rules, _, _ = _rules([a, b], now, sp)
+    assert rules == []
+
+
+def test_safety_limits_come_from_the_mission(planned):
+    m = planned("bridge-alignment").mission
+    lim = SafetyLimits.from_mission(m)
+    assert lim.min_separation == pytest.approx(2 * m.constraints.r_q + m.execution.separation_abort_margin)
+    assert lim.d_com == m.constraints.d_com and lim.link_timeout == 1.5
+
+
+def test_fleet_file_errors_name_the_field():
+    good = {"gcs_sysid": 255, "vehicles": [{"name": "a", "sysid": 1, "url": "udpin://127.0.0.1:14551", "slot": 0}]}
+    assert parse_fleet(good).vehicles[0].name == "a"
+    bad = {"vehicles": [{"name": "a", "sysid": 1, "url": "udpin://127.0.0.1:1", "slot": 0},
+                        {"name": "b", "sysid": 1, "url": "udpin://127.0.0.1:2", "slot": 1}]}
+    with pytest.raises(MissionError, match="sysid must be unique"):
+        parse_fleet(bad)
+    with pytest.raises(MissionError, match=r"vehicles\.0\.url"):
+        parse_fleet({"vehicles": [{"name": "a", "sysid": 1, "url": "127.0.0.1:14551", "slot": 0}]})
+    cfg = parse_fleet(good)
+    with pytest.raises(MissionError, match="slots must be exactly 0..2"):
+        cfg.check_formation(3)
+
+
+def test_mission_execution_rules(planned):
+    from planning.mission import parse_mission
+    import yaml
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[1] / "missions"
+    data = yaml.safe_load((root / "bridge-alignment.yaml").read_text())
+    site = yaml.safe_load((root / "light-rail-bridge.site.yaml").read_text())
+    data.pop("site")
+    data = {**site, **data, "execution": {"rtl_altitude": 12.0, "tracking_abort": 0.5}}
+    with pytest.raises(MissionError) as ei:
+        parse_mission(data)
+    text = str(ei.value)
+    assert "execution.rtl_altitude: 12.0" in text and "tallest obstacle" in text
+    assert "execution.tracking_abort: 0.5" in text

@@ -1,0 +1,53 @@
+"""Ground truth of simulated flights, in the mission's ENU frame, for judging what really flew."""
+
+from __future__ import annotations
+
+import csv
+import itertools
+from pathlib import Path
+
+import numpy as np
+
+
+def load_truth(path: Path, frame) -> dict[str, np.ndarray]:
+    """One vehicle's truth CSV -> arrays: t (epoch s), enu (T, 3) mission ENU m, mode, armed, landed."""
+    with open(path) as fh:
+        rows = list(csv.DictReader(fh))
+    t = np.array([float(r["t"]) for r in rows])
+    lat = np.array([float(r["lat"]) for r in rows])
+    lon = np.array([float(r["lon"]) for r in rows])
+    up = -np.array([float(r["down"]) for r in rows])
+    e, n, _ = frame.to_enu(lat, lon, np.full_like(lat, frame.alt0))
+    return {"t": t, "enu": np.stack([e, n, up], axis=1), "mode": np.array([r["mode"] for r in rows]),
+            "armed": np.array([float(r["armed"]) for r in rows]), "landed": np.array([float(r["landed"]) for r in rows])}
+
+
+def common_grid(truths: list[dict], dt: float = 0.05, airborne_only: bool = True):
+    """Resample every vehicle's ENU truth on one time grid (where all were logging)."""
+    t0 = max(tr["t"][0] for tr in truths)
+    t1 = min(tr["t"][-1] for tr in truths)
+    grid = np.arange(t0, t1, dt)
+    pos = np.stack([np.stack([np.interp(grid, tr["t"], tr["enu"][:, k]) for k in range(3)], axis=1)
+                    for tr in truths])  # (N, T, 3)
+    if airborne_only:
+        flying = np.all(pos[:, :, 2] > 0.3, axis=0)
+        return grid[flying], pos[:, flying]
+    return grid, pos
+
+
+def min_separation(pos: np.ndarray) -> float:
+    """Smallest 3-D distance between any two vehicles over the grid (m)."""
+    return float(min(np.linalg.norm(pos[a] - pos[b], axis=1).min()
+                     for a, b in itertools.combinations(range(pos.shape[0]), 2)))
+
+
+def obstacle_intrusions(pos: np.ndarray, obstacles: np.ndarray) -> list[tuple[int, int, float]]:
+    """(uav, obstacle index, depth m) for every UAV that entered an obstacle cylinder."""
+    out = []
+    for n in range(pos.shape[0]):
+        for k, (oe, on, r, h) in enumerate(obstacles):
+            d = np.hypot(pos[n, :, 0] - oe, pos[n, :, 1] - on)
+            inside = (d < r) & (pos[n, :, 2] < h)
+            if inside.any():
+                out.append((n, k, float(r - d[inside].min())))
+    return out

@@ -43,7 +43,7 @@ from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw
 from planning.frames import LocalFrame
 
 from .fleet_file import FleetConfig, FleetVehicle
-from .tasks import TaskScope
+from .tasks import TaskScope, with_timeout
 from .frames import VehicleFrame, geodetic_to_mission, mission_to_vehicle_ned, ned_to_enu_vector
 
 log = logging.getLogger("gcs.link")
@@ -119,6 +119,7 @@ class VehicleState:
     connected: bool = False
     last_heard: float = -math.inf      # last position/velocity/attitude sample
     last_position: float = -math.inf
+    last_velocity: float = -math.inf
     position_samples: int = 0
     rate_requests: int = 0
 
@@ -166,6 +167,7 @@ class TelemetryRates:
     gps: float = 2.0
     landed: float = 2.0
     health: float = 2.0
+    home: float = 1.0  # HOME_POSITION streamed: a request made before the EKF had a home is not retried
 
 
 # --------------------------------------------------------------------------- one vehicle
@@ -212,7 +214,9 @@ class VehicleLink:
             if math.isnan(v.north_m_s):
                 return
             s.vel_enu = ned_to_enu_vector([v.north_m_s, v.east_m_s, v.down_m_s])
-            s.last_heard = time.monotonic()
+            now = time.monotonic()
+            s.last_heard = s.last_velocity = now
+            self.fleet._notify(self.sysid, now)
 
         def on_att(a):
             s.roll_deg, s.pitch_deg, s.yaw_deg = a.roll_deg, a.pitch_deg, a.yaw_deg
@@ -263,6 +267,10 @@ class VehicleLink:
             except asyncio.CancelledError:
                 raise
             except Exception as exc:  # a stream that breaks is restarted, loudly
+                task = asyncio.current_task()
+                if task is not None and task.cancelling():
+                    # the error came while the stream was being closed (MAVSDK's unsubscribe): we are done
+                    raise asyncio.CancelledError from exc
                 log.warning("%s: telemetry stream %s failed (%s); restarting", self.state.label, name, exc)
                 await asyncio.sleep(1.0)
 
@@ -273,9 +281,9 @@ class VehicleLink:
         for fn, hz in ((t.set_rate_position, r.position), (t.set_rate_position_velocity_ned, r.position),
                        (t.set_rate_attitude_euler, r.attitude), (t.set_rate_battery, r.battery),
                        (t.set_rate_gps_info, r.gps), (t.set_rate_landed_state, r.landed),
-                       (t.set_rate_health, r.health)):
+                       (t.set_rate_health, r.health), (t.set_rate_home, r.home)):
             try:
-                await asyncio.wait_for(fn(hz), 3.0)
+                await with_timeout(fn(hz), 3.0)
             except (asyncio.TimeoutError, Exception) as exc:  # noqa: PERF203 - per stream, logged
                 ok = False
                 log.info("%s: rate request %s failed: %s", self.state.label, fn.__name__, exc)
@@ -305,7 +313,7 @@ class VehicleLink:
         if self.state.home is None:
             return None
         try:
-            o = await asyncio.wait_for(self.telemetry.get_gps_global_origin(), 3.0)
+            o = await with_timeout(self.telemetry.get_gps_global_origin(), 3.0)
             origin = (o.latitude_deg, o.longitude_deg, o.altitude_m)
         except (asyncio.TimeoutError, Exception) as exc:
             log.info("%s: no GPS_GLOBAL_ORIGIN (%s)", self.state.label, exc)
@@ -348,7 +356,7 @@ class VehicleLink:
         """'4x' (ArduCopter 4.7+ names) or 'solo' (SYSID_MYGCS & co.), from AUTOPILOT_VERSION."""
         if self.generation is None:
             try:
-                v = await asyncio.wait_for(self.info.get_version(), 3.0)
+                v = await with_timeout(self.info.get_version(), 3.0)
                 self.generation = "4x" if (v.flight_sw_major, v.flight_sw_minor) >= (4, 7) else "solo"
             except (asyncio.TimeoutError, Exception) as exc:
                 log.info("%s: no autopilot version (%s); trying new parameter names first", self.state.label, exc)
@@ -500,7 +508,7 @@ class FleetLink:
             res = CommandResult(sysid, st.name, name, False, "vehicle not connected")
         else:
             try:
-                value = await asyncio.wait_for(fn(vl), timeout)
+                value = await with_timeout(fn(vl), timeout)
                 res = CommandResult(sysid, st.name, name, True, value=value)
             except asyncio.TimeoutError:
                 res = CommandResult(sysid, st.name, name, False, f"no answer within {timeout:.1f} s")

@@ -19,6 +19,7 @@ import numpy as np
 
 from .fleet_link import FleetLink, VehicleLink
 from .mission_plan import MissionPlan
+from .tasks import with_timeout
 
 GOOD_FIX = {"FIX_3D", "FIX_DGPS", "RTK_FLOAT", "RTK_FIXED"}
 
@@ -88,10 +89,10 @@ async def configure_vehicles(link: FleetLink, mp: MissionPlan) -> list[CheckItem
         for key, value, required in want:
             label = v.state.label
             try:
-                name, cur = await asyncio.wait_for(v.get_param(key), 8.0)
+                name, cur = await with_timeout(v.get_param(key), 8.0)
                 if not math.isclose(cur, value, rel_tol=1e-4, abs_tol=1e-3):
-                    await asyncio.wait_for(v.set_param(key, value), 5.0)
-                    name, cur = await asyncio.wait_for(v.get_param(key), 5.0)
+                    await with_timeout(v.set_param(key, value), 5.0)
+                    name, cur = await with_timeout(v.get_param(key), 5.0)
                 ok = math.isclose(cur, value, rel_tol=1e-4, abs_tol=1e-3)
                 items.append(CheckItem(f"param {name}", ok, f"is {cur:g}" + ("" if ok else f", mission needs {value:g}"),
                                        v.sysid, label))

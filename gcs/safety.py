@@ -33,6 +33,7 @@ import numpy as np
 from planning.mission import Mission
 
 from .fleet_link import GUIDED, FleetLink, VehicleState
+from .tasks import with_timeout
 
 ALL_RULES = ("separation", "predicted_separation", "comm_range", "link_lost", "mode", "tracking", "altitude",
              "battery", "geofence")
@@ -149,7 +150,7 @@ def evaluate(states: list[VehicleState], limits: SafetyLimits, rules: set[str], 
         pa, pb = pos[a.sysid], pos[b.sysid]
         d = float(np.linalg.norm(pa - pb))
         dmin, dmax = min(dmin, d), max(dmax, d)
-        t_sample = max(a.last_position, b.last_position)
+        t_sample = max(a.last_position, b.last_position, a.last_velocity, b.last_velocity)
         if "separation" in rules and d < limits.min_separation:
             out.append(Violation("separation", (a.sysid, b.sysid), f"{a.label} and {b.label} are {d:.2f} m apart "
                                  f"(limit {limits.min_separation:.2f} m)", d, limits.min_separation, t_sample))
@@ -218,11 +219,20 @@ class SafetyMonitor:
     async def run(self) -> None:
         while True:
             try:
-                await asyncio.wait_for(self.link.updated.wait(), 0.05)
+                await with_timeout(self.link.updated.wait(), self._next_deadline())
             except asyncio.TimeoutError:
                 pass
             self.link.updated.clear()
             self.check_now()
+
+    def _next_deadline(self) -> float:
+        """Sleep until the next update, or until the next link could time out (at most 50 ms)."""
+        if "link_lost" not in self.rules:
+            return 0.05
+        now = time.monotonic()
+        due = [s.last_heard + self.limits.link_timeout - now for s in self.link.states.values()
+               if math.isfinite(s.last_heard) and (self.sysids is None or s.sysid in self.sysids)]
+        return float(min([0.05, *[max(d + 0.001, 0.001) for d in due]]))
 
     def check_now(self) -> list[Violation]:
         now = time.monotonic()

@@ -8,7 +8,10 @@ the block cancels them all.
 from __future__ import annotations
 
 import asyncio
+import logging
 from typing import Coroutine
+
+log = logging.getLogger("gcs.tasks")
 
 
 class TaskScope:
@@ -18,6 +21,7 @@ class TaskScope:
         self._ready = asyncio.Event()
         self._runner: asyncio.Task | None = None
         self._stop = asyncio.Event()
+        self._names: set[str] = set()
 
     async def __aenter__(self) -> "TaskScope":
         self._runner = asyncio.create_task(self._run(), name=self.name)
@@ -38,26 +42,43 @@ class TaskScope:
         if self._tg is None:
             coro.close()
             raise RuntimeError(f"{self.name}: task scope is not running")
+        self._names.add(name)
         return self._tg.create_task(coro, name=name)
 
-    async def close(self) -> None:
-        """Cancel every task; re-raise the first real error one of them ended with."""
+    async def close(self, timeout: float = 5.0) -> None:
+        """Cancel every task; re-raise the first real error one of them ended with.
+
+        A task that ignores its cancellation is reported (logged with its name) after ``timeout``
+        seconds and left behind, so closing never hangs the application."""
         if self._runner is None:
             return
         self._stop.set()
         runner, self._runner = self._runner, None
         try:
-            await runner
+            await with_timeout(asyncio.shield(runner), timeout)
         except* _Stop:
             pass
         except* asyncio.CancelledError:
             pass
+        except* asyncio.TimeoutError:
+            stuck = [t.get_name() for t in asyncio.all_tasks() if t.get_name().split(":")[0] in self._names]
+            log.error("%s: tasks did not stop within %.0f s of being cancelled: %s", self.name, timeout, stuck)
         finally:
             self._tg = None
+
+
+async def with_timeout(aw, timeout: float):
+    """``await aw`` for at most ``timeout`` seconds (raises TimeoutError).
+
+    Use this, not :func:`asyncio.wait_for`: on Python 3.11 ``wait_for`` can swallow a
+    cancellation that arrives as the awaited thing completes, and a long-lived task that loops on
+    it may then never stop (``asyncio.timeout`` counts cancellations correctly)."""
+    async with asyncio.timeout(timeout):
+        return await aw
 
 
 class _Stop(Exception):
     """Raised inside the group to cancel its tasks on close."""
 
 
-__all__ = ["TaskScope"]
+__all__ = ["TaskScope", "with_timeout"]

@@ -57,7 +57,7 @@ async def test_pilot_mode_change_aborts_and_leaves_that_vehicle_to_its_pilot(pla
 async def test_gust_toward_each_other_aborts_before_separation_is_lost(planned, tmp_path):
     mp = planned("bridge-alignment")
     # the formation flies east: UAV2 is on the north side, UAV3 on the south side
-    f = await fly_sim(mp, tmp_path, faults=("gust:2@6+3,mps=6,dir=180", "gust:3@6+3,mps=6,dir=0"),
+    f = await fly_sim(mp, tmp_path, faults=("gust:2@6+3,mps=7,dir=180", "gust:3@6+3,mps=7,dir=0"),
                       abort_action="land")
     s = f.summary
     assert s["outcome"] == "aborted"

@@ -1,0 +1,150 @@
+"""An interactive flight, one operator step at a time: plan, connect, preflight, take off, start,
+pause/resume, abort, RTL, land, close.  The TUI calls these; they drive the same
+:class:`FlightSession` (logs + fleet link + executor + safety monitor) as the headless runner.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from pathlib import Path
+from typing import Callable
+
+from planning.mission import Mission, load_mission
+
+from .executor import FlightError, MissionExecutor
+from .fleet_file import FleetConfig
+from .mission_plan import MissionPlan, plan_mission
+from .mission_run import FlightSession, simulated_fleet
+
+log = logging.getLogger("gcs.operator")
+
+
+class OperatorSession:
+    def __init__(self, mission_path: Path | None, *, mission: Mission | None = None, fleet: FleetConfig | None = None,
+                 sim: bool = False, log_dir: Path | None = None, sim_params: list[str] | None = None,
+                 plan: MissionPlan | None = None, preflight_wait: float = 30.0, ready_delay: float = 1.5):
+        self.mission_path = mission_path
+        self.mission = mission or (plan.mission if plan else None)
+        self.fleet, self.sim, self.log_dir = fleet, sim, log_dir
+        self.sim_params = sim_params or []
+        self.mp = plan
+        self.preflight_wait, self.ready_delay = preflight_wait, ready_delay
+        self.executor: MissionExecutor | None = None
+        self.connection = "not connected"
+        self.planning = False
+        self.plan_progress = 0.0
+        self.listeners: list[Callable[[str, dict], None]] = []  # event log of the flight
+        self._stack: contextlib.AsyncExitStack | None = None
+
+    # -- planning --------------------------------------------------------------------------
+    def load(self) -> Mission:
+        """(Re)load the mission file; raises MissionError naming the field."""
+        if self.mission_path is not None:
+            self.mission = load_mission(self.mission_path)
+        assert self.mission is not None
+        return self.mission
+
+    async def plan(self, seed: int | None = None) -> MissionPlan:
+        """Reload the mission and plan it in a worker thread, updating ``plan_progress`` (0..1)."""
+        if self.executor is not None:
+            raise FlightError("re-planning needs the fleet disconnected (the flight is bound to its plan)")
+        mission = self.load()
+        total = max(mission.planner.iterations, 1)
+        self.planning, self.plan_progress = True, 0.0
+
+        def progress(state) -> None:
+            self.plan_progress = state.iteration / total
+
+        try:
+            self.mp = await asyncio.to_thread(plan_mission, mission, seed=seed, callback=progress)
+        finally:
+            self.planning = False
+        self.plan_progress = 1.0
+        return self.mp
+
+    # -- the flight ------------------------------------------------------------------------
+    @property
+    def airborne(self) -> bool:
+        if self.executor is None:
+            return False
+        return any(s.armed or s.in_air for s in self.executor.link.states.values())
+
+    async def connect(self) -> MissionExecutor:
+        if self.executor is not None:
+            return self.executor
+        if self.mp is None:
+            raise FlightError("connect needs a plan first (p)")
+        stack = contextlib.AsyncExitStack()
+        try:
+            fleet = self.fleet
+            if self.sim:
+                self.connection = "starting simulated fleet..."
+                fleet, _ = await stack.enter_async_context(
+                    simulated_fleet(self.mp, ready_delay=self.ready_delay, params=self.sim_params))
+            if fleet is None:
+                raise FlightError("no fleet: give --sim or --fleet FILE")
+            session = FlightSession(self.mp, fleet, self.log_dir)
+            ex = await stack.enter_async_context(session)
+        except BaseException:
+            await stack.aclose()
+            self.connection = "not connected"
+            raise
+        for cb in self.listeners:
+            session.log.listeners.append(cb)
+        self._stack, self.executor = stack, ex
+        names = ", ".join(f"{v.name} ({v.sysid})" for v in fleet.vehicles)
+        self.connection = ("simulated " if self.sim else "") + f"fleet: {names}"
+        await ex.link.wait_discovered(10.0)
+        return ex
+
+    def _ex(self) -> MissionExecutor:
+        if self.executor is None:
+            raise FlightError("not connected (c)")
+        return self.executor
+
+    async def preflight(self):
+        return await self._ex().preflight(wait_s=self.preflight_wait)
+
+    async def takeoff(self) -> None:
+        await self._ex().takeoff()
+
+    async def start(self) -> None:
+        await self._ex().start()
+
+    def pause_resume(self) -> str:
+        ex = self._ex()
+        if ex.paused:
+            ex.resume()
+            return "resumed"
+        if ex.pause():
+            return "paused"
+        raise FlightError(f"nothing to pause (phase {ex.phase})")
+
+    async def abort(self, reason: str = "operator abort") -> bool:
+        """Abort now if anything is flying; False if there was nothing to abort."""
+        if self.executor is None:
+            return False
+        await self.executor.abort(reason)
+        return self.executor.outcome == "aborted"
+
+    async def return_to_launch(self) -> None:
+        await self._ex().return_to_launch()
+
+    async def land(self) -> None:
+        await self._ex().land()
+
+    async def close(self) -> None:
+        """Leave: vehicles still airborne are first told to return (never left without a command)."""
+        ex = self.executor
+        if ex is not None and self.airborne and ex.phase not in ("returning", "landing", "aborting"):
+            ids = [s for s, st in ex.link.states.items() if st.armed]
+            ex._stop_formation_control()
+            await ex.link.for_all("rtl", lambda v: v.action.return_to_launch(), sysids=ids, timeout=3.0)
+            ex.log.event("quit", action="rtl", sysids=ids)
+        if self._stack is not None:
+            stack, self._stack = self._stack, None
+            await stack.aclose()
+        self.executor = None
+        self.connection = "not connected"

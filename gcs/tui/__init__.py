@@ -1,0 +1,42 @@
+"""The Textual field UI.  :func:`make_app` builds it for the CLI, the tests and the benchmarks alike."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from planning.mission import Mission, MissionError, load_mission
+
+from ..fleet_file import FleetConfig
+from ..mission_plan import MissionPlan
+from ..operator_session import OperatorSession
+from .app import FormationApp
+from .view import ViewModel, plan_view
+
+
+def make_app(mission: str | Path | Mission | None = None, *, fleet: FleetConfig | None = None, sim: bool | None = None,
+             plan: MissionPlan | None = None, log_dir: Path | None = None, sim_params: list[str] | None = None,
+             refresh_hz: float = 10.0, frozen_view: ViewModel | None = None, preflight_wait: float = 30.0,
+             clock=None) -> FormationApp:
+    """The field UI for a mission (path or model).  A mission file that cannot be loaded gives the
+    app an error screen instead of an exception.  ``sim`` defaults to True when no fleet is given."""
+    import time
+
+    err = None
+    path = None
+    m: Mission | None = plan.mission if plan else None
+    if isinstance(mission, Mission):
+        m = mission
+    elif mission is not None:
+        path = Path(mission)
+        if m is None:
+            try:
+                m = load_mission(path)
+            except MissionError as exc:
+                err = exc
+    session = OperatorSession(path, mission=m, fleet=fleet, sim=(fleet is None) if sim is None else sim,
+                              log_dir=log_dir, sim_params=sim_params, plan=plan, preflight_wait=preflight_wait)
+    return FormationApp(session, refresh_hz=refresh_hz, frozen_view=frozen_view, load_error=err,
+                        clock=clock or time.time)
+
+
+__all__ = ["make_app", "plan_view", "FormationApp"]

@@ -1,0 +1,29 @@
+"""``formation-gcs tui``: the field terminal UI."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def _cmd_tui(args) -> int:
+    from .fleet_file import load_fleet
+    from .tui import make_app
+
+    fleet = load_fleet(args.fleet) if args.fleet else None  # a bad fleet file is bad input (exit 2)
+    app = make_app(args.mission, fleet=fleet, sim=args.sim, log_dir=Path(args.log) if args.log else None,
+                   sim_params=args.sim_param, refresh_hz=args.refresh_hz, preflight_wait=args.preflight_wait)
+    app.run()
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("tui", help="the field terminal UI (plan, preflight, fly, watch, abort)")
+    p.add_argument("mission", type=Path)
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--sim", action="store_true", help="fly the simulated fleet (started on connect)")
+    src.add_argument("--fleet", type=Path, help="fleet file")
+    p.add_argument("--log", type=Path, default=None, help="folder for the flight logs")
+    p.add_argument("--refresh-hz", type=float, default=10.0, help="panel refresh rate (at most 10)")
+    p.add_argument("--preflight-wait", type=float, default=60.0)
+    p.add_argument("--sim-param", action="append", default=[], metavar="NAME=VALUE")
+    p.set_defaults(func=_cmd_tui)

@@ -1,0 +1,121 @@
+"""The field UI driven with Textual's Pilot against the simulated fleet (issue: TUI)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import time
+
+import pytest
+
+from gcs.tui import make_app
+from gcs.tui.app import ConfirmScreen, ErrorScreen
+from gcs.tui.widgets import Timeline
+
+from .gcs_helpers import SIM_FAST, with_execution
+
+SIZE = (160, 50)
+
+
+async def until(pilot, pred, timeout: float, what: str):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return
+        await pilot.pause(0.1)
+    pytest.fail(f"timed out waiting for {what}")
+
+
+
+async def test_tui_flies_pauses_and_aborts_from_the_keys(planned, tmp_path):
+    mp = with_execution(planned("bridge-alignment"), abort_action="land")
+    app = make_app(plan=mp, sim=True, sim_params=SIM_FAST, log_dir=tmp_path / "log", preflight_wait=20)
+    async with app.run_test(size=SIZE) as pilot:
+        s = app.session
+        await pilot.press("c")
+        await until(pilot, lambda: s.executor is not None, 30, "connection")
+        await pilot.press("f")
+        await until(pilot, lambda: s.executor.phase in ("ready", "refused"), 30, "preflight")
+        assert s.executor.phase == "ready", [str(i) for i in s.executor.preflight_report.failures]
+        assert app.last_view.preflight and all(c.ok for c in app.last_view.preflight)
+        # take-off asks first; "n" leaves everything on the ground
+        await pilot.press("t")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), 5, "take-off confirmation")
+        await pilot.press("n")
+        await pilot.pause(0.5)
+        assert s.executor.phase == "ready" and not s.airborne
+        await pilot.press("t")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), 5, "take-off confirmation")
+        await pilot.press("y")
+        await until(pilot, lambda: s.executor.phase == "airborne", 40, "take-off")
+        await pilot.press("s")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), 5, "start confirmation")
+        await pilot.press("y")
+        await until(pilot, lambda: s.executor.phase == "mission", 30, "mission start")
+        # pause / resume from the space bar
+        await pilot.press("space")
+        await until(pilot, lambda: s.executor.paused, 2, "pause")
+        await pilot.pause(2.0)
+        assert app.last_view.paused and "PAUSED" in app.query_one(Timeline).render().plain
+        await pilot.press("space")
+        await until(pilot, lambda: not s.executor.paused, 2, "resume")
+        # the first transition appears on the timeline with its actual time
+        tr = s.executor.transitions[0]
+        await until(pilot, lambda: "t1" in tr.actual, 60, "the transition's t1")
+        await pilot.pause(0.3)
+        text = app.query_one(Timeline).render().plain
+        assert f"t1 {tr.planned['t1']:.1f}/{tr.actual['t1']:.1f} s" in text
+        # quit while airborne asks; the abort key works even with that question open, and never asks
+        await pilot.press("q")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), 5, "quit confirmation")
+        await pilot.press("a")
+        await until(pilot, lambda: s.executor.outcome == "aborted", 3, "abort")
+        assert "operator abort" in s.executor.abort_reason
+        await pilot.press("n")
+        await until(pilot, lambda: s.executor.done.is_set(), 60, "landing after the abort")
+        await pilot.pause(0.3)
+        assert app.last_view.abort_reason and "operator abort" in app.last_view.abort_reason
+        await pilot.press("q")  # everything is down: quits without asking
+        await until(pilot, lambda: not app.is_running, 15, "quit")
+    events = [json.loads(x) for x in (tmp_path / "log" / "events.jsonl").read_text().splitlines()]
+    kinds = [e["kind"] for e in events]
+    assert "pause" in kinds and "resume" in kinds and "abort" in kinds and "transition" in kinds
+
+
+async def test_tui_quit_while_airborne_confirms_and_sends_rtl(planned, tmp_path):
+    mp = planned("bridge-alignment")
+    app = make_app(plan=mp, sim=True, sim_params=SIM_FAST, log_dir=tmp_path / "log", preflight_wait=20)
+    async with app.run_test(size=SIZE) as pilot:
+        s = app.session
+        await pilot.press("c")
+        await until(pilot, lambda: s.executor is not None, 30, "connection")
+        await pilot.press("f")
+        await until(pilot, lambda: s.executor.phase == "ready", 30, "preflight")
+        await pilot.press("t")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), 5, "confirmation")
+        await pilot.press("y")
+        await until(pilot, lambda: s.executor.phase == "airborne", 40, "take-off")
+        await pilot.press("q")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), 5, "quit confirmation")
+        assert "AIRBORNE" in app.screen.question
+        await pilot.press("y")
+        await until(pilot, lambda: not app.is_running, 20, "quit")
+    events = [json.loads(x) for x in (tmp_path / "log" / "events.jsonl").read_text().splitlines()]
+    rtl = [e for e in events if e["kind"] == "command" and e["command"] == "rtl"]
+    assert sorted(e["sysid"] for e in rtl if e["ok"]) == [1, 2, 3], "every airborne vehicle must get RTL before quitting"
+    assert any(e["kind"] == "quit" for e in events)
+
+
+async def test_tui_bad_mission_shows_an_error_screen(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nworkspace: {corners: [{lat: 0, lon: 0}, {lat: 0.001, lon: 0.001}]}\n"
+                   "start: {east: 10, north: 10, up: 10}\ngoal: {east: 50, north: 50, up: 99}\nconstraints: {r_q: -1}\n")
+    app = make_app(bad, sim=True)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause(0.5)
+        assert isinstance(app.screen, ErrorScreen)
+        text = str(app.screen.query_one("#error-text").render())
+        assert "constraints.r_q" in text and "-1" in text and "greater than 0" in text
+        assert "Traceback" not in text
+        await pilot.press("q")
+        await until(pilot, lambda: not app.is_running, 5, "quit")

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from planning.mission import MissionError, load_mission
+from sitl.faults import FaultSpecError
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_INFEASIBLE, EXIT_ABORTED, EXIT_PREFLIGHT = 0, 2, 3, 4, 5
 
@@ -61,6 +62,18 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def add_flight_arguments(p: argparse.ArgumentParser) -> None:
+    """The arguments every flying front end takes: mission, --sim | --fleet, logs, preflight wait."""
+    p.add_argument("mission", type=Path)
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--sim", action="store_true", help="fly the simulated fleet, started at the start slots")
+    src.add_argument("--fleet", type=Path, help="fleet file (name, sysid, url, slot of each vehicle)")
+    p.add_argument("--log", type=Path, default=None, help="folder for events.jsonl, telemetry-<sysid>.csv, summary.json")
+    p.add_argument("--preflight-wait", type=float, default=60.0, help="how long preflight waits for readiness, s")
+    p.add_argument("--sim-param", action="append", default=[], metavar="NAME=VALUE",
+                   help="(--sim) vehicle parameter at boot, e.g. LAND_SPEED=150; repeatable")
+
+
 def _register_optional(sub) -> None:
     """Subcommands whose modules land with later capabilities register themselves here."""
     for modname in ("gcs.sitl_cli", "gcs.run_cli", "gcs.tui_cli"):
@@ -81,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     try:
         return int(args.func(args))
-    except MissionError as exc:
+    except (MissionError, FaultSpecError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

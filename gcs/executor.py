@@ -14,7 +14,8 @@ advances at a *rate factor* in [0, 1]: 1 while every UAV is within ``tracking_to
 setpoint, falling linearly to 0 (hold) at twice the tolerance, rate-limited so the formation
 slows and stops together; the velocity feed-forward is scaled by the same factor.  A pause sets
 the target factor to 0.  Before each transition boundary (t = 0, every t1 and t3) the clock waits
-for the whole formation to be within tolerance.  Slowed for longer than ``lag_timeout`` → abort.
+for the whole formation to be within tolerance.  Once the clock has lost ``lag_timeout`` seconds
+against the wall (operator pauses excluded) → abort.
 
 Abort: the stream stops; every vehicle still in GUIDED (or silent) gets a hold setpoint at its
 present position at once (no mode change, no ACK to wait for: the latency is one UDP send),
@@ -296,11 +297,13 @@ class MissionExecutor:
             if gate is not None and err > tol and new_clock >= gate:
                 new_clock = gate - 1e-6
                 self.factor = 0.0
-            self._lag_s = self._lag_s + dt if (target < 1.0 and not self.paused) else 0.0
+            if not self.paused:  # seconds the clock has lost against the wall, operator pauses excluded
+                self._lag_s += (1.0 - self.factor) * dt
             if self._lag_s > self.x.lag_timeout:
                 worst = max(errs, key=errs.get)
-                await self.abort(f"{self.link.states[worst].label}: {errs[worst]:.1f} m behind its setpoint for "
-                                 f"{self._lag_s:.0f} s (lag timeout {self.x.lag_timeout:.0f} s)", [worst], "lag")
+                await self.abort(f"{self.link.states[worst].label}: {errs[worst]:.1f} m behind its setpoint; the "
+                                 f"formation is {self._lag_s:.1f} s behind the plan (lag timeout "
+                                 f"{self.x.lag_timeout:.0f} s)", [worst], "lag")
                 return
             self._advance(self.clock, new_clock, now)
             self.clock = new_clock
@@ -540,6 +543,7 @@ class MissionExecutor:
             "setpoint_ticks": len(self.tick_times),
             "mission_clock_s": self.clock,
             "mission_elapsed_s": self.mission_elapsed,
+            "behind_plan_s": self._lag_s,
             "vehicles": {str(s): r for s, r in self.vehicle_results.items()},
             "preflight": self.preflight_report.to_list() if self.preflight_report else [],
         }

@@ -453,6 +453,7 @@ class FleetLink:
             if self._mavsdk is not None:
                 self._mavsdk.destroy()
                 self._mavsdk = None
+            self.vehicles = {}  # commands after closing say "not connected", not a MAVSDK internal error
 
     async def _discover(self) -> None:
         by_sysid = {v.sysid: v for v in self.config.vehicles}

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from planning.mission import load_mission
-from sitl.faults import FaultSpecError, parse_fault
+from sitl.faults import parse_fault
 
 from .fleet_file import load_fleet
 
@@ -90,11 +90,7 @@ def _cmd_run(args) -> int:
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     mission = load_mission(args.mission)
-    try:
-        faults = [parse_fault(s) for s in args.inject]
-    except FaultSpecError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    faults = [parse_fault(s) for s in args.inject]
     if faults and not args.sim:
         print("error: --inject needs --sim (faults go to simulated vehicles' control sockets)", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -118,20 +114,15 @@ def _cmd_run(args) -> int:
 
 
 def register(sub) -> None:
+    from .cli import add_flight_arguments
+
     p = sub.add_parser("run", help="fly a mission headless (simulated fleet or a fleet file)")
-    p.add_argument("mission", type=Path)
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--sim", action="store_true", help="start the simulated fleet at the start slots and fly it")
-    src.add_argument("--fleet", type=Path, help="fleet file (name, sysid, url, slot of each vehicle)")
-    p.add_argument("--log", type=Path, default=None, help="folder for events.jsonl, telemetry-<sysid>.csv, summary.json")
+    add_flight_arguments(p)
     p.add_argument("--inject", action="append", default=[], metavar="SPEC",
                    help="(--sim) fault KIND:SYSID@T[+DURATION][,key=value…], T on the mission clock; repeatable")
     p.add_argument("--seed", type=int, default=None, help="override the mission's planner.seed")
-    p.add_argument("--preflight-wait", type=float, default=60.0, help="how long preflight waits for readiness, s")
     p.add_argument("--firmware", choices=("4x", "solo"), default="4x", help="(--sim) parameter-name generation")
     p.add_argument("--ready-delay", type=float, default=2.0, help="(--sim) simulated GPS/EKF warm-up, s")
     p.add_argument("--sim-seed", type=int, default=0, help="(--sim) wind/GPS noise seed")
-    p.add_argument("--sim-param", action="append", default=[], metavar="NAME=VALUE",
-                   help="(--sim) vehicle parameter at boot, e.g. LAND_SPEED=150; repeatable")
     p.add_argument("--truth-dir", default=None, help="(--sim) folder for each vehicle's ground-truth CSV")
     p.set_defaults(func=_cmd_run)

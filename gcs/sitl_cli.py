@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from planning.mission import Mission, load_mission
-from sitl.faults import FaultSpecError, parse_fault
+from sitl.faults import parse_fault
 from sitl.fleet import ArduPilotFleet, SimFleet, VehicleSpec, find_arducopter, free_udp_ports
 
 
@@ -52,11 +52,7 @@ def _cmd_sitl(args) -> int:
     from .cli import EXIT_BAD_INPUT, EXIT_OK
 
     mission = load_mission(args.mission)
-    try:
-        faults = [parse_fault(s) for s in args.inject]
-    except FaultSpecError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    faults = [parse_fault(s) for s in args.inject]
     homes = start_slot_homes(mission, args.count)
     truth_dir = Path(args.truth_dir) if args.truth_dir else None
     if truth_dir:

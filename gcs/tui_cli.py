@@ -17,13 +17,9 @@ def _cmd_tui(args) -> int:
 
 
 def register(sub) -> None:
+    from .cli import add_flight_arguments
+
     p = sub.add_parser("tui", help="the field terminal UI (plan, preflight, fly, watch, abort)")
-    p.add_argument("mission", type=Path)
-    src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--sim", action="store_true", help="fly the simulated fleet (started on connect)")
-    src.add_argument("--fleet", type=Path, help="fleet file")
-    p.add_argument("--log", type=Path, default=None, help="folder for the flight logs")
+    add_flight_arguments(p)
     p.add_argument("--refresh-hz", type=float, default=10.0, help="panel refresh rate (at most 10)")
-    p.add_argument("--preflight-wait", type=float, default=60.0)
-    p.add_argument("--sim-param", action="append", default=[], metavar="NAME=VALUE")
     p.set_defaults(func=_cmd_tui)

@@ -220,7 +220,7 @@ class Execution(_Model):
     start_slot_tolerance: Positive = Field(3.0, description="preflight: max horizontal distance vehicle-start slot")
     tracking_tolerance: Positive = Field(1.0, description="the clock slows beyond this; transitions wait for it")
     tracking_abort: Positive = Field(3.0, description="abort when any UAV is farther than this from its setpoint")
-    lag_timeout: Positive = Field(10.0, description="abort when the clock has been slowed this long")
+    lag_timeout: Positive = Field(10.0, description="abort once the clock is this many seconds behind the plan")
     link_timeout: Positive = Field(1.5, description="link lost after this long without telemetry")
     prediction_horizon: NonNeg = Field(1.0, description="separation predicted this far ahead from velocities")
     separation_abort_margin: NonNeg = Field(0.2, description="abort below 2 r_q + this (measured or predicted)")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 
 import numpy as np
+import pytest
 
 from .gcs_helpers import fly_sim
 from .truth import common_grid, min_separation
@@ -103,3 +104,23 @@ async def test_pause_resume_keeps_the_formation_together(planned, tmp_path):
         d = np.linalg.norm(pos[a, held] - pos[b, held], axis=1)
         assert np.abs(d - np.linalg.norm(off[a] - off[b])).max() < 0.6
     assert f.events_of("pause") and f.events_of("resume")
+
+
+async def test_formation_that_cannot_keep_up_slows_the_clock_then_aborts(planned, tmp_path):
+    """Vehicles whose tilt limit (ANGLE_MAX 3 deg) cannot give the plan's acceleration fall behind:
+    the mission clock slows so they stay near their setpoints, and once it has lost lag_timeout
+    seconds against the wall the mission aborts."""
+    mp = planned("bridge-alignment")
+    from .gcs_helpers import SIM_FAST
+    f = await fly_sim(mp, tmp_path, params=SIM_FAST + ["ANGLE_MAX=300"], lag_timeout=2.0, abort_action="land",
+                      end_action="land")
+    s = f.summary
+    assert s["abort_rule"] == "lag", s["abort_reason"]
+    assert "behind the plan" in s["abort_reason"]
+    abort = f.events_of("abort")[0]
+    start = f.events_of("mission_start")[0]["t"]
+    elapsed = abort["t"] - start
+    # the clock ran slower than the wall (the climb's lag counts too, so at most lag_timeout behind here)
+    assert 0.5 <= elapsed - s["mission_clock_s"] <= 2.5
+    assert s["behind_plan_s"] == pytest.approx(2.0, abs=0.1)
+    assert s["max_tracking_error_m"] < mp.mission.execution.tracking_abort

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import asyncio
 import json
 import time
 
@@ -27,16 +26,30 @@ async def until(pilot, pred, timeout: float, what: str):
 
 
 
+async def connect_preflight(pilot, app) -> None:
+    """Keys c then f: connected and preflight green."""
+    s = app.session
+    await pilot.press("c")
+    await until(pilot, lambda: s.executor is not None, 30, "connection")
+    await pilot.press("f")
+    await until(pilot, lambda: s.executor.phase in ("ready", "refused"), 30, "preflight")
+    assert s.executor.phase == "ready", [str(i) for i in s.executor.preflight_report.failures]
+
+
+async def confirm_takeoff(pilot, app) -> None:
+    """Key t, answered y: airborne and holding."""
+    await pilot.press("t")
+    await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), 5, "take-off confirmation")
+    await pilot.press("y")
+    await until(pilot, lambda: app.session.executor.phase == "airborne", 40, "take-off")
+
+
 async def test_tui_flies_pauses_and_aborts_from_the_keys(planned, tmp_path):
     mp = with_execution(planned("bridge-alignment"), abort_action="land")
     app = make_app(plan=mp, sim=True, sim_params=SIM_FAST, log_dir=tmp_path / "log", preflight_wait=20)
     async with app.run_test(size=SIZE) as pilot:
         s = app.session
-        await pilot.press("c")
-        await until(pilot, lambda: s.executor is not None, 30, "connection")
-        await pilot.press("f")
-        await until(pilot, lambda: s.executor.phase in ("ready", "refused"), 30, "preflight")
-        assert s.executor.phase == "ready", [str(i) for i in s.executor.preflight_report.failures]
+        await connect_preflight(pilot, app)
         assert app.last_view.preflight and all(c.ok for c in app.last_view.preflight)
         # take-off asks first; "n" leaves everything on the ground
         await pilot.press("t")
@@ -44,10 +57,7 @@ async def test_tui_flies_pauses_and_aborts_from_the_keys(planned, tmp_path):
         await pilot.press("n")
         await pilot.pause(0.5)
         assert s.executor.phase == "ready" and not s.airborne
-        await pilot.press("t")
-        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), 5, "take-off confirmation")
-        await pilot.press("y")
-        await until(pilot, lambda: s.executor.phase == "airborne", 40, "take-off")
+        await confirm_takeoff(pilot, app)
         await pilot.press("s")
         await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), 5, "start confirmation")
         await pilot.press("y")
@@ -86,15 +96,8 @@ async def test_tui_quit_while_airborne_confirms_and_sends_rtl(planned, tmp_path)
     mp = planned("bridge-alignment")
     app = make_app(plan=mp, sim=True, sim_params=SIM_FAST, log_dir=tmp_path / "log", preflight_wait=20)
     async with app.run_test(size=SIZE) as pilot:
-        s = app.session
-        await pilot.press("c")
-        await until(pilot, lambda: s.executor is not None, 30, "connection")
-        await pilot.press("f")
-        await until(pilot, lambda: s.executor.phase == "ready", 30, "preflight")
-        await pilot.press("t")
-        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), 5, "confirmation")
-        await pilot.press("y")
-        await until(pilot, lambda: s.executor.phase == "airborne", 40, "take-off")
+        await connect_preflight(pilot, app)
+        await confirm_takeoff(pilot, app)
         await pilot.press("q")
         await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), 5, "quit confirmation")
         assert "AIRBORNE" in app.screen.question

@@ -14,6 +14,7 @@ import numpy as np
 
 from planning.trajectory import PHASES
 
+from ..executor import TransitionRecord
 from ..mission_plan import MissionPlan
 
 
@@ -42,14 +43,6 @@ class CheckRow:
 
 
 @dataclass
-class TransitionRow:
-    shape: str
-    gap: str
-    planned: dict[str, float]
-    actual: dict[str, float] = field(default_factory=dict)
-
-
-@dataclass
 class ViewModel:
     mission: str
     connection: str = "not connected"
@@ -61,7 +54,7 @@ class ViewModel:
     mission_elapsed: float | None = None
     paused: bool = False
     rate_factor: float = 0.0
-    transitions: list[TransitionRow] = field(default_factory=list)
+    transitions: list[TransitionRecord] = field(default_factory=list)
     vehicles: list[VehicleRow] = field(default_factory=list)
     min_separation: float = math.nan
     separation_floor: float = 1.0      # 2 r_Q
@@ -86,7 +79,7 @@ def _base(mp: MissionPlan | None, name: str) -> ViewModel:
     vm.separation_floor = 2 * c.r_q
     vm.separation_abort = 2 * c.r_q + x.separation_abort_margin
     vm.d_com = c.d_com
-    vm.transitions = [TransitionRow(t.shape.kind, "-".join(t.labels), t.times) for t in tr.transitions]
+    vm.transitions = [TransitionRecord(t.shape.kind, "-".join(t.labels), t.times) for t in tr.transitions]
     vm.plan_status = ("feasible" if mp.feasible else "INFEASIBLE") + f", {tr.duration_s:.0f} s"
     return vm
 
@@ -119,7 +112,7 @@ def build_view(name: str, mp: MissionPlan | None, link=None, executor=None, *, c
         vm.phase, vm.mission_phase = executor.phase, executor.mission_phase
         vm.clock, vm.mission_elapsed = executor.clock, executor.mission_time
         vm.paused, vm.rate_factor = executor.paused, executor.factor
-        vm.transitions = [TransitionRow(r.shape, r.gap, dict(r.planned), dict(r.actual)) for r in executor.transitions]
+        vm.transitions = [TransitionRecord(r.shape, r.gap, dict(r.planned), dict(r.actual)) for r in executor.transitions]
         if executor.preflight_report is not None:
             vm.preflight = [CheckRow(i.vehicle, i.name, i.ok, i.reason) for i in executor.preflight_report.items]
         vm.abort_reason, vm.outcome = executor.abort_reason, executor.outcome

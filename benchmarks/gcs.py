@@ -78,19 +78,27 @@ async def tui_flight(mp: MissionPlan) -> dict:
             ex = await app.fly_unattended()
             while not ex.done.is_set():
                 await pilot.pause(0.5)
-            return ex.summary()
+            summary = ex.summary()
+            summary["ui_refreshes"] = app.refreshes
+            await app.session.close()
+            return summary
 
 
 async def main(args) -> None:
     mp = land_at_end(plan_mission(load_mission(args.mission)))
     print(f"mission {mp.mission.name}: {mp.trajectories.duration_s:.0f} s planned, 3 simulated vehicles")
+    if args.tui_only:
+        s = await tui_flight(mp)
+        print(f"with the TUI at full refresh ({s['ui_refreshes']} redraws): {s['setpoint_rate_hz']:.2f} Hz, "
+              f"jitter p50 {s['setpoint_jitter_p50_ms']:.2f} ms, p99 {s['setpoint_jitter_p99_ms']:.2f} ms")
+        return
     s = await flight(mp)
     print(f"stream:  {s['setpoint_rate_hz']:.2f} Hz over {s['setpoint_ticks']} ticks, jitter p50 "
           f"{s['setpoint_jitter_p50_ms']:.2f} ms, p99 {s['setpoint_jitter_p99_ms']:.2f} ms (target p99 < 10 ms)")
     print(f"CPU:     {s.get('cpu_pct_one_core', float('nan')):.1f} % of one core while streaming (target < 20 %)")
     print(f"outcome: {s['outcome']} ({s['abort_reason'] or 'no abort'}), min separation {fmt(s['min_separation_m'])} m, "
           f"max tracking error {fmt(s['max_tracking_error_m'])} m")
-    if not args.skip_faults:
+    if not args.skip_faults and not args.tui_only:
         for name, faults in (("link drop", ("link-drop:2@4+6",)), ("pilot mode change", ("mode-change:3@4",)),
                              ("gust", ("gust:2@6+3,mps=7,dir=180", "gust:3@6+3,mps=7,dir=0"))):
             s = await flight(mp, faults)
@@ -98,7 +106,7 @@ async def main(args) -> None:
                   f"(target < 200 ms): {s['abort_reason']}")
     if args.tui:
         s = await tui_flight(mp)
-        print(f"with the TUI at full refresh: {s['setpoint_rate_hz']:.2f} Hz, jitter p50 "
+        print(f"with the TUI at full refresh ({s['ui_refreshes']} redraws): {s['setpoint_rate_hz']:.2f} Hz, jitter p50 "
               f"{s['setpoint_jitter_p50_ms']:.2f} ms, p99 {s['setpoint_jitter_p99_ms']:.2f} ms (target p99 < 10 ms)")
 
 
@@ -107,5 +115,6 @@ if __name__ == "__main__":
     ap.add_argument("--mission", default=str(Path(__file__).resolve().parents[1] / "missions" / "bridge-alignment.yaml"))
     ap.add_argument("--skip-faults", action="store_true")
     ap.add_argument("--tui", action="store_true", help="also fly from the TUI running headless")
+    ap.add_argument("--tui-only", action="store_true", help="only the TUI flight")
     with tempfile.TemporaryDirectory():
         asyncio.run(main(ap.parse_args()))

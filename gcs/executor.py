@@ -40,7 +40,7 @@ from .frames import heading_deg_enu
 from .mission_log import MissionLog
 from .mission_plan import MissionPlan
 from .preflight import PreflightReport, run_preflight
-from .safety import SafetyLimits, SafetyMonitor, Setpoint, Violation, extrapolated
+from .safety import SafetyLimits, SafetyMonitor, Setpoint, Violation, extrapolated, prediction_taus
 from .tasks import TaskScope
 
 FLIGHT_RULES = {"link_lost", "mode", "separation", "predicted_separation", "comm_range", "battery", "geofence"}
@@ -102,6 +102,7 @@ class MissionExecutor:
         self.done = asyncio.Event()
         self.tick_lateness_ms: list[float] = []
         self.tick_times: list[float] = []
+        self.ticks_skipped = 0
         self._stop_stream = asyncio.Event()
         self._aborting = False
         self._lag_s = 0.0
@@ -110,6 +111,7 @@ class MissionExecutor:
         self._yaw = self._yaw_table()
         self._sp: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._end_task: asyncio.Task | None = None
+        self._taus = prediction_taus(self.limits.prediction_horizon)
 
     # ------------------------------------------------------------------ lifecycle
     async def __aenter__(self) -> "MissionExecutor":
@@ -274,8 +276,9 @@ class MissionExecutor:
                 await asyncio.sleep(delay)
             now = time.monotonic()
             late = now - target_t
-            if late > period:  # fell behind by a whole tick: re-anchor the schedule, count it
-                t0, k = now, 0
+            if late > period:  # fell behind by whole ticks: skip them, keep the schedule
+                k = int((now - t0) / period)
+                self.ticks_skipped += int(late / period)
             self.tick_lateness_ms.append(late * 1000.0)
             self.tick_times.append(now)
             dt = min(now - last, 2 * period)
@@ -312,7 +315,7 @@ class MissionExecutor:
             vel = vel * self.factor
             yaw = self.yaw_at(self.clock)
             ahead = [(tau, self.traj.sample_at(self.clock + tau * self.factor)[0])
-                     for tau in np.linspace(self.limits.prediction_horizon / 4, self.limits.prediction_horizon, 4)]
+                     for tau in self._taus]
             sends = []
             for v in self.controlled:
                 n = v.cfg.slot
@@ -541,6 +544,7 @@ class MissionExecutor:
             "transitions": [r.to_dict() for r in self.transitions],
             **self.stream_figures(),
             "setpoint_ticks": len(self.tick_times),
+            "setpoint_ticks_skipped": self.ticks_skipped,
             "mission_clock_s": self.clock,
             "mission_elapsed_s": self.mission_elapsed,
             "behind_plan_s": self._lag_s,

@@ -162,7 +162,7 @@ class TelemetryRates:
     """Requested stream rates, Hz."""
 
     position: float = 10.0
-    attitude: float = 10.0
+    attitude: float = 4.0  # display only; safety uses position and velocity
     battery: float = 2.0
     gps: float = 2.0
     landed: float = 2.0

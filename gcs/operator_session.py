@@ -1,6 +1,10 @@
 """An interactive flight, one operator step at a time: plan, connect, preflight, take off, start,
 pause/resume, abort, RTL, land, close.  The TUI calls these; they drive the same
 :class:`FlightSession` (logs + fleet link + executor + safety monitor) as the headless runner.
+
+The flight itself runs on a :class:`FlightThread` (its own event loop and thread): each step is
+awaited from the caller's loop but executes there, so the caller's own work (redrawing a UI)
+never delays a setpoint or a safety check.  ``listeners`` are called on the flight thread.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ from typing import Callable
 from planning.mission import Mission, load_mission
 
 from .executor import FlightError, MissionExecutor
+from .flight_thread import FlightThread
 from .fleet_file import FleetConfig
 from .mission_plan import MissionPlan, plan_mission
 from .mission_run import FlightSession, simulated_fleet
@@ -37,6 +42,16 @@ class OperatorSession:
         self.plan_progress = 0.0
         self.listeners: list[Callable[[str, dict], None]] = []  # event log of the flight
         self._stack: contextlib.AsyncExitStack | None = None
+        self._ft: FlightThread | None = None
+
+    def _thread(self) -> FlightThread:
+        if self._ft is None:
+            self._ft = FlightThread()
+        return self._ft
+
+    async def _on_flight(self, coro):
+        """Run a step of the flight on the flight thread's loop."""
+        return await self._thread().run(coro)
 
     # -- planning --------------------------------------------------------------------------
     def load(self) -> Mission:
@@ -76,6 +91,9 @@ class OperatorSession:
             return self.executor
         if self.mp is None:
             raise FlightError("connect needs a plan first (p)")
+        return await self._on_flight(self._connect())
+
+    async def _connect(self) -> MissionExecutor:
         stack = contextlib.AsyncExitStack()
         try:
             fleet = self.fleet
@@ -105,38 +123,52 @@ class OperatorSession:
         return self.executor
 
     async def preflight(self):
-        return await self._ex().preflight(wait_s=self.preflight_wait)
+        return await self._on_flight(self._ex().preflight(wait_s=self.preflight_wait))
 
     async def takeoff(self) -> None:
-        await self._ex().takeoff()
+        await self._on_flight(self._ex().takeoff())
 
     async def start(self) -> None:
-        await self._ex().start()
+        await self._on_flight(self._ex().start())
 
-    def pause_resume(self) -> str:
+    async def pause_resume(self) -> str:
         ex = self._ex()
-        if ex.paused:
-            ex.resume()
-            return "resumed"
-        if ex.pause():
-            return "paused"
-        raise FlightError(f"nothing to pause (phase {ex.phase})")
+
+        async def toggle() -> str:
+            if ex.paused:
+                ex.resume()
+                return "resumed"
+            if ex.pause():
+                return "paused"
+            raise FlightError(f"nothing to pause (phase {ex.phase})")
+        return await self._on_flight(toggle())
 
     async def abort(self, reason: str = "operator abort") -> bool:
-        """Abort now if anything is flying; False if there was nothing to abort."""
-        if self.executor is None:
+        """Abort now if anything is flying (returns once the hold is sent); False if nothing to abort."""
+        ex = self.executor
+        if ex is None:
             return False
-        await self.executor.abort(reason)
-        return self.executor.outcome == "aborted"
+        self._thread().submit(ex.abort(reason))  # hold, then RTL/land; runs on even if we stop waiting
+        for _ in range(100):
+            if ex.outcome == "aborted" or ex.phase in ("idle", "ready", "refused", "landed"):
+                break
+            await asyncio.sleep(0.01)
+        return ex.outcome == "aborted"
 
     async def return_to_launch(self) -> None:
-        await self._ex().return_to_launch()
+        await self._on_flight(self._ex().return_to_launch())
 
     async def land(self) -> None:
-        await self._ex().land()
+        await self._on_flight(self._ex().land())
 
     async def close(self) -> None:
         """Leave: vehicles still airborne are first told to return (never left without a command)."""
+        if self._ft is not None:
+            await self._on_flight(self._close())
+            self._ft.stop()
+            self._ft = None
+
+    async def _close(self) -> None:
         ex = self.executor
         if ex is not None and self.airborne and ex.phase not in ("returning", "landing", "aborting"):
             ids = [s for s, st in ex.link.states.items() if st.armed]

@@ -90,6 +90,11 @@ class Setpoint:
     ahead: list[tuple[float, np.ndarray]] = field(default_factory=list)  # (tau s, planned position)
 
 
+def prediction_taus(horizon: float) -> np.ndarray:
+    """The look-ahead times (s) of the separation prediction; the executor plans setpoints at the same."""
+    return np.linspace(horizon / 4, horizon, 4)
+
+
 def extrapolated(s: VehicleState, now: float) -> np.ndarray | None:
     """Position (ENU) advanced from its sample time to ``now`` with the measured velocity."""
     if s.enu is None:
@@ -138,13 +143,18 @@ def evaluate(states: list[VehicleState], limits: SafetyLimits, rules: set[str], 
         sp = setpoints.get(s.sysid)
         if sp is not None:
             err = float(np.linalg.norm(p - sp.pos))
-            figures["max_tracking_error"] = np.nanmax([figures["max_tracking_error"], err])
+            m = figures["max_tracking_error"]
+            figures["max_tracking_error"] = err if math.isnan(m) else max(m, err)
             if "tracking" in rules and err > limits.tracking_abort:
                 out.append(Violation("tracking", (s.sysid,), f"{s.label}: {err:.1f} m from its setpoint "
                                      f"(limit {limits.tracking_abort:.1f} m)", err, limits.tracking_abort,
                                      s.last_position))
 
     fresh = [s for s in states if pos[s.sysid] is not None and s.link_age(now) <= limits.link_timeout]
+    pred = None
+    if "predicted_separation" in rules and limits.prediction_horizon > 0 and len(fresh) > 1:
+        taus = prediction_taus(limits.prediction_horizon)
+        pred = {s.sysid: predict_positions(s, pos[s.sysid], setpoints.get(s.sysid), taus) for s in fresh}
     dmin, dmax = math.inf, -math.inf
     for a, b in itertools.combinations(fresh, 2):
         pa, pb = pos[a.sysid], pos[b.sysid]
@@ -157,8 +167,10 @@ def evaluate(states: list[VehicleState], limits: SafetyLimits, rules: set[str], 
         if "comm_range" in rules and d > limits.d_com:
             out.append(Violation("comm_range", (a.sysid, b.sysid), f"{a.label} and {b.label} are {d:.1f} m apart, "
                                  f"beyond the communication range {limits.d_com:.1f} m", d, limits.d_com, t_sample))
-        if "predicted_separation" in rules and limits.prediction_horizon > 0:
-            dp, tau = _predicted_min(a, b, pa, pb, setpoints, limits.prediction_horizon)
+        if pred is not None:
+            dists = np.linalg.norm(pred[a.sysid] - pred[b.sysid], axis=1)
+            k = int(np.argmin(dists))
+            dp, tau = float(dists[k]), float(taus[k])
             if dp < limits.min_separation and d >= limits.min_separation:
                 out.append(Violation("predicted_separation", (a.sysid, b.sysid),
                                      f"{a.label} and {b.label} would be {dp:.2f} m apart in {tau:.1f} s "
@@ -169,28 +181,16 @@ def evaluate(states: list[VehicleState], limits: SafetyLimits, rules: set[str], 
     return out, figures
 
 
-def _predicted_min(a: VehicleState, b: VehicleState, pa, pb, setpoints: dict[int, Setpoint],
-                   horizon: float) -> tuple[float, float]:
-    """Smallest predicted distance of a pair within the horizon, and when (s from now).
+def predict_positions(s: VehicleState, p: np.ndarray, sp: Setpoint | None, taus: np.ndarray) -> np.ndarray:
+    """(len(taus), 3) predicted positions (ENU) ``taus`` seconds ahead.
 
-    With setpoints: planned position ahead + present error + error rate x tau (the plan's own
-    manoeuvres are not mistaken for a collision course).  Without: straight-line motion."""
-    taus = np.linspace(horizon / 4, horizon, 4)
-    best, when = math.inf, 0.0
-    for tau in taus:
-        qa, qb = _predict(a, pa, setpoints.get(a.sysid), tau), _predict(b, pb, setpoints.get(b.sysid), tau)
-        d = float(np.linalg.norm(qa - qb))
-        if d < best:
-            best, when = d, float(tau)
-    return best, when
-
-
-def _predict(s: VehicleState, p: np.ndarray, sp: Setpoint | None, tau: float) -> np.ndarray:
+    With a setpoint: its planned positions ahead plus the present error and error rate x tau (the
+    plan's own manoeuvres are not mistaken for a collision course).  Without: straight-line motion."""
     v = s.vel_enu if s.vel_enu is not None else np.zeros(3)
-    if sp is None or not sp.ahead:
-        return p + v * tau
-    ahead = min(sp.ahead, key=lambda x: abs(x[0] - tau))[1]
-    return ahead + (p - sp.pos) + (v - sp.vel) * tau
+    if sp is None or len(sp.ahead) != len(taus):
+        return p[None, :] + taus[:, None] * v[None, :]
+    ahead = np.array([a for _, a in sp.ahead])
+    return ahead + (p - sp.pos)[None, :] + taus[:, None] * (v - sp.vel)[None, :]
 
 
 class SafetyMonitor:

@@ -9,6 +9,7 @@ works from every screen and never asks.
 
 from __future__ import annotations
 
+import gc
 import logging
 import time
 from pathlib import Path
@@ -81,12 +82,8 @@ class _UILogHandler(logging.Handler):
 
     def emit(self, record: logging.LogRecord) -> None:
         if record.levelno >= logging.WARNING or record.name.startswith("gcs"):
-            try:
-                self.app.call_later(self.app.on_flight_event, "log",
-                                    {"t": record.created, "level": record.levelname, "src": record.name,
-                                     "msg": record.getMessage()})
-            except RuntimeError:  # no running app (shutting down)
-                pass
+            self.app.post_from_any_thread("log", {"t": record.created, "level": record.levelname,
+                                                  "src": record.name, "msg": record.getMessage()})
 
 
 class FormationApp(App):
@@ -132,10 +129,14 @@ class FormationApp(App):
         self.frozen_view = frozen_view
         self.load_error = load_error
         self.clock = clock
-        self.session.listeners.append(self.on_flight_event)
+        self.session.listeners.append(self.post_from_any_thread)
+        self._ui_loop = None
         self._log_handler = _UILogHandler(self)
         self.last_view: ViewModel | None = None
         self.refreshes = 0
+        self._panels: list = []
+        self._planbar = None
+        self._events: EventLog | None = None
 
     # -- layout ----------------------------------------------------------------------------
     def compose(self) -> ComposeResult:
@@ -150,7 +151,24 @@ class FormationApp(App):
         yield EventLog(id="events", max_lines=500, wrap=False)
         yield Footer()
 
+    def post_from_any_thread(self, kind: str, record: dict) -> None:
+        """Flight events arrive on the flight thread: hand them to the UI loop, never block."""
+        loop = self._ui_loop
+        if loop is None or loop.is_closed():
+            return
+        try:
+            loop.call_soon_threadsafe(self.on_flight_event, kind, record)
+        except RuntimeError:  # the UI loop is shutting down
+            pass
+
     def on_mount(self) -> None:
+        import asyncio
+        self._ui_loop = asyncio.get_running_loop()
+        # the main screen's panels, kept by reference: redraws work while a question is on top
+        self._panels = [self.query_one(FleetPanel), self.query_one(MapView), self.query_one(Timeline),
+                        self.query_one(SafetyPanel)]
+        self._planbar = self.query_one("#planbar", ProgressBar)
+        self._events = self.query_one(EventLog)
         root = logging.getLogger()
         root.addHandler(self._log_handler)
         self._saved_handlers = [h for h in root.handlers if isinstance(h, logging.StreamHandler)
@@ -161,12 +179,13 @@ class FormationApp(App):
                              ("#timeline", "mission timeline"), ("#events", "events")):
             self.query_one(panel).border_title = title
         self.sub_title = self.session.mission.name if self.session.mission else "no mission"
-        self.query_one(MapView).set_plan(self.session.mp)
+        self._panels[1].set_plan(self.session.mp)
         if self.load_error is not None:
             self.show_error("The mission cannot be flown as written", str(self.load_error))
         elif self.frozen_view is None and self.session.mp is None:
             self.action_plan()
         self.redraw()
+        self._freeze_heap()
         if self.frozen_view is None:
             self.set_interval(1.0 / self.refresh_hz, self.redraw)
 
@@ -185,22 +204,36 @@ class FormationApp(App):
         return build_view(s.mission.name if s.mission else "-", s.mp, ex.link if ex else None, ex,
                           connection=s.connection, planning=s.planning, plan_progress=s.plan_progress)
 
+    @staticmethod
+    def _freeze_heap() -> None:
+        """Collect once, then move everything alive to the permanent generation.
+
+        A full (generation 2) collection of the UI's heap takes 100+ ms and stops every thread,
+        the flight's included; afterwards full collections only walk objects made since."""
+        gc.collect()
+        gc.freeze()
+        g0, g1, _ = gc.get_threshold()
+        gc.set_threshold(g0, g1, 200)  # and full collections 20x rarer than by default
+
     def redraw(self) -> None:
+        if not self._panels:
+            return
         vm = self.view()
         self.last_view = vm
         self.refreshes += 1
-        self.query_one(FleetPanel).show(vm)
-        self.query_one(MapView).show(vm)
-        self.query_one(Timeline).show(vm)
-        self.query_one(SafetyPanel).show(vm)
-        bar = self.query_one("#planbar", ProgressBar)
+        for panel in self._panels:
+            panel.show(vm)
+        bar = self._planbar
         bar.set_class(vm.planning, "busy")
         if vm.planning:
             bar.update(progress=vm.plan_progress)
         self.title = f"formation-gcs - {vm.phase.upper()}" + (" - ABORTED" if vm.abort_reason else "")
 
     def on_flight_event(self, kind: str, record: dict) -> None:
-        self.query_one(EventLog).add(kind, record, self.clock)
+        log_widget = self._events
+        if log_widget is None or not log_widget.is_attached:  # before mount / after exit: the flight logs keep it
+            return
+        log_widget.add(kind, record, self.clock)
         if kind == "safety":
             self.notify(record.get("message", ""), title="SAFETY", severity="error", timeout=10)
         elif kind == "abort":
@@ -242,7 +275,7 @@ class FormationApp(App):
         self.note("planning...")
         mp = await self._step("plan", self.session.plan())
         if mp is not None:
-            self.query_one(MapView).set_plan(mp)
+            self._panels[1].set_plan(mp)
             self.sub_title = mp.mission.name
             self.note(f"plan {'feasible' if mp.feasible else 'INFEASIBLE'}: cost {mp.plan.cost:.1f}, "
                       f"{mp.trajectories.duration_s:.0f} s, {len(mp.trajectories.transitions)} transition(s)")
@@ -253,6 +286,7 @@ class FormationApp(App):
     async def action_connect(self) -> None:
         self.note("connecting...")
         ex = await self._step("connect", self.session.connect())
+        self._freeze_heap()  # the fleet link, MAVSDK and the plan live for the whole flight
         if ex is not None:
             missing = [s.label for s in ex.link.states.values() if not s.discovered]
             self.note("connected" + (f"; not heard: {', '.join(missing)}" if missing else ""))
@@ -280,9 +314,10 @@ class FormationApp(App):
             return
         await self._step("start", self.session.start())
 
-    def action_pause(self) -> None:
+    @work(group="pause")
+    async def action_pause(self) -> None:
         try:
-            self.notify(self.session.pause_resume(), title="formation")
+            self.notify(await self.session.pause_resume(), title="formation")
         except FlightError as exc:
             self.notify(str(exc), title="pause", severity="warning")
 
@@ -316,18 +351,19 @@ class FormationApp(App):
         self.exit()
 
     def action_zoom(self, f: float) -> None:
-        self.query_one(MapView).zoom_by(float(f))
+        self._panels[1].zoom_by(float(f))
 
     def action_pan(self, dx: float, dy: float) -> None:
-        self.query_one(MapView).pan(float(dx), float(dy))
+        self._panels[1].pan(float(dx), float(dy))
 
     def action_reset_view(self) -> None:
-        self.query_one(MapView).reset_view()
+        self._panels[1].reset_view()
 
     # -- unattended (benchmarks) -----------------------------------------------------------
     async def fly_unattended(self):
         """Connect, preflight, take off and start without questions (benchmarks; not on a key)."""
         ex = await self.session.connect()
+        self._freeze_heap()
         report = await self.session.preflight()
         if not report.ok:
             raise FlightError("preflight refused: " + "; ".join(str(i) for i in report.failures))

@@ -64,16 +64,35 @@ class BrailleCanvas:
             if 0 <= r < self.rows and 0 <= c + i < self.cols:
                 self._text[(r, c + i)] = (ch, style)
 
+    def copy(self) -> "BrailleCanvas":
+        """A copy to draw on (e.g. the live layer over a cached background)."""
+        c = BrailleCanvas(self.cols, self.rows)
+        c._bits = [row[:] for row in self._bits]
+        c._style = [row[:] for row in self._style]
+        c._text = dict(self._text)
+        return c
+
     def render(self) -> Text:
+        """The canvas as text; runs of cells with one style become one span (cheap to draw)."""
         out = Text(no_wrap=True, overflow="crop")
         for r in range(self.rows):
+            run, run_style = [], None
+            bits, styles = self._bits[r], self._style[r]
             for c in range(self.cols):
-                if (r, c) in self._text:
-                    ch, st = self._text[(r, c)]
-                    out.append(ch, st or None)
+                cell = self._text.get((r, c))
+                if cell is not None:
+                    ch, st = cell
                 else:
-                    b = self._bits[r][c]
-                    out.append(chr(0x2800 + b) if b else " ", self._style[r][c] or None)
+                    b = bits[c]
+                    ch, st = (chr(0x2800 + b), styles[c]) if b else (" ", "")
+                st = st or ""
+                if st != run_style and run:
+                    out.append("".join(run), run_style or None)
+                    run = []
+                run_style = st
+                run.append(ch)
+            if run:
+                out.append("".join(run), run_style or None)
             if r < self.rows - 1:
                 out.append("\n")
         return out

@@ -101,18 +101,18 @@ class MapView(Static):
         s = self._scale(w, h)
         return w * s, h * s
 
-    def render(self) -> Text:
-        cols, rows = max(self.size.width, 10), max(self.size.height - 1, 4)
+    def _background(self, cols: int, rows: int) -> tuple[BrailleCanvas, float, np.ndarray]:
+        """Workspace, planned paths, obstacles and IWPs: drawn once per size / zoom / pan / plan."""
+        c = self._center()
+        key = (cols, rows, self.zoom, tuple(c), id(self.mp))
+        if getattr(self, "_bg_key", None) == key:
+            return self._bg, self._bg_scale, c
         cv = BrailleCanvas(cols, rows)
         s = self._scale(cv.width, cv.height)
-        c = self._center()
-
-        def px(e, n):
-            return (e - c[0]) / s + cv.width / 2, (c[1] - n) / s + cv.height / 2
-
+        px = self._projector(cv, s, c)
         e0, e1, n0, n1 = self._bounds()
         cv.polyline([px(e0, n0), px(e1, n0), px(e1, n1), px(e0, n1), px(e0, n0)], DIM)
-        mp, vm = self.mp, self.vm
+        mp = self.mp
         if mp is not None:
             tr = mp.trajectories
             step = max(1, tr.t.size // 400)
@@ -128,6 +128,21 @@ class MapView(Static):
                 x, y = px(*g.iwp[:2])
                 cv.text(x, y, "◆", "bold bright_blue")
                 cv.text(x + 2, y + 4, f"IWP {'-'.join(g.labels)}", "bright_blue")
+        self._bg_key, self._bg, self._bg_scale = key, cv, s
+        return cv, s, c
+
+    @staticmethod
+    def _projector(cv: BrailleCanvas, s: float, c: np.ndarray):
+        def px(e, n):
+            return (e - c[0]) / s + cv.width / 2, (c[1] - n) / s + cv.height / 2
+        return px
+
+    def render(self) -> Text:
+        cols, rows = max(self.size.width, 10), max(self.size.height - 1, 4)
+        bg, s, c = self._background(cols, rows)
+        cv = bg.copy()
+        px = self._projector(cv, s, c)
+        vm = self.vm
         if vm is not None:
             live = [(i, v) for i, v in enumerate(vm.vehicles) if v.enu is not None]
             if len(live) >= 3:

@@ -73,7 +73,7 @@ class BrailleCanvas:
         return c
 
     def render(self) -> Text:
-        """The canvas as text; runs of cells with one style become one span (cheap to draw)."""
+        """The canvas as text; runs of blank cells become one span (cheap to draw)."""
         out = Text(no_wrap=True, overflow="crop")
         for r in range(self.rows):
             run, run_style = [], None
@@ -86,7 +86,9 @@ class BrailleCanvas:
                     b = bits[c]
                     ch, st = (chr(0x2800 + b), styles[c]) if b else (" ", "")
                 st = st or ""
-                if st != run_style and run:
+                # blanks merge into runs; dots and labels stay one cell a span, so exported SVGs
+                # (whose fonts lack braille and fall back to other widths) keep every cell in place
+                if run and (st != run_style or ch != " " or run[-1] != " "):
                     out.append("".join(run), run_style or None)
                     run = []
                 run_style = st

@@ -254,9 +254,9 @@ class MissionExecutor:
             return True
         return False
 
-    def _errors(self, now: float) -> dict[int, float]:
+    def _errors(self, now: float, vehicles: list[VehicleLink]) -> dict[int, float]:
         errs = {}
-        for v in self.controlled:
+        for v in vehicles:
             sp = self._sp.get(v.sysid)
             p = extrapolated(v.state, now)
             if sp is not None and p is not None:
@@ -287,7 +287,7 @@ class MissionExecutor:
             if self._stop_stream.is_set():
                 break
 
-            errs = self._errors(now)
+            errs = self._errors(now, self.controlled)
             self.tracking_errors = errs
             err = max(errs.values(), default=0.0)
             self.tracking_error = err
@@ -317,13 +317,14 @@ class MissionExecutor:
             ahead = [(tau, self.traj.sample_at(self.clock + tau * self.factor)[0])
                      for tau in self._taus]
             sends = []
-            for v in self.controlled:
+            vehicles = self.controlled  # once per tick: an abort may change it while we send
+            for v in vehicles:
                 n = v.cfg.slot
                 self._sp[v.sysid] = (pos[n], vel[n])
                 self.monitor.setpoints[v.sysid] = Setpoint(pos[n], vel[n], [(t, a[n]) for t, a in ahead])
                 sends.append(v.send_setpoint(pos[n], vel[n], yaw, unless=self._stop_stream))
             results = await asyncio.gather(*sends, return_exceptions=True)
-            for v, r in zip(self.controlled, results):
+            for v, r in zip(vehicles, results):
                 if isinstance(r, Exception):
                     self.log.event("setpoint_error", sysid=v.sysid, error=str(r))
             if self.clock >= self.t_end:
@@ -353,7 +354,7 @@ class MissionExecutor:
             self.mission_phase = mp
             self.log.event("mission_phase", phase=mp, clock=new, mission_t=elapsed)
 
-    def _stop_formation_control(self) -> None:
+    def stop_formation_control(self) -> None:
         """The stream ends: no more setpoints, rules or formation figures."""
         self._stop_stream.set()
         self.monitor.rules = set()
@@ -363,7 +364,7 @@ class MissionExecutor:
             self.mission_elapsed = time.monotonic() - self.mission_t0
 
     async def _complete(self) -> None:
-        self._stop_formation_control()
+        self.stop_formation_control()
         self.outcome = "completed"
         self.log.event("complete", clock=self.clock, mission_t=self.mission_time)
         self._set_phase("complete")
@@ -388,7 +389,7 @@ class MissionExecutor:
             return
         self._aborting = True
         t_detect = sample_time if sample_time is not None else time.monotonic()
-        self._stop_formation_control()
+        self.stop_formation_control()
         self.outcome, self.abort_reason, self.abort_rule = "aborted", reason, rule
         self.abort_vehicles = list(sysids or [])
         now = time.monotonic()
@@ -464,7 +465,7 @@ class MissionExecutor:
         if self.phase in ("idle", "preflight", "ready", "refused", "landed") or self._aborting:
             return
         self._aborting = True
-        self._stop_formation_control()
+        self.stop_formation_control()
         if self.outcome is None:
             self.outcome, self.abort_rule = "aborted", "operator"
             self.abort_reason = f"operator: {'return to launch' if action == 'rtl' else 'land'}"

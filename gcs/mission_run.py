@@ -99,6 +99,8 @@ def schedule_faults(ex: MissionExecutor, fleet: FleetConfig, faults: list[Fault]
         if not addr.get(f.sysid):
             raise ValueError(f"fault {f.to_spec()}: vehicle {f.sysid} has no control socket (simulated vehicles only)")
 
+    tasks: list[asyncio.Task] = []  # kept referenced until done
+
     def on_start() -> None:
         async def send_all():
             for f in faults:
@@ -107,7 +109,7 @@ def schedule_faults(ex: MissionExecutor, fleet: FleetConfig, faults: list[Fault]
                 except OSError as exc:
                     reply = f"error: {exc}"
                 ex.log.event("fault_injected", spec=f.to_spec(), reply=reply)
-        ex._fault_task = asyncio.get_running_loop().create_task(send_all(), name="faults")
+        tasks.append(asyncio.get_running_loop().create_task(send_all(), name="faults"))
 
     ex.mission_start_listeners.append(on_start)
 

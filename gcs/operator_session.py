@@ -172,7 +172,7 @@ class OperatorSession:
         ex = self.executor
         if ex is not None and self.airborne and ex.phase not in ("returning", "landing", "aborting"):
             ids = [s for s, st in ex.link.states.items() if st.armed]
-            ex._stop_formation_control()
+            ex.stop_formation_control()
             await ex.link.for_all("rtl", lambda v: v.action.return_to_launch(), sysids=ids, timeout=3.0)
             ex.log.event("quit", action="rtl", sysids=ids)
         if self._stack is not None:

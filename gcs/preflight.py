@@ -69,13 +69,6 @@ def battery_need_pct(mp: MissionPlan) -> float:
     return x.battery_reserve_pct + x.battery_use_pct_per_min * minutes
 
 
-def start_slots(mp: MissionPlan) -> np.ndarray:
-    """(N, 3) ENU start slot of each UAV: the trajectory at mission time 0."""
-    tr = mp.trajectories
-    i0 = int(np.argmin(np.abs(tr.t)))
-    return tr.pos[:, i0]
-
-
 async def configure_vehicles(link: FleetLink, mp: MissionPlan) -> list[CheckItem]:
     """Set and verify each vehicle's GCS id and failsafe parameters (all vehicles at once)."""
     x = mp.mission.execution
@@ -115,7 +108,7 @@ def check_states(link: FleetLink, mp: MissionPlan) -> list[CheckItem]:
     x = mp.mission.execution
     items = [CheckItem("plan feasible", mp.feasible,
                        "" if mp.feasible else "; ".join(mp.reasons[:5]) + (" ..." if len(mp.reasons) > 5 else ""))]
-    slots = start_slots(mp)
+    slots = mp.trajectories.start_slots()
     need = battery_need_pct(mp)
     now = time.monotonic()
     for st in link.by_slot():

@@ -24,11 +24,12 @@ def start_slot_homes(mission: Mission, count: int | None = None, *, mp=None) -> 
 
     mp = mp or plan_mission(mission)
     tr = mp.trajectories
-    i0 = int(np.argmin(np.abs(tr.t)))
-    xy = [tr.pos[n, i0, :2] for n in range(tr.n_uavs)]
+    i0 = tr.start_index
+    slots = tr.start_slots()
+    xy = [slots[n, :2] for n in range(tr.n_uavs)]
     count = count or tr.n_uavs
     for k in range(tr.n_uavs, count):
-        xy.append(tr.pos[0, i0, :2] + np.array([5.0 * (k - tr.n_uavs + 1), -8.0]))
+        xy.append(slots[0, :2] + np.array([5.0 * (k - tr.n_uavs + 1), -8.0]))
     d = tr.pos[0, min(i0 + 20, tr.t.size - 1), :2] - tr.pos[0, i0, :2]
     heading = float(np.degrees(np.arctan2(d[0], d[1])) % 360)
     f = mission.frame

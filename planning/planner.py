@@ -15,7 +15,7 @@ from typing import Callable
 import numpy as np
 
 from .costs import cost_terms, total_cost
-from .formation import Shape, ShapeError, design_shape
+from .formation import ShapeError, design_shape
 from .iwp import GapGeometry, find_iwps, gap_geometry
 from .mission import Mission, MissionError, MissionProblem
 from .path import PathLayout, build_layout

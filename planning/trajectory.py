@@ -88,6 +88,15 @@ class Trajectories:
         """(T, 3) [lat deg, lon deg, alt m] of UAV n (0-based)."""
         return self.frame.enu_to_geodetic_array(self.pos[n])
 
+    @property
+    def start_index(self) -> int:
+        """Index of mission time 0 (the formation at its start slots)."""
+        return int(np.argmin(np.abs(self.t)))
+
+    def start_slots(self) -> np.ndarray:
+        """(N, 3) ENU start slot of each UAV: its planned position at mission time 0."""
+        return self.pos[:, self.start_index]
+
     def phase_names(self) -> list[str]:
         return [PHASES[p] for p in self.phase]
 

@@ -7,7 +7,6 @@ Update after an intended change with ``pytest tests/test_tui_snapshots.py --snap
 
 from __future__ import annotations
 
-import os
 import time
 
 import pytest

@@ -12,7 +12,6 @@ from __future__ import annotations
 import gc
 import logging
 import time
-from pathlib import Path
 
 from textual import work
 from textual.app import App, ComposeResult

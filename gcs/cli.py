@@ -7,6 +7,7 @@ Exit codes: 0 success, 2 bad input (mission or arguments), 3 plan infeasible, 4 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -14,6 +15,31 @@ from planning.mission import MissionError, load_mission
 from sitl.faults import FaultSpecError
 
 EXIT_OK, EXIT_BAD_INPUT, EXIT_INFEASIBLE, EXIT_ABORTED, EXIT_PREFLIGHT = 0, 2, 3, 4, 5
+EXIT_SIGINT, EXIT_SIGTERM = 130, 143  # left at once on a second signal (128 + signal number)
+
+
+class BadInput(ValueError):
+    """A command-line value that cannot be used; the message names the option and the value."""
+
+
+def writable_dir(path: Path | str | None, option: str) -> Path | None:
+    """``path`` as a folder this process can write into, created if need be (BadInput if not).
+
+    Checked before anything starts, so that a log folder that cannot be written is found at
+    once, not after the vehicles have flown."""
+    if path is None:
+        return None
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise BadInput(f"{option} {path}: exists and is not a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f".write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise BadInput(f"{option} {path}: cannot be written ({exc.strerror})") from None
+    return path
 
 
 def _cmd_plan(args) -> int:
@@ -21,6 +47,7 @@ def _cmd_plan(args) -> int:
     from .plan_output import write_outputs
 
     mission = load_mission(args.mission)
+    writable_dir(args.out, "--out")
     mp = plan_mission(mission, seed=args.seed)
     files = write_outputs(mp, Path(args.out), plots=not args.no_plots)
     p = mp.plan
@@ -94,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     try:
         return int(args.func(args))
-    except (MissionError, FaultSpecError) as exc:
+    except (MissionError, FaultSpecError, BadInput) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

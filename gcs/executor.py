@@ -136,6 +136,14 @@ class MissionExecutor:
         return None if self.mission_t0 is None else time.monotonic() - self.mission_t0
 
     @property
+    def airborne(self) -> bool:
+        """Whether a vehicle may be in the air: the flight has begun and one is armed or flying
+        (a silent vehicle counts by what it last said)."""
+        if self.phase in ("idle", "preflight", "ready", "refused"):
+            return False
+        return any(st.armed or st.in_air for st in self.link.states.values())
+
+    @property
     def controlled(self) -> list[VehicleLink]:
         return [self.link.vehicles[s] for s in sorted(self.link.vehicles) if s not in self.left_alone]
 

@@ -16,10 +16,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from planning.mission import MissionError, MissionProblem
+from planning.mission import MissionError, MissionProblem, load_yaml_file
+
+KIND = "fleet file"
 
 
 class FleetVehicle(BaseModel):
@@ -59,7 +60,7 @@ class FleetConfig(BaseModel):
         if slots != list(range(n_uavs)):
             raise MissionError(source, [MissionProblem(
                 field="vehicles[].slot", value=slots,
-                rule=f"the mission's formation has {n_uavs} UAVs: slots must be exactly 0..{n_uavs - 1}")])
+                rule=f"the mission's formation has {n_uavs} UAVs: slots must be exactly 0..{n_uavs - 1}")], KIND)
 
 
 def parse_fleet(data, source: str = "<fleet>") -> FleetConfig:
@@ -68,17 +69,15 @@ def parse_fleet(data, source: str = "<fleet>") -> FleetConfig:
     except ValidationError as exc:
         problems = []
         for e in exc.errors():
-            loc = ".".join(str(x) for x in e["loc"]) or "(top level)"
-            problems.append(MissionProblem(field=loc, value=e.get("input"), rule=e["msg"]))
-        raise MissionError(source, problems) from None
+            loc = ".".join(str(x) for x in e["loc"])
+            # a whole-file rule (unique sysids, ...) names the rule, not the whole file as its value
+            value = e.get("input") if loc else None
+            problems.append(MissionProblem(field=loc or "(top level)", value=value,
+                                           rule=e["msg"].removeprefix("Value error, ")))
+        raise MissionError(source, problems, KIND) from None
 
 
 def load_fleet(path: str | Path) -> FleetConfig:
+    """Read and validate a fleet file; every error is a :class:`MissionError` saying "fleet file"."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise MissionError(str(path), [MissionProblem(field="(file)", value=str(path), rule=f"cannot read: {exc.strerror}")]) from None
-    except yaml.YAMLError as exc:
-        raise MissionError(str(path), [MissionProblem(field="(file)", value=str(path), rule=f"not valid YAML: {exc}")]) from None
-    return parse_fleet(data, str(path))
+    return parse_fleet(load_yaml_file(path, KIND), str(path))

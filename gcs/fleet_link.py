@@ -22,10 +22,12 @@ about its own EKF origin (:mod:`gcs.frames`).
 from __future__ import annotations
 
 import asyncio
-import concurrent.futures
 import contextlib
 import logging
 import math
+import os
+import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any, Awaitable, Callable
@@ -42,6 +44,7 @@ from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw
 
 from planning.frames import LocalFrame
 
+from .call_pool import CallPool
 from .fleet_file import FleetConfig, FleetVehicle
 from .tasks import TaskScope, with_timeout
 from .frames import VehicleFrame, geodetic_to_mission, mission_to_vehicle_ned, ned_to_enu_vector
@@ -57,6 +60,26 @@ PARAM_NAMES = {
     "gcs_sysid": ("MAV_GCS_SYSID", "SYSID_MYGCS"),
 }
 INT_PARAMS = {"sysid", "gcs_sysid", "FS_GCS_ENABLE", "RTL_ALT", "LAND_SPEED"}
+DRAIN_S = 3.0      # s a closing link waits for MAVSDK calls under way (its command timeout x retries)
+DESTROY_S = 3.0    # s a closing link waits for Mavsdk.destroy()
+CALL_S = 3.0       # s any MAVSDK call of the link's own may take
+SETPOINT_S = 0.5   # s a setpoint send may take (a UDP send: no answer is awaited)
+_LEFT_ALIVE: list = []  # Mavsdk instances not destroyed because a call was still blocked in them
+
+
+def exit_now_if_left_alive(code: int) -> None:
+    """End the process with ``code`` at once if a fleet link had to leave MAVSDK alive.
+
+    A MAVSDK instance left alive (a call was still blocked in it when its link closed) keeps
+    native threads running that interpreter shutdown could trip over; ``os._exit`` ends the
+    process without running that shutdown.  Output is flushed first."""
+    if not _LEFT_ALIVE:
+        return
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
 
 
 # --------------------------------------------------------------------------- MAVSDK's log
@@ -296,7 +319,11 @@ class VehicleLink:
         last_request = -math.inf
         was_connected = False
         while True:
-            connected = await self.system.is_connected()
+            try:
+                connected = await with_timeout(self.system.is_connected(), CALL_S)
+            except (asyncio.TimeoutError, Exception) as exc:  # noqa: BLE001 - logged, state kept
+                log.info("%s: is_connected failed (%s)", self.state.label, exc)
+                connected = False
             self.state.connected = connected
             now = time.monotonic()
             silent = now - self.state.last_heard > 2.0
@@ -341,15 +368,16 @@ class VehicleLink:
         async with self._setpoint_lock:
             if unless is not None and unless.is_set():
                 return False
-            await self.offboard.set_position_velocity_ned(PositionNedYaw(n, e, d, yaw_deg),
-                                                          VelocityNedYaw(vn, ve, -vu, yaw_deg))
+            await with_timeout(self.offboard.set_position_velocity_ned(PositionNedYaw(n, e, d, yaw_deg),
+                                                                       VelocityNedYaw(vn, ve, -vu, yaw_deg)),
+                               SETPOINT_S)
         self.setpoints_sent += 1
         return True
 
     async def enter_guided(self, pos_enu, yaw_deg: float) -> None:
         """Enter GUIDED with a first position target: setpoint first, then offboard start."""
         await self.send_setpoint(pos_enu, (0.0, 0.0, 0.0), yaw_deg)
-        await self.offboard.start()
+        await with_timeout(self.offboard.start(), CALL_S)
 
     # -- parameters --------------------------------------------------------------------------
     async def detect_generation(self) -> str:
@@ -377,9 +405,9 @@ class VehicleLink:
         for name in await self._param_candidates(key):
             try:
                 if key in INT_PARAMS:
-                    val = float(await self.param.get_param_int(name))
+                    val = float(await with_timeout(self.param.get_param_int(name), CALL_S))
                 else:
-                    val = float(await self.param.get_param_float(name))
+                    val = float(await with_timeout(self.param.get_param_float(name), CALL_S))
                 self._param_names[key] = name
                 return name, val
             except Exception as exc:  # unknown name on this firmware: try the other spelling
@@ -389,9 +417,9 @@ class VehicleLink:
     async def set_param(self, key: str, value: float) -> str:
         name, _ = await self.get_param(key) if key not in self._param_names else (self._param_names[key], None)
         if key in INT_PARAMS:
-            await self.param.set_param_int(name, int(round(value)))
+            await with_timeout(self.param.set_param_int(name, int(round(value))), CALL_S)
         else:
-            await self.param.set_param_float(name, float(value))
+            await with_timeout(self.param.set_param_float(name, float(value)), CALL_S)
         return name
 
 
@@ -412,7 +440,8 @@ class FleetLink:
         self._ignored: set[int] = set()
         self._mavsdk: Mavsdk | None = None
         self._scope = TaskScope("fleet-link")
-        self._pool: concurrent.futures.ThreadPoolExecutor | None = None
+        self._pool: CallPool | None = None
+        self.blocked_calls: list[str] = []  # MAVSDK calls still blocked when the link closed
 
     # -- events ------------------------------------------------------------------------------
     def event(self, kind: str, **fields) -> None:
@@ -430,14 +459,14 @@ class FleetLink:
     async def __aenter__(self) -> "FleetLink":
         route_mavsdk_log()
         loop = asyncio.get_running_loop()
-        # MAVSDK's asyncio calls run in the default executor; a vehicle that stops answering
-        # holds a thread for the command timeout, so give the pool room for every vehicle.
-        self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=16 + 8 * len(self.states),
-                                                           thread_name_prefix="mavsdk")
+        # MAVSDK's asyncio calls run in the default executor.  A vehicle that stops answering
+        # holds a thread for the command timeout, or for ever if its answer never comes: the
+        # pool has room for every vehicle, and its daemon threads never hold up the exit.
+        self._pool = CallPool(max_workers=16 + 8 * len(self.states), name="mavsdk")
         loop.set_default_executor(self._pool)
         self._mavsdk = Mavsdk(Configuration.create_manual(self.config.gcs_sysid, 190, True))
         for v in self.config.vehicles:
-            await self._mavsdk.add_any_connection(v.url)
+            await with_timeout(self._mavsdk.add_any_connection(v.url), CALL_S)
             self.event("connection_added", sysid=v.sysid, url=v.url)
         await self._scope.__aenter__()
         self._scope.spawn(self._discover(), "discover")
@@ -446,21 +475,59 @@ class FleetLink:
     async def __aexit__(self, *exc) -> None:
         await self.close()
 
-    async def close(self) -> None:
+    async def close(self, drain_s: float = DRAIN_S) -> None:
+        """Stop every task, let MAVSDK calls still under way finish (at most ``drain_s`` s),
+        then destroy MAVSDK.  Never hangs: a call still blocked after that is named in the log and
+        ``blocked_calls``, and MAVSDK is then left alive (destroying it under a running call is
+        what leaves such a thread blocked for ever) for the process to end it at exit."""
+        self.vehicles = {}  # commands from now on say "not connected", not a MAVSDK internal error
         try:
             await self._scope.close()
         finally:
-            if self._mavsdk is not None:
-                self._mavsdk.destroy()
-                self._mavsdk = None
-            self.vehicles = {}  # commands after closing say "not connected", not a MAVSDK internal error
+            mavsdk, self._mavsdk = self._mavsdk, None
+            if mavsdk is not None:
+                left = await self._drain(drain_s)
+                if left:
+                    self.blocked_calls = [str(c) for c in left]
+                    log.warning("MAVSDK calls still blocked %.1f s after the link closed (left behind, "
+                              "the process will not wait for them): %s", drain_s, "; ".join(self.blocked_calls))
+                    self.event("blocked_calls", calls=self.blocked_calls)
+                    _LEFT_ALIVE.append(mavsdk)
+                else:
+                    await self._destroy(mavsdk)
+
+    async def _drain(self, timeout: float) -> list:
+        """Wait (polling, no thread of the pool) up to ``timeout`` s for the pool's calls to end."""
+        if self._pool is None:
+            return []
+        deadline = time.monotonic() + timeout
+        while (left := self._pool.running()) and time.monotonic() < deadline:
+            await asyncio.sleep(0.02)
+        return left
+
+    async def _destroy(self, mavsdk: Mavsdk) -> None:
+        """``Mavsdk.destroy()`` on a daemon thread, waited for at most DESTROY_S seconds."""
+        done = threading.Event()
+
+        def destroy() -> None:
+            try:
+                mavsdk.destroy()
+            finally:
+                done.set()
+
+        threading.Thread(target=destroy, name="mavsdk-destroy", daemon=True).start()
+        deadline = time.monotonic() + DESTROY_S
+        while not done.is_set() and time.monotonic() < deadline:
+            await asyncio.sleep(0.01)
+        if not done.is_set():
+            log.error("MAVSDK did not finish destroying within %.0f s; left to the process exit", DESTROY_S)
 
     async def _discover(self) -> None:
         by_sysid = {v.sysid: v for v in self.config.vehicles}
         while True:
             assert self._mavsdk is not None
-            for system in await self._mavsdk.get_systems():
-                sid = await system.get_system_id()
+            for system in await with_timeout(self._mavsdk.get_systems(), CALL_S):
+                sid = await with_timeout(system.get_system_id(), CALL_S)
                 if sid in self.vehicles:
                     continue
                 if sid not in by_sysid:

@@ -21,13 +21,14 @@ from sitl.fleet import SimFleet, send_control
 
 from .executor import MissionExecutor
 from .fleet_file import FleetConfig, parse_fleet
-from .fleet_link import FleetLink
+from .fleet_link import DRAIN_S, FleetLink
 from .mission_log import MissionLog
 from .mission_plan import MissionPlan
 
 log = logging.getLogger("gcs.run")
 
 EXIT_OK, EXIT_ABORTED, EXIT_PREFLIGHT = 0, 4, 5
+LEAVE_DRAIN_S = 0.3  # s the link waits for MAVSDK calls under way when the operator leaves at once
 
 
 @contextlib.asynccontextmanager
@@ -50,6 +51,11 @@ async def simulated_fleet(mp: MissionPlan, *, ready_delay: float = 1.5, firmware
             tail = "; ".join(f"[{s}] {' | '.join(fleet.output[s][-3:])}" for s in missing)
             raise RuntimeError(f"simulated vehicles {missing} did not start: {tail}")
         yield parse_fleet(fleet.fleet_dict(), "simulated fleet"), fleet
+    except asyncio.CancelledError:
+        # leaving at once: vehicles in the air fly on and come down on their own failsafe, as
+        # real ones would; only those on the ground are stopped with us
+        await asyncio.to_thread(fleet.release)
+        raise
     finally:
         await asyncio.to_thread(fleet.stop)
 
@@ -78,14 +84,16 @@ class FlightSession:
             raise
         return self.executor
 
-    async def __aexit__(self, *exc) -> None:
+    async def __aexit__(self, exc_type, exc, tb) -> None:
+        leaving = exc_type is not None and issubclass(exc_type, asyncio.CancelledError)
         try:
             if self.executor is not None:
                 await self.log.write_summary(self.executor.summary())
-                await self.executor.__aexit__(*exc)
+                await self.executor.__aexit__(exc_type, exc, tb)
         finally:
             try:
-                await self.link.close()
+                # leaving at once: calls under way get a moment, not MAVSDK's whole command timeout
+                await self.link.close(drain_s=LEAVE_DRAIN_S if leaving else DRAIN_S)
             finally:
                 await self.log.close()
 

@@ -2,9 +2,11 @@
 
 Plans the mission, then flies it with the simulated fleet (``--sim``) or the vehicles of a fleet
 file (``--fleet``): preflight, take-off, the mission, return.  Exit 0 completed, 4 aborted (the
-reason printed), 5 preflight refused, 2 bad input.  Ctrl-C in flight aborts (hold, then the
-mission's abort action) and waits for the vehicles to come down; a second Ctrl-C leaves at once
-(each vehicle's own GCS failsafe then brings it home).
+reason printed), 5 preflight refused, 2 bad input, 130/143 left at once on a second SIGINT/SIGTERM.
+A signal in flight aborts (hold, then the mission's abort action) and waits for the vehicles to
+come down; a second one leaves at once (each vehicle's own GCS failsafe then brings it home; with
+``--sim`` the simulated vehicles fly on until they have landed).  When nothing is airborne a
+signal leaves at once.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import sys
 from pathlib import Path
 
 from planning.mission import load_mission
-from sitl.faults import parse_fault
+from sitl.faults import check_fault_vehicles, parse_fault
 
 from .fleet_file import load_fleet
 
@@ -46,71 +48,115 @@ def _print_result(res, mp, log_dir) -> None:
         print(f"  logs in {log_dir}")
 
 
-async def _run(args, mp, faults) -> int:
+class _Signals:
+    """What SIGINT / SIGTERM mean to a flight, as operators expect.
+
+    In the air the first signal aborts (hold, then the mission's abort action) and the run waits
+    for the vehicles to come down; a second one leaves at once.  When nothing is airborne
+    (before take-off, after landing) a signal leaves at once."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, main_task: asyncio.Task):
+        self.loop, self.main_task = loop, main_task
+        self.ex = None
+        self.count = 0
+        self.left_on: int | None = None  # the signal that made the run leave at once
+        self._tasks: set[asyncio.Task] = set()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            loop.add_signal_handler(sig, self._on_signal, sig)
+
+    def close(self) -> None:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self.loop.remove_signal_handler(sig)
+
+    def _on_signal(self, sig: int) -> None:
+        self.count += 1
+        name = signal.Signals(sig).name
+        ex = self.ex
+        if self.count == 1 and ex is not None and ex.airborne:
+            action = "return" if ex.x.abort_action == "rtl" else "land"
+            print(f"\n{name}: aborting (hold, then {action}); {name} again to leave now", file=sys.stderr, flush=True)
+            task = self.loop.create_task(ex.abort(f"operator: {name}"), name="operator-abort")
+            self._tasks.add(task)
+            task.add_done_callback(self._tasks.discard)
+            return
+        self.left_on = sig
+        self.main_task.cancel()
+
+
+async def _run(args, mp, faults, signals_out: dict) -> int:
     from .mission_run import FlightSession, fly, schedule_faults, simulated_fleet
 
     log_dir = Path(args.log) if args.log else None
-    main_task = asyncio.current_task()
-    loop = asyncio.get_running_loop()
-    state = {"ex": None, "interrupts": 0}
-
-    def on_sigint() -> None:
-        state["interrupts"] += 1
-        ex = state["ex"]
-        if state["interrupts"] == 1 and ex is not None and ex.phase not in ("idle", "preflight", "ready", "refused"):
-            print("\nCtrl-C: aborting (hold, then return); Ctrl-C again to leave now", file=sys.stderr, flush=True)
-            loop.create_task(ex.abort("operator: Ctrl-C"))
-        else:
-            main_task.cancel()
-
-    loop.add_signal_handler(signal.SIGINT, on_sigint)
-    loop.add_signal_handler(signal.SIGTERM, on_sigint)
+    sig = _Signals(asyncio.get_running_loop(), asyncio.current_task())
+    signals_out["signals"] = sig
 
     async def session(fleet_cfg):
         async with FlightSession(mp, fleet_cfg, log_dir) as ex:
-            state["ex"] = ex
+            sig.ex = ex
             schedule_faults(ex, fleet_cfg, faults)
-            res = await fly(ex, preflight_wait=args.preflight_wait)
-        return res
+            return await fly(ex, preflight_wait=args.preflight_wait)
 
-    if args.sim:
-        params = [p for p in args.sim_param]
-        async with simulated_fleet(mp, ready_delay=args.ready_delay, firmware=args.firmware, seed=args.sim_seed,
-                                   truth_dir=Path(args.truth_dir) if args.truth_dir else None, params=params) as (cfg, _):
-            res = await session(cfg)
-    else:
-        res = await session(load_fleet(args.fleet))
+    try:
+        if args.sim:
+            async with simulated_fleet(mp, ready_delay=args.ready_delay, firmware=args.firmware, seed=args.sim_seed,
+                                       truth_dir=Path(args.truth_dir) if args.truth_dir else None,
+                                       params=list(args.sim_param)) as (cfg, fleet):
+                signals_out["fleet"] = fleet
+                res = await session(cfg)
+        else:
+            res = await session(load_fleet(args.fleet))
+    finally:
+        sig.close()
     _print_result(res, mp, log_dir)
     return res.exit_code
 
 
+def _left_at_once(signals_out: dict) -> int:
+    """Say what happens to the vehicles when the run leaves at once; the exit code (128 + signal)."""
+    from .cli import EXIT_SIGINT, EXIT_SIGTERM
+
+    sig = signals_out.get("signals")
+    fleet = signals_out.get("fleet")
+    ex = sig.ex if sig else None
+    airborne = bool(ex is not None and ex.airborne)
+    if fleet is not None and fleet.detached:
+        ids = ", ".join(str(s) for s in sorted(fleet.detached))
+        print(f"left at once: simulated vehicle(s) {ids} fly on and land on their own GCS failsafe, then exit",
+              file=sys.stderr)
+    elif airborne:
+        print("left at once: each vehicle's own GCS failsafe takes over", file=sys.stderr)
+    else:
+        print("left at once: nothing was airborne", file=sys.stderr)
+    return EXIT_SIGTERM if sig is not None and sig.left_on == signal.SIGTERM else EXIT_SIGINT
+
+
 def _cmd_run(args) -> int:
-    from .cli import EXIT_BAD_INPUT
+    from .cli import BadInput, writable_dir
+    from .fleet_link import exit_now_if_left_alive
     from .mission_plan import plan_mission
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     mission = load_mission(args.mission)
     faults = [parse_fault(s) for s in args.inject]
     if faults and not args.sim:
-        print("error: --inject needs --sim (faults go to simulated vehicles' control sockets)", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    n = None
-    if args.fleet:
-        fleet = load_fleet(args.fleet)  # bad fleet files are bad input, before anything flies
-        n = len(fleet.vehicles)
+        raise BadInput("--inject needs --sim (faults go to simulated vehicles' control sockets)")
+    if args.sim:
+        check_fault_vehicles(faults, len(mission.formation.offsets))
+    writable_dir(args.log, "--log")
+    writable_dir(args.truth_dir, "--truth-dir")
+    fleet = load_fleet(args.fleet) if args.fleet else None  # bad fleet files are bad input, before anything flies
     mp = plan_mission(mission, seed=args.seed)
-    if n is not None:
+    if fleet is not None:
         fleet.check_formation(mp.trajectories.n_uavs, str(args.fleet))
     print(f"planned {mission.name}: {'feasible' if mp.feasible else 'INFEASIBLE'}, "
           f"{mp.trajectories.duration_s:.0f} s, {len(mp.trajectories.transitions)} transition(s)", flush=True)
+    signals_out: dict = {}
     try:
-        return asyncio.run(_run(args, mp, faults))
+        code = asyncio.run(_run(args, mp, faults, signals_out))
     except asyncio.CancelledError:
-        print("left at once: the vehicles' own GCS failsafe takes over", file=sys.stderr)
-        return 130
-    except ValueError as exc:  # e.g. a fault for a vehicle without a control socket
-        print(f"error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        code = _left_at_once(signals_out)
+    exit_now_if_left_alive(code)
+    return code
 
 
 def register(sub) -> None:

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from planning.mission import Mission, load_mission
-from sitl.faults import parse_fault
+from sitl.faults import check_fault_vehicles, parse_fault
 from sitl.fleet import ArduPilotFleet, SimFleet, VehicleSpec, find_arducopter, free_udp_ports
 
 
@@ -50,14 +50,13 @@ def build_specs(homes, *, base_port: int | None = None, truth_dir: Path | None =
 
 
 def _cmd_sitl(args) -> int:
-    from .cli import EXIT_BAD_INPUT, EXIT_OK
+    from .cli import EXIT_BAD_INPUT, EXIT_OK, writable_dir
 
     mission = load_mission(args.mission)
     faults = [parse_fault(s) for s in args.inject]
+    check_fault_vehicles(faults, args.count or len(mission.formation.offsets))
+    truth_dir = writable_dir(args.truth_dir, "--truth-dir")
     homes = start_slot_homes(mission, args.count)
-    truth_dir = Path(args.truth_dir) if args.truth_dir else None
-    if truth_dir:
-        truth_dir.mkdir(parents=True, exist_ok=True)
     specs = build_specs(homes, base_port=args.base_port, truth_dir=truth_dir)
     if args.ardupilot:
         binary = find_arducopter(args.ardupilot)

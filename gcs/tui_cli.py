@@ -6,10 +6,15 @@ from pathlib import Path
 
 
 def _cmd_tui(args) -> int:
+    from planning.mission import load_mission
+
+    from .cli import writable_dir
     from .fleet_file import load_fleet
     from .tui import make_app
 
+    load_mission(args.mission)  # a bad mission file is bad input (exit 2), before the UI opens
     fleet = load_fleet(args.fleet) if args.fleet else None  # a bad fleet file is bad input (exit 2)
+    writable_dir(args.log, "--log")
     app = make_app(args.mission, fleet=fleet, sim=args.sim, log_dir=Path(args.log) if args.log else None,
                    sim_params=args.sim_param, refresh_hz=args.refresh_hz, preflight_wait=args.preflight_wait)
     app.run()

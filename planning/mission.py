@@ -36,17 +36,24 @@ class MissionProblem(BaseModel):
     rule: str
 
     def __str__(self) -> str:
-        return f"{self.field}: {self.value!r}: {self.rule}"
+        return f"{self.field}: {self.rule}" if self.value is None else f"{self.field}: {self.value!r}: {self.rule}"
 
 
 class MissionError(ValueError):
-    """A mission file that cannot be flown as written; ``problems`` lists every reason."""
+    """An input file that cannot be flown as written; ``problems`` lists every reason.
 
-    def __init__(self, source: str, problems: list[MissionProblem]):
+    ``kind`` names what the file is ("mission", "fleet file", ...): one problem is said on one
+    line, several one per line under a header."""
+
+    def __init__(self, source: str, problems: list[MissionProblem], kind: str = "mission"):
         self.source = source
         self.problems = problems
-        lines = "\n".join(f"  - {p}" for p in problems)
-        super().__init__(f"{source}: invalid mission ({len(problems)} problem(s)):\n{lines}")
+        self.kind = kind
+        if len(problems) == 1:
+            super().__init__(f"{source}: invalid {kind}: {problems[0]}")
+        else:
+            lines = "\n".join(f"  - {p}" for p in problems)
+            super().__init__(f"{source}: invalid {kind} ({len(problems)} problems):\n{lines}")
 
 
 class _Model(BaseModel):
@@ -474,17 +481,24 @@ def _merge_site(path: Path, data: dict) -> dict:
     return merged
 
 
-def load_yaml_file(path: Path):
-    """``yaml.safe_load`` a file, turning I/O and syntax errors into :class:`MissionError`."""
+def load_yaml_file(path: Path, kind: str = "mission"):
+    """``yaml.safe_load`` a file, turning I/O, encoding and syntax errors into :class:`MissionError`
+    (``kind`` says what the file is meant to be, for the message)."""
     try:
         text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise MissionError(str(path), [MissionProblem(
+            field="<file>", value=None,
+            rule=f"is not a text file (byte 0x{exc.object[exc.start]:02x} at offset {exc.start} is not UTF-8)")],
+            kind) from None
     except OSError as exc:
-        raise MissionError(str(path), [MissionProblem(field="<file>", value=str(path),
-                                                      rule=f"cannot be read: {exc.strerror}")]) from None
+        raise MissionError(str(path), [MissionProblem(field="<file>", value=None,
+                                                      rule=f"cannot be read: {exc.strerror}")], kind) from None
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}" if mark else "<file>"
         raise MissionError(str(path), [MissionProblem(field=where, value=None,
-                                                      rule=f"is not valid YAML: {getattr(exc, 'problem', exc)}")]) from None
+                                                      rule=f"is not valid YAML: {getattr(exc, 'problem', exc)}")],
+                           kind) from None

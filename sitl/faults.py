@@ -80,3 +80,12 @@ def parse_fault(spec: str) -> Fault:
     if not 1 <= sysid <= 254:
         raise FaultSpecError(f"fault spec {spec!r}: system id must be 1..254")
     return Fault(kind=kind, sysid=sysid, at_s=float(m["t"]), duration_s=dur, params=params)
+
+
+def check_fault_vehicles(faults: list[Fault], n_vehicles: int) -> None:
+    """Every fault names a vehicle of a fleet with sysids 1..n (FaultSpecError otherwise), so a
+    spec for a vehicle that does not exist is refused before any vehicle starts."""
+    for f in faults:
+        if not 1 <= f.sysid <= n_vehicles:
+            raise FaultSpecError(f"fault spec {f.to_spec()!r}: no vehicle {f.sysid} (the fleet has sysids "
+                                 f"1..{n_vehicles})")

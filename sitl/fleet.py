@@ -81,6 +81,7 @@ class _Fleet:
         self.procs: dict[int, subprocess.Popen] = {}
         self.ready: dict[int, threading.Event] = {s.sysid: threading.Event() for s in specs}
         self.output: dict[int, list[str]] = {s.sysid: [] for s in specs}
+        self.detached: set[int] = set()  # vehicles left to land on their own (SimFleet.release)
 
     def command(self, spec: VehicleSpec) -> tuple[list[str], str | None]:
         raise NotImplementedError
@@ -134,15 +135,16 @@ class _Fleet:
         return path
 
     def stop(self, timeout: float = 3.0) -> None:
-        """SIGTERM every vehicle, then SIGKILL what is left after ``timeout`` seconds."""
-        for p in self.procs.values():
+        """SIGTERM every vehicle (but the detached ones), then SIGKILL what is left after ``timeout`` s."""
+        procs = {s: p for s, p in self.procs.items() if s not in self.detached}
+        for p in procs.values():
             if p.poll() is None:
                 try:
                     os.killpg(p.pid, signal.SIGTERM)
                 except ProcessLookupError:
                     pass
         deadline = time.monotonic() + timeout
-        for p in self.procs.values():
+        for p in procs.values():
             try:
                 p.wait(max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
@@ -192,6 +194,24 @@ class SimFleet(_Fleet):
 
     def ready_marker(self, spec):
         return f"vehicle {spec.sysid} READY"
+
+    def release(self, timeout: float = 0.5) -> list[int]:
+        """Detach every vehicle still running: an armed one outlives this launcher until it has
+        landed and disarmed on its own (its GCS failsafe), then exits; one on the ground exits.
+        Returns the sysids detached while armed, which :meth:`stop` then leaves alone."""
+        armed = []
+        for spec in self.specs:
+            p = self.procs.get(spec.sysid)
+            if p is None or p.poll() is not None:
+                continue
+            try:
+                reply = self.control(spec.sysid, "detach", timeout)
+            except OSError:
+                continue
+            if reply.startswith("ok detached") and "armed=1" in reply:
+                self.detached.add(spec.sysid)  # on the ground, a detached vehicle just exits
+                armed.append(spec.sysid)
+        return armed
 
     def control(self, sysid: int, line: str, timeout: float = 1.0) -> str:
         """Send a control-socket command (``inject SPEC``, ``state``, ``ping``) and return the reply."""

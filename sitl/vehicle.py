@@ -160,6 +160,7 @@ class SimVehicle:
         self.wind_turb = [0.0, 0.0]
         self.last_truth = -1.0
         self.ready_announced = False
+        self.detached_at: float | None = None  # set by the control command ``detach``
 
     def param(self, name: str) -> float:
         return self.params[name][0]
@@ -238,9 +239,15 @@ class SimVehicle:
                     pass
 
     def _control(self, line: str) -> str:
-        """Control socket: ``inject SPEC`` (T relative to now), ``state`` or ``ping``."""
+        """Control socket: ``inject SPEC`` (T relative to now), ``state``, ``stats``, ``ping`` or
+        ``detach`` (outlive the launcher until landed and disarmed, as a real aircraft would)."""
         if line == "ping":
             return "pong"
+        if line == "detach":
+            if self.detached_at is None:
+                self.detached_at = self.now()
+                _quiet_stdio()  # the launcher that reads our output is about to go
+            return f"ok detached armed={int(self.armed)}"
         if line == "stats":
             wall = time.monotonic() - self._run_started if getattr(self, "_run_started", None) else 0.0
             return f"steps={self._steps} sim_s={self._sim_s:.3f} wall_s={wall:.3f}"
@@ -834,8 +841,8 @@ class SimVehicle:
                 self._send_telemetry(TELEMETRY_BY_ID[mid])
                 self.next_send[mid] = max(due + interval, now - interval)
 
-    def _log_truth(self, now: float) -> None:
-        if self.truth is None or now - self.last_truth < 0.1:
+    def _log_truth(self, now: float, force: bool = False) -> None:
+        if self.truth is None or (now - self.last_truth < 0.1 and not force):
             return
         self.last_truth = now
         lat, lon = self.ne_to_geo(self.pos[0], self.pos[1])
@@ -869,7 +876,11 @@ class SimVehicle:
             if announce and not self.ready_announced and self.ready:
                 self.ready_announced = True
                 announce()
-            if os.getppid() != parent:  # launcher gone: never outlive it
+            if self.detached_at is not None:
+                # a detached vehicle ends once it is down, or after DETACHED_MAX_S whatever happens
+                if (not self.armed and self.landed) or self.now() - self.detached_at > DETACHED_MAX_S:
+                    return
+            elif os.getppid() != parent:  # launcher gone: never outlive it
                 return
             next_t += dt
             delay = next_t - time.monotonic()
@@ -883,11 +894,28 @@ class SimVehicle:
                 next_t = time.monotonic()
 
     def close(self) -> None:
+        self._log_truth(self.now(), force=True)  # the last state (e.g. the disarm that ended the run)
         self.sock.close()
         if self.ctrl:
             self.ctrl.close()
         if self.truth:
             self.truth.close()
+
+
+DETACHED_MAX_S = 600.0  # s a detached vehicle lives at most (never an orphan for ever)
+
+
+def _quiet_stdio() -> None:
+    """Point stdout/stderr at /dev/null (the pipe to a launcher that is going away would break)."""
+    try:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, 1)
+        os.dup2(fd, 2)
+        os.close(fd)
+    except OSError:
+        pass
 
 
 def _die_with_parent() -> None:
@@ -943,6 +971,8 @@ def main(argv: list[str] | None = None) -> int:
     import signal
 
     def _stop(*_):
+        if v.detached_at is not None and v.armed:
+            return  # detached and in the air: land on its own failsafe first (run() ends it then)
         raise SystemExit(0)
 
     signal.signal(signal.SIGTERM, _stop)

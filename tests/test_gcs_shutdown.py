@@ -1,0 +1,194 @@
+"""The process always ends: blocked MAVSDK calls, signals, leaving at once (issue: faults end well)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from gcs.call_pool import CallPool
+from gcs.fleet_file import parse_fleet
+from gcs.fleet_link import FleetLink
+from planning.frames import LocalFrame
+
+from .gcs_helpers import SIM_FAST
+from .sim_helpers import HOME, make_fleet
+from .truth import load_truth
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_call_pool_names_running_calls_and_drains():
+    pool = CallPool(max_workers=4, name="t")
+    release = threading.Event()
+
+    def stuck():
+        release.wait(10)
+
+    fut = pool.submit(stuck)
+    quick = pool.submit(lambda: 41 + 1)
+    assert quick.result(2) == 42, "a blocked worker must not starve the next call"
+    time.sleep(0.05)
+    running = pool.running()
+    assert [c.name for c in running] == ["test_call_pool_names_running_calls_and_drains.stuck"]
+    t0 = time.monotonic()
+    left = pool.drain(0.2)
+    assert 0.15 < time.monotonic() - t0 < 1.0 and len(left) == 1
+    release.set()
+    fut.result(2)
+    assert pool.drain(1.0) == []
+    pool.shutdown()
+    with pytest.raises(RuntimeError, match="after shutdown"):
+        pool.submit(lambda: None)
+
+
+def test_blocked_call_does_not_hold_up_the_exit(tmp_path):
+    """A call that never returns, still running when asyncio.run ends: the process exits anyway."""
+    script = tmp_path / "blocked.py"
+    script.write_text(textwrap.dedent(f"""
+        import asyncio, sys, threading
+        sys.path.insert(0, {ROOT!r})
+        from gcs.call_pool import CallPool
+
+        async def main():
+            asyncio.get_running_loop().set_default_executor(CallPool(name="t"))
+            never = threading.Event()
+            try:
+                async with asyncio.timeout(0.2):
+                    await asyncio.get_running_loop().run_in_executor(None, never.wait)
+            except TimeoutError:
+                print("timed out", flush=True)
+
+        asyncio.run(main())
+        print("done", flush=True)
+    """))
+    t0 = time.monotonic()
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=30)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split() == ["timed", "out", "done"]
+    assert time.monotonic() - t0 < 10
+    assert "still blocked at shutdown" in p.stderr and "Event.wait" in p.stderr
+
+
+async def test_link_close_waits_for_calls_under_way_then_never_hangs(tmp_path):
+    """Link dropped, RTL under way in MAVSDK (it waits out its own timeout): close lets it finish
+    before MAVSDK is destroyed; with a shorter wait it leaves the call behind and still returns."""
+    fleet = make_fleet(1, tmp_path)
+    fleet.start()
+    try:
+        assert await asyncio.to_thread(fleet.wait_ready, 20) == []
+        cfg = parse_fleet(fleet.fleet_dict())
+        frame = LocalFrame(HOME[0], HOME[1], 0.0)
+        for drain_s, expect_blocked in ((3.0, False), (0.2, True)):
+            link = FleetLink(cfg, frame)
+            await link.__aenter__()
+            assert await link.wait_discovered(15) == []
+            assert await link.wait_telemetry(15) == []
+            fleet.control(1, "inject link-drop:1@0+3")
+            await asyncio.sleep(0.3)
+            task = asyncio.ensure_future(link.rtl(1))
+            await asyncio.sleep(0.3)
+            pool = link._pool
+            assert any("return_to_launch" in c.name for c in pool.running())
+            t0 = time.monotonic()
+            await link.close(drain_s=drain_s)
+            took = time.monotonic() - t0
+            assert took < drain_s + 3.5
+            assert bool(link.blocked_calls) is expect_blocked, link.blocked_calls
+            if not expect_blocked:
+                assert pool.running() == [], "a call outlived the MAVSDK it runs in"
+            res = await asyncio.wait_for(task, 5)
+            assert not res.ok
+            await asyncio.sleep(3.2)  # the link comes back for the next round
+    finally:
+        fleet.stop()
+
+
+def _run_cli(tmp_path, *extra, inject=()):
+    log = tmp_path / "log"
+    cmd = [sys.executable, "-m", "gcs.cli", "run", os.path.join(ROOT, "missions", "bridge-alignment.yaml"), "--sim",
+           "--log", str(log), "--truth-dir", str(tmp_path / "truth"), "--ready-delay", "1", *extra]
+    for spec in inject:
+        cmd += ["--inject", spec]
+    for p in SIM_FAST:
+        cmd += ["--sim-param", p]
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True), log
+
+
+def _wait_event(log, pred, timeout):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        ev = log / "events.jsonl"
+        if ev.exists():
+            for line in ev.read_text().splitlines():
+                try:
+                    e = json.loads(line)
+                except json.JSONDecodeError:
+                    continue
+                if pred(e):
+                    return e
+        time.sleep(0.1)
+    return None
+
+
+@pytest.mark.slow
+def test_link_drop_then_ctrl_c_twice_leaves_at_once_and_vehicles_land_on_their_own(tmp_path):
+    p, log = _run_cli(tmp_path, inject=["link-drop:2@10+60"])
+    try:
+        start = _wait_event(log, lambda e: e["kind"] == "mission_start", 120)
+        assert start is not None, "the mission never started"
+        assert _wait_event(log, lambda e: e["kind"] == "abort" and e.get("rule") == "link_lost", 20)
+        time.sleep(1.0)  # in the hold, vehicle 2 silent, MAVSDK commands to it under way
+        p.send_signal(signal.SIGINT)
+        time.sleep(1.0)
+        p.send_signal(signal.SIGINT)
+        t_second = time.monotonic()
+        out, _ = p.communicate(timeout=30)
+        took = time.monotonic() - t_second
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert took < 2.0, f"left {took:.1f} s after the second Ctrl-C\n{out}"
+    assert p.returncode == 130, out
+    assert "Traceback" not in out
+    assert "fly on and land on their own GCS failsafe" in out, out
+    # the simulated vehicles outlived the GCS and came down on their own failsafe (ground truth)
+    from planning.mission import load_mission
+    m = load_mission(os.path.join(ROOT, "missions", "bridge-alignment.yaml"))
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        truth = [load_truth(tmp_path / "truth" / f"truth-{n}.csv", m.frame) for n in (1, 2, 3)]
+        if all(tr["armed"][-1] == 0 and tr["landed"][-1] == 1 for tr in truth):
+            break
+        time.sleep(1.0)
+    for n, tr in enumerate(truth):
+        assert tr["armed"][-1] == 0 and tr["landed"][-1] == 1, f"UAV{n + 1} not down"
+        assert "RTL" in set(tr["mode"]), f"UAV{n + 1} did not return on its own failsafe"
+        assert np.hypot(*(tr["enu"][-1, :2] - tr["enu"][0, :2])) < 2.0
+    time.sleep(2.0)
+    alive = subprocess.run(["pgrep", "-f", f"truth-log {tmp_path}"], capture_output=True, text=True).stdout.split()
+    assert alive == [], "simulated vehicles still running after landing"
+
+
+def test_signal_before_take_off_leaves_at_once(tmp_path):
+    p, log = _run_cli(tmp_path)
+    try:
+        assert _wait_event(log, lambda e: e["kind"] == "phase" and e["phase"] == "preflight", 60)
+        p.send_signal(signal.SIGTERM)
+        t0 = time.monotonic()
+        out, _ = p.communicate(timeout=30)
+        took = time.monotonic() - t0
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert took < 3.0 and p.returncode == 143, out
+    assert "nothing was airborne" in out and "Traceback" not in out

@@ -130,4 +130,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # ``python -m gcs.cli``: run the one gcs.cli module the subcommands import (not this __main__
+    # copy), so the exception classes they raise are the ones main() catches
+    from gcs.cli import main as _main
+
+    sys.exit(_main())

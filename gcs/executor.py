@@ -42,6 +42,7 @@ from .mission_plan import MissionPlan
 from .preflight import PreflightReport, run_preflight
 from .safety import SafetyLimits, SafetyMonitor, Setpoint, Violation, extrapolated, prediction_taus
 from .tasks import TaskScope
+from .touchdown import Touchdown, TouchdownWatch
 
 FLIGHT_RULES = {"link_lost", "mode", "separation", "predicted_separation", "comm_range", "battery", "geofence"}
 RETURN_MODES = {"rtl": "RETURN_TO_LAUNCH", "land": "LAND"}
@@ -112,6 +113,9 @@ class MissionExecutor:
         self._sp: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._end_task: asyncio.Task | None = None
         self._taus = prediction_taus(self.limits.prediction_horizon)
+        self.touchdowns = TouchdownWatch()
+        self._side_tasks: set[asyncio.Task] = set()
+        link.statustext_listeners.append(lambda st, _sev, text: self.touchdowns.statustext(st.sysid, text))
 
     # ------------------------------------------------------------------ lifecycle
     async def __aenter__(self) -> "MissionExecutor":
@@ -408,7 +412,7 @@ class MissionExecutor:
             if st.flight_mode in (GUIDED, "UNKNOWN") or silent or self.phase == "takeoff":
                 targets.append(v)
             elif st.armed:
-                self.left_alone[v.sysid] = st.flight_mode
+                self.left_alone[v.sysid] = st.mode
         hold_at = self._hold_targets(targets, rule, sysids or [], now)
         holds = []
         for v in targets:
@@ -500,22 +504,41 @@ class MissionExecutor:
                 if retry:
                     await self.link.for_all(action, send, sysids=retry, timeout=3.0)
             await asyncio.sleep(0.25)
+        crashed = self.touchdowns.crashed()
         for s in ids:
             st = self.link.states[s]
-            self.vehicle_results[s] = ("landed, disarmed" if st.armed is False else
-                                       f"NOT confirmed down: {st.flight_mode}, armed {st.armed}, {st.rel_alt:.1f} m")
+            self.vehicle_results[s] = (crashed[s].describe() if s in crashed else
+                                       "landed, disarmed" if st.armed is False else
+                                       f"NOT confirmed down: {st.mode}, armed {st.armed}, {st.rel_alt:.1f} m")
         for s, mode in self.left_alone.items():
-            self.vehicle_results[s] = f"left to its pilot/failsafe in {mode}"
+            self.vehicle_results[s] = (crashed[s].describe() if s in crashed
+                                       else f"left to its pilot/failsafe in {mode}")
         self.log.event("down", vehicles={str(k): v for k, v in self.vehicle_results.items()})
         self._set_phase("landed" if all(self.link.states[s].armed is False for s in ids) else "aborted")
         self.done.set()
 
     # ------------------------------------------------------------------ logs and summary
+    def _watch_touchdown(self, st, now: float, mt: float | None) -> None:
+        """Judge a touchdown (landing or crash); a crash in flight aborts the mission."""
+        if math.isfinite(st.land_speed_mps):
+            self.touchdowns.land_speed_mps[st.sysid] = st.land_speed_mps
+        td = self.touchdowns.sample(st.sysid, st.label, now=now, enu=st.enu, vel_enu=st.vel_enu, armed=st.armed,
+                                    landed=st.landed, mission_t=mt)
+        if td is None:
+            return
+        self.log.event("crash" if td.crashed else "touchdown", **td.to_dict())
+        if td.crashed and not self._aborting and self.phase in ("takeoff", "airborne", "climb", "mission"):
+            task = asyncio.get_running_loop().create_task(
+                self.abort(f"{st.label}: {td.describe()}", [st.sysid], "crash"), name="crash-abort")
+            self._side_tasks.add(task)
+            task.add_done_callback(self._side_tasks.discard)
+
     async def _log_telemetry(self) -> None:
         while True:
             now = time.monotonic()
             mt = self.mission_time
             for st in self.link.states.values():
+                self._watch_touchdown(st, now, mt)
                 p = st.enu if st.enu is not None else np.full(3, np.nan)
                 v = st.vel_enu if st.vel_enu is not None else np.full(3, np.nan)
                 sp = self._sp.get(st.sysid, (np.full(3, np.nan), None))[0]
@@ -523,7 +546,7 @@ class MissionExecutor:
                     "t": round(time.time(), 3), "mission_t": "" if mt is None else f"{mt:.3f}",
                     "east": p[0], "north": p[1], "up": p[2], "v_east": v[0], "v_north": v[1], "v_up": v[2],
                     "sp_east": sp[0], "sp_north": sp[1], "sp_up": sp[2],
-                    "tracking_error": self.tracking_errors.get(st.sysid, math.nan), "mode": st.flight_mode,
+                    "tracking_error": self.tracking_errors.get(st.sysid, math.nan), "mode": st.mode,
                     "armed": st.armed, "landed": st.landed, "battery_pct": st.battery_pct, "gps_fix": st.gps_fix,
                     "satellites": st.satellites, "link_age": min(st.link_age(now), 1e6)})
             await asyncio.sleep(0.1)
@@ -538,11 +561,20 @@ class MissionExecutor:
                 "setpoint_jitter_p50_ms": float(np.percentile(lat, 50)),
                 "setpoint_jitter_p99_ms": float(np.percentile(lat, 99))}
 
+    @property
+    def crashes(self) -> dict[int, Touchdown]:
+        return self.touchdowns.crashed()
+
     def summary(self) -> dict:
         m = self.monitor
+        crashes = self.crashes
+        outcome = self.outcome
+        if crashes and outcome == "completed":
+            outcome = "crashed"  # the mission's clock ran out, but not every vehicle came home whole
         return {
             "mission": self.mission.name,
-            "outcome": self.outcome,
+            "outcome": outcome,
+            "crashed": {str(s): td.to_dict() for s, td in crashes.items()},
             "abort_reason": self.abort_reason,
             "abort_rule": self.abort_rule,
             "abort_vehicles": self.abort_vehicles,

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import json
 import logging
 import math
 import os
@@ -37,6 +38,7 @@ from mavsdk import logging as mavsdk_logging
 from mavsdk.asyncio import Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.info import InfoAsync
+from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
@@ -53,6 +55,20 @@ log = logging.getLogger("gcs.link")
 _mavsdk_log = logging.getLogger("mavsdk")
 
 GUIDED = "OFFBOARD"  # how MAVSDK names ArduCopter's GUIDED mode
+
+# ArduCopter's flight modes by HEARTBEAT custom_mode: what operators and the firmware call them
+# (MAVSDK's own names map several of them onto PX4's: LOITER shows as "HOLD", GUIDED as "OFFBOARD")
+COPTER_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 7: "CIRCLE",
+                9: "LAND", 11: "DRIFT", 13: "SPORT", 14: "FLIP", 15: "AUTOTUNE", 16: "POSHOLD", 17: "BRAKE",
+                18: "THROW", 19: "AVOID_ADSB", 20: "GUIDED_NOGPS", 21: "SMART_RTL", 22: "FLOWHOLD", 23: "FOLLOW",
+                24: "ZIGZAG", 25: "SYSTEMID", 26: "AUTOROTATE", 27: "AUTO_RTL", 28: "TURTLE"}
+MAVSDK_TO_COPTER = {"OFFBOARD": "GUIDED", "HOLD": "LOITER", "RETURN_TO_LAUNCH": "RTL", "MANUAL": "STABILIZE",
+                    "ALTCTL": "ALT_HOLD", "POSCTL": "POSHOLD", "MISSION": "AUTO", "FOLLOW_ME": "FOLLOW"}
+MAV_AUTOPILOT_ARDUPILOTMEGA = 3
+# MAVSDK's status-text types, as MAVLink's severities are said (MAVSDK numbers them the other way up)
+SEVERITY_NAMES = {"DEBUG": "debug", "INFO": "info", "NOTICE": "notice", "WARNING": "warning", "ERROR": "error",
+                  "CRITICAL": "critical", "ALERT": "alert", "EMERGENCY": "emergency"}
+WARNING_OR_WORSE = {"warning", "error", "critical", "alert", "emergency"}
 
 # parameter names by generation: (ArduCopter 4.7+, Solo / older ArduCopter)
 PARAM_NAMES = {
@@ -128,11 +144,13 @@ class VehicleState:
     roll_deg: float = math.nan
     pitch_deg: float = math.nan
     yaw_deg: float = math.nan
-    flight_mode: str = "UNKNOWN"
+    flight_mode: str = "UNKNOWN"       # MAVSDK's name (the GCS's logic keys on it)
+    mode_name: str = "UNKNOWN"         # ArduCopter's own name, from HEARTBEAT custom_mode (shown, logged)
     armed: bool | None = None
     landed: str = "UNKNOWN"
     battery_pct: float = math.nan
     voltage_v: float = math.nan
+    land_speed_mps: float = math.nan   # LAND_SPEED as read in preflight (m/s)
     gps_fix: str = "UNKNOWN"
     satellites: int = 0
     health: dict[str, bool] = field(default_factory=dict)
@@ -149,6 +167,13 @@ class VehicleState:
     def link_age(self, now: float | None = None) -> float:
         """Seconds since the last telemetry sample (inf if none yet)."""
         return (time.monotonic() if now is None else now) - self.last_heard
+
+    @property
+    def mode(self) -> str:
+        """The flight mode as ArduCopter names it (MAVSDK's name until a HEARTBEAT has said)."""
+        if self.mode_name != "UNKNOWN":
+            return self.mode_name
+        return MAVSDK_TO_COPTER.get(self.flight_mode, self.flight_mode)
 
     @property
     def ground_speed(self) -> float:
@@ -206,6 +231,7 @@ class VehicleLink:
         self.offboard = OffboardAsync(system)
         self.param = ParamAsync(system)
         self.info = InfoAsync(system)
+        self.direct = MavlinkDirectAsync(system)
         self.state = fleet.states[cfg.sysid]
         self.frame: VehicleFrame | None = None
         self.generation: str | None = None
@@ -269,6 +295,21 @@ class VehicleLink:
             if not math.isnan(h.latitude_deg):
                 s.home = (h.latitude_deg, h.longitude_deg, h.absolute_altitude_m)
 
+        def on_statustext(st):
+            severity = SEVERITY_NAMES.get(st.type.name, st.type.name.lower())
+            self.fleet.statustext(self.state, severity, str(st.text))
+
+        def on_heartbeat(msg):
+            if msg.component_id != 1:
+                return  # the autopilot's heartbeat only (not a camera's or gimbal's)
+            try:
+                hb = json.loads(msg.fields_json)
+            except ValueError:
+                return
+            if hb.get("autopilot") == MAV_AUTOPILOT_ARDUPILOTMEGA:
+                mode = int(hb.get("custom_mode", -1))
+                s.mode_name = COPTER_MODES.get(mode, f"MODE_{mode}")
+
         return [("position", t.subscribe_position, on_position),
                 ("position_velocity_ned", t.subscribe_position_velocity_ned, on_pv),
                 ("attitude", t.subscribe_attitude_euler, on_att),
@@ -278,7 +319,9 @@ class VehicleLink:
                 ("battery", t.subscribe_battery, on_battery),
                 ("gps_info", t.subscribe_gps_info, on_gps),
                 ("health", t.subscribe_health, on_health),
-                ("home", t.subscribe_home, on_home)]
+                ("home", t.subscribe_home, on_home),
+                ("status_text", t.subscribe_status_text, on_statustext),
+                ("heartbeat", lambda: self.direct.subscribe_message("HEARTBEAT"), on_heartbeat)]
 
     async def consume(self, name: str, subscribe, apply) -> None:
         """Keep one stream's latest value, for as long as the link lives."""
@@ -436,6 +479,7 @@ class FleetLink:
         self.states: dict[int, VehicleState] = {v.sysid: VehicleState(v.sysid, v.name, v.slot) for v in config.vehicles}
         self.vehicles: dict[int, VehicleLink] = {}
         self.updated = asyncio.Event()  # set on every position / mode sample (the safety monitor waits on it)
+        self.statustext_listeners: list[Callable[[VehicleState, str, str], None]] = []
         self.last_update = 0.0
         self._ignored: set[int] = set()
         self._mavsdk: Mavsdk | None = None
@@ -447,6 +491,13 @@ class FleetLink:
     def event(self, kind: str, **fields) -> None:
         if self.on_event is not None:
             self.on_event(kind, fields)
+
+    def statustext(self, state: VehicleState, severity: str, text: str) -> None:
+        """A vehicle's STATUSTEXT: logged as an event with its severity, then to every listener."""
+        self.event("statustext", sysid=state.sysid, severity=severity, text=text)
+        log.log(logging.WARNING if severity in WARNING_OR_WORSE else logging.INFO, "%s: %s", state.label, text)
+        for cb in list(self.statustext_listeners):
+            cb(state, severity, text)
 
     def _notify(self, sysid: int, now: float) -> None:
         self.last_update = now

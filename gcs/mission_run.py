@@ -138,6 +138,7 @@ async def fly(ex: MissionExecutor, *, preflight_wait: float = 30.0) -> FlightRes
     if ex.phase == "airborne":
         await ex.start()
     await ex.done.wait()
-    outcome = ex.outcome or "aborted"
-    return FlightResult(outcome, EXIT_OK if outcome == "completed" else EXIT_ABORTED, ex.summary())
+    summary = ex.summary()
+    outcome = summary["outcome"] or "aborted"
+    return FlightResult(outcome, EXIT_OK if outcome == "completed" else EXIT_ABORTED, summary)
 

@@ -96,6 +96,12 @@ async def configure_vehicles(link: FleetLink, mp: MissionPlan) -> list[CheckItem
                                            v.sysid, label))
                 else:
                     items.append(CheckItem(f"param {key}", False, f"cannot set/read: {why}", v.sysid, label))
+        try:  # how fast it lands: a touchdown much faster than this is a crash
+            _, land_speed = await with_timeout(v.get_param("LAND_SPEED"), 5.0)
+            v.state.land_speed_mps = land_speed / 100.0
+        except Exception as exc:  # noqa: BLE001 - the default LAND_SPEED is assumed, and said
+            items.append(CheckItem("param LAND_SPEED", True, f"not readable ({exc}); 50 cm/s assumed", v.sysid,
+                                   v.state.label))
         return items
 
     vehicles = [link.vehicles[s] for s in sorted(link.vehicles)]

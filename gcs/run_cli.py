@@ -26,6 +26,10 @@ from .fleet_file import load_fleet
 def _print_result(res, mp, log_dir) -> None:
     s = res.summary
     print(f"mission {mp.mission.name}: {res.outcome.upper()}")
+    for sysid, td in s.get("crashed", {}).items():
+        where = f"({td['enu'][0]:.1f}, {td['enu'][1]:.1f}) m" if td.get("enu") else "unknown place"
+        when = f"t {td['mission_t']:.1f} s" if td.get("mission_t") is not None else "before the mission clock"
+        print(f"  CRASHED: {td['name']} {when} at {where}, impact {td['impact_mps']:.1f} m/s ({td['why']})")
     if s.get("abort_reason"):
         print(f"  abort: {s['abort_reason']} (rule {s.get('abort_rule')}, latency "
               f"{s['abort_latency_ms']:.0f} ms)" if s.get("abort_latency_ms") is not None else f"  abort: {s['abort_reason']}")

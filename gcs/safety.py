@@ -122,7 +122,7 @@ def evaluate(states: list[VehicleState], limits: SafetyLimits, rules: set[str], 
                                  f"{age:.1f} s (limit {limits.link_timeout:.1f} s): link lost",
                                  age, limits.link_timeout, s.last_heard + limits.link_timeout))
         if "mode" in rules and s.flight_mode != GUIDED and s.flight_mode != "UNKNOWN":
-            out.append(Violation("mode", (s.sysid,), f"{s.label}: left GUIDED, now {s.flight_mode} "
+            out.append(Violation("mode", (s.sysid,), f"{s.label}: left GUIDED, now {s.mode} "
                                  "(a pilot or the vehicle's failsafe took over)", 0.0, 0.0, now))
         if "battery" in rules and s.battery_pct < limits.battery_critical:
             out.append(Violation("battery", (s.sysid,), f"{s.label}: battery {s.battery_pct:.0f} % is below "

@@ -124,3 +124,24 @@ async def test_formation_that_cannot_keep_up_slows_the_clock_then_aborts(planned
     assert 0.5 <= elapsed - s["mission_clock_s"] <= 2.5
     assert s["behind_plan_s"] == pytest.approx(2.0, abs=0.1)
     assert s["max_tracking_error_m"] < mp.mission.execution.tracking_abort
+
+
+async def test_motor_failure_is_reported_as_a_crash_with_the_firmware_messages(planned, tmp_path):
+    mp = planned("bridge-alignment")
+    f = await fly_sim(mp, tmp_path, faults=("motor-failure:2@12",))
+    assert f.result.outcome == "aborted" and f.result.exit_code == 4
+    crash = f.summary["crashed"]["2"]
+    assert set(f.summary["crashed"]) == {"2"}, "only UAV2 crashed"
+    assert crash["impact_mps"] > 5.0 and crash["mission_t"] == pytest.approx(12.0, abs=4.0)
+    # where it hit the ground: the ground truth's last position of UAV2
+    true_end = f.truth[1]["enu"][-1]
+    assert np.hypot(*(np.array(crash["enu"][:2]) - true_end[:2])) < 3.0
+    assert "CRASHED" in f.summary["vehicles"]["2"]
+    for n in ("1", "3"):
+        assert f.summary["vehicles"][n] == "landed, disarmed"
+    texts = [(e["sysid"], e["severity"], e["text"]) for e in f.events_of("statustext")]
+    assert (2, "alert", "Motor 1 failure") in texts
+    assert any(s == 2 and t.startswith("Crash") for s, _, t in texts), texts
+    assert f.events_of("crash") and f.events_of("crash")[0]["sysid"] == 2
+    # the others' landings were landings, not crashes
+    assert {e["sysid"] for e in f.events_of("touchdown")} >= {1, 3}

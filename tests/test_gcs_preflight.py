@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import time
 
 from gcs.fleet_file import parse_fleet
 from gcs.mission_run import FlightSession, fly
@@ -52,3 +53,38 @@ def test_run_cli_bad_inputs_exit_2(tmp_path, mission_path):
     p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", str(missing), "--sim"], capture_output=True, text=True,
                        timeout=60)
     assert p.returncode == 2 and "Traceback" not in p.stderr
+
+
+def test_bad_inputs_are_one_line_exit_2_before_anything_starts(tmp_path, mission_path):
+    """Binary mission/fleet files, unwritable --log/--truth-dir, faults for absent vehicles, a
+    duplicate sysid: exit 2, one line naming the thing, no traceback, no vehicle started."""
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(bytes(range(128, 256)) * 4)
+    a_file = tmp_path / "a-file"
+    a_file.write_text("x")
+    dup = tmp_path / "dup.yaml"
+    dup.write_text("vehicles:\n  - {name: a, sysid: 1, url: 'udpin://0.0.0.0:14551', slot: 0}\n"
+                   "  - {name: b, sysid: 1, url: 'udpin://0.0.0.0:14552', slot: 1}\n")
+    m = str(mission_path("bridge-alignment"))
+    cases = [
+        (["run", str(binary), "--sim"], [str(binary), "invalid mission", "not a text file"]),
+        (["run", m, "--fleet", str(binary)], [str(binary), "invalid fleet file", "not a text file"]),
+        (["run", m, "--sim", "--log", str(a_file)], ["--log", str(a_file), "not a folder"]),
+        (["run", m, "--sim", "--log", str(a_file / "sub")], ["--log", "cannot be written"]),
+        (["run", m, "--sim", "--truth-dir", str(a_file / "t")], ["--truth-dir", "cannot be written"]),
+        (["run", m, "--sim", "--inject", "link-drop:9@3+4"], ["no vehicle 9"]),
+        (["sitl", m, "--inject", "gps-loss:4@3+4"], ["no vehicle 4"]),
+        (["run", m, "--fleet", str(dup)], ["invalid fleet file", "sysid must be unique"]),
+        (["plan", m, "--out", str(a_file)], ["--out", "not a folder"]),
+    ]
+    for args, needles in cases:
+        t0 = time.monotonic()
+        p = subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True, timeout=60)
+        assert p.returncode == 2, (args, p.stdout, p.stderr)
+        lines = p.stderr.strip().splitlines()
+        assert len(lines) == 1 and "Traceback" not in p.stderr, (args, p.stderr)
+        for needle in needles:
+            assert needle in lines[0], (args, lines[0])
+        assert "udpin" not in lines[0], "the error must not print the whole file"
+        assert "planned" not in p.stdout and "vehicle sim-" not in p.stdout, "something started before the error"
+        assert time.monotonic() - t0 < 20

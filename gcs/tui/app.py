@@ -23,6 +23,7 @@ from textual.widgets import Footer, Header, Label, ProgressBar, Static
 from planning.mission import MissionError
 
 from ..executor import FlightError
+from ..fleet_link import WARNING_OR_WORSE
 from ..operator_session import OperatorSession
 from .view import ViewModel, build_view
 from .widgets import EventLog, FleetPanel, MapView, SafetyPanel, Timeline
@@ -237,6 +238,11 @@ class FormationApp(App):
             self.notify(record.get("message", ""), title="SAFETY", severity="error", timeout=10)
         elif kind == "abort":
             self.notify(record.get("reason", ""), title="ABORT", severity="error", timeout=15)
+        elif kind == "crash":
+            self.notify(f"{record.get('name')}: {record.get('why')}", title="CRASH", severity="error", timeout=30)
+        elif kind == "statustext" and record.get("severity") in WARNING_OR_WORSE:
+            self.notify(str(record.get("text", "")), title=f"sysid {record.get('sysid')} says",
+                        severity="error" if record.get("severity") != "warning" else "warning", timeout=8)
         elif kind == "command" and not record.get("ok", True):
             self.notify(f"sysid {record.get('sysid')}: {record.get('command')} failed: {record.get('error')}",
                         title="vehicle command failed", severity="error", timeout=8)

@@ -102,7 +102,7 @@ def build_view(name: str, mp: MissionPlan | None, link=None, executor=None, *, c
         errs = executor.tracking_errors if executor is not None else {}
         for st in link.by_slot():
             vm.vehicles.append(VehicleRow(
-                sysid=st.sysid, name=st.name, link_age=st.link_age(now), mode=st.flight_mode, armed=st.armed,
+                sysid=st.sysid, name=st.name, link_age=st.link_age(now), mode=st.mode, armed=st.armed,
                 gps_fix=st.gps_fix, satellites=st.satellites, battery_pct=st.battery_pct, altitude=st.rel_alt,
                 ground_speed=st.ground_speed, tracking_error=errs.get(st.sysid, math.nan),
                 enu=None if st.enu is None else tuple(float(v) for v in st.enu)))

@@ -65,6 +65,14 @@ def _cmd_plan(args) -> int:
     print(f"  trajectories: min separation {c.min_separation_m:.2f} m, max pair distance {c.max_pair_distance_m:.2f} m, "
           f"min obstacle clearance {c.min_obstacle_clearance_m:.2f} m, altitude {c.altitude_range_m[0]:.2f}-"
           f"{c.altitude_range_m[1]:.2f} m, max speed {c.max_speed_mps:.2f} m/s")
+    rp = mp.return_proof
+    pair, clear = rp.worst_pair, rp.worst_clearance
+    print(f"  return proven from {rp.abort_points} abort points: RTL heights {', '.join(f'{h:g}' for h in rp.heights)} m, "
+          f"FS_GCS_TIMEOUT {', '.join(f'{t:g}' for t in rp.fs_gcs_timeouts)} s; worst pair {rp.worst_pair_m:.2f} m "
+          f"(UAV{pair['uavs'][0]} & UAV{pair['uavs'][1]}, {pair['scenario']} at t {pair['t_abort']:.1f} s; limit "
+          f"{rp.pair_limit_m:.2f} m), worst obstacle clearance {rp.worst_clearance_m:.2f} m "
+          f"(UAV{clear['uav']}, {clear['obstacle']!r}; limit {rp.obstacle_limit_m:.2f} m)" if pair and clear else
+          f"  return proven from {rp.abort_points} abort points")
     for note in p.problem.notes:
         print(f"  note: {note}")
     if not mp.feasible:

@@ -26,6 +26,8 @@ in preflight, or LAND).  A vehicle that left GUIDED by itself (pilot, failsafe) 
 from __future__ import annotations
 
 import asyncio
+import collections
+import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -33,6 +35,7 @@ from typing import Callable
 
 import numpy as np
 
+from planning.return_proof import LOST_MARGIN_S, ReturnProof, hold_time, lost_hold
 from planning.trajectory import PHASES
 
 from .fleet_link import GUIDED, FleetLink, VehicleLink
@@ -113,6 +116,14 @@ class MissionExecutor:
         self._sp: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._end_task: asyncio.Task | None = None
         self._taus = prediction_taus(self.limits.prediction_horizon)
+        self.return_proof: ReturnProof = mp.return_proof  # replaced by preflight's (the vehicles' own speeds)
+        self._clock_log: collections.deque = collections.deque(maxlen=400)  # (monotonic, clock, factor) per tick
+        self.lost_at: dict[int, float] = {}  # sysid -> monotonic time it was last heard, for vehicles lost at abort
+        self.return_min_separation = math.inf
+        self.return_guard_actions: list[dict] = []
+        self._guard_paused: dict[int, float] = {}
+        self._guard_task: asyncio.Task | None = None
+        self._holds: dict[int, np.ndarray] = {}
         self.touchdowns = TouchdownWatch()
         self._side_tasks: set[asyncio.Task] = set()
         link.statustext_listeners.append(lambda st, _sev, text: self.touchdowns.statustext(st.sysid, text))
@@ -172,6 +183,8 @@ class MissionExecutor:
         self._set_phase("preflight")
         report = await run_preflight(self.link, self.mp, wait_s=wait_s)
         self.preflight_report = report
+        if report.return_proof is not None:
+            self.return_proof = report.return_proof
         for item in report.items:
             self.log.event("preflight_item", name=item.name, ok=item.ok, reason=item.reason, sysid=item.sysid)
         self.log.event("preflight", ok=report.ok, failures=[str(i) for i in report.failures])
@@ -322,6 +335,7 @@ class MissionExecutor:
                 return
             self._advance(self.clock, new_clock, now)
             self.clock = new_clock
+            self._clock_log.append((now, self.clock, self.factor))
 
             pos, vel = self.traj.sample_at(self.clock)
             vel = vel * self.factor
@@ -413,57 +427,111 @@ class MissionExecutor:
                 targets.append(v)
             elif st.armed:
                 self.left_alone[v.sysid] = st.mode
-        hold_at = self._hold_targets(targets, rule, sysids or [], now)
-        holds = []
-        for v in targets:
-            p = hold_at.get(v.sysid)
-            if p is None or v.frame is None:
-                continue
-            holds.append(self.link.command(v.sysid, "hold_setpoint",
-                                           lambda vl, p=p: vl.send_setpoint(p, (0.0, 0.0, 0.0), vl.state.yaw_deg
-                                                                            if math.isfinite(vl.state.yaw_deg) else 0.0),
-                                           timeout=0.5))
-        results = await asyncio.gather(*holds)
+        results = await self._send_holds(targets, self._hold_targets(targets, rule, sysids or [], now))
         t_sent = time.monotonic()
         self.abort_latency_ms = (t_sent - t_detect) * 1000.0
         self.log.event("abort", reason=reason, rule=rule, sysids=self.abort_vehicles,
                        latency_ms=round(self.abort_latency_ms, 1), held=[r.sysid for r in results if r.ok],
                        left_alone={str(k): m for k, m in self.left_alone.items()})
         self._set_phase("aborting", reason=reason)
+        self._start_guard(self.x.abort_action)  # separation is watched through the hold and the return
         if self.x.abort_hold_s > 0:
             await asyncio.sleep(self.x.abort_hold_s)
         await self._return(targets, self.x.abort_action)
 
+    async def _send_holds(self, targets: list[VehicleLink], hold_at: dict[int, np.ndarray], name: str = "hold_setpoint"):
+        """A position setpoint (zero velocity) to each vehicle at once; one result each."""
+        holds = []
+        for v in targets:
+            p = hold_at.get(v.sysid)
+            if p is None or v.frame is None:
+                continue
+            holds.append(self.link.command(v.sysid, name,
+                                           lambda vl, p=p: vl.send_setpoint(p, (0.0, 0.0, 0.0), vl.state.yaw_deg
+                                                                            if math.isfinite(vl.state.yaw_deg) else 0.0),
+                                           timeout=0.5))
+        return await asyncio.gather(*holds)
+
+    def _clock_when(self, t: float) -> tuple[float, float]:
+        """(plan clock, rate factor) of the stream at monotonic time t (the nearest tick before)."""
+        for when, clock, factor in reversed(self._clock_log):
+            if when <= t:
+                return clock, factor
+        return self.clock, self.factor
+
     def _hold_targets(self, targets: list[VehicleLink], rule: str, sysids: list[int], now: float) -> dict[int, np.ndarray]:
-        """Where each vehicle holds: where it stops braking from its present position and velocity
-        at ``max_accel`` (its last setpoint if it is silent).
+        """Where each vehicle holds: the formation brakes together, along the plan.
+
+        Every UAV that is tracking its setpoint holds its planned position at the plan time where
+        braking at ``max_accel`` along the plan ends (:func:`planning.return_proof.hold_time`), so
+        the hold keeps the plan's own separations; when a UAV's link is lost, not before the plan
+        time its last setpoint carries it to (it runs on for GUID_TIMEOUT: the others stop level
+        with it).  A UAV far from its setpoint, or before the stream started, stops where its own
+        braking ends; a silent one is expected at its last setpoint run on for GUID_TIMEOUT.
 
         For a separation abort the two UAVs involved are also split apart: the one with the higher
-        formation slot (the higher RTL altitude) rises ``abort_split`` metres, the other descends as
-        much (not below 2 m) and both step away from each other horizontally by half that, so the
-        pair parts in the direction their staggered returns will take them."""
+        RTL height rises ``abort_split`` metres, the other descends as much (not below 2 m) and
+        both step away from each other horizontally by half that."""
         out: dict[int, np.ndarray] = {}
         a_brake = self.mission.constraints.max_accel
+        streaming = self._stream_task is not None and bool(self._clock_log)
+        not_before = None
         for v in targets:
-            fresh = v.state.link_age(now) <= self.limits.link_timeout
-            p = extrapolated(v.state, now) if fresh else None
-            if p is not None and v.state.vel_enu is not None:
+            if v.state.link_age(now) > self.limits.link_timeout:
+                clock_heard, factor = self._clock_when(v.state.last_heard)
+                t_lost = clock_heard + self.x.guid_timeout * factor
+                not_before = t_lost if not_before is None else min(not_before, t_lost)
+        t_hold = hold_time(self.traj, self.clock, a_brake, not_before) if streaming else None
+        plan_hold = self.traj.sample_at(t_hold)[0] if t_hold is not None else None
+        for v in targets:
+            st = v.state
+            fresh = st.link_age(now) <= self.limits.link_timeout
+            p = extrapolated(st, now) if fresh else None
+            err = self.tracking_errors.get(v.sysid, math.inf)
+            if p is not None and plan_hold is not None and err <= 2 * self.x.tracking_tolerance:
+                out[v.sysid] = np.array(plan_hold[v.cfg.slot], dtype=float)
+                continue
+            if p is not None and st.vel_enu is not None:
                 # where braking at max_accel ends, so it stops without overshooting and coming back
-                vh = np.array([*v.state.vel_enu[:2], 0.0])
+                vh = np.array([*st.vel_enu[:2], 0.0])
                 p = p + vh * float(np.linalg.norm(vh)) / (2.0 * a_brake)
+            if p is None and streaming:
+                self.lost_at[v.sysid] = st.last_heard
+                clock_heard, factor = self._clock_when(st.last_heard)
+                p = lost_hold(self.traj, clock_heard, self.x.guid_timeout * factor, v.cfg.slot)
             if p is None:
-                p = self._sp.get(v.sysid, (v.state.enu, None))[0]
+                p = self._sp.get(v.sysid, (st.enu, None))[0]
             if p is not None:
                 out[v.sysid] = np.array(p, dtype=float)
         split = self.x.abort_split
         if rule in ("separation", "predicted_separation") and len(sysids) == 2 and split > 0 and all(s in out for s in sysids):
-            lo, hi = sorted(sysids, key=lambda s: self.slot_of[s])
+            lo, hi = sorted(sysids, key=lambda s: self.return_proof.heights[self.slot_of[s]])
             away = out[hi][:2] - out[lo][:2]
             away = away / max(float(np.linalg.norm(away)), 1e-6)
             out[hi] = out[hi] + np.array([*(away * split / 2), split])
             out[lo] = out[lo] + np.array([*(-away * split / 2), 0.0])
             out[lo][2] = max(out[lo][2] - split, 2.0)
+        self._holds = out
         return out
+
+    async def hand_over_to_failsafe(self, reason: str) -> None:
+        """The GCS is going away with vehicles in the air: the formation brakes together along the
+        plan and holds there, and each vehicle's own GCS failsafe then takes it home at its proven
+        height and time (RTL_ALT and FS_GCS_TIMEOUT as the return proof set them)."""
+        now = time.monotonic()
+        streaming = self.phase in ("climb", "mission")
+        self.stop_formation_control()
+        vehicles = [v for v in self.controlled if v.state.armed and v.state.mode == "GUIDED"]
+        if streaming:
+            holds = self._hold_targets(vehicles, "operator", [], now)
+        else:
+            holds = {v.sysid: extrapolated(v.state, now) for v in vehicles if v.state.enu is not None}
+        await self._send_holds(vehicles, holds)
+        proof = self.return_proof
+        self.log.event("handover", reason=reason, held=[v.sysid for v in vehicles],
+                       failsafe={str(v.sysid): {"rtl_alt_m": proof.heights[v.cfg.slot],
+                                                "fs_gcs_timeout_s": proof.fs_gcs_timeouts[v.cfg.slot]}
+                                 for v in self.link.vehicles.values()})
 
     async def return_to_launch(self) -> None:
         """Operator: stop the mission and bring everyone home (staggered RTL altitudes)."""
@@ -477,20 +545,150 @@ class MissionExecutor:
         if self.phase in ("idle", "preflight", "ready", "refused", "landed") or self._aborting:
             return
         self._aborting = True
+        was_streaming = self.phase in ("climb", "mission")
+        now = time.monotonic()
         self.stop_formation_control()
         if self.outcome is None:
             self.outcome, self.abort_rule = "aborted", "operator"
             self.abort_reason = f"operator: {'return to launch' if action == 'rtl' else 'land'}"
         self.log.event("operator", action=action)
-        await self._return(self.controlled, action)
+        vehicles = self.controlled
+        if was_streaming:  # the formation brakes together along the plan before it goes home
+            await self._send_holds(vehicles, self._hold_targets(vehicles, "operator", [], now))
+            self._start_guard(action)
+            await asyncio.sleep(self.x.abort_hold_s)
+        await self._return(vehicles, action)
+
+    async def _climb_to_return_heights(self, vehicles: list[VehicleLink]) -> None:
+        """Before anyone sets off home: every GUIDED vehicle climbs straight up to its RTL height
+        (as the return proof chose them), and the return starts only when all are up.  A vehicle
+        whose link is lost follows its own failsafe schedule (FS_GCS_TIMEOUT, then its RTL climb):
+        the others set off before it starts if they are up LOST_MARGIN_S earlier, else once it has
+        climbed (by the clock; sooner if its telemetry comes back and shows it up)."""
+        proof = self.return_proof
+        heights = {v.sysid: proof.heights[v.cfg.slot] for v in vehicles}
+        now = time.monotonic()
+        climbers: dict[int, np.ndarray] = {}
+        for v in vehicles:
+            st = v.state
+            if st.link_age(now) > self.limits.link_timeout or st.mode != "GUIDED" or v.frame is None:
+                continue
+            p = self._holds.get(v.sysid)
+            p = np.array(p if p is not None else (extrapolated(st, now) if st.enu is not None else st.enu), dtype=float)
+            if p is not None and np.all(np.isfinite(p)) and p[2] < heights[v.sysid] - 0.3:
+                climbers[v.sysid] = np.array([p[0], p[1], heights[v.sysid]])
+        lost = {}
+        climb_after = {s: now for s in climbers}
+        clear = 2 * self.mission.constraints.r_q + self.x.return_margin
+        for s, heard in self.lost_at.items():
+            slot = self.slot_of[s]
+            start = heard + proof.fs_gcs_timeouts[slot]
+            p_lost = self._holds.get(s, np.zeros(3))
+            climbed = start + max(0.0, proof.heights[slot] - p_lost[2]) / proof.params.climb
+            lost[s] = (start, climbed)
+            for c in climbers:  # never climb into a lost vehicle above: wait until it has climbed and gone
+                p = self._holds.get(c)
+                if p is not None and np.linalg.norm(p[:2] - p_lost[:2]) < clear and p[2] < p_lost[2]:
+                    climb_after[c] = max(climb_after[c], climbed + clear / proof.params.speed)
+        self.log.event("return_climb", heights={str(s): h for s, h in heights.items()},
+                       climbing=sorted(climbers), lost={str(s): [round(a - now, 1), round(b - now, 1)]
+                                                        for s, (a, b) in lost.items()})
+        if not climbers and not lost:
+            return
+        climb = proof.params.climb
+        need = max([climb_after[s] - now + (c[2] - (self.link.states[s].rel_alt if math.isfinite(
+            self.link.states[s].rel_alt) else 0.0)) / climb for s, c in climbers.items()] + [0.0])
+        deadline = now + need + 15.0
+        last_send = -math.inf
+        while time.monotonic() < deadline:
+            t = time.monotonic()
+            up = [s for s, c in climbers.items() if self.link.states[s].rel_alt >= c[2] - 0.5
+                  or self.link.states[s].mode != "GUIDED"]
+            if len(up) == len(climbers):
+                waiting = [s for s, (start, climbed) in lost.items()
+                           if not t < start - LOST_MARGIN_S and t < climbed
+                           and not self.link.states[s].rel_alt >= proof.heights[self.slot_of[s]] - 0.5]
+                if not waiting:
+                    break
+            if t - last_send > 1.0:
+                last_send = t
+                todo = [v for v in vehicles if v.sysid in climbers and v.sysid not in self._guard_paused
+                        and v.sysid not in up and t >= climb_after[v.sysid]]
+                await self._send_holds(todo, climbers, "climb_setpoint")
+            await asyncio.sleep(0.1)
+        self.log.event("return_start", waited_s=round(time.monotonic() - now, 1),
+                       heights={str(s): round(self.link.states[s].rel_alt, 1) for s in heights})
+
+    def _start_guard(self, action: str) -> None:
+        """Start the return guard (once): it runs until the return has ended."""
+        if self._guard_task is None or self._guard_task.done():
+            self._guard_task = self._scope.spawn(self._guard_return(action), "return-guard")
+
+    async def _guard_return(self, action: str) -> None:
+        """Through the hold and the return: keep watching every pair of vehicles under GCS control
+        and act.  A pair closer than 2 r_Q + separation_abort_margin: the one closing faster stops
+        (a hold setpoint in GUIDED, BRAKE otherwise) until the pair is 1 m clear again for 2 s,
+        then goes on in ``action``'s mode (rtl or land) unless it is still in GUIDED."""
+        mode = {"rtl": "RTL", "land": "LAND"}[action]
+        limit = self.limits.min_separation
+        paused: dict[int, float] = {}
+        self._guard_paused = paused
+        while True:
+            await asyncio.sleep(0.1)
+            now = time.monotonic()
+            live = [v for v in self.link.vehicles.values() if v.sysid not in self.left_alone and v.state.armed
+                    and v.state.link_age(now) <= self.limits.link_timeout and v.state.enu is not None
+                    and v.state.rel_alt > 0.5]
+            pos = {v.sysid: extrapolated(v.state, now) for v in live}
+            close_to: dict[int, float] = {}
+            for a, b in itertools.combinations(live, 2):
+                rel = pos[b.sysid] - pos[a.sysid]
+                d = float(np.linalg.norm(rel))
+                self.return_min_separation = min(self.return_min_separation, d)
+                close_to[a.sysid] = min(close_to.get(a.sysid, math.inf), d)
+                close_to[b.sysid] = min(close_to.get(b.sysid, math.inf), d)
+                if d >= limit or a.sysid in paused or b.sysid in paused:
+                    continue
+                u = rel / max(d, 1e-6)
+                va = a.state.vel_enu if a.state.vel_enu is not None else np.zeros(3)
+                vb = b.state.vel_enu if b.state.vel_enu is not None else np.zeros(3)
+                mover = a if float(va @ u) >= float(-(vb @ u)) else b
+                paused[mover.sysid] = now
+                if mover.state.mode == "GUIDED":
+                    res = (await self._send_holds([mover], {mover.sysid: pos[mover.sysid]}, "guard_hold"))[0]
+                else:
+                    res = await self.link.hold(mover.sysid)
+                action = {"kind": "stop", "sysid": mover.sysid, "pair": [a.sysid, b.sysid], "distance_m": round(d, 2),
+                          "ok": res.ok}
+                self.return_guard_actions.append(action)
+                self.log.event("return_guard", **action)
+            for s, t0 in list(paused.items()):
+                if now - t0 > 2.0 and close_to.get(s, math.inf) > limit + 1.0:
+                    del paused[s]
+                    if self.link.states[s].mode not in ("GUIDED", mode):
+                        send = (lambda v: v.action.return_to_launch()) if action == "rtl" else (lambda v: v.action.land())
+                        await self.link.command(s, f"resume_{action}", send, 3.0)
+                    self.log.event("return_guard", kind="resume", sysid=s)
 
     async def _return(self, vehicles: list[VehicleLink], action: str) -> None:
-        """Command RTL/LAND and keep at it until every vehicle is down and disarmed."""
+        """Return (climb to the RTL heights, then RTL) or land, watched by the return guard, and
+        keep at it until every vehicle is down and disarmed."""
+        self._start_guard(action)
+        try:
+            await self._return_and_wait(vehicles, action)
+        finally:
+            if self._guard_task is not None:
+                self._guard_task.cancel()
+
+    async def _return_and_wait(self, vehicles: list[VehicleLink], action: str) -> None:
         want = RETURN_MODES[action]
         self._set_phase("returning" if action == "rtl" else "landing")
+        if action == "rtl":
+            await self._climb_to_return_heights(vehicles)
         send = (lambda v: v.action.return_to_launch()) if action == "rtl" else (lambda v: v.action.land())
         ids = [v.sysid for v in vehicles]
-        await self.link.for_all(action, send, sysids=ids, timeout=3.0)
+        await self.link.for_all(action, send, sysids=[s for s in ids if s not in self._guard_paused],
+                                timeout=3.0)
         deadline = time.monotonic() + self.x.landed_timeout
         last_try = time.monotonic()
         while time.monotonic() < deadline:
@@ -500,7 +698,7 @@ class MissionExecutor:
             if time.monotonic() - last_try > 3.0:
                 last_try = time.monotonic()
                 retry = [s for s in pending if self.link.states[s].flight_mode not in (want, "RETURN_TO_LAUNCH", "LAND")
-                         and self.link.states[s].link_age() < self.limits.link_timeout]
+                         and self.link.states[s].link_age() < self.limits.link_timeout and s not in self._guard_paused]
                 if retry:
                     await self.link.for_all(action, send, sysids=retry, timeout=3.0)
             await asyncio.sleep(0.25)
@@ -589,6 +787,10 @@ class MissionExecutor:
             "mission_clock_s": self.clock,
             "mission_elapsed_s": self.mission_elapsed,
             "behind_plan_s": self._lag_s,
+            "return_min_separation_m": (self.return_min_separation if math.isfinite(self.return_min_separation)
+                                        else None),
+            "return_guard_actions": self.return_guard_actions,
+            "return_proof": self.return_proof.to_dict(),
             "vehicles": {str(s): r for s, r in self.vehicle_results.items()},
             "preflight": self.preflight_report.to_list() if self.preflight_report else [],
         }

@@ -75,7 +75,7 @@ PARAM_NAMES = {
     "sysid": ("MAV_SYSID", "SYSID_THISMAV"),
     "gcs_sysid": ("MAV_GCS_SYSID", "SYSID_MYGCS"),
 }
-INT_PARAMS = {"sysid", "gcs_sysid", "FS_GCS_ENABLE", "RTL_ALT", "LAND_SPEED"}
+INT_PARAMS = {"sysid", "gcs_sysid", "FS_GCS_ENABLE", "RTL_ALT", "LAND_SPEED", "RTL_SPEED"}
 DRAIN_S = 3.0      # s a closing link waits for MAVSDK calls under way (its command timeout x retries)
 DESTROY_S = 3.0    # s a closing link waits for Mavsdk.destroy()
 CALL_S = 3.0       # s any MAVSDK call of the link's own may take

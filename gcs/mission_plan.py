@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from planning.constraints import CheckReport, check_trajectories
 from planning.mission import Mission
 from planning.planner import CentroidPlan, plan_path
+from planning.return_proof import ReturnProof, choose_return
 from planning.trajectory import Trajectories, build_trajectories
 
 
@@ -22,18 +23,23 @@ class MissionPlan:
     plan: CentroidPlan
     trajectories: Trajectories
     check: CheckReport
+    return_proof: ReturnProof  # the return from every point of the plan, with the mission's assumptions
 
     @property
     def feasible(self) -> bool:
-        return self.plan.feasible and self.check.feasible
+        return self.plan.feasible and self.check.feasible and self.return_proof.feasible
 
     @property
     def reasons(self) -> list[str]:
-        return list(self.plan.reasons) + [v.message for v in self.check.violations]
+        return (list(self.plan.reasons) + [v.message for v in self.check.violations]
+                + list(self.return_proof.violations))
 
 
 def plan_mission(mission: Mission, *, seed: int | None = None, callback=None) -> MissionPlan:
-    """Plan (θ-PSO), build trajectories and check them.  Raises MissionError on bad input."""
+    """Plan (θ-PSO), build trajectories, check them and prove their return.  Raises MissionError
+    on bad input."""
     plan = plan_path(mission, seed=seed, callback=callback)
     traj = build_trajectories(plan)
-    return MissionPlan(mission=mission, plan=plan, trajectories=traj, check=check_trajectories(traj, mission))
+    check = check_trajectories(traj, mission)
+    return MissionPlan(mission=mission, plan=plan, trajectories=traj, check=check,
+                       return_proof=choose_return(traj, mission))

@@ -162,7 +162,9 @@ class OperatorSession:
         await self._on_flight(self._ex().land())
 
     async def close(self) -> None:
-        """Leave: vehicles still airborne are first told to return (never left without a command)."""
+        """Leave: vehicles still airborne are first held together on the plan, and their own GCS
+        failsafe then returns them at the heights and times the return proof chose (never left
+        without a command, never all sent home at once)."""
         if self._ft is not None:
             await self._on_flight(self._close())
             self._ft.stop()
@@ -171,10 +173,8 @@ class OperatorSession:
     async def _close(self) -> None:
         ex = self.executor
         if ex is not None and self.airborne and ex.phase not in ("returning", "landing", "aborting"):
-            ids = [s for s, st in ex.link.states.items() if st.armed]
-            ex.stop_formation_control()
-            await ex.link.for_all("rtl", lambda v: v.action.return_to_launch(), sysids=ids, timeout=3.0)
-            ex.log.event("quit", action="rtl", sysids=ids)
+            await ex.hand_over_to_failsafe("operator: quit")
+            ex.log.event("quit", action="failsafe", sysids=[s for s, st in ex.link.states.items() if st.armed])
         if self._stack is not None:
             stack, self._stack = self._stack, None
             await stack.aclose()

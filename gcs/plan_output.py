@@ -43,6 +43,7 @@ def report_dict(mp: MissionPlan) -> dict:
         "max_speed_mps": chk.max_speed_mps,
         "max_accel_mps2": chk.max_accel_mps2,
         "violations": [v.to_dict() for v in chk.violations],
+        "return_proof": mp.return_proof.to_dict(),
         "transitions": [{"between": list(tr.labels), "shape": tr.shape.kind, **tr.times,
                          "delta_d_in_m": _r(tr.delta_d_in), "delta_d_out_m": _r(tr.delta_d_out),
                          "delta_v_in_mps": _r(tr.delta_v_in), "delta_v_out_mps": _r(tr.delta_v_out)}

@@ -1,8 +1,10 @@
 """Preflight: every reason not to fly, named, before anything is armed.
 
-:func:`configure_vehicles` sets each vehicle's failsafe parameters once (GCS system id, FS_GCS_ENABLE,
-FS_GCS_TIMEOUT, GUID_TIMEOUT and a per-slot staggered RTL_ALT, under the firmware's own names) and
-reads them back; :func:`check_states` judges the live state (connection, GPS, home, EKF/health,
+:func:`prove_fleet_return` proves the return from every point of the plan with the vehicles' own
+climb, descent and landing speeds and batteries (:mod:`planning.return_proof`), choosing each
+slot's RTL height and failsafe departure time; :func:`configure_vehicles` sets each vehicle's
+failsafe parameters once (GCS system id, FS_GCS_ENABLE, FS_GCS_TIMEOUT and RTL_ALT as the proof
+chose them, GUID_TIMEOUT, RTL_SPEED, under the firmware's own names) and reads them back; :func:`check_states` judges the live state (connection, GPS, home, EKF/health,
 battery against the mission's need, distance to the start slot, on the ground and disarmed) and the
 plan (feasible by the planning checker).  :func:`run_preflight` does both, re-checking the live
 state until it passes or ``wait_s`` runs out (a cold ArduCopter needs ~40 s to be ready to arm).
@@ -16,6 +18,8 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from planning.return_proof import ReturnParams, ReturnProof, choose_return
 
 from .fleet_link import FleetLink, VehicleLink
 from .mission_plan import MissionPlan
@@ -42,6 +46,7 @@ class CheckItem:
 @dataclass
 class PreflightReport:
     items: list[CheckItem] = field(default_factory=list)
+    return_proof: ReturnProof | None = None  # proven with the vehicles' own speeds and batteries
 
     @property
     def ok(self) -> bool:
@@ -56,10 +61,48 @@ class PreflightReport:
                 for i in self.items]
 
 
-def rtl_altitude_m(mp: MissionPlan, slot: int) -> float:
-    """Staggered RTL altitude of a formation slot (m above home): returns never share a height."""
-    x = mp.mission.execution
-    return x.rtl_altitude + x.rtl_altitude_step * slot
+# what the return proof needs to know of each vehicle: logical key -> (ReturnParams field, scale to m/s)
+RETURN_PARAMS = {"WPNAV_SPEED_UP": ("climb", 0.01), "WPNAV_SPEED_DN": ("descent", 0.01), "LAND_SPEED": ("land", 0.01)}
+
+
+async def prove_fleet_return(link: FleetLink, mp: MissionPlan) -> tuple[ReturnProof, list[CheckItem]]:
+    """Prove the return with the vehicles' own climb/descent/land speeds (the slowest of the fleet)
+    and batteries, choosing which slot returns at which height and when (RTL_ALT, FS_GCS_TIMEOUT).
+
+    Speeds that cannot be read are taken from the mission, and said so."""
+    items: list[CheckItem] = []
+    found: dict[str, list[float]] = {f: [] for f, _ in RETURN_PARAMS.values()}
+
+    async def read(v: VehicleLink) -> None:
+        for key, (field_name, scale) in RETURN_PARAMS.items():
+            try:
+                _, value = await with_timeout(v.get_param(key), 5.0)
+            except Exception as exc:  # noqa: BLE001 - the mission's value is assumed, and said
+                items.append(CheckItem(f"param {key}", True, f"not readable ({exc}); the mission's value is assumed",
+                                       v.sysid, v.state.label))
+                continue
+            if value > 0:
+                found[field_name].append(value * scale)
+            if key == "LAND_SPEED":
+                v.state.land_speed_mps = value * scale
+
+    await asyncio.gather(*(read(link.vehicles[s]) for s in sorted(link.vehicles)))
+    speeds = {f: min(vals) for f, vals in found.items() if vals}
+    params = ReturnParams.from_mission(mp.mission, **speeds)
+    battery = {st.slot: st.battery_pct for st in link.states.values() if math.isfinite(st.battery_pct)}
+    proof = await asyncio.to_thread(choose_return, mp.trajectories, mp.mission, params, battery)
+    pair = proof.worst_pair
+    figures = (f"worst pair {proof.worst_pair_m:.2f} m (limit {proof.pair_limit_m:.2f} m), worst obstacle clearance "
+               f"{proof.worst_clearance_m:.2f} m (limit {proof.obstacle_limit_m:.2f} m) over {proof.abort_points} "
+               f"abort points; RTL heights {', '.join(f'{h:g}' for h in proof.heights)} m by slot")
+    if proof.feasible:
+        items.append(CheckItem("return proven", True, figures))
+    else:
+        items.append(CheckItem("return proven", False, "; ".join(proof.violations[:3]) + f" ({figures})"))
+    if pair:
+        log_pair = f"UAV{pair['uavs'][0]} & UAV{pair['uavs'][1]}, {pair['scenario']} at t {pair['t_abort']:.1f} s"
+        items[-1].reason += f"; worst pair: {log_pair}"
+    return proof, items
 
 
 def battery_need_pct(mp: MissionPlan) -> float:
@@ -69,15 +112,18 @@ def battery_need_pct(mp: MissionPlan) -> float:
     return x.battery_reserve_pct + x.battery_use_pct_per_min * minutes
 
 
-async def configure_vehicles(link: FleetLink, mp: MissionPlan) -> list[CheckItem]:
-    """Set and verify each vehicle's GCS id and failsafe parameters (all vehicles at once)."""
+async def configure_vehicles(link: FleetLink, mp: MissionPlan, proof: ReturnProof | None = None) -> list[CheckItem]:
+    """Set and verify each vehicle's GCS id, failsafe and return parameters (all vehicles at once):
+    RTL_ALT and FS_GCS_TIMEOUT per slot as the return proof chose them."""
     x = mp.mission.execution
     gcs = link.config.gcs_sysid
+    proof = proof or mp.return_proof
 
     async def one(v: VehicleLink) -> list[CheckItem]:
+        slot = v.cfg.slot
         want = [("gcs_sysid", gcs, True), ("FS_GCS_ENABLE", x.fs_gcs_enable, True),
-                ("FS_GCS_TIMEOUT", x.fs_gcs_timeout, False), ("GUID_TIMEOUT", x.guid_timeout, False),
-                ("RTL_ALT", rtl_altitude_m(mp, v.cfg.slot) * 100.0, True)]
+                ("FS_GCS_TIMEOUT", proof.fs_gcs_timeouts[slot], False), ("GUID_TIMEOUT", x.guid_timeout, False),
+                ("RTL_ALT", proof.heights[slot] * 100.0, True), ("RTL_SPEED", x.return_speed * 100.0, False)]
         items = []
         for key, value, required in want:
             label = v.state.label
@@ -96,12 +142,6 @@ async def configure_vehicles(link: FleetLink, mp: MissionPlan) -> list[CheckItem
                                            v.sysid, label))
                 else:
                     items.append(CheckItem(f"param {key}", False, f"cannot set/read: {why}", v.sysid, label))
-        try:  # how fast it lands: a touchdown much faster than this is a crash
-            _, land_speed = await with_timeout(v.get_param("LAND_SPEED"), 5.0)
-            v.state.land_speed_mps = land_speed / 100.0
-        except Exception as exc:  # noqa: BLE001 - the default LAND_SPEED is assumed, and said
-            items.append(CheckItem("param LAND_SPEED", True, f"not readable ({exc}); 50 cm/s assumed", v.sysid,
-                                   v.state.label))
         return items
 
     vehicles = [link.vehicles[s] for s in sorted(link.vehicles)]
@@ -157,13 +197,14 @@ async def run_preflight(link: FleetLink, mp: MissionPlan, *, wait_s: float = 30.
         while vl.frame is None and time.monotonic() < deadline:
             if await vl.resolve_frame() is None:
                 await asyncio.sleep(0.5)
-    params = await configure_vehicles(link, mp) if link.vehicles else []
+    proof, proof_items = await prove_fleet_return(link, mp) if link.vehicles else (mp.return_proof, [])
+    params = await configure_vehicles(link, mp, proof) if link.vehicles else []
     while True:
         for vl in link.vehicles.values():
             if vl.frame is None:
                 await vl.resolve_frame()
         items = check_states(link, mp)
-        report = PreflightReport(items + params)
+        report = PreflightReport(items + proof_items + params, proof)
         if report.ok or time.monotonic() >= deadline:
             break
         await asyncio.sleep(0.5)

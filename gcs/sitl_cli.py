@@ -65,7 +65,8 @@ def _cmd_sitl(args) -> int:
             return EXIT_BAD_INPUT
         fleet = ArduPilotFleet(specs, binary=binary, defaults=args.ardupilot_defaults, firmware=args.firmware)
     else:
-        fleet = SimFleet(specs, firmware=args.firmware, ready_delay=args.ready_delay, faults=faults, seed=args.seed)
+        fleet = SimFleet(specs, firmware=args.firmware, ready_delay=args.ready_delay, faults=faults, seed=args.seed,
+                         params=list(args.sim_param))
     stop = threading.Event()
 
     def on_signal(*_):
@@ -109,6 +110,8 @@ def register(sub) -> None:
     p.add_argument("--ready-timeout", type=float, default=120.0)
     p.add_argument("--base-port", type=int, default=None, help="GCS ports base+1..base+N (default: free ports)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--sim-param", action="append", default=[], metavar="NAME=VALUE",
+                   help="simulated vehicles' parameter at boot, e.g. LAND_SPEED=150; repeatable")
     p.add_argument("--truth-dir", default=None, help="folder for each vehicle's ground-truth CSV")
     p.add_argument("--ardupilot", default=None, metavar="PATH/arducopter", help="run real ArduPilot SITL instead")
     p.add_argument("--ardupilot-defaults", default=None, help="copter defaults file (default: from the ArduPilot tree)")

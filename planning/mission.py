@@ -244,7 +244,17 @@ class Execution(_Model):
     rtl_altitude_step: Positive = Field(3.0, description="RTL_ALT added per formation slot (staggered returns)")
     fs_gcs_enable: Literal[1, 3, 4, 5] = Field(1, description="FS_GCS_ENABLE: 1 RTL, 3 SmartRTL/RTL, 4 SmartRTL/land, 5 land")
     fs_gcs_timeout: Annotated[float, Field(ge=2, le=120, allow_inf_nan=False)] = 5.0
-    guid_timeout: Annotated[float, Field(ge=0.1, le=5, allow_inf_nan=False)] = 3.0
+    fs_gcs_stagger: Annotated[float, Field(ge=0, le=60, allow_inf_nan=False)] = Field(
+        8.0, description="FS_GCS_TIMEOUT added per place in the failsafe departure order (s): on a lost GCS the "
+                         "vehicles set off home one after another, the highest RTL height first")
+    guid_timeout: Annotated[float, Field(ge=0.1, le=5, allow_inf_nan=False)] = Field(
+        2.0, description="GUID_TIMEOUT: a vehicle that hears no setpoint runs on with its last velocity this long "
+                         "(long enough for the others to brake level with it once the GCS sees the link lost)")
+    return_margin: NonNeg = Field(0.2, description="the return proof keeps pairs 2 r_q + this apart (m)")
+    return_speed: Positive = Field(5.0, description="RTL_SPEED the vehicles return home at (m/s); set in preflight")
+    return_climb_speed: Positive = Field(2.5, description="WPNAV_SPEED_UP assumed by the return proof (m/s)")
+    return_descent_speed: Positive = Field(1.5, description="WPNAV_SPEED_DN assumed by the return proof (m/s)")
+    land_speed: Positive = Field(0.5, description="LAND_SPEED assumed by the return proof (m/s)")
     landed_timeout: Positive = Field(240.0, description="how long to wait for every vehicle to be on the ground")
 
 

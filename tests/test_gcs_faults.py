@@ -11,9 +11,9 @@ from .gcs_helpers import fly_sim
 from .truth import common_grid, min_separation
 
 
-def _speed(tr, t0, t1):
+def _speed(tr, t0, t1, horizontal=False):
     m = (tr["t"] >= t0) & (tr["t"] <= t1)
-    p = tr["enu"][m]
+    p = tr["enu"][m][:, :2] if horizontal else tr["enu"][m]
     return np.linalg.norm(np.diff(p, axis=0), axis=1).sum() / max(t1 - t0, 1e-6)
 
 
@@ -28,12 +28,17 @@ async def test_link_drop_aborts_others_hold_then_rtl_all_land(planned, tmp_path)
     start = f.events_of("mission_start")[0]["t"]
     assert abort["t"] - (start + 4.0) <= 2.0, "abort more than 2 s after the link dropped"
     assert s["abort_latency_ms"] < 200
-    # the other two hold (GUIDED, nearly still) before their RTL, then everyone lands
+    # the other two hold (GUIDED, nearly still), climb straight up to their RTL heights, and only
+    # then go home (RTL); then everyone lands
+    heights = s["return_proof"]["rtl_heights_m"]
     for n in (0, 2):
         tr = f.truth[n]
         rtl = tr["t"][tr["mode"] == "RTL"]
         assert rtl.size and rtl[0] >= abort["t"] + 1.5, f"UAV{n + 1} went home without holding first"
-        assert _speed(tr, rtl[0] - 0.5, rtl[0]) < 0.5
+        assert _speed(tr, abort["t"] + 1.3, abort["t"] + 2.0) < 0.5, f"UAV{n + 1} did not hold"
+        assert _speed(tr, abort["t"] + 2.5, rtl[0], horizontal=True) < 0.5, f"UAV{n + 1} did not climb straight up"
+        up = tr["enu"][tr["t"] >= rtl[0]][0, 2]
+        assert up >= heights[n] - 0.7, f"UAV{n + 1} set off home at {up:.1f} m, below its RTL height {heights[n]} m"
     for n, tr in enumerate(f.truth):
         assert tr["landed"][-1] == 1 and tr["armed"][-1] == 0, f"UAV{n + 1} not down"
     # the dropped vehicle went home on its own GCS failsafe

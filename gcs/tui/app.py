@@ -345,7 +345,7 @@ class FormationApp(App):
     async def action_quit_safely(self) -> None:
         if self.session.airborne:
             ok = await self.push_screen_wait(ConfirmScreen(
-                "Vehicles are AIRBORNE. Quit anyway? Every airborne vehicle is sent RTL first."))
+                "Vehicles are AIRBORNE. Quit anyway? They hold together, then their own failsafe brings them home one by one."))
             if not ok:
                 return
         await self._step("quit", self.session.close())

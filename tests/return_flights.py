@@ -1,0 +1,135 @@
+"""Flights that end early, judged on the simulators' ground truth: shared by the return tests and
+``benchmarks/abort_returns.py``.
+
+* :func:`ctrl_c`: ``formation-gcs run --sim`` gets SIGINT at mission time T;
+* :func:`killed`: vehicles started by ``formation-gcs sitl``, flown by ``formation-gcs run --fleet``,
+  and the GCS gets SIGKILL at T (the vehicles return on their own failsafe);
+* :func:`judge`: from T until all are down, the smallest true distance between two airborne
+  vehicles, the smallest true clearance to an obstacle surface, and whether all landed at home.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from planning.geometry import surface_distance
+from planning.mission import load_mission
+
+from .gcs_helpers import SIM_FAST
+from .truth import load_truth
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _events(log: Path) -> list[dict]:
+    out = []
+    f = log / "events.jsonl"
+    if f.exists():
+        for line in f.read_text().splitlines():
+            try:
+                out.append(json.loads(line))
+            except json.JSONDecodeError:
+                pass
+    return out
+
+
+def _wait_mission_time(log: Path, p: subprocess.Popen, t: float, timeout: float = 180.0) -> float | None:
+    """Wall time (epoch s) at which the mission clock passes t, waiting for it; None if it never does."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and p.poll() is None:
+        start = next((e["t"] for e in _events(log) if e["kind"] == "mission_start"), None)
+        if start is not None:
+            delay = start + t - time.time()
+            if delay > 0:
+                time.sleep(delay)
+            return time.time()
+        time.sleep(0.1)
+    return None
+
+
+def judge(truth_dir: Path, mission, since: float, n: int = 3, wait_s: float = 240.0) -> dict:
+    """Ground truth from ``since`` until every vehicle is down (waiting up to wait_s for that)."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        truths = [load_truth(truth_dir / f"truth-{k}.csv", mission.frame) for k in range(1, n + 1)]
+        down = all(tr["armed"][-1] == 0 and tr["landed"][-1] == 1 for tr in truths)
+        if down or time.monotonic() > deadline:
+            break
+        time.sleep(1.0)
+    t0 = since
+    t1 = min(tr["t"][-1] for tr in truths)
+    grid = np.arange(t0, t1, 0.05)
+    pos = np.stack([np.stack([np.interp(grid, tr["t"], tr["enu"][:, k]) for k in range(3)], axis=1) for tr in truths])
+    up = pos[:, :, 2] > 0.3
+    sep = np.inf
+    for a in range(n):
+        for b in range(a + 1, n):
+            both = up[a] & up[b]
+            if both.any():
+                sep = min(sep, float(np.linalg.norm(pos[a] - pos[b], axis=-1)[both].min()))
+    obs = mission.obstacle_array()
+    clear = float(np.where(up[..., None], surface_distance(pos, obs), np.inf).min()) if obs.size else np.inf
+    home = max(float(np.hypot(*(tr["enu"][-1, :2] - tr["enu"][0, :2]))) for tr in truths)
+    return {"min_separation_m": sep, "min_clearance_m": clear, "all_down": down, "worst_home_m": home}
+
+
+def ctrl_c(mission_path: str, t: float, out: Path, fast: bool) -> dict:
+    d = out / f"ctrl-c-{t:g}"
+    cmd = [sys.executable, "-m", "gcs.cli", "run", mission_path, "--sim", "--log", str(d / "log"),
+           "--truth-dir", str(d / "truth"), "--ready-delay", "1"]
+    for prm in SIM_FAST if fast else []:
+        cmd += ["--sim-param", prm]
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    since = _wait_mission_time(d / "log", p, t)
+    if since is None:
+        p.kill()
+        return {"error": "mission never reached T"}
+    p.send_signal(signal.SIGINT)
+    try:
+        out_text, _ = p.communicate(timeout=400)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        out_text = "timeout"
+    res = judge(d / "truth", load_mission(mission_path), since)
+    res["exit"] = p.returncode
+    return res
+
+
+def killed(mission_path: str, t: float, out: Path, fast: bool) -> dict:
+    d = out / f"killed-{t:g}"
+    d.mkdir(parents=True, exist_ok=True)
+    fleet_file = d / "fleet.yaml"
+    cmd = [sys.executable, "-m", "gcs.cli", "sitl", mission_path, "--fleet-out", str(fleet_file),
+           "--truth-dir", str(d / "truth"), "--ready-delay", "1"]
+    for prm in SIM_FAST if fast else []:
+        cmd += ["--sim-param", prm]
+    sitl = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 90
+        while not fleet_file.exists() and time.monotonic() < deadline and sitl.poll() is None:
+            time.sleep(0.2)
+        run = subprocess.Popen([sys.executable, "-m", "gcs.cli", "run", mission_path, "--fleet", str(fleet_file),
+                                "--log", str(d / "log")], cwd=ROOT, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True)
+        since = _wait_mission_time(d / "log", run, t)
+        if since is None:
+            run.kill()
+            return {"error": "mission never reached T"}
+        run.kill()  # SIGKILL: no abort, no RTL command, nothing more from the GCS
+        run.wait(10)
+        return judge(d / "truth", load_mission(mission_path), since)
+    finally:
+        sitl.send_signal(signal.SIGTERM)
+        try:
+            sitl.wait(20)
+        except subprocess.TimeoutExpired:
+            sitl.kill()
+
+

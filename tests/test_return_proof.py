@@ -1,0 +1,121 @@
+"""The return proven before take-off (issue: faults end well): every abort point, every way home."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planning.frames import LocalFrame
+from planning.mission import Obstacle, load_mission
+from planning.return_proof import (ReturnParams, brake_point, choose_return, failsafe_delays, hold_time, lost_hold,
+                                   prove_return, staggered_heights)
+from planning.trajectory import Trajectories
+
+
+def _line_traj(n=3, spacing=2.0, speed=3.0, duration=30.0, z=10.0, rate=10.0, stacked=False):
+    """N UAVs flying east at ``speed`` in a line along the track (or stacked vertically), home west."""
+    t = np.arange(0.0, duration + 1e-9, 1.0 / rate)
+    # cruise, then brake to a stop 2 s before the end (as planned trajectories end: at rest)
+    v = speed * np.clip((duration - 2.0 - t) / 8.0, 0.0, 1.0)
+    x = 10.0 + np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) / rate)])
+    pos = np.zeros((n, t.size, 3))
+    for k in range(n):
+        if stacked:
+            pos[k, :, 0] = x
+            pos[k, :, 2] = z + spacing * k
+        else:
+            pos[k, :, 0] = x - spacing * k
+            pos[k, :, 2] = z
+        # stacked: they start side by side (homes 3 m apart) and stack up over the first 5 s
+        pos[k, :, 1] = 3.0 * k * np.clip(1.0 - t / 5.0, 0.0, 1.0) if stacked else 0.0
+    vel = np.gradient(pos, t, axis=1)
+    acc = np.gradient(vel, t, axis=1)
+    return Trajectories(t=t, phase=np.ones(t.size, dtype=int), pos=pos, vel=vel, acc=acc, centroid=pos.mean(axis=0),
+                        offsets=np.zeros((t.size, n, 3)), transitions=[], rate_hz=rate, frame=LocalFrame(0, 0, 0),
+                        path_end_s=duration)
+
+
+@pytest.fixture(scope="module")
+def mission(mission_path):
+    return load_mission(mission_path("bridge-alignment"))
+
+
+def test_brake_point_and_lost_hold_by_hand():
+    tr = _line_traj(speed=3.0)
+    # 3 m/s braking at 2.5 m/s^2 stops after 1.8 m, which the plan covers in 0.6 s
+    assert brake_point(tr, 5.0, 2.5) == pytest.approx(5.6, abs=1e-6)
+    assert hold_time(tr, 5.0, 2.5, not_before=7.0) == pytest.approx(7.0)
+    assert hold_time(tr, 5.0, 2.5, not_before=4.0) == pytest.approx(5.6, abs=1e-6)
+    # a lost UAV runs on at its last velocity for GUID_TIMEOUT
+    p = lost_hold(tr, 5.0, 2.0, 0)
+    assert p == pytest.approx([10.0 + 3.0 * 5.0 + 6.0, 0.0, 10.0], abs=0.05)
+    # the highest RTL height leaves first on a lost GCS, each next one stagger s later
+    assert list(failsafe_delays([20.0, 26.0, 23.0], 5.0, 8.0)) == [21.0, 5.0, 13.0]
+
+
+def test_a_line_flying_away_from_home_is_safe_with_the_leader_highest(mission):
+    """The leader of a line must pass over the others' climbs on the way home: the proof finds that
+    giving it the lowest height (it sets off first, under the others) is unsafe, and names it."""
+    m = mission.model_copy(update={"obstacles": []})
+    tr = _line_traj(n=2, spacing=3.0)
+    tr.pos[1, :, 2] -= 1.0  # the follower flies a metre lower
+    rp = ReturnParams.from_mission(m, fs_gcs_stagger=0.0)  # all set off together on a lost GCS
+    bad = prove_return(tr, m, heights=[20.0, 23.0], params=rp)   # UAV1 leads, UAV1 lowest
+    assert not bad.feasible
+    assert any("UAV1 & UAV2" in v and "own failsafe" in v for v in bad.violations), bad.violations
+    assert bad.worst_pair["scenario"] in ("failsafe", "lost-1", "lost-2")
+    good = prove_return(tr, m, heights=[23.0, 20.0], params=rp)  # UAV1 leads, UAV1 highest
+    assert good.feasible, good.violations
+    assert good.worst_pair_m >= good.pair_limit_m
+    best = choose_return(tr, m, params=rp)
+    assert best.heights == (23.0, 20.0)
+
+
+def test_a_vertical_stack_climbs_in_the_order_it_stands(mission):
+    """Stacked UAVs (the rotation shape): RTL heights in the reverse order would make the lower one
+    climb through the upper one; the chosen heights keep the stack's order."""
+    m = mission.model_copy(update={"obstacles": []})
+    tr = _line_traj(n=2, spacing=2.0, stacked=True)  # UAV2 2 m above UAV1
+    crossing = prove_return(tr, m, heights=[23.0, 20.0])
+    assert not crossing.feasible
+    assert any("brakes the formation" in v for v in crossing.violations), crossing.violations
+    best = choose_return(tr, m)
+    assert best.feasible, best.violations
+    assert best.heights[1] > best.heights[0]
+
+
+def test_low_battery_gets_the_lower_height_when_both_are_safe(mission):
+    m = mission.model_copy(update={"obstacles": []})
+    tr = _line_traj(n=2, spacing=4.0)
+    tr.pos[1, :, 1] = 6.0  # side by side, far apart: every assignment is safe
+    tr.pos[1, :, 0] = tr.pos[0, :, 0]
+    for low in (0, 1):
+        best = choose_return(tr, m, battery_pct={low: 40.0, 1 - low: 95.0})
+        assert best.feasible
+        assert best.heights[low] == min(best.heights), f"slot {low} has the lowest battery"
+
+
+def test_an_obstacle_in_the_drift_is_named(mission):
+    """A pole just past where the plan stops, where the last setpoint of a UAV lost while braking
+    carries it on: the plan clears it, the failsafe return does not; refused with UAV, obstacle, time."""
+    tr = _line_traj(n=1, spacing=0.0)
+    x_end = float(tr.pos[0, -1, 0])
+    pole = Obstacle(label="P", kind="pole", east=x_end + 1.2, north=0.0, radius=0.3, height=30.0)
+    m = mission.model_copy(update={"obstacles": [pole]})
+    proof = prove_return(tr, m, heights=[20.0])
+    assert not proof.feasible
+    msg = next(v for v in proof.violations if "obstacle 'P'" in v)
+    assert "UAV1" in msg and "abort at t = " in msg and "failsafe" in msg
+
+
+@pytest.mark.parametrize("name", ["bridge-alignment", "bridge-rotation", "bridge-shrink"])
+def test_shipped_missions_have_a_proven_return(planned, name):
+    mp = planned(name)
+    rp = mp.return_proof
+    assert rp.feasible, rp.violations
+    assert rp.worst_pair_m >= rp.pair_limit_m and rp.worst_clearance_m >= rp.obstacle_limit_m
+    assert sorted(rp.heights) == list(staggered_heights(mp.mission, 3))
+    assert rp.abort_points >= 40
+    d = rp.to_dict()
+    for key in ("worst_pair_distance_m", "worst_obstacle_clearance_m", "rtl_heights_m", "fs_gcs_timeouts_s"):
+        assert key in d

@@ -1,0 +1,42 @@
+"""A proven return, flown (issue: faults end well): Ctrl-C and a killed GCS mid-transition,
+judged on the simulators' ground truth.  benchmarks/abort_returns.py flies every T from 18 to 30 s."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from planning.mission import load_mission
+
+from .return_flights import ROOT, ctrl_c, killed
+
+MISSION = str(ROOT / "missions" / "bridge-alignment.yaml")
+
+
+@pytest.mark.slow
+def test_ctrl_c_in_the_transition_holds_together_and_returns_in_turn(tmp_path):
+    m = load_mission(MISSION)
+    r = ctrl_c(MISSION, 25.0, tmp_path, fast=True)
+    assert "error" not in r, r
+    assert r["exit"] == 4
+    assert r["min_separation_m"] >= 2 * m.constraints.r_q, r
+    assert r["min_clearance_m"] >= m.constraints.r_q, r
+    assert r["all_down"] and r["worst_home_m"] < 2.0, r
+    events = [json.loads(x) for x in (tmp_path / "ctrl-c-25" / "log" / "events.jsonl").read_text().splitlines()]
+    kinds = [e["kind"] for e in events]
+    # hold, then the climb to the RTL heights, then home: in that order
+    assert kinds.index("abort") < kinds.index("return_climb") < kinds.index("return_start")
+    summary = json.loads((tmp_path / "ctrl-c-25" / "log" / "summary.json").read_text())
+    assert summary["return_min_separation_m"] >= 2 * m.constraints.r_q
+    assert summary["return_proof"]["feasible"]
+
+
+@pytest.mark.slow
+def test_gcs_killed_in_the_transition_vehicles_return_one_by_one_on_their_failsafe(tmp_path):
+    m = load_mission(MISSION)
+    r = killed(MISSION, 25.0, tmp_path, fast=True)
+    assert "error" not in r, r
+    assert r["min_separation_m"] >= 2 * m.constraints.r_q, r
+    assert r["min_clearance_m"] >= m.constraints.r_q, r
+    assert r["all_down"] and r["worst_home_m"] < 2.0, r

@@ -463,7 +463,7 @@ class MissionExecutor:
         """Where each vehicle holds: the formation brakes together, along the plan.
 
         Every UAV that is tracking its setpoint holds its planned position at the plan time where
-        braking at ``max_accel`` along the plan ends (:func:`planning.return_proof.hold_time`), so
+        the vehicles' own braking along the plan ends (:func:`planning.return_proof.hold_time`), so
         the hold keeps the plan's own separations; when a UAV's link is lost, not before the plan
         time its last setpoint carries it to (it runs on for GUID_TIMEOUT: the others stop level
         with it).  A UAV far from its setpoint, or before the stream started, stops where its own
@@ -481,7 +481,7 @@ class MissionExecutor:
                 clock_heard, factor = self._clock_when(v.state.last_heard)
                 t_lost = clock_heard + self.x.guid_timeout * factor
                 not_before = t_lost if not_before is None else min(not_before, t_lost)
-        t_hold = hold_time(self.traj, self.clock, a_brake, not_before) if streaming else None
+        t_hold = hold_time(self.traj, self.clock, self.return_proof.params, not_before) if streaming else None
         plan_hold = self.traj.sample_at(t_hold)[0] if t_hold is not None else None
         for v in targets:
             st = v.state

@@ -51,12 +51,10 @@ async def simulated_fleet(mp: MissionPlan, *, ready_delay: float = 1.5, firmware
             tail = "; ".join(f"[{s}] {' | '.join(fleet.output[s][-3:])}" for s in missing)
             raise RuntimeError(f"simulated vehicles {missing} did not start: {tail}")
         yield parse_fleet(fleet.fleet_dict(), "simulated fleet"), fleet
-    except asyncio.CancelledError:
-        # leaving at once: vehicles in the air fly on and come down on their own failsafe, as
-        # real ones would; only those on the ground are stopped with us
-        await asyncio.to_thread(fleet.release)
-        raise
     finally:
+        # vehicles still in the air (leaving at once, quitting the UI in flight) fly on and come
+        # down on their own failsafe, as real ones would; only those on the ground stop with us
+        await asyncio.to_thread(fleet.release)
         await asyncio.to_thread(fleet.stop)
 
 

@@ -62,7 +62,8 @@ class PreflightReport:
 
 
 # what the return proof needs to know of each vehicle: logical key -> (ReturnParams field, scale to m/s)
-RETURN_PARAMS = {"WPNAV_SPEED_UP": ("climb", 0.01), "WPNAV_SPEED_DN": ("descent", 0.01), "LAND_SPEED": ("land", 0.01)}
+RETURN_PARAMS = {"WPNAV_SPEED_UP": ("climb", 0.01), "WPNAV_SPEED_DN": ("descent", 0.01), "LAND_SPEED": ("land", 0.01),
+                 "WPNAV_ACCEL": ("brake_accel", 0.01), "PSC_JERK_XY": ("brake_jerk", 1.0)}
 
 
 async def prove_fleet_return(link: FleetLink, mp: MissionPlan) -> tuple[ReturnProof, list[CheckItem]]:
@@ -100,8 +101,11 @@ async def prove_fleet_return(link: FleetLink, mp: MissionPlan) -> tuple[ReturnPr
     else:
         items.append(CheckItem("return proven", False, "; ".join(proof.violations[:3]) + f" ({figures})"))
     if pair:
-        log_pair = f"UAV{pair['uavs'][0]} & UAV{pair['uavs'][1]}, {pair['scenario']} at t {pair['t_abort']:.1f} s"
-        items[-1].reason += f"; worst pair: {log_pair}"
+        items[-1].reason += (f"; worst pair: UAV{pair['uavs'][0]} & UAV{pair['uavs'][1]}, {pair['scenario']} at "
+                             f"t {pair['t_abort']:.1f} s")
+    if proof.warnings:
+        items.append(CheckItem("return with one link lost", True,
+                               f"WARNING, {len(proof.warnings)} risk(s): " + "; ".join(proof.warnings[:2])))
     return proof, items
 
 

@@ -44,6 +44,10 @@ def _print_result(res, mp, log_dir) -> None:
     if s.get("min_separation_m") is not None:
         print(f"  min separation {s['min_separation_m']:.2f} m, max pair distance {s['max_pair_distance_m']:.2f} m, "
               f"max tracking error {s['max_tracking_error_m']:.2f} m")
+    if s.get("return_min_separation_m") is not None:
+        acts = s.get("return_guard_actions") or []
+        print(f"  return: min separation {s['return_min_separation_m']:.2f} m"
+              + (f", guard stopped a vehicle {len(acts)} time(s)" if acts else ""))
     if s.get("setpoint_ticks"):
         print(f"  setpoints {s['setpoint_rate_hz']:.1f} Hz, jitter p99 {s['setpoint_jitter_p99_ms']:.1f} ms")
     for sysid, what in s.get("vehicles", {}).items():

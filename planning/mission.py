@@ -248,9 +248,12 @@ class Execution(_Model):
         8.0, description="FS_GCS_TIMEOUT added per place in the failsafe departure order (s): on a lost GCS the "
                          "vehicles set off home one after another, the highest RTL height first")
     guid_timeout: Annotated[float, Field(ge=0.1, le=5, allow_inf_nan=False)] = Field(
-        2.0, description="GUID_TIMEOUT: a vehicle that hears no setpoint runs on with its last velocity this long "
-                         "(long enough for the others to brake level with it once the GCS sees the link lost)")
+        0.5, description="GUID_TIMEOUT: a vehicle that hears no setpoint runs on with its last velocity this long, "
+                         "then brakes (short: the run-on of a lost GCS's last setpoints stays near the plan)")
     return_margin: NonNeg = Field(0.2, description="the return proof keeps pairs 2 r_q + this apart (m)")
+    vehicle_accel: Positive = Field(2.5, description="WPNAV_ACCEL the return proof assumes the vehicles brake at "
+                                                     "(m/s^2); preflight reads the vehicles' own")
+    vehicle_jerk: Positive = Field(5.0, description="PSC_JERK_XY the return proof assumes (m/s^3)")
     return_speed: Positive = Field(5.0, description="RTL_SPEED the vehicles return home at (m/s); set in preflight")
     return_climb_speed: Positive = Field(2.5, description="WPNAV_SPEED_UP assumed by the return proof (m/s)")
     return_descent_speed: Positive = Field(1.5, description="WPNAV_SPEED_DN assumed by the return proof (m/s)")

@@ -6,12 +6,12 @@ straight up at WPNAV_SPEED_UP to RTL_ALT unless already higher, straight home at
 WPNAV_SPEED at that height, descend at WPNAV_SPEED_DN, the last 10 m at LAND_SPEED):
 
 ``commanded`` – the GCS aborts at t_a: the formation brakes *together along the plan*
-    (:func:`brake_point`: every UAV holds its planned position at t_a + v/(2 a), where a braking
-    at ``max_accel`` from the fastest UAV's speed v ends), holds ``abort_hold_s``, climbs to the
+    (:func:`brake_point`: every UAV holds its planned position where the vehicles' own braking
+    from the fastest UAV's speed ends, :func:`stop_distance`), holds ``abort_hold_s``, climbs to the
     RTL heights, and only when every UAV has reached its height do all start home;
 ``failsafe`` – the GCS dies at t_a: each UAV's last position+velocity setpoint carries it on for
-    GUID_TIMEOUT, it holds there until FS_GCS_TIMEOUT after the last heartbeat, then each RTLs
-    on its own, all at once;
+    GUID_TIMEOUT, then stops dead, the vehicle brakes past it (:func:`stop_distance`) and comes
+    back; it holds there until its own FS_GCS_TIMEOUT after the last heartbeat, then RTLs;
 ``lost-k`` – UAV k's link drops at t_a: it does the failsafe above, while the GCS, noticing after
     ``link_timeout``, brakes and returns the others as in ``commanded``.
 
@@ -41,6 +41,8 @@ AIRBORNE_M = 0.3      # m: a UAV below this is on the ground (pairs are judged w
 DT = 0.1              # s: time step of the paper flights
 MAX_PERMUTE = 5       # slots up to which every height assignment is tried (5! = 120)
 LOST_MARGIN_S = 2.0   # s: the others set off before a lost UAV's own RTL only if they are up this much before it
+RESPONSE_S = 0.1     # s: a vehicle's response before it starts to brake
+LOST_LIFT_EXTRA_M = 0.3  # m: the others part from a lost UAV by the pair bar plus this, vertically
 
 
 @dataclass(frozen=True)
@@ -51,18 +53,19 @@ class ReturnParams:
     climb: float
     descent: float
     land: float
-    brake_accel: float
+    brake_accel: float   # WPNAV_ACCEL: how hard the vehicles brake (m/s^2)
     hold_s: float
     guid_timeout: float
     fs_gcs_timeout: float
     link_timeout: float
     fs_gcs_stagger: float = 0.0
+    brake_jerk: float = 5.0   # PSC_JERK_XY: how fast their braking builds up (m/s^3)
 
     @classmethod
     def from_mission(cls, m: Mission, **overrides) -> "ReturnParams":
         x = m.execution
         p = dict(speed=x.return_speed, climb=x.return_climb_speed, descent=x.return_descent_speed,
-                 land=x.land_speed, brake_accel=m.constraints.max_accel, hold_s=x.abort_hold_s,
+                 land=x.land_speed, brake_accel=x.vehicle_accel, brake_jerk=x.vehicle_jerk, hold_s=x.abort_hold_s,
                  guid_timeout=x.guid_timeout, fs_gcs_timeout=x.fs_gcs_timeout, link_timeout=x.link_timeout,
                  fs_gcs_stagger=x.fs_gcs_stagger)
         p.update({k: v for k, v in overrides.items() if v is not None})
@@ -83,21 +86,31 @@ def failsafe_delays(heights, base: float, stagger: float) -> np.ndarray:
     return base + stagger * rank
 
 
-def brake_point(traj: Trajectories, t: float, accel: float) -> float:
+def stop_distance(speed: float, rp: ReturnParams) -> float:
+    """How far past the point where its target stopped a vehicle moving at ``speed`` comes to
+    rest (m): ArduCopter brakes at WPNAV_ACCEL, built up at PSC_JERK_XY, after about 0.1 s of
+    response.  Measured on ArduCopter 4.7 SITL at 3 m/s: 2.8 m (this gives 2.85 m)."""
+    if speed <= 0:
+        return 0.0
+    return speed * speed / (2.0 * rp.brake_accel) + speed * rp.brake_accel / (2.0 * rp.brake_jerk) \
+        + speed * RESPONSE_S
+
+
+def brake_point(traj: Trajectories, t: float, rp: ReturnParams) -> float:
     """Plan time at which the formation stands still if it brakes along the plan from time t.
 
-    Braking at ``accel`` from speed v covers v^2 / (2 accel), which the plan covers at speed v in
-    v / (2 accel) seconds; v is the fastest UAV's planned speed at t, so no UAV brakes harder."""
+    The fastest UAV (speed v) needs :func:`stop_distance` to stop; the plan covers that at speed v
+    in stop_distance / v seconds, so no UAV has to brake harder than the vehicles can."""
     _, vel = traj.sample_at(t)
     v = float(np.linalg.norm(vel, axis=-1).max())
-    return min(t + v / (2.0 * accel), float(traj.t[-1]))
+    return min(t + (stop_distance(v, rp) / v if v > 1e-6 else 0.0), float(traj.t[-1]))
 
 
-def hold_time(traj: Trajectories, t: float, accel: float, not_before: float | None = None) -> float:
+def hold_time(traj: Trajectories, t: float, rp: ReturnParams, not_before: float | None = None) -> float:
     """Plan time at which an aborting formation holds: where braking along the plan from t ends,
     or ``not_before`` if that is later (a UAV whose link is lost runs on with its last setpoint
     until GUID_TIMEOUT: the others then hold level with it, on the plan, rather than short of it)."""
-    t_b = brake_point(traj, t, accel)
+    t_b = brake_point(traj, t, rp)
     return min(max(t_b, not_before), float(traj.t[-1])) if not_before is not None else t_b
 
 
@@ -155,11 +168,12 @@ class _Track:
 
 
 def _brake_tracks(traj: Trajectories, t_a: float, rp: ReturnParams, uavs, lead: tuple[float, float] | None = None,
-                  hold_until: float | None = None) -> dict[int, _Track]:
+                  hold_until: float | None = None, dz: dict[int, float] | None = None) -> dict[int, _Track]:
     """Each UAV's track braking along the plan from plan time t_a (to ``hold_until`` if that is
     later: see :func:`hold_time`).  ``lead`` = (plan time, wall s): the track first flies the plan
-    from that plan time (at wall time 0) to t_a (at that wall time)."""
-    t_b = hold_time(traj, t_a, rp.brake_accel, hold_until)
+    from that plan time (at wall time 0) to t_a (at that wall time).  ``dz``: a height change (m)
+    each UAV makes while it brakes, at the climb speed (:func:`lost_offsets`)."""
+    t_b = hold_time(traj, t_a, rp, hold_until)
     tau_b = t_b - t_a
     stop_s = 2.0 * tau_b
     pos_a, _ = traj.sample_at(t_a)
@@ -172,13 +186,37 @@ def _brake_tracks(traj: Trajectories, t_a: float, rp: ReturnParams, uavs, lead: 
             tr.at(t0, pos_a[n])
     else:
         tracks = {n: _Track(pos_a[n]) for n in uavs}
-    if tau_b > 1e-6:
-        for s in np.linspace(0.0, tau_b, 6)[1:]:
-            wall = stop_s * (1.0 - np.sqrt(max(0.0, 1.0 - s / tau_b)))  # s(τ) = τ_b (1 - (1 - τ/τ_s)^2)
-            p, _ = traj.sample_at(t_a + s)
-            for n, tr in tracks.items():
-                tr.at(t0 + wall, p[n])
+    dz = dz or {}
+
+    def lift(n: int, wall: float) -> float:
+        d = dz.get(n, 0.0)
+        return d * min(1.0, max(0.0, wall) * rp.climb / abs(d)) if d else 0.0
+
+    walls = [stop_s * (1.0 - np.sqrt(max(0.0, 1.0 - s / tau_b))) for s in np.linspace(0.0, tau_b, 6)[1:]] \
+        if tau_b > 1e-6 else []
+    for s, wall in zip(np.linspace(0.0, tau_b, 6)[1:], walls):  # s(τ) = τ_b (1 - (1 - τ/τ_s)^2)
+        p, _ = traj.sample_at(t_a + s)
+        for n, tr in tracks.items():
+            tr.at(t0 + wall, p[n] + np.array([0.0, 0.0, lift(n, wall)]))
+    for n, tr in tracks.items():
+        d = dz.get(n, 0.0)
+        done = abs(d) / rp.climb if d else 0.0
+        if t0 + done > tr.end:
+            tr.at(t0 + done, tr.here + np.array([0.0, 0.0, d - lift(n, tr.end - t0)]))
     return tracks
+
+
+def lost_offsets(z_now: dict[int, float], z_lost: float, clear_m: float, floor_m: float = 2.0) -> dict[int, float]:
+    """Height changes (m) that part the others from a lost UAV while it runs on and stops: those
+    level with it or above rise ``clear_m``, those below it sink as much (not below ``floor_m``),
+    so the lost one's run-on and overshoot pass above or below everyone."""
+    out = {}
+    for n, z in z_now.items():
+        if z >= z_lost - 1e-6:
+            out[n] = clear_m
+        else:
+            out[n] = -min(clear_m, max(0.0, z - floor_m))
+    return out
 
 
 def _commanded(traj, t_a, rp, heights, homes, uavs, lead=None, hold_until=None, lost=None,
@@ -190,7 +228,11 @@ def _commanded(traj, t_a, rp, heights, homes, uavs, lead=None, hold_until=None, 
     climb starts and ends): a UAV whose column is within ``clear_m`` of it and below it climbs
     only once it has climbed and moved off; the others set off home before its RTL starts if
     they are up LOST_MARGIN_S before, else once it has climbed."""
-    tracks = _brake_tracks(traj, t_a, rp, uavs, lead, hold_until)
+    dz = None
+    if lost is not None:
+        pos_a, _ = traj.sample_at(t_a)
+        dz = lost_offsets({n: float(pos_a[n][2]) for n in uavs}, float(lost[0][2]), clear_m + LOST_LIFT_EXTRA_M)
+    tracks = _brake_tracks(traj, t_a, rp, uavs, lead, hold_until, dz)
     held = max(t.end for t in tracks.values()) + rp.hold_s  # the whole formation holds, then climbs together
     for n, tr in tracks.items():
         start = held
@@ -214,7 +256,15 @@ def _commanded(traj, t_a, rp, heights, homes, uavs, lead=None, hold_until=None, 
 def _failsafe(traj, t_a, rp, heights, homes, n) -> _Track:
     pos, vel = traj.sample_at(t_a)
     tr = _Track(pos[n])
-    tr.at(rp.guid_timeout, lost_hold(traj, t_a, rp.guid_timeout, n))  # the target runs on with the last velocity
+    hold = lost_hold(traj, t_a, rp.guid_timeout, n)  # the target runs on with the last velocity
+    v = vel[n] * np.array([1.0, 1.0, 0.0])
+    speed = float(np.linalg.norm(v))
+    if speed > 1e-6:  # the target stops dead; the vehicle brakes past it, then comes back
+        d = stop_distance(speed, rp)
+        tr.at(rp.guid_timeout + 2.0 * d / speed, hold + v * d / speed)
+        tr.move(hold, max(speed / 2.0, 0.5))
+    else:
+        tr.at(rp.guid_timeout, hold)
     tr.wait_until(float(failsafe_delays(heights, rp.fs_gcs_timeout, rp.fs_gcs_stagger)[n]))
     tr.rtl(heights[n], homes[n], rp)
     return tr
@@ -244,19 +294,27 @@ def _scenarios(traj: Trajectories, m: Mission, t_a: float, rp: ReturnParams, hei
 
 @dataclass
 class ReturnProof:
-    """The worst the return comes to over every abort point and scenario, and what breaks."""
+    """The worst the return comes to over every abort point, and what breaks.
+
+    ``violations`` (refusing) come from the GCS-commanded return and the lost-GCS failsafe;
+    ``warnings`` from a single vehicle's lost link (the GCS cannot steer that vehicle, and a
+    formation tighter than a vehicle's run-on and braking cannot always part in time: said on
+    every plan, for the operator and the planner, but not refused)."""
 
     heights: tuple[float, ...]           # RTL height of each slot (m above home)
     fs_gcs_timeouts: tuple[float, ...]   # FS_GCS_TIMEOUT of each slot (s): the failsafe departure order
     pair_limit_m: float
     obstacle_limit_m: float
-    worst_pair_m: float
+    worst_pair_m: float                  # over the commanded and failsafe returns
     worst_pair: dict                     # uavs (1-based), t_abort, after_s, scenario
     worst_clearance_m: float
     worst_clearance: dict                # uav, obstacle, t_abort, after_s, scenario
+    single_link_worst_pair_m: float      # over the single-lost-link returns
+    single_link_worst_clearance_m: float
     abort_points: int
     params: ReturnParams
     violations: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def feasible(self) -> bool:
@@ -265,11 +323,37 @@ class ReturnProof:
     def to_dict(self) -> dict:
         return {"feasible": self.feasible, "rtl_heights_m": [round(h, 2) for h in self.heights],
                 "fs_gcs_timeouts_s": [round(t, 2) for t in self.fs_gcs_timeouts],
-                "pair_limit_m": round(self.pair_limit_m, 3), "obstacle_limit_m": round(self.obstacle_limit_m, 3), "worst_pair_distance_m": round(self.worst_pair_m, 3),
-                "worst_pair": self.worst_pair, "worst_obstacle_clearance_m": round(self.worst_clearance_m, 3),
-                "worst_clearance": self.worst_clearance, "abort_points": self.abort_points,
-                "assumed": {k: round(v, 3) for k, v in self.params.__dict__.items()},
-                "violations": self.violations[:20]}
+                "pair_limit_m": round(self.pair_limit_m, 3), "obstacle_limit_m": round(self.obstacle_limit_m, 3),
+                "worst_pair_distance_m": round(self.worst_pair_m, 3), "worst_pair": self.worst_pair,
+                "worst_obstacle_clearance_m": round(self.worst_clearance_m, 3), "worst_clearance": self.worst_clearance,
+                "single_link_worst_pair_distance_m": round(self.single_link_worst_pair_m, 3),
+                "single_link_worst_obstacle_clearance_m": round(self.single_link_worst_clearance_m, 3),
+                "abort_points": self.abort_points, "assumed": {k: round(v, 3) for k, v in self.params.__dict__.items()},
+                "violations": self.violations[:20], "warnings": self.warnings[:20]}
+
+
+class _Tally:
+    """Worst pair distance and obstacle clearance of one class of scenarios, and what broke."""
+
+    def __init__(self):
+        self.pair = (np.inf, {})
+        self.clear = (np.inf, {})
+        self.found: dict[tuple, tuple[float, str]] = {}
+
+    def pair_at(self, d: float, info: dict, limit: float, key: tuple, message) -> None:
+        if d < self.pair[0]:
+            self.pair = (d, info)
+        if d < limit - 1e-6 and (key not in self.found or d < self.found[key][0]):
+            self.found[key] = (d, message())
+
+    def clear_at(self, d: float, info: dict, limit: float, key: tuple, message) -> None:
+        if d < self.clear[0]:
+            self.clear = (d, info)
+        if d < limit - 1e-6 and (key not in self.found or d < self.found[key][0]):
+            self.found[key] = (d, message())
+
+    def messages(self) -> list[str]:
+        return [msg for _, msg in sorted(self.found.values())]
 
 
 def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnParams | None = None,
@@ -287,17 +371,15 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
     homes = traj.start_slots()[:, :2]
     c = m.constraints
     limit = 2 * c.r_q + m.execution.return_margin
+    obstacle_limit = c.r_q + m.execution.return_margin
     obstacles = m.obstacle_array()
     airborne_t = traj.t[(traj.pos[:, :, 2].min(axis=0) > 1.0)]
     t_first, t_last = (float(airborne_t[0]), float(airborne_t[-1])) if airborne_t.size else (0.0, 0.0)
     aborts = np.arange(t_first, t_last + 1e-9, step_s)
-    obstacle_limit = c.r_q + m.execution.return_margin
-
-    worst_pair = (np.inf, {})
-    worst_clear = (np.inf, {})
-    found: dict[tuple, tuple[float, str]] = {}
+    proven, single = _Tally(), _Tally()
     for t_a in aborts:
         for name, tracks in _scenarios(traj, m, float(t_a), rp, heights, homes):
+            tally = single if name.startswith("lost-") else proven
             end = max(tr.end for tr in tracks.values())
             grid = np.arange(0.0, end + DT, DT)
             pos = np.stack([tracks[n].sample(grid) for n in range(N)])  # (N, G, 3)
@@ -306,19 +388,14 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
                 both = up[i] & up[j]
                 if not both.any():
                     continue
-                d = np.linalg.norm(pos[i] - pos[j], axis=-1)
-                d = np.where(both, d, np.inf)
+                d = np.where(both, np.linalg.norm(pos[i] - pos[j], axis=-1), np.inf)
                 g = int(np.argmin(d))
                 info = {"uavs": [i + 1, j + 1], "t_abort": round(float(t_a), 2), "after_s": round(float(grid[g]), 2),
                         "scenario": name}
-                if d[g] < worst_pair[0]:
-                    worst_pair = (float(d[g]), info)
-                if d[g] < limit - 1e-6:
-                    key = ("pair", i, j, name)
-                    if key not in found or d[g] < found[key][0]:
-                        found[key] = (float(d[g]), f"return: UAV{i + 1} & UAV{j + 1} come {d[g]:.2f} m apart "
-                                      f"(limit 2*r_Q + return_margin = {limit:.2f} m) {grid[g]:.1f} s after an "
-                                      f"abort at t = {t_a:.1f} s ({_what(name)})")
+                tally.pair_at(float(d[g]), info, limit, ("pair", i, j, name),
+                              lambda: f"return: UAV{i + 1} & UAV{j + 1} come {d[g]:.2f} m apart (limit 2*r_Q + "
+                                      f"return_margin = {limit:.2f} m) {grid[g]:.1f} s after an abort at t = "
+                                      f"{t_a:.1f} s ({_what(name)})")
             if not obstacles.size:
                 continue
             sd = surface_distance(pos, obstacles)  # (N, G, K)
@@ -331,20 +408,17 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
                 label = m.obstacles[k].label
                 info = {"uav": n + 1, "obstacle": label, "t_abort": round(float(t_a), 2),
                         "after_s": round(float(grid[g]), 2), "scenario": name}
-                if val < worst_clear[0]:
-                    worst_clear = (val, info)
-                if val < obstacle_limit - 1e-6:
-                    key = ("obstacle", n, k, name)
-                    if key not in found or val < found[key][0]:
-                        found[key] = (val, f"return: UAV{n + 1} comes {val:.2f} m from obstacle {label!r} "
-                                      f"(limit r_Q + return_margin = {obstacle_limit:.2f} m) {grid[g]:.1f} s after an abort at t = "
-                                      f"{t_a:.1f} s ({_what(name)})")
+                tally.clear_at(val, info, obstacle_limit, ("obstacle", n, k, name),
+                               lambda: f"return: UAV{n + 1} comes {val:.2f} m from obstacle {label!r} (limit r_Q + "
+                                       f"return_margin = {obstacle_limit:.2f} m) {grid[g]:.1f} s after an abort at "
+                                       f"t = {t_a:.1f} s ({_what(name)})")
     fs = failsafe_delays(heights, rp.fs_gcs_timeout, rp.fs_gcs_stagger)
     return ReturnProof(heights=tuple(float(h) for h in heights), fs_gcs_timeouts=tuple(float(t) for t in fs),
-                       pair_limit_m=limit, obstacle_limit_m=obstacle_limit, worst_pair_m=worst_pair[0],
-                       worst_pair=worst_pair[1], worst_clearance_m=worst_clear[0], worst_clearance=worst_clear[1],
-                       abort_points=int(aborts.size), params=rp,
-                       violations=[msg for _, msg in sorted(found.values())])
+                       pair_limit_m=limit, obstacle_limit_m=obstacle_limit, worst_pair_m=proven.pair[0],
+                       worst_pair=proven.pair[1], worst_clearance_m=proven.clear[0], worst_clearance=proven.clear[1],
+                       single_link_worst_pair_m=single.pair[0], single_link_worst_clearance_m=single.clear[0],
+                       abort_points=int(aborts.size), params=rp, violations=proven.messages(),
+                       warnings=single.messages())
 
 
 def _what(scenario: str) -> str:
@@ -362,7 +436,7 @@ def choose_return(traj: Trajectories, m: Mission, params: ReturnParams | None = 
     Every assignment is proven (up to MAX_PERMUTE slots; beyond, the UAVs farthest from home on
     average get the highest heights).  The winner: proven safe first, then the largest worst pair
     distance (to 0.25 m), then the lowest height for the lowest battery (``battery_pct``: slot ->
-    percent), then the slot order."""
+    percent), then the slot order.  Single-link warnings break ties before the battery does."""
     N = traj.n_uavs
     levels = staggered_heights(m, N)
     if N > MAX_PERMUTE:
@@ -377,7 +451,8 @@ def choose_return(traj: Trajectories, m: Mission, params: ReturnParams | None = 
         battery_cost = 0.0
         if battery_pct:
             battery_cost = float(sum(perm[n] * (100.0 - battery_pct.get(n, 100.0)) for n in range(N)))
-        key = (not proof.feasible, -round(proof.worst_pair_m / 0.25), battery_cost, perm)
+        key = (not proof.feasible, len(proof.violations), -round(proof.worst_pair_m / 0.25), len(proof.warnings),
+               -round(proof.single_link_worst_pair_m / 0.25), battery_cost, perm)
         if best_key is None or key < best_key:
             best, best_key = proof, key
     assert best is not None
@@ -385,4 +460,4 @@ def choose_return(traj: Trajectories, m: Mission, params: ReturnParams | None = 
 
 
 __all__ = ["ReturnParams", "ReturnProof", "brake_point", "choose_return", "failsafe_delays", "hold_time", "lost_hold",
-           "prove_return", "staggered_heights"]
+           "lost_offsets", "prove_return", "staggered_heights", "stop_distance"]

@@ -39,6 +39,21 @@ ARMABLE = {STABILIZE, ALT_HOLD, GUIDED, LOITER, POSHOLD, ACRO}
 G = 9.80665
 _DEBUG = bool(os.environ.get("SITL_DEBUG"))
 LATLON_TO_M = 0.011131884502145034  # ArduPilot: metres per 1e-7 degree of latitude
+SHAPE_TAU_S = 0.1  # s: how fast the shaped reference's velocity follows its demand (_shaped_reference)
+REF_P = 0.5         # 1/s: position gain of the reference's square-root controller (PSC_POSXY_P)
+TRACK_P = 1.0       # 1/s: how hard the vehicle tracks the shaped reference
+ACCEL_FF_S = 0.3    # s: the reference acceleration fed forward into the velocity demand
+
+
+def sqrt_controller(error: float, p: float, accel: float) -> float:
+    """ArduPilot's sqrt_controller: linear (p x error) near the target, the square-root law that
+    brakes at ``accel`` farther out.  Non-negative for a non-negative error (m -> m/s)."""
+    if accel <= 0 or p <= 0:
+        return p * error
+    linear = accel / (p * p)
+    if error > linear:
+        return math.sqrt(2.0 * accel * (error - linear / 2.0))
+    return p * error
 
 # type masks (yaw / yaw-rate bits removed) that ArduCopter accepts
 MASK_POS, MASK_VEL, MASK_POSVEL, MASK_PVA = 0x1F8, 0x1C7, 0x1C0, 0x000
@@ -161,6 +176,7 @@ class SimVehicle:
         self.last_truth = -1.0
         self.ready_announced = False
         self.detached_at: float | None = None  # set by the control command ``detach``
+        self._ref: dict | None = None  # shaped horizontal reference (p, v, a) the position controller tracks
 
     def param(self, name: str) -> float:
         return self.params[name][0]
@@ -637,6 +653,10 @@ class SimVehicle:
         if h > hmax:
             v_cmd[0] *= hmax / h
             v_cmd[1] *= hmax / h
+        if not landing and tpos is not None:
+            v_cmd[0], v_cmd[1] = self._shaped_reference(tpos, tvel, est_p, est_v, hmax, dt)
+        else:
+            self._ref = None
         up, dn = self.param("WPNAV_SPEED_UP") / 100.0, self.param("WPNAV_SPEED_DN") / 100.0
         v_cmd[2] = min(max(v_cmd[2], -max(up, -tvel[2])), max(dn, tvel[2], self.param("LAND_SPEED") / 100.0 if landing else 0))
         a_tilt = G * math.tan(math.radians(self.param("ANGLE_MAX") / 100.0))
@@ -663,6 +683,43 @@ class SimVehicle:
         self._integrate(acc, dt)
         if math.hypot(self.vel[0], self.vel[1]) > 0.2:
             self.yaw = math.atan2(self.vel[1], self.vel[0]) if self.mode != GUIDED else self.yaw
+
+    def _shaped_reference(self, tpos, tvel, est_p, est_v, vmax: float, dt: float) -> tuple[float, float]:
+        """ArduCopter's position controller, horizontally: the target is not tracked directly but
+        through a shaped reference that moves toward it with at most WPNAV_ACCEL and PSC_JERK_XY
+        (a square-root controller on the position error, so it decelerates into a stopped target),
+        and the vehicle tracks that reference.  A target that stops dead (a GUIDED setpoint timing
+        out) is therefore braked for as the firmware brakes: the vehicle overshoots and comes back.
+        Calibrated against ArduCopter 4.7 SITL: pos+vel setpoints at 3 m/s, then silence with
+        GUID_TIMEOUT 2 s: it stopped 2.8 m beyond where its target stopped, and came back to it.
+        Returns the horizontal velocity demand (m/s, NED)."""
+        a_max = self.param("WPNAV_ACCEL") / 100.0
+        j_max = self.param("PSC_JERK_XY")
+        if self._ref is None:
+            self._ref = {"p": [est_p[0], est_p[1]], "v": [est_v[0], est_v[1]], "a": [0.0, 0.0]}
+        ref = self._ref
+        e = (tpos[0] - ref["p"][0], tpos[1] - ref["p"][1])
+        en = math.hypot(*e)
+        corr = sqrt_controller(en, REF_P, a_max)
+        v_want = [tvel[0] + (corr * e[0] / en if en > 1e-9 else 0.0), tvel[1] + (corr * e[1] / en if en > 1e-9 else 0.0)]
+        vn = math.hypot(*v_want)
+        if vn > vmax:
+            v_want = [v_want[0] * vmax / vn, v_want[1] * vmax / vn]
+        want = [(v_want[i] - ref["v"][i]) / SHAPE_TAU_S for i in range(2)]
+        wn = math.hypot(*want)
+        if wn > a_max:
+            want = [w * a_max / wn for w in want]
+        da = [want[i] - ref["a"][i] for i in range(2)]
+        dn = math.hypot(*da)
+        if dn > j_max * dt:
+            da = [d * j_max * dt / dn for d in da]
+        for i in range(2):
+            ref["a"][i] += da[i]
+            ref["v"][i] += ref["a"][i] * dt
+            ref["p"][i] += ref["v"][i] * dt
+        # the reference's acceleration is fed forward over the vehicle's own response lag, as
+        # ArduCopter feeds its shaped acceleration forward to the attitude controller
+        return tuple(ref["v"][i] + ref["a"][i] * ACCEL_FF_S + TRACK_P * (ref["p"][i] - est_p[i]) for i in range(2))
 
     def _integrate(self, acc: list[float], dt: float) -> None:
         for i in range(3):

@@ -192,3 +192,21 @@ def test_signal_before_take_off_leaves_at_once(tmp_path):
             p.kill()
     assert took < 3.0 and p.returncode == 143, out
     assert "nothing was airborne" in out and "Traceback" not in out
+
+
+@pytest.mark.slow
+def test_sigterm_once_everyone_is_down_leaves_at_once(tmp_path):
+    p, log = _run_cli(tmp_path, inject=["link-drop:2@4+8"])
+    try:
+        down = _wait_event(log, lambda e: e["kind"] == "down", 240)
+        assert down is not None, "the vehicles never came down"
+        p.send_signal(signal.SIGTERM)
+        t0 = time.monotonic()
+        out, _ = p.communicate(timeout=30)
+        took = time.monotonic() - t0
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert took < 2.0, f"{took:.1f} s after SIGTERM\n{out}"
+    assert p.returncode in (4, 143), out  # it may have finished on its own in the meantime
+    assert "Traceback" not in out and "aborting" not in out.split("ABORTED")[-1]

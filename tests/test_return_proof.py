@@ -8,7 +8,7 @@ import pytest
 from planning.frames import LocalFrame
 from planning.mission import Obstacle, load_mission
 from planning.return_proof import (ReturnParams, brake_point, choose_return, failsafe_delays, hold_time, lost_hold,
-                                   prove_return, staggered_heights)
+                                   prove_return, staggered_heights, stop_distance)
 from planning.trajectory import Trajectories
 
 
@@ -42,10 +42,14 @@ def mission(mission_path):
 
 def test_brake_point_and_lost_hold_by_hand():
     tr = _line_traj(speed=3.0)
-    # 3 m/s braking at 2.5 m/s^2 stops after 1.8 m, which the plan covers in 0.6 s
-    assert brake_point(tr, 5.0, 2.5) == pytest.approx(5.6, abs=1e-6)
-    assert hold_time(tr, 5.0, 2.5, not_before=7.0) == pytest.approx(7.0)
-    assert hold_time(tr, 5.0, 2.5, not_before=4.0) == pytest.approx(5.6, abs=1e-6)
+    rp = ReturnParams(speed=5, climb=2.5, descent=1.5, land=0.5, brake_accel=2.5, brake_jerk=5.0, hold_s=2,
+                      guid_timeout=2, fs_gcs_timeout=5, link_timeout=1.5)
+    # 3 m/s at 2.5 m/s^2 built up at 5 m/s^3 after 0.1 s: 1.8 + 0.75 + 0.3 = 2.85 m (ArduCopter 4.7
+    # SITL: 2.8 m), which the plan covers in 0.95 s
+    assert stop_distance(3.0, rp) == pytest.approx(2.85)
+    assert brake_point(tr, 5.0, rp) == pytest.approx(5.95, abs=1e-6)
+    assert hold_time(tr, 5.0, rp, not_before=7.0) == pytest.approx(7.0)
+    assert hold_time(tr, 5.0, rp, not_before=4.0) == pytest.approx(5.95, abs=1e-6)
     # a lost UAV runs on at its last velocity for GUID_TIMEOUT
     p = lost_hold(tr, 5.0, 2.0, 0)
     assert p == pytest.approx([10.0 + 3.0 * 5.0 + 6.0, 0.0, 10.0], abs=0.05)
@@ -95,17 +99,35 @@ def test_low_battery_gets_the_lower_height_when_both_are_safe(mission):
         assert best.heights[low] == min(best.heights), f"slot {low} has the lowest battery"
 
 
-def test_an_obstacle_in_the_drift_is_named(mission):
-    """A pole just past where the plan stops, where the last setpoint of a UAV lost while braking
-    carries it on: the plan clears it, the failsafe return does not; refused with UAV, obstacle, time."""
-    tr = _line_traj(n=1, spacing=0.0)
-    x_end = float(tr.pos[0, -1, 0])
-    pole = Obstacle(label="P", kind="pole", east=x_end + 1.2, north=0.0, radius=0.3, height=30.0)
+def _corner_traj(speed=3.0, rate=10.0):
+    """One UAV at 10 m: east along y = 0 to x = 40, a quarter circle (radius 5 m) to heading north,
+    then north, slowing to a stop; home at the start."""
+    t = np.arange(0.0, 40.0 + 1e-9, 1.0 / rate)
+    v = speed * np.clip((36.0 - t) / 8.0, 0.0, 1.0)
+    s = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) / rate)])
+    arc = 0.5 * np.pi * 5.0
+    x = np.where(s < 30.0, 10.0 + s, np.where(s < 30.0 + arc, 40.0 + 5.0 * np.sin((s - 30.0) / 5.0), 45.0))
+    y = np.where(s < 30.0, 0.0, np.where(s < 30.0 + arc, 5.0 - 5.0 * np.cos((s - 30.0) / 5.0), 5.0 + s - 30.0 - arc))
+    pos = np.stack([x, y, np.full_like(x, 10.0)], axis=-1)[None]
+    vel = np.gradient(pos, t, axis=1)
+    return Trajectories(t=t, phase=np.ones(t.size, dtype=int), pos=pos, vel=vel, acc=np.gradient(vel, t, axis=1),
+                        centroid=pos[0], offsets=np.zeros((t.size, 1, 3)), transitions=[], rate_hz=rate,
+                        frame=LocalFrame(0, 0, 0), path_end_s=40.0)
+
+
+def test_an_obstacle_in_the_run_on_is_named(mission):
+    """A pole just outside a corner, where the last setpoint of a UAV whose GCS dies before the
+    turn carries it on straight: the plan clears it, the failsafe return does not; refused with
+    the UAV, the obstacle, the abort time and the scenario."""
+    tr = _corner_traj()
+    pole = Obstacle(label="P", kind="pole", east=44.0, north=-0.3, radius=0.3, height=30.0)
     m = mission.model_copy(update={"obstacles": [pole]})
+    from planning.geometry import surface_distance
+    assert surface_distance(tr.pos, m.obstacle_array()).min() > 1.0, "the plan itself must clear the pole"
     proof = prove_return(tr, m, heights=[20.0])
     assert not proof.feasible
     msg = next(v for v in proof.violations if "obstacle 'P'" in v)
-    assert "UAV1" in msg and "abort at t = " in msg and "failsafe" in msg
+    assert "UAV1" in msg and "abort at t = " in msg and "own failsafe" in msg
 
 
 @pytest.mark.parametrize("name", ["bridge-alignment", "bridge-rotation", "bridge-shrink"])
@@ -119,3 +141,26 @@ def test_shipped_missions_have_a_proven_return(planned, name):
     d = rp.to_dict()
     for key in ("worst_pair_distance_m", "worst_obstacle_clearance_m", "rtl_heights_m", "fs_gcs_timeouts_s"):
         assert key in d
+
+
+def test_plan_refuses_a_mission_whose_return_cannot_be_made_safe(tmp_path, mission_path):
+    """A return margin wider than the formation's spacing: no assignment of heights can keep the
+    pairs apart on the way home; plan exits 3 naming the pair, the abort time and the scenario."""
+    import subprocess
+    import sys
+
+    src = mission_path("bridge-shrink")
+    text = src.read_text().replace("site: light-rail-bridge.site.yaml",
+                                   f"site: {src.parent / 'light-rail-bridge.site.yaml'}")
+    bad = tmp_path / "wide-margin.yaml"
+    bad.write_text(text + "\nexecution: {return_margin: 2.5}\n")
+    p = subprocess.run([sys.executable, "-m", "gcs.cli", "plan", str(bad), "--out", str(tmp_path / "out"),
+                        "--no-plots"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 3, p.stdout + p.stderr
+    assert "REFUSED" in p.stderr and "Traceback" not in p.stderr
+    lines = [x for x in p.stderr.splitlines() if x.strip().startswith("- return:")]
+    assert lines and all("UAV" in x and "abort at t = " in x for x in lines), p.stderr
+    import json
+    report = json.loads((tmp_path / "out" / "report.json").read_text())
+    assert report["feasible"] is False and report["return_proof"]["feasible"] is False
+    assert report["return_proof"]["worst_pair_distance_m"] < report["return_proof"]["pair_limit_m"]

@@ -92,7 +92,7 @@ async def test_tui_flies_pauses_and_aborts_from_the_keys(planned, tmp_path):
     assert "pause" in kinds and "resume" in kinds and "abort" in kinds and "transition" in kinds
 
 
-async def test_tui_quit_while_airborne_confirms_and_sends_rtl(planned, tmp_path):
+async def test_tui_quit_while_airborne_confirms_and_hands_over_to_the_failsafe(planned, tmp_path):
     mp = planned("bridge-alignment")
     app = make_app(plan=mp, sim=True, sim_params=SIM_FAST, log_dir=tmp_path / "log", preflight_wait=20)
     async with app.run_test(size=SIZE) as pilot:
@@ -104,8 +104,15 @@ async def test_tui_quit_while_airborne_confirms_and_sends_rtl(planned, tmp_path)
         await pilot.press("y")
         await until(pilot, lambda: not app.is_running, 20, "quit")
     events = [json.loads(x) for x in (tmp_path / "log" / "events.jsonl").read_text().splitlines()]
-    rtl = [e for e in events if e["kind"] == "command" and e["command"] == "rtl"]
-    assert sorted(e["sysid"] for e in rtl if e["ok"]) == [1, 2, 3], "every airborne vehicle must get RTL before quitting"
+    # never left without a command, never all sent home at once: held together, then each on its
+    # own proven failsafe (RTL_ALT and FS_GCS_TIMEOUT as the return proof set them)
+    handover = next(e for e in events if e["kind"] == "handover")
+    assert handover["held"] == [1, 2, 3]
+    timeouts = sorted(v["fs_gcs_timeout_s"] for v in handover["failsafe"].values())
+    assert len(set(timeouts)) == 3, "the failsafe departures must be staggered"
+    holds = [e for e in events if e["kind"] == "command" and e["command"] == "hold_setpoint" and e["ok"]]
+    assert sorted(e["sysid"] for e in holds) == [1, 2, 3]
+    assert not any(e["kind"] == "command" and e["command"] == "rtl" for e in events)
     assert any(e["kind"] == "quit" for e in events)
 
 

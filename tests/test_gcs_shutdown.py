@@ -140,6 +140,18 @@ def _wait_event(log, pred, timeout):
     return None
 
 
+def _signal_and_wait(p: subprocess.Popen, sig: int, timeout: float = 30.0) -> tuple[str, float]:
+    """Send ``sig``, wait for the process to end: (its output, seconds it took to end)."""
+    try:
+        p.send_signal(sig)
+        t0 = time.monotonic()
+        out, _ = p.communicate(timeout=timeout)
+        return out, time.monotonic() - t0
+    finally:
+        if p.poll() is None:
+            p.kill()
+
+
 @pytest.mark.slow
 def test_link_drop_then_ctrl_c_twice_leaves_at_once_and_vehicles_land_on_their_own(tmp_path):
     p, log = _run_cli(tmp_path, inject=["link-drop:2@10+60"])
@@ -150,13 +162,8 @@ def test_link_drop_then_ctrl_c_twice_leaves_at_once_and_vehicles_land_on_their_o
         time.sleep(1.0)  # in the hold, vehicle 2 silent, MAVSDK commands to it under way
         p.send_signal(signal.SIGINT)
         time.sleep(1.0)
-        p.send_signal(signal.SIGINT)
-        t_second = time.monotonic()
-        out, _ = p.communicate(timeout=30)
-        took = time.monotonic() - t_second
     finally:
-        if p.poll() is None:
-            p.kill()
+        out, took = _signal_and_wait(p, signal.SIGINT)
     assert took < 2.0, f"left {took:.1f} s after the second Ctrl-C\n{out}"
     assert p.returncode == 130, out
     assert "Traceback" not in out
@@ -183,13 +190,8 @@ def test_signal_before_take_off_leaves_at_once(tmp_path):
     p, log = _run_cli(tmp_path)
     try:
         assert _wait_event(log, lambda e: e["kind"] == "phase" and e["phase"] == "preflight", 60)
-        p.send_signal(signal.SIGTERM)
-        t0 = time.monotonic()
-        out, _ = p.communicate(timeout=30)
-        took = time.monotonic() - t0
     finally:
-        if p.poll() is None:
-            p.kill()
+        out, took = _signal_and_wait(p, signal.SIGTERM)
     assert took < 3.0 and p.returncode == 143, out
     assert "nothing was airborne" in out and "Traceback" not in out
 
@@ -200,13 +202,8 @@ def test_sigterm_once_everyone_is_down_leaves_at_once(tmp_path):
     try:
         down = _wait_event(log, lambda e: e["kind"] == "down", 240)
         assert down is not None, "the vehicles never came down"
-        p.send_signal(signal.SIGTERM)
-        t0 = time.monotonic()
-        out, _ = p.communicate(timeout=30)
-        took = time.monotonic() - t0
     finally:
-        if p.poll() is None:
-            p.kill()
+        out, took = _signal_and_wait(p, signal.SIGTERM)
     assert took < 2.0, f"{took:.1f} s after SIGTERM\n{out}"
     assert p.returncode in (4, 143), out  # it may have finished on its own in the meantime
     assert "Traceback" not in out and "aborting" not in out.split("ABORTED")[-1]

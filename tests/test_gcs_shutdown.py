@@ -205,5 +205,7 @@ def test_sigterm_once_everyone_is_down_leaves_at_once(tmp_path):
     finally:
         out, took = _signal_and_wait(p, signal.SIGTERM)
     assert took < 2.0, f"{took:.1f} s after SIGTERM\n{out}"
-    assert p.returncode in (4, 143), out  # it may have finished on its own in the meantime
+    # 143 when the GCS caught it; -15 (a shell's 143) when it came as the process was already ending;
+    # 4 when it had finished on its own in the meantime
+    assert p.returncode in (4, 143, -signal.SIGTERM), out
     assert "Traceback" not in out and "aborting" not in out.split("ABORTED")[-1]

@@ -80,7 +80,22 @@ DRAIN_S = 3.0      # s a closing link waits for MAVSDK calls under way (its comm
 DESTROY_S = 3.0    # s a closing link waits for Mavsdk.destroy()
 CALL_S = 3.0       # s any MAVSDK call of the link's own may take
 SETPOINT_S = 0.5   # s a setpoint send may take (a UDP send: no answer is awaited)
-_LEFT_ALIVE: list = []  # Mavsdk instances not destroyed because a call was still blocked in them
+_LEFT_ALIVE: list = []  # (Mavsdk, its CallPool) not destroyed because a call was still blocked in them
+
+
+def reap_left_alive(timeout: float = 5.0) -> int:
+    """Destroy the MAVSDK instances left alive whose blocked calls have since ended (waiting up to
+    ``timeout`` s for them); returns how many are still left.  For a process that goes on after a
+    link closed with a call blocked (tests, a UI that reconnects): a live instance keeps its
+    connections and their log lines."""
+    left = []
+    for mavsdk, pool in _LEFT_ALIVE:
+        if pool is None or not pool.drain(timeout):
+            mavsdk.destroy()
+        else:
+            left.append((mavsdk, pool))
+    _LEFT_ALIVE[:] = left
+    return len(left)
 
 
 def exit_now_if_left_alive(code: int) -> None:
@@ -543,7 +558,7 @@ class FleetLink:
                     log.warning("MAVSDK calls still blocked %.1f s after the link closed (left behind, "
                               "the process will not wait for them): %s", drain_s, "; ".join(self.blocked_calls))
                     self.event("blocked_calls", calls=self.blocked_calls)
-                    _LEFT_ALIVE.append(mavsdk)
+                    _LEFT_ALIVE.append((mavsdk, self._pool))
                 else:
                     await self._destroy(mavsdk)
 

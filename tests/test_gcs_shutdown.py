@@ -17,7 +17,7 @@ import pytest
 
 from gcs.call_pool import CallPool
 from gcs.fleet_file import parse_fleet
-from gcs.fleet_link import FleetLink
+from gcs.fleet_link import FleetLink, reap_left_alive
 from planning.frames import LocalFrame
 
 from .gcs_helpers import SIM_FAST
@@ -109,6 +109,8 @@ async def test_link_close_waits_for_calls_under_way_then_never_hangs(tmp_path):
             res = await asyncio.wait_for(task, 5)
             assert not res.ok
             await asyncio.sleep(3.2)  # the link comes back for the next round
+        # the call left behind ends on MAVSDK's own timeout; then the instance can go
+        assert reap_left_alive(5.0) == 0  # (not on the pool it drains)
     finally:
         fleet.stop()
 

@@ -14,6 +14,8 @@ from pathlib import Path
 from planning.mission import MissionError, load_mission
 from sitl.faults import FaultSpecError
 
+from .corrections import CorrectionsError
+
 EXIT_OK, EXIT_BAD_INPUT, EXIT_INFEASIBLE, EXIT_ABORTED, EXIT_PREFLIGHT = 0, 2, 3, 4, 5
 EXIT_SIGINT, EXIT_SIGTERM = 130, 143  # left at once on a second signal (128 + signal number)
 
@@ -109,6 +111,23 @@ def add_flight_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preflight-wait", type=float, default=60.0, help="how long preflight waits for readiness, s")
     p.add_argument("--sim-param", action="append", default=[], metavar="NAME=VALUE",
                    help="(--sim) vehicle parameter at boot, e.g. LAND_SPEED=150; repeatable")
+    add_positioning_arguments(p, flying=True)
+
+
+def add_positioning_arguments(p: argparse.ArgumentParser, flying: bool) -> None:
+    """GNSS receivers of the simulated fleet, its simulated RTK base, and (flying) the RTK source."""
+    from sitl.gnss import GNSS_CLASSES
+
+    p.add_argument("--gnss", choices=GNSS_CLASSES, default="ideal",
+                   help="(simulated fleet) receiver class: ideal (default; what ArduPilot SITL reports), "
+                        "standalone (a Solo's u-blox, ~1.2 m), dgps (~0.7 m), rtk (RTK float/fixed while "
+                        "corrections arrive)")
+    p.add_argument("--rtk-base", action="store_true",
+                   help="(simulated fleet) also start a simulated RTK base with a local NTRIP caster")
+    if flying:
+        p.add_argument("--rtk", default=None, metavar="SOURCE",
+                       help="RTK corrections to every vehicle: ntrip://[USER:PASS@]HOST[:PORT]/MOUNT, tcp:HOST:PORT, "
+                            "serial:DEVICE[:BAUD] or file:PATH (default: the fleet file's rtk:)")
 
 
 def _register_optional(sub) -> None:
@@ -131,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     try:
         return int(args.func(args))
-    except (MissionError, FaultSpecError, BadInput) as exc:
+    except (MissionError, FaultSpecError, BadInput, CorrectionsError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

@@ -47,7 +47,8 @@ from .safety import SafetyLimits, SafetyMonitor, Setpoint, Violation, extrapolat
 from .tasks import TaskScope
 from .touchdown import Touchdown, TouchdownWatch
 
-FLIGHT_RULES = {"link_lost", "mode", "separation", "predicted_separation", "comm_range", "battery", "geofence"}
+FLIGHT_RULES = {"link_lost", "mode", "separation", "predicted_separation", "comm_range", "battery", "geofence",
+                "positioning"}
 RETURN_MODES = {"rtl": "RETURN_TO_LAUNCH", "land": "LAND"}
 FACTOR_RATE = 0.6  # rate factor change per second (3 m/s -> 0 in ~1.7 s: within max_accel)
 GATE_LOOKAHEAD_S = 2.0
@@ -79,8 +80,13 @@ class MissionExecutor:
         self.traj = mp.trajectories
         self.rate_hz = float(rate_hz or self.x.setpoint_rate_hz)
         self.slot_of = {v.sysid: v.slot for v in link.config.vehicles}
-        self.limits = SafetyLimits.from_mission(mp.mission)
+        self.positioning_need = mp.positioning
+        self.limits = SafetyLimits.from_mission(mp.mission, self.positioning_need)
         self.monitor = SafetyMonitor(link, self.limits, self._on_violation)
+        self.monitor.on_event = lambda kind, **f: self.log.event(kind, **f)
+        self.corrections = None  # the CorrectionsFeed, when the fleet flies with RTK corrections
+        self.fixes_seen: dict[int, set[int]] = {}
+        self.worst_h_acc: dict[int, float] = {}
         self.phase = "idle"
         self.mission_phase = "takeoff"
         self.clock = float(self.traj.t[0])
@@ -181,7 +187,7 @@ class MissionExecutor:
     # ------------------------------------------------------------------ preflight
     async def preflight(self, wait_s: float = 30.0) -> PreflightReport:
         self._set_phase("preflight")
-        report = await run_preflight(self.link, self.mp, wait_s=wait_s)
+        report = await run_preflight(self.link, self.mp, wait_s=wait_s, corrections=self.corrections)
         self.preflight_report = report
         if report.return_proof is not None:
             self.return_proof = report.return_proof
@@ -316,7 +322,8 @@ class MissionExecutor:
             self.tracking_errors = errs
             err = max(errs.values(), default=0.0)
             self.tracking_error = err
-            target = 0.0 if self.paused else float(np.clip(1.0 - (err - tol) / tol, 0.0, 1.0))
+            held = self.paused or self.monitor.positioning_hold  # positioning lost: stand still, wait
+            target = 0.0 if held else float(np.clip(1.0 - (err - tol) / tol, 0.0, 1.0))
             gate = next((g for g in self.gates if self.clock < g <= self.clock + GATE_LOOKAHEAD_S), None)
             if gate is not None and err > tol:
                 target = 0.0
@@ -325,7 +332,7 @@ class MissionExecutor:
             if gate is not None and err > tol and new_clock >= gate:
                 new_clock = gate - 1e-6
                 self.factor = 0.0
-            if not self.paused:  # seconds the clock has lost against the wall, operator pauses excluded
+            if not held:  # seconds the clock has lost against the wall, pauses and positioning holds excluded
                 self._lag_s += (1.0 - self.factor) * dt
             if self._lag_s > self.x.lag_timeout:
                 worst = max(errs, key=errs.get)
@@ -737,6 +744,10 @@ class MissionExecutor:
             mt = self.mission_time
             for st in self.link.states.values():
                 self._watch_touchdown(st, now, mt)
+                if st.fix_type >= 0 and st.armed:
+                    self.fixes_seen.setdefault(st.sysid, set()).add(st.fix_type)
+                    if math.isfinite(st.h_acc):
+                        self.worst_h_acc[st.sysid] = max(self.worst_h_acc.get(st.sysid, 0.0), st.h_acc)
                 p = st.enu if st.enu is not None else np.full(3, np.nan)
                 v = st.vel_enu if st.vel_enu is not None else np.full(3, np.nan)
                 sp = self._sp.get(st.sysid, (np.full(3, np.nan), None))[0]
@@ -746,7 +757,10 @@ class MissionExecutor:
                     "sp_east": sp[0], "sp_north": sp[1], "sp_up": sp[2],
                     "tracking_error": self.tracking_errors.get(st.sysid, math.nan), "mode": st.mode,
                     "armed": st.armed, "landed": st.landed, "battery_pct": st.battery_pct, "gps_fix": st.gps_fix,
-                    "satellites": st.satellites, "link_age": min(st.link_age(now), 1e6)})
+                    "satellites": st.satellites, "fix_type": st.fix_type, "h_acc": st.h_acc, "v_acc": st.v_acc,
+                    "ekf_pos_var": st.ekf_pos_var,
+                    "rtk_age": ("" if self.corrections is None else round(min(self.corrections.stats.age(now), 1e6), 2)),
+                    "link_age": min(st.link_age(now), 1e6)})
             await asyncio.sleep(0.1)
 
     def stream_figures(self) -> dict[str, float]:
@@ -792,5 +806,13 @@ class MissionExecutor:
             "return_guard_actions": self.return_guard_actions,
             "return_proof": self.return_proof.to_dict(),
             "vehicles": {str(s): r for s, r in self.vehicle_results.items()},
+            "positioning": {
+                "need": self.positioning_need.to_dict(),
+                "vehicles": {str(s): {"fix_types_seen": sorted(self.fixes_seen.get(s, ())),
+                                      "worst_h_acc_m": (round(self.worst_h_acc[s], 3) if s in self.worst_h_acc else None),
+                                      "fix_type": st.fix_type, "h_acc_m": st.h_acc if math.isfinite(st.h_acc) else None}
+                             for s, st in sorted(self.link.states.items())},
+                "holds": self.monitor.positioning_events,
+                "corrections": self.corrections.stats.to_dict() if self.corrections is not None else None},
             "preflight": self.preflight_report.to_list() if self.preflight_report else [],
         }

@@ -8,7 +8,9 @@
       - {name: solo-2, sysid: 2, url: "udpin://0.0.0.0:14552", slot: 1, control: "127.0.0.1:15552"}
 
 ``slot`` n flies the mission's UAV n+1.  ``control`` (simulated vehicles only) is the fault
-injection socket.  Errors are :class:`planning.mission.MissionError` values naming the field.
+injection socket.  ``rtk`` (optional) is the RTK corrections source sent to every vehicle
+(:mod:`gcs.corrections`: ``ntrip://USER:PASS@HOST:PORT/MOUNT``, ``tcp:``, ``serial:``, ``file:``);
+``rtk_control`` the fault socket of a simulated base station.  Errors are :class:`planning.mission.MissionError` values naming the field.
 """
 
 from __future__ import annotations
@@ -39,6 +41,19 @@ class FleetConfig(BaseModel):
 
     gcs_sysid: Annotated[int, Field(ge=1, le=255)] = 255
     vehicles: Annotated[list[FleetVehicle], Field(min_length=1)]
+    rtk: str | None = None
+    rtk_control: str | None = None
+
+    @model_validator(mode="after")
+    def _rtk_source(self):
+        if self.rtk is not None:
+            from .corrections import CorrectionsError, parse_source
+
+            try:
+                parse_source(self.rtk)
+            except CorrectionsError as exc:
+                raise ValueError(f"rtk: {str(exc).replace('--rtk ', '', 1)}") from None
+        return self
 
     @model_validator(mode="after")
     def _unique(self):

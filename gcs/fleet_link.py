@@ -22,6 +22,7 @@ about its own EKF origin (:mod:`gcs.frames`).
 from __future__ import annotations
 
 import asyncio
+import base64
 import contextlib
 import json
 import logging
@@ -41,6 +42,9 @@ from mavsdk.asyncio.plugins.info import InfoAsync
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync
 from mavsdk.asyncio.plugins.param import ParamAsync
+from mavsdk.asyncio.plugins.rtk import RtkAsync
+from mavsdk.plugins.mavlink_direct import MavlinkMessage
+from mavsdk.plugins.rtk import RtcmData
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw
 
@@ -79,6 +83,9 @@ INT_PARAMS = {"sysid", "gcs_sysid", "FS_GCS_ENABLE", "RTL_ALT", "LAND_SPEED", "R
 DRAIN_S = 3.0      # s a closing link waits for MAVSDK calls under way (its command timeout x retries)
 DESTROY_S = 3.0    # s a closing link waits for Mavsdk.destroy()
 CALL_S = 3.0       # s any MAVSDK call of the link's own may take
+RTCM_SEND_S = 1.0  # s one send_rtcm_data may take (it only queues GPS_RTCM_DATA; a late frame is stale anyway)
+# GPS_RAW_INT fix_type -> the names MAVSDK's FixType uses (the rest of the GCS keys on them)
+FIX_NAMES = {0: "NO_GPS", 1: "NO_FIX", 2: "FIX_2D", 3: "FIX_3D", 4: "FIX_DGPS", 5: "RTK_FLOAT", 6: "RTK_FIXED"}
 SETPOINT_S = 0.5   # s a setpoint send may take (a UDP send: no answer is awaited)
 _LEFT_ALIVE: list = []  # (Mavsdk, its CallPool) not destroyed because a call was still blocked in them
 
@@ -166,7 +173,12 @@ class VehicleState:
     battery_pct: float = math.nan
     voltage_v: float = math.nan
     land_speed_mps: float = math.nan   # LAND_SPEED as read in preflight (m/s)
-    gps_fix: str = "UNKNOWN"
+    gps_fix: str = "UNKNOWN"           # MAVSDK's FixType name (FIX_3D, FIX_DGPS, RTK_FLOAT, RTK_FIXED, ...)
+    fix_type: int = -1                 # GPS_RAW_INT fix_type: 3 3-D, 4 DGPS, 5 RTK float, 6 RTK fixed
+    h_acc: float = math.nan            # GPS_RAW_INT h_acc, m (the receiver's 1-sigma horizontal accuracy)
+    v_acc: float = math.nan            # m
+    ekf_pos_var: float = math.nan      # EKF_STATUS_REPORT pos_horiz_variance (test ratio, 1 = at the gate)
+    last_gps: float = -math.inf        # when GPS_RAW_INT last arrived
     satellites: int = 0
     health: dict[str, bool] = field(default_factory=dict)
     home: tuple[float, float, float] | None = None    # lat, lon, alt AMSL
@@ -247,6 +259,7 @@ class VehicleLink:
         self.param = ParamAsync(system)
         self.info = InfoAsync(system)
         self.direct = MavlinkDirectAsync(system)
+        self.rtk = RtkAsync(system)
         self.state = fleet.states[cfg.sysid]
         self.frame: VehicleFrame | None = None
         self.generation: str | None = None
@@ -299,8 +312,24 @@ class VehicleLink:
         def on_battery(b):
             s.battery_pct, s.voltage_v = float(b.remaining_percent), float(b.voltage_v)
 
-        def on_gps(g):
-            s.gps_fix, s.satellites = g.fix_type.name, int(g.num_satellites)
+        def on_gps_raw(msg):
+            try:
+                g = json.loads(msg.fields_json)
+            except ValueError:
+                return
+            s.fix_type = int(g.get("fix_type", 0))
+            s.gps_fix = FIX_NAMES.get(s.fix_type, f"FIX_{s.fix_type}")
+            s.satellites = int(g.get("satellites_visible", 0))
+            h, v = g.get("h_acc"), g.get("v_acc")
+            s.h_acc = float(h) / 1000.0 if h not in (None, 0) else math.nan  # 0: not reported
+            s.v_acc = float(v) / 1000.0 if v not in (None, 0) else math.nan
+            s.last_gps = time.monotonic()
+
+        def on_ekf(msg):
+            try:
+                s.ekf_pos_var = float(json.loads(msg.fields_json).get("pos_horiz_variance", math.nan))
+            except (ValueError, TypeError):
+                return
 
         def on_health(h):
             s.health = {"global_position": h.is_global_position_ok, "home_position": h.is_home_position_ok,
@@ -332,7 +361,8 @@ class VehicleLink:
                 ("armed", t.subscribe_armed, on_armed),
                 ("landed_state", t.subscribe_landed_state, on_landed),
                 ("battery", t.subscribe_battery, on_battery),
-                ("gps_info", t.subscribe_gps_info, on_gps),
+                ("gps_raw", lambda: self.direct.subscribe_message("GPS_RAW_INT"), on_gps_raw),
+                ("ekf_status", lambda: self.direct.subscribe_message("EKF_STATUS_REPORT"), on_ekf),
                 ("health", t.subscribe_health, on_health),
                 ("home", t.subscribe_home, on_home),
                 ("status_text", t.subscribe_status_text, on_statustext),
@@ -368,6 +398,14 @@ class VehicleLink:
             except (asyncio.TimeoutError, Exception) as exc:  # noqa: PERF203 - per stream, logged
                 ok = False
                 log.info("%s: rate request %s failed: %s", self.state.label, fn.__name__, exc)
+        # EKF_STATUS_REPORT has no MAVSDK stream of its own: MAV_CMD_SET_MESSAGE_INTERVAL, sent as is
+        cmd = {"target_system": self.sysid, "target_component": 1, "command": 511, "confirmation": 0,
+               "param1": 193, "param2": 1e6 / r.gps, "param3": 0, "param4": 0, "param5": 0, "param6": 0, "param7": 0}
+        try:
+            await with_timeout(self.direct.send_message(MavlinkMessage(
+                "COMMAND_LONG", self.fleet.config.gcs_sysid, 190, self.sysid, 1, json.dumps(cmd))), 3.0)
+        except (asyncio.TimeoutError, Exception) as exc:  # noqa: BLE001 - the EKF figure is then just absent
+            log.info("%s: EKF_STATUS_REPORT interval request failed: %s", self.state.label, exc)
         self.state.rate_requests += 1
         self.fleet.event("rates_requested", sysid=self.sysid, ok=ok)
         return ok
@@ -671,3 +709,19 @@ class FleetLink:
 
     async def land(self, sysid: int) -> CommandResult:
         return await self.command(sysid, "land", lambda v: v.action.land(), 3.0)
+
+    async def send_rtcm(self, data: bytes) -> int:
+        """RTCM 3 frames (at most 720 bytes) to every connected vehicle through MAVSDK's RTK plugin
+        (GPS_RTCM_DATA, fragmented by MAVSDK).  Returns how many vehicles it failed for."""
+        b64 = base64.b64encode(data).decode()
+
+        async def one(vl: VehicleLink) -> bool:
+            try:
+                await with_timeout(vl.rtk.send_rtcm_data(RtcmData(b64)), RTCM_SEND_S)
+                return True
+            except (asyncio.TimeoutError, Exception) as exc:  # noqa: BLE001 - counted, the next frame comes soon
+                log.debug("%s: send_rtcm_data failed: %s", vl.state.label, exc)
+                return False
+
+        results = await asyncio.gather(*(one(v) for v in list(self.vehicles.values())))
+        return sum(1 for ok in results if not ok)

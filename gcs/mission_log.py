@@ -22,7 +22,7 @@ import numpy as np
 
 TELEMETRY_COLUMNS = ["t", "mission_t", "east", "north", "up", "v_east", "v_north", "v_up", "sp_east", "sp_north",
                      "sp_up", "tracking_error", "mode", "armed", "landed", "battery_pct", "gps_fix", "satellites",
-                     "link_age"]
+                     "fix_type", "h_acc", "v_acc", "ekf_pos_var", "rtk_age", "link_age"]
 
 
 def _jsonable(v: Any) -> Any:

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from planning.constraints import CheckReport, check_trajectories
 from planning.mission import Mission
 from planning.planner import CentroidPlan, plan_path
+from planning.positioning import PositioningNeed, positioning_need
 from planning.return_proof import ReturnProof, choose_return
 from planning.trajectory import Trajectories, build_trajectories
 
@@ -24,6 +25,15 @@ class MissionPlan:
     trajectories: Trajectories
     check: CheckReport
     return_proof: ReturnProof  # the return from every point of the plan, with the mission's assumptions
+
+    @property
+    def positioning(self) -> PositioningNeed:
+        """The positioning every vehicle needs to fly this plan (stated or derived)."""
+        m = self.mission
+        p = m.execution.positioning
+        return positioning_need(self.check.min_separation_m,
+                                2 * m.constraints.r_q + m.execution.separation_abort_margin, p.sigma,
+                                required_fix=p.required_fix, max_h_acc=p.max_h_acc)
 
     @property
     def feasible(self) -> bool:

@@ -16,9 +16,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import AsyncIterator
 
-from sitl.faults import Fault
+from sitl.faults import BASE, Fault
 from sitl.fleet import SimFleet, send_control
 
+from .corrections import CorrectionsError, CorrectionsFeed, parse_source
 from .executor import MissionExecutor
 from .fleet_file import FleetConfig, parse_fleet
 from .fleet_link import DRAIN_S, FleetLink
@@ -34,21 +35,28 @@ LEAVE_DRAIN_S = 0.3  # s the link waits for MAVSDK calls under way when the oper
 @contextlib.asynccontextmanager
 async def simulated_fleet(mp: MissionPlan, *, ready_delay: float = 1.5, firmware: str = "4x", seed: int = 0,
                           truth_dir: Path | None = None, params: list[str] | None = None,
-                          wind: tuple[float, float] = (0.0, 0.0), ready_timeout: float = 60.0
+                          wind: tuple[float, float] = (0.0, 0.0), ready_timeout: float = 60.0,
+                          gnss: str = "ideal", rtk_base: bool = False, faults: list[Fault] | None = None
                           ) -> AsyncIterator[tuple[FleetConfig, SimFleet]]:
-    """Simulated vehicles (one process each) at the plan's start slots; stopped on exit, whatever happens."""
+    """Simulated vehicles (one process each) at the plan's start slots, with receivers of class
+    ``gnss`` and (``rtk_base``) a simulated RTK base at the site's origin whose caster URL the fleet
+    config carries as ``rtk``; stopped on exit, whatever happens.  ``faults`` here are only the
+    base's own launch-time ones (mission-clock faults go through :func:`schedule_faults`)."""
     from .sitl_cli import build_specs, start_slot_homes
 
     homes = start_slot_homes(mp.mission, mp=mp)
     if truth_dir is not None:
+        truth_dir = truth_dir.resolve()  # the vehicles run in the project's folder, not the caller's
         truth_dir.mkdir(parents=True, exist_ok=True)
     specs = build_specs(homes, truth_dir=truth_dir)
-    fleet = SimFleet(specs, firmware=firmware, ready_delay=ready_delay, seed=seed, params=params, wind=wind)
+    f = mp.mission.frame
+    fleet = SimFleet(specs, firmware=firmware, ready_delay=ready_delay, seed=seed, params=params, wind=wind,
+                     gnss=gnss, rtk_base_at=(f.lat0, f.lon0, f.alt0) if rtk_base else None, faults=faults)
     fleet.start()
     try:
         missing = await asyncio.to_thread(fleet.wait_ready, ready_timeout)
         if missing:
-            tail = "; ".join(f"[{s}] {' | '.join(fleet.output[s][-3:])}" for s in missing)
+            tail = "; ".join(f"[{s or 'rtk base'}] {' | '.join(fleet.output[s][-3:])}" for s in missing)
             raise RuntimeError(f"simulated vehicles {missing} did not start: {tail}")
         yield parse_fleet(fleet.fleet_dict(), "simulated fleet"), fleet
     finally:
@@ -61,9 +69,12 @@ async def simulated_fleet(mp: MissionPlan, *, ready_delay: float = 1.5, firmware
 class FlightSession:
     """Logs + fleet link + executor for one mission, as one ``async with``."""
 
-    def __init__(self, mp: MissionPlan, fleet: FleetConfig, log_dir: Path | None, *, rate_hz: float | None = None):
+    def __init__(self, mp: MissionPlan, fleet: FleetConfig, log_dir: Path | None, *, rate_hz: float | None = None,
+                 rtk: str | None = None):
         fleet.check_formation(mp.trajectories.n_uavs)
         self.mp, self.fleet = mp, fleet
+        rtk = rtk or fleet.rtk
+        self.rtk_source = parse_source(rtk) if rtk else None  # CorrectionsError (bad input) before anything opens
         self.log = MissionLog(log_dir, [v.sysid for v in fleet.vehicles])
         self.link = FleetLink(fleet, mp.mission.frame, on_event=lambda kind, f: self.log.event(kind, **f))
         self.executor: MissionExecutor | None = None
@@ -76,11 +87,33 @@ class FlightSession:
             await self.link.__aenter__()
             self.executor = MissionExecutor(self.mp, self.link, self.log, rate_hz=self.rate_hz)
             await self.executor.__aenter__()
+            if self.rtk_source is not None:
+                self._start_corrections(self.executor)
         except BaseException:
             await self.link.close()
             await self.log.close()
             raise
         return self.executor
+
+    def _start_corrections(self, ex: MissionExecutor) -> None:
+        """Feed the RTK source to every vehicle for as long as the session lasts."""
+        frame = self.mp.mission.frame
+
+        def position() -> tuple[float, float, float]:
+            """Where the fleet is (lat, lon, alt AMSL), for the GGA a VRS caster needs."""
+            pts = [(s.lat, s.lon, s.abs_alt) for s in self.link.states.values() if s.lat == s.lat]
+            if not pts:
+                return frame.lat0, frame.lon0, frame.alt0
+            return tuple(sum(p[i] for p in pts) / len(pts) for i in range(3))
+
+        async def send(data: bytes) -> None:
+            failed = await self.link.send_rtcm(data)
+            feed.stats.send_failures += failed
+
+        feed = CorrectionsFeed(self.rtk_source, send, position, event=lambda kind, **f: self.log.event(kind, **f))
+        ex.corrections = feed
+        ex.monitor.corrections_age = feed.stats.age
+        ex._scope.spawn(feed.run(), "rtk-corrections")
 
     async def __aexit__(self, exc_type, exc, tb) -> None:
         leaving = exc_type is not None and issubclass(exc_type, asyncio.CancelledError)
@@ -101,9 +134,11 @@ def schedule_faults(ex: MissionExecutor, fleet: FleetConfig, faults: list[Fault]
     if not faults:
         return
     addr = {v.sysid: v.control for v in fleet.vehicles}
+    addr[BASE] = fleet.rtk_control
     for f in faults:
         if not addr.get(f.sysid):
-            raise ValueError(f"fault {f.to_spec()}: vehicle {f.sysid} has no control socket (simulated vehicles only)")
+            raise ValueError(f"fault {f.to_spec()}: " + ("no simulated RTK base (--rtk-base)" if f.sysid == BASE else
+                                                        f"vehicle {f.sysid} has no control socket (simulated vehicles only)"))
 
     tasks: list[asyncio.Task] = []  # kept referenced until done
 
@@ -127,8 +162,17 @@ class FlightResult:
     summary: dict
 
 
+RTK_FIRST_FRAME_S = 15.0  # s a corrections source has to deliver its first valid frame before flight
+
+
 async def fly(ex: MissionExecutor, *, preflight_wait: float = 30.0) -> FlightResult:
-    """Preflight, take off, fly, return; the result says how it ended."""
+    """Preflight, take off, fly, return; the result says how it ended.  A corrections source that
+    gives nothing usable before flight raises :class:`CorrectionsError` (bad input, one line)."""
+    if ex.corrections is not None:
+        why = await ex.corrections.wait_first(RTK_FIRST_FRAME_S)
+        if why is not None:
+            ex.log.event("rtk_refused", reason=why)
+            raise CorrectionsError(why)
     report = await ex.preflight(wait_s=preflight_wait)
     if not report.ok:
         return FlightResult("refused", EXIT_PREFLIGHT, ex.summary())

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planning.positioning import fix_label
 from planning.return_proof import ReturnParams, ReturnProof, choose_return
 
 from .fleet_link import FleetLink, VehicleLink
@@ -191,8 +192,59 @@ def check_states(link: FleetLink, mp: MissionPlan) -> list[CheckItem]:
     return items
 
 
-async def run_preflight(link: FleetLink, mp: MissionPlan, *, wait_s: float = 30.0) -> PreflightReport:
-    """Configure failsafe parameters, then re-check the live state until all pass or ``wait_s`` ends."""
+class PositioningWatch:
+    """Each vehicle's fix, h_acc and EKF test ratio over the last ``sample_s`` seconds: preflight
+    passes a vehicle only once its positioning has met the plan's need for that whole window."""
+
+    def __init__(self, mp: MissionPlan):
+        self.need = mp.positioning
+        p = mp.mission.execution.positioning
+        self.sample_s, self.max_ekf, self.max_age = p.sample_s, p.max_ekf_variance, p.max_corrections_age
+        self.samples: dict[int, list[tuple[float, int, float, float]]] = {}
+
+    def sample(self, link: FleetLink, now: float) -> None:
+        for st in link.states.values():
+            if now - st.last_gps <= 1.5:
+                buf = self.samples.setdefault(st.sysid, [])
+                buf.append((now, st.fix_type, st.h_acc, st.ekf_pos_var))
+                del buf[: max(0, len(buf) - 400)]
+
+    def items(self, link: FleetLink, now: float, corrections=None) -> list[CheckItem]:
+        need = self.need
+        out = []
+        if need.fix_level >= 5:
+            if corrections is None:
+                out.append(CheckItem("RTK corrections", False, f"the plan needs {need.describe()}; no corrections "
+                                     "source (give --rtk SOURCE or rtk: in the fleet file)"))
+            else:
+                age = corrections.stats.age(now)
+                out.append(CheckItem("RTK corrections", age <= self.max_age,
+                                     f"{corrections.source.text}: last frame {age:.1f} s ago, "
+                                     f"{corrections.stats.rate(now):.0f} B/s, base station "
+                                     f"{corrections.stats.station_id}, {corrections.stats.frames_bad} bad frames"
+                                     if age != float('inf') else f"{corrections.source.text}: no frame yet"))
+        for st in link.by_slot():
+            window = [x for x in self.samples.get(st.sysid, []) if now - x[0] <= self.sample_s]
+            span = window[-1][0] - window[0][0] if len(window) > 1 else 0.0
+            if not window:
+                out.append(CheckItem("positioning", False, "no GPS_RAW_INT report", st.sysid, st.label))
+                continue
+            worst_fix = min(w[1] for w in window)
+            worst_h = max((w[2] for w in window), key=lambda h: h if math.isfinite(h) else math.inf)
+            worst_ekf = max((w[3] for w in window if math.isfinite(w[3])), default=math.nan)
+            measured = (f"measured {fix_label(worst_fix)}, h_acc up to {worst_h:.2f} m, EKF test ratio "
+                        f"{worst_ekf:.2f} over {span:.1f} s")
+            ok = (need.flyable and span >= self.sample_s - 0.6 and worst_fix >= need.fix_level
+                  and worst_h <= need.max_h_acc and not worst_ekf > self.max_ekf)
+            out.append(CheckItem("positioning", ok, f"{measured}; the plan needs {need.describe()}", st.sysid,
+                                 st.label))
+        return out
+
+
+async def run_preflight(link: FleetLink, mp: MissionPlan, *, wait_s: float = 30.0,
+                        corrections=None) -> PreflightReport:
+    """Configure failsafe parameters, then re-check the live state until all pass or ``wait_s``
+    ends.  ``corrections`` is the RTK corrections feed when the fleet has one."""
     await link.wait_discovered(min(wait_s, 10.0))
     await link.wait_telemetry(min(wait_s, 5.0))
     deadline = time.monotonic() + wait_s
@@ -203,11 +255,14 @@ async def run_preflight(link: FleetLink, mp: MissionPlan, *, wait_s: float = 30.
                 await asyncio.sleep(0.5)
     proof, proof_items = await prove_fleet_return(link, mp) if link.vehicles else (mp.return_proof, [])
     params = await configure_vehicles(link, mp, proof) if link.vehicles else []
+    watch = PositioningWatch(mp)
     while True:
         for vl in link.vehicles.values():
             if vl.frame is None:
                 await vl.resolve_frame()
-        items = check_states(link, mp)
+        now = time.monotonic()
+        watch.sample(link, now)
+        items = check_states(link, mp) + watch.items(link, now, corrections)
         report = PreflightReport(items + proof_items + params, proof)
         if report.ok or time.monotonic() >= deadline:
             break

@@ -18,7 +18,7 @@ import sys
 from pathlib import Path
 
 from planning.mission import load_mission
-from sitl.faults import check_fault_vehicles, parse_fault
+from sitl.faults import check_base_faults, check_fault_vehicles, parse_fault
 
 from .fleet_file import load_fleet
 
@@ -99,7 +99,7 @@ async def _run(args, mp, faults, signals_out: dict) -> int:
     signals_out["signals"] = sig
 
     async def session(fleet_cfg):
-        async with FlightSession(mp, fleet_cfg, log_dir) as ex:
+        async with FlightSession(mp, fleet_cfg, log_dir, rtk=args.rtk) as ex:
             sig.ex = ex
             schedule_faults(ex, fleet_cfg, faults)
             return await fly(ex, preflight_wait=args.preflight_wait)
@@ -108,7 +108,8 @@ async def _run(args, mp, faults, signals_out: dict) -> int:
         if args.sim:
             async with simulated_fleet(mp, ready_delay=args.ready_delay, firmware=args.firmware, seed=args.sim_seed,
                                        truth_dir=Path(args.truth_dir) if args.truth_dir else None,
-                                       params=list(args.sim_param)) as (cfg, fleet):
+                                       params=list(args.sim_param), gnss=args.gnss,
+                                       rtk_base=args.rtk_base) as (cfg, fleet):
                 signals_out["fleet"] = fleet
                 res = await session(cfg)
         else:
@@ -140,6 +141,7 @@ def _left_at_once(signals_out: dict) -> int:
 
 def _cmd_run(args) -> int:
     from .cli import BadInput, writable_dir
+    from .corrections import parse_source
     from .fleet_link import exit_now_if_left_alive
     from .mission_plan import plan_mission
 
@@ -150,6 +152,11 @@ def _cmd_run(args) -> int:
         raise BadInput("--inject needs --sim (faults go to simulated vehicles' control sockets)")
     if args.sim:
         check_fault_vehicles(faults, len(mission.formation.offsets))
+        check_base_faults(faults, args.rtk_base)
+    elif args.rtk_base or args.gnss != "ideal":
+        raise BadInput("--rtk-base and --gnss set up the simulated fleet: they need --sim")
+    if args.rtk:
+        parse_source(args.rtk)  # a malformed source is bad input before anything starts
     writable_dir(args.log, "--log")
     writable_dir(args.truth_dir, "--truth-dir")
     fleet = load_fleet(args.fleet) if args.fleet else None  # bad fleet files are bad input, before anything flies

@@ -16,7 +16,16 @@ Rules (limits from the mission, :class:`SafetyLimits`):
 * ``tracking``     – a UAV farther than ``execution.tracking_abort`` from its setpoint;
 * ``altitude``     – outside [z_min, z_max] widened by ``execution.altitude_tolerance``;
 * ``battery``      – below ``execution.battery_critical_pct``;
-* ``geofence``     – outside the workspace rectangle by more than ``execution.geofence_margin``.
+* ``geofence``     – outside the workspace rectangle by more than ``execution.geofence_margin``;
+* ``positioning``  – a vehicle's fix below what the plan needs, its reported h_acc above the
+  plan's limit, its EKF position test ratio above ``positioning.max_ekf_variance``, no GPS report
+  for ``link_timeout``, or (when the plan needs RTK) corrections older than
+  ``positioning.max_corrections_age``.  The monitor first *holds* the formation (the executor's
+  clock stops) for ``positioning.hold_s``; if the positioning has not recovered by then, it aborts.
+
+The separation rules use the vehicles' reported accuracy: a pair must keep 2 r_Q + margin plus
+k sigma of their relative position uncertainty (:mod:`planning.positioning`), so that what noise
+can hide is kept, while a real approach still trips the rule.
 """
 
 from __future__ import annotations
@@ -31,12 +40,13 @@ from typing import Awaitable, Callable
 import numpy as np
 
 from planning.mission import Mission
+from planning.positioning import PositioningNeed, fix_label, separation_limit
 
 from .fleet_link import GUIDED, FleetLink, VehicleState
 from .tasks import with_timeout
 
 ALL_RULES = ("separation", "predicted_separation", "comm_range", "link_lost", "mode", "tracking", "altitude",
-             "battery", "geofence")
+             "battery", "geofence", "positioning")
 
 
 @dataclass(frozen=True)
@@ -52,16 +62,32 @@ class SafetyLimits:
     z_high: float
     fence: tuple[float, float, float, float]  # east_min, east_max, north_min, north_max
     battery_critical: float
+    sigma: float = 3.0               # k of the k-sigma position uncertainty kept in separations
+    need_fix: int = 0                # least GPS_RAW_INT fix type (0: no positioning rule)
+    need_h_acc: float = math.inf     # largest reported h_acc (m)
+    max_ekf_variance: float = 0.8
+    max_corrections_age: float = math.inf  # s; finite when the plan needs RTK corrections
+    positioning_hold_s: float = 5.0
 
     @classmethod
-    def from_mission(cls, m: Mission) -> "SafetyLimits":
+    def from_mission(cls, m: Mission, need: PositioningNeed | None = None) -> "SafetyLimits":
         c, x = m.constraints, m.execution
         e0, e1, n0, n1 = m.workspace.bounds_enu()
         g = x.geofence_margin
+        p = x.positioning
+        pos = {}
+        if need is not None:
+            pos = dict(need_fix=need.fix_level if need.flyable else 6, need_h_acc=max(need.max_h_acc, 0.0),
+                       max_corrections_age=p.max_corrections_age if need.fix_level >= 5 else math.inf)
         return cls(min_separation=2 * c.r_q + x.separation_abort_margin, d_com=c.d_com, link_timeout=x.link_timeout,
                    prediction_horizon=x.prediction_horizon, tracking_abort=x.tracking_abort,
                    z_low=c.z_min - x.altitude_tolerance, z_high=c.z_max + x.altitude_tolerance,
-                   fence=(e0 - g, e1 + g, n0 - g, n1 + g), battery_critical=x.battery_critical_pct)
+                   fence=(e0 - g, e1 + g, n0 - g, n1 + g), battery_critical=x.battery_critical_pct,
+                   sigma=p.sigma, max_ekf_variance=p.max_ekf_variance, positioning_hold_s=p.hold_s, **pos)
+
+    def pair_limit(self, a: VehicleState, b: VehicleState) -> float:
+        """The separation this pair must keep as measured, with their reported accuracy (m)."""
+        return separation_limit(self.min_separation, a.h_acc, b.h_acc, self.sigma)
 
 
 @dataclass
@@ -104,9 +130,31 @@ def extrapolated(s: VehicleState, now: float) -> np.ndarray | None:
     return s.enu + s.vel_enu * min(max(now - s.last_position, 0.0), 0.5)
 
 
+def positioning_problem(s: VehicleState, limits: SafetyLimits, now: float,
+                        corrections_age: float | None = None) -> str | None:
+    """Why this vehicle's positioning is not what the plan needs (None when it is)."""
+    if limits.need_fix <= 0:
+        return None
+    if now - s.last_gps > limits.link_timeout:
+        return f"{s.label}: no GPS report for {now - s.last_gps:.1f} s"
+    if s.fix_type < limits.need_fix:
+        return (f"{s.label}: GPS fix {fix_label(s.fix_type)}, the plan needs {fix_label(limits.need_fix)} "
+                f"(h_acc {s.h_acc:.2f} m)")
+    if not s.h_acc <= limits.need_h_acc:
+        return f"{s.label}: reported h_acc {s.h_acc:.2f} m, the plan needs <= {limits.need_h_acc:.2f} m"
+    if s.ekf_pos_var > limits.max_ekf_variance:
+        return f"{s.label}: EKF position test ratio {s.ekf_pos_var:.2f} above {limits.max_ekf_variance:.2f}"
+    if corrections_age is not None and corrections_age > limits.max_corrections_age:
+        age = "none received" if not math.isfinite(corrections_age) else f"last {corrections_age:.1f} s ago"
+        return f"RTK corrections stale ({age}; limit {limits.max_corrections_age:.0f} s)"
+    return None
+
+
 def evaluate(states: list[VehicleState], limits: SafetyLimits, rules: set[str], now: float,
-             setpoints: dict[int, Setpoint] | None = None) -> tuple[list[Violation], dict[str, float]]:
-    """Check ``rules`` over the vehicles' latest states.
+             setpoints: dict[int, Setpoint] | None = None,
+             corrections_age: float | None = None) -> tuple[list[Violation], dict[str, float]]:
+    """Check ``rules`` over the vehicles' latest states (``corrections_age``: seconds since the
+    last RTK frame, None when the fleet flies without a corrections feed).
 
     Returns the violations and the measured figures (``min_separation``, ``max_pair_distance``,
     ``max_tracking_error`` in metres; NaN when not measurable)."""
@@ -128,6 +176,10 @@ def evaluate(states: list[VehicleState], limits: SafetyLimits, rules: set[str], 
             out.append(Violation("battery", (s.sysid,), f"{s.label}: battery {s.battery_pct:.0f} % is below "
                                  f"the critical {limits.battery_critical:.0f} %", s.battery_pct,
                                  limits.battery_critical, now))
+        if "positioning" in rules:
+            why = positioning_problem(s, limits, now, corrections_age)
+            if why is not None:
+                out.append(Violation("positioning", (s.sysid,), why, s.h_acc, limits.need_h_acc, now))
         p = pos[s.sysid]
         if p is None:
             continue
@@ -161,9 +213,10 @@ def evaluate(states: list[VehicleState], limits: SafetyLimits, rules: set[str], 
         d = float(np.linalg.norm(pa - pb))
         dmin, dmax = min(dmin, d), max(dmax, d)
         t_sample = max(a.last_position, b.last_position, a.last_velocity, b.last_velocity)
-        if "separation" in rules and d < limits.min_separation:
+        lim = limits.pair_limit(a, b)
+        if "separation" in rules and d < lim:
             out.append(Violation("separation", (a.sysid, b.sysid), f"{a.label} and {b.label} are {d:.2f} m apart "
-                                 f"(limit {limits.min_separation:.2f} m)", d, limits.min_separation, t_sample))
+                                 f"(limit {lim:.2f} m with h_acc {a.h_acc:.2f}/{b.h_acc:.2f} m)", d, lim, t_sample))
         if "comm_range" in rules and d > limits.d_com:
             out.append(Violation("comm_range", (a.sysid, b.sysid), f"{a.label} and {b.label} are {d:.1f} m apart, "
                                  f"beyond the communication range {limits.d_com:.1f} m", d, limits.d_com, t_sample))
@@ -171,11 +224,10 @@ def evaluate(states: list[VehicleState], limits: SafetyLimits, rules: set[str], 
             dists = np.linalg.norm(pred[a.sysid] - pred[b.sysid], axis=1)
             k = int(np.argmin(dists))
             dp, tau = float(dists[k]), float(taus[k])
-            if dp < limits.min_separation and d >= limits.min_separation:
+            if dp < lim and d >= lim:
                 out.append(Violation("predicted_separation", (a.sysid, b.sysid),
                                      f"{a.label} and {b.label} would be {dp:.2f} m apart in {tau:.1f} s "
-                                     f"(limit {limits.min_separation:.2f} m; now {d:.2f} m)", dp,
-                                     limits.min_separation, t_sample))
+                                     f"(limit {lim:.2f} m; now {d:.2f} m)", dp, lim, t_sample))
     if dmin < math.inf:
         figures["min_separation"], figures["max_pair_distance"] = dmin, dmax
     return out, figures
@@ -215,6 +267,11 @@ class SafetyMonitor:
         self.evaluations = 0
         self.sysids: list[int] | None = None  # vehicles still under GCS control (None = all)
         self._abort_task: asyncio.Task | None = None
+        self.corrections_age: Callable[[], float] | None = None  # set when a corrections feed runs
+        self.positioning_hold = False       # the executor's clock stands while this is set
+        self.positioning_since: float | None = None
+        self.positioning_events: list[dict] = []
+        self.on_event: Callable[..., None] = lambda kind, **f: None
 
     async def run(self) -> None:
         while True:
@@ -237,7 +294,9 @@ class SafetyMonitor:
     def check_now(self) -> list[Violation]:
         now = time.monotonic()
         states = [s for s in self.link.states.values() if self.sysids is None or s.sysid in self.sysids]
-        violations, fig = evaluate(states, self.limits, self.rules, now, self.setpoints)
+        age = self.corrections_age() if self.corrections_age is not None else None
+        violations, fig = evaluate(states, self.limits, self.rules, now, self.setpoints, age)
+        violations = self._positioning(violations, now)
         self.evaluations += 1
         self.latest = fig
         if self.recording:
@@ -247,6 +306,35 @@ class SafetyMonitor:
             if not math.isnan(fig["max_tracking_error"]):
                 self.max_tracking_error = max(self.max_tracking_error, fig["max_tracking_error"])
         if violations and self.tripped is None:
+            if violations[0].rule == "positioning":
+                self.positioning_hold = False
             self.tripped = violations[0]
             self._abort_task = asyncio.get_running_loop().create_task(self.on_violation(violations[0]), name="abort")
         return violations
+
+
+    def _positioning(self, violations: list[Violation], now: float) -> list[Violation]:
+        """Positioning violations first hold the formation; they abort only once the hold has
+        lasted ``positioning_hold_s`` without recovery.  Returns the violations that abort now."""
+        pos = [v for v in violations if v.rule == "positioning"]
+        rest = [v for v in violations if v.rule != "positioning"]
+        if not pos:
+            if self.positioning_since is not None:
+                held = now - self.positioning_since
+                self.positioning_since, self.positioning_hold = None, False
+                self._note("positioning_recovered", held_s=round(held, 1))
+            return rest
+        if self.positioning_since is None:
+            self.positioning_since, self.positioning_hold = now, True
+            self._note("positioning_hold", reason=pos[0].message, sysids=list(pos[0].sysids),
+                       hold_s=self.limits.positioning_hold_s)
+        held = now - self.positioning_since
+        if held >= self.limits.positioning_hold_s:
+            v = pos[0]
+            v.message = f"{v.message}; held {held:.1f} s and it did not recover"
+            return rest + [v] if rest else [v]
+        return rest
+
+    def _note(self, kind: str, **fields) -> None:
+        self.positioning_events.append({"event": kind, **fields})
+        self.on_event(kind, **fields)

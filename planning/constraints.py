@@ -22,6 +22,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .geometry import surface_distance
+from .positioning import spacing_for
 from .mission import Mission
 from .trajectory import HOLDING, TAKEOFF, Trajectories
 
@@ -98,12 +99,20 @@ def check_trajectories(traj: Trajectories, m: Mission) -> CheckReport:
     airborne = traj.phase != TAKEOFF
 
     min_sep, max_pair = np.inf, 0.0
+    p = m.execution.positioning
+    pos_need = spacing_for(p.expected_h_acc, p.sigma) if p.expected_h_acc else 0.0
     for i, j in itertools.combinations(range(N), 2):
         d = np.linalg.norm(pos[i] - pos[j], axis=-1)
         mid = 0.5 * (pos[i] + pos[j])
         min_sep, max_pair = min(min_sep, float(d.min())), max(max_pair, float(d.max()))
         _report(out, "separation", (i + 1, j + 1), d < 2 * c.r_q - TOL, d, 2 * c.r_q, "min", t, mid,
                 "separation {v:.2f} m below 2*r_Q = {lim:.2f} m")
+        if pos_need > 0:
+            lim = 2 * c.r_q + m.execution.separation_abort_margin + pos_need
+            _report(out, "separation_uncertainty", (i + 1, j + 1), d < lim - TOL, d, lim, "min", t, mid,
+                    "separation {v:.2f} m below {lim:.2f} m: the abort limit plus "
+                    f"{m.execution.positioning.sigma:g} sigma of receivers with h_acc "
+                    f"{m.execution.positioning.expected_h_acc:.2f} m (execution.positioning.expected_h_acc)")
         _report(out, "comm_range", (i + 1, j + 1), d > c.d_com + TOL, d, c.d_com, "max", t, mid,
                 "distance {v:.2f} m beyond d_com = {lim:.2f} m")
 

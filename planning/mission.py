@@ -217,6 +217,22 @@ class TrajectoryParams(_Model):
     takeoff_speed: Positive = 1.5
 
 
+class Positioning(_Model):
+    """The positioning the flight needs (:mod:`planning.positioning`).  Metres, seconds."""
+
+    required_fix: Literal["3d", "dgps", "rtk_float", "rtk_fixed"] | None = Field(
+        None, description="least fix every vehicle must hold; default: derived from the plan's spacing")
+    max_h_acc: Positive | None = Field(None, description="largest reported 1-sigma h_acc accepted (m); default derived")
+    sigma: Positive = Field(3.0, description="how many sigma of relative position uncertainty separations keep")
+    expected_h_acc: Positive | None = Field(
+        None, description="plan for receivers this accurate (m, 1 sigma): shapes and the checker keep the extra "
+                          "spacing; set it (1.2 for standalone GPS) to plan for a fleet without RTK")
+    max_corrections_age: Positive = Field(5.0, description="in flight: RTK corrections older than this break the rule")
+    hold_s: NonNeg = Field(5.0, description="in flight: hold this long for positioning to recover before aborting")
+    sample_s: Positive = Field(3.0, description="preflight reads every vehicle's accuracy this long")
+    max_ekf_variance: Positive = Field(0.8, description="EKF position test ratio above this fails (FS_EKF_THRESH)")
+
+
 class Execution(_Model):
     """How the GCS flies the plan: setpoint stream, tolerances, safety limits, failsafes.
 
@@ -259,6 +275,7 @@ class Execution(_Model):
     return_descent_speed: Positive = Field(1.5, description="WPNAV_SPEED_DN assumed by the return proof (m/s)")
     land_speed: Positive = Field(0.5, description="LAND_SPEED assumed by the return proof (m/s)")
     landed_timeout: Positive = Field(240.0, description="how long to wait for every vehicle to be on the ground")
+    positioning: Positioning = Positioning()
 
 
 class Mission(_Model):
@@ -322,8 +339,11 @@ class Mission(_Model):
 
     @property
     def min_spacing(self) -> float:
-        """The spacing reshaped formations keep between UAVs: 2 r_Q + margin (m)."""
-        return 2 * self.constraints.r_q + self.constraints.separation_margin
+        """The spacing reshaped formations keep between UAVs: 2 r_Q + margin, plus the room for the
+        expected position uncertainty when the mission plans for one (m)."""
+        p = self.execution.positioning
+        extra = p.sigma * math.sqrt(2.0) * p.expected_h_acc if p.expected_h_acc else 0.0
+        return 2 * self.constraints.r_q + self.constraints.separation_margin + extra
 
 
 def _semantic_problems(m: Mission) -> list[MissionProblem]:

@@ -8,6 +8,13 @@ launch for ``sitl``, on the mission clock for ``run --sim``).  Examples::
     gps-loss:1@15+5              low-battery:3@20
 
 ``gust`` pushes *toward* compass direction ``dir`` (degrees, 0 = north, 90 = east) at ``mps``.
+
+Faults of the simulated RTK base station (``--rtk-base``) name no vehicle::
+
+    rtk-loss@20+30               rtk-corrupt@10+20,pct=50
+
+``rtk-loss``: the base sends no corrections for the duration (connections stay open);
+``rtk-corrupt``: that share of its frames goes out with a broken CRC-24Q.
 """
 
 from __future__ import annotations
@@ -24,9 +31,12 @@ KINDS = {
     "low-battery": {"duration": False, "keys": {"pct": 15.0}},
     "motor-failure": {"duration": False, "keys": {}},
     "gust": {"duration": True, "keys": {"mps": 6.0, "dir": 0.0}},
+    "rtk-loss": {"duration": True, "keys": {}, "base": True},
+    "rtk-corrupt": {"duration": True, "keys": {"pct": 50.0}, "base": True},
 }
+BASE = 0  # the sysid a base-station fault carries
 
-_SPEC = re.compile(r"^(?P<kind>[a-z-]+):(?P<sysid>\d+)@(?P<t>\d+(\.\d*)?)(\+(?P<dur>\d+(\.\d*)?))?(?P<rest>(,[a-z_]+=[^,]+)*)$")
+_SPEC = re.compile(r"^(?P<kind>[a-z-]+)(:(?P<sysid>\d+))?@(?P<t>\d+(\.\d*)?)(\+(?P<dur>\d+(\.\d*)?))?(?P<rest>(,[a-z_]+=[^,]+)*)$")
 
 
 class FaultSpecError(ValueError):
@@ -42,7 +52,7 @@ class Fault:
     params: dict = field(default_factory=dict)
 
     def to_spec(self) -> str:
-        s = f"{self.kind}:{self.sysid}@{self.at_s:g}"
+        s = f"{self.kind}@{self.at_s:g}" if self.sysid == BASE else f"{self.kind}:{self.sysid}@{self.at_s:g}"
         if self.duration_s is not None:
             s += f"+{self.duration_s:g}"
         for k, v in self.params.items():
@@ -76,6 +86,13 @@ def parse_fault(spec: str) -> Fault:
             params[k] = type(default)(v) if not isinstance(default, str) else v.upper()
         except ValueError:
             raise FaultSpecError(f"fault spec {spec!r}: {k}={v!r} is not a number") from None
+    if info.get("base"):
+        if m["sysid"]:
+            raise FaultSpecError(f"fault spec {spec!r}: {kind} is a fault of the RTK base station and names no "
+                                 f"vehicle (e.g. {kind}@20+30)")
+        return Fault(kind=kind, sysid=BASE, at_s=float(m["t"]), duration_s=dur, params=params)
+    if not m["sysid"]:
+        raise FaultSpecError(f"fault spec {spec!r}: {kind} needs a vehicle (KIND:SYSID@T, e.g. {kind}:1@20)")
     sysid = int(m["sysid"])
     if not 1 <= sysid <= 254:
         raise FaultSpecError(f"fault spec {spec!r}: system id must be 1..254")
@@ -86,6 +103,16 @@ def check_fault_vehicles(faults: list[Fault], n_vehicles: int) -> None:
     """Every fault names a vehicle of a fleet with sysids 1..n (FaultSpecError otherwise), so a
     spec for a vehicle that does not exist is refused before any vehicle starts."""
     for f in faults:
+        if f.sysid == BASE:
+            continue
         if not 1 <= f.sysid <= n_vehicles:
             raise FaultSpecError(f"fault spec {f.to_spec()!r}: no vehicle {f.sysid} (the fleet has sysids "
                                  f"1..{n_vehicles})")
+
+
+def check_base_faults(faults: list[Fault], have_base: bool) -> None:
+    """A base-station fault needs the simulated base (``--rtk-base``)."""
+    for f in faults:
+        if f.sysid == BASE and not have_base:
+            raise FaultSpecError(f"fault spec {f.to_spec()!r}: {f.kind} is a fault of the simulated RTK base; "
+                                 "add --rtk-base")

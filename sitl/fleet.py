@@ -167,10 +167,19 @@ class SimFleet(_Fleet):
 
     def __init__(self, specs: list[VehicleSpec], *, firmware: str = "4x", gcs_sysid: int = 255,
                  ready_delay: float = 5.0, faults: list[Fault] | None = None, seed: int = 0,
-                 wind: tuple[float, float] = (0.0, 0.0), gps_noise: float = 0.15, params: list[str] | None = None):
+                 wind: tuple[float, float] = (0.0, 0.0), gnss: str = "ideal", params: list[str] | None = None,
+                 rtk_base_at: tuple[float, float, float] | None = None):
         super().__init__(specs, gcs_sysid)
+        # a simulated RTK base (sitl.rtk_base) at (lat, lon, alt AMSL): process key BASE_KEY
+        self.rtk_base_at = rtk_base_at
+        self.rtk_url: str | None = None
+        self.rtk_control_port: int | None = None
+        if rtk_base_at is not None:
+            self.rtk_control_port = free_udp_ports(1)[0]
+            self.ready[BASE_KEY] = threading.Event()
+            self.output[BASE_KEY] = []
         self.firmware, self.ready_delay, self.seed = firmware, ready_delay, seed
-        self.faults, self.wind, self.gps_noise = faults or [], wind, gps_noise
+        self.faults, self.wind, self.gnss = faults or [], wind, gnss
         self.params = params or []
         ports = free_udp_ports(sum(1 for s in specs if s.control_port is None))
         for s in specs:
@@ -182,7 +191,7 @@ class SimFleet(_Fleet):
                "--home=" + ",".join(f"{v:.8f}" for v in spec.home), "--gcs-port", str(spec.gcs_port),
                "--firmware", self.firmware, "--gcs-sysid", str(self.gcs_sysid), "--ready-delay", str(self.ready_delay),
                "--seed", str(self.seed * 100 + spec.sysid), "--wind", f"{self.wind[0]},{self.wind[1]}",
-               "--gps-noise", str(self.gps_noise), "--control-port", str(spec.control_port)]
+               "--gnss", self.gnss, "--sky-seed", str(self.seed), "--control-port", str(spec.control_port)]
         if spec.truth_log:
             cmd += ["--truth-log", spec.truth_log]
         for f in self.faults:
@@ -194,6 +203,39 @@ class SimFleet(_Fleet):
 
     def ready_marker(self, spec):
         return f"vehicle {spec.sysid} READY"
+
+    def start(self) -> None:
+        super().start()
+        if self.rtk_base_at is None:
+            return
+        lat, lon, alt = self.rtk_base_at
+        cmd = [sys.executable, "-m", "sitl.rtk_base", "--lat", f"{lat:.8f}", "--lon", f"{lon:.8f}", "--alt",
+               f"{alt:.2f}", "--port", "0", "--seed", str(self.seed), "--control-port", str(self.rtk_control_port)]
+        for f in self.faults:
+            if f.sysid == BASE_KEY:
+                cmd += ["--inject", f.to_spec()]
+        p = subprocess.Popen(cmd, cwd=str(Path(__file__).resolve().parents[1]), stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, text=True, preexec_fn=_preexec, bufsize=1)
+        self.procs[BASE_KEY] = p
+        threading.Thread(target=self._base_reader, args=(p,), daemon=True).start()
+
+    def _base_reader(self, p: subprocess.Popen) -> None:
+        assert p.stdout is not None
+        for line in p.stdout:
+            buf = self.output[BASE_KEY]
+            buf.append(line.rstrip())
+            del buf[:-200]
+            if line.startswith("rtk base up: "):
+                self.rtk_url = line.split(": ", 1)[1].strip()
+            if "rtk base READY" in line:
+                self.ready[BASE_KEY].set()
+
+    def fleet_dict(self) -> dict:
+        d = super().fleet_dict()
+        if self.rtk_url:
+            d["rtk"] = self.rtk_url
+            d["rtk_control"] = f"127.0.0.1:{self.rtk_control_port}"
+        return d
 
     def release(self, timeout: float = 0.5) -> list[int]:
         """Detach every vehicle still running: an armed one outlives this launcher until it has
@@ -217,6 +259,9 @@ class SimFleet(_Fleet):
         """Send a control-socket command (``inject SPEC``, ``state``, ``ping``) and return the reply."""
         spec = next(s for s in self.specs if s.sysid == sysid)
         return send_control(f"127.0.0.1:{spec.control_port}", line, timeout)
+
+
+BASE_KEY = 0  # the simulated RTK base among a SimFleet's processes (vehicles have sysids 1..254)
 
 
 def send_control(address: str, line: str, timeout: float = 1.0) -> str:

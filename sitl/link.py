@@ -1,0 +1,106 @@
+"""The simulated vehicle's MAVLink radio: one UDP socket to the GCS, with the link faults
+(link down, packet loss, added latency) applied both ways, and an optional UDP control socket
+on 127.0.0.1 for the launcher and tests.  Pure transport: no MAVLink meaning here."""
+
+from __future__ import annotations
+
+import random
+import socket
+from typing import Callable, Iterator
+
+
+class Link:
+    def __init__(self, gcs_addr: tuple[str, int], rng: random.Random, now: Callable[[], float],
+                 control_port: int | None = None):
+        self.gcs_addr, self.rng, self.now = gcs_addr, rng, now
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.ctrl = None
+        if control_port is not None:
+            self.ctrl = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.ctrl.bind(("127.0.0.1", control_port))
+            self.ctrl.setblocking(False)
+        self.reset()
+
+    def reset(self) -> None:
+        self.down_until = 0.0
+        self.loss_pct, self.loss_until = 0.0, 0.0
+        self.latency_s, self.latency_until = 0.0, 0.0
+        self.out_queue: list[tuple[float, bytes]] = []
+
+    # faults ---------------------------------------------------------------
+    def drop(self, until: float) -> None:
+        self.down_until = until
+
+    def lose(self, pct: float, until: float) -> None:
+        self.loss_pct, self.loss_until = pct, until
+
+    def delay(self, seconds: float, until: float) -> None:
+        self.latency_s, self.latency_until = seconds, until
+
+    def _passes(self) -> bool:
+        now = self.now()
+        if now < self.down_until:
+            return False
+        return not (now < self.loss_until and self.rng.random() * 100 < self.loss_pct)
+
+    # MAVLink bytes --------------------------------------------------------
+    def send(self, buf: bytes) -> None:
+        if not self._passes():
+            return
+        now = self.now()
+        if now < self.latency_until and self.latency_s > 0:
+            self.out_queue.append((now + self.latency_s, buf))
+            return
+        self._sendto(buf)
+
+    def _sendto(self, buf: bytes) -> None:
+        try:
+            self.sock.sendto(buf, self.gcs_addr)
+        except OSError:
+            pass  # nobody listening yet (ICMP port unreachable): UDP is fire-and-forget
+
+    def flush(self) -> None:
+        """Send what the latency fault held back and is now due."""
+        if not self.out_queue:
+            return
+        now = self.now()
+        due = [b for t, b in self.out_queue if t <= now]
+        self.out_queue = [(t, b) for t, b in self.out_queue if t > now]
+        for b in due:
+            self._sendto(b)
+
+    def received(self) -> Iterator[bytes]:
+        """Datagrams from the GCS that got through the link faults."""
+        while True:
+            try:
+                data, _addr = self.sock.recvfrom(4096)
+            except (BlockingIOError, InterruptedError, OSError):
+                return
+            if self._passes():
+                yield data
+
+    # control socket -------------------------------------------------------
+    def serve_control(self, handle: Callable[[str], str]) -> None:
+        """Answer every pending control datagram with ``handle(line)``."""
+        if self.ctrl is None:
+            return
+        while True:
+            try:
+                data, addr = self.ctrl.recvfrom(4096)
+            except (BlockingIOError, InterruptedError, OSError):
+                return
+            reply = handle(data.decode(errors="replace").strip())
+            try:
+                self.ctrl.sendto(reply.encode(), addr)
+            except OSError:
+                pass  # the asker went away; it will ask again
+
+    def sockets(self) -> list[socket.socket]:
+        return [self.sock] + ([self.ctrl] if self.ctrl else [])
+
+    def close(self) -> None:
+        self.sock.close()
+        if self.ctrl:
+            self.ctrl.close()

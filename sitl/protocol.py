@@ -1,0 +1,268 @@
+"""What the simulated ArduCopter does with the MAVLink it receives: commands (arm, take-off,
+modes, message intervals, reboot), parameters, GUIDED position/velocity targets with
+ArduCopter's type masks (ignored outside GUIDED), GPS_RTCM_DATA corrections for the GNSS
+receiver, and the launcher's control socket.  A mixin of :class:`sitl.vehicle.SimVehicle`, whose
+state it reads and sets; frames NED about home, metres, m/s."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+
+from .geodesy import geo_to_ne  # noqa: E402
+from .modes import (ARMABLE, AUTO, BRAKE, CIRCLE, ACRO, GUIDED, LAND, LOITER, MODE_NAMES, POSHOLD,  # noqa: E402
+                    RTL, SMART_RTL)
+from .params import REAL32, gcs_sysid_param  # noqa: E402
+from .telemetry import TELEMETRY, TELEMETRY_BY_ID, STREAM_GROUPS  # noqa: E402
+
+_DEBUG = bool(os.environ.get("SITL_DEBUG"))
+
+# type masks (yaw / yaw-rate bits removed) that ArduCopter accepts
+MASK_POS, MASK_VEL, MASK_POSVEL, MASK_PVA = 0x1F8, 0x1C7, 0x1C0, 0x000
+YAW_BITS = 0xC00
+FORCE_BIT = 0x200
+
+
+class MavlinkProtocol:
+    """Handlers of the messages a GCS sends (mixin)."""
+
+    def _handle(self, m) -> None:
+        t = m.get_type()
+        if _DEBUG and t != "HEARTBEAT":
+            print(f"[sim {self.sysid}] <- {m}", file=sys.stderr, flush=True)
+        if t == "HEARTBEAT":
+            if m.get_srcSystem() == int(self.param(gcs_sysid_param(self.firmware))):
+                self.last_gcs_hb = self.now()
+                if self.gcs_failsafe:
+                    self.gcs_failsafe = False
+                    self.statustext("GCS Failsafe Cleared")
+            return
+        tgt = getattr(m, "target_system", None)
+        if tgt not in (None, 0, self.sysid):
+            return
+        if t in ("COMMAND_LONG", "COMMAND_INT"):
+            p = [m.param1, m.param2, m.param3, m.param4]
+            p += [m.param5, m.param6, m.param7] if t == "COMMAND_LONG" else [m.x, m.y, m.z]
+            self._command(m.command, p)
+        elif t == "SET_MODE":
+            self._set_mode(int(m.custom_mode))
+        elif t == "PARAM_REQUEST_LIST":
+            names = sorted(self.params)
+            for i, n in enumerate(names):
+                self._param_value(n, i, len(names))
+        elif t == "PARAM_REQUEST_READ":
+            names = sorted(self.params)
+            name = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+            name = name.rstrip("\x00")
+            if m.param_index >= 0 and not name:
+                if m.param_index < len(names):
+                    self._param_value(names[m.param_index], m.param_index, len(names))
+            elif name in self.params:
+                self._param_value(name, names.index(name), len(names))
+            # unknown names are never answered, as ArduPilot
+        elif t == "PARAM_SET":
+            name = (m.param_id if isinstance(m.param_id, str) else m.param_id.decode()).rstrip("\x00")
+            if name in self.params:
+                kind = self.params[name][1]
+                value = float(m.param_value) if kind == REAL32 else float(round(m.param_value))
+                self.params[name] = (value, kind)
+                names = sorted(self.params)
+                self._param_value(name, names.index(name), len(names))
+        elif t == "SET_POSITION_TARGET_LOCAL_NED":
+            self._set_target_local(m)
+        elif t == "SET_POSITION_TARGET_GLOBAL_INT":
+            self._set_target_global(m)
+        elif t == "GPS_RTCM_DATA":
+            buf = self.rtcm_in.add(int(m.flags), bytes(m.data[:m.len]))
+            if buf is not None:
+                self.gnss.feed_rtcm(buf)
+        elif t == "TIMESYNC":
+            if m.tc1 == 0:
+                self.mav.timesync_send(int(time.monotonic() * 1e9), m.ts1)
+        elif t == "REQUEST_DATA_STREAM":
+            names = STREAM_GROUPS.get(m.req_stream_id, ())
+            for n in names:
+                mid = TELEMETRY[n]
+                if m.start_stop and m.req_message_rate > 0:
+                    self.intervals[mid] = 1.0 / m.req_message_rate
+                else:
+                    self.intervals.pop(mid, None)
+
+    def _param_value(self, name: str, index: int, count: int) -> None:
+        value, kind = self.params[name]
+        self.mav.param_value_send(name.encode(), float(value), kind, count, index)
+
+    def _command(self, cmd: int, p: list[float]) -> None:
+        M = mavlink
+        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] >= 0.5:
+                self._ack(cmd, self._arm(force=int(p[1]) == 21196))
+            else:
+                if self.landed or int(p[1]) == 21196:
+                    self.armed = False
+                    self.statustext("Disarming motors")
+                    self._ack(cmd, M.MAV_RESULT_ACCEPTED)
+                else:
+                    self._ack(cmd, M.MAV_RESULT_FAILED)
+        elif cmd == M.MAV_CMD_NAV_TAKEOFF:
+            if not self.armed or self.mode != GUIDED or not self.landed:
+                self._ack(cmd, M.MAV_RESULT_FAILED)
+            else:
+                alt = max(float(p[6]), 1.0)
+                self.takeoff_alt = alt
+                self.landed = False
+                self.target_pos = [self.pos[0], self.pos[1], -alt]
+                self.target_vel = [0.0, 0.0, 0.0]
+                self.target_kind = "takeoff"
+                self.target_time = self.now()
+                self._ack(cmd, M.MAV_RESULT_ACCEPTED)
+        elif cmd == M.MAV_CMD_DO_SET_MODE:
+            ok = self._set_mode(int(p[1]))
+            self._ack(cmd, M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED)
+        elif cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self._ack(cmd, M.MAV_RESULT_ACCEPTED if self._set_mode(RTL) else M.MAV_RESULT_FAILED)
+        elif cmd == M.MAV_CMD_NAV_LAND:
+            self._ack(cmd, M.MAV_RESULT_ACCEPTED if self._set_mode(LAND) else M.MAV_RESULT_FAILED)
+        elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            mid, interval = int(p[0]), float(p[1])
+            if mid not in TELEMETRY_BY_ID:
+                self._ack(cmd, M.MAV_RESULT_DENIED if mid else M.MAV_RESULT_FAILED)
+                return
+            if interval < 0:
+                self.intervals.pop(mid, None)
+            elif interval == 0:
+                self.intervals[mid] = 0.25  # "default rate"
+            else:
+                self.intervals[mid] = max(interval / 1e6, 0.02)
+            self.next_send[mid] = self.now()
+            self._ack(cmd, M.MAV_RESULT_ACCEPTED)
+        elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
+            mid = int(p[0])
+            if mid == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+                self._ack(cmd, M.MAV_RESULT_ACCEPTED)
+                self._autopilot_version()
+            elif mid in TELEMETRY_BY_ID:
+                if mid in (TELEMETRY["HOME_POSITION"], TELEMETRY["GPS_GLOBAL_ORIGIN"]) and not self.ready:
+                    self._ack(cmd, M.MAV_RESULT_FAILED)
+                    return
+                self._ack(cmd, M.MAV_RESULT_ACCEPTED)
+                self._send_telemetry(TELEMETRY_BY_ID[mid])
+            else:
+                self._ack(cmd, M.MAV_RESULT_UNSUPPORTED)
+        elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._ack(cmd, M.MAV_RESULT_ACCEPTED)
+            self._autopilot_version()
+        elif cmd == M.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            if self.armed:
+                self._ack(cmd, M.MAV_RESULT_FAILED)
+            else:
+                self._ack(cmd, M.MAV_RESULT_ACCEPTED)
+                self._reboot()
+        elif cmd == M.MAV_CMD_DO_CHANGE_SPEED:
+            self._ack(cmd, M.MAV_RESULT_ACCEPTED)
+        else:
+            self._ack(cmd, M.MAV_RESULT_UNSUPPORTED)
+
+    def _reboot(self) -> None:
+        params = self.params
+        self._reset_state()
+        self.params = params  # stored parameters survive; stream requests do not
+        self.statustext("Rebooting")
+
+    def _autopilot_version(self) -> None:
+        M = mavlink
+        caps = (M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+                | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+        version = (3 << 24) | (3 << 16) | (0 << 8) | 255 if self.firmware == "solo" else (4 << 24) | (7 << 16) | (0 << 8) | 0
+        self.mav.autopilot_version_send(caps, version, 0, 0, 0, b"\0" * 8, b"\0" * 8, b"\0" * 8, 0x1209, 0x5740,
+                                        0x5349_4D00 + self.sysid, b"\0" * 18)
+
+    def _arm(self, force: bool) -> int:
+        M = mavlink
+        if self.armed:
+            return M.MAV_RESULT_ACCEPTED
+        if not force:
+            if not self.ready:
+                self.statustext("PreArm: GPS 1: Bad fix" if self.gps_lost else "PreArm: EKF attitude is bad", 3)
+                return M.MAV_RESULT_FAILED
+            if self.mode not in ARMABLE:
+                self.statustext(f"Arm: Mode not armable", 3)
+                return M.MAV_RESULT_FAILED
+            if self.crashed or self.motor_failed:
+                self.statustext("PreArm: Motors: check failed", 3)
+                return M.MAV_RESULT_FAILED
+        self.armed = True
+        self.armed_idle_since = self.now()
+        self.statustext("Arming motors")
+        return M.MAV_RESULT_ACCEPTED
+
+    def _set_mode(self, mode: int) -> bool:
+        if mode not in MODE_NAMES or mode in (AUTO, CIRCLE, ACRO):
+            return False
+        if mode in (GUIDED, LOITER, RTL, BRAKE, POSHOLD, SMART_RTL) and not self.ready and self.armed:
+            return False
+        if mode == SMART_RTL:
+            mode = RTL
+        self.mode = mode
+        if mode in (LOITER, BRAKE, POSHOLD):
+            # stop where braking ends: target = current position, zero velocity
+            self.target_pos = list(self.pos)
+            self.target_vel = [0.0, 0.0, 0.0]
+            self.target_kind = "hold"
+        elif mode == GUIDED:
+            if self.target_pos is None or self.landed:
+                self.target_pos = list(self.pos)
+            self.target_vel = [0.0, 0.0, 0.0]
+            self.target_kind = "hold"
+        elif mode == RTL:
+            self.rtl_stage = "climb"
+            self._rtl_alt = None  # return altitude fixed afresh by each RTL
+        self.statustext(f"Mode {MODE_NAMES[mode]}")
+        return True
+
+    def _accept_target(self, mask: int) -> str | None:
+        mask &= ~(YAW_BITS | FORCE_BIT)
+        return {MASK_POS: "pos", MASK_VEL: "vel", MASK_POSVEL: "posvel", MASK_PVA: "pva"}.get(mask)
+
+    def _set_target_local(self, m) -> None:
+        if self.mode != GUIDED or self.landed and self.takeoff_alt is None:
+            return  # ignored outside GUIDED (and on the ground: take off first)
+        kind = self._accept_target(m.type_mask)
+        if kind is None or m.coordinate_frame not in (mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_OFFSET_NED):
+            return
+        off = m.coordinate_frame == mavlink.MAV_FRAME_LOCAL_OFFSET_NED
+        pos = [m.x, m.y, m.z]
+        if off:
+            pos = [self.pos[i] + pos[i] for i in range(3)]
+        self._apply_target(kind, pos, [m.vx, m.vy, m.vz])
+
+    def _set_target_global(self, m) -> None:
+        if self.mode != GUIDED or self.landed and self.takeoff_alt is None:
+            return
+        kind = self._accept_target(m.type_mask)
+        F = mavlink
+        if kind is None or m.coordinate_frame not in (F.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, F.MAV_FRAME_GLOBAL_INT,
+                                                       F.MAV_FRAME_GLOBAL_RELATIVE_ALT):
+            return
+        n, e = geo_to_ne(self.home, m.lat_int / 1e7, m.lon_int / 1e7)
+        alt = m.alt if m.coordinate_frame != F.MAV_FRAME_GLOBAL_INT else m.alt - self.home.alt
+        self._apply_target(kind, [n, e, -alt], [m.vx, m.vy, m.vz])
+
+    def _apply_target(self, kind: str, pos: list[float], vel: list[float]) -> None:
+        if kind == "vel":
+            self.target_pos = None
+        else:
+            self.target_pos = [float(v) for v in pos]
+        self.target_vel = [float(v) for v in vel] if kind != "pos" else [0.0, 0.0, 0.0]
+        self.target_kind = kind
+        self.target_time = self.now()
+
+    def _ack(self, cmd: int, result: int) -> None:
+        self.mav.command_ack_send(cmd, result)

@@ -36,6 +36,8 @@ from .rtcm_frames import Frame, RtcmFramer
 from .tasks import with_timeout
 
 log = logging.getLogger("gcs.rtk")
+# pygnssutils logs each failure at ERROR; this module reports every one itself (events, one line)
+logging.getLogger("pygnssutils").setLevel(logging.CRITICAL)
 
 BACKOFF_S = (0.5, 1.0, 2.0, 4.0, 8.0)  # waits before reconnect attempts; the last one repeats
 RATE_WINDOW_S = 5.0
@@ -168,7 +170,8 @@ class _Fatal(Exception):
 
 
 # --------------------------------------------------------------------------- the sources
-# each: async generator of byte chunks; raises _Fatal or OSError/TimeoutError (retried)
+# each: async generator of byte chunks (or an int: that many broken frames its own parser dropped);
+# raises _Fatal or OSError/TimeoutError (retried)
 
 class _NtripApp:
     """The ``app`` pygnssutils' client reports to: it wakes our loop and records status lines."""
@@ -177,15 +180,21 @@ class _NtripApp:
         self.loop, self.wake, self.position = loop, wake, position
         self.status: list[str] = []
 
+    def _wake(self) -> None:
+        try:
+            self.loop.call_soon_threadsafe(self.wake.set)
+        except RuntimeError:
+            pass  # the loop has closed: the client thread outlived the flight by a moment, nothing to wake
+
     def set_event(self, _kind) -> None:
-        self.loop.call_soon_threadsafe(self.wake.set)
+        self._wake()
 
     def dialog(self, _which):
         return self
 
     def set_controls(self, _status, msgt) -> None:
         self.status.append(str(msgt[0]))
-        self.loop.call_soon_threadsafe(self.wake.set)
+        self._wake()
 
     def get_coordinates(self) -> dict:
         lat, lon, alt = self.position()
@@ -193,14 +202,28 @@ class _NtripApp:
                 "fix": "3D", "hdop": 1.0, "diffage": 0, "diffstation": 0}
 
 
-async def _ntrip_chunks(src: CorrectionSource, position: Callable[[], tuple]):
+def _ntrip_client_class():
     from pygnssutils import GNSSNTRIPClient
 
+    class CountingClient(GNSSNTRIPClient):
+        """pygnssutils' client, counting the frames its parser drops (CRC-24Q or structure)."""
+
+        dropped = 0
+
+        def _error_handler(self, err: Exception):
+            self.dropped += 1
+            super()._error_handler(err)
+
+    return CountingClient
+
+
+async def _ntrip_chunks(src: CorrectionSource, position: Callable[[], tuple]):
     loop = asyncio.get_running_loop()
     wake = asyncio.Event()
     app = _NtripApp(loop, wake, position)
     out: queue.Queue = queue.Queue()
-    client = GNSSNTRIPClient(app=app, retries=0, retryinterval=1, timeout=NTRIP_TIMEOUT_S, verbosity=0)
+    client = _ntrip_client_class()(app=app, retries=0, retryinterval=1, timeout=NTRIP_TIMEOUT_S, verbosity=0)
+    dropped = 0
     lat, lon, alt = position()
     client.run(server=src.host, port=src.port, mountpoint=src.mount, version=src.version,
                ntripuser=src.user or "anon", ntrippassword=src.password or "password",
@@ -208,6 +231,9 @@ async def _ntrip_chunks(src: CorrectionSource, position: Callable[[], tuple]):
     try:
         while True:
             got = False
+            if client.dropped > dropped:  # broken frames the client's parser threw away: counted as ours
+                yield client.dropped - dropped
+                dropped = client.dropped
             while True:
                 try:
                     raw, parsed = out.get_nowait()
@@ -367,10 +393,15 @@ class CorrectionsFeed:
         if fatal or self.stats.frames == 0:
             self.first.set()  # wait_first() answers at once: the source failed before giving anything
         if was or self.stats.reconnects == 0 or fatal:
-            log.warning("RTK corrections %s: %s%s", self.source.text, why, "" if fatal else "; reconnecting")
+            # before the first frame the caller says what failed (wait_first); in flight it is a warning
+            log.log(logging.WARNING if self.stats.frames else logging.INFO,"RTK corrections %s: %s%s", self.source.text, why, "" if fatal else "; reconnecting")
             self.event("rtk_lost" if was else "rtk_error", source=self.source.text, error=why, fatal=fatal)
 
-    async def _take(self, chunk: bytes) -> None:
+    async def _take(self, chunk: bytes | int) -> None:
+        if isinstance(chunk, int):  # the source's own parser dropped this many broken frames
+            self.stats.frames_bad += chunk
+            self.event("rtk_bad_frames", source=self.source.text, dropped=chunk, total=self.stats.frames_bad)
+            return
         bad = self.framer.frames_bad
         frames = self.framer.feed(chunk)
         if self.framer.frames_bad > bad:

@@ -29,13 +29,16 @@ log = logging.getLogger("gcs.operator")
 class OperatorSession:
     def __init__(self, mission_path: Path | None, *, mission: Mission | None = None, fleet: FleetConfig | None = None,
                  sim: bool = False, log_dir: Path | None = None, sim_params: list[str] | None = None,
-                 plan: MissionPlan | None = None, preflight_wait: float = 30.0, ready_delay: float = 1.5):
+                 plan: MissionPlan | None = None, preflight_wait: float = 30.0, ready_delay: float = 1.5,
+                 positioning: dict | None = None):
         self.mission_path = mission_path
         self.mission = mission or (plan.mission if plan else None)
         self.fleet, self.sim, self.log_dir = fleet, sim, log_dir
         self.sim_params = sim_params or []
         self.mp = plan
         self.preflight_wait, self.ready_delay = preflight_wait, ready_delay
+        # gnss (simulated receiver class), rtk_base (start a simulated base), rtk (corrections source)
+        self.positioning = positioning or {}
         self.executor: MissionExecutor | None = None
         self.connection = "not connected"
         self.planning = False
@@ -100,10 +103,12 @@ class OperatorSession:
             if self.sim:
                 self.connection = "starting simulated fleet..."
                 fleet, _ = await stack.enter_async_context(
-                    simulated_fleet(self.mp, ready_delay=self.ready_delay, params=self.sim_params))
+                    simulated_fleet(self.mp, ready_delay=self.ready_delay, params=self.sim_params,
+                                    gnss=self.positioning.get("gnss", "ideal"),
+                                    rtk_base=bool(self.positioning.get("rtk_base"))))
             if fleet is None:
                 raise FlightError("no fleet: give --sim or --fleet FILE")
-            session = FlightSession(self.mp, fleet, self.log_dir)
+            session = FlightSession(self.mp, fleet, self.log_dir, rtk=self.positioning.get("rtk"))
             ex = await stack.enter_async_context(session)
         except BaseException:
             await stack.aclose()

@@ -316,8 +316,24 @@ class SafetyMonitor:
     def _positioning(self, violations: list[Violation], now: float) -> list[Violation]:
         """Positioning violations first hold the formation; they abort only once the hold has
         lasted ``positioning_hold_s`` without recovery.  Returns the violations that abort now."""
+        if self.tripped is not None:
+            return violations  # aborting already: no more holds
         pos = [v for v in violations if v.rule == "positioning"]
         rest = [v for v in violations if v.rule != "positioning"]
+        if len(pos) > 1:  # one positioning problem of the fleet, naming every vehicle it concerns
+            ids = tuple(sorted({i for v in pos for i in v.sysids}))
+            others = len(pos) - 1
+            pos = [Violation("positioning", ids, f"{pos[0].message} (and {others} more: vehicles "
+                             f"{', '.join(str(i) for i in ids)})", pos[0].value, pos[0].limit, pos[0].sample_time)]
+        if pos or self.positioning_since is not None:
+            # positioning is degraded: a separation that trips only because the uncertainty grew
+            # (the pair is still beyond 2 r_Q + margin as measured) is the positioning failing, and
+            # holding longer cannot make it safe: abort now, under the positioning rule
+            for v in rest:
+                if v.rule in ("separation", "predicted_separation") and v.value >= self.limits.min_separation:
+                    why = pos[0].message if pos else "positioning degraded"
+                    return [Violation("positioning", v.sysids, f"{why}; {v.message}: the position uncertainty now "
+                                      "covers the formation's spacing", v.value, v.limit, v.sample_time)]
         if not pos:
             if self.positioning_since is not None:
                 held = now - self.positioning_since

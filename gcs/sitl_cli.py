@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from planning.mission import Mission, load_mission
-from sitl.faults import check_fault_vehicles, parse_fault
+from sitl.faults import check_base_faults, check_fault_vehicles, parse_fault
 from sitl.fleet import ArduPilotFleet, SimFleet, VehicleSpec, find_arducopter, free_udp_ports
 
 
@@ -55,6 +55,7 @@ def _cmd_sitl(args) -> int:
     mission = load_mission(args.mission)
     faults = [parse_fault(s) for s in args.inject]
     check_fault_vehicles(faults, args.count or len(mission.formation.offsets))
+    check_base_faults(faults, args.rtk_base and not args.ardupilot)
     truth_dir = writable_dir(args.truth_dir, "--truth-dir")
     homes = start_slot_homes(mission, args.count)
     specs = build_specs(homes, base_port=args.base_port, truth_dir=truth_dir)
@@ -63,10 +64,16 @@ def _cmd_sitl(args) -> int:
         if binary is None:
             print(f"error: --ardupilot {args.ardupilot!r} is not an executable arducopter binary", file=sys.stderr)
             return EXIT_BAD_INPUT
+        if args.rtk_base:
+            print("error: --rtk-base starts with the simulated fleet (ArduPilot SITL's own GPS reports RTK "
+                  "fixed without one)", file=sys.stderr)
+            return EXIT_BAD_INPUT
         fleet = ArduPilotFleet(specs, binary=binary, defaults=args.ardupilot_defaults, firmware=args.firmware)
     else:
+        f = mission.frame
         fleet = SimFleet(specs, firmware=args.firmware, ready_delay=args.ready_delay, faults=faults, seed=args.seed,
-                         params=list(args.sim_param))
+                         params=list(args.sim_param), gnss=args.gnss,
+                         rtk_base_at=(f.lat0, f.lon0, f.alt0) if args.rtk_base else None)
     stop = threading.Event()
 
     def on_signal(*_):
@@ -85,6 +92,8 @@ def _cmd_sitl(args) -> int:
                 for line in fleet.output[sysid][-5:]:
                     print(f"  [{sysid}] {line}", file=sys.stderr)
             return 1
+        if getattr(fleet, "rtk_url", None):
+            print(f"rtk base: NTRIP caster {fleet.rtk_url} (control 127.0.0.1:{fleet.rtk_control_port})", flush=True)
         if args.fleet_out:
             fleet.write_fleet_file(args.fleet_out)
             print(f"fleet file written: {args.fleet_out}", flush=True)
@@ -115,4 +124,7 @@ def register(sub) -> None:
     p.add_argument("--truth-dir", default=None, help="folder for each vehicle's ground-truth CSV")
     p.add_argument("--ardupilot", default=None, metavar="PATH/arducopter", help="run real ArduPilot SITL instead")
     p.add_argument("--ardupilot-defaults", default=None, help="copter defaults file (default: from the ArduPilot tree)")
+    from .cli import add_positioning_arguments
+
+    add_positioning_arguments(p, flying=False)
     p.set_defaults(func=_cmd_sitl)

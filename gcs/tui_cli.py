@@ -15,8 +15,13 @@ def _cmd_tui(args) -> int:
     load_mission(args.mission)  # a bad mission file is bad input (exit 2), before the UI opens
     fleet = load_fleet(args.fleet) if args.fleet else None  # a bad fleet file is bad input (exit 2)
     writable_dir(args.log, "--log")
+    if args.rtk:
+        from .corrections import parse_source
+
+        parse_source(args.rtk)  # a malformed --rtk is bad input (exit 2), before the UI opens
     app = make_app(args.mission, fleet=fleet, sim=args.sim, log_dir=Path(args.log) if args.log else None,
-                   sim_params=args.sim_param, refresh_hz=args.refresh_hz, preflight_wait=args.preflight_wait)
+                   sim_params=args.sim_param, refresh_hz=args.refresh_hz, preflight_wait=args.preflight_wait,
+                   positioning={"gnss": args.gnss, "rtk_base": args.rtk_base, "rtk": args.rtk})
     app.run()
     return 0
 

@@ -227,7 +227,9 @@ class Positioning(_Model):
     expected_h_acc: Positive | None = Field(
         None, description="plan for receivers this accurate (m, 1 sigma): shapes and the checker keep the extra "
                           "spacing; set it (1.2 for standalone GPS) to plan for a fleet without RTK")
-    max_corrections_age: Positive = Field(5.0, description="in flight: RTK corrections older than this break the rule")
+    max_corrections_age: Positive = Field(
+        3.0, description="in flight: RTK corrections older than this break the rule (s; a receiver keeps RTK fixed "
+                         "for a few seconds without them, so the GCS holds before the positions degrade)")
     hold_s: NonNeg = Field(5.0, description="in flight: hold this long for positioning to recover before aborting")
     sample_s: Positive = Field(3.0, description="preflight reads every vehicle's accuracy this long")
     max_ekf_variance: Positive = Field(0.8, description="EKF position test ratio above this fails (FS_EKF_THRESH)")

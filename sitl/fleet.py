@@ -168,10 +168,13 @@ class SimFleet(_Fleet):
     def __init__(self, specs: list[VehicleSpec], *, firmware: str = "4x", gcs_sysid: int = 255,
                  ready_delay: float = 5.0, faults: list[Fault] | None = None, seed: int = 0,
                  wind: tuple[float, float] = (0.0, 0.0), gnss: str = "ideal", params: list[str] | None = None,
-                 rtk_base_at: tuple[float, float, float] | None = None):
+                 rtk_base_at: tuple[float, float, float] | None = None, vehicle_args: list[str] | None = None,
+                 base_args: list[str] | None = None):
         super().__init__(specs, gcs_sysid)
         # a simulated RTK base (sitl.rtk_base) at (lat, lon, alt AMSL): process key BASE_KEY
         self.rtk_base_at = rtk_base_at
+        self.vehicle_args = vehicle_args or []  # extra arguments, "{sysid}" replaced (benchmarks)
+        self.base_args = base_args or []
         self.rtk_url: str | None = None
         self.rtk_control_port: int | None = None
         if rtk_base_at is not None:
@@ -199,6 +202,7 @@ class SimFleet(_Fleet):
                 cmd += ["--inject", f.to_spec()]
         for p in self.params:
             cmd += ["--param", p]
+        cmd += [a.replace("{sysid}", str(spec.sysid)) for a in self.vehicle_args]
         return cmd, str(Path(__file__).resolve().parents[1])
 
     def ready_marker(self, spec):
@@ -214,6 +218,7 @@ class SimFleet(_Fleet):
         for f in self.faults:
             if f.sysid == BASE_KEY:
                 cmd += ["--inject", f.to_spec()]
+        cmd += self.base_args
         p = subprocess.Popen(cmd, cwd=str(Path(__file__).resolve().parents[1]), stdout=subprocess.PIPE,
                              stderr=subprocess.STDOUT, text=True, preexec_fn=_preexec, bufsize=1)
         self.procs[BASE_KEY] = p

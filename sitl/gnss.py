@@ -118,6 +118,7 @@ class GnssReceiver:
         self.frames_bad = 0
         self.bytes_in = 0
         self.now = 0.0
+        self.arrivals = None  # file: one "CRC,monotonic s" line per valid frame (latency benchmark)
 
     # ------------------------------------------------------------------ corrections
     def feed_rtcm(self, buf: bytes) -> None:
@@ -130,6 +131,8 @@ class GnssReceiver:
                 continue
             ident = int(msg.identity) if str(msg.identity).isdigit() else 0
             self.frames_ok += 1
+            if self.arrivals is not None:
+                self.arrivals.write(f"{raw[-3:].hex()},{time.monotonic():.6f}\n")
             if ident in STATION_MSGS:
                 self.last_station = self.now
                 self.station_id = getattr(msg, "DF003", None)

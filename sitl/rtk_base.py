@@ -99,6 +99,7 @@ class Caster:
         self.bytes_sent = 0
         self.rng = random.Random(7)
         self.port = 0
+        self.sent_log = None  # file: one "CRC,monotonic s" line per frame sent (latency benchmark)
 
     def now(self) -> float:
         return time.monotonic() - self.t0
@@ -138,6 +139,8 @@ class Caster:
                         frame = frame[:-1] + bytes([frame[-1] ^ 0xFF])  # CRC no longer matches
                     self.frames_sent += 1
                     self.bytes_sent += len(frame)
+                    if self.sent_log is not None:
+                        self.sent_log.write(f"{frame[-3:].hex()},{time.monotonic():.6f}\n")
                     for q in list(self.clients):
                         if q.qsize() < 256:
                             q.put_nowait(frame)
@@ -238,6 +241,8 @@ async def serve(args) -> None:
     faults = [parse_fault(s) for s in args.inject]
     caster = Caster(RtcmSource(args.lat, args.lon, args.alt, args.station_id, args.seed), mount=args.mount,
                     user=args.user, password=args.password, rate_hz=args.rate, faults=faults)
+    if args.sent_log:
+        caster.sent_log = open(args.sent_log, "w", buffering=1)
     server = await asyncio.start_server(caster.handle, "127.0.0.1", args.port)
     port = server.sockets[0].getsockname()[1]
     loop = asyncio.get_running_loop()
@@ -274,6 +279,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=1.0, help="epochs per second")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--control-port", type=int, default=None)
+    ap.add_argument("--sent-log", default=None, help="file: CRC and send time of every frame (benchmarks)")
     ap.add_argument("--inject", action="append", default=[], help="rtk-loss@T+D or rtk-corrupt@T+D,pct=P")
     args = ap.parse_args(argv)
     try:

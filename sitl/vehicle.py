@@ -322,6 +322,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gnss", choices=GNSS_CLASSES, default="ideal",
                     help="GNSS receiver class (sitl/gnss.py): ideal (default), standalone, dgps, rtk")
     ap.add_argument("--sky-seed", type=int, default=0, help="seed of the error all receivers of a fleet share")
+    ap.add_argument("--rtcm-log", default=None, help="file: CRC and arrival time of every RTCM frame (benchmarks)")
     ap.add_argument("--control-port", type=int, default=None, help="UDP control socket on 127.0.0.1")
     ap.add_argument("--truth-log", default=None, help="CSV file of the true state at 10 Hz")
     ap.add_argument("--inject", action="append", default=[], help="fault spec (T from launch); repeatable")
@@ -339,6 +340,8 @@ def main(argv: list[str] | None = None) -> int:
                    firmware=args.firmware, gcs_sysid=args.gcs_sysid, ready_delay=args.ready_delay, seed=args.seed,
                    wind=(ws, wd), gnss=args.gnss, sky_seed=args.sky_seed, control_port=args.control_port, truth_log=args.truth_log,
                    faults=[f for f in faults if f.sysid == args.sysid])
+    if args.rtcm_log:
+        v.gnss.arrivals = open(args.rtcm_log, "w", buffering=1)
     for item in args.param:
         name, _, value = item.partition("=")
         if name not in v.params:

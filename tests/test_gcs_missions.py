@@ -41,7 +41,7 @@ def _judge_completed(flight, mp):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["bridge-alignment", "bridge-rotation"])
+@pytest.mark.parametrize("name", ["bridge-rotation"])  # alignment: test_rtk flies it with RTK, as the field must
 async def test_mission_completes_end_to_end(name, planned, tmp_path):
     mp = planned(name)
     flight = await fly_sim(mp, tmp_path, end_action="land")

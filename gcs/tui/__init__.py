@@ -16,7 +16,7 @@ from .view import ViewModel, plan_view
 def make_app(mission: str | Path | Mission | None = None, *, fleet: FleetConfig | None = None, sim: bool | None = None,
              plan: MissionPlan | None = None, log_dir: Path | None = None, sim_params: list[str] | None = None,
              refresh_hz: float = 10.0, frozen_view: ViewModel | None = None, preflight_wait: float = 30.0,
-             clock=None) -> FormationApp:
+             clock=None, positioning: dict | None = None) -> FormationApp:
     """The field UI for a mission (path or model).  A mission file that cannot be loaded gives the
     app an error screen instead of an exception.  ``sim`` defaults to True when no fleet is given."""
     import time
@@ -34,7 +34,8 @@ def make_app(mission: str | Path | Mission | None = None, *, fleet: FleetConfig 
             except MissionError as exc:
                 err = exc
     session = OperatorSession(path, mission=m, fleet=fleet, sim=(fleet is None) if sim is None else sim,
-                              log_dir=log_dir, sim_params=sim_params, plan=plan, preflight_wait=preflight_wait)
+                              log_dir=log_dir, sim_params=sim_params, plan=plan, preflight_wait=preflight_wait,
+                              positioning=positioning or {})
     return FormationApp(session, refresh_hz=refresh_hz, frozen_view=frozen_view, load_error=err,
                         clock=clock or time.time)
 

@@ -27,6 +27,8 @@ class VehicleRow:
     armed: bool | None = None
     gps_fix: str = "-"
     satellites: int = 0
+    h_acc: float = math.nan       # m, reported 1-sigma horizontal accuracy
+    rtk_age: float = math.nan     # s since the last RTK corrections frame (NaN: no corrections feed)
     battery_pct: float = math.nan
     altitude: float = math.nan
     ground_speed: float = math.nan
@@ -100,11 +102,13 @@ def build_view(name: str, mp: MissionPlan | None, link=None, executor=None, *, c
         import time
         now = time.monotonic()
         errs = executor.tracking_errors if executor is not None else {}
+        feed = getattr(executor, "corrections", None)
+        rtk_age = feed.stats.age(now) if feed is not None else math.nan
         for st in link.by_slot():
             vm.vehicles.append(VehicleRow(
                 sysid=st.sysid, name=st.name, link_age=st.link_age(now), mode=st.mode, armed=st.armed,
-                gps_fix=st.gps_fix, satellites=st.satellites, battery_pct=st.battery_pct, altitude=st.rel_alt,
-                ground_speed=st.ground_speed, tracking_error=errs.get(st.sysid, math.nan),
+                gps_fix=st.gps_fix, satellites=st.satellites, h_acc=st.h_acc, rtk_age=rtk_age,
+                battery_pct=st.battery_pct, altitude=st.rel_alt, ground_speed=st.ground_speed, tracking_error=errs.get(st.sysid, math.nan),
                 enu=None if st.enu is None else tuple(float(v) for v in st.enu)))
         pos = [np.array(v.enu) for v in vm.vehicles if v.enu is not None and v.link_age < 1.5]
         vm.min_separation, vm.max_pair_distance = _pair_figures(pos)
@@ -135,7 +139,8 @@ def plan_view(name: str, mp: MissionPlan, t: float | None, *, abort_reason: str 
     vm.rate_factor = 1.0
     for n in range(tr.n_uavs):
         vm.vehicles.append(VehicleRow(sysid=n + 1, name=f"sim-{n + 1}", link_age=0.1, mode="OFFBOARD", armed=True,
-                                      gps_fix="FIX_3D", satellites=14, battery_pct=92.0 - n, altitude=float(pos[n, 2]),
+                                      gps_fix="RTK_FIXED", satellites=18, h_acc=0.03, rtk_age=0.4,
+                                      battery_pct=92.0 - n, altitude=float(pos[n, 2]),
                                       ground_speed=float(np.hypot(*vel[n, :2])), tracking_error=0.2 + 0.05 * n,
                                       enu=tuple(float(v) for v in pos[n])))
     vm.min_separation, vm.max_pair_distance = _pair_figures([pos[n] for n in range(tr.n_uavs)])

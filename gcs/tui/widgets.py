@@ -22,9 +22,10 @@ def _num(v: float, fmt: str = "{:.1f}", unit: str = "") -> str:
 
 
 class FleetPanel(DataTable):
-    """One row per vehicle: link age (coloured), mode, armed, GPS, battery, altitude, speed, tracking."""
+    """One row per vehicle: link age (coloured), mode, armed, GPS fix and reported h_acc, age of the
+    RTK corrections, battery, altitude, speed, tracking."""
 
-    COLUMNS = ("UAV", "Link", "Mode", "Arm", "GPS", "Batt", "Alt", "Spd", "Trk")
+    COLUMNS = ("UAV", "Link", "Mode", "Arm", "GPS hAcc", "RTK", "Batt", "Alt m", "m/s", "Trk m")
 
     def on_mount(self) -> None:
         self.cursor_type = "none"
@@ -40,13 +41,18 @@ class FleetPanel(DataTable):
             mode = {"OFFBOARD": "GUIDED", "RETURN_TO_LAUNCH": "RTL", "STABILIZED": "STAB"}.get(v.mode, v.mode)
             armed = Text("ARM" if v.armed else "safe" if v.armed is False else "?", style=RED if v.armed else "")
             fix_ok = v.gps_fix in ("FIX_3D", "FIX_DGPS", "RTK_FLOAT", "RTK_FIXED")
-            gps = Text(f"{v.gps_fix.replace('FIX_', '')} {v.satellites}", style=GREEN if fix_ok else RED)
+            short = {"FIX_3D": "3D", "FIX_DGPS": "DGPS", "RTK_FLOAT": "FLOAT", "RTK_FIXED": "FIXED"}.get(v.gps_fix, v.gps_fix)
+            acc_style = (GREEN if v.h_acc <= 0.1 else AMBER if v.h_acc <= 0.5 else RED) if math.isfinite(v.h_acc) else ""
+            gps = Text(f"{short} ", style=GREEN if fix_ok else RED)
+            gps.append(_num(v.h_acc, "{:.2f}", "m"), style=acc_style)
+            rtk = Text(_num(v.rtk_age, "{:.1f}", "s"), style=GREEN if v.rtk_age < 2 else AMBER if v.rtk_age < 3
+                       else RED if math.isfinite(v.rtk_age) or v.rtk_age == math.inf else "")
             batt_style = RED if v.battery_pct < 25 else AMBER if v.battery_pct < 40 else GREEN
             batt = Text(_num(v.battery_pct, "{:.0f}", "%"), style=batt_style if math.isfinite(v.battery_pct) else "")
             trk_style = RED if v.tracking_error > 2.0 else AMBER if v.tracking_error > 1.0 else ""
-            self.add_row(f"{v.name}/{v.sysid}", link, Text(mode, style=mode_style), armed, gps, batt,
-                         _num(v.altitude, "{:.1f}", "m"), _num(v.ground_speed, "{:.1f}", "m/s"),
-                         Text(_num(v.tracking_error, "{:.1f}", "m"), style=trk_style))
+            self.add_row(f"{v.name}/{v.sysid}", link, Text(mode, style=mode_style), armed, gps, rtk, batt,
+                         _num(v.altitude, "{:.1f}"), _num(v.ground_speed, "{:.1f}"),
+                         Text(_num(v.tracking_error, "{:.1f}"), style=trk_style))
 
 
 class MapView(Static):

@@ -1,0 +1,251 @@
+"""RTK corrections end to end with the real parts: pygnssutils' NTRIP client against the simulated
+base's caster on 127.0.0.1 (NTRIP 1 and 2, GGA, 401, source table), real RTCM 3 frames (a
+corrupted one dropped and counted), MAVSDK's RTK plugin carrying them as GPS_RTCM_DATA to a
+simulated receiver that reaches RTK fixed and loses it when they stop; and the issue's three
+flights on ground truth (issue: positions you can trust)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from gcs.corrections import CorrectionsFeed, parse_source
+from planning.frames import LocalFrame
+from sitl.fleet import send_control
+
+from .sim_helpers import HOME, make_fleet
+from .truth import common_grid, load_truth, min_separation
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class Base:
+    """The simulated base station (``python -m sitl.rtk_base``) as a test fixture."""
+
+    def __init__(self, *args: str):
+        from sitl.fleet import free_udp_ports
+
+        self.control_port = free_udp_ports(1)[0]
+        self.p = subprocess.Popen([sys.executable, "-m", "sitl.rtk_base", "--lat", str(HOME[0]), "--lon", str(HOME[1]),
+                                   "--alt", str(HOME[2]), "--port", "0", "--control-port", str(self.control_port),
+                                   *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.url = None
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline:
+            line = self.p.stdout.readline()
+            if line.startswith("rtk base up: "):
+                self.url = line.split(": ", 1)[1].strip()
+            if "READY" in line:
+                break
+        assert self.url, "the simulated base did not start"
+        self.port = int(self.url.rsplit(":", 1)[1].split("/")[0])
+
+    def control(self, line: str) -> str:
+        return send_control(f"127.0.0.1:{self.control_port}", line, 2.0)
+
+    def stats(self) -> dict:
+        return dict(kv.split("=") for kv in self.control("stats").split())
+
+    def close(self) -> None:
+        self.p.terminate()
+        self.p.wait(5)
+
+
+@pytest.fixture
+def base():
+    b = Base()
+    yield b
+    b.close()
+
+
+async def _collect(url: str, seconds: float):
+    sent: list[bytes] = []
+
+    async def send(data: bytes) -> None:
+        sent.append(data)
+
+    feed = CorrectionsFeed(parse_source(url), send, position=lambda: (HOME[0], HOME[1], HOME[2]))
+    task = asyncio.create_task(feed.run())
+    why = await feed.wait_first(8.0)
+    if why is None:
+        await asyncio.sleep(seconds)
+    task.cancel()
+    try:
+        await task
+    except asyncio.CancelledError:
+        pass
+    return why, feed, sent
+
+
+@pytest.mark.parametrize("version", ["1", "2"])
+async def test_ntrip_client_streams_valid_frames_from_the_local_caster(base, version):
+    why, feed, sent = await _collect(f"{base.url}?version={version}", 6.5)
+    assert why is None
+    st = feed.stats
+    assert st.frames >= 20 and st.frames_bad == 0
+    assert {1006, 1074, 1084, 1094, 1124} <= set(st.msg_types)
+    assert st.station_id == 42 and st.rate() > 300
+    assert all(len(b) <= 720 for b in sent) and sum(map(len, sent)) == st.bytes
+    assert int(base.stats()["ggas"]) >= 1, "the VRS caster never got a GGA sentence"
+
+
+async def test_wrong_credentials_unknown_mountpoint_and_no_caster_are_named(base):
+    user_url = base.url.replace("sim:sim@", "sim:wrong@")
+    why, _, _ = await _collect(user_url, 0)
+    assert "401" in why and "credentials" in why and "wrong" not in why  # the password is never printed
+    why, _, _ = await _collect(base.url.rsplit("/", 1)[0] + "/NOWHERE", 0)
+    assert "'NOWHERE' is not in the caster's source table (it has: SIM)" in why
+    why, _, _ = await _collect("ntrip://127.0.0.1:9/SIM", 0)
+    assert "refused" in why.lower()
+    why, _, _ = await _collect("serial:/dev/ttyNOSUCH0", 0)
+    assert "serial device /dev/ttyNOSUCH0 does not exist" in why
+
+
+async def test_corrupted_frames_are_dropped_and_counted():
+    b = Base("--inject", "rtk-corrupt@0+60,pct=50")
+    try:
+        why, feed, sent = await _collect(b.url, 4.0)
+    finally:
+        b.close()
+    assert why is None
+    assert feed.stats.frames_bad >= 3 and feed.stats.frames >= 3
+    from pyrtcm import RTCMReader
+
+    for chunk in sent:  # whatever was passed on parses with a valid CRC
+        for raw, msg in RTCMReader(__import__("io").BytesIO(chunk), quitonerror=2):
+            assert msg is not None
+
+
+async def test_corrections_reach_rtk_fixed_through_mavsdk_and_loss_falls_back(tmp_path, base):
+    """The real chain: NTRIP client -> MAVSDK RTK plugin -> GPS_RTCM_DATA -> the simulated receiver."""
+    from gcs.fleet_file import parse_fleet
+    from gcs.fleet_link import FleetLink
+
+    fleet = make_fleet(1, tmp_path, gnss="rtk")
+    with fleet:
+        assert fleet.wait_ready(20) == []
+        cfg = parse_fleet(fleet.fleet_dict())
+        async with FleetLink(cfg, LocalFrame(HOME[0], HOME[1], HOME[2])) as link:
+            st = link.states[1]
+
+            async def send(data: bytes) -> None:
+                await link.send_rtcm(data)
+
+            deadline = time.monotonic() + 10
+            while st.fix_type < 0 and time.monotonic() < deadline:
+                await asyncio.sleep(0.2)
+            assert st.fix_type == 3 and st.h_acc > 1.0, "a receiver without corrections reports a 3-D fix"
+            feed = CorrectionsFeed(parse_source(base.url), send, position=lambda: HOME[:3])
+            task = asyncio.create_task(feed.run())
+            try:
+                seen = set()
+                deadline = time.monotonic() + 25
+                while time.monotonic() < deadline and st.fix_type != 6:
+                    seen.add(st.fix_type)
+                    await asyncio.sleep(0.2)
+                assert st.fix_type == 6 and 5 in seen, (st.fix_type, seen)
+                t_fix = time.monotonic()
+                while time.monotonic() - t_fix < 8 and not st.h_acc < 0.1:
+                    await asyncio.sleep(0.2)  # the reported accuracy converges as the EKF does
+                assert st.h_acc < 0.1
+                state = dict(kv.split("=") for kv in fleet.control(1, "state").split())
+                assert int(state["rtcm_ok"]) > 10 and int(state["rtcm_bad"]) == 0
+                base.control("inject rtk-loss@0+60")
+                t0 = time.monotonic()
+                while time.monotonic() - t0 < 12 and st.fix_type == 6:
+                    await asyncio.sleep(0.2)
+                assert st.fix_type == 5, "RTK fixed outlived the corrections"
+                assert 4.0 <= time.monotonic() - t0 <= 9.0
+                assert feed.stats.age() > 4.0
+            finally:
+                task.cancel()
+                try:
+                    await task
+                except asyncio.CancelledError:
+                    pass
+
+
+def test_bad_rtk_input_is_one_line_and_exit_2(tmp_path, mission_path):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    cmd = [sys.executable, "-m", "gcs.cli", "run", str(mission_path("bridge-alignment")), "--sim"]
+    for extra, text in ((["--rtk", "ntrip://nohost"], "needs a host and one mountpoint"),
+                        (["--rtk", "carrier-pigeon:1"], "unknown source"),
+                        (["--rtk", "serial:/dev/ttyNOSUCH0"], "serial device /dev/ttyNOSUCH0 does not exist"),
+                        (["--inject", "rtk-loss@20+30"], "add --rtk-base")):
+        r = subprocess.run(cmd + extra + ["--log", str(tmp_path / "l")], cwd=ROOT, env=env, capture_output=True,
+                           text=True, timeout=120)
+        assert r.returncode == 2, (extra, r.stdout[-500:], r.stderr[-800:])
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+        assert len(lines) == 1 and text in lines[0] and "Traceback" not in r.stderr, (extra, r.stderr)
+
+
+@pytest.mark.slow
+def test_the_issue_flights_on_ground_truth(tmp_path, mission_path, planned):
+    """Three flights at once (distinct ports): standalone GPS refused at preflight (exit 5), naming
+    the vehicle, its accuracy and the need; RTK through the local caster completes (exit 0) with
+    every vehicle RTK fixed before take-off; corrections cut at 20 s end in a hold and a
+    positioning abort (exit 4), all landed.  The true distance never falls below 2 r_Q."""
+    mp = planned("bridge-alignment")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    runs = {"standalone": ["--gnss", "standalone", "--preflight-wait", "10"],
+            "rtk": ["--gnss", "rtk", "--rtk-base"],
+            "rtk-loss": ["--gnss", "rtk", "--rtk-base", "--inject", "rtk-loss@20+30"]}
+    procs = {}
+    for name, extra in runs.items():
+        d = tmp_path / name
+        procs[name] = (d, subprocess.Popen(
+            [sys.executable, "-m", "gcs.cli", "run", str(mission_path("bridge-alignment")), "--sim", *extra,
+             "--log", str(d / "log"), "--truth-dir", str(d / "truth"), "--sim-seed", str(len(procs) + 3)],
+            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
+    out = {}
+    for name, (d, p) in procs.items():
+        out[name] = p.communicate(timeout=420)[0]
+    codes = {name: p.returncode for name, (_, p) in procs.items()}
+    assert codes == {"standalone": 5, "rtk": 0, "rtk-loss": 4}, (codes, {k: v[-1500:] for k, v in out.items()})
+
+    refusal = out["standalone"]
+    assert "positioning - measured 3-D, h_acc up to 1.20 m" in refusal and "sim-1 (sysid 1)" in refusal
+    assert "the plan needs RTK fixed or better and h_acc <= 0.14 m" in refusal
+    s = json.loads((tmp_path / "standalone" / "log" / "summary.json").read_text())
+    assert s["outcome"] == "refused"
+    assert all(not (tmp_path / "standalone" / "truth" / f"truth-{i}.csv").exists()
+               or max(float(r.split(",")[11]) for r in
+                      (tmp_path / "standalone" / "truth" / f"truth-{i}.csv").read_text().splitlines()[1:]) == 0
+               for i in (1, 2, 3)), "a vehicle armed although preflight refused"
+
+    s = json.loads((tmp_path / "rtk" / "log" / "summary.json").read_text())
+    assert s["outcome"] == "completed"
+    pos = s["positioning"]
+    assert pos["need"]["required_fix"] == "rtk_fixed"
+    for v in pos["vehicles"].values():
+        assert v["fix_types_seen"] == [6] and v["worst_h_acc_m"] <= pos["need"]["max_h_acc"]
+    c = pos["corrections"]
+    assert c["frames"] > 100 and c["frames_bad"] == 0 and c["station_id"] == 42 and "1074" in c["msg_types"]
+    items = {(i["sysid"], i["name"]): i for i in s["preflight"]}
+    assert all(items[(k, "positioning")]["ok"] and "RTK fixed" in items[(k, "positioning")]["reason"]
+               for k in (1, 2, 3))
+
+    s = json.loads((tmp_path / "rtk-loss" / "log" / "summary.json").read_text())
+    assert s["outcome"] == "aborted" and s["abort_rule"] == "positioning", s["abort_reason"]
+    holds = [h["event"] for h in s["positioning"]["holds"]]
+    assert holds[0] == "positioning_hold"
+    events = [json.loads(ln) for ln in (tmp_path / "rtk-loss" / "log" / "events.jsonl").read_text().splitlines()]
+    hold = next(e for e in events if e["kind"] == "positioning_hold")
+    abort = next(e for e in events if e["kind"] == "abort")
+    assert "RTK corrections stale" in hold["reason"]
+    assert abort["t"] - hold["t"] >= mp.mission.execution.positioning.hold_s - 0.2
+    assert s["vehicles"] and all("landed" in r for r in s["vehicles"].values())
+
+    for name in ("rtk", "rtk-loss"):
+        truths = [load_truth(tmp_path / name / "truth" / f"truth-{i}.csv", mp.mission.frame) for i in (1, 2, 3)]
+        for tr in truths:
+            assert tr["landed"][-1] == 1 and tr["armed"][-1] == 0, name
+        _, grid = common_grid(truths)
+        assert min_separation(grid) >= 2 * mp.mission.constraints.r_q, name

@@ -212,21 +212,12 @@ class PositioningWatch:
     def items(self, link: FleetLink, now: float, corrections=None) -> list[CheckItem]:
         need = self.need
         out = []
-        if need.fix_level >= 5:
-            if corrections is None:
-                out.append(CheckItem("RTK corrections", False, f"the plan needs {need.describe()}; no corrections "
-                                     "source (give --rtk SOURCE or rtk: in the fleet file)"))
-            else:
-                age = corrections.stats.age(now)
-                out.append(CheckItem("RTK corrections", age <= self.max_age,
-                                     f"{corrections.source.text}: last frame {age:.1f} s ago, "
-                                     f"{corrections.stats.rate(now):.0f} B/s, base station "
-                                     f"{corrections.stats.station_id}, {corrections.stats.frames_bad} bad frames"
-                                     if age != float('inf') else f"{corrections.source.text}: no frame yet"))
+        rows = []
         for st in link.by_slot():
             window = [x for x in self.samples.get(st.sysid, []) if now - x[0] <= self.sample_s]
             span = window[-1][0] - window[0][0] if len(window) > 1 else 0.0
             if not window:
+                rows.append(False)
                 out.append(CheckItem("positioning", False, "no GPS_RAW_INT report", st.sysid, st.label))
                 continue
             worst_fix = min(w[1] for w in window)
@@ -236,8 +227,24 @@ class PositioningWatch:
                         f"{worst_ekf:.2f} over {span:.1f} s")
             ok = (need.flyable and span >= self.sample_s - 0.6 and worst_fix >= need.fix_level
                   and worst_h <= need.max_h_acc and not worst_ekf > self.max_ekf)
+            rows.append(ok)
             out.append(CheckItem("positioning", ok, f"{measured}; the plan needs {need.describe()}", st.sysid,
                                  st.label))
+        if need.fix_level >= 5:
+            if corrections is None:
+                # vehicles that hold the fix already have corrections of their own (or, like
+                # ArduPilot SITL, report RTK without any); the others need a source from here
+                ok = bool(rows) and all(rows)
+                out.append(CheckItem("RTK corrections", ok, "none from this GCS; the vehicles report the fix the "
+                                     "plan needs without them" if ok else f"the plan needs {need.describe()}; no "
+                                     "corrections source (give --rtk SOURCE or rtk: in the fleet file)"))
+            else:
+                age = corrections.stats.age(now)
+                st = corrections.stats
+                out.append(CheckItem("RTK corrections", age <= self.max_age,
+                                     f"{corrections.source.text}: last frame {age:.1f} s ago, {st.rate(now):.0f} B/s, "
+                                     f"base station {st.station_id}, {st.frames_bad} bad frames"
+                                     if age != float("inf") else f"{corrections.source.text}: no frame yet"))
         return out
 
 

@@ -68,7 +68,12 @@ def _cmd_sitl(args) -> int:
             print("error: --rtk-base starts with the simulated fleet (ArduPilot SITL's own GPS reports RTK "
                   "fixed without one)", file=sys.stderr)
             return EXIT_BAD_INPUT
-        fleet = ArduPilotFleet(specs, binary=binary, defaults=args.ardupilot_defaults, firmware=args.firmware)
+        try:
+            fleet = ArduPilotFleet(specs, binary=binary, defaults=args.ardupilot_defaults, firmware=args.firmware,
+                                   gnss=args.gnss)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
     else:
         f = mission.frame
         fleet = SimFleet(specs, firmware=args.firmware, ready_delay=args.ready_delay, faults=faults, seed=args.seed,

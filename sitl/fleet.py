@@ -304,12 +304,21 @@ def copter_defaults_for(binary: str) -> Path | None:
     return None
 
 
+# SIM_GPS1_ACC (m): the accuracy ArduPilot SITL's simulated GPS *reports* for each GNSS class; its
+# positions keep no horizontal error whatever the class (the simulated fleet's receivers do)
+ARDUPILOT_GPS_ACC = {"ideal": 0.03, "standalone": 1.2, "dgps": 0.7}
+
+
 class ArduPilotFleet(_Fleet):
     """Real ``arducopter`` SITL instances, each in its own working directory."""
 
     def __init__(self, specs: list[VehicleSpec], *, binary: str, defaults: str | None = None, firmware: str = "4x",
-                 gcs_sysid: int = 255, fs_gcs_enable: int = 1, fs_gcs_timeout: float = 5.0):
+                 gcs_sysid: int = 255, fs_gcs_enable: int = 1, fs_gcs_timeout: float = 5.0, gnss: str = "ideal"):
         super().__init__(specs, gcs_sysid)
+        if gnss not in ARDUPILOT_GPS_ACC:
+            raise ValueError(f"--gnss {gnss}: ArduPilot SITL's simulated GPS takes {', '.join(ARDUPILOT_GPS_ACC)} "
+                             "(RTK with corrections needs the simulated fleet)")
+        self.gps_acc = ARDUPILOT_GPS_ACC[gnss]
         self.binary = binary
         self.defaults = Path(defaults) if defaults else copter_defaults_for(binary)
         if self.defaults is None:
@@ -321,7 +330,7 @@ class ArduPilotFleet(_Fleet):
     def extra_params(self, spec: VehicleSpec) -> str:
         n = PARAM_NAMES[self.firmware]
         lines = [f"{n['sysid']} {spec.sysid}", f"{n['gcs']} {self.gcs_sysid}",
-                 f"FS_GCS_ENABLE {self.fs[0]}", f"FS_GCS_TIMEOUT {self.fs[1]}"]
+                 f"FS_GCS_ENABLE {self.fs[0]}", f"FS_GCS_TIMEOUT {self.fs[1]}", f"SIM_GPS1_ACC {self.gps_acc}"]
         for stream, rate in (("POSITION", 10), ("EXTRA1", 10), ("EXTRA2", 4), ("EXT_STAT", 2), ("EXTRA3", 2)):
             lines.append(f"{n['stream'].format(stream)} {rate}")
         return "\n".join(lines) + "\n"

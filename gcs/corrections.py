@@ -43,6 +43,7 @@ BACKOFF_S = (0.5, 1.0, 2.0, 4.0, 8.0)  # waits before reconnect attempts; the la
 RATE_WINDOW_S = 5.0
 GGA_INTERVAL_S = 10
 NTRIP_TIMEOUT_S = 5  # inactivity: no data this long and the connection is dropped and made again
+STATS_EVERY_S = 10.0  # how often the statistics go to the event log
 MAX_SEND = 720       # bytes MAVSDK's RTK plugin carries in one call (4 GPS_RTCM_DATA fragments of 180)
 
 
@@ -363,6 +364,7 @@ class CorrectionsFeed:
         self.fatal: str | None = None
         self.first = asyncio.Event()   # set at the first valid frame, or at a fatal error
         self._backoff = 0
+        self._last_stats = -float("inf")
 
     async def run(self) -> None:
         while True:
@@ -424,6 +426,9 @@ class CorrectionsFeed:
         if frames:
             self.fatal = None
             self.first.set()
+            if now - self._last_stats >= STATS_EVERY_S:  # the log keeps the feed's figures as it goes
+                self._last_stats = now
+                self.event("rtk_stats", **self.stats.to_dict(now))
 
     async def wait_first(self, timeout: float) -> str | None:
         """Wait for the first valid frame.  None when corrections flow, else why not (one line)."""

@@ -212,12 +212,14 @@ class PositioningWatch:
     def items(self, link: FleetLink, now: float, corrections=None) -> list[CheckItem]:
         need = self.need
         out = []
-        rows = []
+        rows: list[bool] = []
+        lacking: list[str] = []
         for st in link.by_slot():
             window = [x for x in self.samples.get(st.sysid, []) if now - x[0] <= self.sample_s]
             span = window[-1][0] - window[0][0] if len(window) > 1 else 0.0
             if not window:
                 rows.append(False)
+                lacking.append(st.label)
                 out.append(CheckItem("positioning", False, "no GPS_RAW_INT report", st.sysid, st.label))
                 continue
             worst_fix = min(w[1] for w in window)
@@ -228,6 +230,8 @@ class PositioningWatch:
             ok = (need.flyable and span >= self.sample_s - 0.6 and worst_fix >= need.fix_level
                   and worst_h <= need.max_h_acc and not worst_ekf > self.max_ekf)
             rows.append(ok)
+            if not ok:
+                lacking.append(st.label)
             out.append(CheckItem("positioning", ok, f"{measured}; the plan needs {need.describe()}", st.sysid,
                                  st.label))
         if need.fix_level >= 5:
@@ -236,8 +240,8 @@ class PositioningWatch:
                 # ArduPilot SITL, report RTK without any); the others need a source from here
                 ok = bool(rows) and all(rows)
                 out.append(CheckItem("RTK corrections", ok, "none from this GCS; the vehicles report the fix the "
-                                     "plan needs without them" if ok else f"the plan needs {need.describe()}; no "
-                                     "corrections source (give --rtk SOURCE or rtk: in the fleet file)"))
+                                     "plan needs without them" if ok else f"{', '.join(lacking)}: not the fix the plan "
+                                     "needs, and no corrections source (give --rtk SOURCE or rtk: in the fleet file)"))
             else:
                 age = corrections.stats.age(now)
                 st = corrections.stats
@@ -252,6 +256,21 @@ async def run_preflight(link: FleetLink, mp: MissionPlan, *, wait_s: float = 30.
                         corrections=None) -> PreflightReport:
     """Configure failsafe parameters, then re-check the live state until all pass or ``wait_s``
     ends.  ``corrections`` is the RTK corrections feed when the fleet has one."""
+    watch = PositioningWatch(mp)
+
+    async def sample() -> None:  # the accuracy window fills while the rest of preflight runs
+        while True:
+            watch.sample(link, time.monotonic())
+            await asyncio.sleep(0.25)
+
+    sampler = asyncio.get_running_loop().create_task(sample(), name="positioning-sampler")
+    try:
+        return await _preflight(link, mp, wait_s, corrections, watch)
+    finally:
+        sampler.cancel()
+
+
+async def _preflight(link: FleetLink, mp: MissionPlan, wait_s: float, corrections, watch) -> PreflightReport:
     await link.wait_discovered(min(wait_s, 10.0))
     await link.wait_telemetry(min(wait_s, 5.0))
     deadline = time.monotonic() + wait_s
@@ -262,7 +281,6 @@ async def run_preflight(link: FleetLink, mp: MissionPlan, *, wait_s: float = 30.
                 await asyncio.sleep(0.5)
     proof, proof_items = await prove_fleet_return(link, mp) if link.vehicles else (mp.return_proof, [])
     params = await configure_vehicles(link, mp, proof) if link.vehicles else []
-    watch = PositioningWatch(mp)
     while True:
         for vl in link.vehicles.values():
             if vl.frame is None:

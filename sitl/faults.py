@@ -70,6 +70,9 @@ def parse_fault(spec: str) -> Fault:
     if kind not in KINDS:
         raise FaultSpecError(f"fault spec {spec!r}: unknown kind {kind!r} (known: {', '.join(KINDS)})")
     info = KINDS[kind]
+    if not m["sysid"] and not info.get("base"):
+        raise FaultSpecError(f"fault spec {spec!r}: expected KIND:SYSID@T[+DURATION][,key=value...]: {kind} needs "
+                             f"a vehicle, e.g. {kind}:1@20")
     dur = float(m["dur"]) if m["dur"] else None
     if info["duration"] and dur is None:
         raise FaultSpecError(f"fault spec {spec!r}: {kind} needs a duration (@T+DURATION)")
@@ -91,8 +94,6 @@ def parse_fault(spec: str) -> Fault:
             raise FaultSpecError(f"fault spec {spec!r}: {kind} is a fault of the RTK base station and names no "
                                  f"vehicle (e.g. {kind}@20+30)")
         return Fault(kind=kind, sysid=BASE, at_s=float(m["t"]), duration_s=dur, params=params)
-    if not m["sysid"]:
-        raise FaultSpecError(f"fault spec {spec!r}: {kind} needs a vehicle (KIND:SYSID@T, e.g. {kind}:1@20)")
     sysid = int(m["sysid"])
     if not 1 <= sysid <= 254:
         raise FaultSpecError(f"fault spec {spec!r}: system id must be 1..254")

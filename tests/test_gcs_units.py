@@ -51,9 +51,10 @@ def test_home_altitude_differs_from_ekf_origin():
     assert ned[2] == pytest.approx(-11.5)
 
 
-def _state(sysid, enu, vel=(0.0, 0.0, 0.0), mode="OFFBOARD", age=0.0, battery=90.0, now=None):
+def _state(sysid, enu, vel=(0.0, 0.0, 0.0), mode="OFFBOARD", age=0.0, battery=90.0, now=None, h_acc=0.0):
     now = time.monotonic() if now is None else now
     s = VehicleState(sysid=sysid, name=f"v{sysid}", slot=sysid - 1)
+    s.h_acc, s.fix_type, s.last_gps = h_acc, 6, now  # exact positions unless a test says otherwise
     s.enu, s.vel_enu = np.array(enu, dtype=float), np.array(vel, dtype=float)
     s.last_heard = s.last_position = now - age
     s.flight_mode, s.battery_pct = mode, battery
@@ -143,3 +144,38 @@ def test_mission_execution_rules(planned):
     text = str(ei.value)
     assert "execution.rtl_altitude: 12.0" in text and "tallest obstacle" in text
     assert "execution.tracking_abort: 0.5" in text
+
+
+def test_separation_keeps_the_reported_uncertainty_and_positioning_holds_then_aborts():
+    """The pair limit grows with the receivers' h_acc (3 sigma of the relative error): two
+    vehicles 1.8 m apart are fine with RTK fixed, not with RTK float; a receiver that loses its
+    fix breaks the positioning rule, which the monitor first turns into a hold."""
+    import dataclasses
+
+    from gcs.safety import SafetyMonitor
+
+    now = time.monotonic()
+    fixed = [_state(1, (10, 10, 10), now=now, h_acc=0.025), _state(2, (11.8, 10, 10), now=now, h_acc=0.025)]
+    floating = [_state(1, (10, 10, 10), now=now, h_acc=0.35), _state(2, (11.8, 10, 10), now=now, h_acc=0.35)]
+    assert _rules(fixed, now)[0] == []
+    rules, v, _ = _rules(floating, now)
+    assert rules == ["separation"] and v[0].limit == pytest.approx(1.2 + 3 * math.hypot(0.35, 0.35))
+    limits = dataclasses.replace(LIMITS, need_fix=6, need_h_acc=0.14, positioning_hold_s=0.5)
+    lost = [_state(1, (10, 10, 10), now=now, h_acc=0.025), _state(2, (14, 10, 10), now=now, h_acc=0.35)]
+    lost[1].fix_type = 5
+    v, _ = evaluate(lost, limits, {"positioning"}, now)
+    assert [x.rule for x in v] == ["positioning"] and "GPS fix RTK float, the plan needs RTK fixed" in v[0].message
+
+    class _Link:
+        states = {s.sysid: s for s in lost}
+
+    fired = []
+    mon = SafetyMonitor(_Link(), limits, lambda viol: fired.append(viol))
+    mon.rules = {"positioning"}
+    assert mon._positioning(v, now) == [] and mon.positioning_hold
+    out = mon._positioning(v, now + 0.6)
+    assert out and out[0].rule == "positioning" and "held 0.6 s and it did not recover" in out[0].message
+    mon2 = SafetyMonitor(_Link(), limits, lambda viol: None)
+    mon2._positioning(v, now)
+    assert mon2._positioning([], now + 0.2) == [] and not mon2.positioning_hold  # recovered: flies on
+    assert [e["event"] for e in mon2.positioning_events] == ["positioning_hold", "positioning_recovered"]

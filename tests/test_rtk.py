@@ -20,6 +20,7 @@ from gcs.corrections import CorrectionsFeed, parse_source
 from planning.frames import LocalFrame
 from sitl.fleet import send_control
 
+from .gcs_helpers import SIM_FAST
 from .sim_helpers import HOME, make_fleet
 from .truth import common_grid, load_truth, min_separation
 
@@ -194,9 +195,10 @@ def test_the_issue_flights_on_ground_truth(tmp_path, mission_path, planned):
     positioning abort (exit 4), all landed.  The true distance never falls below 2 r_Q."""
     mp = planned("bridge-alignment")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
+    fast = [a for p in SIM_FAST for a in ("--sim-param", p)]  # quicker climbs and landings, same mission
     runs = {"standalone": ["--gnss", "standalone", "--preflight-wait", "10"],
-            "rtk": ["--gnss", "rtk", "--rtk-base"],
-            "rtk-loss": ["--gnss", "rtk", "--rtk-base", "--inject", "rtk-loss@20+30"]}
+            "rtk": ["--gnss", "rtk", "--rtk-base", *fast],
+            "rtk-loss": ["--gnss", "rtk", "--rtk-base", "--inject", "rtk-loss@20+30", *fast]}
     procs = {}
     for name, extra in runs.items():
         d = tmp_path / name
@@ -240,7 +242,11 @@ def test_the_issue_flights_on_ground_truth(tmp_path, mission_path, planned):
     hold = next(e for e in events if e["kind"] == "positioning_hold")
     abort = next(e for e in events if e["kind"] == "abort")
     assert "RTK corrections stale" in hold["reason"]
-    assert abort["t"] - hold["t"] >= mp.mission.execution.positioning.hold_s - 0.2
+    hold_s = mp.mission.execution.positioning.hold_s
+    # the hold lasts hold_s, unless the receivers degrade first so far that the uncertainty covers
+    # the spacing: then it aborts at once, still under the positioning rule
+    assert 0 <= abort["t"] - hold["t"] <= hold_s + 0.5
+    assert abort["t"] - hold["t"] >= hold_s - 0.2 or "uncertainty now covers" in abort["reason"], abort["reason"]
     assert s["vehicles"] and all("landed" in r for r in s["vehicles"].values())
 
     for name in ("rtk", "rtk-loss"):
@@ -249,3 +255,61 @@ def test_the_issue_flights_on_ground_truth(tmp_path, mission_path, planned):
             assert tr["landed"][-1] == 1 and tr["armed"][-1] == 0, name
         _, grid = common_grid(truths)
         assert min_separation(grid) >= 2 * mp.mission.constraints.r_q, name
+
+
+async def test_tcp_stream_and_recorded_file_sources(tmp_path):
+    """``tcp:HOST:PORT`` (a base station's raw stream) and ``file:PATH`` (recorded RTCM, replayed
+    an epoch a second) go through the same framer; a recording with no valid frame is named."""
+    from sitl.rtk_base import RtcmSource
+
+    src = RtcmSource(HOME[0], HOME[1], HOME[2], station_id=9)
+    epochs = [b"".join(src.epoch(1.0e9 + k)) for k in range(3)]
+    rec = tmp_path / "day.rtcm"
+    rec.write_bytes(b"".join(epochs))
+
+    async def serve(reader, writer):
+        for e in epochs:
+            writer.write(e[:17])  # split mid-frame, as TCP may
+            await writer.drain()
+            writer.write(e[17:])
+            await asyncio.sleep(0.3)
+        writer.close()
+
+    server = await asyncio.start_server(serve, "127.0.0.1", 0)
+    port = server.sockets[0].getsockname()[1]
+    try:
+        why, feed, _ = await _collect(f"tcp:127.0.0.1:{port}", 1.5)
+    finally:
+        server.close()
+    assert why is None and feed.stats.frames >= 15 and feed.stats.station_id == 9 and feed.stats.frames_bad == 0
+    assert feed.stats.reconnects >= 1 and feed.stats.last_error  # the base closed: named, and connected again
+    why, feed, sent = await _collect(f"file:{rec}", 2.2)
+    assert why is None and feed.stats.frames >= 10 and feed.stats.msg_types[1074] >= 2
+    assert sent[0] == epochs[0][:len(sent[0])]  # an epoch at a time, in order
+    (tmp_path / "junk.rtcm").write_bytes(b"not rtcm at all" * 10)
+    why, _, _ = await _collect(f"file:{tmp_path / 'junk.rtcm'}", 0)
+    assert "holds no valid RTCM 3 frame" in why
+
+
+def test_sitl_rtk_base_prints_its_caster_and_writes_it_into_the_fleet_file(tmp_path, mission_path):
+    import yaml
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    fleet_file = tmp_path / "fleet.yaml"
+    p = subprocess.Popen([sys.executable, "-m", "gcs.cli", "sitl", str(mission_path("bridge-alignment")), "--gnss",
+                          "rtk", "--rtk-base", "--ready-delay", "1", "--fleet-out", str(fleet_file)], cwd=ROOT, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 40
+        while not fleet_file.exists() and time.monotonic() < deadline and p.poll() is None:
+            time.sleep(0.2)
+        assert fleet_file.exists(), p.stdout.read() if p.poll() is not None else "no fleet file"
+        d = yaml.safe_load(fleet_file.read_text())
+        assert d["rtk"].startswith("ntrip://sim:sim@127.0.0.1:") and d["rtk"].endswith("/SIM")
+        assert d["rtk_control"].startswith("127.0.0.1:")
+        reply = send_control(d["rtk_control"], "stats", 2.0)
+        assert "frames=" in reply
+    finally:
+        p.terminate()
+        out = p.communicate(timeout=20)[0]
+    assert f"rtk base: NTRIP caster {d['rtk']}" in out

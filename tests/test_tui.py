@@ -9,7 +9,7 @@ import pytest
 
 from gcs.tui import make_app
 from gcs.tui.app import ConfirmScreen, ErrorScreen
-from gcs.tui.widgets import Timeline
+from gcs.tui.widgets import FleetPanel, SafetyPanel, Timeline
 
 from .gcs_helpers import SIM_FAST, with_execution
 
@@ -46,11 +46,19 @@ async def confirm_takeoff(pilot, app) -> None:
 
 async def test_tui_flies_pauses_and_aborts_from_the_keys(planned, tmp_path):
     mp = with_execution(planned("bridge-alignment"), abort_action="land")
-    app = make_app(plan=mp, sim=True, sim_params=SIM_FAST, log_dir=tmp_path / "log", preflight_wait=20)
+    # the alignment needs RTK fixed: RTK receivers and the simulated base, as `tui --sim --gnss rtk --rtk-base`
+    app = make_app(plan=mp, sim=True, sim_params=SIM_FAST, log_dir=tmp_path / "log", preflight_wait=25,
+                   positioning={"gnss": "rtk", "rtk_base": True})
     async with app.run_test(size=SIZE) as pilot:
         s = app.session
         await connect_preflight(pilot, app)
-        assert app.last_view.preflight and all(c.ok for c in app.last_view.preflight)
+        assert app.last_view.preflight and all(c.ok for c in app.last_view.preflight), app.last_view.preflight
+        await pilot.pause(0.3)
+        fleet_text = "".join(str(c) for row in app.query_one(FleetPanel).rows
+                             for c in app.query_one(FleetPanel).get_row(row))
+        assert fleet_text.count("FIXED") == 3, fleet_text
+        safety = app.query_one(SafetyPanel).render().plain
+        assert "RTK ntrip://sim:***@127.0.0.1:" in safety and "base 42" in safety and "RTK fixed" in safety
         # take-off asks first; "n" leaves everything on the ground
         await pilot.press("t")
         await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), 5, "take-off confirmation")

@@ -69,6 +69,9 @@ class ViewModel:
     planning: bool = False
     plan_progress: float = 0.0
     plan_status: str = ""
+    positioning_need: str = ""        # what the plan needs of every vehicle's positioning
+    corrections: str = ""             # the RTK feed: source, age, rate, message types, station ("" if none)
+    positioning_hold: bool = False    # the formation holds while positioning recovers
 
 
 def _base(mp: MissionPlan | None, name: str) -> ViewModel:
@@ -98,11 +101,11 @@ def build_view(name: str, mp: MissionPlan | None, link=None, executor=None, *, c
     """The live view: plan, fleet link states and executor, read at one instant."""
     vm = _base(mp, name)
     vm.connection, vm.planning, vm.plan_progress = connection, planning, plan_progress
+    import time
+    now = time.monotonic()
+    feed = getattr(executor, "corrections", None)
     if link is not None:
-        import time
-        now = time.monotonic()
         errs = executor.tracking_errors if executor is not None else {}
-        feed = getattr(executor, "corrections", None)
         rtk_age = feed.stats.age(now) if feed is not None else math.nan
         for st in link.by_slot():
             vm.vehicles.append(VehicleRow(
@@ -120,6 +123,15 @@ def build_view(name: str, mp: MissionPlan | None, link=None, executor=None, *, c
         if executor.preflight_report is not None:
             vm.preflight = [CheckRow(i.vehicle, i.name, i.ok, i.reason) for i in executor.preflight_report.items]
         vm.abort_reason, vm.outcome = executor.abort_reason, executor.outcome
+        vm.positioning_need = executor.positioning_need.describe()
+        vm.positioning_hold = executor.monitor.positioning_hold
+        if feed is not None:
+            st = feed.stats
+            types = ",".join(str(k) for k in sorted(st.msg_types))
+            age = st.age(now)
+            vm.corrections = (f"RTK {feed.source.text}: {'no frame yet' if age == math.inf else f'{age:.1f} s old'}, "
+                              f"{st.rate(now) / 1024:.1f} kB/s, base {st.station_id}, [{types}], {st.frames_bad} bad"
+                              + ("" if st.connected else f", DOWN: {st.last_error}"))
     return vm
 
 

@@ -258,6 +258,12 @@ class SafetyPanel(Static):
             out.append("MISSION COMPLETED\n", style="bold black on green")
         out.append(f"plan: {vm.plan_status or ('planning...' if vm.planning else 'none')}   link: {vm.connection}\n",
                    style=DIM)
+        if vm.positioning_hold:
+            out.append("HOLDING: positioning below what the plan needs\n", style="bold black on yellow")
+        if vm.corrections:
+            out.append(vm.corrections + "\n", style=AMBER if "DOWN" in vm.corrections else DIM)
+        if vm.positioning_need:
+            out.append(f"positioning needed: {vm.positioning_need}\n", style=DIM)
         if not vm.preflight:
             out.append("preflight: not run yet (f)", style=DIM)
             return out

@@ -41,12 +41,25 @@ def cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def read_log(path: Path) -> dict[str, float]:
-    out = {}
+def read_log(path: Path) -> dict[str, list[float]]:
+    """CRC -> every time a frame with it was logged (a repeated station frame has one CRC)."""
+    out: dict[str, list[float]] = {}
     for line in path.read_text().splitlines():
         crc, t = line.split(",")
-        out.setdefault(crc, float(t))
+        out.setdefault(crc, []).append(float(t))
     return out
+
+
+def latencies_ms(sent: dict[str, list[float]], received: dict[str, list[float]]) -> np.ndarray:
+    """Each arrival against the latest send of the same frame before it (ms)."""
+    out = []
+    for crc, arrivals in received.items():
+        sends = np.array(sorted(sent.get(crc, [])))
+        for t in arrivals:
+            before = sends[sends <= t]
+            if before.size:
+                out.append((t - before[-1]) * 1000)
+    return np.array(out)
 
 
 async def main(rate: float, seconds: float) -> None:
@@ -96,9 +109,10 @@ async def main(rate: float, seconds: float) -> None:
     all_lat = []
     for s in (1, 2, 3):
         rx = read_log(tmp / f"rx-{s}.csv")
-        lat = np.array([(t - sent[c]) * 1000 for c, t in rx.items() if c in sent])
+        lat = latencies_ms(sent, rx)
+        copies = sum(len(v) for v in rx.values()) / max(len(rx), 1)
         all_lat.append(lat)
-        print(f"  vehicle {s}: {lat.size} frames received, latency p50 {np.percentile(lat, 50):.1f} ms, "
+        print(f"  vehicle {s}: {lat.size} frames received ({copies:.2f} copies of each), latency p50 {np.percentile(lat, 50):.1f} ms, "
               f"p99 {np.percentile(lat, 99):.1f} ms, max {lat.max():.1f} ms; fix type now {fixes[s]}")
     lat = np.concatenate(all_lat)
     print(f"  all vehicles: latency p99 {np.percentile(lat, 99):.1f} ms (target < 100 ms)")

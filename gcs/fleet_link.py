@@ -711,17 +711,19 @@ class FleetLink:
         return await self.command(sysid, "land", lambda v: v.action.land(), 3.0)
 
     async def send_rtcm(self, data: bytes) -> int:
-        """RTCM 3 frames (at most 720 bytes) to every connected vehicle through MAVSDK's RTK plugin
-        (GPS_RTCM_DATA, fragmented by MAVSDK).  Returns how many vehicles it failed for."""
+        """RTCM 3 frames (at most 720 bytes) to every vehicle through MAVSDK's RTK plugin
+        (GPS_RTCM_DATA, fragmented by MAVSDK).  GPS_RTCM_DATA names no target: MAVSDK sends it on
+        every connection of the one ``Mavsdk``, so one call through one vehicle's plugin reaches
+        all of them (measured: through each vehicle's plugin in turn, every vehicle got every
+        frame three times, tripling the radio load).  The vehicle used is the freshest heard; if
+        its call fails the next is tried.  Returns 0 when sent, 1 when no vehicle could send it."""
         b64 = base64.b64encode(data).decode()
-
-        async def one(vl: VehicleLink) -> bool:
+        now = time.monotonic()
+        order = sorted(self.vehicles.values(), key=lambda v: v.state.link_age(now))
+        for vl in order:
             try:
                 await with_timeout(vl.rtk.send_rtcm_data(RtcmData(b64)), RTCM_SEND_S)
-                return True
-            except (asyncio.TimeoutError, Exception) as exc:  # noqa: BLE001 - counted, the next frame comes soon
+                return 0
+            except (asyncio.TimeoutError, Exception) as exc:  # noqa: BLE001 - the next vehicle's plugin is tried
                 log.debug("%s: send_rtcm_data failed: %s", vl.state.label, exc)
-                return False
-
-        results = await asyncio.gather(*(one(v) for v in list(self.vehicles.values())))
-        return sum(1 for ok in results if not ok)
+        return 1

@@ -129,7 +129,7 @@ async def test_corrections_reach_rtk_fixed_through_mavsdk_and_loss_falls_back(tm
     from gcs.fleet_file import parse_fleet
     from gcs.fleet_link import FleetLink
 
-    fleet = make_fleet(1, tmp_path, gnss="rtk")
+    fleet = make_fleet(2, tmp_path, gnss="rtk")
     with fleet:
         assert fleet.wait_ready(20) == []
         cfg = parse_fleet(fleet.fleet_dict())
@@ -156,8 +156,11 @@ async def test_corrections_reach_rtk_fixed_through_mavsdk_and_loss_falls_back(tm
                 while time.monotonic() - t_fix < 8 and not st.h_acc < 0.1:
                     await asyncio.sleep(0.2)  # the reported accuracy converges as the EKF does
                 assert st.h_acc < 0.1
-                state = dict(kv.split("=") for kv in fleet.control(1, "state").split())
-                assert int(state["rtcm_ok"]) > 10 and int(state["rtcm_bad"]) == 0
+                sent = feed.stats.frames
+                for sysid in (1, 2):  # every vehicle gets every frame, once (GPS_RTCM_DATA reaches all links)
+                    state = dict(kv.split("=") for kv in fleet.control(sysid, "state").split())
+                    assert int(state["rtcm_bad"]) == 0 and sent - 10 <= int(state["rtcm_ok"]) <= sent + 1, (state, sent)
+                assert link.states[2].fix_type == 6
                 base.control("inject rtk-loss@0+60")
                 t0 = time.monotonic()
                 while time.monotonic() - t0 < 12 and st.fix_type == 6:

@@ -228,7 +228,10 @@ async def _ntrip_chunks(src: CorrectionSource, position: Callable[[], tuple]):
     lat, lon, alt = position()
     client.run(server=src.host, port=src.port, mountpoint=src.mount, version=src.version,
                ntripuser=src.user or "anon", ntrippassword=src.password or "password",
-               ggainterval=GGA_INTERVAL_S, ggamode=0, reflat=lat, reflon=lon, refalt=alt, output=out)
+               ggainterval=GGA_INTERVAL_S, ggamode=0, reflat=lat, reflon=lon, refalt=alt, output=out,
+               # run()'s default stopevent is one Event shared by every client of the process: the
+               # previous connection's thread stopping would stop this one (seen in CI). Each its own.
+               stopevent=threading.Event())
     try:
         while True:
             got = False

@@ -93,6 +93,7 @@ class _Signals:
 
 async def _run(args, mp, faults, signals_out: dict) -> int:
     from .mission_run import FlightSession, fly, schedule_faults, simulated_fleet
+    from .run_progress import ProgressPrinter
 
     log_dir = Path(args.log) if args.log else None
     sig = _Signals(asyncio.get_running_loop(), asyncio.current_task())
@@ -101,8 +102,13 @@ async def _run(args, mp, faults, signals_out: dict) -> int:
     async def session(fleet_cfg):
         async with FlightSession(mp, fleet_cfg, log_dir, rtk=args.rtk) as ex:
             sig.ex = ex
+            progress = ProgressPrinter(ex) if not args.quiet else None
             schedule_faults(ex, fleet_cfg, faults)
-            return await fly(ex, preflight_wait=args.preflight_wait)
+            try:
+                return await fly(ex, preflight_wait=args.preflight_wait)
+            finally:
+                if progress is not None:
+                    progress.close()
 
     try:
         if args.sim:
@@ -186,4 +192,5 @@ def register(sub) -> None:
     p.add_argument("--ready-delay", type=float, default=2.0, help="(--sim) simulated GPS/EKF warm-up, s")
     p.add_argument("--sim-seed", type=int, default=0, help="(--sim) wind/GPS noise seed")
     p.add_argument("--truth-dir", default=None, help="(--sim) folder for each vehicle's ground-truth CSV")
+    p.add_argument("--quiet", action="store_true", help="no progress lines while flying, only the final report")
     p.set_defaults(func=_cmd_run)

@@ -67,6 +67,13 @@ def test_run_cli_shrink_mission_with_rtl(tmp_path, mission_path):
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=400)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "COMPLETED" in p.stdout and "transition shrink" in p.stdout
+    # it says what it is doing while it flies, in order, before the final report
+    said = [ln.split("] ", 1)[1] for ln in p.stdout.splitlines() if ln.startswith("[") and "] " in ln]
+    order = ["preflight GO", "phase takeoff", "phase mission", "t1 of the shrink", "t4 of the shrink",
+             "phase returning", "phase landed"]
+    at = [next(i for i, x in enumerate(said) if x.startswith(o)) for o in order]
+    assert at == sorted(at), said
+    assert any(x.startswith("clock ") and "min separation" in x for x in said), said
     s = json.loads((log / "summary.json").read_text())
     for key in ("outcome", "abort_reason", "min_separation_m", "max_pair_distance_m", "max_tracking_error_m",
                 "transitions", "setpoint_rate_hz", "setpoint_jitter_p99_ms"):

@@ -1,0 +1,85 @@
+"""What the headless runner says while it flies: one line per thing an operator must know, as it
+happens (phase, each t1-t4, positioning holds, RTK corrections lost or back, vehicle warnings,
+safety violations, the abort, crashes, touchdowns), and every ``STATUS_EVERY_S`` seconds of the
+mission a status line (clock against the plan, smallest separation, largest tracking error, age
+of the corrections).  It listens to the flight's event log (:class:`gcs.mission_log.MissionLog`),
+so it says exactly what the log records; it never touches the flight."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import sys
+import time
+from typing import TextIO
+
+STATUS_EVERY_S = 10.0
+WARN = {"warning", "error", "critical", "alert", "emergency"}
+
+
+class ProgressPrinter:
+    def __init__(self, ex, out: TextIO = sys.stdout):
+        self.ex, self.out = ex, out
+        self.t0 = time.monotonic()
+        self._task: asyncio.Task | None = None
+        ex.log.listeners.append(self.on_event)
+
+    def _stamp(self) -> str:
+        mt = self.ex.mission_time
+        return f"[{time.monotonic() - self.t0:6.1f} s" + (f" | t {mt:5.1f}]" if mt is not None else "        ]")
+
+    def say(self, text: str) -> None:
+        print(f"{self._stamp()} {text}", file=self.out, flush=True)
+
+    def line(self, kind: str, r: dict) -> str | None:
+        """The operator's line for one logged event (None: not worth a line)."""
+        if kind == "phase":
+            return f"phase {r.get('phase')}" + (f" ({r['reason']})" if r.get("reason") else "")
+        if kind == "preflight":
+            return "preflight GO" if r.get("ok") else f"preflight NO: {len(r.get('failures', []))} item(s) red"
+        if kind == "transition":
+            return (f"{r.get('point')} of the {r.get('shape')} at {r.get('gap')}: {r.get('actual', math.nan):.1f} s "
+                    f"(planned {r.get('planned', math.nan):.1f} s)")
+        if kind in ("positioning_hold", "positioning_recovered"):
+            return ("HOLD: " + str(r.get("reason")) + f" (aborts after {r.get('hold_s')} s)" if kind == "positioning_hold"
+                    else f"positioning recovered after {r.get('held_s')} s: flying on")
+        if kind in ("rtk_connected", "rtk_lost", "rtk_error"):
+            return {"rtk_connected": "RTK corrections flowing from", "rtk_lost": "RTK corrections LOST:",
+                    "rtk_error": "RTK corrections failing:"}[kind] + f" {r.get('source')} {r.get('error', '')}".rstrip()
+        if kind == "statustext" and r.get("severity") in WARN:
+            return f"vehicle {r.get('sysid')} says: {r.get('text')}"
+        if kind == "safety":
+            return f"SAFETY {r.get('rule')}: {r.get('message')}"
+        if kind == "abort":
+            return f"ABORT ({r.get('rule')}): {r.get('reason')}"
+        if kind in ("crash", "fault_injected", "down"):
+            return f"{kind.replace('_', ' ')}: " + ", ".join(f"{k}={v}" for k, v in r.items() if k not in ("t", "kind"))
+        return None
+
+    def on_event(self, kind: str, record: dict) -> None:
+        text = self.line(kind, record)
+        if text:
+            self.say(text)
+        if kind == "mission_start" and self._task is None:
+            self._task = asyncio.get_running_loop().create_task(self._status(), name="progress-status")
+
+    async def _status(self) -> None:
+        ex = self.ex
+        while not ex.done.is_set():
+            await asyncio.sleep(STATUS_EVERY_S)
+            if ex.done.is_set() or ex.phase not in ("mission", "climb"):
+                continue
+            fig = ex.monitor.latest
+            sep = fig.get("min_separation", math.nan)
+            rtk = ""
+            if ex.corrections is not None:
+                age = ex.corrections.stats.age()
+                rtk = f", RTK {age:.1f} s old" if math.isfinite(age) else ", RTK none yet"
+            self.say(f"clock {ex.clock:5.1f}/{ex.t_end:.0f} s{' (held)' if ex.factor < 0.05 else ''}, "
+                     f"min separation {sep:.2f} m, tracking {ex.tracking_error:.2f} m{rtk}")
+
+    def close(self) -> None:
+        if self._task is not None:
+            self._task.cancel()
+        if self.on_event in self.ex.log.listeners:
+            self.ex.log.listeners.remove(self.on_event)

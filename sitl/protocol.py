@@ -193,7 +193,7 @@ class MavlinkProtocol:
                 self.statustext("PreArm: GPS 1: Bad fix" if self.gps_lost else "PreArm: EKF attitude is bad", 3)
                 return M.MAV_RESULT_FAILED
             if self.mode not in ARMABLE:
-                self.statustext(f"Arm: Mode not armable", 3)
+                self.statustext("Arm: Mode not armable", 3)
                 return M.MAV_RESULT_FAILED
             if self.crashed or self.motor_failed:
                 self.statustext("PreArm: Motors: check failed", 3)

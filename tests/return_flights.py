@@ -23,6 +23,7 @@ from planning.geometry import surface_distance
 from planning.mission import load_mission
 
 from .gcs_helpers import SIM_FAST
+from .sitl_cli import sitl_cli
 from .truth import load_truth
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -106,15 +107,10 @@ def killed(mission_path: str, t: float, out: Path, fast: bool) -> dict:
     d = out / f"killed-{t:g}"
     d.mkdir(parents=True, exist_ok=True)
     fleet_file = d / "fleet.yaml"
-    cmd = [sys.executable, "-m", "gcs.cli", "sitl", mission_path, "--fleet-out", str(fleet_file),
-           "--truth-dir", str(d / "truth"), "--ready-delay", "1"]
+    args = ["--truth-dir", str(d / "truth"), "--ready-delay", "1"]
     for prm in SIM_FAST if fast else []:
-        cmd += ["--sim-param", prm]
-    sitl = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        deadline = time.monotonic() + 90
-        while not fleet_file.exists() and time.monotonic() < deadline and sitl.poll() is None:
-            time.sleep(0.2)
+        args += ["--sim-param", prm]
+    with sitl_cli(mission_path, fleet_file, *args, ready_s=90):
         run = subprocess.Popen([sys.executable, "-m", "gcs.cli", "run", mission_path, "--fleet", str(fleet_file),
                                 "--log", str(d / "log")], cwd=ROOT, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)
@@ -125,11 +121,5 @@ def killed(mission_path: str, t: float, out: Path, fast: bool) -> dict:
         run.kill()  # SIGKILL: no abort, no RTL command, nothing more from the GCS
         run.wait(10)
         return judge(d / "truth", load_mission(mission_path), since)
-    finally:
-        sitl.send_signal(signal.SIGTERM)
-        try:
-            sitl.wait(20)
-        except subprocess.TimeoutExpired:
-            sitl.kill()
 
 

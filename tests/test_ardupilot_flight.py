@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import csv
 import json
-import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
 from .return_flights import ROOT
+from .sitl_cli import sitl_cli
 
 MISSION = str(ROOT / "missions" / "bridge-alignment.yaml")
 
@@ -30,24 +29,12 @@ def test_alignment_mission_flies_on_real_arducopter_sitl(tmp_path):
     if binary is None:
         pytest.skip("no ArduPilot SITL: put arducopter on PATH or set ARDUPILOT_SITL to run this test")
     fleet_file = tmp_path / "fleet.yaml"
-    sitl = subprocess.Popen([sys.executable, "-m", "gcs.cli", "sitl", MISSION, "--fleet-out", str(fleet_file),
-                             "--ardupilot", binary], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
-    try:
-        deadline = time.monotonic() + 60
-        while not fleet_file.exists() and time.monotonic() < deadline and sitl.poll() is None:
-            time.sleep(0.2)
+    with sitl_cli(MISSION, fleet_file, "--ardupilot", binary):
         assert fleet_file.exists(), "the SITL fleet never became ready"
         log = tmp_path / "log"
         run = subprocess.run([sys.executable, "-m", "gcs.cli", "run", MISSION, "--fleet", str(fleet_file),
                               "--log", str(log), "--preflight-wait", "120"], cwd=ROOT, capture_output=True,
                              text=True, timeout=600)
-    finally:
-        sitl.send_signal(signal.SIGTERM)
-        try:
-            sitl.wait(20)
-        except subprocess.TimeoutExpired:
-            sitl.kill()
     assert run.returncode == 0, run.stdout + run.stderr
     summary = json.loads((log / "summary.json").read_text())
     assert summary["outcome"] == "completed" and not summary["crashed"]

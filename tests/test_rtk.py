@@ -297,22 +297,15 @@ async def test_tcp_stream_and_recorded_file_sources(tmp_path):
 def test_sitl_rtk_base_prints_its_caster_and_writes_it_into_the_fleet_file(tmp_path, mission_path):
     import yaml
 
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    from .sitl_cli import sitl_cli
+
     fleet_file = tmp_path / "fleet.yaml"
-    p = subprocess.Popen([sys.executable, "-m", "gcs.cli", "sitl", str(mission_path("bridge-alignment")), "--gnss",
-                          "rtk", "--rtk-base", "--ready-delay", "1", "--fleet-out", str(fleet_file)], cwd=ROOT, env=env,
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        deadline = time.monotonic() + 40
-        while not fleet_file.exists() and time.monotonic() < deadline and p.poll() is None:
-            time.sleep(0.2)
+    with sitl_cli(mission_path("bridge-alignment"), fleet_file, "--gnss", "rtk", "--rtk-base", "--ready-delay", "1",
+                  ready_s=40) as p:
         assert fleet_file.exists(), p.stdout.read() if p.poll() is not None else "no fleet file"
         d = yaml.safe_load(fleet_file.read_text())
         assert d["rtk"].startswith("ntrip://sim:sim@127.0.0.1:") and d["rtk"].endswith("/SIM")
         assert d["rtk_control"].startswith("127.0.0.1:")
         reply = send_control(d["rtk_control"], "stats", 2.0)
         assert "frames=" in reply
-    finally:
-        p.terminate()
-        out = p.communicate(timeout=20)[0]
-    assert f"rtk base: NTRIP caster {d['rtk']}" in out
+    assert f"rtk base: NTRIP caster {d['rtk']}" in p.stdout.read()

@@ -34,7 +34,9 @@ class ProgressPrinter:
     def line(self, kind: str, r: dict) -> str | None:
         """The operator's line for one logged event (None: not worth a line)."""
         if kind == "phase":
-            return f"phase {r.get('phase')}" + (f" ({r['reason']})" if r.get("reason") else "")
+            phase = str(r.get("phase"))
+            shown = phase.upper() if phase in ("aborting", "refused") else phase  # what must catch the eye
+            return f"phase {shown}" + (f" ({r['reason']})" if r.get("reason") else "")
         if kind == "preflight":
             return "preflight GO" if r.get("ok") else f"preflight NO: {len(r.get('failures', []))} item(s) red"
         if kind == "transition":

@@ -42,7 +42,7 @@ async def simulated_fleet(mp: MissionPlan, *, ready_delay: float = 1.5, firmware
     ``gnss`` and (``rtk_base``) a simulated RTK base at the site's origin whose caster URL the fleet
     config carries as ``rtk``; stopped on exit, whatever happens.  ``faults`` here are only the
     base's own launch-time ones (mission-clock faults go through :func:`schedule_faults`)."""
-    from .sitl_cli import build_specs, start_slot_homes
+    from .fleet_launch import build_specs, start_slot_homes
 
     homes = start_slot_homes(mp.mission, mp=mp)
     if truth_dir is not None:

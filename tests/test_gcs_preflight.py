@@ -9,7 +9,7 @@ import time
 
 from gcs.fleet_file import parse_fleet
 from gcs.mission_run import FlightSession, fly
-from gcs.sitl_cli import build_specs, start_slot_homes
+from gcs.fleet_launch import build_specs, start_slot_homes
 from sitl.fleet import SimFleet
 
 

@@ -260,7 +260,7 @@ def test_ardupilot_sitl_launch(tmp_path, mission_path):
     binary = find_arducopter()
     if binary is None:
         pytest.skip("no ArduPilot SITL: put arducopter on PATH or set ARDUPILOT_SITL to run this test")
-    from gcs.sitl_cli import build_specs, start_slot_homes
+    from gcs.fleet_launch import build_specs, start_slot_homes
     from planning.mission import load_mission
     from sitl.fleet import ArduPilotFleet
     specs = build_specs(start_slot_homes(load_mission(mission_path("bridge-alignment"))))

@@ -20,7 +20,7 @@ from pathlib import Path
 from planning.mission import load_mission
 from sitl.faults import check_base_faults, check_fault_vehicles, parse_fault
 
-from .fleet_file import load_fleet
+from ..fleet_file import load_fleet
 
 
 def _print_result(res, mp, log_dir) -> None:
@@ -92,8 +92,8 @@ class _Signals:
 
 
 async def _run(args, mp, faults, signals_out: dict) -> int:
-    from .mission_run import FlightSession, fly, schedule_faults, simulated_fleet
-    from .run_progress import ProgressPrinter
+    from ..mission_run import FlightSession, fly, schedule_faults, simulated_fleet
+    from ..run_progress import ProgressPrinter
 
     log_dir = Path(args.log) if args.log else None
     sig = _Signals(asyncio.get_running_loop(), asyncio.current_task())
@@ -128,7 +128,7 @@ async def _run(args, mp, faults, signals_out: dict) -> int:
 
 def _left_at_once(signals_out: dict) -> int:
     """Say what happens to the vehicles when the run leaves at once; the exit code (128 + signal)."""
-    from .cli import EXIT_SIGINT, EXIT_SIGTERM
+    from .common import EXIT_SIGINT, EXIT_SIGTERM
 
     sig = signals_out.get("signals")
     fleet = signals_out.get("fleet")
@@ -146,10 +146,10 @@ def _left_at_once(signals_out: dict) -> int:
 
 
 def _cmd_run(args) -> int:
-    from .cli import BadInput, writable_dir
-    from .corrections import parse_source
-    from .fleet_link import exit_now_if_left_alive
-    from .mission_plan import plan_mission
+    from .common import BadInput, writable_dir
+    from ..corrections import parse_source
+    from ..fleet_link import exit_now_if_left_alive
+    from ..mission_plan import plan_mission
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     mission = load_mission(args.mission)
@@ -181,7 +181,7 @@ def _cmd_run(args) -> int:
 
 
 def register(sub) -> None:
-    from .cli import add_flight_arguments
+    from .common import add_flight_arguments
 
     p = sub.add_parser("run", help="fly a mission headless (simulated fleet or a fleet file)")
     add_flight_arguments(p)

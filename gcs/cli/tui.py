@@ -8,15 +8,15 @@ from pathlib import Path
 def _cmd_tui(args) -> int:
     from planning.mission import load_mission
 
-    from .cli import writable_dir
-    from .fleet_file import load_fleet
-    from .tui import make_app
+    from .common import writable_dir
+    from ..fleet_file import load_fleet
+    from ..tui import make_app
 
     load_mission(args.mission)  # a bad mission file is bad input (exit 2), before the UI opens
     fleet = load_fleet(args.fleet) if args.fleet else None  # a bad fleet file is bad input (exit 2)
     writable_dir(args.log, "--log")
     if args.rtk:
-        from .corrections import parse_source
+        from ..corrections import parse_source
 
         parse_source(args.rtk)  # a malformed --rtk is bad input (exit 2), before the UI opens
     app = make_app(args.mission, fleet=fleet, sim=args.sim, log_dir=Path(args.log) if args.log else None,
@@ -27,7 +27,7 @@ def _cmd_tui(args) -> int:
 
 
 def register(sub) -> None:
-    from .cli import add_flight_arguments
+    from .common import add_flight_arguments
 
     p = sub.add_parser("tui", help="the field terminal UI (plan, preflight, fly, watch, abort)")
     add_flight_arguments(p)

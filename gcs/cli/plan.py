@@ -1,0 +1,62 @@
+"""``formation-gcs plan``: plan a mission and write its files."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from planning.mission import load_mission
+
+from .common import EXIT_INFEASIBLE, EXIT_OK, writable_dir
+
+
+def _cmd_plan(args) -> int:
+    from ..mission_plan import plan_mission
+    from ..plan_output import write_outputs
+
+    mission = load_mission(args.mission)
+    writable_dir(args.out, "--out")
+    mp = plan_mission(mission, seed=args.seed)
+    files = write_outputs(mp, Path(args.out), plots=not args.no_plots)
+    p = mp.plan
+    print(f"mission {mission.name}: {'FEASIBLE' if mp.feasible else 'INFEASIBLE'}")
+    print(f"  θ-PSO: {mission.planner.particles} particles x {mission.planner.iterations} iterations, "
+          f"{p.layout.dimension} dimensions, planning time {p.planning_time_s:.3f} s")
+    print("  cost J = {:.3f} (J1 {:.2f} m, J2 {:.3g}, J3 {:.3g} m, JR {:.2f} m)".format(
+        p.cost, p.terms["J1"], p.terms["J2"], p.terms["J3"], p.terms["JR"]))
+    for g in p.layout.gaps:
+        print(f"  IWP {'-'.join(g.labels)} at ENU ({g.iwp[0]:.2f}, {g.iwp[1]:.2f}) m, gap {g.width:.2f} m, "
+              f"shape {g.shape.kind}")
+    for tr in mp.trajectories.transitions:
+        print(f"  transition {tr.shape.kind}: t1 {tr.t1:.2f} s, t2 {tr.t2:.2f} s, t3 {tr.t3:.2f} s, t4 {tr.t4:.2f} s")
+    c = mp.check
+    print(f"  trajectories: min separation {c.min_separation_m:.2f} m, max pair distance {c.max_pair_distance_m:.2f} m, "
+          f"min obstacle clearance {c.min_obstacle_clearance_m:.2f} m, altitude {c.altitude_range_m[0]:.2f}-"
+          f"{c.altitude_range_m[1]:.2f} m, max speed {c.max_speed_mps:.2f} m/s")
+    rp = mp.return_proof
+    pair, clear = rp.worst_pair, rp.worst_clearance
+    print(f"  return proven from {rp.abort_points} abort points: RTL heights {', '.join(f'{h:g}' for h in rp.heights)} m, "
+          f"FS_GCS_TIMEOUT {', '.join(f'{t:g}' for t in rp.fs_gcs_timeouts)} s; worst pair {rp.worst_pair_m:.2f} m "
+          f"(UAV{pair['uavs'][0]} & UAV{pair['uavs'][1]}, {pair['scenario']} at t {pair['t_abort']:.1f} s; limit "
+          f"{rp.pair_limit_m:.2f} m), worst obstacle clearance {rp.worst_clearance_m:.2f} m "
+          f"(UAV{clear['uav']}, {clear['obstacle']!r}; limit {rp.obstacle_limit_m:.2f} m)" if pair and clear else
+          f"  return proven from {rp.abort_points} abort points")
+    for w in rp.warnings[:5]:
+        print(f"  WARNING (one vehicle's link lost): {w}")
+    for note in p.problem.notes:
+        print(f"  note: {note}")
+    if not mp.feasible:
+        print("REFUSED: the plan breaks the mission's constraints:", file=sys.stderr)
+        for r in mp.reasons[:50]:
+            print(f"  - {r}", file=sys.stderr)
+    print(f"  wrote {len(files)} files to {args.out}")
+    return EXIT_OK if mp.feasible else EXIT_INFEASIBLE
+
+
+def register(sub) -> None:
+    p = sub.add_parser("plan", help="plan a mission and write plan/report/trajectories/plots")
+    p.add_argument("mission", type=Path)
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--seed", type=int, default=None, help="override the mission's planner.seed")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.set_defaults(func=_cmd_plan)

@@ -9,8 +9,9 @@ HOVER_A, IDLE_ARMED_A, DISARMED_A = 18.0, 2.0, 0.5
 
 
 class Battery:
-    def __init__(self, capacity_mah: Callable[[], float]):
+    def __init__(self, capacity_mah: Callable[[], float], start_pct: float = 100.0):
         self.capacity_mah = capacity_mah  # read each time: BATT_CAPACITY may be set in flight
+        self.start_pct = start_pct  # a battery not full at boot (the day's --battery)
         self.used_mah = 0.0
         self.override_pct: float | None = None
 
@@ -21,7 +22,7 @@ class Battery:
         if self.override_pct is not None:
             return self.override_pct
         cap = max(self.capacity_mah(), 1.0)
-        return max(0.0, 100.0 * (1.0 - self.used_mah / cap))
+        return max(0.0, self.start_pct - 100.0 * self.used_mah / cap)
 
     def voltage(self) -> float:
         return 13.0 + 3.8 * self.pct() / 100.0  # 4S LiPo, 13.0 V empty .. 16.8 V full

@@ -28,7 +28,9 @@ from pathlib import Path
 
 import yaml
 
+from .conditions import Conditions
 from .faults import Fault
+from .wind import CALM, WindSpec
 
 
 @dataclass
@@ -167,7 +169,8 @@ class SimFleet(_Fleet):
 
     def __init__(self, specs: list[VehicleSpec], *, firmware: str = "4x", gcs_sysid: int = 255,
                  ready_delay: float = 5.0, faults: list[Fault] | None = None, seed: int = 0,
-                 wind: tuple[float, float] = (0.0, 0.0), gnss: str = "ideal", params: list[str] | None = None,
+                 wind: WindSpec = CALM, gnss: str = "ideal", params: list[str] | None = None,
+                 battery_pct: float = 100.0,
                  rtk_base_at: tuple[float, float, float] | None = None, vehicle_args: list[str] | None = None,
                  base_args: list[str] | None = None):
         super().__init__(specs, gcs_sysid)
@@ -182,7 +185,8 @@ class SimFleet(_Fleet):
             self.ready[BASE_KEY] = threading.Event()
             self.output[BASE_KEY] = []
         self.firmware, self.ready_delay, self.seed = firmware, ready_delay, seed
-        self.faults, self.wind, self.gnss = faults or [], wind, gnss
+        self.faults = faults or []
+        self.conditions = Conditions(wind, gnss, battery_pct)
         self.params = params or []
         ports = free_udp_ports(sum(1 for s in specs if s.control_port is None))
         for s in specs:
@@ -193,8 +197,8 @@ class SimFleet(_Fleet):
         cmd = [sys.executable, "-m", "sitl.vehicle", "--sysid", str(spec.sysid),
                "--home=" + ",".join(f"{v:.8f}" for v in spec.home), "--gcs-port", str(spec.gcs_port),
                "--firmware", self.firmware, "--gcs-sysid", str(self.gcs_sysid), "--ready-delay", str(self.ready_delay),
-               "--seed", str(self.seed * 100 + spec.sysid), "--wind", f"{self.wind[0]},{self.wind[1]}",
-               "--gnss", self.gnss, "--sky-seed", str(self.seed), "--control-port", str(spec.control_port)]
+               "--seed", str(self.seed * 100 + spec.sysid), *self.conditions.vehicle_args(),
+               "--sky-seed", str(self.seed), "--air-seed", str(self.seed), "--control-port", str(spec.control_port)]
         if spec.truth_log:
             cmd += ["--truth-log", spec.truth_log]
         for f in self.faults:
@@ -304,21 +308,16 @@ def copter_defaults_for(binary: str) -> Path | None:
     return None
 
 
-# SIM_GPS1_ACC (m): the accuracy ArduPilot SITL's simulated GPS *reports* for each GNSS class; its
-# positions keep no horizontal error whatever the class (the simulated fleet's receivers do)
-ARDUPILOT_GPS_ACC = {"ideal": 0.03, "standalone": 1.2, "dgps": 0.7}
-
-
 class ArduPilotFleet(_Fleet):
     """Real ``arducopter`` SITL instances, each in its own working directory."""
 
     def __init__(self, specs: list[VehicleSpec], *, binary: str, defaults: str | None = None, firmware: str = "4x",
-                 gcs_sysid: int = 255, fs_gcs_enable: int = 1, fs_gcs_timeout: float = 5.0, gnss: str = "ideal"):
+                 gcs_sysid: int = 255, fs_gcs_enable: int = 1, fs_gcs_timeout: float = 5.0, gnss: str = "ideal",
+                 wind: WindSpec = CALM, battery_pct: float = 100.0):
         super().__init__(specs, gcs_sysid)
-        if gnss not in ARDUPILOT_GPS_ACC:
-            raise ValueError(f"--gnss {gnss}: ArduPilot SITL's simulated GPS takes {', '.join(ARDUPILOT_GPS_ACC)} "
-                             "(RTK with corrections needs the simulated fleet)")
-        self.gps_acc = ARDUPILOT_GPS_ACC[gnss]
+        # the day's conditions as ArduPilot's own SIM_* parameters (ConditionsError if it has none)
+        self.conditions = Conditions(wind, gnss, battery_pct)
+        self.sim_params, self.notes = self.conditions.ardupilot_params()
         self.binary = binary
         self.defaults = Path(defaults) if defaults else copter_defaults_for(binary)
         if self.defaults is None:
@@ -330,15 +329,20 @@ class ArduPilotFleet(_Fleet):
     def extra_params(self, spec: VehicleSpec) -> str:
         n = PARAM_NAMES[self.firmware]
         lines = [f"{n['sysid']} {spec.sysid}", f"{n['gcs']} {self.gcs_sysid}",
-                 f"FS_GCS_ENABLE {self.fs[0]}", f"FS_GCS_TIMEOUT {self.fs[1]}", f"SIM_GPS1_ACC {self.gps_acc}"]
+                 f"FS_GCS_ENABLE {self.fs[0]}", f"FS_GCS_TIMEOUT {self.fs[1]}"]
+        lines += [f"{name} {value:g}" for name, value in self.sim_params.items()]
         for stream, rate in (("POSITION", 10), ("EXTRA1", 10), ("EXTRA2", 4), ("EXT_STAT", 2), ("EXTRA3", 2)):
             lines.append(f"{n['stream'].format(stream)} {rate}")
         return "\n".join(lines) + "\n"
 
+    def param_file(self, spec: VehicleSpec) -> Path:
+        """The parameter file this fleet writes for ``spec`` (over the copter defaults)."""
+        return self.workdir / f"vehicle-{spec.sysid}" / "formation.parm"
+
     def command(self, spec):
         wd = self.workdir / f"vehicle-{spec.sysid}"
         wd.mkdir(parents=True, exist_ok=True)
-        extra = wd / "formation.parm"
+        extra = self.param_file(spec)
         extra.write_text(self.extra_params(spec))
         home = ",".join(f"{v:.8f}" for v in spec.home)
         cmd = [self.binary, "-I", str(spec.sysid - 1), f"--home={home}", "--model", "x", "-w",

@@ -65,6 +65,7 @@ class FlightControl:
 
     def _physics(self, now: float, dt: float) -> None:
         wn, we = self.wind.sample(now, dt)
+        self.wind_now = (wn, we)  # for the truth log
         if self.motor_failed and not self.landed:
             # no thrust to speak of: it falls, tumbling with the wind
             acc = [0.5 * (wn - self.vel[0]), 0.5 * (we - self.vel[1]), G * 0.9 - 0.2 * self.vel[2]]

@@ -44,7 +44,7 @@ from .params import default_params  # noqa: E402
 from .protocol import MavlinkProtocol  # noqa: E402
 from .telemetry import Telemetry  # noqa: E402
 from .truth_log import TruthLog  # noqa: E402
-from .wind import Wind  # noqa: E402
+from .wind import CALM, Wind, WindSpec, WindSpecError, parse_wind  # noqa: E402
 
 
 class _Writer:
@@ -61,14 +61,16 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes):
     """One simulated ArduCopter.  Call :meth:`step` at the physics rate; it does I/O too."""
 
     def __init__(self, *, sysid: int, home: Home, gcs_addr: tuple[str, int], firmware: str = "4x",
-                 gcs_sysid: int = 255, ready_delay: float = 2.0, seed: int = 0, wind: tuple[float, float] = (0.0, 0.0),
-                 gnss: str = "ideal", sky_seed: int = 0, control_port: int | None = None,
+                 gcs_sysid: int = 255, ready_delay: float = 2.0, seed: int = 0, wind: WindSpec = CALM,
+                 air_seed: int = 0, battery_pct: float = 100.0, gnss: str = "ideal", sky_seed: int = 0, control_port: int | None = None,
                  truth_log: str | None = None, faults: list[Fault] | None = None, speedup: float = 1.0):
         self.sysid, self.home, self.firmware = sysid, home, firmware
         self.rng = random.Random(seed)
         self.params = default_params(firmware, sysid, gcs_sysid)
         self.ready_delay = ready_delay
-        self.base_wind = wind  # (speed m/s, toward-direction deg)
+        self.wind_spec, self.air_seed = wind, air_seed  # the day's wind; the fleet's shared air
+        self.battery_start_pct = battery_pct
+        self.wind_now = (0.0, 0.0)
         self.gnss_class, self.sky_seed = gnss, sky_seed
         self.speedup = speedup
         self.link = Link(gcs_addr, self.rng, self.now, control_port)
@@ -116,11 +118,11 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes):
         self.last_gcs_hb: float | None = None
         self.gcs_failsafe = False
         self.ekf_failsafe = False
-        self.battery = Battery(lambda: self.param("BATT_CAPACITY"))
+        self.battery = Battery(lambda: self.param("BATT_CAPACITY"), self.battery_start_pct)
         self.batt_warned = set()
         self.link.reset()
         self.gps_lost_until = 0.0
-        self.wind = Wind(self.base_wind[0], self.base_wind[1], self.rng)
+        self.wind = Wind(self.wind_spec, self.air_seed)
         if not hasattr(self, "gnss"):  # a reboot keeps the receiver (and its corrections state)
             self.gnss = GnssReceiver(self.gnss_class, self.rng, self.sky_seed)
             self.rtcm_in = RtcmReassembly()
@@ -228,7 +230,7 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes):
         g = self.gnss
         self.truth.write(now, self.pos, self.vel, lat, lon, self.home.alt - self.pos[2],
                          MODE_NAMES.get(self.mode, str(self.mode)), self.armed, self.landed, g.error(),
-                         g.fix_type if self.ready else 0, g.h_acc)
+                         g.fix_type if self.ready else 0, g.h_acc, self.wind_now, self.battery.pct())
 
     _steps = 0
     _sim_s = 0.0
@@ -318,7 +320,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--gcs-sysid", type=int, default=255, help="initial MAV_GCS_SYSID / SYSID_MYGCS")
     ap.add_argument("--ready-delay", type=float, default=5.0, help="s from boot to GPS/EKF ready (real: ~42 s)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--wind", default="0,0", help="SPEED,TOWARD_DEG (m/s, deg)")
+    ap.add_argument("--wind", default="0", help="SPEED[@FROM_DEG][,gust=G][,turb=T] (m/s, compass deg it blows from)")
+    ap.add_argument("--air-seed", type=int, default=0, help="seed of the turbulence and gusts all vehicles of a fleet share")
+    ap.add_argument("--battery", type=float, default=100.0, help="battery charge at boot, percent")
     ap.add_argument("--gnss", choices=GNSS_CLASSES, default="ideal",
                     help="GNSS receiver class (sitl/gnss.py): ideal (default), standalone, dgps, rtk")
     ap.add_argument("--sky-seed", type=int, default=0, help="seed of the error all receivers of a fleet share")
@@ -331,14 +335,14 @@ def main(argv: list[str] | None = None) -> int:
     _die_with_parent()
     try:
         lat, lon, alt, hdg = (float(x) for x in args.home.split(","))
-        ws, wd = (float(x) for x in args.wind.split(","))
+        wind = parse_wind(args.wind)
         faults = [parse_fault(s) for s in args.inject]
-    except (ValueError, FaultSpecError) as exc:
+    except (ValueError, FaultSpecError, WindSpecError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     v = SimVehicle(sysid=args.sysid, home=Home(lat, lon, alt, hdg), gcs_addr=(args.gcs_host, args.gcs_port),
                    firmware=args.firmware, gcs_sysid=args.gcs_sysid, ready_delay=args.ready_delay, seed=args.seed,
-                   wind=(ws, wd), gnss=args.gnss, sky_seed=args.sky_seed, control_port=args.control_port, truth_log=args.truth_log,
+                   wind=wind, air_seed=args.air_seed, battery_pct=args.battery, gnss=args.gnss, sky_seed=args.sky_seed, control_port=args.control_port, truth_log=args.truth_log,
                    faults=[f for f in faults if f.sysid == args.sysid])
     if args.rtcm_log:
         v.gnss.arrivals = open(args.rtcm_log, "w", buffering=1)

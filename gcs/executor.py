@@ -783,8 +783,11 @@ class MissionExecutor:
         outcome = self.outcome
         if crashes and outcome == "completed":
             outcome = "crashed"  # the mission's clock ran out, but not every vehicle came home whole
+        prov = self.mp.provenance
         return {
             "mission": self.mission.name,
+            "plan_digest": prov.digest if prov is not None else None,
+            "plan": prov.to_dict() if prov is not None else None,
             "outcome": outcome,
             "crashed": {str(s): td.to_dict() for s, td in crashes.items()},
             "abort_reason": self.abort_reason,

@@ -25,18 +25,19 @@ TELEMETRY_COLUMNS = ["t", "mission_t", "east", "north", "up", "v_east", "v_north
                      "fix_type", "h_acc", "v_acc", "ekf_pos_var", "rtk_age", "link_age"]
 
 
-def _jsonable(v: Any) -> Any:
+def jsonable(v: Any) -> Any:
+    """``v`` with numpy values as Python ones and NaN/infinity as None (any JSON reader takes it)."""
     if isinstance(v, (np.floating, float)):
         f = float(v)
         return None if math.isnan(f) or math.isinf(f) else round(f, 4)
     if isinstance(v, np.integer):
         return int(v)
     if isinstance(v, np.ndarray):
-        return [_jsonable(x) for x in v.tolist()]
+        return [jsonable(x) for x in v.tolist()]
     if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
+        return [jsonable(x) for x in v]
     if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
+        return {str(k): jsonable(x) for k, x in v.items()}
     return v
 
 
@@ -71,7 +72,7 @@ class MissionLog:
 
     def event(self, kind: str, **fields) -> dict:
         """Record one event (command, ack, phase, transition, safety...).  Returns the record."""
-        rec = {"t": round(time.time(), 3), "kind": kind, **_jsonable(fields)}
+        rec = {"t": round(time.time(), 3), "kind": kind, **jsonable(fields)}
         self.event_count += 1
         if self.dir is not None:
             self._events.append(json.dumps(rec))
@@ -113,7 +114,7 @@ class MissionLog:
         if self.dir is None:
             return
         async with aiofiles.open(self.dir / "summary.json", "w") as f:
-            await f.write(json.dumps(_jsonable(summary), indent=2) + "\n")
+            await f.write(json.dumps(jsonable(summary), indent=2) + "\n")
 
     async def close(self) -> None:
         if self._task is not None:

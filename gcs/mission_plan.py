@@ -7,6 +7,7 @@ exactly what ``formation-gcs plan`` writes.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from planning.constraints import CheckReport, check_trajectories
 from planning.mission import Mission
@@ -25,6 +26,7 @@ class MissionPlan:
     trajectories: Trajectories
     check: CheckReport
     return_proof: ReturnProof  # the return from every point of the plan, with the mission's assumptions
+    provenance: Any = None  # gcs.plan_bundle.Provenance: where the plan came from and its inputs' digest
 
     @property
     def positioning(self) -> PositioningNeed:

@@ -18,6 +18,7 @@ from typing import AsyncIterator
 
 from sitl.faults import BASE, Fault
 from sitl.fleet import SimFleet, send_control
+from sitl.wind import CALM, WindSpec
 
 from .corrections import CorrectionsError, CorrectionsFeed, parse_source
 from .executor import MissionExecutor
@@ -35,11 +36,11 @@ LEAVE_DRAIN_S = 0.3  # s the link waits for MAVSDK calls under way when the oper
 @contextlib.asynccontextmanager
 async def simulated_fleet(mp: MissionPlan, *, ready_delay: float = 1.5, firmware: str = "4x", seed: int = 0,
                           truth_dir: Path | None = None, params: list[str] | None = None,
-                          wind: tuple[float, float] = (0.0, 0.0), ready_timeout: float = 60.0,
-                          gnss: str = "ideal", rtk_base: bool = False, faults: list[Fault] | None = None
+                          wind: WindSpec = CALM, ready_timeout: float = 60.0, gnss: str = "ideal",
+                          battery_pct: float = 100.0, rtk_base: bool = False, faults: list[Fault] | None = None
                           ) -> AsyncIterator[tuple[FleetConfig, SimFleet]]:
-    """Simulated vehicles (one process each) at the plan's start slots, with receivers of class
-    ``gnss`` and (``rtk_base``) a simulated RTK base at the site's origin whose caster URL the fleet
+    """Simulated vehicles (one process each) at the plan's start slots, in the day's ``wind``, with
+    batteries at ``battery_pct`` and receivers of class ``gnss``, and (``rtk_base``) a simulated RTK base at the site's origin whose caster URL the fleet
     config carries as ``rtk``; stopped on exit, whatever happens.  ``faults`` here are only the
     base's own launch-time ones (mission-clock faults go through :func:`schedule_faults`)."""
     from .fleet_launch import build_specs, start_slot_homes
@@ -51,7 +52,7 @@ async def simulated_fleet(mp: MissionPlan, *, ready_delay: float = 1.5, firmware
     specs = build_specs(homes, truth_dir=truth_dir)
     f = mp.mission.frame
     fleet = SimFleet(specs, firmware=firmware, ready_delay=ready_delay, seed=seed, params=params, wind=wind,
-                     gnss=gnss, rtk_base_at=(f.lat0, f.lon0, f.alt0) if rtk_base else None, faults=faults)
+                     gnss=gnss, battery_pct=battery_pct, rtk_base_at=(f.lat0, f.lon0, f.alt0) if rtk_base else None, faults=faults)
     fleet.start()
     try:
         missing = await asyncio.to_thread(fleet.wait_ready, ready_timeout)
@@ -82,7 +83,10 @@ class FlightSession:
 
     async def __aenter__(self) -> MissionExecutor:
         await self.log.__aenter__()
-        self.log.event("session", mission=self.mp.mission.name, vehicles=[v.model_dump() for v in self.fleet.vehicles])
+        prov = self.mp.provenance
+        self.log.event("session", mission=self.mp.mission.name, vehicles=[v.model_dump() for v in self.fleet.vehicles],
+                       plan_digest=prov.digest if prov is not None else None,
+                       plan_source=prov.source if prov is not None else None)
         try:
             await self.link.__aenter__()
             self.executor = MissionExecutor(self.mp, self.link, self.log, rate_hz=self.rate_hz)

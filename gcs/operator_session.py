@@ -16,11 +16,14 @@ from pathlib import Path
 from typing import Callable
 
 from planning.mission import Mission, load_mission
+from sitl.conditions import Conditions
 
 from .executor import FlightError, MissionExecutor
 from .flight_thread import FlightThread
 from .fleet_file import FleetConfig
 from .mission_plan import MissionPlan, plan_mission
+from .plan_bundle import load_bundle, plan_file
+from .rehearsal_index import rehearsal_status
 from .mission_run import FlightSession, simulated_fleet
 
 log = logging.getLogger("gcs.operator")
@@ -30,14 +33,22 @@ class OperatorSession:
     def __init__(self, mission_path: Path | None, *, mission: Mission | None = None, fleet: FleetConfig | None = None,
                  sim: bool = False, log_dir: Path | None = None, sim_params: list[str] | None = None,
                  plan: MissionPlan | None = None, preflight_wait: float = 30.0, ready_delay: float = 1.5,
-                 positioning: dict | None = None):
+                 positioning: dict | None = None, bundle: Path | None = None, replan: bool = False,
+                 conditions: Conditions | None = None, rehearsals: Path | None = None):
         self.mission_path = mission_path
+        self.bundle, self.replan = bundle, replan  # fly this plan bundle (checked each time it is loaded)
+        # the simulated fleet's wind, GNSS class, battery
+        self.conditions = conditions or Conditions(gnss=(positioning or {}).get("gnss", "ideal"))
+        self.rehearsals = rehearsals  # folder searched for rehearsals of the plan's digest
+        self.rehearsed = ""
         self.mission = mission or (plan.mission if plan else None)
         self.fleet, self.sim, self.log_dir = fleet, sim, log_dir
         self.sim_params = sim_params or []
         self.mp = plan
+        if plan is not None:
+            self._note_rehearsals()
         self.preflight_wait, self.ready_delay = preflight_wait, ready_delay
-        # gnss (simulated receiver class), rtk_base (start a simulated base), rtk (corrections source)
+        # rtk_base (start a simulated base), rtk (corrections source)
         self.positioning = positioning or {}
         self.executor: MissionExecutor | None = None
         self.connection = "not connected"
@@ -65,22 +76,37 @@ class OperatorSession:
         return self.mission
 
     async def plan(self, seed: int | None = None) -> MissionPlan:
-        """Reload the mission and plan it in a worker thread, updating ``plan_progress`` (0..1)."""
+        """Reload the mission (or check the plan bundle again) and plan it in a worker thread,
+        updating ``plan_progress`` (0..1)."""
         if self.executor is not None:
             raise FlightError("re-planning needs the fleet disconnected (the flight is bound to its plan)")
-        mission = self.load()
-        total = max(mission.planner.iterations, 1)
+        if self.bundle is None:
+            mission = self.load()
+            total = max(mission.planner.iterations, 1)
+        else:
+            total = max(self.mission.planner.iterations if self.mission else 150, 1)
         self.planning, self.plan_progress = True, 0.0
 
         def progress(state) -> None:
             self.plan_progress = state.iteration / total
 
         try:
-            self.mp = await asyncio.to_thread(plan_mission, mission, seed=seed, callback=progress)
+            if self.bundle is not None:
+                self.mp = await asyncio.to_thread(load_bundle, self.bundle, replan=self.replan, callback=progress)
+                self.mission = self.mp.mission
+            elif self.mission_path is not None:
+                self.mp = await asyncio.to_thread(plan_file, self.mission_path, seed=seed, callback=progress)
+            else:
+                self.mp = await asyncio.to_thread(plan_mission, mission, seed=seed, callback=progress)
         finally:
             self.planning = False
         self.plan_progress = 1.0
+        self._note_rehearsals()
         return self.mp
+
+    def _note_rehearsals(self) -> None:
+        prov = self.mp.provenance if self.mp is not None else None
+        self.rehearsed = rehearsal_status(self.rehearsals, prov.digest if prov else None)
 
     # -- the flight ------------------------------------------------------------------------
     @property
@@ -104,7 +130,8 @@ class OperatorSession:
                 self.connection = "starting simulated fleet..."
                 fleet, _ = await stack.enter_async_context(
                     simulated_fleet(self.mp, ready_delay=self.ready_delay, params=self.sim_params,
-                                    gnss=self.positioning.get("gnss", "ideal"),
+                                    gnss=self.conditions.gnss, wind=self.conditions.wind,
+                                    battery_pct=self.conditions.battery_pct,
                                     rtk_base=bool(self.positioning.get("rtk_base"))))
             if fleet is None:
                 raise FlightError("no fleet: give --sim or --fleet FILE")

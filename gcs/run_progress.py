@@ -2,12 +2,18 @@
 happens (phase, each t1-t4, positioning holds, RTK corrections lost or back, vehicle warnings,
 safety violations, the abort, crashes, touchdowns), and every ``STATUS_EVERY_S`` seconds of the
 mission a status line (clock against the plan, smallest separation, largest tracking error, age
-of the corrections).  It listens to the flight's event log (:class:`gcs.mission_log.MissionLog`),
-so it says exactly what the log records; it never touches the flight."""
+of the corrections).  On a terminal that status is one live line at the bottom (rich), redrawn
+four times a second below the event lines; elsewhere it is a plain line every 10 s.  It listens
+to the flight's event log (:class:`gcs.mission_log.MissionLog`), so it says exactly what the log
+records; it never touches the flight.
+
+:class:`JsonLines` is the ``--json`` form for scripts: every event of the log as one JSON object
+per line (the records of ``events.jsonl``), then one ``result`` line."""
 
 from __future__ import annotations
 
 import asyncio
+import json
 import math
 import sys
 import time
@@ -18,10 +24,20 @@ WARN = {"warning", "error", "critical", "alert", "emergency"}
 
 
 class ProgressPrinter:
-    def __init__(self, ex, out: TextIO = sys.stdout):
+    def __init__(self, ex, out: TextIO = sys.stdout, live: bool | None = None):
         self.ex, self.out = ex, out
         self.t0 = time.monotonic()
         self._task: asyncio.Task | None = None
+        self._live = None
+        if live if live is not None else _isatty(out):
+            from rich.console import Console
+            from rich.live import Live
+            from rich.text import Text
+
+            self._console = Console(file=out, highlight=False, markup=False)
+            self._live = Live(console=self._console, refresh_per_second=4, transient=True, redirect_stdout=False,
+                              redirect_stderr=False, get_renderable=lambda: Text(self.status_text(), style="bold"))
+            self._live.start()
         ex.log.listeners.append(self.on_event)
 
     def _stamp(self) -> str:
@@ -29,7 +45,25 @@ class ProgressPrinter:
         return f"[{time.monotonic() - self.t0:6.1f} s" + (f" | t {mt:5.1f}]" if mt is not None else "        ]")
 
     def say(self, text: str) -> None:
-        print(f"{self._stamp()} {text}", file=self.out, flush=True)
+        if self._live is not None:
+            self._console.print(f"{self._stamp()} {text}", soft_wrap=True)
+        else:
+            print(f"{self._stamp()} {text}", file=self.out, flush=True)
+
+    def status_text(self) -> str:
+        """The live status: phase, clock against the plan, separation, tracking, corrections."""
+        ex = self.ex
+        phase = str(getattr(ex, "phase", "?"))
+        if ex.mission_time is None:
+            return f"[{time.monotonic() - self.t0:6.1f} s] {phase}"
+        fig = ex.monitor.latest
+        rtk = ""
+        if ex.corrections is not None:
+            age = ex.corrections.stats.age()
+            rtk = f" | RTK {age:.1f} s" if math.isfinite(age) else " | RTK none yet"
+        return (f"[{time.monotonic() - self.t0:6.1f} s] {phase} | clock {ex.clock:5.1f}/{ex.t_end:.0f} s"
+                f"{' HELD' if ex.factor < 0.05 else ''} | min sep {fig.get('min_separation', math.nan):.2f} m"
+                f" | tracking {ex.tracking_error:.2f} m{rtk}")
 
     def line(self, kind: str, r: dict) -> str | None:
         """The operator's line for one logged event (None: not worth a line)."""
@@ -62,7 +96,7 @@ class ProgressPrinter:
         text = self.line(kind, record)
         if text:
             self.say(text)
-        if kind == "mission_start" and self._task is None:
+        if kind == "mission_start" and self._task is None and self._live is None:
             self._task = asyncio.get_running_loop().create_task(self._status(), name="progress-status")
 
     async def _status(self) -> None:
@@ -83,5 +117,37 @@ class ProgressPrinter:
     def close(self) -> None:
         if self._task is not None:
             self._task.cancel()
+        if self._live is not None:
+            self._live.stop()
+            self._live = None
         if self.on_event in self.ex.log.listeners:
             self.ex.log.listeners.remove(self.on_event)
+
+
+def _isatty(out: TextIO) -> bool:
+    try:
+        return bool(out.isatty())
+    except (AttributeError, ValueError):
+        return False
+
+
+class JsonLines:
+    """``--json``: each logged event as one JSON line on ``out`` (as in events.jsonl), as it happens."""
+
+    def __init__(self, log, out: TextIO = sys.stdout):
+        self.log, self.out = log, out
+        log.listeners.append(self.on_event)
+
+    def on_event(self, kind: str, record: dict) -> None:
+        emit_json(record, self.out)
+
+    def close(self) -> None:
+        if self.on_event in self.log.listeners:
+            self.log.listeners.remove(self.on_event)
+
+
+def emit_json(record: dict, out: TextIO = sys.stdout) -> None:
+    """One JSON object on one line."""
+    from .mission_log import jsonable
+
+    print(json.dumps(jsonable(record), allow_nan=False), file=out, flush=True)

@@ -478,24 +478,38 @@ def parse_mission(data: Any, source: str = "<mission>") -> Mission:
     return m
 
 
-def load_mission(path: str | Path) -> Mission:
-    """Read and validate a mission YAML file (``yaml.safe_load``)."""
+def load_mission(path: str | Path, *, site_path: str | Path | None = None) -> Mission:
+    """Read and validate a mission YAML file (``yaml.safe_load``).  ``site_path`` reads the site
+    from that file instead of the one the mission's ``site:`` names (a plan bundle's copy)."""
     path = Path(path)
     data = load_yaml_file(path)
     if isinstance(data, dict) and "site" in data:
-        data = _merge_site(path, data)
+        data = _merge_site(path, data, Path(site_path) if site_path is not None else None)
     return parse_mission(data, source=str(path))
 
 
-def _merge_site(path: Path, data: dict) -> dict:
-    """Resolve ``site: FILE`` (relative to the mission): the site file gives ``workspace`` and
-    ``obstacles``, which the mission itself must then not repeat."""
-    site_ref = data["site"]
+def site_file(path: str | Path) -> Path | None:
+    """The site file a mission file names (``site:``, relative to the mission), or None."""
+    path = Path(path)
+    data = load_yaml_file(path)
+    if not isinstance(data, dict) or "site" not in data:
+        return None
+    return _site_path(path, data["site"])
+
+
+def _site_path(path: Path, site_ref) -> Path:
     if not isinstance(site_ref, str):
         raise MissionError(str(path), [MissionProblem(field="site", value=site_ref,
                                                       rule="must be the path of a site file")])
-    site_path = (path.parent / site_ref)
-    site = load_yaml_file(site_path)
+    return path.parent / site_ref
+
+
+def _merge_site(path: Path, data: dict, site_path: Path | None = None) -> dict:
+    """Resolve ``site: FILE`` (relative to the mission): the site file gives ``workspace`` and
+    ``obstacles``, which the mission itself must then not repeat."""
+    site_ref = data["site"]
+    named = _site_path(path, site_ref)  # also checks that site: is a path
+    site = load_yaml_file(site_path if site_path is not None else named)
     problems = []
     if not isinstance(site, dict):
         problems.append(MissionProblem(field="site", value=site_ref, rule="the site file must be a YAML mapping"))

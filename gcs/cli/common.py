@@ -36,8 +36,9 @@ def writable_dir(path: Path | str | None, option: str) -> Path | None:
 
 
 def add_flight_arguments(p: argparse.ArgumentParser) -> None:
-    """The arguments every flying front end takes: mission, --sim | --fleet, logs, preflight wait."""
-    p.add_argument("mission", type=Path)
+    """The arguments every flying front end takes: mission or plan bundle, --sim | --fleet, logs,
+    preflight wait."""
+    add_plan_arguments(p)
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--sim", action="store_true", help="fly the simulated fleet, started at the start slots")
     src.add_argument("--fleet", type=Path, help="fleet file (name, sysid, url, slot of each vehicle)")
@@ -46,6 +47,7 @@ def add_flight_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sim-param", action="append", default=[], metavar="NAME=VALUE",
                    help="(--sim) vehicle parameter at boot, e.g. LAND_SPEED=150; repeatable")
     add_positioning_arguments(p, flying=True)
+    add_conditions_arguments(p)
 
 
 def add_positioning_arguments(p: argparse.ArgumentParser, flying: bool) -> None:
@@ -62,3 +64,67 @@ def add_positioning_arguments(p: argparse.ArgumentParser, flying: bool) -> None:
         p.add_argument("--rtk", default=None, metavar="SOURCE",
                        help="RTK corrections to every vehicle: ntrip://[USER:PASS@]HOST[:PORT]/MOUNT, tcp:HOST:PORT, "
                             "serial:DEVICE[:BAUD] or file:PATH (default: the fleet file's rtk:)")
+
+
+def add_plan_arguments(p: argparse.ArgumentParser) -> None:
+    """What to fly: a mission file (planned here) or an approved plan bundle (--plan DIR)."""
+    p.add_argument("mission", type=Path, nargs="?", default=None, help="mission file (planned at start), or --plan DIR")
+    p.add_argument("--plan", type=Path, default=None, metavar="DIR",
+                   help="fly this plan bundle (written by: formation-gcs plan MISSION --out DIR), checked first")
+    p.add_argument("--replan", action="store_true",
+                   help="with --plan: plan afresh from the bundle's mission file as it is now, and fly that")
+
+
+def check_plan_arguments(args, seed_option: str | None = None) -> None:
+    """A mission file or --plan DIR, not both, not neither (BadInput)."""
+    if (args.mission is None) == (args.plan is None):
+        raise BadInput("give a mission file or --plan DIR (a bundle written by formation-gcs plan), one of the two")
+    if args.replan and args.plan is None:
+        raise BadInput("--replan goes with --plan DIR")
+    if seed_option and args.plan is not None and getattr(args, "seed", None) is not None:
+        raise BadInput(f"{seed_option} with --plan: the bundle was planned with its own seed (plan it again "
+                       "with --seed to change it)")
+
+
+def resolve_plan(args, *, seed: int | None = None, say=print):
+    """The plan the command flies (a :class:`gcs.mission_plan.MissionPlan` with its provenance):
+    the bundle of --plan (checked; PlanBundleError is bad input), or the mission file planned now."""
+    from ..plan_bundle import load_bundle, plan_file
+
+    if args.plan is not None:
+        mp = load_bundle(args.plan, replan=args.replan)
+        prov = mp.provenance
+        if prov.replaced:
+            say(f"--replan: planned afresh from {prov.inputs['mission']['path']} (digest {prov.short}); "
+                f"the bundle {args.plan} (digest {prov.replaced[:12]}) is not what flies")
+        else:
+            say(f"plan bundle {args.plan}: checked, digest {prov.short}")
+        return mp
+    return plan_file(args.mission, seed=seed)
+
+
+def add_conditions_arguments(p: argparse.ArgumentParser) -> None:
+    """The day's wind and battery (the GNSS class is in :func:`add_positioning_arguments`)."""
+    p.add_argument("--wind", default=None, metavar="SPEED[@FROM][,gust=G][,turb=T]",
+                   help="(simulated fleet, ArduPilot SITL) the day's wind: mean m/s, the compass direction it blows "
+                        "from, the peak speed in gusts, turbulence 1 sigma m/s; e.g. 5@270,gust=8")
+    p.add_argument("--battery", default=None, metavar="PCT",
+                   help="(simulated fleet) every vehicle's charge at take-off, percent (default 100)")
+
+
+def conditions_from(args):
+    """The :class:`sitl.conditions.Conditions` the arguments give (BadInput if they cannot be)."""
+    from sitl.conditions import Conditions, ConditionsError
+
+    try:
+        return Conditions.parse(args.wind, args.gnss, args.battery)
+    except ConditionsError as exc:
+        raise BadInput(str(exc)) from None
+
+
+def check_sim_only(args, conditions) -> None:
+    """The simulated fleet's own options need --sim (BadInput)."""
+    from sitl.conditions import Conditions
+
+    if not args.sim and (args.rtk_base or conditions != Conditions()):
+        raise BadInput("--rtk-base, --gnss, --wind and --battery set up the simulated fleet: they need --sim")

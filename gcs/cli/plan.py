@@ -11,13 +11,15 @@ from .common import EXIT_INFEASIBLE, EXIT_OK, writable_dir
 
 
 def _cmd_plan(args) -> int:
-    from ..mission_plan import plan_mission
+    from ..plan_bundle import plan_file, write_bundle
     from ..plan_output import write_outputs
 
-    mission = load_mission(args.mission)
+    load_mission(args.mission)  # bad input before the output folder is touched
     writable_dir(args.out, "--out")
-    mp = plan_mission(mission, seed=args.seed)
+    mp = plan_file(args.mission, seed=args.seed)
+    mission = mp.mission
     files = write_outputs(mp, Path(args.out), plots=not args.no_plots)
+    files.append(write_bundle(mp, Path(args.out), files))
     p = mp.plan
     print(f"mission {mission.name}: {'FEASIBLE' if mp.feasible else 'INFEASIBLE'}")
     print(f"  θ-PSO: {mission.planner.particles} particles x {mission.planner.iterations} iterations, "
@@ -49,6 +51,7 @@ def _cmd_plan(args) -> int:
         print("REFUSED: the plan breaks the mission's constraints:", file=sys.stderr)
         for r in mp.reasons[:50]:
             print(f"  - {r}", file=sys.stderr)
+    print(f"  plan digest {mp.provenance.digest} (fly this plan with: --plan {args.out})")
     print(f"  wrote {len(files)} files to {args.out}")
     return EXIT_OK if mp.feasible else EXIT_INFEASIBLE
 

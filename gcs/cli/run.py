@@ -1,7 +1,10 @@
 """``formation-gcs run``: the headless mission runner.
 
-Plans the mission, then flies it with the simulated fleet (``--sim``) or the vehicles of a fleet
-file (``--fleet``): preflight, take-off, the mission, return.  Exit 0 completed, 4 aborted (the
+Plans the mission (or checks the approved plan bundle of ``--plan DIR``), then flies it with the
+simulated fleet (``--sim``, in the day's ``--wind``/``--gnss``/``--battery``) or the vehicles of
+a fleet file (``--fleet``): preflight, take-off, the mission, return.  It says what it does as it
+flies (a line per phase and transition, a live status line on a terminal; ``--quiet``: only the
+report; ``--json``: one JSON event per line on stdout).  Exit 0 completed, 4 aborted (the
 reason printed), 5 preflight refused, 2 bad input, 130/143 left at once on a second SIGINT/SIGTERM.
 A signal in flight aborts (hold, then the mission's abort action) and waits for the vehicles to
 come down; a second one leaves at once (each vehicle's own GCS failsafe then brings it home; with
@@ -12,18 +15,21 @@ signal leaves at once.
 from __future__ import annotations
 
 import asyncio
+import builtins
 import logging
 import signal
 import sys
 from pathlib import Path
 
-from planning.mission import load_mission
 from sitl.faults import check_base_faults, check_fault_vehicles, parse_fault
 
 from ..fleet_file import load_fleet
 
 
-def _print_result(res, mp, log_dir) -> None:
+def _print_result(res, mp, log_dir, out=sys.stdout) -> None:
+    import functools
+
+    print = functools.partial(builtins.print, file=out)  # noqa: A001 - every line of the report to ``out``
     s = res.summary
     print(f"mission {mp.mission.name}: {res.outcome.upper()}")
     for sysid, td in s.get("crashed", {}).items():
@@ -91,9 +97,9 @@ class _Signals:
         self.main_task.cancel()
 
 
-async def _run(args, mp, faults, signals_out: dict) -> int:
+async def _run(args, mp, faults, conditions, signals_out: dict) -> int:
     from ..mission_run import FlightSession, fly, schedule_faults, simulated_fleet
-    from ..run_progress import ProgressPrinter
+    from ..run_progress import JsonLines, ProgressPrinter, emit_json
 
     log_dir = Path(args.log) if args.log else None
     sig = _Signals(asyncio.get_running_loop(), asyncio.current_task())
@@ -102,7 +108,7 @@ async def _run(args, mp, faults, signals_out: dict) -> int:
     async def session(fleet_cfg):
         async with FlightSession(mp, fleet_cfg, log_dir, rtk=args.rtk) as ex:
             sig.ex = ex
-            progress = ProgressPrinter(ex) if not args.quiet else None
+            progress = JsonLines(ex.log) if args.json else ProgressPrinter(ex) if not args.quiet else None
             schedule_faults(ex, fleet_cfg, faults)
             try:
                 return await fly(ex, preflight_wait=args.preflight_wait)
@@ -114,15 +120,17 @@ async def _run(args, mp, faults, signals_out: dict) -> int:
         if args.sim:
             async with simulated_fleet(mp, ready_delay=args.ready_delay, firmware=args.firmware, seed=args.sim_seed,
                                        truth_dir=Path(args.truth_dir) if args.truth_dir else None,
-                                       params=list(args.sim_param), gnss=args.gnss,
-                                       rtk_base=args.rtk_base) as (cfg, fleet):
+                                       params=list(args.sim_param), gnss=conditions.gnss, wind=conditions.wind,
+                                       battery_pct=conditions.battery_pct, rtk_base=args.rtk_base) as (cfg, fleet):
                 signals_out["fleet"] = fleet
                 res = await session(cfg)
         else:
             res = await session(load_fleet(args.fleet))
     finally:
         sig.close()
-    _print_result(res, mp, log_dir)
+    if args.json:
+        emit_json({"kind": "result", "outcome": res.outcome, "exit_code": res.exit_code, "summary": res.summary})
+    _print_result(res, mp, log_dir, out=sys.stderr if args.json else sys.stdout)
     return res.exit_code
 
 
@@ -146,34 +154,42 @@ def _left_at_once(signals_out: dict) -> int:
 
 
 def _cmd_run(args) -> int:
-    from .common import BadInput, writable_dir
     from ..corrections import parse_source
     from ..fleet_link import exit_now_if_left_alive
-    from ..mission_plan import plan_mission
+    from .common import BadInput, check_plan_arguments, check_sim_only, conditions_from, resolve_plan, writable_dir
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    mission = load_mission(args.mission)
+    check_plan_arguments(args, "--seed")
+    conditions = conditions_from(args)
     faults = [parse_fault(s) for s in args.inject]
     if faults and not args.sim:
         raise BadInput("--inject needs --sim (faults go to simulated vehicles' control sockets)")
-    if args.sim:
-        check_fault_vehicles(faults, len(mission.formation.offsets))
-        check_base_faults(faults, args.rtk_base)
-    elif args.rtk_base or args.gnss != "ideal":
-        raise BadInput("--rtk-base and --gnss set up the simulated fleet: they need --sim")
+    check_sim_only(args, conditions)
     if args.rtk:
         parse_source(args.rtk)  # a malformed source is bad input before anything starts
     writable_dir(args.log, "--log")
     writable_dir(args.truth_dir, "--truth-dir")
     fleet = load_fleet(args.fleet) if args.fleet else None  # bad fleet files are bad input, before anything flies
-    mp = plan_mission(mission, seed=args.seed)
+    human = sys.stderr if args.json else sys.stdout  # --json: stdout carries only JSON lines
+    mp = resolve_plan(args, seed=args.seed, say=lambda text: print(text, file=human, flush=True))
+    if args.sim:
+        check_fault_vehicles(faults, mp.trajectories.n_uavs)
+        check_base_faults(faults, args.rtk_base)
     if fleet is not None:
         fleet.check_formation(mp.trajectories.n_uavs, str(args.fleet))
-    print(f"planned {mission.name}: {'feasible' if mp.feasible else 'INFEASIBLE'}, "
-          f"{mp.trajectories.duration_s:.0f} s, {len(mp.trajectories.transitions)} transition(s)", flush=True)
+    prov = mp.provenance
+    print(f"planned {mp.mission.name}: {'feasible' if mp.feasible else 'INFEASIBLE'}, "
+          f"{mp.trajectories.duration_s:.0f} s, {len(mp.trajectories.transitions)} transition(s), "
+          f"plan digest {prov.short}", file=human, flush=True)
+    if args.json:
+        from ..run_progress import emit_json
+
+        emit_json({"kind": "planned", "mission": mp.mission.name, "feasible": mp.feasible,
+                   "duration_s": mp.trajectories.duration_s, "plan_digest": prov.digest, "plan_source": prov.source,
+                   "conditions": conditions.to_dict() if args.sim else None})
     signals_out: dict = {}
     try:
-        code = asyncio.run(_run(args, mp, faults, signals_out))
+        code = asyncio.run(_run(args, mp, faults, conditions, signals_out))
     except asyncio.CancelledError:
         code = _left_at_once(signals_out)
     exit_now_if_left_alive(code)
@@ -187,10 +203,14 @@ def register(sub) -> None:
     add_flight_arguments(p)
     p.add_argument("--inject", action="append", default=[], metavar="SPEC",
                    help="(--sim) fault KIND:SYSID@T[+DURATION][,key=value…], T on the mission clock; repeatable")
-    p.add_argument("--seed", type=int, default=None, help="override the mission's planner.seed")
+    p.add_argument("--seed", type=int, default=None, help="override the mission's planner.seed (not with --plan)")
     p.add_argument("--firmware", choices=("4x", "solo"), default="4x", help="(--sim) parameter-name generation")
     p.add_argument("--ready-delay", type=float, default=2.0, help="(--sim) simulated GPS/EKF warm-up, s")
     p.add_argument("--sim-seed", type=int, default=0, help="(--sim) wind/GPS noise seed")
     p.add_argument("--truth-dir", default=None, help="(--sim) folder for each vehicle's ground-truth CSV")
-    p.add_argument("--quiet", action="store_true", help="no progress lines while flying, only the final report")
+    out = p.add_mutually_exclusive_group()
+    out.add_argument("--quiet", action="store_true", help="no progress lines while flying, only the final report")
+    out.add_argument("--json", action="store_true",
+                     help="one JSON object per line on stdout (the flight's events as logged, then the result); "
+                          "the human report goes to stderr")
     p.set_defaults(func=_cmd_run)

@@ -15,14 +15,21 @@ from ..fleet_launch import build_specs, start_slot_homes
 
 
 def _cmd_sitl(args) -> int:
-    from .common import EXIT_BAD_INPUT, EXIT_OK, writable_dir
+    from sitl.conditions import ConditionsError
 
-    mission = load_mission(args.mission)
+    from .common import EXIT_BAD_INPUT, EXIT_OK, check_plan_arguments, conditions_from, resolve_plan, writable_dir
+
+    check_plan_arguments(args)
+    conditions = conditions_from(args)
+    if args.mission is not None:
+        load_mission(args.mission)  # bad input before anything is planned
     faults = [parse_fault(s) for s in args.inject]
-    check_fault_vehicles(faults, args.count or len(mission.formation.offsets))
-    check_base_faults(faults, args.rtk_base and not args.ardupilot)
     truth_dir = writable_dir(args.truth_dir, "--truth-dir")
-    homes = start_slot_homes(mission, args.count)
+    mp = resolve_plan(args, say=lambda text: print(text, flush=True))
+    mission = mp.mission
+    check_fault_vehicles(faults, args.count or mp.trajectories.n_uavs)
+    check_base_faults(faults, args.rtk_base and not args.ardupilot)
+    homes = start_slot_homes(mission, args.count, mp=mp)
     specs = build_specs(homes, base_port=args.base_port, truth_dir=truth_dir)
     if args.ardupilot:
         binary = find_arducopter(args.ardupilot)
@@ -35,14 +42,19 @@ def _cmd_sitl(args) -> int:
             return EXIT_BAD_INPUT
         try:
             fleet = ArduPilotFleet(specs, binary=binary, defaults=args.ardupilot_defaults, firmware=args.firmware,
-                                   gnss=args.gnss)
-        except ValueError as exc:
+                                   gnss=conditions.gnss, wind=conditions.wind, battery_pct=conditions.battery_pct)
+        except (ValueError, ConditionsError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return EXIT_BAD_INPUT
+        for note in fleet.notes:
+            print(f"note: {note}", flush=True)
+        print("ArduPilot SITL conditions: " + ", ".join(f"{k} {v:g}" for k, v in fleet.sim_params.items())
+              + f" (parameter files {fleet.param_file(specs[0]).parent.parent}/vehicle-N/formation.parm)", flush=True)
     else:
         f = mission.frame
         fleet = SimFleet(specs, firmware=args.firmware, ready_delay=args.ready_delay, faults=faults, seed=args.seed,
-                         params=list(args.sim_param), gnss=args.gnss,
+                         params=list(args.sim_param), gnss=conditions.gnss, wind=conditions.wind,
+                         battery_pct=conditions.battery_pct,
                          rtk_base_at=(f.lat0, f.lon0, f.alt0) if args.rtk_base else None)
     stop = threading.Event()
 
@@ -78,8 +90,10 @@ def _cmd_sitl(args) -> int:
 
 
 def register(sub) -> None:
+    from .common import add_conditions_arguments, add_plan_arguments, add_positioning_arguments
+
     p = sub.add_parser("sitl", help="start simulated (or ArduPilot SITL) vehicles at the mission's start slots")
-    p.add_argument("mission", type=Path)
+    add_plan_arguments(p)
     p.add_argument("--count", type=int, default=None, help="number of vehicles (default: the formation's size)")
     p.add_argument("--fleet-out", type=Path, default=None, help="write the fleet file here once all are ready")
     p.add_argument("--inject", action="append", default=[], metavar="SPEC",
@@ -88,13 +102,12 @@ def register(sub) -> None:
     p.add_argument("--ready-delay", type=float, default=5.0, help="simulated GPS/EKF warm-up, s (real: ~42 s)")
     p.add_argument("--ready-timeout", type=float, default=120.0)
     p.add_argument("--base-port", type=int, default=None, help="GCS ports base+1..base+N (default: free ports)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="the simulated vehicles' wind/GNSS noise seed")
     p.add_argument("--sim-param", action="append", default=[], metavar="NAME=VALUE",
                    help="simulated vehicles' parameter at boot, e.g. LAND_SPEED=150; repeatable")
     p.add_argument("--truth-dir", default=None, help="folder for each vehicle's ground-truth CSV")
     p.add_argument("--ardupilot", default=None, metavar="PATH/arducopter", help="run real ArduPilot SITL instead")
     p.add_argument("--ardupilot-defaults", default=None, help="copter defaults file (default: from the ArduPilot tree)")
-    from .common import add_positioning_arguments
-
     add_positioning_arguments(p, flying=False)
+    add_conditions_arguments(p)
     p.set_defaults(func=_cmd_sitl)

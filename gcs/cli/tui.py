@@ -8,11 +8,22 @@ from pathlib import Path
 def _cmd_tui(args) -> int:
     from planning.mission import load_mission
 
-    from .common import writable_dir
     from ..fleet_file import load_fleet
     from ..tui import make_app
+    from .common import check_plan_arguments, check_sim_only, conditions_from, resolve_plan, writable_dir
 
-    load_mission(args.mission)  # a bad mission file is bad input (exit 2), before the UI opens
+    check_plan_arguments(args)
+    conditions = conditions_from(args)
+    check_sim_only(args, conditions)
+    plan = None
+    if args.plan is not None:
+        plan = resolve_plan(args)  # a bundle that cannot be flown is bad input (exit 2), before the UI opens
+    else:
+        load_mission(args.mission)  # a bad mission file is bad input (exit 2), before the UI opens
+    if args.rehearsals is not None and not Path(args.rehearsals).is_dir():
+        from .common import BadInput
+
+        raise BadInput(f"--rehearsals {args.rehearsals}: no such folder")
     fleet = load_fleet(args.fleet) if args.fleet else None  # a bad fleet file is bad input (exit 2)
     writable_dir(args.log, "--log")
     if args.rtk:
@@ -21,7 +32,8 @@ def _cmd_tui(args) -> int:
         parse_source(args.rtk)  # a malformed --rtk is bad input (exit 2), before the UI opens
     app = make_app(args.mission, fleet=fleet, sim=args.sim, log_dir=Path(args.log) if args.log else None,
                    sim_params=args.sim_param, refresh_hz=args.refresh_hz, preflight_wait=args.preflight_wait,
-                   positioning={"gnss": args.gnss, "rtk_base": args.rtk_base, "rtk": args.rtk})
+                   positioning={"rtk_base": args.rtk_base, "rtk": args.rtk}, plan=plan, bundle=args.plan,
+                   replan=args.replan, conditions=conditions, rehearsals=args.rehearsals)
     app.run()
     return 0
 
@@ -32,4 +44,6 @@ def register(sub) -> None:
     p = sub.add_parser("tui", help="the field terminal UI (plan, preflight, fly, watch, abort)")
     add_flight_arguments(p)
     p.add_argument("--refresh-hz", type=float, default=10.0, help="panel refresh rate (at most 10)")
+    p.add_argument("--rehearsals", type=Path, default=None, metavar="DIR",
+                   help="folder with rehearsals (formation-gcs rehearse --out): shows whether this plan was rehearsed")
     p.set_defaults(func=_cmd_tui)

@@ -16,9 +16,12 @@ from .view import ViewModel, plan_view
 def make_app(mission: str | Path | Mission | None = None, *, fleet: FleetConfig | None = None, sim: bool | None = None,
              plan: MissionPlan | None = None, log_dir: Path | None = None, sim_params: list[str] | None = None,
              refresh_hz: float = 10.0, frozen_view: ViewModel | None = None, preflight_wait: float = 30.0,
-             clock=None, positioning: dict | None = None) -> FormationApp:
-    """The field UI for a mission (path or model).  A mission file that cannot be loaded gives the
-    app an error screen instead of an exception.  ``sim`` defaults to True when no fleet is given."""
+             clock=None, positioning: dict | None = None, bundle: Path | None = None, replan: bool = False,
+             conditions=None, rehearsals: Path | None = None) -> FormationApp:
+    """The field UI for a mission (path or model) or a plan bundle (``bundle``, with its checked
+    ``plan``).  A mission file that cannot be loaded gives the app an error screen instead of an
+    exception.  ``sim`` defaults to True when no fleet is given; ``conditions`` (wind, GNSS class,
+    battery) set up the simulated fleet; ``rehearsals`` is searched for rehearsals of the plan."""
     import time
 
     err = None
@@ -35,7 +38,8 @@ def make_app(mission: str | Path | Mission | None = None, *, fleet: FleetConfig 
                 err = exc
     session = OperatorSession(path, mission=m, fleet=fleet, sim=(fleet is None) if sim is None else sim,
                               log_dir=log_dir, sim_params=sim_params, plan=plan, preflight_wait=preflight_wait,
-                              positioning=positioning or {})
+                              positioning=positioning or {}, bundle=bundle, replan=replan, conditions=conditions,
+                              rehearsals=rehearsals)
     return FormationApp(session, refresh_hz=refresh_hz, frozen_view=frozen_view, load_error=err,
                         clock=clock or time.time)
 

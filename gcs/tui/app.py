@@ -202,7 +202,8 @@ class FormationApp(App):
         s = self.session
         ex = s.executor
         return build_view(s.mission.name if s.mission else "-", s.mp, ex.link if ex else None, ex,
-                          connection=s.connection, planning=s.planning, plan_progress=s.plan_progress)
+                          connection=s.connection, planning=s.planning, plan_progress=s.plan_progress,
+                          rehearsed=s.rehearsed)
 
     @staticmethod
     def _freeze_heap() -> None:

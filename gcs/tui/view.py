@@ -72,6 +72,8 @@ class ViewModel:
     positioning_need: str = ""        # what the plan needs of every vehicle's positioning
     corrections: str = ""             # the RTK feed: source, age, rate, message types, station ("" if none)
     positioning_hold: bool = False    # the formation holds while positioning recovers
+    plan_digest: str = ""             # the plan's digest and where it came from
+    rehearsed: str = ""               # whether a rehearsal of that digest was found
 
 
 def _base(mp: MissionPlan | None, name: str) -> ViewModel:
@@ -86,6 +88,8 @@ def _base(mp: MissionPlan | None, name: str) -> ViewModel:
     vm.d_com = c.d_com
     vm.transitions = [TransitionRecord(t.shape.kind, "-".join(t.labels), t.times) for t in tr.transitions]
     vm.plan_status = ("feasible" if mp.feasible else "INFEASIBLE") + f", {tr.duration_s:.0f} s"
+    if mp.provenance is not None:
+        vm.plan_digest = f"{mp.provenance.short} ({mp.provenance.source})"
     return vm
 
 
@@ -97,10 +101,11 @@ def _pair_figures(positions: list[np.ndarray]) -> tuple[float, float]:
 
 
 def build_view(name: str, mp: MissionPlan | None, link=None, executor=None, *, connection: str = "not connected",
-               planning: bool = False, plan_progress: float = 0.0) -> ViewModel:
+               planning: bool = False, plan_progress: float = 0.0, rehearsed: str = "") -> ViewModel:
     """The live view: plan, fleet link states and executor, read at one instant."""
     vm = _base(mp, name)
     vm.connection, vm.planning, vm.plan_progress = connection, planning, plan_progress
+    vm.rehearsed = rehearsed
     import time
     now = time.monotonic()
     feed = getattr(executor, "corrections", None)

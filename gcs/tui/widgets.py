@@ -258,6 +258,12 @@ class SafetyPanel(Static):
             out.append("MISSION COMPLETED\n", style="bold black on green")
         out.append(f"plan: {vm.plan_status or ('planning...' if vm.planning else 'none')}   link: {vm.connection}\n",
                    style=DIM)
+        if vm.plan_digest:
+            out.append(f"plan digest {vm.plan_digest}\n", style=DIM)
+        if vm.rehearsed:
+            out.append(f"rehearsed: {vm.rehearsed}\n",
+                       style=RED if vm.rehearsed.startswith("FAILED") else GREEN if vm.rehearsed.startswith("ok")
+                       else AMBER)
         if vm.positioning_hold:
             out.append("HOLDING: positioning below what the plan needs\n", style="bold black on yellow")
         if vm.corrections:

@@ -16,7 +16,8 @@ spectrum, scaled to variance ``sigma^2``, with seeded phases.
 
 Gusts: discrete "1 - cos" gusts (the MIL-F-8785C discrete gust shape) arriving as a Poisson
 process (mean interval :data:`GUST_INTERVAL_S`), each lasting 2-6 s, peaking at 50-100 % of
-``G - SPEED`` on top of the mean, from the mean wind's direction +/- 15 deg.
+``G - SPEED`` on top of the mean, from the mean wind's direction +/- 15 deg; where two overlap
+the stronger one blows, so no gust exceeds ``G`` (turbulence comes on top).
 
 The turbulence and the gusts are functions of wall time and the *air seed* only, so every
 vehicle process of a fleet (same seed) flies in the same air: the fleet's spacing (2-4 m) is far
@@ -159,14 +160,15 @@ class Air:
     def gust(self, t: float) -> tuple[float, float]:
         """(north, east) m/s of the discrete gusts at wall time ``t``."""
         b = int(math.floor(t / GUST_BUCKET_S))
-        wn = we = 0.0
+        best, toward_best = 0.0, 0.0
         for bucket in (b - 1, b):
             for start, dur, peak, toward in self.gusts_in(bucket):
                 if start <= t < start + dur:
                     g = 0.5 * peak * (1.0 - math.cos(2.0 * math.pi * (t - start) / dur))
-                    d = math.radians(toward)
-                    wn, we = wn + g * math.cos(d), we + g * math.sin(d)
-        return wn, we
+                    if g > best:  # overlapping gusts: the strongest, so no peak exceeds the stated gust
+                        best, toward_best = g, toward
+        d = math.radians(toward_best)
+        return best * math.cos(d), best * math.sin(d)
 
 
 class Wind:

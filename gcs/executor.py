@@ -437,7 +437,7 @@ class MissionExecutor:
         results = await self._send_holds(targets, self._hold_targets(targets, rule, sysids or [], now))
         t_sent = time.monotonic()
         self.abort_latency_ms = (t_sent - t_detect) * 1000.0
-        self.log.event("abort", reason=reason, rule=rule, sysids=self.abort_vehicles,
+        self.log.event("abort", reason=reason, rule=rule, sysids=self.abort_vehicles, clock=round(self.clock, 2),
                        latency_ms=round(self.abort_latency_ms, 1), held=[r.sysid for r in results if r.ok],
                        left_alone={str(k): m for k, m in self.left_alone.items()})
         self._set_phase("aborting", reason=reason)

@@ -20,7 +20,7 @@ def _colour(n: int) -> str:
     return COLOURS[n % len(COLOURS)]
 
 
-def _obstacles(ax, m) -> None:
+def draw_obstacles(ax, m) -> None:
     for o, (x, y, r, _h) in zip(m.obstacles, m.obstacle_array()):
         ax.add_patch(plt.Circle((x, y), r, color="0.35", zorder=2))
         ax.annotate(o.label, (x, y), xytext=(4, 4), textcoords="offset points", fontsize=8)
@@ -33,7 +33,7 @@ def write_plots(mp: MissionPlan, out: Path) -> list[Path]:
 
     fig, ax = plt.subplots(figsize=(9, 7))
     ax.add_patch(plt.Rectangle((e0, n0), e1 - e0, n1 - n0, fill=False, ls="--", color="0.5"))
-    _obstacles(ax, m)
+    draw_obstacles(ax, m)
     ax.plot(plan.samples[:, 0], plan.samples[:, 1], "k-", lw=1, label="centroid path")
     ax.plot(plan.nodes[:, 0], plan.nodes[:, 1], "k.", ms=6, label="waypoints")
     for n in range(traj.n_uavs):
@@ -45,7 +45,7 @@ def write_plots(mp: MissionPlan, out: Path) -> list[Path]:
     ax.set_ylabel("north (m)")
     ax.set_title(f"{m.name}: plan view")
     ax.legend(fontsize=7, loc="best")
-    files.append(_save(fig, out / "plan_view.png"))
+    files.append(save_figure(fig, out / "plan_view.png"))
 
     fig = plt.figure(figsize=(9, 7))
     ax3 = fig.add_subplot(projection="3d")
@@ -61,7 +61,7 @@ def write_plots(mp: MissionPlan, out: Path) -> list[Path]:
     ax3.set_zlabel("up (m)")
     ax3.set_title(f"{m.name}: 3-D view")
     ax3.legend(fontsize=7)
-    files.append(_save(fig, out / "view_3d.png"))
+    files.append(save_figure(fig, out / "view_3d.png"))
 
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
     for n in range(traj.n_uavs):
@@ -79,18 +79,18 @@ def write_plots(mp: MissionPlan, out: Path) -> list[Path]:
     a2.set_xlabel("mission time (s)")
     a1.legend(fontsize=7)
     a1.set_title(f"{m.name}: altitude and ground speed")
-    files.append(_save(fig, out / "altitude_speed.png"))
+    files.append(save_figure(fig, out / "altitude_speed.png"))
 
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot(np.arange(plan.history.size), plan.history)
     ax.set_xlabel("iteration")
     ax.set_ylabel("best cost J")
     ax.set_title(f"{m.name}: {plan.optimiser}-PSO convergence")
-    files.append(_save(fig, out / "convergence.png"))
+    files.append(save_figure(fig, out / "convergence.png"))
     return files
 
 
-def _save(fig, path: Path) -> Path:
+def save_figure(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -14,7 +14,7 @@ from sitl.faults import FaultSpecError
 
 from ..corrections import CorrectionsError
 from ..plan_bundle import PlanBundleError
-from . import plan, run, sitl, tui
+from . import plan, rehearse, run, sitl, tui
 from .common import EXIT_BAD_INPUT, BadInput
 
 
@@ -22,7 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="formation-gcs", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
-    for mod in (plan, sitl, run, tui):
+    for mod in (plan, sitl, run, tui, rehearse):
         mod.register(sub)
     return ap
 

@@ -1,0 +1,190 @@
+"""``formation-gcs rehearse``: N simulated flights of one plan in the day's conditions.
+
+Exit 0: every run flew and none failed (aborts are results, not failures); 6: a run failed on
+ground truth (true separation below 2 r_Q, an obstacle struck, a crash) or could not be flown;
+2 bad input; 3 the mission's plan is infeasible.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import sys
+import time
+from pathlib import Path
+
+from .common import (EXIT_INFEASIBLE, EXIT_OK, BadInput, add_conditions_arguments,
+                     add_plan_arguments, add_positioning_arguments, check_plan_arguments, conditions_from,
+                     writable_dir)
+
+
+def _faults(args, n_uavs: int) -> list[str] | str | None:
+    from sitl.faults import check_base_faults, check_fault_vehicles, parse_fault
+
+    specs = args.faults or []
+    if not specs:
+        return None
+    if "random" in specs:
+        if len(specs) > 1:
+            raise BadInput("--faults random draws one fault a run; it does not go with other --faults specs")
+        return "random"
+    faults = [parse_fault(s) for s in specs]
+    check_fault_vehicles(faults, n_uavs)
+    check_base_faults(faults, args.rtk_base)
+    return [f.to_spec() for f in faults]
+
+
+def _plan(args, out: Path):
+    """The plan every run flies and the bundle folder it is in (written under OUT/plan from a
+    mission file, so the runs and their replay commands name one bundle)."""
+    from ..plan_bundle import load_bundle, plan_file, write_bundle
+    from ..plan_output import write_outputs
+
+    if args.plan is not None:
+        if args.replan:
+            raise BadInput("rehearse --plan DIR flies the bundle as it is; plan it again to rehearse a new plan")
+        return load_bundle(args.plan), Path(args.plan)
+    mp = plan_file(args.mission)
+    folder = out / "plan"
+    files = write_outputs(mp, folder, plots=not args.no_plots)
+    write_bundle(mp, folder, files)
+    return mp, folder
+
+
+class _Progress:
+    """Runs done, running and the running tally: a rich progress bar on a terminal, else a line a run."""
+
+    def __init__(self, total: int):
+        self.bar = None
+        if sys.stdout.isatty():
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+            self.bar = Progress(TextColumn("rehearsal"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                                TextColumn("{task.description}"))
+            self.task = self.bar.add_task("starting", total=total)
+            self.bar.start()
+
+    def say(self, text: str) -> None:
+        if self.bar is not None:
+            self.bar.console.print(text, markup=False, highlight=False)
+        else:
+            print(text, flush=True)
+
+    def started(self, spec, tally) -> None:
+        fault = f", fault {spec.fault}" if spec.fault else ""
+        if self.bar is not None:
+            self.bar.update(self.task, description=tally.text())
+        self.say(f"run {spec.index} started (seed {spec.seed}{fault}); {tally.text()}")
+
+    def done(self, spec, rec, tally) -> None:
+        t = rec.get("truth") or {}
+        sep, clr = t.get("min_separation_m"), t.get("min_clearance_m")
+        what = rec["outcome"] + (f" ({rec.get('abort_rule')})" if rec.get("outcome") == "aborted" else "")
+        figs = (f", true min separation {sep:.2f} m, clearance {clr:.2f} m" if sep is not None and clr is not None
+                else f": {rec.get('error')}" if rec.get("error") else "")
+        lead = "FAILED " if rec.get("failures") else ""
+        if self.bar is not None:
+            self.bar.update(self.task, advance=1, description=tally.text())
+        self.say(f"{lead}run {spec.index}: {what}{figs}; {tally.text()}")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+
+
+def _print_report(report: dict, out: Path) -> None:
+    tot = report["totals"]
+    for f in report["failures"]:
+        print(f"FAILED run {f['run']}: " + "; ".join(str(w) for w in f["why"]))
+        print(f"  replay alone: {f['replay']}")
+    print(f"rehearsal of {report['mission']} (plan digest {str(report['plan_digest'])[:12]}), {tot['runs']} runs in "
+          f"{report['wall_time_s']:.0f} s, {report['parallel']} at a time, wind {report['conditions']['wind_spec']}, "
+          f"GNSS {report['conditions']['gnss']}, battery {report['conditions']['battery_pct']:g} %")
+    print(f"  completed {tot['completed']}, aborted {tot['aborted']}"
+          + (f" ({', '.join(f'{k} {v}' for k, v in tot['abort_rules'].items())})" if tot["abort_rules"] else "")
+          + f", refused {tot['refused']}, crashed {tot['crashed']}, errors {tot['errors']}; FAILED {tot['failures']}")
+    for key, label in (("true_min_separation_m", "true min separation"), ("true_min_clearance_m", "true min clearance"),
+                       ("true_max_tracking_error_m", "true max tracking error")):
+        p = tot.get(key)
+        if p:
+            print(f"  {label}: min {p['min']:.2f}, p5 {p['p5']:.2f}, median {p['p50']:.2f}, max {p['max']:.2f} m")
+    lim = tot["limits"]
+    print(f"  limits: 2 r_Q {lim['two_r_q_m']:.2f} m, abort below {lim['abort_separation_m']:.2f} m, strike below "
+          f"{lim['strike_clearance_m']:.2f} m clearance")
+    if tot.get("max_abs_t_deviation_s") is not None:
+        print(f"  t1-t4: largest deviation from plan {tot['max_abs_t_deviation_s']:.2f} s")
+    if tot["not_real_time_runs"]:
+        print(f"  WARNING: runs {tot['not_real_time_runs']} streamed setpoints below 18 Hz (the machine was too "
+              "busy: lower --parallel)")
+    print(f"  report {out / 'rehearsal.json'}")
+
+
+def _cmd_rehearse(args) -> int:
+    from ..fleet_link import exit_now_if_left_alive
+    from ..rehearsal import EXIT_REHEARSAL_FAILED, max_parallel, plan_runs, rehearse, write_report
+
+    check_plan_arguments(args)
+    if args.runs < 1:
+        raise BadInput(f"--runs {args.runs}: at least 1 run")
+    if args.parallel < 1:
+        raise BadInput(f"--parallel {args.parallel}: at least 1")
+    cap = max_parallel()
+    parallel = args.parallel
+    if parallel > cap:
+        print(f"warning: --parallel {parallel} is more than this machine flies in real time ({cap}: 1.5 runs a "
+              f"core); flying {cap} at a time", file=sys.stderr)
+        parallel = cap
+    parallel = min(parallel, args.runs)
+    conditions = conditions_from(args)
+    out = writable_dir(args.out, "--out")
+    mp, bundle = _plan(args, out)
+    if not mp.feasible:
+        print("REFUSED: the plan breaks the mission's constraints; nothing to rehearse:", file=sys.stderr)
+        for r in mp.reasons[:20]:
+            print(f"  - {r}", file=sys.stderr)
+        return EXIT_INFEASIBLE
+    faults = _faults(args, mp.trajectories.n_uavs)
+    specs = plan_runs(args.runs, args.seed, faults, mp, out)
+    print(f"rehearsing {mp.mission.name} (plan digest {mp.provenance.short}, bundle {bundle}): {args.runs} run(s), "
+          f"{parallel} at a time, wind {conditions.wind.to_spec()}, GNSS {conditions.gnss}, battery "
+          f"{conditions.battery_pct:g} %" + (f", faults {faults if faults == 'random' else ' '.join(faults)}"
+                                              if faults else ""), flush=True)
+    progress = _Progress(len(specs))
+    t0 = time.monotonic()
+    try:
+        records = asyncio.run(rehearse(mp, bundle, specs, conditions, parallel=parallel, rtk_base=args.rtk_base,
+                                       on_start=progress.started, on_done=progress.done))
+    except KeyboardInterrupt:
+        progress.close()
+        print("interrupted: the runs under way were aborted and landed", file=sys.stderr)
+        return 130
+    progress.close()
+    report = write_report(out, mp, bundle, records, conditions, faults=faults, seed=args.seed, parallel=parallel,
+                          wall_s=time.monotonic() - t0)
+    if not args.no_plots:
+        from ..rehearsal_plots import write_rehearsal_plots
+
+        for p in write_rehearsal_plots(mp, report, out):
+            print(f"  figure {p}")
+    _print_report(report, out)
+    code = EXIT_REHEARSAL_FAILED if report["failures"] else EXIT_OK
+    exit_now_if_left_alive(code)
+    return code
+
+
+def register(sub) -> None:
+    p = sub.add_parser("rehearse", help="fly one plan N times on the simulated fleet in the day's conditions, "
+                                        "judged on ground truth")
+    add_plan_arguments(p)
+    p.add_argument("--runs", type=int, required=True, help="number of simulated flights")
+    p.add_argument("--parallel", type=int, default=1, help="flights at once (capped at what the machine flies in "
+                                                           "real time: 1.5 a core)")
+    p.add_argument("--faults", action="append", default=[], metavar="SPEC|random",
+                   help="a fault every run gets (KIND:SYSID@T[+D],…, T on the mission clock; repeatable), or "
+                        "'random': one fault a run drawn from a stated list at a random time")
+    p.add_argument("--seed", type=int, default=1, help="run i flies with --sim-seed SEED+i-1 (wind, GNSS noise) and "
+                                                       "draws its random fault from (SEED, i)")
+    p.add_argument("--out", type=Path, required=True, help="folder for rehearsal.json, the figures and every run")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    add_positioning_arguments(p, flying=False)
+    add_conditions_arguments(p)
+    p.set_defaults(func=_cmd_rehearse)

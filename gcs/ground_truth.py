@@ -1,0 +1,138 @@
+"""What really flew: a simulated flight's truth CSVs (one per vehicle, written by the vehicle
+simulator, not by this GCS) read into the mission's ENU frame, and the figures a flight is judged
+by on them: true separation, true obstacle clearance, true tracking error against the setpoints
+the GCS sent (its telemetry CSV).  ENU metres; times are Unix epoch seconds.
+
+"Airborne" is more than :data:`AIRBORNE_M` above the ground.  A pair's separation counts while
+either of the two is airborne (a vehicle flown over a landed one counts); clearance counts while
+the vehicle is airborne.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from planning.geometry import surface_distance
+from planning.mission import Mission
+
+AIRBORNE_M = 0.3
+GRID_S = 0.05  # common time grid of the fleet's truth, s
+
+
+@dataclass
+class Truth:
+    """One vehicle's truth: t (T,) epoch s, enu (T, 3) m in the mission frame, wind (T, 2) n/e m/s."""
+
+    sysid: int
+    t: np.ndarray
+    enu: np.ndarray
+    wind: np.ndarray
+
+
+def read_truth(path: Path, sysid: int, mission: Mission) -> Truth:
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    if not rows:
+        raise ValueError(f"{path}: truth CSV has no rows")
+    col = {k: np.array([float(r[k]) for r in rows]) for k in ("t", "lat", "lon", "down")}
+    e, n, _ = mission.frame.to_enu(col["lat"], col["lon"])
+    wind = (np.stack([[float(r.get("wind_n") or 0.0) for r in rows], [float(r.get("wind_e") or 0.0) for r in rows]],
+                     axis=1))
+    return Truth(sysid, col["t"], np.stack([e, n, -col["down"]], axis=1), wind)
+
+
+def _on_grid(truths: list[Truth]) -> tuple[np.ndarray, np.ndarray]:
+    t0 = max(tr.t[0] for tr in truths)
+    t1 = min(tr.t[-1] for tr in truths)
+    grid = np.arange(t0, t1, GRID_S)
+    pos = np.stack([np.stack([np.interp(grid, tr.t, tr.enu[:, k]) for k in range(3)], axis=1) for tr in truths])
+    return grid, pos  # (T,), (N, T, 3)
+
+
+@dataclass
+class TruthFigures:
+    min_separation_m: float | None        # smallest true distance between two vehicles
+    min_separation_pair: list[int] | None
+    min_separation_t: float | None        # epoch s
+    min_clearance_m: float | None         # smallest true distance from a vehicle's centre to an obstacle surface
+    min_clearance_uav: int | None
+    min_clearance_obstacle: str | None
+    max_tracking_error_m: float | None    # largest |true position - setpoint sent| during the mission
+    max_wind_mps: float | None            # strongest wind any vehicle flew in
+    duration_s: float
+
+    def to_dict(self) -> dict:
+        return {k: (round(v, 4) if isinstance(v, float) and math.isfinite(v) else v) for k, v in asdict(self).items()}
+
+
+def tracking_errors(truth: Truth, telemetry_csv: Path, window: tuple[float, float] | None = None) -> np.ndarray:
+    """|true position - setpoint| (m) at every telemetry row with a setpoint and a mission clock,
+    within ``window`` (epoch s: the mission, from its start to its completion or abort; after that
+    the vehicles fly the return, not the setpoints)."""
+    lo, hi = window if window is not None else (-math.inf, math.inf)
+    out = []
+    with open(telemetry_csv, newline="") as fh:
+        for r in csv.DictReader(fh):
+            if not r.get("mission_t") or not r.get("sp_east"):
+                continue
+            t = float(r["t"])
+            if t < max(truth.t[0], lo) or t > min(truth.t[-1], hi):
+                continue
+            p = np.array([np.interp(t, truth.t, truth.enu[:, k]) for k in range(3)])
+            sp = np.array([float(r["sp_east"]), float(r["sp_north"]), float(r["sp_up"])])
+            out.append(float(np.linalg.norm(p - sp)))
+    return np.array(out)
+
+
+def truth_figures(truths: list[Truth], mission: Mission, telemetry: dict[int, Path] | None = None,
+                  mission_window: tuple[float, float] | None = None) -> TruthFigures:
+    """The figures of one flight on ground truth (``telemetry``: sysid -> the GCS's telemetry CSV;
+    ``mission_window``: epoch s of the mission's start and end, for the tracking error)."""
+    grid, pos = _on_grid(truths)
+    airborne = pos[:, :, 2] > AIRBORNE_M
+    best = (math.inf, None, None)
+    for a, b in itertools.combinations(range(len(truths)), 2):
+        mask = airborne[a] | airborne[b]
+        if not mask.any():
+            continue
+        d = np.linalg.norm(pos[a] - pos[b], axis=1)
+        d = np.where(mask, d, np.inf)
+        k = int(np.argmin(d))
+        if d[k] < best[0]:
+            best = (float(d[k]), [truths[a].sysid, truths[b].sysid], float(grid[k]))
+    obstacles = mission.obstacle_array()
+    clear = (math.inf, None, None)
+    if obstacles.size:
+        for n, tr in enumerate(truths):
+            if not airborne[n].any():
+                continue
+            dist = surface_distance(pos[n][airborne[n]], obstacles)  # (T', K)
+            k = np.unravel_index(int(np.argmin(dist)), dist.shape)
+            if dist[k] < clear[0]:
+                clear = (float(dist[k]), tr.sysid, mission.obstacles[int(k[1])].label)
+    track = []
+    for tr in truths:
+        path = (telemetry or {}).get(tr.sysid)
+        if path is not None and Path(path).is_file():
+            errs = tracking_errors(tr, Path(path), mission_window)
+            if errs.size:
+                track.append(float(errs.max()))
+    winds = [float(np.hypot(tr.wind[:, 0], tr.wind[:, 1]).max()) for tr in truths if tr.wind.size]
+    fin = (lambda v: v if math.isfinite(v) else None)
+    return TruthFigures(
+        min_separation_m=fin(best[0]), min_separation_pair=best[1], min_separation_t=best[2],
+        min_clearance_m=fin(clear[0]), min_clearance_uav=clear[1], min_clearance_obstacle=clear[2],
+        max_tracking_error_m=max(track) if track else None, max_wind_mps=max(winds) if winds else None,
+        duration_s=float(grid[-1] - grid[0]) if grid.size else 0.0)
+
+
+def centroid_at(truths: list[Truth], t: float) -> tuple[float, float, float]:
+    """The fleet's true centroid (ENU m) at epoch ``t``."""
+    p = np.mean([[np.interp(t, tr.t, tr.enu[:, k]) for k in range(3)] for tr in truths], axis=0)
+    return float(p[0]), float(p[1]), float(p[2])

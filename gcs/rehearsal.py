@@ -79,10 +79,13 @@ class RunSpec:
     seed: int              # --sim-seed of the run
     fault: str | None      # --inject spec
     folder: Path
+    sim_params: tuple[str, ...] = ()  # --sim-param NAME=VALUE of the simulated vehicles
 
     def run_args(self, bundle: Path, conditions: Conditions, rtk_base: bool) -> list[str]:
         """The arguments of ``formation-gcs`` that fly this run (without its log folders)."""
         args = ["run", "--plan", str(bundle), "--sim", "--sim-seed", str(self.seed), *conditions.cli_args()]
+        for item in self.sim_params:
+            args += ["--sim-param", item]
         if rtk_base:
             args.append("--rtk-base")
         return args + _inject_args(self.fault)
@@ -94,7 +97,8 @@ class RunSpec:
                            "--truth-dir", str(self.folder / "replay" / "truth")])
 
 
-def plan_runs(runs: int, seed: int, faults: list[str] | str | None, mp: MissionPlan, out: Path) -> list[RunSpec]:
+def plan_runs(runs: int, seed: int, faults: list[str] | str | None, mp: MissionPlan, out: Path,
+              sim_params: list[str] | None = None) -> list[RunSpec]:
     """The runs: seeds ``seed``..``seed + runs - 1``; ``faults`` "random", a list of specs every
     run gets (as one comma-free spec each), or None."""
     specs = []
@@ -107,7 +111,7 @@ def plan_runs(runs: int, seed: int, faults: list[str] | str | None, mp: MissionP
             fault = ";".join(faults)
         else:
             fault = None
-        specs.append(RunSpec(i, s, fault, out / "runs" / f"run-{i:03d}"))
+        specs.append(RunSpec(i, s, fault, out / "runs" / f"run-{i:03d}", tuple(sim_params or ())))
     return specs
 
 

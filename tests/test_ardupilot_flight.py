@@ -55,3 +55,58 @@ def test_alignment_mission_flies_on_real_arducopter_sitl(tmp_path):
         modes = {row["mode"] for row in csv.DictReader(fh)}
     assert {"GUIDED", "RTL"} <= modes, modes
     assert summary["vehicles"] == {"1": "landed, disarmed", "2": "landed, disarmed", "3": "landed, disarmed"}
+
+
+@pytest.mark.slow
+def test_the_days_wind_is_ardupilot_sitls_own_parameters(tmp_path):
+    """``sitl --ardupilot --wind`` writes SIM_WIND_* into each instance's parameter file, and the
+    running firmware reports them back (PARAM_VALUE) after boot."""
+    import re
+    from pathlib import Path
+
+    import yaml
+    from pymavlink import mavutil
+
+    from sitl.fleet import find_arducopter
+
+    binary = find_arducopter()
+    if binary is None:
+        pytest.skip("no ArduPilot SITL: put arducopter on PATH or set ARDUPILOT_SITL to run this test")
+    fleet_file = tmp_path / "fleet.yaml"
+    want = {"SIM_WIND_SPD": 5.0, "SIM_WIND_DIR": 270.0, "SIM_WIND_T": 1.0, "SIM_GPS1_ACC": 1.2}
+    with sitl_cli(MISSION, fleet_file, "--ardupilot", binary, "--wind", "5@270,gust=8", "--gnss", "standalone") as p:
+        assert fleet_file.exists(), "the SITL fleet never became ready"
+        lines = []
+        while not lines or "fleet file written" not in lines[-1]:
+            lines.append(p.stdout.readline())
+            assert lines[-1], "".join(lines)
+        said = next(ln for ln in lines if ln.startswith("ArduPilot SITL conditions:"))
+        assert "SIM_WIND_SPD 5, SIM_WIND_DIR 270" in said
+        assert any("no discrete gusts" in ln for ln in lines)
+        folder = Path(re.search(r"parameter files (\S+)/vehicle-N", said).group(1))
+        turb = None
+        for n in (1, 2, 3):
+            text = (folder / f"vehicle-{n}" / "formation.parm").read_text()
+            for name, value in want.items():
+                assert f"{name} {value:g}\n" in text, (n, name, text)
+            turb = float(re.search(r"SIM_WIND_TURB (\S+)", text).group(1))
+        assert turb is not None and turb > 1.5  # the gusts folded into the turbulence
+        port = int(yaml.safe_load(fleet_file.read_text())["vehicles"][0]["url"].rsplit(":", 1)[1])
+        m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}")
+        try:
+            assert m.wait_heartbeat(timeout=60) is not None
+            got = {}
+            for name in [*want, "SIM_WIND_TURB"]:
+                for _ in range(5):
+                    m.mav.param_request_read_send(m.target_system, m.target_component, name.encode(), -1)
+                    msg = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=3)
+                    while msg is not None and msg.param_id != name:
+                        msg = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=3)
+                    if msg is not None:
+                        got[name] = msg.param_value
+                        break
+        finally:
+            m.close()
+    for name, value in want.items():
+        assert got.get(name) == pytest.approx(value, abs=1e-3), (name, got)
+    assert got["SIM_WIND_TURB"] == pytest.approx(turb, abs=1e-3)

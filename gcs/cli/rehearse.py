@@ -143,7 +143,7 @@ def _cmd_rehearse(args) -> int:
             print(f"  - {r}", file=sys.stderr)
         return EXIT_INFEASIBLE
     faults = _faults(args, mp.trajectories.n_uavs)
-    specs = plan_runs(args.runs, args.seed, faults, mp, out)
+    specs = plan_runs(args.runs, args.seed, faults, mp, out, args.sim_param)
     print(f"rehearsing {mp.mission.name} (plan digest {mp.provenance.short}, bundle {bundle}): {args.runs} run(s), "
           f"{parallel} at a time, wind {conditions.wind.to_spec()}, GNSS {conditions.gnss}, battery "
           f"{conditions.battery_pct:g} %" + (f", faults {faults if faults == 'random' else ' '.join(faults)}"
@@ -185,6 +185,8 @@ def register(sub) -> None:
                                                        "draws its random fault from (SEED, i)")
     p.add_argument("--out", type=Path, required=True, help="folder for rehearsal.json, the figures and every run")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--sim-param", action="append", default=[], metavar="NAME=VALUE",
+                   help="simulated vehicles' parameter at boot (as the real fleet has it), e.g. LAND_SPEED=150")
     add_positioning_arguments(p, flying=False)
     add_conditions_arguments(p)
     p.set_defaults(func=_cmd_rehearse)

@@ -106,15 +106,21 @@ async def _run(args, mp, faults, conditions, signals_out: dict) -> int:
     signals_out["signals"] = sig
 
     async def session(fleet_cfg):
-        async with FlightSession(mp, fleet_cfg, log_dir, rtk=args.rtk) as ex:
-            sig.ex = ex
-            progress = JsonLines(ex.log) if args.json else ProgressPrinter(ex) if not args.quiet else None
-            schedule_faults(ex, fleet_cfg, faults)
-            try:
-                return await fly(ex, preflight_wait=args.preflight_wait)
-            finally:
-                if progress is not None:
-                    progress.close()
+        fs = FlightSession(mp, fleet_cfg, log_dir, rtk=args.rtk)
+        lines = JsonLines(fs.log) if args.json else None  # every event, from the session's first to its last
+        try:
+            async with fs as ex:
+                sig.ex = ex
+                progress = ProgressPrinter(ex) if not (args.quiet or args.json) else None
+                schedule_faults(ex, fleet_cfg, faults)
+                try:
+                    return await fly(ex, preflight_wait=args.preflight_wait)
+                finally:
+                    if progress is not None:
+                        progress.close()
+        finally:
+            if lines is not None:
+                lines.close()
 
     try:
         if args.sim:

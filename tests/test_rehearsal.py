@@ -1,0 +1,214 @@
+"""Rehearse what you will fly (issue 12), end to end on the simulated fleet with the real CLI:
+a plan bundle flown with its digest in every log, the day's conditions, ``--json`` lines, a
+terminal that sees the phases as they happen, and ``rehearse`` judged against the simulators'
+own truth CSVs, recomputed here."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import pty
+import select
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planning.geometry import surface_distance
+from planning.mission import load_mission
+
+from .gcs_helpers import SIM_FAST
+from .truth import load_truth
+
+ROOT = Path(__file__).resolve().parents[1]
+ALIGNMENT = ROOT / "missions" / "bridge-alignment.yaml"
+FAST = [a for p in SIM_FAST for a in ("--sim-param", p)]
+
+
+def _cli(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "gcs.cli", *map(str, args)], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)
+
+
+def _truth_figures(folder: Path, m) -> tuple[float, float]:
+    """This test's own reading of a run's truth CSVs: the smallest distance between two vehicles
+    while either flies, and the smallest distance of a flying vehicle to an obstacle surface."""
+    truths = [load_truth(p, m.frame) for p in sorted(folder.glob("truth-*.csv"))]
+    t0, t1 = max(tr["t"][0] for tr in truths), min(tr["t"][-1] for tr in truths)
+    grid = np.arange(t0, t1, 0.05)
+    pos = np.stack([np.stack([np.interp(grid, tr["t"], tr["enu"][:, k]) for k in range(3)], axis=1) for tr in truths])
+    up = pos[:, :, 2] > 0.3
+    sep = min(np.linalg.norm(pos[a] - pos[b], axis=1)[up[a] | up[b]].min()
+              for a, b in itertools.combinations(range(len(truths)), 2))
+    clear = min(surface_distance(pos[n][up[n]], m.obstacle_array()).min() for n in range(len(truths)))
+    return float(sep), float(clear)
+
+
+@pytest.mark.slow
+def test_run_flies_the_bundle_in_the_days_conditions_and_talks_json(tmp_path):
+    bundle = tmp_path / "P"
+    assert _cli("plan", ALIGNMENT, "--out", bundle, "--no-plots").returncode == 0
+    digest = json.loads((bundle / "bundle.json").read_text())["digest"]
+    log, truth = tmp_path / "L", tmp_path / "T"
+    p = _cli("run", "--plan", bundle, "--sim", "--json", "--battery", "70", "--wind", "3@90", "--log", log,
+             "--truth-dir", truth, "--ready-delay", "1", *FAST, timeout=400)
+    assert p.returncode == 0, p.stderr[-3000:]
+    # --json: stdout is one JSON object per line and nothing else; the report went to stderr
+    recs = [json.loads(line) for line in p.stdout.splitlines()]
+    assert all(isinstance(r, dict) and "kind" in r for r in recs)
+    assert recs[0]["kind"] == "planned" and recs[0]["plan_digest"] == digest
+    assert recs[0]["conditions"]["wind"]["from_deg"] == 90.0 and recs[0]["conditions"]["battery_pct"] == 70.0
+    assert recs[-1]["kind"] == "result" and recs[-1]["exit_code"] == 0
+    assert recs[-1]["summary"]["plan_digest"] == digest
+    times = [r["t"] for r in recs[1:-1]]
+    assert times == sorted(times) and len(times) > 50
+    phases = [r["phase"] for r in recs if r["kind"] == "phase"]
+    assert phases.index("takeoff") < phases.index("mission") < phases.index("landed")
+    logged = [json.loads(x) for x in (log / "events.jsonl").read_text().splitlines()]
+    assert [r["kind"] for r in recs[1:-1]] == [r["kind"] for r in logged]  # the same events as the log
+    assert "COMPLETED" in p.stderr and f"plan bundle {bundle}: checked, digest {digest[:12]}" in p.stderr
+    # every log names the plan flown
+    assert json.loads((log / "summary.json").read_text())["plan_digest"] == digest
+    assert logged[0]["kind"] == "session" and logged[0]["plan_digest"] == digest
+    # the conditions, on ground truth: 70 % at take-off, wind from the east (blowing toward the west)
+    m = load_mission(ALIGNMENT)
+    for n in (1, 2, 3):
+        rows = (truth / f"truth-{n}.csv").read_text().splitlines()
+        head = rows[0].split(",")
+        first, last = (dict(zip(head, rows[k].split(","))) for k in (1, -1))
+        assert float(first["battery_pct"]) == pytest.approx(70.0) and float(last["battery_pct"]) < 70.0
+        wind_e = np.array([float(r.split(",")[head.index("wind_e")]) for r in rows[1:]])
+        assert wind_e.mean() == pytest.approx(-3.0, abs=0.5)
+    tel = (log / "telemetry-1.csv").read_text().splitlines()
+    col = tel[0].split(",").index("battery_pct")
+    seen = [float(r.split(",")[col]) for r in tel[1:] if r.split(",")[col]]
+    assert max(seen) <= 70.0 + 1e-6  # what the GCS read from the vehicle
+    sep, clear = _truth_figures(truth, m)
+    assert sep >= 2 * m.constraints.r_q and clear > m.constraints.r_q
+
+
+def _read_pty(fd: int, until: float) -> bytes:
+    out = b""
+    while time.monotonic() < until:
+        r, _, _ = select.select([fd], [], [], 0.2)
+        if not r:
+            continue
+        try:
+            chunk = os.read(fd, 65536)
+        except OSError:
+            break
+        if not chunk:
+            break
+        out += chunk
+    return out
+
+
+@pytest.mark.slow
+def test_a_terminal_sees_the_phases_as_they_happen(tmp_path):
+    master, slave = pty.openpty()
+    env = dict(os.environ, TERM="xterm-256color", COLUMNS="140", LINES="40")
+    p = subprocess.Popen([sys.executable, "-m", "gcs.cli", "run", str(ALIGNMENT), "--sim", "--ready-delay", "1",
+                          "--log", str(tmp_path / "L"), *FAST], stdin=slave, stdout=slave, stderr=slave, cwd=ROOT,
+                         env=env, close_fds=True)
+    os.close(slave)
+    seen = b""
+    try:
+        deadline = time.monotonic() + 120
+        while b"phase mission" not in seen and time.monotonic() < deadline:
+            seen += _read_pty(master, time.monotonic() + 0.5)
+        assert b"phase mission" in seen, seen.decode(errors="replace")[-2000:]
+        assert p.poll() is None  # said while flying, not at the end
+        seen += _read_pty(master, time.monotonic() + 3.0)
+        text = seen.decode(errors="replace")
+        assert "phase takeoff" in text and text.index("phase takeoff") < text.index("phase mission")
+        assert "| clock " in text and "min sep" in text  # the live status line (rich) under the event lines
+        assert "\x1b[" in text                           # drawn in place on the terminal
+        p.send_signal(signal.SIGINT)  # in the air: abort, then land and leave
+        deadline = time.monotonic() + 120
+        while p.poll() is None and time.monotonic() < deadline:
+            seen += _read_pty(master, time.monotonic() + 0.5)
+        seen += _read_pty(master, time.monotonic() + 0.5)
+        assert p.returncode == 4, seen.decode(errors="replace")[-2000:]
+        assert "phase ABORTING" in seen.decode(errors="replace")
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(10)
+        os.close(master)
+
+
+@pytest.mark.slow
+def test_rehearsal_figures_agree_with_ground_truth(tmp_path):
+    out = tmp_path / "R"
+    p = _cli("rehearse", ALIGNMENT, "--runs", 3, "--parallel", 3, "--wind", "5@270,gust=8", "--out", out, *FAST,
+             timeout=900)
+    report = json.loads((out / "rehearsal.json").read_text())
+    assert p.returncode == (6 if report["failures"] else 0), p.stdout[-3000:] + p.stderr[-2000:]
+    m = load_mission(ALIGNMENT)
+    bundle_digest = json.loads((out / "plan" / "bundle.json").read_text())["digest"]
+    assert report["plan_digest"] == bundle_digest and report["conditions"]["wind_spec"] == "5@270,gust=8"
+    runs = report["runs"]
+    assert [r["run"] for r in runs] == [1, 2, 3] and [r["seed"] for r in runs] == [1, 2, 3]
+    seps = []
+    for r in runs:
+        for key in ("seed", "conditions", "fault", "outcome", "abort_rule", "abort_clock_s", "truth", "t_deviation_s",
+                    "failures", "replay"):
+            assert key in r, (key, r)
+        assert r["outcome"] in ("completed", "aborted"), r
+        summary = json.loads((Path(r["folder"]) / "log" / "summary.json").read_text())
+        assert summary["plan_digest"] == bundle_digest  # every run flew the one bundle
+        sep, clear = _truth_figures(Path(r["folder"]) / "truth", m)
+        assert r["truth"]["min_separation_m"] == pytest.approx(sep, abs=0.01)
+        assert r["truth"]["min_clearance_m"] == pytest.approx(clear, abs=0.01)
+        assert bool(r["failures"]) == (sep < 2 * m.constraints.r_q or clear < m.constraints.r_q)
+        assert f"--plan {out / 'plan'}" in r["replay"] and f"--sim-seed {r['seed']}" in r["replay"]
+        assert "--wind 5@270,gust=8" in r["replay"]
+        if r["outcome"] == "aborted":
+            assert r["abort_rule"] and r["abort_clock_s"] is not None and len(r["abort_at_enu"]) == 3
+        seps.append(sep)
+    tot = report["totals"]
+    assert tot["runs"] == 3 and tot["completed"] + tot["aborted"] == 3
+    assert tot["completion_rate"] == pytest.approx(tot["completed"] / 3)
+    assert sum(tot["abort_rules"].values()) == tot["aborted"]
+    assert tot["true_min_separation_m"]["p50"] == pytest.approx(float(np.median(seps)), abs=0.01)
+    assert tot["true_min_separation_m"]["min"] == pytest.approx(min(seps), abs=0.01)
+    assert tot["limits"]["two_r_q_m"] == 2 * m.constraints.r_q
+    for fig in ("separation.png", "aborts.png"):
+        assert (out / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert f"report {out / 'rehearsal.json'}" in p.stdout
+
+
+@pytest.mark.slow
+def test_a_failed_run_leads_the_report_with_its_replay_command(tmp_path):
+    out = tmp_path / "R"
+    p = _cli("rehearse", ALIGNMENT, "--runs", 1, "--faults", "motor-failure:2@5", "--out", out, "--no-plots", *FAST,
+             timeout=600)
+    assert p.returncode == 6, p.stdout[-3000:] + p.stderr[-2000:]
+    report = json.loads((out / "rehearsal.json").read_text())
+    assert report["failures"] and report["failures"][0]["run"] == 1
+    assert any("vehicle 2 crashed" in w for w in report["failures"][0]["why"])
+    assert "--inject motor-failure:2@5" in report["failures"][0]["replay"]
+    lines = p.stdout.splitlines()
+    at = next(i for i, ln in enumerate(lines) if ln.startswith("rehearsal of "))
+    assert lines[at - 2].startswith("FAILED run 1: vehicle 2 crashed")  # the report leads with the failure
+    assert lines[at - 1].strip().startswith("replay alone: formation-gcs run --plan")
+
+
+def test_bad_rehearsal_input_is_one_line_exit_2(tmp_path):
+    for args, says in ((["--runs", 0], "--runs 0: at least 1"),
+                       (["--runs", 2, "--parallel", 0], "--parallel 0: at least 1"),
+                       (["--runs", 2, "--faults", "random", "--faults", "link-drop:1@5+3"], "--faults random"),
+                       (["--runs", 2, "--faults", "link-drop:7@5+3"], "vehicle 7"),
+                       (["--runs", 2, "--wind", "5@west"], "--wind '5@west'")):
+        p = _cli("rehearse", ALIGNMENT, "--out", tmp_path / "R", "--no-plots", *args)
+        assert p.returncode == 2 and says in p.stderr and "Traceback" not in p.stderr, (args, p.stderr)
+    p = _cli("rehearse", ALIGNMENT, "--out", tmp_path / "R", "--runs", 2, "--parallel", 99, "--battery", "0")
+    assert p.returncode == 2
+    assert "warning: --parallel 99 is more than this machine flies in real time" in p.stderr  # warned and capped
+    p = _cli("rehearse", "--plan", tmp_path / "nothing", "--out", tmp_path / "R", "--runs", 2)
+    assert p.returncode == 2 and "no such folder" in p.stderr

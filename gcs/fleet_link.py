@@ -28,6 +28,7 @@ import json
 import logging
 import math
 import os
+import re
 import sys
 import threading
 import time
@@ -123,10 +124,35 @@ def exit_now_if_left_alive(code: int) -> None:
 # --------------------------------------------------------------------------- MAVSDK's log
 _LEVELS = {0: logging.DEBUG, 1: logging.INFO, 2: logging.WARNING, 3: logging.ERROR}
 _log_routed = False
+# who a MAVSDK line concerns: its connection's port or its system id -> the vehicle's label
+_LOG_WHO: dict[str, str] = {}
+_WHO = re.compile(r"(?::(\d{2,5})\b)|(?:system ?(?:id)?:? ?(\d{1,3})\b)", re.IGNORECASE)
+
+
+def mavsdk_log_vehicle(port: int | None, sysid: int, label: str) -> None:
+    """Name the vehicle behind a connection port and a system id in MAVSDK's log lines."""
+    if port is not None:
+        _LOG_WHO[f"port {port}"] = label
+    _LOG_WHO[f"sysid {sysid}"] = label
+
+
+def mavsdk_line_vehicle(message: str) -> str | None:
+    """The vehicle a MAVSDK log line names (by port or system id), if any."""
+    for m in _WHO.finditer(message):
+        key = f"port {m.group(1)}" if m.group(1) else f"sysid {int(m.group(2))}"
+        if key in _LOG_WHO:
+            return _LOG_WHO[key]
+    return None
+
+
+def _url_port(url: str) -> int | None:
+    m = re.search(r":(\d{2,5})(?:$|[/?])", url)
+    return int(m.group(1)) if m else None
 
 
 def route_mavsdk_log() -> None:
-    """Send MAVSDK's own log lines to the ``mavsdk`` logger instead of stdout (idempotent)."""
+    """Send MAVSDK's own log lines to the ``mavsdk`` logger (with their level, and the vehicle
+    they concern where the line names its port or system id) instead of stdout (idempotent)."""
     global _log_routed
     if _log_routed:
         return
@@ -142,7 +168,8 @@ def route_mavsdk_log() -> None:
         if last["repeats"]:
             _mavsdk_log.log(logging.INFO, "(previous message repeated %d times)", last["repeats"])
         last.update(msg=message, t=now, repeats=0)
-        _mavsdk_log.log(_LEVELS.get(int(level), logging.INFO), "%s", message)
+        who = mavsdk_line_vehicle(message)
+        _mavsdk_log.log(_LEVELS.get(int(level), logging.INFO), "%s%s", f"[{who}] " if who else "", message)
         return True  # suppress MAVSDK's default print
 
     mavsdk_logging.log_subscribe(on_log)
@@ -570,6 +597,7 @@ class FleetLink:
         loop.set_default_executor(self._pool)
         self._mavsdk = Mavsdk(Configuration.create_manual(self.config.gcs_sysid, 190, True))
         for v in self.config.vehicles:
+            mavsdk_log_vehicle(_url_port(v.url), v.sysid, f"{v.name} (sysid {v.sysid})")
             await with_timeout(self._mavsdk.add_any_connection(v.url), CALL_S)
             self.event("connection_added", sysid=v.sysid, url=v.url)
         await self._scope.__aenter__()

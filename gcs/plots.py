@@ -40,12 +40,7 @@ def write_plots(mp: MissionPlan, out: Path) -> list[Path]:
         ax.plot(traj.pos[n, :, 0], traj.pos[n, :, 1], color=_colour(n), lw=0.8, label=f"UAV{n + 1}")
     for g in plan.problem.layout.gaps:
         ax.plot(*g.iwp, "m*", ms=12, label=f"IWP {'-'.join(g.labels)} ({g.shape.kind})")
-    ax.set_aspect("equal")
-    ax.set_xlabel("east (m)")
-    ax.set_ylabel("north (m)")
-    ax.set_title(f"{m.name}: plan view")
-    ax.legend(fontsize=7, loc="best")
-    files.append(save_figure(fig, out / "plan_view.png"))
+    files.append(finish_plan_view(fig, ax, f"{m.name}: plan view", out / "plan_view.png"))
 
     fig = plt.figure(figsize=(9, 7))
     ax3 = fig.add_subplot(projection="3d")
@@ -88,6 +83,16 @@ def write_plots(mp: MissionPlan, out: Path) -> list[Path]:
     ax.set_title(f"{m.name}: {plan.optimiser}-PSO convergence")
     files.append(save_figure(fig, out / "convergence.png"))
     return files
+
+
+def finish_plan_view(fig, ax, title: str, path: Path) -> Path:
+    """Equal-axes ENU plan view: labels, title, legend, saved to ``path``."""
+    ax.set_aspect("equal")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_title(title)
+    ax.legend(fontsize=7, loc="best")
+    return save_figure(fig, path)
 
 
 def save_figure(fig, path: Path) -> Path:

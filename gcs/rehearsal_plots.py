@@ -10,7 +10,7 @@ import numpy as np
 
 from .ground_truth import read_truth
 from .mission_plan import MissionPlan
-from .plots import draw_obstacles, plt, save_figure
+from .plots import draw_obstacles, finish_plan_view, plt, save_figure
 
 
 def write_rehearsal_plots(mp: MissionPlan, report: dict, out: Path) -> list[Path]:
@@ -62,10 +62,6 @@ def write_rehearsal_plots(mp: MissionPlan, report: dict, out: Path) -> list[Path
                         fontsize=7, color="tab:orange")
     ax.plot([], [], "x", color="tab:orange", label="abort (true centroid)")
     ax.plot([], [], color="0.6", label="true centroid of a run")
-    ax.set_aspect("equal")
-    ax.set_xlabel("east (m)")
-    ax.set_ylabel("north (m)")
-    ax.set_title(f"{m.name}: where the rehearsal's runs flew and aborted")
-    ax.legend(fontsize=7, loc="best")
-    files.append(save_figure(fig, out / "aborts.png"))
+    files.append(finish_plan_view(fig, ax, f"{m.name}: where the rehearsal's runs flew and aborted",
+                                  out / "aborts.png"))
     return files

@@ -179,3 +179,14 @@ def test_separation_keeps_the_reported_uncertainty_and_positioning_holds_then_ab
     mon2._positioning(v, now)
     assert mon2._positioning([], now + 0.2) == [] and not mon2.positioning_hold  # recovered: flies on
     assert [e["event"] for e in mon2.positioning_events] == ["positioning_hold", "positioning_recovered"]
+
+
+def test_mavsdk_lines_name_the_vehicle_they_concern():
+    from gcs.fleet_link import _url_port, mavsdk_line_vehicle, mavsdk_log_vehicle
+
+    assert _url_port("udpin://127.0.0.1:43238") == 43238 and _url_port("serial:///dev/ttyUSB0:57600") == 57600
+    mavsdk_log_vehicle(43238, 2, "sim-2 (sysid 2)")
+    assert mavsdk_line_vehicle("New system on: 127.0.0.1:43238 (with system ID: 2)") == "sim-2 (sysid 2)"
+    assert mavsdk_line_vehicle("Vehicle with system id: 2 timed out") == "sim-2 (sysid 2)"
+    assert mavsdk_line_vehicle("Sending message failed") is None  # names nobody: logged as it is
+    assert mavsdk_line_vehicle("New system on: 127.0.0.1:9999 (with system ID: 77)") is None

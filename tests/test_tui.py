@@ -137,3 +137,32 @@ async def test_tui_bad_mission_shows_an_error_screen(tmp_path):
         assert "Traceback" not in text
         await pilot.press("q")
         await until(pilot, lambda: not app.is_running, 5, "quit")
+
+
+async def test_tui_shows_the_bundles_digest_and_whether_it_was_rehearsed(tmp_path):
+    """``tui --plan P --rehearsals DIR``: the safety panel names the plan's digest and the
+    rehearsal of that digest found under DIR (or that there is none)."""
+    from pathlib import Path
+
+    from gcs.plan_bundle import load_bundle, plan_file, write_bundle
+    from gcs.plan_output import write_outputs
+
+    root = Path(__file__).resolve().parents[1]
+    mp = plan_file(root / "missions" / "bridge-rotation.yaml")
+    bundle = tmp_path / "P"
+    write_bundle(mp, bundle, write_outputs(mp, bundle, plots=False))
+    rehearsals = tmp_path / "rehearsals"
+    (rehearsals / "monday").mkdir(parents=True)
+    flown = load_bundle(bundle)
+    app = make_app(plan=flown, bundle=bundle, sim=True, rehearsals=rehearsals)
+    async with app.run_test(size=SIZE) as pilot:
+        await pilot.pause(0.3)
+        text = app.query_one(SafetyPanel).render().plain
+        assert f"plan digest {flown.provenance.short} (plan bundle {bundle})" in text
+        assert "rehearsed: NOT rehearsed" in text
+        (rehearsals / "monday" / "rehearsal.json").write_text(json.dumps(
+            {"plan_digest": flown.provenance.digest, "totals": {"runs": 6, "completed": 5, "failures": 0}}))
+        (rehearsals / "other.json").write_text("{}")
+        await pilot.press("p")  # the bundle is checked again, and the rehearsals looked up again
+        await until(pilot, lambda: "rehearsed: ok: 5/6 completed" in app.query_one(SafetyPanel).render().plain, 20,
+                    "the rehearsal found")

@@ -38,6 +38,7 @@ from typing import Any, Awaitable, Callable
 import numpy as np
 from mavsdk import logging as mavsdk_logging
 from mavsdk.asyncio import Configuration, Mavsdk
+from mavsdk.asyncio.exceptions import MavsdkConnectionError
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.info import InfoAsync
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
@@ -119,6 +120,11 @@ def exit_now_if_left_alive(code: int) -> None:
         with contextlib.suppress(Exception):
             stream.flush()
     os._exit(code)
+
+
+class ConnectionOpenError(ValueError):
+    """A vehicle's connection URL that MAVSDK cannot open (a port in use, a missing serial
+    device); the message names the vehicle and the URL."""
 
 
 # --------------------------------------------------------------------------- MAVSDK's log
@@ -598,7 +604,13 @@ class FleetLink:
         self._mavsdk = Mavsdk(Configuration.create_manual(self.config.gcs_sysid, 190, True))
         for v in self.config.vehicles:
             mavsdk_log_vehicle(_url_port(v.url), v.sysid, f"{v.name} (sysid {v.sysid})")
-            await with_timeout(self._mavsdk.add_any_connection(v.url), CALL_S)
+            try:
+                await with_timeout(self._mavsdk.add_any_connection(v.url), CALL_S)
+            except MavsdkConnectionError as exc:
+                self.event("connection_failed", sysid=v.sysid, url=v.url, error=str(exc))
+                await self.close()
+                why = " (another program holds that port)" if "BIND" in str(exc) else ""
+                raise ConnectionOpenError(f"{v.name} (sysid {v.sysid}): cannot open {v.url}: {exc}{why}") from None
             self.event("connection_added", sysid=v.sysid, url=v.url)
         await self._scope.__aenter__()
         self._scope.spawn(self._discover(), "discover")

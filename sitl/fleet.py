@@ -49,18 +49,41 @@ class VehicleSpec:
         self.name = self.name or f"sim-{self.sysid}"
 
 
-def free_udp_ports(n: int) -> list[int]:
-    """n distinct UDP ports on 127.0.0.1 that are free right now."""
-    socks, ports = [], []
+PORT_RANGE = (20000, 32000)  # where fleets' ports are drawn: below Linux's ephemeral range (32768-60999)
+
+
+def _ephemeral_low() -> int:
     try:
-        while len(ports) < n:
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            s.bind(("127.0.0.1", 0))
-            socks.append(s)
-            ports.append(s.getsockname()[1])
-    finally:
-        for s in socks:
-            s.close()
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
+def free_udp_ports(n: int) -> list[int]:
+    """n distinct UDP ports on 127.0.0.1 that are free right now, drawn at random below the
+    kernel's ephemeral range.  A port the kernel hands out by itself (port 0) may be handed to
+    any other socket, such as a vehicle's or MAVSDK's client socket, before this fleet binds it;
+    with several fleets starting at once (a rehearsal) that happened.  Outside the ephemeral
+    range only another fleet drawing the same port at the same moment can collide."""
+    import random
+
+    lo, hi = PORT_RANGE[0], min(PORT_RANGE[1], _ephemeral_low())
+    rng = random.SystemRandom()
+    ports: list[int] = []
+    for _ in range(200 * max(n, 1)):
+        if len(ports) == n:
+            break
+        port = rng.randrange(lo, hi)
+        if port in ports:
+            continue
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+        ports.append(port)
+    if len(ports) < n:
+        raise OSError(f"no {n} free UDP ports in {lo}-{hi} on 127.0.0.1")
     return ports
 
 

@@ -8,8 +8,8 @@ import sys
 import time
 
 from gcs.fleet_file import parse_fleet
-from gcs.mission_run import FlightSession, fly
 from gcs.fleet_launch import build_specs, start_slot_homes
+from gcs.mission_run import FlightSession, fly
 from sitl.fleet import SimFleet
 
 
@@ -88,3 +88,39 @@ def test_bad_inputs_are_one_line_exit_2_before_anything_starts(tmp_path, mission
         assert "udpin" not in lines[0], "the error must not print the whole file"
         assert "planned" not in p.stdout and "vehicle sim-" not in p.stdout, "something started before the error"
         assert time.monotonic() - t0 < 20
+
+
+def test_a_vehicle_port_held_by_another_program_is_one_line_exit_2(tmp_path):
+    """MAVSDK cannot open a connection (its udpin port is taken): the vehicle and URL named, exit 2."""
+    import socket
+
+    import yaml
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as held:
+        held.bind(("127.0.0.1", 0))
+        port = held.getsockname()[1]
+        from sitl.fleet import free_udp_ports
+
+        a, c = free_udp_ports(2)
+        fleet = tmp_path / "fleet.yaml"
+        fleet.write_text(yaml.safe_dump({"vehicles": [
+            {"name": "solo-1", "sysid": 1, "url": f"udpin://127.0.0.1:{a}", "slot": 0},
+            {"name": "solo-2", "sysid": 2, "url": f"udpin://127.0.0.1:{port}", "slot": 1},
+            {"name": "solo-3", "sysid": 3, "url": f"udpin://127.0.0.1:{c}", "slot": 2}]}))
+        p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", "missions/bridge-alignment.yaml", "--fleet",
+                            str(fleet)], capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and "Traceback" not in p.stderr, p.stderr
+    assert f"error: solo-2 (sysid 2): cannot open udpin://127.0.0.1:{port}" in p.stderr
+    assert "another program holds that port" in p.stderr
+
+
+def test_fleet_ports_are_drawn_below_the_kernels_ephemeral_range():
+    """Ports the kernel hands any client socket (port 0) are never a fleet's: several fleets
+    starting at once (a rehearsal) once drew a port a vehicle's client socket then held."""
+    from pathlib import Path
+
+    from sitl.fleet import PORT_RANGE, free_udp_ports
+
+    low = int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    ports = free_udp_ports(60)
+    assert len(set(ports)) == 60 and all(PORT_RANGE[0] <= p < min(PORT_RANGE[1], low) for p in ports)

@@ -13,6 +13,7 @@ from planning.mission import MissionError
 from sitl.faults import FaultSpecError
 
 from ..corrections import CorrectionsError
+from ..fleet_link import ConnectionOpenError
 from ..plan_bundle import PlanBundleError
 from . import plan, rehearse, run, sitl, tui
 from .common import EXIT_BAD_INPUT, BadInput
@@ -35,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     try:
         return int(args.func(args))
-    except (MissionError, FaultSpecError, BadInput, CorrectionsError, PlanBundleError) as exc:
+    except (MissionError, FaultSpecError, BadInput, CorrectionsError, PlanBundleError, ConnectionOpenError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

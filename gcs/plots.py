@@ -16,7 +16,7 @@ from .mission_plan import MissionPlan  # noqa: E402
 COLOURS = ["tab:red", "tab:blue", "tab:green", "tab:orange", "tab:purple", "tab:brown"]
 
 
-def _colour(n: int) -> str:
+def uav_colour(n: int) -> str:
     return COLOURS[n % len(COLOURS)]
 
 
@@ -37,7 +37,7 @@ def write_plots(mp: MissionPlan, out: Path) -> list[Path]:
     ax.plot(plan.samples[:, 0], plan.samples[:, 1], "k-", lw=1, label="centroid path")
     ax.plot(plan.nodes[:, 0], plan.nodes[:, 1], "k.", ms=6, label="waypoints")
     for n in range(traj.n_uavs):
-        ax.plot(traj.pos[n, :, 0], traj.pos[n, :, 1], color=_colour(n), lw=0.8, label=f"UAV{n + 1}")
+        ax.plot(traj.pos[n, :, 0], traj.pos[n, :, 1], color=uav_colour(n), lw=0.8, label=f"UAV{n + 1}")
     for g in plan.problem.layout.gaps:
         ax.plot(*g.iwp, "m*", ms=12, label=f"IWP {'-'.join(g.labels)} ({g.shape.kind})")
     files.append(finish_plan_view(fig, ax, f"{m.name}: plan view", out / "plan_view.png"))
@@ -50,7 +50,7 @@ def write_plots(mp: MissionPlan, out: Path) -> list[Path]:
             ax3.plot(o[0] + o[2] * np.cos(th), o[1] + o[2] * np.sin(th), z, color="0.5", lw=0.5)
         ax3.plot([o[0], o[0]], [o[1], o[1]], [0, o[3]], color="0.4", lw=1.5)
     for n in range(traj.n_uavs):
-        ax3.plot(traj.pos[n, :, 0], traj.pos[n, :, 1], traj.pos[n, :, 2], color=_colour(n), lw=0.8, label=f"UAV{n + 1}")
+        ax3.plot(traj.pos[n, :, 0], traj.pos[n, :, 1], traj.pos[n, :, 2], color=uav_colour(n), lw=0.8, label=f"UAV{n + 1}")
     ax3.set_xlabel("east (m)")
     ax3.set_ylabel("north (m)")
     ax3.set_zlabel("up (m)")
@@ -60,8 +60,8 @@ def write_plots(mp: MissionPlan, out: Path) -> list[Path]:
 
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
     for n in range(traj.n_uavs):
-        a1.plot(traj.t, traj.pos[n, :, 2], color=_colour(n), label=f"UAV{n + 1}")
-        a2.plot(traj.t, np.linalg.norm(traj.vel[n, :, :2], axis=-1), color=_colour(n), label=f"UAV{n + 1}")
+        a1.plot(traj.t, traj.pos[n, :, 2], color=uav_colour(n), label=f"UAV{n + 1}")
+        a2.plot(traj.t, np.linalg.norm(traj.vel[n, :, :2], axis=-1), color=uav_colour(n), label=f"UAV{n + 1}")
     for tr in traj.transitions:
         for name, tv in tr.times.items():
             for a in (a1, a2):

@@ -197,6 +197,14 @@ def test_a_failed_run_leads_the_report_with_its_replay_command(tmp_path):
     at = next(i for i, ln in enumerate(lines) if ln.startswith("rehearsal of "))
     assert lines[at - 2].startswith("FAILED run 1: vehicle 2 crashed")  # the report leads with the failure
     assert lines[at - 1].strip().startswith("replay alone: formation-gcs run --plan")
+    # and the rehearsal folder reports every run (formation-gcs report)
+    from .test_flight_report import check_report
+
+    r = _cli("report", out)
+    assert r.returncode == 0, r.stderr
+    run_log = Path(report["runs"][0]["folder"]) / "log"
+    check_report(out / "report" / "run-001", json.loads((run_log / "summary.json").read_text()))
+    assert 'href="run-001/report.html"' in (out / "report" / "index.html").read_text()
 
 
 def test_bad_rehearsal_input_is_one_line_exit_2(tmp_path):

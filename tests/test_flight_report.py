@@ -1,0 +1,71 @@
+"""``formation-gcs report``: the paper's figures of a flight from its logs (issue 13, point 4), on
+the README's main job flown on the simulated fleet, and on a rehearsal folder."""
+
+from __future__ import annotations
+
+import html.parser
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from .gcs_helpers import SIM_FAST
+
+ROOT = Path(__file__).resolve().parents[1]
+FIGURES = ("plan_view.png", "view_3d.png", "distances.png", "tracking.png", "altitude.png")
+
+
+class _Page(html.parser.HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.refs, self.cells = [], {}
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        for key in ("src", "href"):
+            if a.get(key):
+                self.refs.append(a[key])
+        if tag == "td" and "data-key" in a:
+            self.cells[a["data-key"]] = json.loads(a["data-value"]) if a["data-value"] else None
+
+
+def check_report(folder: Path, summary: dict) -> _Page:
+    """Every figure is there, the page refers only to files that exist, its numbers are summary.json's."""
+    for name in FIGURES:
+        assert (folder / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    page = _Page()
+    page.feed((folder / "report.html").read_text())
+    assert page.refs and all((folder / ref).is_file() for ref in page.refs), page.refs
+    assert set(FIGURES) <= set(page.refs)
+    for key in ("outcome", "abort_reason", "min_separation_m", "max_pair_distance_m", "max_tracking_error_m",
+                "setpoint_rate_hz", "setpoint_jitter_p99_ms", "plan_digest"):
+        assert page.cells[key] == summary[key], key
+    for i, tr in enumerate(summary["transitions"]):
+        for k, v in tr["planned"].items():
+            assert page.cells[f"transitions.{i}.planned.{k}"] == v
+            assert page.cells[f"transitions.{i}.actual.{k}"] == tr["actual"].get(k)
+    return page
+
+
+@pytest.mark.slow
+def test_report_of_the_main_job(tmp_path):
+    log = tmp_path / "rotation-flight"
+    p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", "missions/bridge-rotation.yaml", "--sim", "--log",
+                        str(log), "--truth-dir", str(tmp_path / "truth"), "--ready-delay", "1", "--quiet",
+                        *[a for prm in SIM_FAST for a in ("--sim-param", prm)]],
+                       cwd=ROOT, capture_output=True, text=True, timeout=400)
+    assert p.returncode == 0, p.stdout + p.stderr
+    r = subprocess.run([sys.executable, "-m", "gcs.cli", "report", str(log)], cwd=ROOT, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((log / "summary.json").read_text())
+    page = check_report(log / "report", summary)
+    text = (log / "report" / "report.html").read_text()
+    assert "ground truth of the simulated vehicles" in text and "planned paths not drawn" not in text
+    assert page.cells["transitions.0.planned.t1"] == pytest.approx(20.0, abs=1.5)  # the paper's timing
+    # a log folder that is not one is one line, exit 2
+    bad = subprocess.run([sys.executable, "-m", "gcs.cli", "report", str(tmp_path / "truth")], cwd=ROOT,
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "no summary.json" in bad.stderr and "Traceback" not in bad.stderr

@@ -33,6 +33,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Awaitable, Callable
 
 import numpy as np
@@ -41,6 +42,7 @@ from mavsdk.asyncio import Configuration, Mavsdk
 from mavsdk.asyncio.exceptions import MavsdkConnectionError
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.info import InfoAsync
+from mavsdk.asyncio.plugins.log_files import LogFilesAsync
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync
 from mavsdk.asyncio.plugins.param import ParamAsync
@@ -293,6 +295,7 @@ class VehicleLink:
         self.info = InfoAsync(system)
         self.direct = MavlinkDirectAsync(system)
         self.rtk = RtkAsync(system)
+        self.log_files: LogFilesAsync | None = None  # created when its logs are first asked for
         self.state = fleet.states[cfg.sysid]
         self.frame: VehicleFrame | None = None
         self.generation: str | None = None
@@ -749,6 +752,38 @@ class FleetLink:
 
     async def land(self, sysid: int) -> CommandResult:
         return await self.command(sysid, "land", lambda v: v.action.land(), 3.0)
+
+    # -- on-board logs (MAVSDK's log-files plugin: LOG_REQUEST_LIST / LOG_REQUEST_DATA) --------
+    async def log_entries(self, sysid: int, timeout: float = 20.0) -> list:
+        """The vehicle's on-board logs (MAVSDK ``Entry``: id, date, size_bytes), oldest first."""
+        vl = self.vehicles[sysid]
+        if vl.log_files is None:
+            vl.log_files = LogFilesAsync(vl.system)
+        entries = await with_timeout(vl.log_files.get_entries(), timeout)
+        return sorted(entries, key=lambda e: e.id)
+
+    async def download_log(self, sysid: int, entry, path: Path, on_progress=None, stall_s: float = 15.0) -> None:
+        """Download one on-board log to ``path``; ``on_progress(fraction)`` as it comes.  A download
+        that makes no progress for ``stall_s`` s is cancelled (TimeoutError): the caller retries."""
+        vl = self.vehicles[sysid]
+        if vl.log_files is None:
+            vl.log_files = LogFilesAsync(vl.system)
+        stream = vl.log_files.download_log_file(entry, str(path)).__aiter__()
+        try:
+            while True:
+                try:
+                    result, data = await asyncio.wait_for(stream.__anext__(), stall_s)
+                except StopAsyncIteration:
+                    return
+                if on_progress is not None:
+                    on_progress(float(data.progress))
+        except asyncio.TimeoutError:
+            with contextlib.suppress(Exception):
+                await with_timeout(vl.log_files.cancel_download_log_file(), CALL_S)
+            raise
+        finally:
+            with contextlib.suppress(Exception):
+                await stream.aclose()
 
     async def send_rtcm(self, data: bytes) -> int:
         """RTCM 3 frames (at most 720 bytes) to every vehicle through MAVSDK's RTK plugin

@@ -13,9 +13,11 @@ class Battery:
         self.capacity_mah = capacity_mah  # read each time: BATT_CAPACITY may be set in flight
         self.start_pct = start_pct  # a battery not full at boot (the day's --battery)
         self.used_mah = 0.0
+        self.current_a = 0.0  # the last current drawn, A
         self.override_pct: float | None = None
 
     def drain(self, current_a: float, dt: float) -> None:
+        self.current_a = current_a
         self.used_mah += current_a * dt / 3.6
 
     def pct(self) -> float:

@@ -195,8 +195,12 @@ class SimFleet(_Fleet):
                  wind: WindSpec = CALM, gnss: str = "ideal", params: list[str] | None = None,
                  battery_pct: float = 100.0,
                  rtk_base_at: tuple[float, float, float] | None = None, vehicle_args: list[str] | None = None,
-                 base_args: list[str] | None = None):
+                 base_args: list[str] | None = None, onboard_logs: Path | None = None):
         super().__init__(specs, gcs_sysid)
+        # each vehicle's on-board DataFlash logs: onboard_logs/vehicle-N/ (a temporary folder, gone
+        # with the fleet, when not named)
+        self._logs_temporary = onboard_logs is None
+        self.onboard_logs = Path(onboard_logs) if onboard_logs else Path(tempfile.mkdtemp(prefix="formation-sim-logs-"))
         # a simulated RTK base (sitl.rtk_base) at (lat, lon, alt AMSL): process key BASE_KEY
         self.rtk_base_at = rtk_base_at
         self.vehicle_args = vehicle_args or []  # extra arguments, "{sysid}" replaced (benchmarks)
@@ -224,6 +228,7 @@ class SimFleet(_Fleet):
                "--sky-seed", str(self.seed), "--air-seed", str(self.seed), "--control-port", str(spec.control_port)]
         if spec.truth_log:
             cmd += ["--truth-log", spec.truth_log]
+        cmd += ["--log-dir", str(self.onboard_logs / f"vehicle-{spec.sysid}")]
         for f in self.faults:
             if f.sysid == spec.sysid:
                 cmd += ["--inject", f.to_spec()]
@@ -234,6 +239,11 @@ class SimFleet(_Fleet):
 
     def ready_marker(self, spec):
         return f"vehicle {spec.sysid} READY"
+
+    def stop(self, timeout: float = 3.0) -> None:
+        super().stop(timeout)
+        if self._logs_temporary and not self.detached:  # a detached vehicle still writes its log
+            shutil.rmtree(self.onboard_logs, ignore_errors=True)
 
     def start(self) -> None:
         super().start()

@@ -83,6 +83,8 @@ class MavlinkProtocol:
         elif t == "TIMESYNC":
             if m.tc1 == 0:
                 self.mav.timesync_send(int(time.monotonic() * 1e9), m.ts1)
+        elif t in ("LOG_REQUEST_LIST", "LOG_REQUEST_DATA", "LOG_REQUEST_END", "LOG_ERASE"):
+            self._log_protocol(t, m)
         elif t == "REQUEST_DATA_STREAM":
             names = STREAM_GROUPS.get(m.req_stream_id, ())
             for n in names:
@@ -91,6 +93,39 @@ class MavlinkProtocol:
                     self.intervals[mid] = 1.0 / m.req_message_rate
                 else:
                     self.intervals.pop(mid, None)
+
+    def _log_protocol(self, t: str, m) -> None:
+        """MAVLink's log protocol over the on-board DataFlash logs (ArduPilot's AP_Logger does the
+        same): LOG_ENTRY per log for a list request, LOG_DATA in 90-byte pieces for a data
+        request (count bytes from ofs, or to the end), erase keeps the log being written."""
+        store = self.log_store
+        if store is None:
+            return
+        if t == "LOG_REQUEST_LIST":
+            logs = store.logs()
+            for p in logs:
+                n = int(p.stem)
+                if m.start <= n <= m.end:
+                    self.mav.log_entry_send(n, len(logs), int(logs[-1].stem) if logs else 0,
+                                            int(p.stat().st_mtime), p.stat().st_size)
+            if not logs:
+                self.mav.log_entry_send(0, 0, 0, 0, 0)
+        elif t == "LOG_REQUEST_DATA":
+            p = store.entry(int(m.id))
+            if p is None:
+                return
+            with open(p, "rb") as fh:
+                fh.seek(m.ofs)
+                data = fh.read(min(int(m.count), 0xFFFFFFFF))
+            if not data:
+                self.mav.log_data_send(int(m.id), int(m.ofs), 0, bytes(90))
+            for k in range(0, len(data), 90):
+                piece = data[k:k + 90]
+                self.mav.log_data_send(int(m.id), int(m.ofs) + k, len(piece), piece.ljust(90, b"\x00"))
+        elif t == "LOG_ERASE":
+            for p in store.logs():
+                if self.onboard is None or p != self.onboard.path:
+                    p.unlink()
 
     def _param_value(self, name: str, index: int, count: int) -> None:
         value, kind = self.params[name]

@@ -28,11 +28,13 @@ import random
 import select
 import sys
 import time
+from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 from .battery import Battery  # noqa: E402
+from .dataflash import LogStore, gps_week_ms  # noqa: E402
 from .failsafes import Failsafes  # noqa: E402
 from .faults import Fault, FaultSpecError, parse_fault  # noqa: E402
 from .flight_control import FlightControl  # noqa: E402
@@ -63,7 +65,8 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes):
     def __init__(self, *, sysid: int, home: Home, gcs_addr: tuple[str, int], firmware: str = "4x",
                  gcs_sysid: int = 255, ready_delay: float = 2.0, seed: int = 0, wind: WindSpec = CALM,
                  air_seed: int = 0, battery_pct: float = 100.0, gnss: str = "ideal", sky_seed: int = 0, control_port: int | None = None,
-                 truth_log: str | None = None, faults: list[Fault] | None = None, speedup: float = 1.0):
+                 truth_log: str | None = None, faults: list[Fault] | None = None, speedup: float = 1.0,
+                 log_dir: str | None = None):
         self.sysid, self.home, self.firmware = sysid, home, firmware
         self.rng = random.Random(seed)
         self.params = default_params(firmware, sysid, gcs_sysid)
@@ -79,6 +82,8 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes):
         self.in_mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
         self.in_mav.robust_parsing = True
         self.truth = TruthLog(truth_log) if truth_log else None
+        self.log_store = LogStore(Path(log_dir)) if log_dir else None  # its DataFlash logs, one a boot
+        self.onboard = None
         self.pending_faults = sorted(faults or [], key=lambda f: f.at_s)
         self.t0 = self.clock()
         self._reset_state()
@@ -144,6 +149,43 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes):
 
     def statustext(self, text: str, severity: int = 6) -> None:
         self.mav.statustext_send(severity, text.encode()[:50])
+        if self.onboard is not None:
+            self.onboard.write("MSG", self._time_us(), text)
+
+    def _time_us(self) -> int:
+        return int((self.clock() - self.boot) * 1e6)
+
+    def _log_onboard(self, now: float) -> None:
+        """The on-board DataFlash log: parameters at boot; then at 10 Hz (with the truth log's
+        cadence) what the receiver reported and the estimated position, the battery at 1 Hz,
+        and every mode change and arming."""
+        if self.log_store is None:
+            return
+        if self.onboard is None:
+            self.onboard = self.log_store.new_log()
+            self._logged = {"mode": None, "armed": None, "bat": -1.0, "pos": -1.0}
+            for name in sorted(self.params):
+                self.onboard.write("PARM", self._time_us(), name, float(self.params[name][0]))
+        log, us, done = self.onboard, self._time_us(), self._logged
+        if self.mode != done["mode"]:
+            log.write("MODE", us, self.mode, self.mode, 1)
+            done["mode"] = self.mode
+        if self.armed != done["armed"]:
+            log.write("ARM", us, int(self.armed), 0)
+            done["armed"] = self.armed
+        if now - done["pos"] >= 0.1:
+            done["pos"] = now
+            est, _ = self.estimate()
+            lat, lon = ne_to_geo(self.home, est[0], est[1])
+            g = self.gnss
+            wk, ms = gps_week_ms(time.time())
+            alt = self.home.alt - est[2]
+            log.write("GPS", us, g.fix_type if self.ready and not self.gps_lost else 0, ms, wk, 14,
+                      int(round(lat * 1e7)), int(round(lon * 1e7)), alt, g.h_acc)
+            log.write("POS", us, int(round(lat * 1e7)), int(round(lon * 1e7)), alt, -est[2])
+        if now - done["bat"] >= 1.0:
+            done["bat"] = now
+            log.write("BAT", us, self.battery.voltage(), self.battery.current_a, int(self.battery.pct()))
 
     def estimate(self) -> tuple[list[float], list[float]]:
         """What the EKF believes: truth plus the GNSS receiver's error (m, m/s, NED)."""
@@ -247,6 +289,7 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes):
         self.link.flush()
         self._stream(now)
         self._log_truth(now)
+        self._log_onboard(now)
 
     def run(self, rate_hz: float = 50.0, announce=None) -> None:
         dt = 1.0 / rate_hz
@@ -329,6 +372,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rtcm-log", default=None, help="file: CRC and arrival time of every RTCM frame (benchmarks)")
     ap.add_argument("--control-port", type=int, default=None, help="UDP control socket on 127.0.0.1")
     ap.add_argument("--truth-log", default=None, help="CSV file of the true state at 10 Hz")
+    ap.add_argument("--log-dir", default=None, help="folder of its on-board DataFlash logs (N.BIN, one a boot)")
     ap.add_argument("--inject", action="append", default=[], help="fault spec (T from launch); repeatable")
     ap.add_argument("--param", action="append", default=[], help="NAME=VALUE parameter override; repeatable")
     args = ap.parse_args(argv)
@@ -343,7 +387,7 @@ def main(argv: list[str] | None = None) -> int:
     v = SimVehicle(sysid=args.sysid, home=Home(lat, lon, alt, hdg), gcs_addr=(args.gcs_host, args.gcs_port),
                    firmware=args.firmware, gcs_sysid=args.gcs_sysid, ready_delay=args.ready_delay, seed=args.seed,
                    wind=wind, air_seed=args.air_seed, battery_pct=args.battery, gnss=args.gnss, sky_seed=args.sky_seed, control_port=args.control_port, truth_log=args.truth_log,
-                   faults=[f for f in faults if f.sysid == args.sysid])
+                   faults=[f for f in faults if f.sysid == args.sysid], log_dir=args.log_dir)
     if args.rtcm_log:
         v.gnss.arrivals = open(args.rtcm_log, "w", buffering=1)
     for item in args.param:

@@ -54,9 +54,24 @@ def test_report_of_the_main_job(tmp_path):
     log = tmp_path / "rotation-flight"
     p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", "missions/bridge-rotation.yaml", "--sim", "--log",
                         str(log), "--truth-dir", str(tmp_path / "truth"), "--ready-delay", "1", "--quiet",
+                        "--download-logs",
                         *[a for prm in SIM_FAST for a in ("--sim-param", prm)]],
                        cwd=ROOT, capture_output=True, text=True, timeout=400)
     assert p.returncode == 0, p.stdout + p.stderr
+    # --download-logs: each vehicle's own log of the flight, after landing, that DFReader reads
+    from pymavlink import DFReader
+
+    for n in (1, 2, 3):
+        (path,) = (log / "onboard" / f"sim-{n}").glob("*.BIN")
+        assert f"on-board log of sim-{n}: {path}" in p.stdout
+        r = DFReader.DFReader_binary(str(path))
+        modes, arms = set(), []
+        while (m := r.recv_msg()) is not None:
+            if m.get_type() == "MODE":
+                modes.add(m.ModeNum)
+            elif m.get_type() == "ARM":
+                arms.append(m.ArmState)
+        assert {4, 6} <= modes and arms[-2:] == [1, 0], (modes, arms)  # GUIDED and RTL flown; armed, then disarmed
     r = subprocess.run([sys.executable, "-m", "gcs.cli", "report", str(log)], cwd=ROOT, capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 0, r.stderr

@@ -98,6 +98,7 @@ class _Signals:
 
 
 async def _run(args, mp, faults, conditions, signals_out: dict) -> int:
+    human = sys.stderr if args.json else sys.stdout
     from ..mission_run import FlightSession, fly, schedule_faults, simulated_fleet
     from ..run_progress import JsonLines, ProgressPrinter, emit_json
 
@@ -114,10 +115,13 @@ async def _run(args, mp, faults, conditions, signals_out: dict) -> int:
                 progress = ProgressPrinter(ex) if not (args.quiet or args.json) else None
                 schedule_faults(ex, fleet_cfg, faults)
                 try:
-                    return await fly(ex, preflight_wait=args.preflight_wait)
+                    res = await fly(ex, preflight_wait=args.preflight_wait)
                 finally:
                     if progress is not None:
                         progress.close()
+                if args.download_logs and not ex.airborne:
+                    await _download_onboard_logs(ex, log_dir, human)
+                return res
         finally:
             if lines is not None:
                 lines.close()
@@ -138,6 +142,22 @@ async def _run(args, mp, faults, conditions, signals_out: dict) -> int:
         emit_json({"kind": "result", "outcome": res.outcome, "exit_code": res.exit_code, "summary": res.summary})
     _print_result(res, mp, log_dir, out=sys.stderr if args.json else sys.stdout)
     return res.exit_code
+
+
+async def _download_onboard_logs(ex, log_dir, out) -> None:
+    """After landing: each vehicle's newest on-board log into LOG/onboard/<vehicle>/."""
+    from ..log_download import download_fleet_logs
+
+    folder = (log_dir or Path(".")) / "onboard"
+    results = await download_fleet_logs(ex.link, folder, last_only=True,
+                                        say=lambda text: print(text, file=out, flush=True))
+    for r in results:
+        for f in r.files:
+            print(f"  on-board log of {r.vehicle}: {f}", file=out, flush=True)
+        if r.error:
+            print(f"  WARNING: {r.error}", file=out, flush=True)
+    ex.log.event("onboard_logs", files={r.vehicle: [str(f) for f in r.files] for r in results},
+                 errors=[r.error for r in results if r.error])
 
 
 def _left_at_once(signals_out: dict) -> int:
@@ -176,6 +196,8 @@ def _cmd_run(args) -> int:
     writable_dir(args.log, "--log")
     writable_dir(args.truth_dir, "--truth-dir")
     fleet = load_fleet(args.fleet) if args.fleet else None  # bad fleet files are bad input, before anything flies
+    if args.download_logs and args.log is None:
+        raise BadInput("--download-logs puts the vehicles' logs in the --log folder: give --log DIR")
     human = sys.stderr if args.json else sys.stdout  # --json: stdout carries only JSON lines
     mp = resolve_plan(args, seed=args.seed, say=lambda text: print(text, file=human, flush=True))
     if args.sim:
@@ -214,6 +236,8 @@ def register(sub) -> None:
     p.add_argument("--ready-delay", type=float, default=2.0, help="(--sim) simulated GPS/EKF warm-up, s")
     p.add_argument("--sim-seed", type=int, default=0, help="(--sim) wind/GPS noise seed")
     p.add_argument("--truth-dir", default=None, help="(--sim) folder for each vehicle's ground-truth CSV")
+    p.add_argument("--download-logs", action="store_true",
+                   help="after landing, download each vehicle's newest on-board log into LOG/onboard/")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--quiet", action="store_true", help="no progress lines while flying, only the final report")
     out.add_argument("--json", action="store_true",

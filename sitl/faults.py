@@ -8,6 +8,9 @@ launch for ``sitl``, on the mission clock for ``run --sim``).  Examples::
     gps-loss:1@15+5              low-battery:3@20
 
 ``gust`` pushes *toward* compass direction ``dir`` (degrees, 0 = north, 90 = east) at ``mps``.
+``flyaway:2@20,dir=90,mps=4``: from T the vehicle flies toward ``dir`` at ``mps`` as if its GCS
+sent that setpoint, and takes no GCS setpoint or mode command any more: only its own fence (or
+another failsafe of its own) ends it.
 
 Faults of the simulated RTK base station (``--rtk-base``) name no vehicle::
 
@@ -31,6 +34,7 @@ KINDS = {
     "low-battery": {"duration": False, "keys": {"pct": 15.0}},
     "motor-failure": {"duration": False, "keys": {}},
     "gust": {"duration": True, "keys": {"mps": 6.0, "dir": 0.0}},
+    "flyaway": {"duration": False, "keys": {"dir": 90.0, "mps": 4.0}},
     "rtk-loss": {"duration": True, "keys": {}, "base": True},
     "rtk-corrupt": {"duration": True, "keys": {"pct": 50.0}, "base": True},
 }

@@ -32,6 +32,12 @@ COMMON = {
     "BATT_FS_LOW_ACT": (0, INT8),
     "BATT_FS_CRT_ACT": (0, INT8),
     "FENCE_ENABLE": (0, INT8),
+    "FENCE_TYPE": (7, INT8),
+    "FENCE_ACTION": (1, INT8),
+    "FENCE_ALT_MAX": (100.0, REAL32),
+    "FENCE_MARGIN": (2.0, REAL32),
+    "FENCE_RADIUS": (300.0, REAL32),
+    "FENCE_TOTAL": (0, INT8),
     "ARMING_CHECK": (1, INT32),
 }
 

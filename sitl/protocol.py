@@ -49,7 +49,9 @@ class MavlinkProtocol:
             p += [m.param5, m.param6, m.param7] if t == "COMMAND_LONG" else [m.x, m.y, m.z]
             self._command(m.command, p)
         elif t == "SET_MODE":
-            self._set_mode(int(m.custom_mode))
+            self._gcs_mode(int(m.custom_mode))
+        elif t.startswith("MISSION_") and self._fence_message(t, m):
+            pass
         elif t == "PARAM_REQUEST_LIST":
             names = sorted(self.params)
             for i, n in enumerate(names):
@@ -156,12 +158,12 @@ class MavlinkProtocol:
                 self.target_time = self.now()
                 self._ack(cmd, M.MAV_RESULT_ACCEPTED)
         elif cmd == M.MAV_CMD_DO_SET_MODE:
-            ok = self._set_mode(int(p[1]))
+            ok = self._gcs_mode(int(p[1]))
             self._ack(cmd, M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED)
         elif cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            self._ack(cmd, M.MAV_RESULT_ACCEPTED if self._set_mode(RTL) else M.MAV_RESULT_FAILED)
+            self._ack(cmd, M.MAV_RESULT_ACCEPTED if self._gcs_mode(RTL) else M.MAV_RESULT_FAILED)
         elif cmd == M.MAV_CMD_NAV_LAND:
-            self._ack(cmd, M.MAV_RESULT_ACCEPTED if self._set_mode(LAND) else M.MAV_RESULT_FAILED)
+            self._ack(cmd, M.MAV_RESULT_ACCEPTED if self._gcs_mode(LAND) else M.MAV_RESULT_FAILED)
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
             mid, interval = int(p[0]), float(p[1])
             if mid not in TELEMETRY_BY_ID:
@@ -238,6 +240,12 @@ class MavlinkProtocol:
         self.statustext("Arming motors")
         return M.MAV_RESULT_ACCEPTED
 
+    def _gcs_mode(self, mode: int) -> bool:
+        """A mode change the GCS asks for; a vehicle in a flyaway (fault) does not take it."""
+        if self.flyaway is not None:
+            return False
+        return self._set_mode(mode)
+
     def _set_mode(self, mode: int) -> bool:
         if mode not in MODE_NAMES or mode in (AUTO, CIRCLE, ACRO):
             return False
@@ -290,7 +298,12 @@ class MavlinkProtocol:
         alt = m.alt if m.coordinate_frame != F.MAV_FRAME_GLOBAL_INT else m.alt - self.home.alt
         self._apply_target(kind, [n, e, -alt], [m.vx, m.vy, m.vz])
 
-    def _apply_target(self, kind: str, pos: list[float], vel: list[float]) -> None:
+    def _apply_target(self, kind: str, pos: list[float], vel: list[float], *, own: bool = False) -> None:
+        if not own:
+            if self.flyaway is not None:
+                return  # the flyaway fault: it follows its wrong setpoint, not the GCS's
+            if kind != "vel" and not self.fence_allows(pos):
+                return  # ArduCopter's GUIDED refuses a destination outside the fence
         if kind == "vel":
             self.target_pos = None
         else:

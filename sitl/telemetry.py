@@ -93,7 +93,11 @@ class Telemetry:
                        | S.MAV_SYS_STATUS_SENSOR_YAW_POSITION | S.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
                        | S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
                        | S.MAV_SYS_STATUS_AHRS | S.MAV_SYS_STATUS_SENSOR_BATTERY | S.MAV_SYS_STATUS_PREARM_CHECK)
+            if self.fence_enabled():
+                present |= S.MAV_SYS_STATUS_GEOFENCE
             health = present
+            if self.fence_breaches:
+                health &= ~S.MAV_SYS_STATUS_GEOFENCE
             if not self.ready:
                 health &= ~(S.MAV_SYS_STATUS_SENSOR_GPS | S.MAV_SYS_STATUS_AHRS | S.MAV_SYS_STATUS_PREARM_CHECK)
             if self.motor_failed:
@@ -101,6 +105,7 @@ class Telemetry:
             pct = self.battery.pct()
             self.mav.sys_status_send(present, present, health, 200, int(self.battery.voltage() * 1000),
                                      1800 if self.armed else 50, int(pct), 0, 0, 0, 0, 0, 0)
+            self._fence_status()  # ArduPilot sends FENCE_STATUS in the same (extended status) stream
         elif name == "BATTERY_STATUS":
             cells = [int(self.battery.voltage() / 4 * 1000)] * 4 + [65535] * 6
             self.mav.battery_status_send(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 3000, cells,

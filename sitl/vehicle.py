@@ -36,12 +36,13 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 from .battery import Battery  # noqa: E402
 from .dataflash import LogStore, gps_week_ms  # noqa: E402
 from .failsafes import Failsafes  # noqa: E402
+from .fence import Fence  # noqa: E402
 from .faults import Fault, FaultSpecError, parse_fault  # noqa: E402
 from .flight_control import FlightControl  # noqa: E402
 from .geodesy import LATLON_TO_M, Home, ne_to_geo  # noqa: E402,F401  (LATLON_TO_M: tests compare frames)
 from .gnss import GNSS_CLASSES, GnssReceiver, RtcmReassembly  # noqa: E402
 from .link import Link  # noqa: E402
-from .modes import LOITER, MODE_BY_NAME, MODE_NAMES, STABILIZE  # noqa: E402
+from .modes import GUIDED, LOITER, MODE_BY_NAME, MODE_NAMES, STABILIZE  # noqa: E402
 from .params import default_params  # noqa: E402
 from .protocol import MavlinkProtocol  # noqa: E402
 from .telemetry import Telemetry  # noqa: E402
@@ -59,7 +60,7 @@ class _Writer:
         self.link.send(bytes(buf))
 
 
-class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes):
+class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence):
     """One simulated ArduCopter.  Call :meth:`step` at the physics rate; it does I/O too."""
 
     def __init__(self, *, sysid: int, home: Home, gcs_addr: tuple[str, int], firmware: str = "4x",
@@ -134,6 +135,8 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes):
         self.ready_announced = False
         self.detached_at: float | None = None  # set by the control command ``detach``
         self._ref: dict | None = None  # shaped horizontal reference (p, v, a) the position controller tracks
+        self.flyaway: tuple[float, float] | None = None  # (vn, ve) m/s of the flyaway fault's wrong setpoint
+        self._fence_reset()
 
     def param(self, name: str) -> float:
         return self.params[name][0]
@@ -263,6 +266,11 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes):
             self.statustext("Motor 1 failure", 1)
         elif k == "gust":
             self.wind.add_gust(float(f.params["mps"]), float(f.params["dir"]), until)
+        elif k == "flyaway":
+            # it flies a wrong velocity setpoint (as from a faulty GCS) and takes no GCS command or
+            # setpoint any more; only its own failsafes (the fence) end it
+            d = math.radians(float(f.params["dir"]))
+            self.flyaway = (float(f.params["mps"]) * math.cos(d), float(f.params["mps"]) * math.sin(d))
 
     # ---------------------------------------------------------------- truth and main loop
     def _log_truth(self, now: float, force: bool = False) -> None:
@@ -284,8 +292,11 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes):
         self._receive()
         self._apply_due_faults()
         self.gnss.step(now, dt)
+        if self.flyaway is not None and self.mode == GUIDED and not self.landed:
+            self._apply_target("vel", [0.0, 0.0, 0.0], [self.flyaway[0], self.flyaway[1], 0.0], own=True)
         self._physics(now, dt)
         self._housekeeping(now, dt)
+        self._fence_step(now)
         self.link.flush()
         self._stream(now)
         self._log_truth(now)

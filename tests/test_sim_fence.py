@@ -1,0 +1,85 @@
+"""ArduCopter's fence on the simulated vehicle (issue 13, point 1, the vehicle side): a polygon
+uploaded and read back with MAVSDK's geofence plugin over the mission protocol, GUIDED refusing a
+destination outside it, and the flyaway fault (a vehicle that takes no GCS command any more)
+ending on the vehicle's own fence action, judged on ground truth."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+from mavsdk.asyncio.plugins.geofence import GeofenceAsync
+from mavsdk.plugins.geofence import FenceType, GeofenceData, Point, Polygon
+from mavsdk.plugins.offboard import PositionNedYaw
+
+from sitl.fence import distance_outside, inside
+from sitl.geodesy import Home, geo_to_ne, ne_to_geo
+
+from .sim_helpers import HOME, connect, make_fleet, read_truth, wait_for
+from .test_sim_fleet import _rates, _takeoff
+
+HALF = 15.0  # m: the fence is a square 30 m across about the home
+
+
+def test_point_in_polygon_and_distance():
+    sq = [(-1.0, -1.0), (-1.0, 1.0), (1.0, 1.0), (1.0, -1.0)]
+    assert inside(sq, 0, 0) and not inside(sq, 0, 1.5)
+    assert distance_outside(sq, 0, 0) == 0.0 and abs(distance_outside(sq, 0, 3.0) - 2.0) < 1e-9
+
+
+async def test_fence_upload_guided_refusal_and_flyaway_ends_on_the_fence(tmp_path):
+    fleet = make_fleet(1, tmp_path)
+    home = Home(*HOME)
+    corners = [ne_to_geo(home, n, e) for n, e in ((-HALF, -HALF), (-HALF, HALF), (HALF, HALF), (HALF, -HALF))]
+    with fleet:
+        assert fleet.wait_ready(20) == []
+        m, vs = await connect(fleet)
+        v = vs[1]
+        try:
+            await _rates(v)
+            fence = GeofenceAsync(v.system)
+            await fence.upload_geofence(GeofenceData(
+                polygons=[Polygon([Point(lat, lon) for lat, lon in corners], FenceType.INCLUSION)], circles=[]))
+            got = await fence.download_geofence()
+            pts = [(p.latitude_deg, p.longitude_deg) for p in got.polygons[0].points]
+            assert len(pts) == 4 and all(abs(a[0] - b[0]) < 1e-7 and abs(a[1] - b[1]) < 1e-7
+                                         for a, b in zip(pts, corners))
+            await v.param.set_param_int("FENCE_TYPE", 5)        # maximum altitude + polygon
+            await v.param.set_param_float("FENCE_ALT_MAX", 20.0)
+            await v.param.set_param_int("FENCE_ACTION", 1)      # RTL
+            await v.param.set_param_int("FENCE_ENABLE", 1)
+            await _takeoff(v, 8.0)
+            # GUIDED does not take a destination outside the fence
+            await v.offboard.set_position_ned(PositionNedYaw(0.0, 40.0, -8.0, 0.0))
+            await v.offboard.start()
+            await asyncio.sleep(3.0)
+            pos = await v.telemetry.position()
+            _, e = geo_to_ne(home, pos.latitude_deg, pos.longitude_deg)
+            assert abs(e) < 2.0, f"flew toward a destination outside the fence: east {e:.1f} m"
+            assert fleet.control(1, "inject flyaway:1@0,dir=90,mps=4").startswith("ok")
+            t0 = time.time()
+            await asyncio.sleep(1.0)
+            try:
+                await v.action.return_to_launch()  # the GCS's command does not reach a flyaway vehicle
+                refused = False
+            except Exception:  # noqa: BLE001 - ActionError: the vehicle refused the mode change
+                refused = True
+            assert refused
+
+            async def returned():
+                return (await v.telemetry.flight_mode()).name == "RETURN_TO_LAUNCH"
+            assert await wait_for(returned, 20), "the fence did not send it home"
+            t_rtl = time.time()
+
+            async def down():
+                return not (await v.telemetry.armed())
+            assert await wait_for(down, 60), "it never came down"
+        finally:
+            m.destroy()
+    rows = read_truth(tmp_path / "truth-1.csv")
+    during = [r for r in rows if t0 <= r["t"] <= t_rtl + 10]
+    east = max(r["east"] for r in during)
+    # it left the fence (15 m east) at 4 m/s, then braked: not more than the fence margin + 5 m beyond
+    assert HALF < east < HALF + 2.0 + 5.0, east
+    last = rows[-1]
+    assert abs(last["north"]) < 1.5 and abs(last["east"]) < 1.5 and last["landed"] == 1  # home, on its own

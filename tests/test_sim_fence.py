@@ -80,6 +80,7 @@ async def test_fence_upload_guided_refusal_and_flyaway_ends_on_the_fence(tmp_pat
     during = [r for r in rows if t0 <= r["t"] <= t_rtl + 10]
     east = max(r["east"] for r in during)
     # it left the fence (15 m east) at 4 m/s, then braked: not more than the fence margin + 5 m beyond
+    print(f"furthest east {east:.2f} m (fence edge {HALF:.0f} m)")
     assert HALF < east < HALF + 2.0 + 5.0, east
     last = rows[-1]
     assert abs(last["north"]) < 1.5 and abs(last["east"]) < 1.5 and last["landed"] == 1  # home, on its own

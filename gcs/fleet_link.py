@@ -754,21 +754,22 @@ class FleetLink:
         return await self.command(sysid, "land", lambda v: v.action.land(), 3.0)
 
     # -- on-board logs (MAVSDK's log-files plugin: LOG_REQUEST_LIST / LOG_REQUEST_DATA) --------
+    def _log_files(self, sysid: int) -> LogFilesAsync:
+        vl = self.vehicles[sysid]
+        if vl.log_files is None:  # created when its logs are first asked for
+            vl.log_files = LogFilesAsync(vl.system)
+        return vl.log_files
+
     async def log_entries(self, sysid: int, timeout: float = 20.0) -> list:
         """The vehicle's on-board logs (MAVSDK ``Entry``: id, date, size_bytes), oldest first."""
-        vl = self.vehicles[sysid]
-        if vl.log_files is None:
-            vl.log_files = LogFilesAsync(vl.system)
-        entries = await with_timeout(vl.log_files.get_entries(), timeout)
+        entries = await with_timeout(self._log_files(sysid).get_entries(), timeout)
         return sorted(entries, key=lambda e: e.id)
 
     async def download_log(self, sysid: int, entry, path: Path, on_progress=None, stall_s: float = 15.0) -> None:
         """Download one on-board log to ``path``; ``on_progress(fraction)`` as it comes.  A download
         that makes no progress for ``stall_s`` s is cancelled (TimeoutError): the caller retries."""
-        vl = self.vehicles[sysid]
-        if vl.log_files is None:
-            vl.log_files = LogFilesAsync(vl.system)
-        stream = vl.log_files.download_log_file(entry, str(path)).__aiter__()
+        plugin = self._log_files(sysid)
+        stream = plugin.download_log_file(entry, str(path)).__aiter__()
         try:
             while True:
                 try:
@@ -779,7 +780,7 @@ class FleetLink:
                     on_progress(float(data.progress))
         except asyncio.TimeoutError:
             with contextlib.suppress(Exception):
-                await with_timeout(vl.log_files.cancel_download_log_file(), CALL_S)
+                await with_timeout(plugin.cancel_download_log_file(), CALL_S)
             raise
         finally:
             with contextlib.suppress(Exception):

@@ -142,6 +142,7 @@ def write_figures(log: FlightLog, out: Path) -> list[Path]:
     files = []
     mp = log.plan
     sysids = sorted(log.telemetry)
+    flown = {s: _flown(log, s) for s in sysids}  # (time, ENU, kind) of each vehicle, read once
     # plan view
     fig, ax = plt.subplots(figsize=(9, 7))
     if mp is not None:
@@ -155,12 +156,12 @@ def write_figures(log: FlightLog, out: Path) -> list[Path]:
         if mp is not None and n < mp.trajectories.n_uavs:
             ax.plot(mp.trajectories.pos[n, :, 0], mp.trajectories.pos[n, :, 1], color=uav_colour(n), lw=0.8, ls="--",
                     label=f"UAV{n + 1} planned")
-        _, p, kind = _flown(log, sysid)
+        _, p, kind = flown[sysid]
         ax.plot(p[:, 0], p[:, 1], color=uav_colour(n), lw=1.2, label=f"UAV{n + 1} flown ({kind})")
     for e in log.events:
         if e.get("kind") == "abort" and sysids:
             t = e["t"] - (log.mission_start or 0.0)
-            pts = [np.array([np.interp(t, tt, p[:, k]) for k in range(2)]) for tt, p, _ in (_flown(log, s) for s in sysids)]
+            pts = [np.array([np.interp(t, tt, p[:, k]) for k in range(2)]) for tt, p, _ in flown.values()]
             c = np.mean(pts, axis=0)
             ax.plot(*c, "rx", ms=12, mew=2, label=f"abort ({e.get('rule')})")
     files.append(finish_plan_view(fig, ax, f"{log.summary.get('mission')}: planned and flown", out / "plan_view.png"))
@@ -171,7 +172,7 @@ def write_figures(log: FlightLog, out: Path) -> list[Path]:
         if mp is not None and n < mp.trajectories.n_uavs:
             q = mp.trajectories.pos[n]
             ax3.plot(q[:, 0], q[:, 1], q[:, 2], color=uav_colour(n), lw=0.6, ls="--")
-        _, p, _ = _flown(log, sysid)
+        _, p, _ = flown[sysid]
         ax3.plot(p[:, 0], p[:, 1], p[:, 2], color=uav_colour(n), lw=1.0, label=f"UAV{n + 1}")
     if mp is not None:
         for o in mp.mission.obstacle_array():
@@ -184,7 +185,7 @@ def write_figures(log: FlightLog, out: Path) -> list[Path]:
     files.append(save_figure(fig, out / "view_3d.png"))
     # inter-UAV distances
     fig, ax = plt.subplots(figsize=(10, 4.5))
-    series = {s: _flown(log, s) for s in sysids}
+    series = flown
     if series:
         lo = max(v[0][0] for v in series.values())
         hi = min(v[0][-1] for v in series.values())
@@ -214,7 +215,7 @@ def write_figures(log: FlightLog, out: Path) -> list[Path]:
         for n, sysid in enumerate(sysids):
             tel = log.telemetry[sysid]
             if col == "up":
-                t, p, kind = _flown(log, sysid)
+                t, p, kind = flown[sysid]
                 ax.plot(t, p[:, 2], color=uav_colour(n), lw=1, label=f"UAV{n + 1} flown ({kind})")
                 if mp is not None and n < mp.trajectories.n_uavs:
                     ax.plot(mp.trajectories.t, mp.trajectories.pos[n, :, 2], color=uav_colour(n), ls="--", lw=0.8)

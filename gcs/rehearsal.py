@@ -208,10 +208,9 @@ def judge_run(spec: RunSpec, result: dict, mp: MissionPlan, bundle: Path, condit
     s = result.get("summary", {})
     rec.update(outcome=result.get("outcome"), exit_code=result.get("exit_code"), plan_digest=s.get("plan_digest"),
                abort_rule=s.get("abort_rule"), abort_reason=s.get("abort_reason"))
-    events = spec.folder / "log" / "events.jsonl"
-    abort_ev = _first_event(events, "abort")
-    start_ev = _first_event(events, "mission_start")
-    end_ev = abort_ev or _first_event(events, "complete")
+    first = _first_events(spec.folder / "log" / "events.jsonl")
+    abort_ev, start_ev = first.get("abort"), first.get("mission_start")
+    end_ev = abort_ev or first.get("complete")
     window = (start_ev["t"], end_ev["t"] if end_ev else float("inf")) if start_ev else (float("inf"), float("inf"))
     truths = []
     for v in sorted((spec.folder / "truth").glob("truth-*.csv")):
@@ -242,7 +241,9 @@ def judge_run(spec: RunSpec, result: dict, mp: MissionPlan, bundle: Path, condit
     return rec
 
 
-def _first_event(path: Path, kind: str) -> dict | None:
+def _first_events(path: Path) -> dict[str, dict]:
+    """The first event of each kind in an events.jsonl (unreadable lines skipped)."""
+    first: dict[str, dict] = {}
     try:
         with open(path) as fh:
             for line in fh:
@@ -250,11 +251,10 @@ def _first_event(path: Path, kind: str) -> dict | None:
                     rec = json.loads(line)
                 except json.JSONDecodeError:
                     continue
-                if rec.get("kind") == kind:
-                    return rec
+                first.setdefault(rec.get("kind"), rec)
     except OSError:
-        return None
-    return None
+        pass
+    return first
 
 
 def _percentiles(values: list[float]) -> dict | None:

@@ -50,20 +50,22 @@ class ProgressPrinter:
         else:
             print(f"{self._stamp()} {text}", file=self.out, flush=True)
 
-    def status_text(self) -> str:
-        """The live status: phase, clock against the plan, separation, tracking, corrections."""
+    def figures(self) -> str:
+        """Clock against the plan, smallest separation, largest tracking error, corrections age."""
         ex = self.ex
-        phase = str(getattr(ex, "phase", "?"))
-        if ex.mission_time is None:
-            return f"[{time.monotonic() - self.t0:6.1f} s] {phase}"
-        fig = ex.monitor.latest
+        sep = ex.monitor.latest.get("min_separation", math.nan)
         rtk = ""
         if ex.corrections is not None:
             age = ex.corrections.stats.age()
-            rtk = f" | RTK {age:.1f} s" if math.isfinite(age) else " | RTK none yet"
-        return (f"[{time.monotonic() - self.t0:6.1f} s] {phase} | clock {ex.clock:5.1f}/{ex.t_end:.0f} s"
-                f"{' HELD' if ex.factor < 0.05 else ''} | min sep {fig.get('min_separation', math.nan):.2f} m"
-                f" | tracking {ex.tracking_error:.2f} m{rtk}")
+            rtk = f", RTK {age:.1f} s old" if math.isfinite(age) else ", RTK none yet"
+        return (f"clock {ex.clock:5.1f}/{ex.t_end:.0f} s{' (held)' if ex.factor < 0.05 else ''}, "
+                f"min separation {sep:.2f} m, tracking {ex.tracking_error:.2f} m{rtk}")
+
+    def status_text(self) -> str:
+        """The live status line: phase, then (in flight) :meth:`figures`."""
+        ex = self.ex
+        head = f"[{time.monotonic() - self.t0:6.1f} s] {getattr(ex, 'phase', '?')}"
+        return head if ex.mission_time is None else f"{head} | {self.figures()}"
 
     def line(self, kind: str, r: dict) -> str | None:
         """The operator's line for one logged event (None: not worth a line)."""
@@ -105,14 +107,7 @@ class ProgressPrinter:
             await asyncio.sleep(STATUS_EVERY_S)
             if ex.done.is_set() or ex.phase not in ("mission", "climb"):
                 continue
-            fig = ex.monitor.latest
-            sep = fig.get("min_separation", math.nan)
-            rtk = ""
-            if ex.corrections is not None:
-                age = ex.corrections.stats.age()
-                rtk = f", RTK {age:.1f} s old" if math.isfinite(age) else ", RTK none yet"
-            self.say(f"clock {ex.clock:5.1f}/{ex.t_end:.0f} s{' (held)' if ex.factor < 0.05 else ''}, "
-                     f"min separation {sep:.2f} m, tracking {ex.tracking_error:.2f} m{rtk}")
+            self.say(self.figures())
 
     def close(self) -> None:
         if self._task is not None:

@@ -54,6 +54,7 @@ class Fence:
     def _fence_reset(self) -> None:
         if not hasattr(self, "fence_items"):
             self.fence_items: list = []       # MISSION_ITEM_INT of the fence, as uploaded
+            self._fence_poly: list[tuple[float, float]] = []
         self.fence_upload: dict | None = None  # {"count", "items", "next", "asked"} while one comes in
         self.fence_breaches = 0               # bit set of the types breached now
         self.fence_breach_count = 0
@@ -100,7 +101,7 @@ class Fence:
                 self.mav.mission_item_int_send(*src, m.seq, it.frame, VERTEX, 0, 0, it.param1, 0, 0, 0, it.x, it.y,
                                                0, FENCE_MISSION)
         elif t == "MISSION_CLEAR_ALL":
-            self.fence_items = []
+            self.fence_items, self._fence_poly = [], []
             self.params["FENCE_TOTAL"] = (0.0, self.params["FENCE_TOTAL"][1])
             self.mav.mission_ack_send(*src, M.MAV_MISSION_ACCEPTED, FENCE_MISSION)
         return True
@@ -109,12 +110,14 @@ class Fence:
         src = self.fence_upload["src"]
         self.fence_upload = None
         self.fence_items = list(items)
+        self._fence_poly = [geo_to_ne(self.home, it.x * 1e-7, it.y * 1e-7) for it in items]
         self.params["FENCE_TOTAL"] = (float(len(items)), self.params["FENCE_TOTAL"][1])
         self.mav.mission_ack_send(*src, M.MAV_MISSION_ACCEPTED, FENCE_MISSION)
 
     def fence_polygon(self) -> list[tuple[float, float]]:
-        """The inclusion polygon, north/east metres about home (empty if none)."""
-        return [geo_to_ne(self.home, it.x * 1e-7, it.y * 1e-7) for it in self.fence_items]
+        """The inclusion polygon, north/east metres about home (empty if none), converted once
+        when it is stored (it is read at 25 Hz and on every setpoint)."""
+        return self._fence_poly
 
     # ------------------------------------------------------------------ the breach
     def fence_enabled(self) -> bool:

@@ -15,6 +15,7 @@ changes, so no vehicle outlives its launcher.  Nothing here imports the GCS.
 from __future__ import annotations
 
 import os
+import random
 import shutil
 import signal
 import socket
@@ -65,8 +66,6 @@ def free_udp_ports(n: int) -> list[int]:
     any other socket, such as a vehicle's or MAVSDK's client socket, before this fleet binds it;
     with several fleets starting at once (a rehearsal) that happened.  Outside the ephemeral
     range only another fleet drawing the same port at the same moment can collide."""
-    import random
-
     lo, hi = PORT_RANGE[0], min(PORT_RANGE[1], _ephemeral_low())
     rng = random.SystemRandom()
     ports: list[int] = []

@@ -35,9 +35,11 @@ from typing import Callable
 
 import numpy as np
 
+from planning.fence import fence_for
 from planning.return_proof import LOST_MARGIN_S, ReturnProof, hold_time, lost_hold
 from planning.trajectory import PHASES
 
+from .fence_watch import FenceWatch
 from .fleet_link import GUIDED, FleetLink, VehicleLink
 from .frames import heading_deg_enu
 from .mission_log import MissionLog
@@ -130,9 +132,12 @@ class MissionExecutor:
         self._guard_paused: dict[int, float] = {}
         self._guard_task: asyncio.Task | None = None
         self._holds: dict[int, np.ndarray] = {}
+        self.runaways: set[int] = set()  # vehicles that did not follow their return-climb setpoints
         self.touchdowns = TouchdownWatch()
         self._side_tasks: set[asyncio.Task] = set()
         link.statustext_listeners.append(lambda st, _sev, text: self.touchdowns.statustext(st.sysid, text))
+        self.fence = FenceWatch(link, fence_for(self.mission), self.x.fence.at_end, self.log.event,
+                                lambda: (self.clock, self.mission_time))
 
     # ------------------------------------------------------------------ lifecycle
     async def __aenter__(self) -> "MissionExecutor":
@@ -610,7 +615,7 @@ class MissionExecutor:
         while time.monotonic() < deadline:
             t = time.monotonic()
             up = [s for s, c in climbers.items() if self.link.states[s].rel_alt >= c[2] - 0.5
-                  or self.link.states[s].mode != "GUIDED"]
+                  or self.link.states[s].mode != "GUIDED" or self._runaway(s, c)]
             if len(up) == len(climbers):
                 waiting = [s for s, (start, climbed) in lost.items()
                            if not t < start - LOST_MARGIN_S and t < climbed
@@ -625,6 +630,23 @@ class MissionExecutor:
             await asyncio.sleep(0.1)
         self.log.event("return_start", waited_s=round(time.monotonic() - now, 1),
                        heights={str(s): round(self.link.states[s].rel_alt, 1) for s in heights})
+
+    def _runaway(self, sysid: int, climb_to: np.ndarray) -> bool:
+        """A climber that does not follow its climb setpoint (farther than tracking_abort from it
+        horizontally, e.g. a flyaway): the others do not wait for it; its own failsafe or fence
+        has it.  Said once, as a ``runaway`` event."""
+        st = self.link.states[sysid]
+        if st.enu is None:
+            return False
+        d = float(np.hypot(*(st.enu[:2] - climb_to[:2])))
+        if d <= self.limits.tracking_abort:
+            return False
+        if sysid not in self.runaways:
+            self.runaways.add(sysid)
+            self.log.event("runaway", sysid=sysid, distance_m=round(d, 1), mode=st.mode,
+                           reason=f"{st.label}: {d:.1f} m from its climb setpoint and not following it; the others "
+                                  "return without waiting for it")
+        return True
 
     def _start_guard(self, action: str) -> None:
         """Start the return guard (once): it runs until the return has ended."""
@@ -718,6 +740,9 @@ class MissionExecutor:
         for s, mode in self.left_alone.items():
             self.vehicle_results[s] = (crashed[s].describe() if s in crashed
                                        else f"left to its pilot/failsafe in {mode}")
+        for s in self.vehicle_results:
+            self.vehicle_results[s] += self.fence.describe(s)
+        await self.fence.finish(ids)
         self.log.event("down", vehicles={str(k): v for k, v in self.vehicle_results.items()})
         self._set_phase("landed" if all(self.link.states[s].armed is False for s in ids) else "aborted")
         self.done.set()
@@ -818,4 +843,5 @@ class MissionExecutor:
                 "holds": self.monitor.positioning_events,
                 "corrections": self.corrections.stats.to_dict() if self.corrections is not None else None},
             "preflight": self.preflight_report.to_list() if self.preflight_report else [],
+            "fence": self.fence.summary(),
         }

@@ -41,12 +41,14 @@ from mavsdk import logging as mavsdk_logging
 from mavsdk.asyncio import Configuration, Mavsdk
 from mavsdk.asyncio.exceptions import MavsdkConnectionError
 from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.geofence import GeofenceAsync
 from mavsdk.asyncio.plugins.info import InfoAsync
 from mavsdk.asyncio.plugins.log_files import LogFilesAsync
 from mavsdk.asyncio.plugins.mavlink_direct import MavlinkDirectAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync
 from mavsdk.asyncio.plugins.param import ParamAsync
 from mavsdk.asyncio.plugins.rtk import RtkAsync
+from mavsdk.plugins.geofence import FenceType, GeofenceData, Point, Polygon
 from mavsdk.plugins.mavlink_direct import MavlinkMessage
 from mavsdk.plugins.rtk import RtcmData
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
@@ -83,7 +85,9 @@ PARAM_NAMES = {
     "sysid": ("MAV_SYSID", "SYSID_THISMAV"),
     "gcs_sysid": ("MAV_GCS_SYSID", "SYSID_MYGCS"),
 }
-INT_PARAMS = {"sysid", "gcs_sysid", "FS_GCS_ENABLE", "RTL_ALT", "LAND_SPEED", "RTL_SPEED"}
+INT_PARAMS = {"sysid", "gcs_sysid", "FS_GCS_ENABLE", "RTL_ALT", "LAND_SPEED", "RTL_SPEED", "FENCE_ENABLE", "FENCE_TYPE",
+              "FENCE_ACTION"}
+FENCE_S = 20.0     # s a fence upload or download may take (MAVSDK's mission transfer retries on its own)
 DRAIN_S = 3.0      # s a closing link waits for MAVSDK calls under way (its command timeout x retries)
 DESTROY_S = 3.0    # s a closing link waits for Mavsdk.destroy()
 CALL_S = 3.0       # s any MAVSDK call of the link's own may take
@@ -214,6 +218,8 @@ class VehicleState:
     v_acc: float = math.nan            # m
     ekf_pos_var: float = math.nan      # EKF_STATUS_REPORT pos_horiz_variance (test ratio, 1 = at the gate)
     last_gps: float = -math.inf        # when GPS_RAW_INT last arrived
+    fence_breached: bool | None = None  # FENCE_STATUS breach_status (None: no FENCE_STATUS heard)
+    fence_breach_count: int = 0        # FENCE_STATUS breach_count since boot
     satellites: int = 0
     health: dict[str, bool] = field(default_factory=dict)
     home: tuple[float, float, float] | None = None    # lat, lon, alt AMSL
@@ -296,6 +302,7 @@ class VehicleLink:
         self.direct = MavlinkDirectAsync(system)
         self.rtk = RtkAsync(system)
         self.log_files: LogFilesAsync | None = None  # created when its logs are first asked for
+        self.geofence: GeofenceAsync | None = None    # created when its fence is first set
         self.state = fleet.states[cfg.sysid]
         self.frame: VehicleFrame | None = None
         self.generation: str | None = None
@@ -367,6 +374,13 @@ class VehicleLink:
             except (ValueError, TypeError):
                 return
 
+        def on_fence(msg):
+            try:
+                f = json.loads(msg.fields_json)
+                s.fence_breached, s.fence_breach_count = bool(f.get("breach_status")), int(f.get("breach_count", 0))
+            except (ValueError, TypeError):
+                return
+
         def on_health(h):
             s.health = {"global_position": h.is_global_position_ok, "home_position": h.is_home_position_ok,
                         "local_position": h.is_local_position_ok, "armable": h.is_armable}
@@ -399,6 +413,7 @@ class VehicleLink:
                 ("battery", t.subscribe_battery, on_battery),
                 ("gps_raw", lambda: self.direct.subscribe_message("GPS_RAW_INT"), on_gps_raw),
                 ("ekf_status", lambda: self.direct.subscribe_message("EKF_STATUS_REPORT"), on_ekf),
+                ("fence_status", lambda: self.direct.subscribe_message("FENCE_STATUS"), on_fence),
                 ("health", t.subscribe_health, on_health),
                 ("home", t.subscribe_home, on_home),
                 ("status_text", t.subscribe_status_text, on_statustext),
@@ -554,6 +569,26 @@ class VehicleLink:
             await with_timeout(self.param.set_param_float(name, float(value)), CALL_S)
         return name
 
+
+    # -- the on-board fence (MAVSDK's geofence plugin: the mission protocol, fence type) ---------
+    def _geofence(self) -> GeofenceAsync:
+        if self.geofence is None:
+            self.geofence = GeofenceAsync(self.system)
+        return self.geofence
+
+    async def upload_fence(self, polygon_geo) -> None:
+        """Replace the vehicle's fence by one inclusion polygon of (lat, lon) degrees."""
+        poly = Polygon([Point(float(a), float(b)) for a, b in polygon_geo], FenceType.INCLUSION)
+        await with_timeout(self._geofence().upload_geofence(GeofenceData(polygons=[poly], circles=[])), FENCE_S)
+
+    async def download_fence(self) -> list[list[tuple[float, float]]]:
+        """The inclusion polygons the vehicle holds, each as (lat, lon) degrees."""
+        data = await with_timeout(self._geofence().download_geofence(), FENCE_S)
+        return [[(p.latitude_deg, p.longitude_deg) for p in poly.points] for poly in data.polygons
+                if poly.fence_type == FenceType.INCLUSION]
+
+    async def clear_fence(self) -> None:
+        await with_timeout(self._geofence().clear_geofence(), FENCE_S)
 
 # --------------------------------------------------------------------------- the fleet
 class FleetLink:

@@ -37,12 +37,13 @@ LEAVE_DRAIN_S = 0.3  # s the link waits for MAVSDK calls under way when the oper
 async def simulated_fleet(mp: MissionPlan, *, ready_delay: float = 1.5, firmware: str = "4x", seed: int = 0,
                           truth_dir: Path | None = None, params: list[str] | None = None,
                           wind: WindSpec = CALM, ready_timeout: float = 60.0, gnss: str = "ideal",
-                          battery_pct: float = 100.0, rtk_base: bool = False, faults: list[Fault] | None = None
-                          ) -> AsyncIterator[tuple[FleetConfig, SimFleet]]:
+                          battery_pct: float = 100.0, rtk_base: bool = False, faults: list[Fault] | None = None,
+                          refuse_params: list[str] | None = None) -> AsyncIterator[tuple[FleetConfig, SimFleet]]:
     """Simulated vehicles (one process each) at the plan's start slots, in the day's ``wind``, with
     batteries at ``battery_pct`` and receivers of class ``gnss``, and (``rtk_base``) a simulated RTK base at the site's origin whose caster URL the fleet
     config carries as ``rtk``; stopped on exit, whatever happens.  ``faults`` here are only the
-    base's own launch-time ones (mission-clock faults go through :func:`schedule_faults`)."""
+    base's own launch-time ones (mission-clock faults go through :func:`schedule_faults`).
+    ``refuse_params``: ``SYSID:NAME`` parameter writes a vehicle denies."""
     from .fleet_launch import build_specs, start_slot_homes
 
     homes = start_slot_homes(mp.mission, mp=mp)
@@ -52,7 +53,8 @@ async def simulated_fleet(mp: MissionPlan, *, ready_delay: float = 1.5, firmware
     specs = build_specs(homes, truth_dir=truth_dir)
     f = mp.mission.frame
     fleet = SimFleet(specs, firmware=firmware, ready_delay=ready_delay, seed=seed, params=params, wind=wind,
-                     gnss=gnss, battery_pct=battery_pct, rtk_base_at=(f.lat0, f.lon0, f.alt0) if rtk_base else None, faults=faults)
+                     gnss=gnss, battery_pct=battery_pct, rtk_base_at=(f.lat0, f.lon0, f.alt0) if rtk_base else None, faults=faults,
+                     refuse_params=refuse_params)
     fleet.start()
     try:
         missing = await asyncio.to_thread(fleet.wait_ready, ready_timeout)

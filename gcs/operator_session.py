@@ -132,7 +132,8 @@ class OperatorSession:
                     simulated_fleet(self.mp, ready_delay=self.ready_delay, params=self.sim_params,
                                     gnss=self.conditions.gnss, wind=self.conditions.wind,
                                     battery_pct=self.conditions.battery_pct,
-                                    rtk_base=bool(self.positioning.get("rtk_base"))))
+                                    rtk_base=bool(self.positioning.get("rtk_base")),
+                                    refuse_params=self.positioning.get("refuse_params")))
             if fleet is None:
                 raise FlightError("no fleet: give --sim or --fleet FILE")
             session = FlightSession(self.mp, fleet, self.log_dir, rtk=self.positioning.get("rtk"))

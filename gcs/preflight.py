@@ -4,7 +4,8 @@
 climb, descent and landing speeds and batteries (:mod:`planning.return_proof`), choosing each
 slot's RTL height and failsafe departure time; :func:`configure_vehicles` sets each vehicle's
 failsafe parameters once (GCS system id, FS_GCS_ENABLE, FS_GCS_TIMEOUT and RTL_ALT as the proof
-chose them, GUID_TIMEOUT, RTL_SPEED, under the firmware's own names) and reads them back; :func:`check_states` judges the live state (connection, GPS, home, EKF/health,
+chose them, GUID_TIMEOUT, RTL_SPEED, under the firmware's own names) and reads them back, then
+uploads the mission's fence (:mod:`planning.fence`) and reads it back; :func:`check_states` judges the live state (connection, GPS, home, EKF/health,
 battery against the mission's need, distance to the start slot, on the ground and disarmed) and the
 plan (feasible by the planning checker).  :func:`run_preflight` does both, re-checking the live
 state until it passes or ``wait_s`` runs out (a cold ArduCopter needs ~40 s to be ready to arm).
@@ -19,6 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planning.fence import FencePlan, fence_for
 from planning.positioning import fix_label
 from planning.return_proof import ReturnParams, ReturnProof, choose_return
 
@@ -117,36 +119,86 @@ def battery_need_pct(mp: MissionPlan) -> float:
     return x.battery_reserve_pct + x.battery_use_pct_per_min * minutes
 
 
+FENCE_VERTEX_TOL_DEG = 2e-7  # the firmware stores vertices as 1e-7 degree integers
+
+
+def fence_matches(want, got: list[list[tuple[float, float]]]) -> str:
+    """'' when the vehicle holds exactly the one inclusion polygon ``want`` (lat, lon degrees, in
+    order), else what differs."""
+    if len(got) != 1:
+        return f"holds {len(got)} inclusion polygons, not 1"
+    have = got[0]
+    if len(have) != len(want):
+        return f"holds {len(have)} vertices, not {len(want)}"
+    for i, (a, b) in enumerate(zip(want, have)):
+        if abs(a[0] - b[0]) > FENCE_VERTEX_TOL_DEG or abs(a[1] - b[1]) > FENCE_VERTEX_TOL_DEG:
+            return f"vertex {i} is {b[0]:.7f}, {b[1]:.7f}, not {a[0]:.7f}, {a[1]:.7f}"
+    return ""
+
+
+async def _set_verified(v: VehicleLink, key: str, value: float, required: bool) -> CheckItem:
+    """Set one parameter if it differs, read it back; a named item either way."""
+    label = v.state.label
+    try:
+        name, cur = await with_timeout(v.get_param(key), 8.0)
+        refused = ""
+        if not math.isclose(cur, value, rel_tol=1e-4, abs_tol=1e-3):
+            try:
+                await with_timeout(v.set_param(key, value), 5.0)
+            except Exception as exc:  # noqa: BLE001 - a denied write times out in MAVSDK; read what it holds
+                refused = f" (the write was not taken: {str(exc).split(';')[0] or type(exc).__name__})"
+            name, cur = await with_timeout(v.get_param(key), 5.0)
+        ok = math.isclose(cur, value, rel_tol=1e-4, abs_tol=1e-3)
+        return CheckItem(f"param {name}", ok, f"is {cur:g}" + ("" if ok else f", mission needs {value:g}{refused}"),
+                         v.sysid, label)
+    except Exception as exc:  # noqa: BLE001 - reported as a named preflight failure
+        why = str(exc) or type(exc).__name__
+        if not required and v.generation == "solo":
+            return CheckItem(f"param {key}", True, f"not on this firmware ({why}); its fixed default applies",
+                             v.sysid, label)
+        return CheckItem(f"param {key}", False, f"cannot set/read: {why}", v.sysid, label)
+
+
+async def set_fence(v: VehicleLink, fence: FencePlan) -> list[CheckItem]:
+    """Upload the inclusion polygon, read it back, then set FENCE_* (FENCE_ENABLE last) and read
+    them back.  A polygon the vehicle does not hold leaves the fence disabled, and says so."""
+    label = v.state.label
+    try:
+        await v.upload_fence(fence.polygon_geo)
+        why = fence_matches(fence.polygon_geo, await v.download_fence())
+    except Exception as exc:  # noqa: BLE001 - MAVSDK GeofenceError / timeout: a named refusal
+        why = f"not accepted: {str(exc) or type(exc).__name__}"
+    items = [CheckItem("fence polygon", not why, why or f"{len(fence.polygon_geo)} vertices uploaded and read back "
+                       f"({fence.margin_m:g} m inside the workspace)", v.sysid, label)]
+    for key, value in fence.params():
+        if key == "FENCE_ENABLE" and why:
+            items.append(CheckItem("param FENCE_ENABLE", False, "not set: the vehicle does not hold the fence polygon",
+                                   v.sysid, label))
+            continue
+        items.append(await _set_verified(v, key, value, True))
+    ok = all(i.ok for i in items)
+    v.fleet.event("fence", sysid=v.sysid, ok=ok, fence=fence.describe(),
+                  failures=[f"{i.name}: {i.reason}" for i in items if not i.ok])
+    return items
+
+
 async def configure_vehicles(link: FleetLink, mp: MissionPlan, proof: ReturnProof | None = None) -> list[CheckItem]:
     """Set and verify each vehicle's GCS id, failsafe and return parameters (all vehicles at once):
-    RTL_ALT and FS_GCS_TIMEOUT per slot as the return proof chose them."""
+    RTL_ALT and FS_GCS_TIMEOUT per slot as the return proof chose them; then its fence, when the
+    mission sets one (:func:`set_fence`)."""
     x = mp.mission.execution
     gcs = link.config.gcs_sysid
     proof = proof or mp.return_proof
+    fence = fence_for(mp.mission)
 
     async def one(v: VehicleLink) -> list[CheckItem]:
         slot = v.cfg.slot
         want = [("gcs_sysid", gcs, True), ("FS_GCS_ENABLE", x.fs_gcs_enable, True),
                 ("FS_GCS_TIMEOUT", proof.fs_gcs_timeouts[slot], False), ("GUID_TIMEOUT", x.guid_timeout, False),
                 ("RTL_ALT", proof.heights[slot] * 100.0, True), ("RTL_SPEED", x.return_speed * 100.0, False)]
-        items = []
-        for key, value, required in want:
-            label = v.state.label
-            try:
-                name, cur = await with_timeout(v.get_param(key), 8.0)
-                if not math.isclose(cur, value, rel_tol=1e-4, abs_tol=1e-3):
-                    await with_timeout(v.set_param(key, value), 5.0)
-                    name, cur = await with_timeout(v.get_param(key), 5.0)
-                ok = math.isclose(cur, value, rel_tol=1e-4, abs_tol=1e-3)
-                items.append(CheckItem(f"param {name}", ok, f"is {cur:g}" + ("" if ok else f", mission needs {value:g}"),
-                                       v.sysid, label))
-            except Exception as exc:  # noqa: BLE001 - reported as a named preflight failure
-                why = str(exc) or type(exc).__name__
-                if not required and v.generation == "solo":
-                    items.append(CheckItem(f"param {key}", True, f"not on this firmware ({why}); its fixed default applies",
-                                           v.sysid, label))
-                else:
-                    items.append(CheckItem(f"param {key}", False, f"cannot set/read: {why}", v.sysid, label))
+        items = [await _set_verified(v, key, value, required) for key, value, required in want]
+        if fence is not None:
+            items += await set_fence(v, fence)
         return items
 
     vehicles = [link.vehicles[s] for s in sorted(link.vehicles)]

@@ -6,6 +6,9 @@ Rules (metres, seconds, ENU):
 - ``obstacle_clearance``: every UAV at least r_Q from every obstacle's surface;
 - ``altitude``: every UAV within [z_min, z_max] on the mission clock (take-off excluded);
 - ``geofence``: every UAV inside the workspace rectangle;
+- ``fence``: every UAV, take-off included, at least FENCE_MARGIN inside the fence polygon the
+  vehicles hold and below FENCE_ALT_MAX - FENCE_MARGIN (:mod:`planning.fence`), when the mission
+  sets a fence;
 - ``standoff``: while a gap's shape is held ([t2, t3]), every UAV's distance to each surface the
   gap inspects lies in [d_min, d_max] (Eq. 8);
 - ``speed`` / ``acceleration``: within max_speed / max_accel.
@@ -21,6 +24,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from .fence import fence_for, inside_distance
 from .geometry import surface_distance
 from .positioning import spacing_for
 from .mission import Mission
@@ -127,6 +131,7 @@ def check_trajectories(traj: Trajectories, m: Mission) -> CheckReport:
                         pos[n], f"{{v:.2f}} m from obstacle {o.label!r} ({o.kind}) surface, below r_Q = {{lim:.2f}} m")
 
     e0, e1, n0, n1 = m.workspace.bounds_enu()
+    fence = fence_for(m)
     z = pos[..., 2]
     zs = z[:, airborne] if airborne.any() else z
     for n in range(N):
@@ -137,6 +142,13 @@ def check_trajectories(traj: Trajectories, m: Mission) -> CheckReport:
         outside = np.maximum.reduce([e0 - pos[n, :, 0], pos[n, :, 0] - e1, n0 - pos[n, :, 1], pos[n, :, 1] - n1])
         _report(out, "geofence", (n + 1,), outside > TOL, outside, 0.0, "max", t, pos[n],
                 "{v:.2f} m outside the workspace")
+        if fence is not None:  # the vehicle's own fence: the plan stays FENCE_MARGIN inside it
+            inside = inside_distance(fence, pos[n, :, 0], pos[n, :, 1])
+            _report(out, "fence", (n + 1,), inside < fence.margin_m - TOL, inside, fence.margin_m, "min", t, pos[n],
+                    "{v:.2f} m inside the vehicles' fence polygon, less than FENCE_MARGIN = {lim:g} m")
+            top = fence.alt_max_m - fence.margin_m
+            _report(out, "fence", (n + 1,), z[n] > top + TOL, z[n], top, "max", t, pos[n],
+                    "altitude {v:.2f} m above FENCE_ALT_MAX - FENCE_MARGIN = {lim:g} m")
         sp = np.linalg.norm(vel[n], axis=-1)
         ac = np.linalg.norm(acc[n], axis=-1)
         _report(out, "speed", (n + 1,), sp > c.max_speed + TOL, sp, c.max_speed, "max", t, pos[n],

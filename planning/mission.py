@@ -235,6 +235,27 @@ class Positioning(_Model):
     max_ekf_variance: Positive = Field(0.8, description="EKF position test ratio above this fails (FS_EKF_THRESH)")
 
 
+class FenceSettings(_Model):
+    """The fence preflight sets on every vehicle (ArduCopter AC_Fence), the on-board backstop to
+    the GCS's own checks.  Metres.
+
+    The inclusion polygon is the workspace rectangle shrunk by ``margin`` on every side; the
+    plan must keep every UAV ``margin`` inside it (FENCE_MARGIN); FENCE_ALT_MAX is ``alt_max``,
+    by default the higher of z_max and the highest staggered RTL height, plus ``margin`` and 1 m
+    (ArduCopter lowers an RTL that would climb above FENCE_ALT_MAX - FENCE_MARGIN, which would
+    undo the staggered return heights)."""
+
+    enabled: bool = Field(True, description="upload and enable the fence in preflight")
+    margin: Annotated[float, Field(ge=0.5, le=20, allow_inf_nan=False)] = Field(
+        2.0, description="FENCE_MARGIN, and how far the fence polygon lies inside the workspace (m)")
+    alt_max: Positive | None = Field(None, description="FENCE_ALT_MAX above home (m); default: see above")
+    action: Literal["rtl", "land"] = Field(
+        "rtl", description="FENCE_ACTION on a breach: rtl (1: RTL, LAND if RTL is not possible) or land (2)")
+    at_end: Literal["keep", "disable"] = Field(
+        "keep", description="after the flight: keep the fence, or disable it (FENCE_ENABLE 0, polygon cleared) "
+                            "on every vehicle that is down and disarmed")
+
+
 class Execution(_Model):
     """How the GCS flies the plan: setpoint stream, tolerances, safety limits, failsafes.
 
@@ -278,6 +299,7 @@ class Execution(_Model):
     land_speed: Positive = Field(0.5, description="LAND_SPEED assumed by the return proof (m/s)")
     landed_timeout: Positive = Field(240.0, description="how long to wait for every vehicle to be on the ground")
     positioning: Positioning = Positioning()
+    fence: FenceSettings = FenceSettings()
 
 
 class Mission(_Model):
@@ -431,6 +453,10 @@ def _semantic_problems(m: Mission) -> list[MissionProblem]:
     if x.battery_critical_pct >= x.battery_reserve_pct:
         p.append(MissionProblem(field="execution.battery_critical_pct", value=x.battery_critical_pct,
                                 rule=f"must be below execution.battery_reserve_pct ({x.battery_reserve_pct})"))
+
+    from .fence import fence_problems  # it builds on this module's Mission
+
+    p += [MissionProblem(field=f, value=v, rule=r) for f, v, r in fence_problems(m)]
 
     for gi, g in enumerate(m.reconfiguration.gaps):
         for lbl in (*g.between, *g.inspect):

@@ -163,7 +163,7 @@ class Fence:
         self.fence_breach_count += 1
         self.fence_breach_time = int(now * 1000)
         names = [n for bit, n in ((TYPE_ALT_MAX, "Max Alt"), (TYPE_POLYGON, "Polygon")) if new & bit]
-        self.statustext(f"{' and '.join(names)} fence breached", 2)
+        self.statustext(f"{' and '.join(names)} fence breached", 5)
         self.flyaway = None  # the fence's action is the vehicle's own: it overrides whatever it was told
         action = int(self.param("FENCE_ACTION"))
         if action == 0:

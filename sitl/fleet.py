@@ -186,6 +186,18 @@ class _Fleet:
         self.stop()
 
 
+def parse_refusals(items: list[str]) -> dict[int, list[str]]:
+    """``SYSID:NAME`` items (a simulated vehicle that denies writes of parameter NAME) by sysid;
+    ValueError naming a malformed item."""
+    out: dict[int, list[str]] = {}
+    for item in items:
+        sysid, sep, name = item.partition(":")
+        if not sep or not sysid.strip().isdigit() or not name.strip():
+            raise ValueError(f"--sim-refuse-param {item!r}: expected SYSID:NAME, e.g. 2:FENCE_ENABLE")
+        out.setdefault(int(sysid), []).append(name.strip().upper())
+    return out
+
+
 class SimFleet(_Fleet):
     """Simulated vehicles (:mod:`sitl.vehicle`), each with a control socket for faults."""
 
@@ -194,7 +206,8 @@ class SimFleet(_Fleet):
                  wind: WindSpec = CALM, gnss: str = "ideal", params: list[str] | None = None,
                  battery_pct: float = 100.0,
                  rtk_base_at: tuple[float, float, float] | None = None, vehicle_args: list[str] | None = None,
-                 base_args: list[str] | None = None, onboard_logs: Path | None = None):
+                 base_args: list[str] | None = None, onboard_logs: Path | None = None,
+                 refuse_params: list[str] | None = None):
         super().__init__(specs, gcs_sysid)
         # each vehicle's on-board DataFlash logs: onboard_logs/vehicle-N/ (a temporary folder, gone
         # with the fleet, when not named)
@@ -214,6 +227,7 @@ class SimFleet(_Fleet):
         self.faults = faults or []
         self.conditions = Conditions(wind, gnss, battery_pct)
         self.params = params or []
+        self.refuse_params = parse_refusals(refuse_params or [])  # sysid -> parameter names it will not set
         ports = free_udp_ports(sum(1 for s in specs if s.control_port is None))
         for s in specs:
             if s.control_port is None:
@@ -233,6 +247,8 @@ class SimFleet(_Fleet):
                 cmd += ["--inject", f.to_spec()]
         for p in self.params:
             cmd += ["--param", p]
+        for name in self.refuse_params.get(spec.sysid, ()):
+            cmd += ["--refuse-param", name]
         cmd += [a.replace("{sysid}", str(spec.sysid)) for a in self.vehicle_args]
         return cmd, str(Path(__file__).resolve().parents[1])
 

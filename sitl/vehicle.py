@@ -67,8 +67,9 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence):
                  gcs_sysid: int = 255, ready_delay: float = 2.0, seed: int = 0, wind: WindSpec = CALM,
                  air_seed: int = 0, battery_pct: float = 100.0, gnss: str = "ideal", sky_seed: int = 0, control_port: int | None = None,
                  truth_log: str | None = None, faults: list[Fault] | None = None, speedup: float = 1.0,
-                 log_dir: str | None = None):
+                 log_dir: str | None = None, refuse_params: tuple[str, ...] = ()):
         self.sysid, self.home, self.firmware = sysid, home, firmware
+        self.refused_params = set(refuse_params)  # writes the firmware denies ("Param write denied")
         self.rng = random.Random(seed)
         self.params = default_params(firmware, sysid, gcs_sysid)
         self.ready_delay = ready_delay
@@ -386,6 +387,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--log-dir", default=None, help="folder of its on-board DataFlash logs (N.BIN, one a boot)")
     ap.add_argument("--inject", action="append", default=[], help="fault spec (T from launch); repeatable")
     ap.add_argument("--param", action="append", default=[], help="NAME=VALUE parameter override; repeatable")
+    ap.add_argument("--refuse-param", action="append", default=[], metavar="NAME",
+                    help="deny every write of this parameter, as ArduPilot does one it will not set; repeatable")
     args = ap.parse_args(argv)
     _die_with_parent()
     try:
@@ -398,7 +401,8 @@ def main(argv: list[str] | None = None) -> int:
     v = SimVehicle(sysid=args.sysid, home=Home(lat, lon, alt, hdg), gcs_addr=(args.gcs_host, args.gcs_port),
                    firmware=args.firmware, gcs_sysid=args.gcs_sysid, ready_delay=args.ready_delay, seed=args.seed,
                    wind=wind, air_seed=args.air_seed, battery_pct=args.battery, gnss=args.gnss, sky_seed=args.sky_seed, control_port=args.control_port, truth_log=args.truth_log,
-                   faults=[f for f in faults if f.sysid == args.sysid], log_dir=args.log_dir)
+                   faults=[f for f in faults if f.sysid == args.sysid], log_dir=args.log_dir,
+                   refuse_params=tuple(args.refuse_param))
     if args.rtcm_log:
         v.gnss.arrivals = open(args.rtcm_log, "w", buffering=1)
     for item in args.param:

@@ -49,6 +49,14 @@ def test_alignment_mission_flies_on_real_arducopter_sitl(tmp_path):
         assert items[(sysid, "param RTL_ALT")]["ok"]
         assert f"is {proof['rtl_heights_m'][slot] * 100:g}" in items[(sysid, "param RTL_ALT")]["reason"]
         assert f"is {proof['fs_gcs_timeouts_s'][slot]:g}" in items[(sysid, "param FS_GCS_TIMEOUT")]["reason"]
+        # the fence the firmware holds (uploaded and read back), live
+        assert items[(sysid, "fence polygon")]["ok"], items[(sysid, "fence polygon")]
+        assert items[(sysid, "param FENCE_ENABLE")]["reason"] == "is 1"
+        assert items[(sysid, "param FENCE_ALT_MAX")]["ok"]
+        # ArduCopter lowers an RTL above FENCE_ALT_MAX - FENCE_MARGIN: the staggered heights must survive
+        with open(log / f"telemetry-{sysid}.csv") as fh:
+            rtl_up = [float(r["up"]) for r in csv.DictReader(fh) if r["mode"] == "RTL" and r["up"] not in ("", "nan")]
+        assert max(rtl_up) > proof["rtl_heights_m"][slot] - 1.0, (sysid, max(rtl_up), proof["rtl_heights_m"])
     texts = [e["text"] for e in events if e["kind"] == "statustext"]
     assert any("Arming motors" in t or "ArduCopter" in t for t in texts), texts[:20]
     with open(log / "telemetry-1.csv") as fh:

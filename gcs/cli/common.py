@@ -46,8 +46,29 @@ def add_flight_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preflight-wait", type=float, default=60.0, help="how long preflight waits for readiness, s")
     p.add_argument("--sim-param", action="append", default=[], metavar="NAME=VALUE",
                    help="(--sim) vehicle parameter at boot, e.g. LAND_SPEED=150; repeatable")
+    add_refusal_argument(p)
     add_positioning_arguments(p, flying=True)
     add_conditions_arguments(p)
+
+
+def add_refusal_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--sim-refuse-param", action="append", default=[], metavar="SYSID:NAME",
+                   help="(simulated fleet) vehicle SYSID denies every write of parameter NAME, as ArduPilot does "
+                        "one it will not set (\"Param write denied\"), e.g. 2:FENCE_ENABLE; repeatable")
+
+
+def refusals_from(args) -> list[str]:
+    """--sim-refuse-param, checked (BadInput); it needs the simulated fleet."""
+    from sitl.fleet import parse_refusals
+
+    items = list(getattr(args, "sim_refuse_param", []) or [])
+    if items and not getattr(args, "sim", True):
+        raise BadInput("--sim-refuse-param sets up the simulated fleet: it needs --sim")
+    try:
+        parse_refusals(items)
+    except ValueError as exc:
+        raise BadInput(str(exc)) from None
+    return items
 
 
 def add_positioning_arguments(p: argparse.ArgumentParser, flying: bool) -> None:

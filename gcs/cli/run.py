@@ -56,6 +56,14 @@ def _print_result(res, mp, log_dir, out=sys.stdout) -> None:
               + (f", guard stopped a vehicle {len(acts)} time(s)" if acts else ""))
     if s.get("setpoint_ticks"):
         print(f"  setpoints {s['setpoint_rate_hz']:.1f} Hz, jitter p99 {s['setpoint_jitter_p99_ms']:.1f} ms")
+    fence = s.get("fence") or {}
+    if fence.get("described"):
+        ends = set((fence.get("at_end") or {}).values())
+        print(f"  fence: {fence['described']}" + (f"; at the end {', '.join(sorted(ends))}" if ends else ""))
+    for b in fence.get("breaches", []):
+        if not b["cleared"]:
+            when = f"mission t {b['mission_t']:.1f} s" if b.get("mission_t") is not None else f"clock {b['clock']:.1f} s"
+            print(f"  FENCE BREACH: {b['vehicle']}: {b['text']} at {when}; its own action: {b.get('mode_after', '?')}")
     for sysid, what in s.get("vehicles", {}).items():
         print(f"  vehicle {sysid}: {what}")
     if log_dir:
@@ -101,6 +109,7 @@ async def _run(args, mp, faults, conditions, signals_out: dict) -> int:
     human = sys.stderr if args.json else sys.stdout
     from ..mission_run import FlightSession, fly, schedule_faults, simulated_fleet
     from ..run_progress import JsonLines, ProgressPrinter, emit_json
+    from .common import refusals_from
 
     log_dir = Path(args.log) if args.log else None
     sig = _Signals(asyncio.get_running_loop(), asyncio.current_task())
@@ -131,7 +140,8 @@ async def _run(args, mp, faults, conditions, signals_out: dict) -> int:
             async with simulated_fleet(mp, ready_delay=args.ready_delay, firmware=args.firmware, seed=args.sim_seed,
                                        truth_dir=Path(args.truth_dir) if args.truth_dir else None,
                                        params=list(args.sim_param), gnss=conditions.gnss, wind=conditions.wind,
-                                       battery_pct=conditions.battery_pct, rtk_base=args.rtk_base) as (cfg, fleet):
+                                       battery_pct=conditions.battery_pct, rtk_base=args.rtk_base,
+                                       refuse_params=refusals_from(args)) as (cfg, fleet):
                 signals_out["fleet"] = fleet
                 res = await session(cfg)
         else:
@@ -182,7 +192,8 @@ def _left_at_once(signals_out: dict) -> int:
 def _cmd_run(args) -> int:
     from ..corrections import parse_source
     from ..fleet_link import exit_now_if_left_alive
-    from .common import BadInput, check_plan_arguments, check_sim_only, conditions_from, resolve_plan, writable_dir
+    from .common import (BadInput, check_plan_arguments, check_sim_only, conditions_from, refusals_from, resolve_plan,
+                         writable_dir)
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     check_plan_arguments(args, "--seed")
@@ -191,6 +202,7 @@ def _cmd_run(args) -> int:
     if faults and not args.sim:
         raise BadInput("--inject needs --sim (faults go to simulated vehicles' control sockets)")
     check_sim_only(args, conditions)
+    refusals_from(args)
     if args.rtk:
         parse_source(args.rtk)  # a malformed source is bad input before anything starts
     writable_dir(args.log, "--log")

@@ -17,13 +17,17 @@ from ..fleet_launch import build_specs, start_slot_homes
 def _cmd_sitl(args) -> int:
     from sitl.conditions import ConditionsError
 
-    from .common import EXIT_BAD_INPUT, EXIT_OK, check_plan_arguments, conditions_from, resolve_plan, writable_dir
+    from .common import (EXIT_BAD_INPUT, EXIT_OK, BadInput, check_plan_arguments, conditions_from, refusals_from, resolve_plan,
+                         writable_dir)
 
     check_plan_arguments(args)
     conditions = conditions_from(args)
     if args.mission is not None:
         load_mission(args.mission)  # bad input before anything is planned
     faults = [parse_fault(s) for s in args.inject]
+    refusals = refusals_from(args)
+    if refusals and args.ardupilot:
+        raise BadInput("--sim-refuse-param is a simulated vehicle's option; ArduPilot SITL has none")
     truth_dir = writable_dir(args.truth_dir, "--truth-dir")
     mp = resolve_plan(args, say=lambda text: print(text, flush=True))
     mission = mp.mission
@@ -54,7 +58,7 @@ def _cmd_sitl(args) -> int:
         f = mission.frame
         fleet = SimFleet(specs, firmware=args.firmware, ready_delay=args.ready_delay, faults=faults, seed=args.seed,
                          params=list(args.sim_param), gnss=conditions.gnss, wind=conditions.wind,
-                         battery_pct=conditions.battery_pct,
+                         battery_pct=conditions.battery_pct, refuse_params=refusals,
                          rtk_base_at=(f.lat0, f.lon0, f.alt0) if args.rtk_base else None)
     stop = threading.Event()
 
@@ -90,7 +94,7 @@ def _cmd_sitl(args) -> int:
 
 
 def register(sub) -> None:
-    from .common import add_conditions_arguments, add_plan_arguments, add_positioning_arguments
+    from .common import add_conditions_arguments, add_plan_arguments, add_positioning_arguments, add_refusal_argument
 
     p = sub.add_parser("sitl", help="start simulated (or ArduPilot SITL) vehicles at the mission's start slots")
     add_plan_arguments(p)
@@ -105,6 +109,7 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="the simulated vehicles' wind/GNSS noise seed")
     p.add_argument("--sim-param", action="append", default=[], metavar="NAME=VALUE",
                    help="simulated vehicles' parameter at boot, e.g. LAND_SPEED=150; repeatable")
+    add_refusal_argument(p)
     p.add_argument("--truth-dir", default=None, help="folder for each vehicle's ground-truth CSV")
     p.add_argument("--ardupilot", default=None, metavar="PATH/arducopter", help="run real ArduPilot SITL instead")
     p.add_argument("--ardupilot-defaults", default=None, help="copter defaults file (default: from the ArduPilot tree)")

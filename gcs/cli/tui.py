@@ -10,7 +10,7 @@ def _cmd_tui(args) -> int:
 
     from ..fleet_file import load_fleet
     from ..tui import make_app
-    from .common import check_plan_arguments, check_sim_only, conditions_from, resolve_plan, writable_dir
+    from .common import check_plan_arguments, check_sim_only, conditions_from, refusals_from, resolve_plan, writable_dir
 
     check_plan_arguments(args)
     conditions = conditions_from(args)
@@ -32,7 +32,8 @@ def _cmd_tui(args) -> int:
         parse_source(args.rtk)  # a malformed --rtk is bad input (exit 2), before the UI opens
     app = make_app(args.mission, fleet=fleet, sim=args.sim, log_dir=Path(args.log) if args.log else None,
                    sim_params=args.sim_param, refresh_hz=args.refresh_hz, preflight_wait=args.preflight_wait,
-                   positioning={"rtk_base": args.rtk_base, "rtk": args.rtk}, plan=plan, bundle=args.plan,
+                   positioning={"rtk_base": args.rtk_base, "rtk": args.rtk,
+                                "refuse_params": refusals_from(args)}, plan=plan, bundle=args.plan,
                    replan=args.replan, conditions=conditions, rehearsals=args.rehearsals)
     app.run()
     return 0

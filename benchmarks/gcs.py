@@ -5,7 +5,9 @@
 1. Flies the mission end to end and prints the setpoint rate, p50/p99 tick lateness (jitter) of
    the 20 Hz stream to three vehicles and the GCS process's CPU use while streaming (the
    simulated vehicles are separate processes and not counted).  Targets: 20 Hz held, p99 under
-   10 ms, under 20 % of one core.
+   10 ms, under 20 % of one core.  Then the same flight again with the ``.tlog`` relay
+   (:mod:`gcs.tlog_relay`) between MAVSDK and the vehicles: the same figures, and its CPU as a
+   ratio of the first flight's, measured in one run.
 2. Flies three aborted flights (link drop, pilot mode change, a gust pushing two UAVs together)
    and prints each abort latency: from the telemetry sample that showed the violation (or the
    moment the link timeout ran out) to the last hold command sent.  Target: under 200 ms.
@@ -49,9 +51,9 @@ def land_at_end(mp: MissionPlan) -> MissionPlan:
     return dataclasses.replace(mp, mission=m.model_copy(update={"execution": x}))
 
 
-async def flight(mp: MissionPlan, faults=(), tmp: Path | None = None) -> dict:
+async def flight(mp: MissionPlan, faults=(), tmp: Path | None = None, tlog: bool = False) -> dict:
     async with simulated_fleet(mp, ready_delay=1.0, params=FAST) as (cfg, _):
-        async with FlightSession(mp, cfg, tmp) as ex:
+        async with FlightSession(mp, cfg, tmp, tlog=tlog) as ex:
             schedule_faults(ex, cfg, [parse_fault(f) for f in faults])
             marks = {}
 
@@ -92,10 +94,17 @@ async def main(args) -> None:
         print(f"with the TUI at full refresh ({s['ui_refreshes']} redraws): {s['setpoint_rate_hz']:.2f} Hz, "
               f"jitter p50 {s['setpoint_jitter_p50_ms']:.2f} ms, p99 {s['setpoint_jitter_p99_ms']:.2f} ms")
         return
-    s = await flight(mp)
+    with tempfile.TemporaryDirectory() as d:
+        s = await flight(mp, tmp=Path(d) / "plain")
+        t = await flight(mp, tmp=Path(d) / "tlog", tlog=True)
+        tlog_bytes = sum(f.stat().st_size for f in (Path(d) / "tlog").glob("*.tlog"))
     print(f"stream:  {s['setpoint_rate_hz']:.2f} Hz over {s['setpoint_ticks']} ticks, jitter p50 "
           f"{s['setpoint_jitter_p50_ms']:.2f} ms, p99 {s['setpoint_jitter_p99_ms']:.2f} ms (target p99 < 10 ms)")
     print(f"CPU:     {s.get('cpu_pct_one_core', float('nan')):.1f} % of one core while streaming (target < 20 %)")
+    print(f"with the .tlog relay: {t['setpoint_rate_hz']:.2f} Hz, jitter p50 {t['setpoint_jitter_p50_ms']:.2f} ms, "
+          f"p99 {t['setpoint_jitter_p99_ms']:.2f} ms; CPU {t.get('cpu_pct_one_core', float('nan')):.1f} % of one core "
+          f"({t.get('cpu_pct_one_core', float('nan')) / s.get('cpu_pct_one_core', float('nan')):.2f} x without); "
+          f"{tlog_bytes / 1e6:.2f} MB of tlog")
     print(f"outcome: {s['outcome']} ({s['abort_reason'] or 'no abort'}), min separation {fmt(s['min_separation_m'])} m, "
           f"max tracking error {fmt(s['max_tracking_error_m'])} m")
     if not args.skip_faults and not args.tui_only:

@@ -59,6 +59,7 @@ from planning.frames import LocalFrame
 from .call_pool import CallPool
 from .fleet_file import FleetConfig, FleetVehicle
 from .tasks import TaskScope, with_timeout
+from .tlog_relay import TlogRelay
 from .frames import VehicleFrame, geodetic_to_mission, mission_to_vehicle_ned, ned_to_enu_vector
 
 log = logging.getLogger("gcs.link")
@@ -569,7 +570,6 @@ class VehicleLink:
             await with_timeout(self.param.set_param_float(name, float(value)), CALL_S)
         return name
 
-
     # -- the on-board fence (MAVSDK's geofence plugin: the mission protocol, fence type) ---------
     def _geofence(self) -> GeofenceAsync:
         if self.geofence is None:
@@ -590,13 +590,17 @@ class VehicleLink:
     async def clear_fence(self) -> None:
         await with_timeout(self._geofence().clear_geofence(), FENCE_S)
 
+
 # --------------------------------------------------------------------------- the fleet
 class FleetLink:
     """All vehicles of a fleet file behind one ``Mavsdk``.  Use as ``async with FleetLink(...)``."""
 
     def __init__(self, config: FleetConfig, mission_frame: LocalFrame, *, rates: TelemetryRates = TelemetryRates(),
-                 on_event: Callable[[str, dict], None] | None = None):
+                 on_event: Callable[[str, dict], None] | None = None, tlog_dir: Path | None = None):
         self.config = config
+        self.tlog_dir = tlog_dir  # a .tlog per UDP vehicle connection goes here (gcs.tlog_relay)
+        self._relay: TlogRelay | None = None
+        self.tlogs: dict[str, dict] = {}  # vehicle name -> path and packet counts, once closed
         self.mission_frame = mission_frame
         self.rates = rates
         self.on_event = on_event
@@ -640,19 +644,49 @@ class FleetLink:
         self._pool = CallPool(max_workers=16 + 8 * len(self.states), name="mavsdk")
         loop.set_default_executor(self._pool)
         self._mavsdk = Mavsdk(Configuration.create_manual(self.config.gcs_sysid, 190, True))
+        urls = self._relayed_urls()
         for v in self.config.vehicles:
-            mavsdk_log_vehicle(_url_port(v.url), v.sysid, f"{v.name} (sysid {v.sysid})")
+            url = urls.get(v.sysid, v.url)
+            mavsdk_log_vehicle(_url_port(url), v.sysid, f"{v.name} (sysid {v.sysid})")
             try:
-                await with_timeout(self._mavsdk.add_any_connection(v.url), CALL_S)
+                await with_timeout(self._mavsdk.add_any_connection(url), CALL_S)
             except MavsdkConnectionError as exc:
                 self.event("connection_failed", sysid=v.sysid, url=v.url, error=str(exc))
                 await self.close()
                 why = " (another program holds that port)" if "BIND" in str(exc) else ""
                 raise ConnectionOpenError(f"{v.name} (sysid {v.sysid}): cannot open {v.url}: {exc}{why}") from None
-            self.event("connection_added", sysid=v.sysid, url=v.url)
+            self.event("connection_added", sysid=v.sysid, url=v.url, **({"relayed_as": url} if url != v.url else {}))
+        if self._relay is not None:
+            self._relay.start()
         await self._scope.__aenter__()
         self._scope.spawn(self._discover(), "discover")
         return self
+
+    def _relayed_urls(self) -> dict[int, str]:
+        """With ``tlog_dir``: a tlog relay for every UDP vehicle connection; the URL MAVSDK uses
+        for each relayed one.  A port that cannot be bound is a ConnectionOpenError, as MAVSDK's."""
+        if self.tlog_dir is None:
+            return {}
+        self._relay = TlogRelay(self.tlog_dir)
+        urls = {}
+        for v in self.config.vehicles:
+            try:
+                local = self._relay.add(v.name, v.sysid, v.url)
+            except OSError as exc:
+                self._close_relay()
+                raise ConnectionOpenError(f"{v.name} (sysid {v.sysid}): cannot open {v.url}: {exc.strerror} "
+                                          "(another program holds that port)") from None
+            if local is None:
+                self.event("tlog_unavailable", sysid=v.sysid, url=v.url, reason="only UDP connections are relayed")
+            else:
+                urls[v.sysid] = local
+        return urls
+
+    def _close_relay(self) -> None:
+        if self._relay is not None:
+            relay, self._relay = self._relay, None
+            self.tlogs = relay.stop()
+            self.event("tlogs", files=self.tlogs)
 
     async def __aexit__(self, *exc) -> None:
         await self.close()
@@ -677,6 +711,7 @@ class FleetLink:
                     _LEFT_ALIVE.append((mavsdk, self._pool))
                 else:
                     await self._destroy(mavsdk)
+            self._close_relay()
 
     async def _drain(self, timeout: float) -> list:
         """Wait (polling, no thread of the pool) up to ``timeout`` s for the pool's calls to end."""

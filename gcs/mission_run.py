@@ -70,16 +70,19 @@ async def simulated_fleet(mp: MissionPlan, *, ready_delay: float = 1.5, firmware
 
 
 class FlightSession:
-    """Logs + fleet link + executor for one mission, as one ``async with``."""
+    """Logs + fleet link + executor for one mission, as one ``async with``.  With a ``log_dir``
+    and ``tlog``, every UDP vehicle connection is relayed and logged to ``vehicle-<sysid>.tlog``
+    there (:mod:`gcs.tlog_relay`)."""
 
     def __init__(self, mp: MissionPlan, fleet: FleetConfig, log_dir: Path | None, *, rate_hz: float | None = None,
-                 rtk: str | None = None):
+                 rtk: str | None = None, tlog: bool = True):
         fleet.check_formation(mp.trajectories.n_uavs)
         self.mp, self.fleet = mp, fleet
         rtk = rtk or fleet.rtk
         self.rtk_source = parse_source(rtk) if rtk else None  # CorrectionsError (bad input) before anything opens
         self.log = MissionLog(log_dir, [v.sysid for v in fleet.vehicles])
-        self.link = FleetLink(fleet, mp.mission.frame, on_event=lambda kind, f: self.log.event(kind, **f))
+        self.link = FleetLink(fleet, mp.mission.frame, on_event=lambda kind, f: self.log.event(kind, **f),
+                              tlog_dir=Path(log_dir) if log_dir is not None and tlog else None)
         self.executor: MissionExecutor | None = None
         self.rate_hz = rate_hz
 

@@ -49,6 +49,33 @@ def check_report(folder: Path, summary: dict) -> _Page:
     return page
 
 
+TLOG_TYPES = {"HEARTBEAT", "GLOBAL_POSITION_INT", "SET_POSITION_TARGET_LOCAL_NED", "COMMAND_LONG", "COMMAND_ACK"}
+
+
+def check_tlogs(log: Path) -> None:
+    """Each vehicle's .tlog opens with pymavlink and holds both directions in time order: the
+    vehicle's telemetry (as many GLOBAL_POSITION_INT as the telemetry CSV has samples, within 5 %)
+    and the GCS's setpoints, commands and their acknowledgements."""
+    from pymavlink import mavutil
+
+    summary = json.loads((log / "summary.json").read_text())
+    for n in (1, 2, 3):
+        conn = mavutil.mavlink_connection(str(log / f"vehicle-{n}.tlog"))
+        counts: dict[str, int] = {}
+        senders, last = set(), 0.0
+        while (m := conn.recv_match()) is not None:
+            counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
+            senders.add(m.get_srcSystem())
+            assert m._timestamp >= last, "tlog not in time order"
+            last = m._timestamp
+        assert TLOG_TYPES <= set(counts), sorted(counts)
+        assert senders == {n, 255}, senders  # the vehicle and this GCS (MAV_GCS_SYSID 255)
+        with open(log / f"telemetry-{n}.csv") as fh:
+            rows = sum(1 for _ in fh) - 1
+        assert abs(counts["GLOBAL_POSITION_INT"] - rows) <= 0.05 * rows, (counts["GLOBAL_POSITION_INT"], rows)
+        assert counts["SET_POSITION_TARGET_LOCAL_NED"] >= summary["setpoint_ticks"]  # every tick, and the holds
+
+
 @pytest.mark.slow
 def test_report_of_the_main_job(tmp_path):
     log = tmp_path / "rotation-flight"
@@ -72,6 +99,7 @@ def test_report_of_the_main_job(tmp_path):
             elif m.get_type() == "ARM":
                 arms.append(m.ArmState)
         assert {4, 6} <= modes and arms[-2:] == [1, 0], (modes, arms)  # GUIDED and RTL flown; armed, then disarmed
+    check_tlogs(log)
     r = subprocess.run([sys.executable, "-m", "gcs.cli", "report", str(log)], cwd=ROOT, capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 0, r.stderr

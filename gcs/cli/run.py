@@ -116,7 +116,7 @@ async def _run(args, mp, faults, conditions, signals_out: dict) -> int:
     signals_out["signals"] = sig
 
     async def session(fleet_cfg):
-        fs = FlightSession(mp, fleet_cfg, log_dir, rtk=args.rtk)
+        fs = FlightSession(mp, fleet_cfg, log_dir, rtk=args.rtk, tlog=not args.no_tlog)
         lines = JsonLines(fs.log) if args.json else None  # every event, from the session's first to its last
         try:
             async with fs as ex:
@@ -250,6 +250,9 @@ def register(sub) -> None:
     p.add_argument("--truth-dir", default=None, help="(--sim) folder for each vehicle's ground-truth CSV")
     p.add_argument("--download-logs", action="store_true",
                    help="after landing, download each vehicle's newest on-board log into LOG/onboard/")
+    p.add_argument("--no-tlog", action="store_true",
+                   help="do not write LOG/vehicle-<sysid>.tlog (every MAVLink packet to and from each UDP vehicle "
+                        "connection, through a loopback relay)")
     out = p.add_mutually_exclusive_group()
     out.add_argument("--quiet", action="store_true", help="no progress lines while flying, only the final report")
     out.add_argument("--json", action="store_true",

@@ -245,6 +245,12 @@ def write_html(log: FlightLog, figures: list[Path], out: Path) -> Path:
             ("max_pair_distance_m", s.get("max_pair_distance_m")), ("max_tracking_error_m", s.get("max_tracking_error_m")),
             ("return_min_separation_m", s.get("return_min_separation_m")), ("setpoint_rate_hz", s.get("setpoint_rate_hz")),
             ("setpoint_jitter_p99_ms", s.get("setpoint_jitter_p99_ms")), ("plan_digest", s.get("plan_digest"))]
+    fence = s.get("fence") or {}
+    if fence.get("described"):
+        rows.append(("fence", fence["described"]))
+        rows += [(f"fence_breach.{i}", f"{b['vehicle']}: {b['text']}" + (f", then {b['mode_after']}" if b.get("mode_after")
+                                                                         else ""))
+                 for i, b in enumerate(x for x in fence.get("breaches", []) if not x["cleared"])]
     summary_rows = "\n".join(f"<tr><th>{html.escape(k)}</th>{_cell(k, v)}</tr>" for k, v in rows)
     tr_rows = []
     for i, tr in enumerate(s.get("transitions", [])):

@@ -86,6 +86,12 @@ class ProgressPrinter:
                     "rtk_error": "RTK corrections failing:"}[kind] + f" {r.get('source')} {r.get('error', '')}".rstrip()
         if kind == "statustext" and r.get("severity") in WARN:
             return f"vehicle {r.get('sysid')} says: {r.get('text')}"
+        if kind == "fence_breach" and not r.get("cleared"):
+            return f"FENCE BREACH: {r.get('vehicle')}: {r.get('text')} (the vehicle's own fence acts)"
+        if kind == "fence_action":
+            return f"{r.get('vehicle')}: its fence put it in {r.get('mode')}"
+        if kind == "runaway":
+            return f"RUNAWAY: {r.get('reason')}"
         if kind == "safety":
             return f"SAFETY {r.get('rule')}: {r.get('message')}"
         if kind == "abort":

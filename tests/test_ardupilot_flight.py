@@ -17,6 +17,7 @@ import pytest
 
 from .return_flights import ROOT
 from .sitl_cli import sitl_cli
+from .test_flight_report import check_tlogs
 
 MISSION = str(ROOT / "missions" / "bridge-alignment.yaml")
 
@@ -63,6 +64,7 @@ def test_alignment_mission_flies_on_real_arducopter_sitl(tmp_path):
         modes = {row["mode"] for row in csv.DictReader(fh)}
     assert {"GUIDED", "RTL"} <= modes, modes
     assert summary["vehicles"] == {"1": "landed, disarmed", "2": "landed, disarmed", "3": "landed, disarmed"}
+    check_tlogs(log)  # the real firmware's traffic, both ways, in each vehicle's .tlog
 
 
 @pytest.mark.slow

@@ -22,6 +22,7 @@ from planning.fence import default_alt_max, fence_for, inside_distance
 from planning.mission import MissionError, load_mission
 
 from .gcs_helpers import SIM_FAST
+from .test_flight_report import check_report
 from .truth import load_truth
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -136,6 +137,12 @@ def test_a_flyaway_ends_on_the_vehicles_own_fence(tmp_path):
         if s == 2:
             assert beyond > -m.execution.fence.margin - 0.5  # it did reach the fence
             assert "RTL" in set(tr["mode"][pos[:, 0] > e1 - 10])
+    # the report of the flight says it too
+    r = subprocess.run([sys.executable, "-m", "gcs.cli", "report", str(log)], cwd=ROOT, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    page = check_report(log / "report", summary)
+    assert page.cells["fence_breach.0"].startswith("sim-2 (sysid 2): Polygon fence breached, then RTL")
     # at_end: disable: each vehicle's own log has FENCE_ENABLE set back to 0 after landing
     assert set(summary["fence"]["at_end"].values()) == {"disabled and cleared"}, summary["fence"]["at_end"]
     for s in (1, 2, 3):

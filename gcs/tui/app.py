@@ -239,6 +239,9 @@ class FormationApp(App):
             self.notify(record.get("message", ""), title="SAFETY", severity="error", timeout=10)
         elif kind == "abort":
             self.notify(record.get("reason", ""), title="ABORT", severity="error", timeout=15)
+        elif kind == "fence_breach" and not record.get("cleared"):
+            self.notify(f"{record.get('vehicle')}: {record.get('text')}; its own fence action takes it",
+                        title="FENCE BREACH", severity="error", timeout=20)
         elif kind == "crash":
             self.notify(f"{record.get('name')}: {record.get('why')}", title="CRASH", severity="error", timeout=30)
         elif kind == "statustext" and record.get("severity") in WARNING_OR_WORSE:

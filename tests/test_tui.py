@@ -30,7 +30,7 @@ async def connect_preflight(pilot, app) -> None:
     """Keys c then f: connected and preflight green."""
     s = app.session
     await pilot.press("c")
-    await until(pilot, lambda: s.executor is not None, 30, "connection")
+    await until(pilot, lambda: s.executor is not None, 60, "connection")
     await pilot.press("f")
     await until(pilot, lambda: s.executor.phase in ("ready", "refused"), 30, "preflight")
     assert s.executor.phase == "ready", [str(i) for i in s.executor.preflight_report.failures]

@@ -24,14 +24,16 @@ import numpy as np
 
 from .formation import Shape
 from .frames import LocalFrame
-from .geometry import formation_to_enu, heading_frame, smoothstep5, smoothstep5_integral
+from .geometry import formation_to_enu, heading_frame, smoothstep5
 from .mission import Mission, MissionError, MissionProblem
 from .planner import CentroidPlan
+from .time_law import time_law
 
 PHASES = ("takeoff", "nominal", "transforming", "holding", "restoring", "hold")
 TAKEOFF, NOMINAL, TRANSFORMING, HOLDING, RESTORING, HOLD = range(len(PHASES))
 HOLD_S = 2.0
 OVERSAMPLE = 4  # internal samples per output sample, for accurate finite differences
+LAW_SPACING_M = 0.05  # m between the samples the time law is computed on
 
 
 @dataclass
@@ -109,29 +111,6 @@ class Trajectories:
         return p, v
 
 
-def _speed_profile(S: float, V: float, Tr: float):
-    """Arc length s(t) and speed for a rest-to-rest run of length S at cruise speed V with
-    minimum-jerk ramps of Tr seconds.  Returns (s_of_t, speed_of_t, total_time)."""
-    if S <= 0:
-        return (lambda t: np.zeros_like(t)), (lambda t: np.zeros_like(t)), 0.0
-    if S < V * Tr:  # too short to reach cruise speed: lower it
-        V = S / Tr
-    T = 2 * Tr + (S - V * Tr) / V
-
-    def s_of_t(t):
-        t = np.asarray(t, dtype=float)
-        up = V * Tr * smoothstep5_integral(t / Tr)
-        down = S - V * Tr * smoothstep5_integral((T - t) / Tr)
-        cruise = V * Tr / 2 + V * (t - Tr)
-        return np.where(t < Tr, up, np.where(t > T - Tr, down, cruise)).clip(0.0, S)
-
-    def v_of_t(t):
-        t = np.asarray(t, dtype=float)
-        return V * np.minimum(smoothstep5(t / Tr), smoothstep5((T - t) / Tr))
-
-    return s_of_t, v_of_t, T
-
-
 def build_trajectories(plan: CentroidPlan, *, rate_hz: float | None = None,
                        offsets: np.ndarray | None = None) -> Trajectories:
     """Turn a centroid plan into timed per-UAV trajectories.
@@ -157,7 +136,50 @@ def build_trajectories(plan: CentroidPlan, *, rate_hz: float | None = None,
     s_d = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p_d, axis=0), axis=1))])
     S = float(s_d[-1])
     c = m.constraints
-    s_of_t, _, T_path = _speed_profile(S, c.ground_speed, c.speed_ramp_s)
+
+    # the reconfiguration windows, in arc length: A, IWP - td, IWP + td, D of every gap
+    s_knot = np.interp(layout.knots, u_d, s_d)
+    td = m.reconfiguration.transition_distance
+    windows = []
+    for gp in layout.gaps:
+        s_i = s_knot[gp.node_iwp]
+        shape: Shape = gp.shape
+        if offsets is not None:
+            shape = Shape(shape.kind, nominal, shape.offsets, shape.angle, shape.scale, shape.reason)
+        windows.append((gp, shape, (s_knot[gp.node_a], s_i - td, s_i + td, s_knot[gp.node_d])))
+    for (ga, _, wa), (gb, _, wb) in zip(windows, windows[1:]):
+        if wb[0] < wa[3]:
+            raise MissionError(m.name, [MissionProblem(
+                field="reconfiguration.approach_distance", value=m.reconfiguration.approach_distance,
+                rule=f"the reshaping for gap {'-'.join(gb.labels)} would start ({wb[0]:.1f} m along the path) before "
+                     f"gap {'-'.join(ga.labels)} is restored ({wa[3]:.1f} m); use shorter approach/departure "
+                     "distances or move the gaps apart")])
+
+    def geometry(s_q: np.ndarray):
+        """Centroid, heading frame and formation offsets at arc lengths s_q: positions are
+        functions of s alone (the blends too), so the time law can bound their derivatives."""
+        u_q = np.interp(s_q, s_d, u_d)
+        fwd_q, right_q = heading_frame(dspl(u_q)[:, :2])
+        off = np.broadcast_to(nominal, (s_q.size, N, 3)).copy()
+        ph = np.full(s_q.size, NOMINAL)
+        for _, shape, (sa, s2, s3, sd) in windows:
+            sig = np.where(s_q < s3, smoothstep5((s_q - sa) / (s2 - sa)), 1.0 - smoothstep5((s_q - s3) / (sd - s3)))
+            win = (s_q >= sa) & (s_q <= sd)
+            off[win] = shape.blend(sig[win])
+            ph = np.where((s_q >= sa) & (s_q < s2), TRANSFORMING, ph)
+            ph = np.where((s_q >= s2) & (s_q < s3), HOLDING, ph)
+            ph = np.where((s_q >= s3) & (s_q < sd), RESTORING, ph)
+        return spl(u_q), fwd_q, right_q, off, ph
+
+    # the time law: every UAV within max_speed / max_accel, the nominal speed where it fits
+    s_g = np.linspace(0.0, S, max(400, int(np.ceil(S / LAW_SPACING_M)) + 1))
+    cg, fg, rg, og, _ = geometry(s_g)
+    p_g = cg[None] + formation_to_enu(og, fg, rg).transpose(1, 0, 2)
+    d1 = np.gradient(p_g, s_g, axis=1, edge_order=2)
+    d2 = np.gradient(d1, s_g, axis=1, edge_order=2)
+    law = time_law(s_g, d1, d2, v_nom=c.ground_speed, a_nom=c.ground_speed / c.speed_ramp_s,
+                   v_max=c.max_speed, a_max=c.max_accel)
+    T_path = law.duration_s
 
     # take-off: every UAV climbs from the ground under its start slot to the slot
     start_centroid = spl(0.0)
@@ -168,39 +190,12 @@ def build_trajectories(plan: CentroidPlan, *, rate_hz: float | None = None,
 
     t_f = np.arange(-round(T_to / dtf), round((T_path + HOLD_S) / dtf) + 1) * dtf
     path_mask = t_f >= 0.0
-    tp = np.clip(t_f, 0.0, T_path)
-    s_t = s_of_t(tp)
-    u_t = np.interp(s_t, s_d, u_d)
-    centroid = spl(u_t)
-    fwd, right = heading_frame(dspl(u_t)[:, :2])
-
-    # reconfiguration windows
-    s_knot = np.interp(layout.knots, u_d, s_d)
-    td = m.reconfiguration.transition_distance
-    t_of_s = lambda s: float(np.interp(s, s_t[path_mask], t_f[path_mask]))  # noqa: E731
+    s_t = law.s_at(np.clip(t_f, 0.0, T_path))
+    centroid, fwd, right, offsets_f, phase = geometry(s_t)
+    phase = np.where(path_mask, phase, TAKEOFF)
     transitions: list[Transition] = []
-    offsets_f = np.broadcast_to(nominal, (t_f.size, N, 3)).copy()
-    phase = np.where(path_mask, NOMINAL, TAKEOFF)
-    for gp in layout.gaps:
-        s_i = s_knot[gp.node_iwp]
-        t1, t2 = t_of_s(s_knot[gp.node_a]), t_of_s(s_i - td)
-        t3, t4 = t_of_s(s_i + td), t_of_s(s_knot[gp.node_d])
-        if transitions and t1 < transitions[-1].t4:
-            prev = transitions[-1]
-            raise MissionError(m.name, [MissionProblem(
-                field="reconfiguration.approach_distance", value=m.reconfiguration.approach_distance,
-                rule=f"the reshaping for gap {'-'.join(gp.labels)} would start (t1 = {t1:.1f} s) before "
-                     f"gap {'-'.join(prev.labels)} is restored (t4 = {prev.t4:.1f} s); use shorter "
-                     "approach/departure distances or move the gaps apart")])
-        shape: Shape = gp.shape
-        if offsets is not None:
-            shape = Shape(shape.kind, nominal, shape.offsets, shape.angle, shape.scale, shape.reason)
-        sig = np.where(t_f < t3, smoothstep5((t_f - t1) / (t2 - t1)), 1.0 - smoothstep5((t_f - t3) / (t4 - t3)))
-        win = (t_f >= t1) & (t_f <= t4)
-        offsets_f[win] = shape.blend(sig[win])
-        phase = np.where((t_f >= t1) & (t_f < t2), TRANSFORMING, phase)
-        phase = np.where((t_f >= t2) & (t_f < t3), HOLDING, phase)
-        phase = np.where((t_f >= t3) & (t_f < t4), RESTORING, phase)
+    for gp, shape, win in windows:
+        t1, t2, t3, t4 = (float(x) for x in law.t_at(np.array(win)))
         transitions.append(Transition(gap_index=gp.index, labels=gp.labels, shape=shape, t1=t1, t2=t2, t3=t3,
                                       t4=t4, inspect=gp.inspect))
     phase = np.where(t_f > T_path, HOLD, phase)

@@ -86,22 +86,58 @@ def iwp_attraction(paths: np.ndarray, iwps_xy: np.ndarray) -> np.ndarray:
     return acc.mean(axis=1) / iwps_xy.shape[0]
 
 
-def total_cost(terms: dict[str, np.ndarray], beta: tuple[float, float, float], beta_r: float) -> np.ndarray:
-    """J = beta1 J1 + beta2 J2 + beta3 J3 + beta_R J_R (Eq. 2 and 9).  ``terms`` holds J1, J2,
-    J3, JR arrays; a zero weight on an infinite term counts as zero, not NaN."""
+def turn_cost(paths: np.ndarray, limits: "TurnLimits | None") -> np.ndarray:
+    """J_T (not in the paper): the length the turns cost in time, metres.
+
+    The time law (:mod:`planning.time_law`) slows the formation where its outer UAV would exceed
+    max_speed or its turn would take more than its share of max_accel.  At each interior sample
+    the horizontal curvature κ (turn angle over the mean of the two segments, 1/m) gives the
+    speed the turn allows, v(κ) = min(V, sqrt(a_turn / κ), v_out / (1 + κ r_F)), and J_T =
+    Σ ds (V / v(κ) − 1): the extra metres the path would be at the nominal speed V.  So J1 + J_T
+    is the flight time times V, and a path with a hairpin the checker would refuse at V costs
+    what flying it slowly costs.  Zero when ``limits`` is None or every turn is gentle."""
+    n = paths.shape[0]
+    if limits is None or paths.shape[1] < 3:
+        return np.zeros(n)
+    dx, dy = np.diff(paths[..., 0], axis=1), np.diff(paths[..., 1], axis=1)
+    seg = np.sqrt(dx * dx + dy * dy)
+    cross = dx[:, :-1] * dy[:, 1:] - dy[:, :-1] * dx[:, 1:]
+    dot = dx[:, :-1] * dx[:, 1:] + dy[:, :-1] * dy[:, 1:]
+    ds = 0.5 * (seg[:, :-1] + seg[:, 1:])
+    kappa = np.abs(np.arctan2(cross, dot)) / np.maximum(ds, 1e-9)
+    with np.errstate(divide="ignore"):
+        v = np.minimum.reduce([np.full_like(kappa, limits.v_nom), np.sqrt(limits.a_turn / np.maximum(kappa, 1e-12)),
+                               limits.v_outer / (1.0 + kappa * limits.r_f)])
+    return (ds * np.maximum(limits.v_nom / np.maximum(v, 1e-6) - 1.0, 0.0)).sum(axis=1)
+
+
+class TurnLimits:
+    """What the turn cost needs: the nominal speed V and the outer UAV's speed limit v_out (m/s),
+    the turn's share of the acceleration budget a_turn (m/s^2), the formation radius r_F (m)."""
+
+    def __init__(self, v_nom: float, v_outer: float, a_turn: float, r_f: float):
+        self.v_nom, self.v_outer, self.a_turn, self.r_f = v_nom, v_outer, a_turn, r_f
+
+
+def total_cost(terms: dict[str, np.ndarray], beta: tuple[float, float, float], beta_r: float,
+               beta_t: float = 0.0) -> np.ndarray:
+    """J = beta1 J1 + beta2 J2 + beta3 J3 + beta_R J_R (Eq. 2 and 9) + beta_T J_T.  ``terms``
+    holds J1, J2, J3, JR (and JT) arrays; a zero weight on an infinite term counts as zero, not NaN."""
     out = np.zeros_like(terms["J1"], dtype=float)
-    for weight, key in zip((*beta, beta_r), ("J1", "J2", "J3", "JR")):
-        if weight:
+    for weight, key in zip((*beta, beta_r, beta_t), ("J1", "J2", "J3", "JR", "JT")):
+        if weight and key in terms:
             out = out + weight * terms[key]
     return out
 
 
 def cost_terms(paths: np.ndarray, obstacles: np.ndarray, safe_radius: np.ndarray,
-               z_band: tuple[float, float], iwps_xy: np.ndarray) -> dict[str, np.ndarray]:
-    """All four terms for a swarm of sampled paths."""
+               z_band: tuple[float, float], iwps_xy: np.ndarray, turns: TurnLimits | None = None
+               ) -> dict[str, np.ndarray]:
+    """All the terms for a swarm of sampled paths."""
     return {
         "J1": path_length(paths),
         "J2": obstacle_violation(paths, obstacles, safe_radius),
         "J3": altitude_cost(paths, *z_band),
         "JR": iwp_attraction(paths, iwps_xy),
+        "JT": turn_cost(paths, turns),
     }

@@ -182,6 +182,13 @@ class Gap(_Model):
         default_factory=list,
         description="surfaces photographed while the shape is held (standoff checked)",
     )
+    approach_distance: Positive | None = Field(None, description="this gap's t1 waypoint before its IWP (m); "
+                                                                 "default: reconfiguration.approach_distance")
+    departure_distance: Positive | None = Field(None, description="this gap's t4 waypoint after its IWP (m); "
+                                                                  "default: reconfiguration.departure_distance")
+    heading_deg: Annotated[float, Field(ge=0, lt=360)] | None = Field(
+        None, description="compass direction of travel through the gap (0 north, 90 east); default: the way "
+                          "from the previous gap (or the start) to the next (or the goal)")
 
 
 class Reconfiguration(_Model):
@@ -191,7 +198,7 @@ class Reconfiguration(_Model):
     approach_distance: Positive = Field(15.0, description="waypoint before the IWP (t1)")
     departure_distance: Positive = Field(15.0, description="waypoint after the IWP (t4)")
     rotation_angle_deg: Annotated[float, Field(gt=0, le=90)] = 90.0
-    gaps: list[Gap] = Field(default_factory=list)
+    gaps: list[Gap] = Field(default_factory=list, description="flown in the order listed")
 
 
 class PlannerParams(_Model):
@@ -207,6 +214,7 @@ class PlannerParams(_Model):
     c2: Annotated[float, Field(ge=0, le=5, allow_inf_nan=False)] = 1.5
     beta: tuple[NonNeg, NonNeg, NonNeg] = (1.0, 1.0e5, 100.0)
     beta_r: NonNeg = 1.0
+    beta_t: NonNeg = Field(1.0, description="weight of J_T, the metres the turns cost in time (0: the paper's J)")
     sample_spacing: Annotated[float, Field(gt=0.05, le=10, allow_inf_nan=False)] = 1.0
     lateral_range: Positive = Field(40.0, description="max sideways excursion of a waypoint")
     seed: Annotated[int, Field(ge=0)] = 1

@@ -123,18 +123,17 @@ def _lateral_bounds(base: np.ndarray, left: np.ndarray, box: tuple[float, float,
 
 def build_layout(*, start: np.ndarray, goal: np.ndarray, gaps: list[dict], waypoints: int,
                  z_band: tuple[float, float], box: tuple[float, float, float, float],
-                 lateral_range: float, approach: float, departure: float, transition: float,
-                 sample_spacing: float) -> PathLayout:
+                 lateral_range: float, transition: float, sample_spacing: float) -> PathLayout:
     """Lay out the path nodes and the search box.
 
     ``gaps`` is an ordered list of dicts with keys iwp, axis (already pointing the way of
-    travel), width, labels, shape, inspect.  ``box`` is the region waypoints must stay in
+    travel), width, labels, shape, inspect, approach and departure (distances, m).  ``box`` is the region waypoints must stay in
     (the workspace shrunk by the formation radius), ENU metres.
     """
     anchors = [("start", start[:2])]
     for g in gaps:
-        a = g["iwp"] - approach * g["axis"]
-        d = g["iwp"] + departure * g["axis"]
+        a = g["iwp"] - g["approach"] * g["axis"]
+        d = g["iwp"] + g["departure"] * g["axis"]
         anchors += [("A", a), ("IWP", g["iwp"]), ("D", d)]
     anchors.append(("goal", goal[:2]))
     # free legs: between consecutive anchors except A->IWP and IWP->D

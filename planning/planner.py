@@ -8,18 +8,21 @@ minimise; :func:`plan_path` runs θ-PSO (or the Cartesian baseline) on it and re
 
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
+from shapely.geometry import LineString
 
-from .costs import cost_terms, total_cost
+from .costs import TurnLimits, cost_terms, total_cost
 from .formation import ShapeError, design_shape
 from .iwp import GapGeometry, find_iwps, gap_geometry
 from .mission import Mission, MissionError, MissionProblem
 from .path import PathLayout, build_layout
 from .pso import PSOResult, PSOState, cartesian_pso, theta_pso
+from .time_law import FILL, TURN_SHARE
 
 
 @dataclass
@@ -36,6 +39,7 @@ class PlanningProblem:
     iwps_xy: np.ndarray             # (M, 2)
     candidate_gaps: list[GapGeometry]
     notes: list[str] = field(default_factory=list)
+    turns: TurnLimits | None = None  # what J_T needs (None: no turn cost)
 
     @property
     def lower(self) -> np.ndarray:
@@ -49,12 +53,12 @@ class PlanningProblem:
         """J1, J2, J3, JR for decision vectors (n, d)."""
         sr = self.safe_radius_plan if planning_margin else self.safe_radius_true
         band = self.z_band if planning_margin else self.z_band_true
-        return cost_terms(self.layout.sample(x), self.obstacles, sr, band, self.iwps_xy)
+        return cost_terms(self.layout.sample(x), self.obstacles, sr, band, self.iwps_xy, self.turns)
 
     def cost(self, x: np.ndarray) -> np.ndarray:
         """J (Eq. 9) for decision vectors (n, d) -> (n,)."""
         p = self.mission.planner
-        return total_cost(self.terms(x), p.beta, p.beta_r)
+        return total_cost(self.terms(x), p.beta, p.beta_r, p.beta_t)
 
 
 @dataclass
@@ -86,6 +90,24 @@ def _gap_problem(field_name: str, value, rule: str) -> MissionProblem:
     return MissionProblem(field=field_name, value=value, rule=rule)
 
 
+def _window_problems(gaps: list[dict], rsf: float) -> list[MissionProblem]:
+    """Two gaps whose reshaping windows (the straight A..D legs, ENU) come closer than the
+    formation's safe diameter: the formation would reshape for both at once, or cross its own
+    track while reshaped (a gap flown twice, back and forth, is such a case)."""
+    out = []
+    legs = [LineString([g["iwp"] - g["approach"] * g["axis"], g["iwp"] + g["departure"] * g["axis"]]) for g in gaps]
+    for j, k in itertools.combinations(range(len(gaps)), 2):
+        d = legs[j].distance(legs[k])
+        if d < 2.0 * rsf:
+            gj, gk = gaps[j], gaps[k]
+            out.append(_gap_problem(f"{gk['field']}", list(gk["labels"]),
+                                    f"its reshaping window (approach {gk['approach']:g} m, departure {gk['departure']:g} m "
+                                    f"about the IWP) comes within {d:.2f} m of gap {'-'.join(gj['labels'])}'s "
+                                    f"({gj['field']}); the windows must stay 2 r^S_F = {2 * rsf:.2f} m apart: shorten "
+                                    "the approach/departure distances or fly the gaps in another order"))
+    return out
+
+
 def build_problem(m: Mission) -> PlanningProblem:
     """Set up the optimisation for a validated mission.
 
@@ -99,7 +121,11 @@ def build_problem(m: Mission) -> PlanningProblem:
     rsf = m.formation_safe_radius
     e0, e1, n0, n1 = m.workspace.bounds_enu()
     rf = m.formation_radius
-    box = (e0 + rf, e1 - rf, n0 + rf, n1 - rf)
+    # the centroid's region: the workspace less the formation radius and, with a fence, less the
+    # fence's own inset and FENCE_MARGIN (the checker keeps every UAV that far inside it)
+    fence = m.execution.fence
+    inset = rf + (2.0 * fence.margin if fence.enabled else 0.0)
+    box = (e0 + inset, e1 - inset, n0 + inset, n1 - inset)
     problems: list[MissionProblem] = []
     notes: list[str] = []
     vertical_room = (c.z_max - c.z_min) / 2.0
@@ -118,6 +144,14 @@ def build_problem(m: Mission) -> PlanningProblem:
                          f"fits (2 r^S_F = {2 * rsf:.2f} m); reshaping anyway as the mission asks")
         # photographed surfaces need every UAV at least d_min away, not only r_Q + margin
         margin = c.planning_margin + (max(0.0, m.inspection.d_min - c.r_q) if g.inspect else 0.0)
+        one = 2.0 * (c.r_q + margin)
+        if geo.width < one:
+            why = (f"one UAV needs {one:.2f} m: 2 x (d_min {m.inspection.d_min:g} m + planning margin "
+                   f"{c.planning_margin:g} m), as the gap inspects {', '.join(g.inspect)}" if g.inspect and
+                   m.inspection.d_min > c.r_q else
+                   f"one UAV needs {one:.2f} m: 2 x (r_q {c.r_q:g} m + planning margin {c.planning_margin:g} m)")
+            problems.append(_gap_problem(f"{where}.between", list(g.between), f"the gap is {geo.width:.2f} m wide; {why}"))
+            continue
         try:
             shape = design_shape(g.shape.value, m.offsets, gap_width=geo.width, r_q=c.r_q,
                                  spacing=m.min_spacing, margin=margin,
@@ -126,29 +160,43 @@ def build_problem(m: Mission) -> PlanningProblem:
             problems.append(_gap_problem(f"{where}.shape", g.shape.value, str(exc)))
             continue
         gaps.append({"geo": geo, "labels": g.between, "shape": shape,
-                     "inspect": [m.obstacle_index(s) for s in g.inspect], "field": where})
+                     "inspect": [m.obstacle_index(s) for s in g.inspect], "field": where, "own": g,
+                     "approach": g.approach_distance or rc.approach_distance,
+                     "departure": g.departure_distance or rc.departure_distance, "heading_deg": g.heading_deg})
     if problems:
         raise MissionError(m.name, problems)
 
-    # order along start -> goal, point each axis the way of travel
-    sg = goal[:2] - start[:2]
-    gaps.sort(key=lambda g: float(np.dot(g["geo"].iwp - start[:2], sg)))
+    # flown in the order listed; each axis points the way of travel: as the mission says, or from
+    # the previous gap (or the start) towards the next (or the goal)
     prev = start[:2]
     for j, g in enumerate(gaps):
         nxt = gaps[j + 1]["geo"].iwp if j + 1 < len(gaps) else goal[:2]
         axis = g["geo"].axis
-        if np.dot(axis, nxt - prev) < 0:
+        if g["heading_deg"] is not None:
+            want = np.array([np.sin(np.radians(g["heading_deg"])), np.cos(np.radians(g["heading_deg"]))])
+            if abs(float(np.dot(axis, want))) < np.cos(np.radians(45.0)):
+                problems.append(_gap_problem(f"{g['field']}.heading_deg", g["heading_deg"],
+                                             f"is more than 45 degrees off the gap's passage axis (it runs "
+                                             f"{np.degrees(np.arctan2(axis[0], axis[1])) % 180:.0f} / "
+                                             f"{(np.degrees(np.arctan2(axis[0], axis[1])) % 180) + 180:.0f} degrees)"))
+            if np.dot(axis, want) < 0:
+                axis = -axis
+        elif np.dot(axis, nxt - prev) < 0:
             axis = -axis
         g["axis"] = axis
         g["iwp"] = g["geo"].iwp
         g["width"] = g["geo"].width
         prev = g["iwp"]
-        for name, pt in (("approach", g["iwp"] - rc.approach_distance * axis),
-                         ("departure", g["iwp"] + rc.departure_distance * axis)):
+        for name, pt in (("approach", g["iwp"] - g["approach"] * axis),
+                         ("departure", g["iwp"] + g["departure"] * axis)):
             if not (box[0] <= pt[0] <= box[1] and box[2] <= pt[1] <= box[3]):
-                problems.append(_gap_problem(f"reconfiguration.{name}_distance", getattr(rc, f"{name}_distance"),
-                                             f"puts the {name} point of gap {'-'.join(g['labels'])} at "
-                                             f"({pt[0]:.1f}, {pt[1]:.1f}) m, outside the workspace"))
+                own = getattr(g["own"], f"{name}_distance")
+                problems.append(_gap_problem(f"{g['field']}.{name}_distance" if own else f"reconfiguration.{name}_distance",
+                                             g[name], f"puts the {name} point of gap {'-'.join(g['labels'])} at "
+                                             f"({pt[0]:.1f}, {pt[1]:.1f}) m, outside the region the formation's centre "
+                                             f"may fly ({inset:.1f} m inside the workspace"
+                                             + (": formation radius + 2 x fence margin)" if fence.enabled else ")")))
+    problems += _window_problems(gaps, m.formation_safe_radius)
     if problems:
         raise MissionError(m.name, problems)
 
@@ -162,10 +210,10 @@ def build_problem(m: Mission) -> PlanningProblem:
                  f"vertical extent ({v:.2f} m) and the planning margin ({c.planning_margin} m) are taken off")])
 
     layout = build_layout(start=start, goal=goal,
-                          gaps=[{k: g[k] for k in ("iwp", "axis", "width", "labels", "shape", "inspect")} for g in gaps],
+                          gaps=[{k: g[k] for k in ("iwp", "axis", "width", "labels", "shape", "inspect", "approach",
+                                                   "departure")} for g in gaps],
                           waypoints=m.planner.waypoints, z_band=z_band, box=box,
-                          lateral_range=m.planner.lateral_range, approach=rc.approach_distance,
-                          departure=rc.departure_distance, transition=rc.transition_distance,
+                          lateral_range=m.planner.lateral_range, transition=rc.transition_distance,
                           sample_spacing=m.planner.sample_spacing)
 
     # r^S_{l,k}: obstacle radius + UAV safe radius + the formation's half-width at sample l
@@ -178,9 +226,11 @@ def build_problem(m: Mission) -> PlanningProblem:
 
     candidates = find_iwps(obstacles, c.r_q, rsf) if obstacles.size else []
     iwps = np.array([g.iwp for g in layout.gaps]).reshape(-1, 2)
+    turns = TurnLimits(v_nom=c.ground_speed, v_outer=FILL * c.max_speed, a_turn=TURN_SHARE * FILL * c.max_accel,
+                       r_f=rf)
     return PlanningProblem(mission=m, layout=layout, obstacles=obstacles, safe_radius_plan=plan_sr,
                            safe_radius_true=true, z_band=z_band, z_band_true=z_band_true, iwps_xy=iwps, candidate_gaps=candidates,
-                           notes=notes)
+                           notes=notes, turns=turns)
 
 
 OPTIMISERS = {"theta": theta_pso, "cartesian": cartesian_pso}
@@ -224,6 +274,6 @@ def finish_plan(problem: PlanningProblem, x: np.ndarray, res: PSOResult, elapsed
     samples = problem.layout.sample(x[None])[0]
     return CentroidPlan(problem=problem, x=x, nodes=problem.layout.decode(x[None])[0], samples=samples,
                         terms=terms, cost=float(total_cost({k: np.array([v]) for k, v in terms.items()},
-                                                           m.planner.beta, m.planner.beta_r)[0]),
+                                                           m.planner.beta, m.planner.beta_r, m.planner.beta_t)[0]),
                         history=res.history, planning_time_s=elapsed, optimiser=optimiser,
                         feasible=not reasons, reasons=reasons, result=res)

@@ -10,7 +10,7 @@ from planning.mission import load_mission
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSIONS = ROOT / "missions"
-SHIPPED = ["bridge-alignment", "bridge-rotation", "bridge-shrink"]
+SHIPPED = ["bridge-alignment", "bridge-rotation", "bridge-shrink", "bridge-two-gaps", "bridge-three-gaps"]
 
 
 @pytest.fixture(scope="session")

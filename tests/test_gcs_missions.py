@@ -41,16 +41,18 @@ def _judge_completed(flight, mp):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["bridge-rotation"])  # alignment: test_rtk flies it with RTK, as the field must
+# three gaps, all three shapes, turns and a return west (the rotation alone is the README's main
+# job, flown by test_flight_report; alignment: test_rtk flies it with RTK, as the field must)
+@pytest.mark.parametrize("name", ["bridge-three-gaps"])
 async def test_mission_completes_end_to_end(name, planned, tmp_path):
     mp = planned(name)
     flight = await fly_sim(mp, tmp_path, end_action="land")
     _judge_completed(flight, mp)
     kinds = {e["kind"] for e in flight.events}
     assert {"preflight", "phase", "command", "mission_start", "transition", "complete", "down"} <= kinds
-    if name == "bridge-rotation":
+    assert [t["gap"] for t in flight.summary["transitions"]] == ["4-5", "9-8", "2-1"]
+    for tr in (t for t in mp.trajectories.transitions if t.shape.kind == "rotation"):
         # in the rotation the triangle stands up: UAV2/UAV3 at different heights while holding the shape
-        tr = mp.trajectories.transitions[0]
         t0 = flight.events_of("mission_start")[0]["t"]
         grid, pos = common_grid(flight.truth)
         hold = (grid - t0 > tr.t2 + 0.3) & (grid - t0 < tr.t3 - 0.1)

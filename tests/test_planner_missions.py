@@ -75,15 +75,70 @@ def test_cli_plan_writes_everything(tmp_path, mission_path, capsys):
 
 
 def test_cli_plan_exits_3_when_the_trajectories_break_a_rule(tmp_path, mission_path, capsys):
-    # a communication range shorter than the nominal triangle's diagonal: the plan is refused
-    text = mission_path("bridge-alignment").read_text().replace("d_com: 30.0", "d_com: 4.5")
-    text = text.replace("max_speed: 5.0", "max_speed: 3.2")
+    # a fence 6 m inside the workspace: every UAV must keep 12 m from its edge, and the start
+    # slots are 10.8 m from it; the trajectories break the fence rule (the time law would have
+    # mended a speed one by slowing down)
+    text = mission_path("bridge-alignment").read_text() + "execution: {fence: {margin: 6.0}}\n"
     p = tmp_path / "m.yaml"
     p.write_text(text.replace("site: light-rail-bridge.site.yaml",
                               f"site: {mission_path('bridge-alignment').parent / 'light-rail-bridge.site.yaml'}"))
     code = main(["plan", str(p), "--out", str(tmp_path / "o"), "--no-plots"])
     cap = capsys.readouterr()
     assert code == 3
-    assert "REFUSED" in cap.err and "speed" in cap.err
+    assert "REFUSED" in cap.err and "FENCE_MARGIN" in cap.err
     rep = json.loads((tmp_path / "o" / "report.json").read_text())
     assert rep["feasible"] is False and rep["violations"]
+
+
+def _variant(tmp_path, mission_path, name: str, change) -> "Path":
+    import shutil
+
+    import yaml
+
+    d = yaml.safe_load(mission_path(name).read_text())
+    change(d)
+    shutil.copy(mission_path(name).parent / d["site"], tmp_path / d["site"])
+    out = tmp_path / f"{name}-variant.yaml"
+    out.write_text(yaml.safe_dump(d))
+    return out
+
+
+@pytest.mark.parametrize("change,field,words", [
+    # a gap flown twice, back and forth: the two reshaping windows lie on each other
+    (lambda d: d["reconfiguration"]["gaps"].__setitem__(1, {"between": ["2", "1"], "shape": "shrink", "heading_deg": 270}),
+     "reconfiguration.gaps[1]", "comes within 0.00 m of gap 1-2"),
+    # surfaces inspected from 2.6 m: neither gap is wide enough for one UAV that far from both sides
+    (lambda d: d.update(inspection={"d_min": 2.6, "d_max": 5.0}), "reconfiguration.gaps[1].between",
+     "one UAV needs 5.70 m"),
+    # a heading across the passage, not along it
+    (lambda d: d["reconfiguration"]["gaps"][1].update(heading_deg=0.0), "reconfiguration.gaps[1].heading_deg",
+     "off the gap's passage axis"),
+    # a departure point beyond the fence
+    (lambda d: d["reconfiguration"]["gaps"][1].update(heading_deg=90.0, departure_distance=30.0),
+     "reconfiguration.gaps[1].departure_distance", "outside the region"),
+])
+def test_a_multi_gap_mission_that_cannot_be_flown_is_refused_by_gap(tmp_path, mission_path, capsys, change, field,
+                                                                   words):
+    p = _variant(tmp_path, mission_path, "bridge-two-gaps", change)
+    code = main(["plan", str(p), "--out", str(tmp_path / "o"), "--no-plots"])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert field in err and words in err and "Traceback" not in err, err
+
+
+@pytest.mark.parametrize("name,gaps", [("bridge-two-gaps", 2), ("bridge-three-gaps", 3)])
+def test_the_multi_gap_missions_turn_and_pass_every_gap_in_order(planned, name, gaps):
+    mp = planned(name)
+    assert mp.feasible, mp.reasons
+    tr = mp.trajectories
+    assert len(tr.transitions) == gaps
+    assert {t.shape.kind for t in tr.transitions} == ({"rotation", "shrink"} if gaps == 2
+                                                      else {"alignment", "shrink", "rotation"})
+    listed = [tuple(g.between) for g in mp.mission.reconfiguration.gaps]
+    assert [t.labels for t in tr.transitions] == listed  # flown in the order the mission lists them
+    heading = np.degrees(np.arctan2(np.diff(tr.centroid[:, 0]), np.diff(tr.centroid[:, 1])))
+    turned = np.ptp(np.unwrap(np.radians(heading[tr.phase[1:] != 0])))
+    assert np.degrees(turned) > 120  # they turn, and come back
+    # the time law slowed the turns instead of exceeding the limits
+    c = mp.mission.constraints
+    assert mp.check.max_speed_mps <= c.max_speed and mp.check.max_accel_mps2 <= c.max_accel

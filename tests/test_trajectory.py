@@ -14,7 +14,8 @@ def test_centroid_of_uavs_is_the_planned_centroid(planned, name):
     samples = planned(name).plan.samples
     flying = tr.phase != TAKEOFF
     d = np.min(np.linalg.norm(tr.centroid[flying][:, None, :] - samples[None], axis=-1), axis=1)
-    assert d.max() < 0.6  # path samples are about 1 m apart
+    spacing = np.linalg.norm(np.diff(samples, axis=0), axis=1).max()  # about 1 m
+    assert d.max() < 0.5 * spacing + 0.05, (d.max(), spacing)
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -22,16 +23,20 @@ def test_offsets_follow_the_t1_t4_schedule(planned, name):
     mp = planned(name)
     tr = mp.trajectories
     nominal = mp.mission.offsets
-    (x,) = tr.transitions
-    before = (tr.t < x.t1) | (tr.t > x.t4)
-    assert np.allclose(tr.offsets[before], nominal, atol=1e-9)
-    held = (tr.t >= x.t2) & (tr.t <= x.t3)
-    assert held.sum() >= 5
-    assert np.allclose(tr.offsets[held], x.shape.offsets, atol=1e-9)
-    inner = (tr.t > x.t2 + 1e-6) & (tr.t < x.t3 - 1e-6)
-    assert inner.any() and np.all(tr.phase[inner] == HOLDING)
-    assert (tr.phase[(tr.t > 0) & before & (tr.t < tr.path_end_s)] == NOMINAL).all()
-    assert x.t1 < x.t2 < x.t3 < x.t4
+    assert tr.transitions and len(tr.transitions) == len(mp.mission.reconfiguration.gaps)
+    outside = np.ones(tr.t.size, dtype=bool)
+    for x in tr.transitions:
+        outside &= (tr.t < x.t1) | (tr.t > x.t4)
+        held = (tr.t >= x.t2) & (tr.t <= x.t3)
+        assert held.sum() >= 5
+        assert np.allclose(tr.offsets[held], x.shape.offsets, atol=1e-9)
+        inner = (tr.t > x.t2 + 1e-6) & (tr.t < x.t3 - 1e-6)
+        assert inner.any() and np.all(tr.phase[inner] == HOLDING)
+        assert x.t1 < x.t2 < x.t3 < x.t4
+    for a, b in zip(tr.transitions, tr.transitions[1:]):
+        assert a.t4 < b.t1  # one reshaping at a time, in the order the mission lists the gaps
+    assert np.allclose(tr.offsets[outside], nominal, atol=1e-9)
+    assert (tr.phase[(tr.t > 0) & outside & (tr.t < tr.path_end_s)] == NOMINAL).all()
 
 
 @pytest.mark.parametrize("name", SHIPPED)

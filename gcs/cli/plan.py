@@ -24,8 +24,8 @@ def _cmd_plan(args) -> int:
     print(f"mission {mission.name}: {'FEASIBLE' if mp.feasible else 'INFEASIBLE'}")
     print(f"  θ-PSO: {mission.planner.particles} particles x {mission.planner.iterations} iterations, "
           f"{p.layout.dimension} dimensions, planning time {p.planning_time_s:.3f} s")
-    print("  cost J = {:.3f} (J1 {:.2f} m, J2 {:.3g}, J3 {:.3g} m, JR {:.2f} m)".format(
-        p.cost, p.terms["J1"], p.terms["J2"], p.terms["J3"], p.terms["JR"]))
+    print("  cost J = {:.3f} (J1 {:.2f} m, J2 {:.3g}, J3 {:.3g} m, JR {:.2f} m, JT {:.2f} m)".format(
+        p.cost, p.terms["J1"], p.terms["J2"], p.terms["J3"], p.terms["JR"], p.terms.get("JT", 0.0)))
     for g in p.layout.gaps:
         print(f"  IWP {'-'.join(g.labels)} at ENU ({g.iwp[0]:.2f}, {g.iwp[1]:.2f}) m, gap {g.width:.2f} m, "
               f"shape {g.shape.kind}")

@@ -1,9 +1,11 @@
-"""Planner benchmark: θ-PSO against a Cartesian PSO and scipy's differential evolution.
+"""Planner benchmark: θ-PSO against a Cartesian PSO, the spherical-vector PSO (SPSO, Phung &
+Ha 2021) and scipy's differential evolution.
 
-For each shipped mission and 20 seeds, at the paper's setting (100 particles, 7 waypoints, 150
-iterations) and the same evaluation budget for every optimiser, prints the median and IQR of
-the final cost J and of the wall time, and the share of θ-PSO plans whose trajectories pass
-the pre-flight check.  Runs on one core (BLAS threads pinned to 1).
+For each shipped mission (one gap each; two and three gaps with turns) and 20 seeds, at the
+paper's setting (100 particles, 7 waypoints, 150 iterations) and the same number of cost
+evaluations for every optimiser, prints the median and IQR of the final cost J and of the wall
+time, the share of θ-PSO plans whose trajectories pass the pre-flight check, and whether
+θ-PSO's median is no worse than the best baseline's.  Runs on one core (BLAS threads pinned to 1).
 
     python benchmarks/planner.py [--seeds 20]
 """
@@ -25,6 +27,7 @@ from scipy.optimize import differential_evolution  # noqa: E402
 from planning.constraints import check_trajectories  # noqa: E402
 from planning.mission import load_mission  # noqa: E402
 from planning.planner import build_problem, plan_path  # noqa: E402
+from planning.spso import SphericalEncoding, spso  # noqa: E402
 from planning.trajectory import build_trajectories  # noqa: E402
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
@@ -56,7 +59,8 @@ def main() -> None:
         m = load_mission(path)
         problem = build_problem(m)
         budget = m.planner.particles * (m.planner.iterations + 1)
-        rows = {"theta-PSO": [], "cart-PSO": [], "scipy-DE": []}
+        rows = {"theta-PSO": [], "cart-PSO": [], "SPSO": [], "scipy-DE": []}
+        enc = SphericalEncoding(problem.layout, problem.box, problem.z_band)
         feasible = 0
         for seed in range(args.seeds):
             p = plan_path(m, seed=seed, problem=problem)
@@ -65,12 +69,21 @@ def main() -> None:
             feasible += bool(p.feasible and check_trajectories(traj, m).feasible)
             c = plan_path(m, seed=seed, problem=problem, optimiser="cartesian")
             rows["cart-PSO"].append((c.cost, c.planning_time_s, c.result.nfev))
+            t0 = time.perf_counter()
+            sres, _ = spso(problem.cost_of_nodes, enc, particles=m.planner.particles, iterations=m.planner.iterations,
+                           rng=np.random.default_rng(seed))
+            rows["SPSO"].append((sres.cost, time.perf_counter() - t0, sres.nfev))
             rows["scipy-DE"].append(run_de(problem, budget, seed))
         for name, r in rows.items():
             a = np.array(r)
             feas = f"{100 * feasible / args.seeds:.0f} %" if name == "theta-PSO" else ""
             print(f"{m.name:18s} {name:10s} {np.median(a[:, 0]):12.3f} {iqr(a[:, 0]):9.3f} "
                   f"{np.median(a[:, 1]):11.3f}s {iqr(a[:, 1]):8.3f}s {int(np.median(a[:, 2])):7d} {feas:>9s}")
+        theta = float(np.median([r[0] for r in rows["theta-PSO"]]))
+        best_name, best = min(((k, float(np.median([r[0] for r in v]))) for k, v in rows.items() if k != "theta-PSO"),
+                              key=lambda kv: kv[1])
+        print(f"{'':18s} theta-PSO median {theta:.3f} vs best baseline {best_name} {best:.3f}: "
+              + ("no worse" if theta <= best + 1e-9 else f"WORSE by {theta - best:.3f}"))
 
 
 if __name__ == "__main__":

@@ -73,17 +73,25 @@ def altitude_cost(paths: np.ndarray, z_min: float, z_max: float) -> np.ndarray:
 
 
 def iwp_attraction(paths: np.ndarray, iwps_xy: np.ndarray) -> np.ndarray:
-    """J_R (Eq. 11): mean horizontal distance (m) from the path nodes P_{i,1..L} to the M IWPs,
-    normalised by L*M as in the paper.  Zero when there are no IWPs."""
+    """J_R (Eq. 11): mean horizontal distance (m) from the path to the M IWPs, divided by M as in
+    the paper.  The mean is taken along the path (the segment midpoints, weighted by segment
+    length): with the paper's evenly spaced nodes it is the paper's mean over nodes, but with
+    nodes at fixed spline parameters an optimiser could otherwise lower J_R by bunching the
+    waypoints (and so the nodes) near an IWP, or stretching the segments that approach one,
+    without a better path (measured: SPSO did both).  Zero when there are no IWPs."""
     n = paths.shape[0]
     if iwps_xy.shape[0] == 0:
         return np.zeros(n)
-    x, y = paths[:, 1:, 0], paths[:, 1:, 1]
+    x = 0.5 * (paths[:, 1:, 0] + paths[:, :-1, 0])  # segment midpoints: the midpoint rule of the
+    y = 0.5 * (paths[:, 1:, 1] + paths[:, :-1, 1])  # mean along the path, second order in the spacing
+    dx, dy = np.diff(paths[..., 0], axis=1), np.diff(paths[..., 1], axis=1)
+    w = np.sqrt(dx * dx + dy * dy)
+    w = w / np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
     acc = 0.0
     for cx, cy in iwps_xy:
-        dx, dy = x - cx, y - cy
-        acc = acc + np.sqrt(dx * dx + dy * dy)
-    return acc.mean(axis=1) / iwps_xy.shape[0]
+        ex, ey = x - cx, y - cy
+        acc = acc + np.sqrt(ex * ex + ey * ey)
+    return (acc * w).sum(axis=1) / iwps_xy.shape[0]
 
 
 def turn_cost(paths: np.ndarray, limits: "TurnLimits | None") -> np.ndarray:

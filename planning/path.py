@@ -24,6 +24,8 @@ from scipy.interpolate import make_interp_spline
 
 from .geometry import smoothstep5
 
+ALONG_SHARE = 0.45  # a free waypoint slides along its leg at most this share of the spacing either way
+
 
 @dataclass(frozen=True)
 class GapPlan:
@@ -49,6 +51,7 @@ class PathLayout:
     free_nodes: np.ndarray       # (F,) node indices of free waypoints
     free_base: np.ndarray        # (F, 2) station of each free waypoint on its leg
     free_left: np.ndarray        # (F, 2) unit left vector of its leg
+    free_along: np.ndarray       # (F, 2) unit vector along its leg (the waypoint's second freedom)
     gap_nodes: np.ndarray        # (G, 3) node indices (A, IWP, D) of each gap
     lower: np.ndarray
     upper: np.ndarray
@@ -69,11 +72,12 @@ class PathLayout:
         f = self.free_nodes.size
         nodes = np.broadcast_to(self.nodes_fixed, (n, *self.nodes_fixed.shape)).copy()
         if f:
-            lat = x[:, 0:2 * f:2]
-            nodes[:, self.free_nodes, :2] = self.free_base[None] + lat[..., None] * self.free_left[None]
-            nodes[:, self.free_nodes, 2] = x[:, 1:2 * f:2]
+            lat, z, along = x[:, 0:3 * f:3], x[:, 1:3 * f:3], x[:, 2:3 * f:3]
+            nodes[:, self.free_nodes, :2] = (self.free_base[None] + lat[..., None] * self.free_left[None]
+                                             + along[..., None] * self.free_along[None])
+            nodes[:, self.free_nodes, 2] = z
         if self.gap_nodes.size:
-            nodes[:, self.gap_nodes, 2] = x[:, 2 * f:, None]
+            nodes[:, self.gap_nodes, 2] = x[:, 3 * f:, None]
         return nodes
 
     def sample(self, x: np.ndarray) -> np.ndarray:
@@ -141,7 +145,7 @@ def build_layout(*, start: np.ndarray, goal: np.ndarray, gaps: list[dict], waypo
     lengths = [float(np.linalg.norm(anchors[i + 1][1] - anchors[i][1])) for i in free_legs]
     counts = dict(zip(free_legs, _allocate(waypoints, lengths)))
 
-    nodes_xy, kinds, free_nodes, free_base, free_left, bounds = [], [], [], [], [], []
+    nodes_xy, kinds, free_nodes, free_base, free_left, free_along, bounds, slides = [], [], [], [], [], [], [], []
     for i, (kind, p) in enumerate(anchors):
         nodes_xy.append(p)
         kinds.append(kind)
@@ -157,7 +161,9 @@ def build_layout(*, start: np.ndarray, goal: np.ndarray, gaps: list[dict], waypo
                 free_nodes.append(len(nodes_xy))
                 free_base.append(base)
                 free_left.append(left)
+                free_along.append(direction)
                 bounds.append(_lateral_bounds(base, left, box, lateral_range))
+                slides.append(ALONG_SHARE * length / (k + 1))
                 nodes_xy.append(base)
                 kinds.append("free")
     nodes_xy = np.array(nodes_xy)
@@ -186,9 +192,9 @@ def build_layout(*, start: np.ndarray, goal: np.ndarray, gaps: list[dict], waypo
 
     lower = []
     upper = []
-    for lo, hi in bounds:
-        lower += [lo, z_band[0]]
-        upper += [hi, z_band[1]]
+    for (lo, hi), slide in zip(bounds, slides):
+        lower += [lo, z_band[0], -slide]
+        upper += [hi, z_band[1], slide]
     for _ in gaps:
         lower.append(z_band[0])
         upper.append(z_band[1])
@@ -209,5 +215,6 @@ def build_layout(*, start: np.ndarray, goal: np.ndarray, gaps: list[dict], waypo
 
     return PathLayout(nodes_fixed=nodes_fixed, free_nodes=np.array(free_nodes, dtype=int),
                       free_base=np.array(free_base).reshape(-1, 2), free_left=np.array(free_left).reshape(-1, 2),
+                      free_along=np.array(free_along).reshape(-1, 2),
                       gap_nodes=gap_nodes, lower=np.array(lower, dtype=float), upper=np.array(upper, dtype=float),
                       knots=knots, u_samples=u, basis=basis, gaps=gap_plans, blend=blend)

@@ -40,6 +40,7 @@ class PlanningProblem:
     candidate_gaps: list[GapGeometry]
     notes: list[str] = field(default_factory=list)
     turns: TurnLimits | None = None  # what J_T needs (None: no turn cost)
+    box: tuple[float, float, float, float] | None = None  # where the centroid's waypoints may lie (ENU m)
 
     @property
     def lower(self) -> np.ndarray:
@@ -50,15 +51,26 @@ class PlanningProblem:
         return self.layout.upper
 
     def terms(self, x: np.ndarray, *, planning_margin: bool = True) -> dict[str, np.ndarray]:
-        """J1, J2, J3, JR for decision vectors (n, d)."""
+        """J1, J2, J3, JR, JT for decision vectors (n, d)."""
+        return self.path_terms(self.layout.sample(x), planning_margin=planning_margin)
+
+    def path_terms(self, paths: np.ndarray, *, planning_margin: bool = True) -> dict[str, np.ndarray]:
+        """The cost terms of sampled paths (n, L+1, 3)."""
         sr = self.safe_radius_plan if planning_margin else self.safe_radius_true
         band = self.z_band if planning_margin else self.z_band_true
-        return cost_terms(self.layout.sample(x), self.obstacles, sr, band, self.iwps_xy, self.turns)
+        return cost_terms(paths, self.obstacles, sr, band, self.iwps_xy, self.turns)
 
     def cost(self, x: np.ndarray) -> np.ndarray:
-        """J (Eq. 9) for decision vectors (n, d) -> (n,)."""
+        """J (Eq. 9, + J_T) for decision vectors (n, d) -> (n,)."""
         p = self.mission.planner
         return total_cost(self.terms(x), p.beta, p.beta_r, p.beta_t)
+
+    def cost_of_nodes(self, nodes: np.ndarray) -> np.ndarray:
+        """J for path nodes (n, n_nodes, 3) put anywhere (another encoding than the layout's, e.g.
+        SPSO's), through the same spline basis -> (n,)."""
+        paths = np.moveaxis(np.matmul(np.asarray(nodes).transpose(2, 0, 1), self.layout.basis.T), 0, -1)
+        p = self.mission.planner
+        return total_cost(self.path_terms(paths), p.beta, p.beta_r, p.beta_t)
 
 
 @dataclass
@@ -230,7 +242,7 @@ def build_problem(m: Mission) -> PlanningProblem:
                        r_f=rf)
     return PlanningProblem(mission=m, layout=layout, obstacles=obstacles, safe_radius_plan=plan_sr,
                            safe_radius_true=true, z_band=z_band, z_band_true=z_band_true, iwps_xy=iwps, candidate_gaps=candidates,
-                           notes=notes, turns=turns)
+                           notes=notes, turns=turns, box=box)
 
 
 OPTIMISERS = {"theta": theta_pso, "cartesian": cartesian_pso}

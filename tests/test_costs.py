@@ -87,3 +87,29 @@ def test_total_cost_weights_and_zero_weight_on_inf():
     terms = {"J1": np.array([10.0]), "J2": np.array([0.1]), "J3": np.array([np.inf]), "JR": np.array([2.0])}
     assert total_cost(terms, (1.0, 100.0, 0.0), 0.5)[0] == pytest.approx(10 + 10 + 1)
     assert total_cost(terms, (1.0, 1.0, 1.0), 1.0)[0] == np.inf
+
+
+def test_jr_is_the_mean_along_the_path_however_the_nodes_lie():
+    iwps = np.array([[10.0, 5.0]])
+    even = paths(*[(x, 0.0, 10.0) for x in np.linspace(0, 10, 41)])
+    bunched = paths(*[(10 * u ** 3, 0.0, 10.0) for u in np.linspace(0, 1, 41)])  # nodes crowd the start
+    # the mean distance from the segment y = 0, 0 <= x <= 10 to (10, 5), by quadrature
+    xs = np.linspace(0, 10, 200001)
+    exact = float(np.mean(np.hypot(xs - 10, 5)))
+    assert iwp_attraction(even, iwps)[0] == pytest.approx(exact, rel=1e-3)
+    assert iwp_attraction(bunched, iwps)[0] == pytest.approx(exact, rel=5e-3)
+
+
+def test_jt_charges_a_hairpin_what_flying_it_slowly_costs():
+    from planning.costs import TurnLimits, turn_cost
+
+    limits = TurnLimits(v_nom=3.0, v_outer=4.75, a_turn=1.66, r_f=2.2)
+    straight = paths(*[(x, 0.0, 10.0) for x in range(0, 41)])
+    wide = paths(*[(30 * np.sin(a), 30 * (1 - np.cos(a)), 10.0) for a in np.linspace(0, np.pi, 95)])
+    hairpin = paths(*[(20 + 2 * np.sin(a), 2 * (1 - np.cos(a)), 10.0) for a in np.linspace(0, np.pi, 41)])
+    assert turn_cost(straight, limits)[0] == 0.0
+    assert turn_cost(wide, limits)[0] == 0.0  # radius 30 m: flown at 3 m/s
+    # radius 2 m: sqrt(1.66 * 2) = 1.82 m/s at most, and the outer UAV at (1 + 2.2 / 2) x the centroid's
+    # speed caps it at 4.75 / 2.1 = 2.26 m/s: the half turn (6.3 m) costs 6.3 x (3 / 1.82 - 1) = 4.1 m
+    assert turn_cost(hairpin, limits)[0] == pytest.approx(np.pi * 2 * (3 / np.sqrt(1.66 * 2) - 1), rel=0.1)
+    assert turn_cost(hairpin, None)[0] == 0.0

@@ -94,3 +94,29 @@ def test_eager_value_errors(kwargs, match):
 def test_cost_with_wrong_shape_is_an_error():
     with pytest.raises(ValueError, match="shape"):
         theta_pso(lambda x: x, [0.0, 0.0], [1.0, 1.0], particles=3, iterations=1, rng=np.random.default_rng(0))
+
+
+def test_spso_baseline_decodes_onto_the_layout_and_is_reproducible():
+    from pathlib import Path
+
+    from planning.mission import load_mission
+    from planning.planner import build_problem
+    from planning.spso import SphericalEncoding, spso
+
+    m = load_mission(Path(__file__).resolve().parents[1] / "missions" / "bridge-rotation.yaml")
+    pr = build_problem(m)
+    enc = SphericalEncoding(pr.layout, pr.box, pr.z_band)
+    lay = pr.layout
+    assert enc.lower.size == 3 * lay.free_nodes.size + lay.gap_nodes.shape[0]
+    y = np.random.default_rng(3).uniform(enc.lower, enc.upper, size=(20, enc.lower.size))
+    nodes = enc.nodes(y)
+    fixed = np.setdiff1d(np.arange(lay.nodes_fixed.shape[0]), lay.free_nodes)
+    assert np.allclose(nodes[:, fixed, :2], lay.nodes_fixed[fixed, :2])  # start, A, IWP, D, goal stay
+    e0, e1, n0, n1 = pr.box
+    free = nodes[:, lay.free_nodes]
+    assert free[..., 0].min() >= e0 and free[..., 0].max() <= e1 and free[..., 1].min() >= n0 and free[..., 1].max() <= n1
+    assert free[..., 2].min() >= pr.z_band[0] - 1e-9 and free[..., 2].max() <= pr.z_band[1] + 1e-9
+    a, na = spso(pr.cost_of_nodes, enc, particles=20, iterations=10, rng=np.random.default_rng(5))
+    b, nb = spso(pr.cost_of_nodes, enc, particles=20, iterations=10, rng=np.random.default_rng(5))
+    assert a.cost == b.cost and np.array_equal(na, nb) and a.nfev == 20 * 11
+    assert np.all(np.diff(a.history) <= 0) and a.cost == pytest.approx(pr.cost_of_nodes(na[None])[0])

@@ -1,0 +1,57 @@
+"""θ-PSO settings sweep: the shipped settings are chosen by evidence (issue 11, point 5).
+
+For every combination of the inertia w (start and end of its linear decrease) and the
+acceleration coefficients c1, c2 of the paper's Eq. 1 update, plans every shipped mission on
+``--seeds`` seeds at the paper's budget (100 particles x 150 iterations) and prints the median
+cost per mission and the mean, over missions, of the median relative to the best median any
+setting reached on that mission (1.000 = best everywhere).  Best first.
+
+    python benchmarks/theta_sweep.py [--seeds 10]
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import itertools  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from planning.mission import load_mission  # noqa: E402
+from planning.planner import build_problem  # noqa: E402
+from planning.pso import theta_pso  # noqa: E402
+
+MISSIONS = Path(__file__).resolve().parents[1] / "missions"
+GRID = {"w": (0.6, 0.8, 0.9), "w_end": (0.1, 0.3), "c1": (1.5, 2.0), "c2": (1.5, 2.0)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seeds", type=int, default=10)
+    args = ap.parse_args()
+    problems = {p.stem: build_problem(load_mission(p)) for p in sorted(MISSIONS.glob("bridge-*.yaml"))}
+    rows = []
+    for combo in itertools.product(*GRID.values()):
+        kw = dict(zip(GRID, combo))
+        med = {}
+        for name, pr in problems.items():
+            pp = pr.mission.planner
+            costs = [theta_pso(pr.cost, pr.lower, pr.upper, particles=pp.particles, iterations=pp.iterations,
+                               rng=np.random.default_rng(s), **kw).cost for s in range(args.seeds)]
+            med[name] = float(np.median(costs))
+        rows.append((kw, med))
+        print(kw, {k: round(v, 2) for k, v in med.items()}, flush=True)
+    best = {name: min(r[1][name] for r in rows) for name in problems}
+    score = lambda r: float(np.mean([r[1][n] / best[n] for n in problems]))  # noqa: E731
+    print("\nranked (mean of median / best median over missions):")
+    for kw, med in sorted(rows, key=score):
+        print(f"{score((kw, med)):.4f}  {kw}  " + "  ".join(f"{n.removeprefix('bridge-')} {v:.2f}" for n, v in med.items()))
+
+
+if __name__ == "__main__":
+    main()

@@ -6,6 +6,8 @@ at L+1 nodes P_{i,0..L} in ENU metres, and returns an (n,) array.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .geometry import cylinder_distance
@@ -94,7 +96,18 @@ def iwp_attraction(paths: np.ndarray, iwps_xy: np.ndarray) -> np.ndarray:
     return (acc * w).sum(axis=1) / iwps_xy.shape[0]
 
 
-def turn_cost(paths: np.ndarray, limits: "TurnLimits | None") -> np.ndarray:
+@dataclass(frozen=True)
+class TurnLimits:
+    """What the turn cost needs: the nominal speed V and the outer UAV's speed limit v_out (m/s),
+    the turn's share of the acceleration budget a_turn (m/s^2), the formation radius r_F (m)."""
+
+    v_nom: float
+    v_outer: float
+    a_turn: float
+    r_f: float
+
+
+def turn_cost(paths: np.ndarray, limits: TurnLimits | None) -> np.ndarray:
     """J_T (not in the paper): the length the turns cost in time, metres.
 
     The time law (:mod:`planning.time_law`) slows the formation where its outer UAV would exceed
@@ -117,14 +130,6 @@ def turn_cost(paths: np.ndarray, limits: "TurnLimits | None") -> np.ndarray:
         v = np.minimum.reduce([np.full_like(kappa, limits.v_nom), np.sqrt(limits.a_turn / np.maximum(kappa, 1e-12)),
                                limits.v_outer / (1.0 + kappa * limits.r_f)])
     return (ds * np.maximum(limits.v_nom / np.maximum(v, 1e-6) - 1.0, 0.0)).sum(axis=1)
-
-
-class TurnLimits:
-    """What the turn cost needs: the nominal speed V and the outer UAV's speed limit v_out (m/s),
-    the turn's share of the acceleration budget a_turn (m/s^2), the formation radius r_F (m)."""
-
-    def __init__(self, v_nom: float, v_outer: float, a_turn: float, r_f: float):
-        self.v_nom, self.v_outer, self.a_turn, self.r_f = v_nom, v_outer, a_turn, r_f
 
 
 def total_cost(terms: dict[str, np.ndarray], beta: tuple[float, float, float], beta_r: float,

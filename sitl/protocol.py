@@ -68,16 +68,15 @@ class MavlinkProtocol:
             # unknown names are never answered, as ArduPilot
         elif t == "PARAM_SET":
             name = (m.param_id if isinstance(m.param_id, str) else m.param_id.decode()).rstrip("\x00")
-            if name in self.params and name in self.refused_params:  # GCS_Param: denied, the old value sent back
-                self.statustext(f"Param write denied ({name})", 4)
-                names = sorted(self.params)
-                self._param_value(name, names.index(name), len(names))
-            elif name in self.params:
-                kind = self.params[name][1]
-                value = float(m.param_value) if kind == REAL32 else float(round(m.param_value))
-                self.params[name] = (value, kind)
-                if self.onboard is not None:  # ArduPilot logs every parameter change
-                    self.onboard.write("PARM", self._time_us(), name, value)
+            if name in self.params:
+                if name in self.refused_params:  # GCS_Param: denied, and the old value sent back
+                    self.statustext(f"Param write denied ({name})", 4)
+                else:
+                    kind = self.params[name][1]
+                    value = float(m.param_value) if kind == REAL32 else float(round(m.param_value))
+                    self.params[name] = (value, kind)
+                    if self.onboard is not None:  # ArduPilot logs every parameter change
+                        self.onboard.write("PARM", self._time_us(), name, value)
                 names = sorted(self.params)
                 self._param_value(name, names.index(name), len(names))
         elif t == "SET_POSITION_TARGET_LOCAL_NED":

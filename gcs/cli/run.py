@@ -109,7 +109,6 @@ async def _run(args, mp, faults, conditions, signals_out: dict) -> int:
     human = sys.stderr if args.json else sys.stdout
     from ..mission_run import FlightSession, fly, schedule_faults, simulated_fleet
     from ..run_progress import JsonLines, ProgressPrinter, emit_json
-    from .common import refusals_from
 
     log_dir = Path(args.log) if args.log else None
     sig = _Signals(asyncio.get_running_loop(), asyncio.current_task())
@@ -141,7 +140,7 @@ async def _run(args, mp, faults, conditions, signals_out: dict) -> int:
                                        truth_dir=Path(args.truth_dir) if args.truth_dir else None,
                                        params=list(args.sim_param), gnss=conditions.gnss, wind=conditions.wind,
                                        battery_pct=conditions.battery_pct, rtk_base=args.rtk_base,
-                                       refuse_params=refusals_from(args)) as (cfg, fleet):
+                                       refuse_params=list(args.sim_refuse_param)) as (cfg, fleet):
                 signals_out["fleet"] = fleet
                 res = await session(cfg)
         else:
@@ -202,7 +201,7 @@ def _cmd_run(args) -> int:
     if faults and not args.sim:
         raise BadInput("--inject needs --sim (faults go to simulated vehicles' control sockets)")
     check_sim_only(args, conditions)
-    refusals_from(args)
+    refusals_from(args)  # checked here, before anything starts; _run passes them on as they are
     if args.rtk:
         parse_source(args.rtk)  # a malformed source is bad input before anything starts
     writable_dir(args.log, "--log")

@@ -5,7 +5,11 @@ ground height) has touched down.  It crashed if any of these holds:
 
 * it came down faster than a landing: the peak descent speed over the last ``WINDOW_S`` seconds
   before contact is above ``CRASH_FACTOR`` × its LAND_SPEED plus ``CRASH_MARGIN_MPS`` (ArduCopter
-  lands at LAND_SPEED; a fall hits the ground at many times that);
+  lands at LAND_SPEED; a fall hits the ground at many times that).  The descent speed is the
+  reported vertical speed, and the fall between height samples at least ``FALL_SPAN_S`` apart:
+  telemetry comes in bursts (two position updates between two samples, then none), so the
+  height change between neighbouring samples over their spacing can read as a fall (measured:
+  a 2 m/s landing read 5.5 m/s);
 * the firmware said so (STATUSTEXT "Crash: Disarming", a motor failure) while it was flying;
 * it disarmed in the air (above ``AIR_DISARM_M``): the motors stopped, so it fell.
 
@@ -22,6 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 WINDOW_S = 1.0
+FALL_SPAN_S = 0.3     # s: the shortest span a fall between height samples is measured over
 CRASH_FACTOR = 2.0
 CRASH_MARGIN_MPS = 0.5
 AIR_DISARM_M = 1.5
@@ -111,7 +116,14 @@ class TouchdownWatch:
         # the reported vertical speed, and the fall between height samples (a sparse or late
         # velocity sample can miss the fastest moment)
         impact = max((-s[2] for s in recent), default=0.0)
-        falls = [(a[1] - b[1]) / (b[0] - a[0]) for a, b in zip(recent, recent[1:]) if b[0] > a[0]]
+        falls = []
+        j = 0
+        for b in recent:
+            while j + 1 < len(recent) and b[0] - recent[j + 1][0] >= FALL_SPAN_S:
+                j += 1  # the latest sample at least FALL_SPAN_S before b
+            a = recent[j]
+            if b[0] - a[0] >= FALL_SPAN_S:
+                falls.append((a[1] - b[1]) / (b[0] - a[0]))
         impact = max(impact, *falls, 0.0)
         ls = self.land_speed_mps.get(sysid, DEFAULT_LAND_SPEED_MPS)
         limit = CRASH_FACTOR * ls + CRASH_MARGIN_MPS

@@ -190,3 +190,30 @@ def test_mavsdk_lines_name_the_vehicle_they_concern():
     assert mavsdk_line_vehicle("Vehicle with system id: 2 timed out") == "sim-2 (sysid 2)"
     assert mavsdk_line_vehicle("Sending message failed") is None  # names nobody: logged as it is
     assert mavsdk_line_vehicle("New system on: 127.0.0.1:9999 (with system ID: 77)") is None
+
+
+def _touch(heights, vz, dt=0.1, land_speed=2.0):
+    """Feed a touchdown watch one vehicle's descent (heights in m, one sample every dt s; the last
+    sample on the ground) and return the touchdown."""
+    from gcs.touchdown import TouchdownWatch
+
+    w = TouchdownWatch()
+    w.land_speed_mps[1] = land_speed
+    td = None
+    for i, h in enumerate(heights):
+        last = i == len(heights) - 1
+        td = w.sample(1, "v", now=100.0 + i * dt, enu=np.array([0.0, 0.0, h]), vel_enu=np.array([0.0, 0.0, -vz]),
+                      armed=True, landed="ON_GROUND" if last else "IN_AIR", mission_t=None) or td
+    return td
+
+
+def test_a_burst_of_telemetry_is_not_a_crash_but_a_fall_is():
+    # a 2 m/s landing (0.2 m a sample) whose position updates came two at a time: 0, 0.4, 0.4, 0.8 m ...
+    steady = [5.0 - 0.2 * i for i in range(25)]
+    bursty = [steady[min(i + (i % 2), 24)] for i in range(25)]
+    td = _touch([10.0] + bursty, vz=2.0)
+    assert td is not None and not td.crashed and td.impact_mps < 3.0, td
+    # a fall: 5 m/s over the last half second
+    fall = [5.0 - 0.2 * i for i in range(10)] + [3.2 - 0.5 * i for i in range(1, 7)]
+    td = _touch([10.0] + fall, vz=2.0)
+    assert td.crashed and td.impact_mps > 4.5, td

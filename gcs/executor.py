@@ -493,7 +493,8 @@ class MissionExecutor:
                 clock_heard, factor = self._clock_when(v.state.last_heard)
                 t_lost = clock_heard + self.x.guid_timeout * factor
                 not_before = t_lost if not_before is None else min(not_before, t_lost)
-        t_hold = hold_time(self.traj, self.clock, self.return_proof.params, not_before) if streaming else None
+        t_hold = hold_time(self.traj, self.clock, self.return_proof.params, not_before,
+                           self.return_proof.covered) if streaming else None
         plan_hold = self.traj.sample_at(t_hold)[0] if t_hold is not None else None
         for v in targets:
             st = v.state

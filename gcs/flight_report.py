@@ -22,7 +22,7 @@ import numpy as np
 
 from .ground_truth import read_truth
 from .mission_plan import MissionPlan
-from .plots import draw_obstacles, finish_plan_view, plt, save_figure, uav_colour
+from .plots import draw_obstacles, draw_obstacles_3d, finish_plan_view, plt, save_figure, uav_colour
 
 
 class ReportError(ValueError):
@@ -175,8 +175,7 @@ def write_figures(log: FlightLog, out: Path) -> list[Path]:
         _, p, _ = flown[sysid]
         ax3.plot(p[:, 0], p[:, 1], p[:, 2], color=uav_colour(n), lw=1.0, label=f"UAV{n + 1}")
     if mp is not None:
-        for o in mp.mission.obstacle_array():
-            ax3.plot([o[0], o[0]], [o[1], o[1]], [0, o[3]], color="0.4", lw=1.5)
+        draw_obstacles_3d(ax3, mp.mission)
     ax3.set_xlabel("east (m)")
     ax3.set_ylabel("north (m)")
     ax3.set_zlabel("up (m)")

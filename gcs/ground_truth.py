@@ -106,16 +106,16 @@ def truth_figures(truths: list[Truth], mission: Mission, telemetry: dict[int, Pa
         k = int(np.argmin(d))
         if d[k] < best[0]:
             best = (float(d[k]), [truths[a].sysid, truths[b].sysid], float(grid[k]))
-    obstacles = mission.obstacle_array()
+    site = mission.site()
     clear = (math.inf, None, None)
-    if obstacles.size:
+    if len(site):
         for n, tr in enumerate(truths):
             if not airborne[n].any():
                 continue
-            dist = surface_distance(pos[n][airborne[n]], obstacles)  # (T', K)
+            dist = site.surface_distance(pos[n][airborne[n]])  # (T', K), to the true surfaces
             k = np.unravel_index(int(np.argmin(dist)), dist.shape)
             if dist[k] < clear[0]:
-                clear = (float(dist[k]), tr.sysid, mission.obstacles[int(k[1])].label)
+                clear = (float(dist[k]), tr.sysid, site.solids[int(k[1])].label)
     track = []
     for tr in truths:
         path = (telemetry or {}).get(tr.sysid)

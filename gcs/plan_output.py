@@ -32,7 +32,7 @@ def report_dict(mp: MissionPlan) -> dict:
         "iwps": [{"between": list(g.labels), "east": float(g.iwp[0]), "north": float(g.iwp[1]),
                   "gap_width_m": g.width, "shape": g.shape.kind, "shape_reason": g.shape.reason}
                  for g in pr.layout.gaps],
-        "candidate_iwps": [{"between": [m.obstacles[g.p].label, m.obstacles[g.q].label],
+        "candidate_iwps": [{"between": [m.labels[g.p], m.labels[g.q]],
                             "east": float(g.iwp[0]), "north": float(g.iwp[1]), "gap_width_m": g.width}
                            for g in pr.candidate_gaps],
         "notes": pr.notes,

@@ -21,9 +21,39 @@ def uav_colour(n: int) -> str:
 
 
 def draw_obstacles(ax, m) -> None:
-    for o, (x, y, r, _h) in zip(m.obstacles, m.obstacle_array()):
-        ax.add_patch(plt.Circle((x, y), r, color="0.35", zorder=2))
-        ax.annotate(o.label, (x, y), xytext=(4, 4), textcoords="offset points", fontsize=8)
+    """Plan view of every solid: cylinders filled, prisms filled lighter, slabs (overhead) hatched."""
+    for o in m.site().solids:
+        if o.shape == "cylinder":
+            ax.add_patch(plt.Circle(o.centre, o.radius, color="0.35", zorder=2))
+            at = o.centre
+        else:
+            xy = np.asarray(o.polygon.exterior.coords)
+            slab = o.shape == "slab"
+            ax.add_patch(plt.Polygon(xy, closed=True, zorder=1 if slab else 2, fill=not slab, color="0.6",
+                                     hatch="//" if slab else None, lw=0.8, alpha=0.8))
+            at = tuple(xy[:-1].mean(axis=0))
+            label = f"{o.label} ({o.base:g}-{o.top:g} m)" if slab else o.label
+            ax.annotate(label, at, xytext=(4, 4), textcoords="offset points", fontsize=8)
+            continue
+        ax.annotate(o.label, at, xytext=(4, 4), textcoords="offset points", fontsize=8)
+
+
+def draw_obstacles_3d(ax3, m) -> None:
+    """3-D outline of every solid: a cylinder's axis and rims, a polygon's top and base outlines and
+    its vertical edges."""
+    th = np.linspace(0, 2 * np.pi, 24)
+    for o in m.site().solids:
+        if o.shape == "cylinder":
+            x, y = o.centre
+            for z in (0.0, o.top):
+                ax3.plot(x + o.radius * np.cos(th), y + o.radius * np.sin(th), z, color="0.5", lw=0.5)
+            ax3.plot([x, x], [y, y], [0, o.top], color="0.4", lw=1.5)
+            continue
+        xy = np.asarray(o.polygon.exterior.coords)
+        for z in (o.base, o.top):
+            ax3.plot(xy[:, 0], xy[:, 1], z, color="0.45", lw=0.8)
+        for x, y in xy[:-1]:
+            ax3.plot([x, x], [y, y], [o.base, o.top], color="0.45", lw=0.8)
 
 
 def write_plots(mp: MissionPlan, out: Path) -> list[Path]:
@@ -44,11 +74,7 @@ def write_plots(mp: MissionPlan, out: Path) -> list[Path]:
 
     fig = plt.figure(figsize=(9, 7))
     ax3 = fig.add_subplot(projection="3d")
-    for o in m.obstacle_array():
-        th = np.linspace(0, 2 * np.pi, 24)
-        for z in (0, o[3]):
-            ax3.plot(o[0] + o[2] * np.cos(th), o[1] + o[2] * np.sin(th), z, color="0.5", lw=0.5)
-        ax3.plot([o[0], o[0]], [o[1], o[1]], [0, o[3]], color="0.4", lw=1.5)
+    draw_obstacles_3d(ax3, m)
     for n in range(traj.n_uavs):
         ax3.plot(traj.pos[n, :, 0], traj.pos[n, :, 1], traj.pos[n, :, 2], color=uav_colour(n), lw=0.8, label=f"UAV{n + 1}")
     ax3.set_xlabel("east (m)")

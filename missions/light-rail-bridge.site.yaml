@@ -6,8 +6,11 @@
 #   - a gap between pier 1 and pole 2 (rotation),
 #   - a gap between tree 9 and power pole 8, east of pier 3 (shrink).
 # Survey the real site (centres, trunk/canopy radii, heights) before flying anywhere near it.
-# Only vertical cylinders are modelled; the bridge deck between the piers is NOT: keep the
-# altitude band below the deck or add it before a real flight.
+# The bridge deck between the piers is NOT in this file yet, though the site model can hold it
+# (a `structures:` slab: footprint, base, top): with it the return proof refuses the shipped
+# missions, rightly, because a vehicle whose GCS is lost while under the deck climbs into it on
+# its own RTL (the GCS's own return flies on along the plan out from under it first).  See
+# docs/method.md, "Overheads".  Keep the altitude band below the deck.
 #
 # Positions are ENU metres from the workspace's south-west corner; radius and height in metres.
 description: Light rail bridge, Sydney (layout illustrative)

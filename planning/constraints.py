@@ -3,7 +3,8 @@
 Rules (metres, seconds, ENU):
 - ``separation``: every pair at least 2 r_Q apart (Eq. 7, lower bound);
 - ``comm_range``: every pair within d_com (Eq. 7, upper bound);
-- ``obstacle_clearance``: every UAV at least r_Q from every obstacle's surface;
+- ``obstacle_clearance``: every UAV at least r_Q from every obstacle's true surface (cylinders,
+  prisms and slabs: :mod:`planning.site`);
 - ``altitude``: every UAV within [z_min, z_max] on the mission clock (take-off excluded);
 - ``geofence``: every UAV inside the workspace rectangle;
 - ``fence``: every UAV, take-off included, at least FENCE_MARGIN inside the fence polygon the
@@ -25,7 +26,6 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .fence import fence_for, inside_distance
-from .geometry import surface_distance
 from .positioning import spacing_for
 from .mission import Mission
 from .trajectory import HOLDING, TAKEOFF, Trajectories
@@ -120,15 +120,16 @@ def check_trajectories(traj: Trajectories, m: Mission) -> CheckReport:
         _report(out, "comm_range", (i + 1, j + 1), d > c.d_com + TOL, d, c.d_com, "max", t, mid,
                 "distance {v:.2f} m beyond d_com = {lim:.2f} m")
 
-    obstacles = m.obstacle_array()
+    site = m.site()
     min_clear = np.inf
-    if obstacles.size:
-        sd = surface_distance(pos, obstacles)  # (N, T, K)
+    if len(site):
+        sd = site.surface_distance(pos)  # (N, T, K): to the true surfaces of cylinders, prisms and slabs
         min_clear = float(sd.min())
         for n in range(N):
-            for k, o in enumerate(m.obstacles):
+            for k, o in enumerate(site.solids):
+                what = "obstacle" if o.shape == "cylinder" else o.shape
                 _report(out, "obstacle_clearance", (n + 1,), sd[n, :, k] < c.r_q - TOL, sd[n, :, k], c.r_q, "min", t,
-                        pos[n], f"{{v:.2f}} m from obstacle {o.label!r} ({o.kind}) surface, below r_Q = {{lim:.2f}} m")
+                        pos[n], f"{{v:.2f}} m from {what} {o.label!r} ({o.kind}) surface, below r_Q = {{lim:.2f}} m")
 
     e0, e1, n0, n1 = m.workspace.bounds_enu()
     fence = fence_for(m)
@@ -162,8 +163,8 @@ def check_trajectories(traj: Trajectories, m: Mission) -> CheckReport:
             continue
         held = (traj.phase == HOLDING) & (t >= tr.t2 - TOL) & (t <= tr.t3 + TOL)
         for k in tr.inspect:
-            label = m.obstacles[k].label
-            sd_k = surface_distance(pos, obstacles[k:k + 1])[..., 0]
+            label = site.solids[k].label
+            sd_k = site.solids[k].surface_distance(pos)
             for n in range(N):
                 _report(out, "standoff", (n + 1,), held & (sd_k[n] < insp.d_min - TOL), sd_k[n], insp.d_min, "min", t,
                         pos[n], f"standoff {{v:.2f}} m to surface {label!r} below d_min = {{lim}} m")

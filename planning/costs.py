@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .geometry import cylinder_distance
+from .site import Solid
 
 
 def path_length(paths: np.ndarray) -> np.ndarray:
@@ -22,18 +23,70 @@ def path_length(paths: np.ndarray) -> np.ndarray:
     return np.sqrt(d2).sum(axis=1)
 
 
-def obstacle_violation(paths: np.ndarray, obstacles: np.ndarray, safe_radius: np.ndarray) -> np.ndarray:
+@dataclass(frozen=True)
+class StructureClearance:
+    """What J2 needs of the polygon solids (prisms, slabs): the solids, the horizontal clearance
+    c_h,l the centroid must keep from a footprint at segment l ((L,) m: r_Q + the formation's
+    half-width there, + the planning margin) and the vertical clearance c_v (m: r_Q + the
+    formation's vertical half-extent, + the margin)."""
+
+    solids: tuple[Solid, ...]
+    clear_h: np.ndarray
+    clear_v: float
+
+
+def structure_violation(paths: np.ndarray, sc: StructureClearance | None) -> np.ndarray:
+    """The polygon solids' share of J2's sum (not yet divided by L K), dimensionless, (n,).
+
+    The formation fits in a vertical cylinder of radius c_h,l - r_Q and half-height c_v - r_Q
+    about its centroid, so it clears a solid F x [base, top] with r_Q to spare unless the
+    segment midpoint lies in the solid grown by that cylinder (F grown by c_h,l, times
+    [base - c_v, top + c_v]), where s_h < c_h,l and s_v < c_v (:mod:`planning.site`).  The
+    violation there is the depth into the grown solid relative to its margin,
+    min((c_h,l - s_h) / c_h,l, (c_v - s_v) / c_v): 1 when the midpoint reaches the solid's
+    surface, 0 when it is clear (Eq. 4's 1 - d / r^S for a cylinder of radius 0)."""
+    n = paths.shape[0]
+    out = np.zeros(n)
+    if sc is None or not sc.solids:
+        return out
+    L = paths.shape[1] - 1
+    mx = 0.5 * (paths[:, 1:, 0] + paths[:, :-1, 0])
+    my = 0.5 * (paths[:, 1:, 1] + paths[:, :-1, 1])
+    mz = 0.5 * (paths[:, 1:, 2] + paths[:, :-1, 2])
+    grow = float(np.max(sc.clear_h))
+    for solid in sc.solids:
+        x0, y0, x1, y1 = solid.bounds
+        near = ((mz > solid.base - sc.clear_v) & (mz < solid.top + sc.clear_v) & (mx > x0 - grow) & (mx < x1 + grow)
+                & (my > y0 - grow) & (my < y1 + grow))
+        i, l = np.nonzero(near)
+        if i.size == 0:
+            continue
+        ch = sc.clear_h[l]
+        pen_h = ch - solid.horizontal_distance(mx[i, l], my[i, l])
+        pen_v = sc.clear_v - solid.vertical_distance(mz[i, l])
+        v = np.where((pen_h > 0.0) & (pen_v > 0.0), np.minimum(pen_h / ch, pen_v / sc.clear_v), 0.0)
+        out += np.bincount(i, weights=v, minlength=n)
+    return out
+
+
+def obstacle_violation(paths: np.ndarray, obstacles: np.ndarray, safe_radius: np.ndarray,
+                       structures: StructureClearance | None = None) -> np.ndarray:
     """J2 (Eq. 4): (1 / (L K)) sum_l sum_k max(1 - d_{l,k} / r^S_{l,k}, 0), dimensionless.
 
-    d_{l,k} is the distance from the midpoint of segment l to obstacle k
+    d_{l,k} is the distance from the midpoint of segment l to cylinder k
     (:func:`planning.geometry.centre_distance`); ``safe_radius`` r^S_{l,k} broadcasts to (L, K)
-    (metres, from the obstacle's axis).  Zero exactly when every midpoint clears every safe radius.
+    (metres, from the obstacle's axis).  The polygon solids add their terms
+    (:func:`structure_violation`) and count in K.  Zero exactly when every midpoint clears every
+    safe radius and grown solid.
     """
     n = paths.shape[0]
+    n_struct = len(structures.solids) if structures is not None else 0
+    L = paths.shape[1] - 1
+    extra = structure_violation(paths, structures) if n_struct else np.zeros(n)
     if obstacles.shape[0] == 0:
-        return np.zeros(n)
-    L, K = paths.shape[1] - 1, obstacles.shape[0]
-    sr = np.broadcast_to(safe_radius, (L, K))
+        return extra / (L * n_struct) if n_struct else extra
+    K = obstacles.shape[0] + n_struct
+    sr = np.broadcast_to(safe_radius, (L, obstacles.shape[0]))
     # 2 x the segment midpoints, per component
     sx = paths[:, 1:, 0] + paths[:, :-1, 0]
     sy = paths[:, 1:, 1] + paths[:, :-1, 1]
@@ -51,18 +104,18 @@ def obstacle_violation(paths: np.ndarray, obstacles: np.ndarray, safe_radius: np
     m_aug[3] = 1.0
     o = obstacles
     r_max = sr.max(axis=0)
-    o_aug = np.column_stack([-o[:, 0], -o[:, 1], np.full(K, 0.25),
+    o_aug = np.column_stack([-o[:, 0], -o[:, 1], np.full(o.shape[0], 0.25),
                              o[:, 0] ** 2 + o[:, 1] ** 2 - r_max * r_max - 1e-6])
     flat = np.flatnonzero(o_aug @ m_aug < 0.0)
     if flat.size == 0:
-        return np.zeros(n)
+        return extra / (L * K)
     k, il = np.divmod(flat, nl)
     i, l = np.divmod(il, L)
     mz = 0.5 * (paths[i, l + 1, 2] + paths[i, l, 2])
     ok = o[k]
     d = cylinder_distance(0.5 * sx[i, l], 0.5 * sy[i, l], mz, ok[:, 0], ok[:, 1], ok[:, 2], ok[:, 3])
     v = np.maximum(1.0 - d / sr[l, k], 0.0)
-    return np.bincount(i, weights=v, minlength=n) / (L * K)
+    return (np.bincount(i, weights=v, minlength=n) + extra) / (L * K)
 
 
 def altitude_cost(paths: np.ndarray, z_min: float, z_max: float) -> np.ndarray:
@@ -144,12 +197,12 @@ def total_cost(terms: dict[str, np.ndarray], beta: tuple[float, float, float], b
 
 
 def cost_terms(paths: np.ndarray, obstacles: np.ndarray, safe_radius: np.ndarray,
-               z_band: tuple[float, float], iwps_xy: np.ndarray, turns: TurnLimits | None = None
-               ) -> dict[str, np.ndarray]:
+               z_band: tuple[float, float], iwps_xy: np.ndarray, turns: TurnLimits | None = None,
+               structures: StructureClearance | None = None) -> dict[str, np.ndarray]:
     """All the terms for a swarm of sampled paths."""
     return {
         "J1": path_length(paths),
-        "J2": obstacle_violation(paths, obstacles, safe_radius),
+        "J2": obstacle_violation(paths, obstacles, safe_radius, structures),
         "J3": altitude_cost(paths, *z_band),
         "JR": iwp_attraction(paths, iwps_xy),
         "JT": turn_cost(paths, turns),

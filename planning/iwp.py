@@ -18,10 +18,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .site import SiteGeometry, gap_points
+
 
 @dataclass(frozen=True)
 class GapGeometry:
-    """A gap between obstacles ``p`` and ``q`` (indices into the obstacle array), ENU metres."""
+    """A gap between obstacles ``p`` and ``q`` (indices into the site's solids), ENU metres."""
 
     p: int
     q: int
@@ -35,18 +37,18 @@ class GapGeometry:
     """(2,) unit vector along the passage (normal rotated +90 degrees); sign not yet chosen."""
 
 
-def gap_geometry(obstacles: np.ndarray, p: int, q: int) -> GapGeometry:
-    """Geometry of the gap between obstacles p and q (rows of a (K, 4) obstacle array)."""
-    cp, cq = obstacles[p, :2], obstacles[q, :2]
-    rp, rq = obstacles[p, 2], obstacles[q, 2]
-    delta = cq - cp
-    dist = float(np.linalg.norm(delta))
-    if dist == 0.0:
-        raise ValueError(f"obstacles {p} and {q} share a centre")
-    u = delta / dist
-    pp, pq = cp + rp * u, cq - rq * u
-    return GapGeometry(p=p, q=q, width=dist - rp - rq, iwp=0.5 * (pp + pq), normal=u,
-                       axis=np.array([-u[1], u[0]]))
+def gap_geometry(site: SiteGeometry, p: int, q: int) -> GapGeometry:
+    """Geometry of the gap between solids p and q of a site (their footprints, ENU m).
+
+    For two cylinders this is Eq. 10 as the module says; with a polygon footprint P_p, P_q are
+    the nearest points of the two footprints (:func:`planning.site.gap_points`), so the width is
+    still the smallest surface-to-surface distance and the IWP its midpoint."""
+    a, b = site.solids[p], site.solids[q]
+    pp, pq = gap_points(a, b)
+    delta = pq - pp
+    width = float(np.linalg.norm(delta))
+    u = delta / width
+    return GapGeometry(p=p, q=q, width=width, iwp=0.5 * (pp + pq), normal=u, axis=np.array([-u[1], u[0]]))
 
 
 def is_iwp_gap(width: float, r_q: float, formation_safe_radius: float) -> bool:
@@ -54,11 +56,16 @@ def is_iwp_gap(width: float, r_q: float, formation_safe_radius: float) -> bool:
     return 2.0 * r_q <= width < 2.0 * formation_safe_radius
 
 
-def find_iwps(obstacles: np.ndarray, r_q: float, formation_safe_radius: float) -> list[GapGeometry]:
-    """Every obstacle pair whose gap satisfies Eq. 10, with its IWP (ordered by pair index)."""
+def find_iwps(site: SiteGeometry, r_q: float, formation_safe_radius: float) -> list[GapGeometry]:
+    """Every pair of ground-standing solids whose gap satisfies Eq. 10, with its IWP (ordered by
+    pair index; touching or overlapping footprints make no gap)."""
     out = []
-    for p, q in itertools.combinations(range(obstacles.shape[0]), 2):
-        g = gap_geometry(obstacles, p, q)
+    ground = [k for k, s in enumerate(site.solids) if not s.overhead]
+    for p, q in itertools.combinations(ground, 2):
+        try:
+            g = gap_geometry(site, p, q)
+        except ValueError:
+            continue
         if is_iwp_gap(g.width, r_q, formation_safe_radius):
             out.append(g)
     return out

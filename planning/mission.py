@@ -21,6 +21,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .frames import LocalFrame
+from .site import SiteGeometry, cylinder, polygon_solid
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -116,6 +117,32 @@ class Obstacle(HorizontalPoint):
     kind: Literal["pier", "pole", "light_pole", "power_pole", "tree", "other"]
     radius: Positive
     height: Positive
+
+
+StructureKind = Literal["deck", "wall", "pier", "building", "roof", "other"]
+
+
+class Structure(_Model):
+    """A polygonal solid: a ``prism`` standing from ``base`` (default 0, the ground) to ``top``
+    (walls, box piers, buildings), or an overhead ``slab`` from ``base`` > 0 to ``top`` (a bridge
+    deck: the flight may pass under it).  Footprint vertices are ENU metres or lat/lon degrees,
+    in order around the outline (either way round); heights are metres above the ENU origin."""
+
+    label: Label
+    kind: StructureKind = "other"
+    shape: Literal["prism", "slab"]
+    footprint: list[HorizontalPoint] = Field(min_length=3, max_length=256)
+    base: NonNeg = 0.0
+    top: Positive
+
+    @model_validator(mode="after")
+    def _heights(self):
+        if self.top <= self.base:
+            raise ValueError(f"top ({self.top} m) must be above base ({self.base} m)")
+        if self.shape == "slab" and self.base <= 0.0:
+            raise ValueError("a slab is overhead: its base must be above the ground (a solid standing on "
+                             "the ground is a prism)")
+        return self
 
 
 class Point3(HorizontalPoint):
@@ -317,6 +344,7 @@ class Mission(_Model):
     description: str = ""
     workspace: Workspace
     obstacles: list[Obstacle] = Field(default_factory=list)
+    structures: list[Structure] = Field(default_factory=list)
     start: Point3
     goal: Point3
     constraints: Constraints = Constraints()
@@ -342,16 +370,26 @@ class Mission(_Model):
         return np.append(self.enu_xy(p), p.up)
 
     def obstacle_array(self) -> np.ndarray:
-        """(K, 4) array of [east, north, radius, height] in metres."""
+        """(Kc, 4) array of the cylinders' [east, north, radius, height] in metres."""
         if not self.obstacles:
             return np.zeros((0, 4))
         return np.array([[*self.enu_xy(o), o.radius, o.height] for o in self.obstacles])
 
+    def site(self) -> SiteGeometry:
+        """Every obstacle as a solid (ENU m): the cylinders in order, then the structures."""
+        solids = [cylinder(o.label, o.kind, *self.enu_xy(o), o.radius, o.height) for o in self.obstacles]
+        solids += [polygon_solid(s.label, s.kind, s.shape, [self.enu_xy(v) for v in s.footprint], s.base, s.top)
+                   for s in self.structures]
+        return SiteGeometry(tuple(solids))
+
+    @property
+    def labels(self) -> list[str]:
+        """Every obstacle's label, in :meth:`site` order."""
+        return [o.label for o in self.obstacles] + [s.label for s in self.structures]
+
     def obstacle_index(self, label: str) -> int:
-        for i, o in enumerate(self.obstacles):
-            if o.label == label:
-                return i
-        raise KeyError(label)
+        """Index of an obstacle or structure in :meth:`site` order."""
+        return self.labels.index(label)
 
     @property
     def offsets(self) -> np.ndarray:
@@ -418,7 +456,7 @@ def _semantic_problems(m: Mission) -> list[MissionProblem]:
     if e1 - e0 < 1 or n1 - n0 < 1:
         p.append(MissionProblem(field="workspace.corners", value=None,
                                 rule="the rectangle must be at least 1 m on each side"))
-    labels = [o.label for o in m.obstacles]
+    labels = m.labels
     for i, o in enumerate(m.obstacles):
         x, y = m.enu_xy(o)
         if labels.count(o.label) > 1 and labels.index(o.label) != i:
@@ -428,7 +466,10 @@ def _semantic_problems(m: Mission) -> list[MissionProblem]:
                 field=f"obstacles[{i}]", value={"label": o.label, "east": round(float(x), 2), "north": round(float(y), 2)},
                 rule=f"centre must lie inside the workspace (east {e0:.1f}..{e1:.1f}, north {n0:.1f}..{n1:.1f} m)"))
 
+    p += _structure_problems(m, labels, (e0, e1, n0, n1))
+
     rs = m.formation_safe_radius
+    site = m.site()
     for name in ("start", "goal"):
         pt: Point3 = getattr(m, name)
         x, y = m.enu_xy(pt)
@@ -448,9 +489,16 @@ def _semantic_problems(m: Mission) -> list[MissionProblem]:
                     field=name, value={"east": round(float(x), 2), "north": round(float(y), 2)},
                     rule=f"is inside obstacle {o.label!r}'s safe radius ({d:.2f} m from its centre, "
                          f"needs {o.radius + rs:.2f} m)"))
+        for st in site.structures:
+            d = float(st.surface_distance(np.array([x, y, pt.up])))
+            if d < rs:
+                p.append(MissionProblem(
+                    field=name, value={"east": round(float(x), 2), "north": round(float(y), 2), "up": pt.up},
+                    rule=f"is {d:.2f} m from structure {st.label!r} ({st.shape}); the formation needs its safe "
+                         f"radius {rs:.2f} m"))
 
     x = m.execution
-    tallest = max((o.height for o in m.obstacles), default=0.0)
+    tallest = max([o.height for o in m.obstacles] + [st.top for st in m.structures], default=0.0)
     if x.rtl_altitude < max(tallest, c.z_max) + 2.0:
         p.append(MissionProblem(field="execution.rtl_altitude", value=x.rtl_altitude,
                                 rule=f"must clear the tallest obstacle and z_max by 2 m (at least "
@@ -471,10 +519,43 @@ def _semantic_problems(m: Mission) -> list[MissionProblem]:
             if lbl not in labels:
                 p.append(MissionProblem(field=f"reconfiguration.gaps[{gi}]", value=lbl,
                                         rule=f"names no obstacle (known: {', '.join(labels)})"))
+        for lbl in g.between:
+            st = next((x for x in m.structures if x.label == lbl), None)
+            if st is not None and st.shape == "slab":
+                p.append(MissionProblem(field=f"reconfiguration.gaps[{gi}].between", value=lbl,
+                                        rule=f"is an overhead slab (base {st.base:g} m): a gap is flown between two "
+                                             "obstacles standing on the ground; the path passes under a slab anyway"))
         if g.between[0] == g.between[1]:
             p.append(MissionProblem(field=f"reconfiguration.gaps[{gi}].between", value=list(g.between),
                                     rule="must name two different obstacles"))
     return p
+
+
+def _structure_problems(m: Mission, labels: list[str], bounds) -> list[MissionProblem]:
+    """Structures: unique labels, a simple polygon footprint of some area, inside the workspace."""
+    from shapely.validation import explain_validity
+
+    e0, e1, n0, n1 = bounds
+    out = []
+    kc = len(m.obstacles)
+    for i, st in enumerate(m.structures):
+        where = f"structures[{i}]"
+        if labels.index(st.label) != kc + i:
+            out.append(MissionProblem(field=f"{where}.label", value=st.label,
+                                      rule="labels must be unique among obstacles and structures"))
+        xy = np.array([m.enu_xy(v) for v in st.footprint])
+        poly = m.site().solids[kc + i].polygon
+        if not poly.is_valid or poly.area < 0.01:
+            why = explain_validity(poly) if not poly.is_valid else f"area {poly.area:.3f} m^2"
+            out.append(MissionProblem(field=f"{where}.footprint", value=xy.round(2).tolist(),
+                                      rule=f"must be a simple polygon of at least 0.01 m^2 ({why})"))
+        bad = [k for k, (x, y) in enumerate(xy) if not (e0 <= x <= e1 and n0 <= y <= n1)]
+        if bad:
+            k = bad[0]
+            out.append(MissionProblem(
+                field=f"{where}.footprint[{k}]", value={"east": round(float(xy[k, 0]), 2), "north": round(float(xy[k, 1]), 2)},
+                rule=f"must lie inside the workspace (east {e0:.1f}..{e1:.1f}, north {n0:.1f}..{n1:.1f} m)"))
+    return out
 
 
 def _format_loc(loc: tuple) -> str:
@@ -538,9 +619,12 @@ def _site_path(path: Path, site_ref) -> Path:
     return path.parent / site_ref
 
 
+SITE_KEYS = ("workspace", "obstacles", "structures")
+
+
 def _merge_site(path: Path, data: dict, site_path: Path | None = None) -> dict:
-    """Resolve ``site: FILE`` (relative to the mission): the site file gives ``workspace`` and
-    ``obstacles``, which the mission itself must then not repeat."""
+    """Resolve ``site: FILE`` (relative to the mission): the site file gives ``workspace``,
+    ``obstacles`` and ``structures``, which the mission itself must then not repeat."""
     site_ref = data["site"]
     named = _site_path(path, site_ref)  # also checks that site: is a path
     site = load_yaml_file(site_path if site_path is not None else named)
@@ -549,16 +633,17 @@ def _merge_site(path: Path, data: dict, site_path: Path | None = None) -> dict:
         problems.append(MissionProblem(field="site", value=site_ref, rule="the site file must be a YAML mapping"))
         site = {}
     for k in site:
-        if k not in ("workspace", "obstacles", "description"):
+        if k not in SITE_KEYS + ("description",):
             problems.append(MissionProblem(field=f"site:{k}", value=k,
-                                           rule="unknown key in site file (allowed: workspace, obstacles, description)"))
-    for k in ("workspace", "obstacles"):
+                                           rule="unknown key in site file (allowed: workspace, obstacles, structures, "
+                                                "description)"))
+    for k in SITE_KEYS:
         if k in data and k in site:
             problems.append(MissionProblem(field=k, value="(both)", rule=f"is given by the site file {site_ref!r}; remove it from the mission"))
     if problems:
         raise MissionError(str(path), problems)
     merged = {k: v for k, v in data.items() if k != "site"}
-    for k in ("workspace", "obstacles"):
+    for k in SITE_KEYS:
         if k in site:
             merged[k] = site[k]
     return merged

@@ -16,7 +16,7 @@ from typing import Callable
 import numpy as np
 from shapely.geometry import LineString
 
-from .costs import TurnLimits, cost_terms, total_cost
+from .costs import StructureClearance, TurnLimits, cost_terms, total_cost
 from .formation import ShapeError, design_shape
 from .iwp import GapGeometry, find_iwps, gap_geometry
 from .mission import Mission, MissionError, MissionProblem
@@ -31,7 +31,7 @@ class PlanningProblem:
 
     mission: Mission
     layout: PathLayout
-    obstacles: np.ndarray           # (K, 4) [east, north, radius, height]
+    obstacles: np.ndarray           # (Kc, 4) the cylinders' [east, north, radius, height]
     safe_radius_plan: np.ndarray    # (L, K) r^S_{l,k} with the planning margin (m)
     safe_radius_true: np.ndarray    # (L, K) r^S_{l,k} without it (m)
     z_band: tuple[float, float]     # centroid altitude band with the planning margin (m)
@@ -41,6 +41,8 @@ class PlanningProblem:
     notes: list[str] = field(default_factory=list)
     turns: TurnLimits | None = None  # what J_T needs (None: no turn cost)
     box: tuple[float, float, float, float] | None = None  # where the centroid's waypoints may lie (ENU m)
+    structures_plan: StructureClearance | None = None  # the prisms' and slabs' clearances with the margin
+    structures_true: StructureClearance | None = None  # ... and without it
 
     @property
     def lower(self) -> np.ndarray:
@@ -58,7 +60,8 @@ class PlanningProblem:
         """The cost terms of sampled paths (n, L+1, 3)."""
         sr = self.safe_radius_plan if planning_margin else self.safe_radius_true
         band = self.z_band if planning_margin else self.z_band_true
-        return cost_terms(paths, self.obstacles, sr, band, self.iwps_xy, self.turns)
+        st = self.structures_plan if planning_margin else self.structures_true
+        return cost_terms(paths, self.obstacles, sr, band, self.iwps_xy, self.turns, st)
 
     def cost(self, x: np.ndarray) -> np.ndarray:
         """J (Eq. 9, + J_T) for decision vectors (n, d) -> (n,)."""
@@ -129,6 +132,7 @@ def build_problem(m: Mission) -> PlanningProblem:
     c = m.constraints
     rc = m.reconfiguration
     obstacles = m.obstacle_array()
+    site = m.site()
     start, goal = m.enu_xyz(m.start), m.enu_xyz(m.goal)
     rsf = m.formation_safe_radius
     e0, e1, n0, n1 = m.workspace.bounds_enu()
@@ -146,7 +150,11 @@ def build_problem(m: Mission) -> PlanningProblem:
     for gi, g in enumerate(rc.gaps):
         where = f"reconfiguration.gaps[{gi}]"
         p, q = m.obstacle_index(g.between[0]), m.obstacle_index(g.between[1])
-        geo = gap_geometry(obstacles, p, q)
+        try:
+            geo = gap_geometry(site, p, q)
+        except ValueError as exc:
+            problems.append(_gap_problem(f"{where}.between", list(g.between), f"{exc}: there is no gap to fly"))
+            continue
         if geo.width < 2 * c.r_q:
             problems.append(_gap_problem(f"{where}.between", list(g.between),
                                          f"the gap is {geo.width:.2f} m wide, narrower than one UAV (2*r_q = {2 * c.r_q} m)"))
@@ -235,14 +243,20 @@ def build_problem(m: Mission) -> PlanningProblem:
     hw_mid = 0.5 * (half_width[1:] + half_width[:-1])
     true = obstacles[None, :, 2] + c.r_q + hw_mid[:, None] if obstacles.size else np.zeros((hw_mid.size, 0))
     plan_sr = true + c.planning_margin
+    # prisms and slabs: the same clearances from the true surface (horizontal), and the formation's
+    # vertical half-extent v + r_Q above or below it
+    structs = site.structures
+    st_true = StructureClearance(structs, c.r_q + hw_mid, c.r_q + v) if structs else None
+    st_plan = StructureClearance(structs, c.r_q + hw_mid + c.planning_margin, c.r_q + v + c.planning_margin) \
+        if structs else None
 
-    candidates = find_iwps(obstacles, c.r_q, rsf) if obstacles.size else []
+    candidates = find_iwps(site, c.r_q, rsf) if len(site) else []
     iwps = np.array([g.iwp for g in layout.gaps]).reshape(-1, 2)
     turns = TurnLimits(v_nom=c.ground_speed, v_outer=FILL * c.max_speed, a_turn=TURN_SHARE * FILL * c.max_accel,
                        r_f=rf)
     return PlanningProblem(mission=m, layout=layout, obstacles=obstacles, safe_radius_plan=plan_sr,
                            safe_radius_true=true, z_band=z_band, z_band_true=z_band_true, iwps_xy=iwps, candidate_gaps=candidates,
-                           notes=notes, turns=turns, box=box)
+                           notes=notes, turns=turns, box=box, structures_plan=st_plan, structures_true=st_true)
 
 
 OPTIMISERS = {"theta": theta_pso, "cartesian": cartesian_pso}

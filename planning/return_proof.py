@@ -32,8 +32,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .geometry import surface_distance
 from .mission import Mission
+from .site import SiteGeometry, solid_distance
 from .trajectory import Trajectories
 
 LAND_ALT_LOW = 10.0   # m: ArduCopter's final descent at LAND_SPEED starts here
@@ -60,6 +60,7 @@ class ReturnParams:
     link_timeout: float
     fs_gcs_stagger: float = 0.0
     brake_jerk: float = 5.0   # PSC_JERK_XY: how fast their braking builds up (m/s^3)
+    fs_land: bool = False     # FS_GCS_ENABLE 5: a vehicle on its own GCS failsafe lands where it is
 
     @classmethod
     def from_mission(cls, m: Mission, **overrides) -> "ReturnParams":
@@ -67,7 +68,7 @@ class ReturnParams:
         p = dict(speed=x.return_speed, climb=x.return_climb_speed, descent=x.return_descent_speed,
                  land=x.land_speed, brake_accel=x.vehicle_accel, brake_jerk=x.vehicle_jerk, hold_s=x.abort_hold_s,
                  guid_timeout=x.guid_timeout, fs_gcs_timeout=x.fs_gcs_timeout, link_timeout=x.link_timeout,
-                 fs_gcs_stagger=x.fs_gcs_stagger)
+                 fs_gcs_stagger=x.fs_gcs_stagger, fs_land=x.fs_gcs_enable == 5)
         p.update({k: v for k, v in overrides.items() if v is not None})
         return cls(**p)
 
@@ -106,12 +107,43 @@ def brake_point(traj: Trajectories, t: float, rp: ReturnParams) -> float:
     return min(t + (stop_distance(v, rp) / v if v > 1e-6 else 0.0), float(traj.t[-1]))
 
 
-def hold_time(traj: Trajectories, t: float, rp: ReturnParams, not_before: float | None = None) -> float:
+def hold_time(traj: Trajectories, t: float, rp: ReturnParams, not_before: float | None = None,
+              covered: tuple[tuple[float, float], ...] = ()) -> float:
     """Plan time at which an aborting formation holds: where braking along the plan from t ends,
     or ``not_before`` if that is later (a UAV whose link is lost runs on with its last setpoint
-    until GUID_TIMEOUT: the others then hold level with it, on the plan, rather than short of it)."""
+    until GUID_TIMEOUT: the others then hold level with it, on the plan, rather than short of it).
+    A hold inside a ``covered`` interval (:func:`covered_times`: some UAV under an overhead) moves
+    on along the plan to its end, so the climb to the RTL heights starts in the clear."""
     t_b = brake_point(traj, t, rp)
-    return min(max(t_b, not_before), float(traj.t[-1])) if not_before is not None else t_b
+    if not_before is not None:
+        t_b = max(t_b, not_before)
+    for a, b in covered:
+        if a <= t_b < b:
+            t_b = b
+    return min(t_b, float(traj.t[-1]))
+
+
+def covered_times(traj: Trajectories, site: SiteGeometry, heights: np.ndarray, clear_m: float
+                  ) -> tuple[tuple[float, float], ...]:
+    """Plan-time intervals (s) during which some UAV, climbing straight up from its planned position
+    to its RTL height as ArduCopter's RTL does, would come within ``clear_m`` of an overhead solid
+    (a slab such as a bridge deck).  The vertical segment from z to H clears a solid F x [base,
+    top] by the distance of s_h and max(base - H, z - top) (:func:`planning.site.solid_distance`)."""
+    over = [s for s in site.solids if s.overhead]
+    if not over:
+        return ()
+    pos = traj.pos
+    mask = np.zeros(traj.t.size, dtype=bool)
+    for s in over:
+        s_h = s.horizontal_distance(pos[..., 0], pos[..., 1])
+        s_v = np.maximum(s.base - np.asarray(heights, dtype=float)[:, None], pos[..., 2] - s.top)
+        mask |= (solid_distance(s_h, s_v) < clear_m).any(axis=0)
+    if not mask.any():
+        return ()
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    last = traj.t.size - 1
+    return tuple((float(traj.t[a]), float(traj.t[min(b, last)])) for a, b in zip(starts, stops))
 
 
 def lost_hold(traj: Trajectories, t_heard: float, guid_timeout: float, n: int) -> np.ndarray:
@@ -161,6 +193,13 @@ class _Track:
             self.move((home_xy[0], home_xy[1], LAND_ALT_LOW), rp.descent)
         self.move((home_xy[0], home_xy[1], 0.0), rp.land)
 
+    def land(self, rp: ReturnParams) -> None:
+        """ArduCopter's LAND from here: straight down, at LAND_SPEED the last LAND_ALT_LOW metres."""
+        x, y, z = self.here
+        if z > LAND_ALT_LOW:
+            self.move((x, y, LAND_ALT_LOW), rp.descent)
+        self.move((x, y, 0.0), rp.land)
+
     def sample(self, grid: np.ndarray) -> np.ndarray:
         t = np.asarray(self.t)
         p = np.asarray(self.p)
@@ -168,12 +207,13 @@ class _Track:
 
 
 def _brake_tracks(traj: Trajectories, t_a: float, rp: ReturnParams, uavs, lead: tuple[float, float] | None = None,
-                  hold_until: float | None = None, dz: dict[int, float] | None = None) -> dict[int, _Track]:
+                  hold_until: float | None = None, dz: dict[int, float] | None = None,
+                  covered: tuple[tuple[float, float], ...] = ()) -> dict[int, _Track]:
     """Each UAV's track braking along the plan from plan time t_a (to ``hold_until`` if that is
     later: see :func:`hold_time`).  ``lead`` = (plan time, wall s): the track first flies the plan
     from that plan time (at wall time 0) to t_a (at that wall time).  ``dz``: a height change (m)
     each UAV makes while it brakes, at the climb speed (:func:`lost_offsets`)."""
-    t_b = hold_time(traj, t_a, rp, hold_until)
+    t_b = hold_time(traj, t_a, rp, hold_until, covered)
     tau_b = t_b - t_a
     stop_s = 2.0 * tau_b
     pos_a, _ = traj.sample_at(t_a)
@@ -220,7 +260,7 @@ def lost_offsets(z_now: dict[int, float], z_lost: float, clear_m: float, floor_m
 
 
 def _commanded(traj, t_a, rp, heights, homes, uavs, lead=None, hold_until=None, lost=None,
-               clear_m: float = 0.0) -> dict[int, _Track]:
+               clear_m: float = 0.0, covered: tuple[tuple[float, float], ...] = ()) -> dict[int, _Track]:
     """The GCS's return: brake along the plan (to plan time ``hold_until`` if later), hold, climb
     to the RTL heights, and set off home only once every UAV is up.
 
@@ -232,7 +272,7 @@ def _commanded(traj, t_a, rp, heights, homes, uavs, lead=None, hold_until=None, 
     if lost is not None:
         pos_a, _ = traj.sample_at(t_a)
         dz = lost_offsets({n: float(pos_a[n][2]) for n in uavs}, float(lost[0][2]), clear_m + LOST_LIFT_EXTRA_M)
-    tracks = _brake_tracks(traj, t_a, rp, uavs, lead, hold_until, dz)
+    tracks = _brake_tracks(traj, t_a, rp, uavs, lead, hold_until, dz, covered)
     held = max(t.end for t in tracks.values()) + rp.hold_s  # the whole formation holds, then climbs together
     for n, tr in tracks.items():
         start = held
@@ -266,14 +306,18 @@ def _failsafe(traj, t_a, rp, heights, homes, n) -> _Track:
     else:
         tr.at(rp.guid_timeout, hold)
     tr.wait_until(float(failsafe_delays(heights, rp.fs_gcs_timeout, rp.fs_gcs_stagger)[n]))
-    tr.rtl(heights[n], homes[n], rp)
+    if rp.fs_land:
+        tr.land(rp)
+    else:
+        tr.rtl(heights[n], homes[n], rp)
     return tr
 
 
-def _scenarios(traj: Trajectories, m: Mission, t_a: float, rp: ReturnParams, heights: np.ndarray, homes: np.ndarray):
+def _scenarios(traj: Trajectories, m: Mission, t_a: float, rp: ReturnParams, heights: np.ndarray, homes: np.ndarray,
+               covered: tuple[tuple[float, float], ...] = ()):
     """(name, {uav: track}) of every way the flight can end at plan time t_a."""
     N = traj.n_uavs
-    yield "commanded", _commanded(traj, t_a, rp, heights, homes, range(N))
+    yield "commanded", _commanded(traj, t_a, rp, heights, homes, range(N), covered=covered)
     yield "failsafe", {n: _failsafe(traj, t_a, rp, heights, homes, n) for n in range(N)}
     if N > 1:
         t_seen = min(t_a + rp.link_timeout, float(traj.t[-1]))
@@ -285,9 +329,10 @@ def _scenarios(traj: Trajectories, m: Mission, t_a: float, rp: ReturnParams, hei
             # the lost UAV's hold and returns them around the lost one's own RTL
             start = float(failsafe_delays(heights, rp.fs_gcs_timeout, rp.fs_gcs_stagger)[k])
             p_lost = lost.p[1]
-            climbed = start + max(0.0, heights[k] - float(p_lost[2])) / rp.climb
+            climbed = start + (0.0 if rp.fs_land else max(0.0, heights[k] - float(p_lost[2])) / rp.climb)
             tracks = _commanded(traj, t_seen, rp, heights, homes, others, lead=(t_a, rp.link_timeout),
-                                hold_until=t_a + rp.guid_timeout, lost=(p_lost, start, climbed), clear_m=clear)
+                                hold_until=t_a + rp.guid_timeout, lost=(p_lost, start, climbed), clear_m=clear,
+                                covered=covered)
             tracks[k] = lost
             yield f"lost-{k + 1}", tracks
 
@@ -313,6 +358,7 @@ class ReturnProof:
     single_link_worst_clearance_m: float
     abort_points: int
     params: ReturnParams
+    covered: tuple[tuple[float, float], ...] = ()  # plan times (s) when a climb would meet an overhead
     violations: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
 
@@ -372,13 +418,14 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
     c = m.constraints
     limit = 2 * c.r_q + m.execution.return_margin
     obstacle_limit = c.r_q + m.execution.return_margin
-    obstacles = m.obstacle_array()
+    site = m.site()
+    covered = covered_times(traj, site, heights, obstacle_limit)
     airborne_t = traj.t[(traj.pos[:, :, 2].min(axis=0) > 1.0)]
     t_first, t_last = (float(airborne_t[0]), float(airborne_t[-1])) if airborne_t.size else (0.0, 0.0)
     aborts = np.arange(t_first, t_last + 1e-9, step_s)
     proven, single = _Tally(), _Tally()
     for t_a in aborts:
-        for name, tracks in _scenarios(traj, m, float(t_a), rp, heights, homes):
+        for name, tracks in _scenarios(traj, m, float(t_a), rp, heights, homes, covered):
             tally = single if name.startswith("lost-") else proven
             end = max(tr.end for tr in tracks.values())
             grid = np.arange(0.0, end + DT, DT)
@@ -396,29 +443,39 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
                               lambda: f"return: UAV{i + 1} & UAV{j + 1} come {d[g]:.2f} m apart (limit 2*r_Q + "
                                       f"return_margin = {limit:.2f} m) {grid[g]:.1f} s after an abort at t = "
                                       f"{t_a:.1f} s ({_what(name)})")
-            if not obstacles.size:
+            if not len(site):
                 continue
-            sd = surface_distance(pos, obstacles)  # (N, G, K)
+            sd = site.surface_distance(pos)  # (N, G, K): true surfaces, so a climb into a deck counts
             for n in range(N):
                 s = np.where(up[n][:, None], sd[n], np.inf)
                 g, k = np.unravel_index(int(np.argmin(s)), s.shape)
                 val = float(s[g, k])
                 if not np.isfinite(val):
                     continue
-                label = m.obstacles[k].label
+                label = site.solids[k].label
                 info = {"uav": n + 1, "obstacle": label, "t_abort": round(float(t_a), 2),
                         "after_s": round(float(grid[g]), 2), "scenario": name}
                 tally.clear_at(val, info, obstacle_limit, ("obstacle", n, k, name),
                                lambda: f"return: UAV{n + 1} comes {val:.2f} m from obstacle {label!r} (limit r_Q + "
                                        f"return_margin = {obstacle_limit:.2f} m) {grid[g]:.1f} s after an abort at "
-                                       f"t = {t_a:.1f} s ({_what(name)})")
+                                       f"t = {t_a:.1f} s ({_what(name)})" + _overhead_hint(site.solids[k], name))
     fs = failsafe_delays(heights, rp.fs_gcs_timeout, rp.fs_gcs_stagger)
     return ReturnProof(heights=tuple(float(h) for h in heights), fs_gcs_timeouts=tuple(float(t) for t in fs),
                        pair_limit_m=limit, obstacle_limit_m=obstacle_limit, worst_pair_m=proven.pair[0],
                        worst_pair=proven.pair[1], worst_clearance_m=proven.clear[0], worst_clearance=proven.clear[1],
                        single_link_worst_pair_m=single.pair[0], single_link_worst_clearance_m=single.clear[0],
-                       abort_points=int(aborts.size), params=rp, violations=proven.messages(),
+                       abort_points=int(aborts.size), params=rp, covered=covered, violations=proven.messages(),
                        warnings=single.messages())
+
+
+def _overhead_hint(solid, scenario: str) -> str:
+    """What to change when a return meets an overhead: the GCS's own return flies on along the plan
+    to clear it, a vehicle on its own failsafe climbs where its GUID_TIMEOUT run-on stopped it."""
+    if not solid.overhead or scenario == "commanded":
+        return ""
+    return (f": {solid.label!r} is overhead (base {solid.base:g} m) and a vehicle on its own RTL climbs straight up "
+            "from wherever its GUID_TIMEOUT run-on stopped it; under an overhead fly with a failsafe that does not "
+            "climb (execution.fs_gcs_enable 5: land where it is) or keep the path out from under it")
 
 
 def _what(scenario: str) -> str:

@@ -121,21 +121,35 @@ class MapView(Static):
         mp = self.mp
         if mp is not None:
             tr = mp.trajectories
+            solids = mp.mission.site().solids
+            for o in solids:  # overhead slabs first: the paths under them are drawn over their outline
+                if o.shape == "slab":
+                    self._outline(cv, px, o, "dark_orange")
             step = max(1, tr.t.size // 400)
             for n in range(tr.n_uavs):
                 pts = [px(*tr.pos[n, i, :2]) for i in range(0, tr.t.size, step)]
                 cv.polyline(pts, "grey62" if n else "grey70")
-            for o in mp.mission.obstacles:
-                oe, on = mp.mission.enu_xy(o)
-                x, y = px(oe, on)
-                cv.circle(x, y, o.radius / s, "red", fill=True)
-                cv.text(x + max(o.radius / s, 1) + 1, y - 2, o.label, "bold red")
+            for o in solids:
+                if o.shape == "cylinder":
+                    x, y = px(*o.centre)
+                    cv.circle(x, y, o.radius / s, "red", fill=True)
+                    cv.text(x + max(o.radius / s, 1) + 1, y - 2, o.label, "bold red")
+                elif o.shape == "prism":
+                    self._outline(cv, px, o, "red")
             for g in mp.plan.layout.gaps:
                 x, y = px(*g.iwp[:2])
                 cv.text(x, y, "◆", "bold bright_blue")
                 cv.text(x + 2, y + 4, f"IWP {'-'.join(g.labels)}", "bright_blue")
         self._bg_key, self._bg, self._bg_scale = key, cv, s
         return cv, s, c
+
+    @staticmethod
+    def _outline(cv: BrailleCanvas, px, o, style: str) -> None:
+        """A polygon solid's footprint outline and its label at the first vertex."""
+        pts = [px(x, y) for x, y in o.polygon.exterior.coords]
+        cv.polyline(pts, style)
+        x, y = pts[0]
+        cv.text(x + 1, y - 2, o.label, f"bold {style}")
 
     @staticmethod
     def _projector(cv: BrailleCanvas, s: float, c: np.ndarray):

@@ -624,10 +624,17 @@ SITE_KEYS = ("workspace", "obstacles", "structures")
 
 def _merge_site(path: Path, data: dict, site_path: Path | None = None) -> dict:
     """Resolve ``site: FILE`` (relative to the mission): the site file gives ``workspace``,
-    ``obstacles`` and ``structures``, which the mission itself must then not repeat."""
+    ``obstacles`` and ``structures``, which the mission itself must then not repeat.  A
+    ``.geojson`` (or ``.json``) site file is read as GeoJSON (:mod:`planning.geojson`)."""
     site_ref = data["site"]
     named = _site_path(path, site_ref)  # also checks that site: is a path
-    site = load_yaml_file(site_path if site_path is not None else named)
+    site_at = site_path if site_path is not None else named
+    if site_at.suffix.lower() in (".geojson", ".json"):
+        from .geojson import site_from_geojson  # it builds on this module's Mission
+
+        site = site_from_geojson(load_yaml_file(site_at, "GeoJSON site"), str(site_at))
+    else:
+        site = load_yaml_file(site_at)
     problems = []
     if not isinstance(site, dict):
         problems.append(MissionProblem(field="site", value=site_ref, rule="the site file must be a YAML mapping"))

@@ -1,0 +1,182 @@
+"""Site geometry beyond cylinders: prisms, slabs, GeoJSON (planning.site, planning.geojson)."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from planning.constraints import check_trajectories
+from planning.costs import StructureClearance, obstacle_violation
+from planning.geojson import site_from_geojson, site_to_geojson
+from planning.mission import MissionError, load_mission, parse_mission
+from planning.planner import plan_path
+from planning.return_proof import choose_return
+from planning.site import polygon_solid
+from planning.trajectory import build_trajectories
+
+from .conftest import MISSIONS
+
+BOX = polygon_solid("box", "pier", "prism", [(0, 0), (4, 0), (4, 2), (0, 2)], 0.0, 5.0)
+DECK = polygon_solid("deck", "deck", "slab", [(0, 0), (10, 0), (10, 4), (0, 4)], 16.0, 17.5)
+ELL = polygon_solid("ell", "building", "prism", [(0, 0), (6, 0), (6, 2), (2, 2), (2, 6), (0, 6)], 0.0, 8.0)
+
+
+@pytest.mark.parametrize("solid, point, want", [
+    (BOX, (6, 1, 2), 2.0),                          # beside a face
+    (BOX, (6, 5, 2), math.hypot(2, 3)),             # beside a vertical edge
+    (BOX, (2, 1, 8), 3.0),                          # above the top
+    (BOX, (6, 1, 8), math.hypot(2, 3)),             # beside and above: the top edge
+    (BOX, (7, 5, 9), math.sqrt(9 + 9 + 16)),        # the top corner
+    (BOX, (1, 1, 2), -1.0),                         # inside: depth to the nearest face (x = 0, y = 0)
+    (BOX, (2, 1, 4.5), -0.5),                       # inside, nearest the top
+    (DECK, (5, 2, 13), 3.0),                        # under the deck
+    (DECK, (12, 2, 16.5), 2.0),                     # level with it, beside
+    (DECK, (12, 2, 13), math.hypot(2, 3)),          # below and beside: the bottom edge
+    (DECK, (5, 2, 20), 2.5),                        # above it
+    (ELL, (4, 4, 3), 2.0),                          # in the notch of an L: both inner faces 2 m away
+    (ELL, (4, 3, 3), 1.0),                          # ... nearer the one at north 2 (a disc would say otherwise)
+    (ELL, (7, 7, 3), math.sqrt(26)),                # beyond the notch: the arms' outer corners
+    (ELL, (1, 5, 3), -1.0),                         # inside the L's arm
+])
+def test_distance_to_prisms_and_slabs_hand_computed(solid, point, want):
+    assert float(solid.surface_distance(np.array(point, dtype=float))) == pytest.approx(want, abs=1e-9)
+
+
+def test_distance_broadcasts_over_any_point_array():
+    pts = np.array([[[6, 1, 2], [2, 1, 8]], [[5, 2, 13.0], [1, 1, 2]]], dtype=float)
+    d = BOX.surface_distance(pts)
+    assert d.shape == (2, 2)
+    assert d[0, 0] == pytest.approx(2.0) and d[0, 1] == pytest.approx(3.0)
+
+
+def _segment_path(a, b, n=41):
+    return np.linspace(a, b, n)[None]
+
+
+def test_j2_sees_a_wall_and_a_deck_through_the_formation_clearances():
+    L = 40
+    wall = StructureClearance((BOX,), np.full(L, 2.5), 0.5)
+    none = np.zeros((0, 4)), np.zeros((L, 0))
+    through = _segment_path([-5, 1, 3], [9, 1, 3])
+    beside = _segment_path([-5, 4.6, 3], [9, 4.6, 3])    # 2.6 m from the box face: clear of c_h 2.5
+    close = _segment_path([-5, 4.0, 3], [9, 4.0, 3])     # 2.0 m: inside the grown box
+    over = _segment_path([-5, 1, 5.6], [9, 1, 5.6])      # 0.6 m over the top: clear of c_v 0.5
+    j = [float(obstacle_violation(p, *none, wall)[0]) for p in (through, beside, close, over)]
+    assert j[0] > j[2] > 0.0 and j[1] == 0.0 and j[3] == 0.0
+    deck = StructureClearance((DECK,), np.full(L, 2.5), 1.0)
+    under = _segment_path([-5, 2, 14.9], [15, 2, 14.9])  # 1.1 m under the deck's bottom
+    grazing = _segment_path([-5, 2, 15.5], [15, 2, 15.5])
+    assert float(obstacle_violation(under, *none, deck)[0]) == 0.0
+    assert float(obstacle_violation(grazing, *none, deck)[0]) > 0.0
+
+
+def _site_mission(structures, **execution):
+    d = yaml.safe_load((MISSIONS / "bridge-rotation.yaml").read_text())
+    s = yaml.safe_load((MISSIONS / d.pop("site")).read_text())
+    d.update(workspace=s["workspace"], obstacles=s["obstacles"], structures=structures)
+    if execution:
+        d["execution"] = {**d.get("execution", {}), **execution}
+    return parse_mission(d, "test")
+
+
+def _box(label, kind, shape, e0, n0, e1, n1, top, base=0.0):
+    return {"label": label, "kind": kind, "shape": shape, "base": base, "top": top,
+            "footprint": [{"east": e0, "north": n0}, {"east": e1, "north": n0}, {"east": e1, "north": n1},
+                          {"east": e0, "north": n1}]}
+
+
+WALL = _box("wall", "wall", "prism", 45, 10, 46, 26, 12.0)
+SHED = _box("shed", "building", "prism", 105, 30, 115, 38, 6.0)
+BRIDGE_DECK = _box("deck", "deck", "slab", 81.5, 1.0, 88.5, 101.0, 17.5, base=16.0)
+
+
+def test_a_mission_with_a_wall_and_a_building_plans_and_passes_the_checker_on_true_surfaces():
+    m = _site_mission([WALL, SHED])
+    plan = plan_path(m)
+    assert plan.feasible, plan.reasons
+    traj = build_trajectories(plan)
+    rep = check_trajectories(traj, m)
+    assert rep.feasible, [str(v) for v in rep.violations]
+    site = m.site()
+    k = [site.index("wall"), site.index("shed")]
+    clear = site.surface_distance(traj.pos, k)
+    assert clear.min() >= m.constraints.r_q
+    # the straight line from the start would have gone through the wall: the plan went round or over
+    start, goal = m.enu_xyz(m.start), m.enu_xyz(m.goal)
+    assert float(site.solids[k[0]].surface_distance(np.linspace(start, goal, 200)).min()) < 0.0
+
+
+def test_the_return_proof_refuses_a_vehicle_rtl_climbing_into_a_deck_and_the_gcs_return_flies_out_first():
+    m = _site_mission([BRIDGE_DECK])
+    plan = plan_path(m)
+    assert plan.feasible, plan.reasons
+    traj = build_trajectories(plan)
+    assert check_trajectories(traj, m).feasible   # the plan itself passes under the deck with clearance
+    proof = choose_return(traj, m)
+    assert proof.covered, "the plan passes under the deck, so some plan times are covered"
+    assert not proof.feasible
+    # only the vehicles' own failsafe RTLs climb into it: the GCS's return flies on out from under it
+    assert all("'deck'" in v and "its own failsafe" in v and "overhead" in v for v in proof.violations), proof.violations
+    # FS_GCS_ENABLE 5 (land where it is) is proven as a landing, which never meets the deck
+    land = choose_return(traj, _site_mission([BRIDGE_DECK], fs_gcs_enable=5))
+    assert not any("'deck'" in v for v in land.violations + land.warnings), land.violations
+
+
+def test_structures_are_validated_by_field():
+    bad = [
+        (_box("d", "deck", "slab", 81.5, 1, 88.5, 101, 17.5, base=0.0), "structures[0]", "slab is overhead"),
+        (_box("w", "wall", "prism", 130, 10, 150, 12, 5.0), "structures[0].footprint[1]", "inside the workspace"),
+        ({**WALL, "footprint": [{"east": 40, "north": 10}, {"east": 50, "north": 20}, {"east": 50, "north": 10},
+                                {"east": 40, "north": 20}]}, "structures[0].footprint", "simple polygon"),
+        ({**WALL, "label": "1"}, "structures[0].label", "unique"),
+        ({**WALL, "top": 0.0}, "structures[0].top", "greater than 0"),
+    ]
+    for st, field, rule in bad:
+        with pytest.raises(MissionError) as ei:
+            _site_mission([st])
+        assert any(p.field == field and rule in p.rule for p in ei.value.problems), (field, ei.value.problems)
+
+
+def test_a_gap_cannot_name_a_slab():
+    d = yaml.safe_load((MISSIONS / "bridge-rotation.yaml").read_text())
+    s = yaml.safe_load((MISSIONS / d.pop("site")).read_text())
+    d.update(workspace=s["workspace"], obstacles=s["obstacles"], structures=[BRIDGE_DECK])
+    d["reconfiguration"]["gaps"] = [{"between": ["deck", "2"], "shape": "rotation"}]
+    with pytest.raises(MissionError) as ei:
+        parse_mission(d, "test")
+    assert any(p.field == "reconfiguration.gaps[0].between" and "overhead slab" in p.rule for p in ei.value.problems)
+
+
+def test_a_site_round_trips_through_geojson_files(tmp_path):
+    m = _site_mission([WALL, BRIDGE_DECK])
+    path = tmp_path / "survey.geojson"
+    path.write_text(json.dumps(site_to_geojson(m)), encoding="utf-8")
+    text = (MISSIONS / "bridge-rotation.yaml").read_text().replace("site: light-rail-bridge.site.yaml",
+                                                                   "site: survey.geojson")
+    (tmp_path / "mission.yaml").write_text(text, encoding="utf-8")
+    back = load_mission(tmp_path / "mission.yaml")
+    a, b = m.site(), back.site()
+    assert a.labels == b.labels
+    assert [(s.kind, s.shape, s.base, s.top, s.radius) for s in a.solids] == \
+        [(s.kind, s.shape, s.base, s.top, s.radius) for s in b.solids]
+    pts = np.random.default_rng(3).uniform([0, 0, 0], [138, 102, 20], (500, 3))
+    assert np.abs(a.surface_distance(pts) - b.surface_distance(pts)).max() < 1e-6
+    assert np.allclose(m.workspace.bounds_enu(), back.workspace.bounds_enu(), atol=1e-6)
+
+
+def test_geojson_problems_name_the_feature():
+    good = site_to_geojson(_site_mission([WALL]))
+    feats = good["features"]
+    hole = json.loads(json.dumps(feats[-1]))
+    hole["geometry"]["coordinates"].append([[151.1916, -33.8757], [151.1917, -33.8757], [151.1917, -33.8756],
+                                            [151.1916, -33.8757]])
+    kind = json.loads(json.dumps(feats[1]))
+    kind["properties"]["kind"] = "deck"
+    line = {"type": "Feature", "properties": {"label": "x"}, "geometry": {"type": "LineString", "coordinates": []}}
+    with pytest.raises(MissionError) as ei:
+        site_from_geojson({"type": "FeatureCollection", "features": [hole, kind, line]}, "survey.geojson")
+    fields = {p.field for p in ei.value.problems}
+    assert {"features[0].geometry", "features[1].properties.kind", "features[2].geometry.type", "features"} <= fields
+    assert "survey.geojson" in str(ei.value)

@@ -44,6 +44,7 @@ from .fleet_link import GUIDED, FleetLink, VehicleLink
 from .frames import heading_deg_enu
 from .mission_log import MissionLog
 from .mission_plan import MissionPlan
+from .overhead_failsafe import OverheadFailsafe
 from .preflight import PreflightReport, run_preflight
 from .safety import SafetyLimits, SafetyMonitor, Setpoint, Violation, extrapolated, prediction_taus
 from .tasks import TaskScope
@@ -54,6 +55,7 @@ FLIGHT_RULES = {"link_lost", "mode", "separation", "predicted_separation", "comm
 RETURN_MODES = {"rtl": "RETURN_TO_LAUNCH", "land": "LAND"}
 FACTOR_RATE = 0.6  # rate factor change per second (3 m/s -> 0 in ~1.7 s: within max_accel)
 GATE_LOOKAHEAD_S = 2.0
+HOLD_REACHED_M = 0.3  # m: a hold moved out from under an overhead counts as reached this close (horizontally)
 
 
 @dataclass
@@ -132,12 +134,16 @@ class MissionExecutor:
         self._guard_paused: dict[int, float] = {}
         self._guard_task: asyncio.Task | None = None
         self._holds: dict[int, np.ndarray] = {}
+        self._hold_far = False
+        self.staying: set[int] = set()  # held where they are, for the pilot (under a hovering lost vehicle)
         self.runaways: set[int] = set()  # vehicles that did not follow their return-climb setpoints
         self.touchdowns = TouchdownWatch()
         self._side_tasks: set[asyncio.Task] = set()
         link.statustext_listeners.append(lambda st, _sev, text: self.touchdowns.statustext(st.sysid, text))
         self.fence = FenceWatch(link, fence_for(self.mission), self.x.fence.at_end, self.log.event,
                                 lambda: (self.clock, self.mission_time))
+        self.overhead = OverheadFailsafe(self.return_proof.brake_windows, self.x.fs_gcs_enable, self.log.event,
+                                         self._overhead_abort)
 
     # ------------------------------------------------------------------ lifecycle
     async def __aenter__(self) -> "MissionExecutor":
@@ -147,7 +153,11 @@ class MissionExecutor:
         return self
 
     async def __aexit__(self, *exc) -> None:
+        await self.overhead.close()
         await self._scope.close()
+
+    def _overhead_abort(self, reason: str, sysids: list[int]) -> None:
+        self._scope.spawn(self.abort(reason, sysids, "overhead_failsafe"), "overhead-abort")
 
     def _set_phase(self, phase: str, **fields) -> None:
         if phase != self.phase:
@@ -196,6 +206,7 @@ class MissionExecutor:
         self.preflight_report = report
         if report.return_proof is not None:
             self.return_proof = report.return_proof
+            self.overhead.set_windows(self.return_proof.brake_windows)
         for item in report.items:
             self.log.event("preflight_item", name=item.name, ok=item.ok, reason=item.reason, sysid=item.sysid)
         self.log.event("preflight", ok=report.ok, failures=[str(i) for i in report.failures])
@@ -347,6 +358,8 @@ class MissionExecutor:
                 return
             self._advance(self.clock, new_clock, now)
             self.clock = new_clock
+            if self.overhead.active:
+                self.overhead.on_clock(self.clock, self.controlled)
             self._clock_log.append((now, self.clock, self.factor))
 
             pos, vel = self.traj.sample_at(self.clock)
@@ -495,6 +508,9 @@ class MissionExecutor:
                 not_before = t_lost if not_before is None else min(not_before, t_lost)
         t_hold = hold_time(self.traj, self.clock, self.return_proof.params, not_before,
                            self.return_proof.covered) if streaming else None
+        # a hold moved on along the plan, out from under an overhead: the climb waits until it is reached
+        self._hold_far = t_hold is not None and t_hold > hold_time(self.traj, self.clock, self.return_proof.params,
+                                                                   not_before) + 1e-6
         plan_hold = self.traj.sample_at(t_hold)[0] if t_hold is not None else None
         for v in targets:
             st = v.state
@@ -540,6 +556,8 @@ class MissionExecutor:
         else:
             holds = {v.sysid: extrapolated(v.state, now) for v in vehicles if v.state.enu is not None}
         await self._send_holds(vehicles, holds)
+        if self.overhead.active:  # they hold out from under the overheads: their own RTL may take them home
+            await self.overhead.restore(vehicles, self.clock, "handover")
         proof = self.return_proof
         self.log.event("handover", reason=reason, held=[v.sysid for v in vehicles],
                        failsafe={str(v.sysid): {"rtl_alt_m": proof.heights[v.cfg.slot],
@@ -581,6 +599,12 @@ class MissionExecutor:
         proof = self.return_proof
         heights = {v.sysid: proof.heights[v.cfg.slot] for v in vehicles}
         now = time.monotonic()
+        if self._hold_far:
+            await self._reach_holds(vehicles)
+            now = time.monotonic()
+        if self.overhead.active:  # the holds are out from under the overheads: a failsafe may take them home
+            self.overhead.restore_soon([v for v in vehicles if v.state.link_age(now) <= self.limits.link_timeout],
+                                       self.clock, "return climb")
         climbers: dict[int, np.ndarray] = {}
         for v in vehicles:
             st = v.state
@@ -597,6 +621,14 @@ class MissionExecutor:
             slot = self.slot_of[s]
             start = heard + proof.fs_gcs_timeouts[slot]
             p_lost = self._holds.get(s, np.zeros(3))
+            if self.overhead.brakes(s):  # it will brake and hover where it stopped (FS_GCS_ENABLE 7)
+                for c in list(climbers):  # never climb into it; nobody waits for it
+                    p = self._holds.get(c)
+                    if p is not None and np.linalg.norm(p[:2] - p_lost[:2]) < clear and p[2] < p_lost[2]:
+                        del climbers[c]
+                        self.staying.add(c)
+                        self.left_alone[c] = f"GUIDED, holding under {self.link.states[s].label} (lost, hovering)"
+                continue
             climbed = start + max(0.0, proof.heights[slot] - p_lost[2]) / proof.params.climb
             lost[s] = (start, climbed)
             for c in climbers:  # never climb into a lost vehicle above: wait until it has climbed and gone
@@ -631,6 +663,28 @@ class MissionExecutor:
             await asyncio.sleep(0.1)
         self.log.event("return_start", waited_s=round(time.monotonic() - now, 1),
                        heights={str(s): round(self.link.states[s].rel_alt, 1) for s in heights})
+
+    async def _reach_holds(self, vehicles: list[VehicleLink]) -> None:
+        """Wait until every linked GUIDED vehicle is within HOLD_REACHED_M (horizontally) of its hold,
+        which the abort moved on along the plan to where no climb meets an overhead; at most the
+        time the plan takes there at half the ground speed, plus 10 s."""
+        far = {v.sysid: self._holds[v.sysid] for v in vehicles if v.sysid in self._holds}
+        start = time.monotonic()
+        dist = {s: float(np.linalg.norm(self.link.states[s].enu[:2] - p[:2])) if self.link.states[s].enu is not None
+                else 0.0 for s, p in far.items()}
+        deadline = start + 2.0 * max(dist.values(), default=0.0) / self.mission.constraints.ground_speed + 10.0
+        while time.monotonic() < deadline:
+            now = time.monotonic()
+            left = [s for s, p in far.items() if self.link.states[s].link_age(now) <= self.limits.link_timeout
+                    and self.link.states[s].mode == "GUIDED" and self.link.states[s].enu is not None
+                    and float(np.linalg.norm(self.link.states[s].enu[:2] - p[:2])) > HOLD_REACHED_M]
+            if not left:
+                break
+            await asyncio.sleep(0.1)
+        self.log.event("hold_reached", waited_s=round(time.monotonic() - start, 1),
+                       distance_m={str(s): round(d, 1) for s, d in dist.items()},
+                       missing=[s for s, p in far.items() if self.link.states[s].enu is not None
+                                and float(np.linalg.norm(self.link.states[s].enu[:2] - p[:2])) > HOLD_REACHED_M])
 
     def _runaway(self, sysid: int, climb_to: np.ndarray) -> bool:
         """A climber that does not follow its climb setpoint (farther than tracking_abort from it
@@ -716,7 +770,7 @@ class MissionExecutor:
         if action == "rtl":
             await self._climb_to_return_heights(vehicles)
         send = (lambda v: v.action.return_to_launch()) if action == "rtl" else (lambda v: v.action.land())
-        ids = [v.sysid for v in vehicles]
+        ids = [v.sysid for v in vehicles if v.sysid not in self.staying]
         await self.link.for_all(action, send, sysids=[s for s in ids if s not in self._guard_paused],
                                 timeout=3.0)
         deadline = time.monotonic() + self.x.landed_timeout
@@ -845,4 +899,5 @@ class MissionExecutor:
                 "corrections": self.corrections.stats.to_dict() if self.corrections is not None else None},
             "preflight": self.preflight_report.to_list() if self.preflight_report else [],
             "fence": self.fence.summary(),
+            "overhead_failsafe": self.overhead.summary(),
         }

@@ -6,13 +6,13 @@
 #   - a gap between pier 1 and pole 2 (rotation),
 #   - a gap between tree 9 and power pole 8, east of pier 3 (shrink).
 # Survey the real site (centres, trunk/canopy radii, heights) before flying anywhere near it.
-# The bridge deck between the piers is NOT in this file yet, though the site model can hold it
-# (a `structures:` slab: footprint, base, top): with it the return proof refuses the shipped
-# missions, rightly, because a vehicle whose GCS is lost while under the deck climbs into it on
-# its own RTL (the GCS's own return flies on along the plan out from under it first).  See
-# docs/method.md, "Overheads".  Keep the altitude band below the deck.
+# The bridge deck is an overhead slab on the piers' tops (16 m), 7 m wide, crossing the whole
+# site north-south: every mission passes under it.  The return proof shows no return climbs into
+# it (the GCS's own return flies on out from under it first; a vehicle on its own GCS failsafe
+# brakes and hovers there, FS_GCS_ENABLE 7, for the pilot: see docs/method.md, "Overheads").
 #
-# Positions are ENU metres from the workspace's south-west corner; radius and height in metres.
+# Positions are ENU metres from the workspace's south-west corner; radius and heights in metres
+# (a structure's base and top are above the ENU origin).
 description: Light rail bridge, Sydney (layout illustrative)
 workspace:
   corners:
@@ -32,3 +32,10 @@ obstacles:
   - {label: "10", kind: power_pole, east: 120.0, north: 28.0,  radius: 0.15, height: 14.0}
   - {label: "11", kind: tree,       east: 30.0,  north: 32.0,  radius: 2.0,  height: 10.0}
   - {label: "12", kind: pole,       east: 60.0,  north: 95.0,  radius: 0.2,  height: 6.0}
+structures:
+  - label: deck
+    kind: deck
+    shape: slab
+    footprint: [{east: 81.5, north: 1.0}, {east: 88.5, north: 1.0}, {east: 88.5, north: 101.0}, {east: 81.5, north: 101.0}]
+    base: 16.0
+    top: 17.5

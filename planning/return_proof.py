@@ -28,6 +28,7 @@ the ground at the start slots, where each UAV took off and lands).
 from __future__ import annotations
 
 import itertools
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -123,6 +124,51 @@ def hold_time(traj: Trajectories, t: float, rp: ReturnParams, not_before: float 
     return min(t_b, float(traj.t[-1]))
 
 
+COVER_MARGIN_M = 1.0  # m: a commanded hold out from under an overhead keeps its climb this much beyond the proof's
+#                         clearance, for the vehicles' approach to the hold and drift in the climb
+BRAKE_MARGIN_S = 2.0  # s: a brake window starts this much before the first abort that needs it, ends after the last
+FS_BRAKE = 7          # FS_GCS_ENABLE "Brake or Land"
+
+
+def in_windows(t: float, windows: tuple[tuple[float, float], ...]) -> bool:
+    return any(a <= t <= b for a, b in windows)
+
+
+def brake_windows(traj: Trajectories, site: SiteGeometry, heights: np.ndarray, clear_m: float, rp: ReturnParams,
+                  step_s: float = 0.1) -> tuple[tuple[float, float], ...]:
+    """Plan-time intervals (s) in which the vehicles must hold FS_GCS_ENABLE 7 (brake and hover)
+    instead of RTL: a GCS lost at such a time leaves some UAV, after its GUID_TIMEOUT run-on
+    (:func:`lost_hold`), where its own RTL would climb within ``clear_m`` of an overhead.  Each
+    run of such abort times (every ``step_s``) is widened by BRAKE_MARGIN_S on both sides (the
+    switch is a parameter write in flight) and overlapping windows merge."""
+    over = [s for s in site.solids if s.overhead]
+    if not over:
+        return ()
+    ts = np.arange(float(traj.t[0]), float(traj.t[-1]) + 1e-9, step_s)
+    need = np.zeros(ts.size, dtype=bool)
+    for i, t in enumerate(ts):
+        holds = np.stack([lost_hold(traj, float(t), rp.guid_timeout, n) for n in range(traj.n_uavs)])
+        for s in over:
+            s_h = s.horizontal_distance(holds[:, 0], holds[:, 1])
+            s_v = np.maximum(s.base - np.asarray(heights, dtype=float), holds[:, 2] - s.top)
+            if (solid_distance(s_h, s_v) < clear_m).any():
+                need[i] = True
+                break
+    out: list[list[float]] = []
+    for a, b in _true_runs(need):
+        lo, hi = float(ts[a]) - BRAKE_MARGIN_S, float(ts[b - 1]) + BRAKE_MARGIN_S
+        if out and lo <= out[-1][1]:
+            out[-1][1] = max(out[-1][1], hi)
+        else:
+            out.append([lo, hi])
+    return tuple((a, b) for a, b in out)
+
+
+def _true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
+
+
 def covered_times(traj: Trajectories, site: SiteGeometry, heights: np.ndarray, clear_m: float
                   ) -> tuple[tuple[float, float], ...]:
     """Plan-time intervals (s) during which some UAV, climbing straight up from its planned position
@@ -138,12 +184,8 @@ def covered_times(traj: Trajectories, site: SiteGeometry, heights: np.ndarray, c
         s_h = s.horizontal_distance(pos[..., 0], pos[..., 1])
         s_v = np.maximum(s.base - np.asarray(heights, dtype=float)[:, None], pos[..., 2] - s.top)
         mask |= (solid_distance(s_h, s_v) < clear_m).any(axis=0)
-    if not mask.any():
-        return ()
-    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    starts, stops = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
     last = traj.t.size - 1
-    return tuple((float(traj.t[a]), float(traj.t[min(b, last)])) for a, b in zip(starts, stops))
+    return tuple((float(traj.t[a]), float(traj.t[min(b, last)])) for a, b in _true_runs(mask))
 
 
 def lost_hold(traj: Trajectories, t_heard: float, guid_timeout: float, n: int) -> np.ndarray:
@@ -267,33 +309,43 @@ def _commanded(traj, t_a, rp, heights, homes, uavs, lead=None, hold_until=None, 
     ``lost`` = (position, start, climbed) of a lost UAV's own RTL (its hold point and when its
     climb starts and ends): a UAV whose column is within ``clear_m`` of it and below it climbs
     only once it has climbed and moved off; the others set off home before its RTL starts if
-    they are up LOST_MARGIN_S before, else once it has climbed."""
+    they are up LOST_MARGIN_S before, else once it has climbed.  ``climbed`` = inf: the lost UAV
+    brakes and hovers (FS_GCS_ENABLE 7 under an overhead), so a UAV below it stays where it holds,
+    for the pilot, and the others need not wait for it."""
     dz = None
     if lost is not None:
         pos_a, _ = traj.sample_at(t_a)
         dz = lost_offsets({n: float(pos_a[n][2]) for n in uavs}, float(lost[0][2]), clear_m + LOST_LIFT_EXTRA_M)
     tracks = _brake_tracks(traj, t_a, rp, uavs, lead, hold_until, dz, covered)
     held = max(t.end for t in tracks.values()) + rp.hold_s  # the whole formation holds, then climbs together
+    staying = set()
     for n, tr in tracks.items():
         start = held
         if lost is not None:
             p_lost, _, climbed = lost
             if np.linalg.norm(tr.here[:2] - p_lost[:2]) < clear_m and tr.here[2] < p_lost[2]:
+                if not np.isfinite(climbed):
+                    staying.add(n)  # under a hovering lost UAV: never climb into it
+                    continue
                 start = max(start, climbed + clear_m / rp.speed)  # never climb into a lost UAV above
         tr.wait_until(start)
         x, y, z = tr.here
         if z < heights[n]:
             tr.move((x, y, heights[n]), rp.climb)
-    start_home = max(t.end for t in tracks.values())  # nobody sets off before everyone is up
-    if lost is not None and start_home > lost[1] - LOST_MARGIN_S:
+    going = {n: tr for n, tr in tracks.items() if n not in staying}
+    start_home = max((t.end for t in going.values()), default=0.0)  # nobody sets off before everyone is up
+    if lost is not None and np.isfinite(lost[2]) and start_home > lost[1] - LOST_MARGIN_S:
         start_home = max(start_home, lost[2])
-    for n, tr in tracks.items():
+    for n, tr in going.items():
         tr.wait_until(start_home)
         tr.rtl(heights[n], homes[n], rp, climbed=True)
     return tracks
 
 
-def _failsafe(traj, t_a, rp, heights, homes, n) -> _Track:
+def _failsafe(traj, t_a, rp, heights, homes, n, brake: bool = False) -> _Track:
+    """UAV n on its own GCS failsafe after the GCS's last setpoint at plan time t_a: run on, stop,
+    wait for FS_GCS_TIMEOUT, then RTL (or LAND with FS_GCS_ENABLE 5); ``brake``: FS_GCS_ENABLE 7
+    is set (a brake window), so it brakes and hovers where it stopped, for the pilot."""
     pos, vel = traj.sample_at(t_a)
     tr = _Track(pos[n])
     hold = lost_hold(traj, t_a, rp.guid_timeout, n)  # the target runs on with the last velocity
@@ -306,6 +358,8 @@ def _failsafe(traj, t_a, rp, heights, homes, n) -> _Track:
     else:
         tr.at(rp.guid_timeout, hold)
     tr.wait_until(float(failsafe_delays(heights, rp.fs_gcs_timeout, rp.fs_gcs_stagger)[n]))
+    if brake:
+        return tr
     if rp.fs_land:
         tr.land(rp)
     else:
@@ -314,22 +368,24 @@ def _failsafe(traj, t_a, rp, heights, homes, n) -> _Track:
 
 
 def _scenarios(traj: Trajectories, m: Mission, t_a: float, rp: ReturnParams, heights: np.ndarray, homes: np.ndarray,
-               covered: tuple[tuple[float, float], ...] = ()):
+               covered: tuple[tuple[float, float], ...] = (), brake: tuple[tuple[float, float], ...] = ()):
     """(name, {uav: track}) of every way the flight can end at plan time t_a."""
     N = traj.n_uavs
+    braking = in_windows(t_a, brake)
     yield "commanded", _commanded(traj, t_a, rp, heights, homes, range(N), covered=covered)
-    yield "failsafe", {n: _failsafe(traj, t_a, rp, heights, homes, n) for n in range(N)}
+    yield "failsafe", {n: _failsafe(traj, t_a, rp, heights, homes, n, braking) for n in range(N)}
     if N > 1:
         t_seen = min(t_a + rp.link_timeout, float(traj.t[-1]))
         clear = 2 * m.constraints.r_q + m.execution.return_margin
         for k in range(N):
             others = [n for n in range(N) if n != k]
-            lost = _failsafe(traj, t_a, rp, heights, homes, k)
+            lost = _failsafe(traj, t_a, rp, heights, homes, k, braking)
             # until the GCS notices, the others fly on along the plan; then it brakes them level with
             # the lost UAV's hold and returns them around the lost one's own RTL
             start = float(failsafe_delays(heights, rp.fs_gcs_timeout, rp.fs_gcs_stagger)[k])
             p_lost = lost.p[1]
-            climbed = start + (0.0 if rp.fs_land else max(0.0, heights[k] - float(p_lost[2])) / rp.climb)
+            climbed = math.inf if braking else \
+                start + (0.0 if rp.fs_land else max(0.0, heights[k] - float(p_lost[2])) / rp.climb)
             tracks = _commanded(traj, t_seen, rp, heights, homes, others, lead=(t_a, rp.link_timeout),
                                 hold_until=t_a + rp.guid_timeout, lost=(p_lost, start, climbed), clear_m=clear,
                                 covered=covered)
@@ -359,6 +415,7 @@ class ReturnProof:
     abort_points: int
     params: ReturnParams
     covered: tuple[tuple[float, float], ...] = ()  # plan times (s) when a climb would meet an overhead
+    brake_windows: tuple[tuple[float, float], ...] = ()  # plan times (s) the vehicles hold FS_GCS_ENABLE 7
     violations: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
 
@@ -374,6 +431,8 @@ class ReturnProof:
                 "worst_obstacle_clearance_m": round(self.worst_clearance_m, 3), "worst_clearance": self.worst_clearance,
                 "single_link_worst_pair_distance_m": round(self.single_link_worst_pair_m, 3),
                 "single_link_worst_obstacle_clearance_m": round(self.single_link_worst_clearance_m, 3),
+                "covered_s": [[round(a, 2), round(b, 2)] for a, b in self.covered],
+                "brake_windows_s": [[round(a, 2), round(b, 2)] for a, b in self.brake_windows],
                 "abort_points": self.abort_points, "assumed": {k: round(v, 3) for k, v in self.params.__dict__.items()},
                 "violations": self.violations[:20], "warnings": self.warnings[:20]}
 
@@ -419,13 +478,14 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
     limit = 2 * c.r_q + m.execution.return_margin
     obstacle_limit = c.r_q + m.execution.return_margin
     site = m.site()
-    covered = covered_times(traj, site, heights, obstacle_limit)
+    covered = covered_times(traj, site, heights, obstacle_limit + COVER_MARGIN_M)
+    brake = brake_windows(traj, site, heights, obstacle_limit, rp) if covered else ()
     airborne_t = traj.t[(traj.pos[:, :, 2].min(axis=0) > 1.0)]
     t_first, t_last = (float(airborne_t[0]), float(airborne_t[-1])) if airborne_t.size else (0.0, 0.0)
     aborts = np.arange(t_first, t_last + 1e-9, step_s)
     proven, single = _Tally(), _Tally()
     for t_a in aborts:
-        for name, tracks in _scenarios(traj, m, float(t_a), rp, heights, homes, covered):
+        for name, tracks in _scenarios(traj, m, float(t_a), rp, heights, homes, covered, brake):
             tally = single if name.startswith("lost-") else proven
             end = max(tr.end for tr in tracks.values())
             grid = np.arange(0.0, end + DT, DT)
@@ -464,7 +524,7 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
                        pair_limit_m=limit, obstacle_limit_m=obstacle_limit, worst_pair_m=proven.pair[0],
                        worst_pair=proven.pair[1], worst_clearance_m=proven.clear[0], worst_clearance=proven.clear[1],
                        single_link_worst_pair_m=single.pair[0], single_link_worst_clearance_m=single.clear[0],
-                       abort_points=int(aborts.size), params=rp, covered=covered, violations=proven.messages(),
+                       abort_points=int(aborts.size), params=rp, covered=covered, brake_windows=brake, violations=proven.messages(),
                        warnings=single.messages())
 
 
@@ -474,8 +534,7 @@ def _overhead_hint(solid, scenario: str) -> str:
     if not solid.overhead or scenario == "commanded":
         return ""
     return (f": {solid.label!r} is overhead (base {solid.base:g} m) and a vehicle on its own RTL climbs straight up "
-            "from wherever its GUID_TIMEOUT run-on stopped it; under an overhead fly with a failsafe that does not "
-            "climb (execution.fs_gcs_enable 5: land where it is) or keep the path out from under it")
+            "from wherever its GUID_TIMEOUT run-on stopped it")
 
 
 def _what(scenario: str) -> str:

@@ -5,7 +5,7 @@ loss, and the battery failsafes.  A mixin of :class:`sitl.vehicle.SimVehicle`.""
 from __future__ import annotations
 
 from .battery import DISARMED_A, HOVER_A, IDLE_ARMED_A
-from .modes import LAND, RTL
+from .modes import BRAKE, LAND, RTL
 
 
 class Failsafes:
@@ -32,7 +32,7 @@ class Failsafes:
                 and now - self.last_gcs_hb > self.param("FS_GCS_TIMEOUT")):
             self.gcs_failsafe = True
             self.statustext("GCS Failsafe", 2)
-            self._set_mode(LAND if fs in (4, 5) else RTL)
+            self._set_mode(BRAKE if fs == 7 else LAND if fs in (4, 5) else RTL)  # 7: "Brake or Land"
         # EKF failsafe on GPS loss: LAND (FS_EKF_ACTION 1)
         if self.gps_lost and self.armed and not self.landed and not self.ekf_failsafe and int(self.param("FS_EKF_ACTION")):
             self.ekf_failsafe = True

@@ -5,7 +5,8 @@
 * :func:`killed`: vehicles started by ``formation-gcs sitl``, flown by ``formation-gcs run --fleet``,
   and the GCS gets SIGKILL at T (the vehicles return on their own failsafe);
 * :func:`judge`: from T until all are down, the smallest true distance between two airborne
-  vehicles, the smallest true clearance to an obstacle surface, and whether all landed at home.
+  vehicles, the smallest true clearance to an obstacle surface (the deck's included), whether all
+  landed at home, how high any climbed and how far any drifted from where it was at T.
 """
 
 from __future__ import annotations
@@ -19,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 
-from planning.geometry import surface_distance
 from planning.mission import load_mission
 
 from .gcs_helpers import SIM_FAST
@@ -75,10 +75,13 @@ def judge(truth_dir: Path, mission, since: float, n: int = 3, wait_s: float = 24
             both = up[a] & up[b]
             if both.any():
                 sep = min(sep, float(np.linalg.norm(pos[a] - pos[b], axis=-1)[both].min()))
-    obs = mission.obstacle_array()
-    clear = float(np.where(up[..., None], surface_distance(pos, obs), np.inf).min()) if obs.size else np.inf
+    site = mission.site()
+    clear = float(np.where(up[..., None], site.surface_distance(pos), np.inf).min()) if len(site) else np.inf
     home = max(float(np.hypot(*(tr["enu"][-1, :2] - tr["enu"][0, :2]))) for tr in truths)
-    return {"min_separation_m": sep, "min_clearance_m": clear, "all_down": down, "worst_home_m": home}
+    rise = float((pos[:, :, 2].max(axis=1) - pos[:, 0, 2]).max())
+    drift = float(np.linalg.norm(pos[:, -1, :2] - pos[:, 0, :2], axis=-1).max())
+    return {"min_separation_m": sep, "min_clearance_m": clear, "all_down": down, "worst_home_m": home,
+            "max_rise_m": rise, "max_drift_m": drift}
 
 
 def ctrl_c(mission_path: str, t: float, out: Path, fast: bool) -> dict:
@@ -103,7 +106,7 @@ def ctrl_c(mission_path: str, t: float, out: Path, fast: bool) -> dict:
     return res
 
 
-def killed(mission_path: str, t: float, out: Path, fast: bool) -> dict:
+def killed(mission_path: str, t: float, out: Path, fast: bool, wait_s: float = 240.0) -> dict:
     d = out / f"killed-{t:g}"
     d.mkdir(parents=True, exist_ok=True)
     fleet_file = d / "fleet.yaml"
@@ -120,6 +123,6 @@ def killed(mission_path: str, t: float, out: Path, fast: bool) -> dict:
             return {"error": "mission never reached T"}
         run.kill()  # SIGKILL: no abort, no RTL command, nothing more from the GCS
         run.wait(10)
-        return judge(d / "truth", load_mission(mission_path), since)
+        return judge(d / "truth", load_mission(mission_path), since, wait_s=wait_s)
 
 

@@ -14,13 +14,33 @@ from .geometry import cylinder_distance
 from .site import Solid
 
 
-def path_length(paths: np.ndarray) -> np.ndarray:
+@dataclass(frozen=True)
+class Segments:
+    """The L segments of n sampled paths, computed once for every term: components dx, dy, dz,
+    midpoints mx, my, mz (ENU m) and horizontal / 3-D lengths h, s (m); each (n, L)."""
+
+    dx: np.ndarray
+    dy: np.ndarray
+    dz: np.ndarray
+    mx: np.ndarray
+    my: np.ndarray
+    mz: np.ndarray
+    h: np.ndarray
+    s: np.ndarray
+
+    @classmethod
+    def of(cls, paths: np.ndarray) -> "Segments":
+        x, y, z = paths[..., 0], paths[..., 1], paths[..., 2]
+        dx, dy, dz = x[:, 1:] - x[:, :-1], y[:, 1:] - y[:, :-1], z[:, 1:] - z[:, :-1]
+        h2 = dx * dx + dy * dy
+        return cls(dx=dx, dy=dy, dz=dz, mx=0.5 * (x[:, 1:] + x[:, :-1]), my=0.5 * (y[:, 1:] + y[:, :-1]),
+                   mz=0.5 * (z[:, 1:] + z[:, :-1]), h=np.sqrt(h2), s=np.sqrt(h2 + dz * dz))
+
+
+def path_length(paths: np.ndarray, seg: Segments | None = None) -> np.ndarray:
     """J1 (Eq. 3): sum of the L segment lengths, metres."""
-    d2 = 0.0
-    for c in range(3):
-        dc = np.diff(paths[..., c], axis=1)
-        d2 = d2 + dc * dc
-    return np.sqrt(d2).sum(axis=1)
+    seg = seg or Segments.of(paths)
+    return seg.s.sum(axis=1)
 
 
 @dataclass(frozen=True)
@@ -35,7 +55,7 @@ class StructureClearance:
     clear_v: float
 
 
-def structure_violation(paths: np.ndarray, sc: StructureClearance | None) -> np.ndarray:
+def structure_violation(paths: np.ndarray, sc: StructureClearance | None, seg: Segments | None = None) -> np.ndarray:
     """The polygon solids' share of J2's sum (not yet divided by L K), dimensionless, (n,).
 
     The formation fits in a vertical cylinder of radius c_h,l - r_Q and half-height c_v - r_Q
@@ -49,10 +69,8 @@ def structure_violation(paths: np.ndarray, sc: StructureClearance | None) -> np.
     out = np.zeros(n)
     if sc is None or not sc.solids:
         return out
-    L = paths.shape[1] - 1
-    mx = 0.5 * (paths[:, 1:, 0] + paths[:, :-1, 0])
-    my = 0.5 * (paths[:, 1:, 1] + paths[:, :-1, 1])
-    mz = 0.5 * (paths[:, 1:, 2] + paths[:, :-1, 2])
+    seg = seg or Segments.of(paths)
+    mx, my, mz = seg.mx, seg.my, seg.mz
     grow = float(np.max(sc.clear_h))
     for solid in sc.solids:
         x0, y0, x1, y1 = solid.bounds
@@ -70,7 +88,7 @@ def structure_violation(paths: np.ndarray, sc: StructureClearance | None) -> np.
 
 
 def obstacle_violation(paths: np.ndarray, obstacles: np.ndarray, safe_radius: np.ndarray,
-                       structures: StructureClearance | None = None) -> np.ndarray:
+                       structures: StructureClearance | None = None, seg: Segments | None = None) -> np.ndarray:
     """J2 (Eq. 4): (1 / (L K)) sum_l sum_k max(1 - d_{l,k} / r^S_{l,k}, 0), dimensionless.
 
     d_{l,k} is the distance from the midpoint of segment l to cylinder k
@@ -82,52 +100,49 @@ def obstacle_violation(paths: np.ndarray, obstacles: np.ndarray, safe_radius: np
     n = paths.shape[0]
     n_struct = len(structures.solids) if structures is not None else 0
     L = paths.shape[1] - 1
-    extra = structure_violation(paths, structures) if n_struct else np.zeros(n)
+    seg = seg or Segments.of(paths)
+    extra = structure_violation(paths, structures, seg) if n_struct else np.zeros(n)
     if obstacles.shape[0] == 0:
         return extra / (L * n_struct) if n_struct else extra
     K = obstacles.shape[0] + n_struct
     sr = np.broadcast_to(safe_radius, (L, obstacles.shape[0]))
-    # 2 x the segment midpoints, per component
-    sx = paths[:, 1:, 0] + paths[:, :-1, 0]
-    sy = paths[:, 1:, 1] + paths[:, :-1, 1]
     # d_{l,k} >= the horizontal distance h, so only pairs with h < r^S can be violations.
     # Screen every (obstacle, particle, sample) triple against the largest safe radius R_k of
     # each obstacle with one small matrix product,
-    #   h^2 - R_k^2 = [-o_x, -o_y, 1/4, |o|^2 - R_k^2] . [s_x, s_y, s_x^2 + s_y^2, 1]
-    # (s = 2 m), then evaluate Eq. 4 exactly on the few candidates only.
+    #   h^2 - R_k^2 = [-2 o_x, -2 o_y, 1, |o|^2 - R_k^2] . [m_x, m_y, m_x^2 + m_y^2, 1]
+    # (m the segment midpoint), then evaluate Eq. 4 exactly on the few candidates only.
     nl = n * L
     m_aug = np.empty((4, nl))
-    m_aug[0] = sx.ravel()
-    m_aug[1] = sy.ravel()
+    m_aug[0] = seg.mx.ravel()
+    m_aug[1] = seg.my.ravel()
     np.multiply(m_aug[0], m_aug[0], out=m_aug[2])
     m_aug[2] += m_aug[1] * m_aug[1]
     m_aug[3] = 1.0
     o = obstacles
     r_max = sr.max(axis=0)
-    o_aug = np.column_stack([-o[:, 0], -o[:, 1], np.full(o.shape[0], 0.25),
+    o_aug = np.column_stack([-2.0 * o[:, 0], -2.0 * o[:, 1], np.ones(o.shape[0]),
                              o[:, 0] ** 2 + o[:, 1] ** 2 - r_max * r_max - 1e-6])
     flat = np.flatnonzero(o_aug @ m_aug < 0.0)
     if flat.size == 0:
         return extra / (L * K)
     k, il = np.divmod(flat, nl)
     i, l = np.divmod(il, L)
-    mz = 0.5 * (paths[i, l + 1, 2] + paths[i, l, 2])
     ok = o[k]
-    d = cylinder_distance(0.5 * sx[i, l], 0.5 * sy[i, l], mz, ok[:, 0], ok[:, 1], ok[:, 2], ok[:, 3])
+    d = cylinder_distance(seg.mx[i, l], seg.my[i, l], seg.mz[i, l], ok[:, 0], ok[:, 1], ok[:, 2], ok[:, 3])
     v = np.maximum(1.0 - d / sr[l, k], 0.0)
     return (np.bincount(i, weights=v, minlength=n) + extra) / (L * K)
 
 
-def altitude_cost(paths: np.ndarray, z_min: float, z_max: float) -> np.ndarray:
+def altitude_cost(paths: np.ndarray, z_min: float, z_max: float, seg: Segments | None = None) -> np.ndarray:
     """J3 (Eq. 5): sum over segments of the altitude-band excess of the segment midpoint (m);
     +inf when any midpoint is at or below the ground (z <= 0)."""
-    z = 0.5 * (paths[:, 1:, 2] + paths[:, :-1, 2])
+    z = (seg or Segments.of(paths)).mz
     delta = np.maximum(z - z_max, 0.0) + np.maximum(z_min - z, 0.0)
     out = delta.sum(axis=1)
     return np.where((z <= 0.0).any(axis=1), np.inf, out)
 
 
-def iwp_attraction(paths: np.ndarray, iwps_xy: np.ndarray) -> np.ndarray:
+def iwp_attraction(paths: np.ndarray, iwps_xy: np.ndarray, seg: Segments | None = None) -> np.ndarray:
     """J_R (Eq. 11): mean horizontal distance (m) from the path to the M IWPs, divided by M as in
     the paper.  The mean is taken along the path (the segment midpoints, weighted by segment
     length): with the paper's evenly spaced nodes it is the paper's mean over nodes, but with
@@ -137,11 +152,9 @@ def iwp_attraction(paths: np.ndarray, iwps_xy: np.ndarray) -> np.ndarray:
     n = paths.shape[0]
     if iwps_xy.shape[0] == 0:
         return np.zeros(n)
-    x = 0.5 * (paths[:, 1:, 0] + paths[:, :-1, 0])  # segment midpoints: the midpoint rule of the
-    y = 0.5 * (paths[:, 1:, 1] + paths[:, :-1, 1])  # mean along the path, second order in the spacing
-    dx, dy = np.diff(paths[..., 0], axis=1), np.diff(paths[..., 1], axis=1)
-    w = np.sqrt(dx * dx + dy * dy)
-    w = w / np.maximum(w.sum(axis=1, keepdims=True), 1e-12)
+    seg = seg or Segments.of(paths)
+    x, y = seg.mx, seg.my  # segment midpoints: the midpoint rule of the mean along the path
+    w = seg.h / np.maximum(seg.h.sum(axis=1, keepdims=True), 1e-12)
     acc = 0.0
     for cx, cy in iwps_xy:
         ex, ey = x - cx, y - cy
@@ -160,7 +173,7 @@ class TurnLimits:
     r_f: float
 
 
-def turn_cost(paths: np.ndarray, limits: TurnLimits | None) -> np.ndarray:
+def turn_cost(paths: np.ndarray, limits: TurnLimits | None, seg: Segments | None = None) -> np.ndarray:
     """J_T (not in the paper): the length the turns cost in time, metres.
 
     The time law (:mod:`planning.time_law`) slows the formation where its outer UAV would exceed
@@ -169,20 +182,32 @@ def turn_cost(paths: np.ndarray, limits: TurnLimits | None) -> np.ndarray:
     speed the turn allows, v(κ) = min(V, sqrt(a_turn / κ), v_out / (1 + κ r_F)), and J_T =
     Σ ds (V / v(κ) − 1): the extra metres the path would be at the nominal speed V.  So J1 + J_T
     is the flight time times V, and a path with a hairpin the checker would refuse at V costs
-    what flying it slowly costs.  Zero when ``limits`` is None or every turn is gentle."""
+    what flying it slowly costs.  Zero when ``limits`` is None or every turn is gentle.
+
+    Only the samples where v(κ) can fall below V are evaluated: below κ* = min(a_turn / V²,
+    (v_out / V − 1) / r_F) nothing binds, and for a turn of less than 90 degrees θ ≤ (π/2) sin θ,
+    so a sample with dot > 0 and (π/2)|cross| ≤ κ* |a| |b| ds costs nothing."""
     n = paths.shape[0]
     if limits is None or paths.shape[1] < 3:
         return np.zeros(n)
-    dx, dy = np.diff(paths[..., 0], axis=1), np.diff(paths[..., 1], axis=1)
-    seg = np.sqrt(dx * dx + dy * dy)
+    seg = seg or Segments.of(paths)
+    dx, dy, h = seg.dx, seg.dy, seg.h
     cross = dx[:, :-1] * dy[:, 1:] - dy[:, :-1] * dx[:, 1:]
     dot = dx[:, :-1] * dx[:, 1:] + dy[:, :-1] * dy[:, 1:]
-    ds = 0.5 * (seg[:, :-1] + seg[:, 1:])
-    kappa = np.abs(np.arctan2(cross, dot)) / np.maximum(ds, 1e-9)
-    with np.errstate(divide="ignore"):
-        v = np.minimum.reduce([np.full_like(kappa, limits.v_nom), np.sqrt(limits.a_turn / np.maximum(kappa, 1e-12)),
-                               limits.v_outer / (1.0 + kappa * limits.r_f)])
-    return (ds * np.maximum(limits.v_nom / np.maximum(v, 1e-6) - 1.0, 0.0)).sum(axis=1)
+    ds = 0.5 * (h[:, :-1] + h[:, 1:])
+    V = limits.v_nom
+    k_star = min(limits.a_turn / (V * V), (limits.v_outer / V - 1.0) / limits.r_f if limits.r_f > 0 else np.inf)
+    if k_star <= 0.0:
+        i, j = np.nonzero(np.ones_like(ds, dtype=bool))
+    else:
+        i, j = np.nonzero((dot <= 0.0) | (0.5 * np.pi * np.abs(cross) > k_star * h[:, :-1] * h[:, 1:] * ds))
+    if i.size == 0:
+        return np.zeros(n)
+    d = ds[i, j]
+    kappa = np.abs(np.arctan2(cross[i, j], dot[i, j])) / np.maximum(d, 1e-9)
+    v = np.minimum.reduce([np.full_like(kappa, V), np.sqrt(limits.a_turn / np.maximum(kappa, 1e-12)),
+                           limits.v_outer / (1.0 + kappa * limits.r_f)])
+    return np.bincount(i, weights=d * np.maximum(V / np.maximum(v, 1e-6) - 1.0, 0.0), minlength=n)
 
 
 def total_cost(terms: dict[str, np.ndarray], beta: tuple[float, float, float], beta_r: float,
@@ -199,11 +224,12 @@ def total_cost(terms: dict[str, np.ndarray], beta: tuple[float, float, float], b
 def cost_terms(paths: np.ndarray, obstacles: np.ndarray, safe_radius: np.ndarray,
                z_band: tuple[float, float], iwps_xy: np.ndarray, turns: TurnLimits | None = None,
                structures: StructureClearance | None = None) -> dict[str, np.ndarray]:
-    """All the terms for a swarm of sampled paths."""
+    """All the terms for a swarm of sampled paths (the segments computed once for all)."""
+    seg = Segments.of(paths)
     return {
-        "J1": path_length(paths),
-        "J2": obstacle_violation(paths, obstacles, safe_radius, structures),
-        "J3": altitude_cost(paths, *z_band),
-        "JR": iwp_attraction(paths, iwps_xy),
-        "JT": turn_cost(paths, turns),
+        "J1": path_length(paths, seg),
+        "J2": obstacle_violation(paths, obstacles, safe_radius, structures, seg),
+        "J3": altitude_cost(paths, *z_band, seg),
+        "JR": iwp_attraction(paths, iwps_xy, seg),
+        "JT": turn_cost(paths, turns, seg),
     }

@@ -462,10 +462,11 @@ class _Tally:
 
 
 def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnParams | None = None,
-                 step_s: float = 1.0) -> ReturnProof:
+                 step_s: float = 1.0, brake_under_overheads: bool = True) -> ReturnProof:
     """Fly every return on paper (see the module doc) with RTL ``heights`` per slot (default:
     staggered by slot).  Violations name the pair or UAV, the abort time and the scenario; at most
-    one per pair (or UAV and obstacle) and scenario, at its worst abort point."""
+    one per pair (or UAV and obstacle) and scenario, at its worst abort point.
+    ``brake_under_overheads=False``: no brake windows (firmware without FS_GCS_ENABLE 7)."""
     if step_s <= 0:
         raise ValueError(f"step_s must be > 0, not {step_s}")
     N = traj.n_uavs
@@ -479,7 +480,7 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
     obstacle_limit = c.r_q + m.execution.return_margin
     site = m.site()
     covered = covered_times(traj, site, heights, obstacle_limit + COVER_MARGIN_M)
-    brake = brake_windows(traj, site, heights, obstacle_limit, rp) if covered else ()
+    brake = brake_windows(traj, site, heights, obstacle_limit, rp) if covered and brake_under_overheads else ()
     airborne_t = traj.t[(traj.pos[:, :, 2].min(axis=0) > 1.0)]
     t_first, t_last = (float(airborne_t[0]), float(airborne_t[-1])) if airborne_t.size else (0.0, 0.0)
     aborts = np.arange(t_first, t_last + 1e-9, step_s)

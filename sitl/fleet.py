@@ -187,14 +187,22 @@ class _Fleet:
 
 
 def parse_refusals(items: list[str]) -> dict[int, list[str]]:
-    """``SYSID:NAME`` items (a simulated vehicle that denies writes of parameter NAME) by sysid;
-    ValueError naming a malformed item."""
+    """``SYSID:NAME`` items (a simulated vehicle that denies every write of parameter NAME) or
+    ``SYSID:NAME=VALUE`` (only writes of that value) by sysid; ValueError naming a malformed item."""
     out: dict[int, list[str]] = {}
     for item in items:
-        sysid, sep, name = item.partition(":")
-        if not sep or not sysid.strip().isdigit() or not name.strip():
-            raise ValueError(f"--sim-refuse-param {item!r}: expected SYSID:NAME, e.g. 2:FENCE_ENABLE")
-        out.setdefault(int(sysid), []).append(name.strip().upper())
+        sysid, sep, spec = item.partition(":")
+        name, eq, value = spec.partition("=")
+        bad = not sep or not sysid.strip().isdigit() or not name.strip()
+        if eq and not bad:
+            try:
+                value = f"{float(value):g}"
+            except ValueError:
+                bad = True
+        if bad:
+            raise ValueError(f"--sim-refuse-param {item!r}: expected SYSID:NAME or SYSID:NAME=VALUE, e.g. "
+                             "2:FENCE_ENABLE or 2:FS_GCS_ENABLE=7")
+        out.setdefault(int(sysid), []).append(name.strip().upper() + (f"={value}" if eq else ""))
     return out
 
 

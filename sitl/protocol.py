@@ -69,11 +69,11 @@ class MavlinkProtocol:
         elif t == "PARAM_SET":
             name = (m.param_id if isinstance(m.param_id, str) else m.param_id.decode()).rstrip("\x00")
             if name in self.params:
-                if name in self.refused_params:  # GCS_Param: denied, and the old value sent back
-                    self.statustext(f"Param write denied ({name})", 4)
+                kind = self.params[name][1]
+                value = float(m.param_value) if kind == REAL32 else float(round(m.param_value))
+                if name in self.refused_params or f"{name}={value:g}" in self.refused_params:
+                    self.statustext(f"Param write denied ({name})", 4)  # GCS_Param: denied, the old value sent back
                 else:
-                    kind = self.params[name][1]
-                    value = float(m.param_value) if kind == REAL32 else float(round(m.param_value))
                     self.params[name] = (value, kind)
                     if self.onboard is not None:  # ArduPilot logs every parameter change
                         self.onboard.write("PARM", self._time_us(), name, value)

@@ -387,8 +387,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--log-dir", default=None, help="folder of its on-board DataFlash logs (N.BIN, one a boot)")
     ap.add_argument("--inject", action="append", default=[], help="fault spec (T from launch); repeatable")
     ap.add_argument("--param", action="append", default=[], help="NAME=VALUE parameter override; repeatable")
-    ap.add_argument("--refuse-param", action="append", default=[], metavar="NAME",
-                    help="deny every write of this parameter, as ArduPilot does one it will not set; repeatable")
+    ap.add_argument("--refuse-param", action="append", default=[], metavar="NAME[=VALUE]",
+                    help="deny every write of this parameter (or only of VALUE, formatted as %%g), as ArduPilot "
+                         "does one it will not set; repeatable")
     args = ap.parse_args(argv)
     _die_with_parent()
     try:

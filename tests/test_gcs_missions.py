@@ -26,7 +26,7 @@ def _judge_completed(flight, mp):
         assert tr["landed"][-1] == 1 and tr["armed"][-1] == 0, f"UAV{n + 1} did not end landed and disarmed"
     _, pos = common_grid(flight.truth)
     assert min_separation(pos) >= 2 * m.constraints.r_q
-    assert obstacle_intrusions(pos, m.obstacle_array()) == []
+    assert obstacle_intrusions(pos, m.site(), m.constraints.r_q) == []
     # t1..t4 on the mission clock within 1.5 s of plan, for every transition
     assert len(flight.summary["transitions"]) == len(mp.trajectories.transitions) >= 1
     for tr in flight.summary["transitions"]:
@@ -34,6 +34,15 @@ def _judge_completed(flight, mp):
         for k, planned in tr["planned"].items():
             assert abs(tr["actual"][k] - planned) <= 1.5, (tr["shape"], k, planned, tr["actual"][k])
     s = flight.summary
+    # every shipped mission passes under the deck: each vehicle held FS_GCS_ENABLE 7 through the
+    # proof's brake windows and holds the mission's value (RTL) again at the end
+    over = s["overhead_failsafe"]
+    assert over["windows_s"] and len(over["held"]) == len(flight.truth)
+    assert set(over["held"].values()) == {m.execution.fs_gcs_enable}, over
+    assert over["windows_s"] == [[round(a, 2), round(b, 2)] for a, b in flight.executor.return_proof.brake_windows]
+    for n in range(1, len(flight.truth) + 1):
+        held = [e["held"] for e in flight.events_of("gcs_failsafe") if e["sysid"] == n]
+        assert held[:2] == [7, m.execution.fs_gcs_enable], (n, held)
     assert s["min_separation_m"] >= 2 * m.constraints.r_q
     assert s["max_pair_distance_m"] <= m.constraints.d_com
     assert s["max_tracking_error_m"] < m.execution.tracking_abort
@@ -93,7 +102,7 @@ def test_run_cli_shrink_mission_with_rtl(tmp_path, mission_path):
     truth = [load_truth(tmp_path / "truth" / f"truth-{n}.csv", m.frame) for n in (1, 2, 3)]
     _, pos = common_grid(truth)
     assert min_separation(pos) >= 2 * m.constraints.r_q
-    assert obstacle_intrusions(pos, m.obstacle_array()) == []
+    assert obstacle_intrusions(pos, m.site(), m.constraints.r_q) == []
     for n, tr in enumerate(truth):
         # RTL: came back to its own home (the ground below its start slot) and landed there
         assert tr["landed"][-1] == 1 and tr["armed"][-1] == 0

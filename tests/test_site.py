@@ -12,7 +12,7 @@ from planning.costs import StructureClearance, obstacle_violation
 from planning.geojson import site_from_geojson, site_to_geojson
 from planning.mission import MissionError, load_mission, parse_mission
 from planning.planner import plan_path
-from planning.return_proof import choose_return
+from planning.return_proof import choose_return, prove_return
 from planning.site import polygon_solid
 from planning.trajectory import build_trajectories
 
@@ -108,19 +108,25 @@ def test_a_mission_with_a_wall_and_a_building_plans_and_passes_the_checker_on_tr
     assert float(site.solids[k[0]].surface_distance(np.linspace(start, goal, 200)).min()) < 0.0
 
 
-def test_the_return_proof_refuses_a_vehicle_rtl_climbing_into_a_deck_and_the_gcs_return_flies_out_first():
+def test_the_return_proof_flies_out_from_under_a_deck_and_brakes_the_failsafe_there():
     m = _site_mission([BRIDGE_DECK])
     plan = plan_path(m)
     assert plan.feasible, plan.reasons
     traj = build_trajectories(plan)
     assert check_trajectories(traj, m).feasible   # the plan itself passes under the deck with clearance
     proof = choose_return(traj, m)
-    assert proof.covered, "the plan passes under the deck, so some plan times are covered"
-    assert not proof.feasible
-    # only the vehicles' own failsafe RTLs climb into it: the GCS's return flies on out from under it
-    assert all("'deck'" in v and "its own failsafe" in v and "overhead" in v for v in proof.violations), proof.violations
+    assert proof.covered and proof.brake_windows, "the plan passes under the deck"
+    assert proof.feasible, proof.violations
+    for a, b in proof.covered:  # every covered stretch lies inside a brake window, with room to switch
+        assert any(lo + 1.0 < a and b < hi - 1.0 for lo, hi in proof.brake_windows), (proof.covered, proof.brake_windows)
+    # without FS_GCS_ENABLE 7 only the vehicles' own failsafe RTLs climb into the deck: the GCS's
+    # return flies on out from under it
+    plain = prove_return(traj, m, proof.heights, brake_under_overheads=False)
+    assert plain.violations
+    assert all("'deck'" in v and "its own failsafe" in v and "overhead" in v for v in plain.violations), plain.violations
     # FS_GCS_ENABLE 5 (land where it is) is proven as a landing, which never meets the deck
-    land = choose_return(traj, _site_mission([BRIDGE_DECK], fs_gcs_enable=5))
+    land = prove_return(traj, _site_mission([BRIDGE_DECK], fs_gcs_enable=5), proof.heights,
+                        brake_under_overheads=False)
     assert not any("'deck'" in v for v in land.violations + land.warnings), land.violations
 
 

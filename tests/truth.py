@@ -41,13 +41,15 @@ def min_separation(pos: np.ndarray) -> float:
                      for a, b in itertools.combinations(range(pos.shape[0]), 2)))
 
 
-def obstacle_intrusions(pos: np.ndarray, obstacles: np.ndarray) -> list[tuple[int, int, float]]:
-    """(uav, obstacle index, depth m) for every UAV that entered an obstacle cylinder."""
+def obstacle_intrusions(pos: np.ndarray, site, clearance: float = 0.0) -> list[tuple[int, str, float]]:
+    """(uav, obstacle label, closest distance m) for every UAV that came closer than ``clearance``
+    to an obstacle's true surface (cylinders, prisms and slabs: :class:`planning.site.SiteGeometry`)."""
     out = []
+    if not len(site):
+        return out
+    d = site.surface_distance(pos)  # (N, T, K)
     for n in range(pos.shape[0]):
-        for k, (oe, on, r, h) in enumerate(obstacles):
-            d = np.hypot(pos[n, :, 0] - oe, pos[n, :, 1] - on)
-            inside = (d < r) & (pos[n, :, 2] < h)
-            if inside.any():
-                out.append((n, k, float(r - d[inside].min())))
+        for k, label in enumerate(site.labels):
+            if d[n, :, k].min() < clearance:
+                out.append((n, label, float(d[n, :, k].min())))
     return out

@@ -52,9 +52,10 @@ def add_flight_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def add_refusal_argument(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--sim-refuse-param", action="append", default=[], metavar="SYSID:NAME",
-                   help="(simulated fleet) vehicle SYSID denies every write of parameter NAME, as ArduPilot does "
-                        "one it will not set (\"Param write denied\"), e.g. 2:FENCE_ENABLE; repeatable")
+    p.add_argument("--sim-refuse-param", action="append", default=[], metavar="SYSID:NAME[=VALUE]",
+                   help="(simulated fleet) vehicle SYSID denies every write of parameter NAME (or only writes of "
+                        "VALUE), as ArduPilot does one it will not set (\"Param write denied\"), e.g. 2:FENCE_ENABLE "
+                        "or 2:FS_GCS_ENABLE=7; repeatable")
 
 
 def refusals_from(args) -> list[str]:

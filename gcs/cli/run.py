@@ -60,6 +60,11 @@ def _print_result(res, mp, log_dir, out=sys.stdout) -> None:
     if fence.get("described"):
         ends = set((fence.get("at_end") or {}).values())
         print(f"  fence: {fence['described']}" + (f"; at the end {', '.join(sorted(ends))}" if ends else ""))
+    over = s.get("overhead_failsafe") or {}
+    if over.get("windows_s"):
+        spans = ", ".join(f"{a:.1f}-{b:.1f}" for a, b in over["windows_s"])
+        held = ", ".join(f"{k}: {v}" for k, v in sorted(over.get("held", {}).items()))
+        print(f"  under overheads: FS_GCS_ENABLE 7 (brake and hover) for plan {spans} s; FS_GCS_ENABLE now {held or '-'}")
     for b in fence.get("breaches", []):
         if not b["cleared"]:
             when = f"mission t {b['mission_t']:.1f} s" if b.get("mission_t") is not None else f"clock {b['clock']:.1f} s"

@@ -244,6 +244,9 @@ class FormationApp(App):
                         title="FENCE BREACH", severity="error", timeout=20)
         elif kind == "crash":
             self.notify(f"{record.get('name')}: {record.get('why')}", title="CRASH", severity="error", timeout=30)
+        elif kind == "gcs_failsafe" and record.get("held") != record.get("want"):
+            self.notify(f"{record.get('vehicle')}: FS_GCS_ENABLE is {record.get('held')}, not {record.get('want')} "
+                        f"({record.get('why')})", title="GCS FAILSAFE", severity="error", timeout=15)
         elif kind == "statustext" and record.get("severity") in WARNING_OR_WORSE:
             self.notify(str(record.get("text", "")), title=f"sysid {record.get('sysid')} says",
                         severity="error" if record.get("severity") != "warning" else "warning", timeout=8)

@@ -87,8 +87,48 @@ def structure_violation(paths: np.ndarray, sc: StructureClearance | None, seg: S
     return out
 
 
+@dataclass(frozen=True)
+class CylinderScreen:
+    """A raster of the ENU plane (square cells of ``cell`` m, the first with its south-west corner
+    at (x0, y0)) marking every cell some part of which lies within a cylinder's largest safe
+    radius: a segment midpoint in an unmarked cell clears every cylinder, so J2 evaluates only the
+    marked ones.  Midpoints off the raster are always evaluated.  Built once per problem."""
+
+    x0: float
+    y0: float
+    cell: float
+    near: np.ndarray  # (nx, ny) bool
+
+    @classmethod
+    def build(cls, obstacles: np.ndarray, r_max: np.ndarray, bounds: tuple[float, float, float, float],
+              cell: float = 0.5, pad: float = 10.0) -> "CylinderScreen":
+        """``r_max`` (K,): each cylinder's largest safe radius r^S (m); ``bounds`` (east_min,
+        east_max, north_min, north_max) of the region to cover, grown by ``pad`` m."""
+        x0, y0 = bounds[0] - pad, bounds[2] - pad
+        nx = int(np.ceil((bounds[1] - bounds[0] + 2 * pad) / cell))
+        ny = int(np.ceil((bounds[3] - bounds[2] + 2 * pad) / cell))
+        cx = x0 + (np.arange(nx) + 0.5) * cell
+        cy = y0 + (np.arange(ny) + 0.5) * cell
+        near = np.zeros((nx, ny), dtype=bool)
+        half_diag = cell * np.sqrt(0.5)
+        for (ox, oy, _r, _h), rk in zip(obstacles, r_max):
+            near |= np.hypot(cx[:, None] - ox, cy[None, :] - oy) < rk + half_diag + 1e-6
+        return cls(x0=float(x0), y0=float(y0), cell=float(cell), near=near)
+
+    def candidates(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Flat indices of the points (1-D x, y, m) that may lie within a safe radius."""
+        nx, ny = self.near.shape
+        ix = np.floor((x - self.x0) * (1.0 / self.cell)).astype(np.intp)
+        iy = np.floor((y - self.y0) * (1.0 / self.cell)).astype(np.intp)
+        off = (ix < 0) | (ix >= nx) | (iy < 0) | (iy >= ny)
+        np.clip(ix, 0, nx - 1, out=ix)
+        np.clip(iy, 0, ny - 1, out=iy)
+        return np.flatnonzero(self.near.ravel()[ix * ny + iy] | off)
+
+
 def obstacle_violation(paths: np.ndarray, obstacles: np.ndarray, safe_radius: np.ndarray,
-                       structures: StructureClearance | None = None, seg: Segments | None = None) -> np.ndarray:
+                       structures: StructureClearance | None = None, seg: Segments | None = None,
+                       screen: CylinderScreen | None = None) -> np.ndarray:
     """J2 (Eq. 4): (1 / (L K)) sum_l sum_k max(1 - d_{l,k} / r^S_{l,k}, 0), dimensionless.
 
     d_{l,k} is the distance from the midpoint of segment l to cylinder k
@@ -110,11 +150,18 @@ def obstacle_violation(paths: np.ndarray, obstacles: np.ndarray, safe_radius: np
     # Screen every (obstacle, particle, sample) triple against the largest safe radius R_k of
     # each obstacle with one small matrix product,
     #   h^2 - R_k^2 = [-2 o_x, -2 o_y, 1, |o|^2 - R_k^2] . [m_x, m_y, m_x^2 + m_y^2, 1]
-    # (m the segment midpoint), then evaluate Eq. 4 exactly on the few candidates only.
+    # (m the segment midpoint), then evaluate Eq. 4 exactly on the few candidates only.  With a
+    # ``screen`` (:class:`CylinderScreen`) only the midpoints in its marked cells take part.
     nl = n * L
-    m_aug = np.empty((4, nl))
-    m_aug[0] = seg.mx.ravel()
-    m_aug[1] = seg.my.ravel()
+    mx, my = seg.mx.ravel(), seg.my.ravel()
+    cand = screen.candidates(mx, my) if screen is not None else None
+    if cand is not None:
+        if cand.size == 0:
+            return extra / (L * K)
+        mx, my = mx[cand], my[cand]
+    m_aug = np.empty((4, mx.size))
+    m_aug[0] = mx
+    m_aug[1] = my
     np.multiply(m_aug[0], m_aug[0], out=m_aug[2])
     m_aug[2] += m_aug[1] * m_aug[1]
     m_aug[3] = 1.0
@@ -125,7 +172,9 @@ def obstacle_violation(paths: np.ndarray, obstacles: np.ndarray, safe_radius: np
     flat = np.flatnonzero(o_aug @ m_aug < 0.0)
     if flat.size == 0:
         return extra / (L * K)
-    k, il = np.divmod(flat, nl)
+    k, il = np.divmod(flat, m_aug.shape[1])
+    if cand is not None:
+        il = cand[il]
     i, l = np.divmod(il, L)
     ok = o[k]
     d = cylinder_distance(seg.mx[i, l], seg.my[i, l], seg.mz[i, l], ok[:, 0], ok[:, 1], ok[:, 2], ok[:, 3])
@@ -223,12 +272,13 @@ def total_cost(terms: dict[str, np.ndarray], beta: tuple[float, float, float], b
 
 def cost_terms(paths: np.ndarray, obstacles: np.ndarray, safe_radius: np.ndarray,
                z_band: tuple[float, float], iwps_xy: np.ndarray, turns: TurnLimits | None = None,
-               structures: StructureClearance | None = None) -> dict[str, np.ndarray]:
+               structures: StructureClearance | None = None, screen: CylinderScreen | None = None
+               ) -> dict[str, np.ndarray]:
     """All the terms for a swarm of sampled paths (the segments computed once for all)."""
     seg = Segments.of(paths)
     return {
         "J1": path_length(paths, seg),
-        "J2": obstacle_violation(paths, obstacles, safe_radius, structures, seg),
+        "J2": obstacle_violation(paths, obstacles, safe_radius, structures, seg, screen),
         "J3": altitude_cost(paths, *z_band, seg),
         "JR": iwp_attraction(paths, iwps_xy, seg),
         "JT": turn_cost(paths, turns, seg),

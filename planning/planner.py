@@ -16,7 +16,7 @@ from typing import Callable
 import numpy as np
 from shapely.geometry import LineString
 
-from .costs import StructureClearance, TurnLimits, cost_terms, total_cost
+from .costs import CylinderScreen, StructureClearance, TurnLimits, cost_terms, total_cost
 from .formation import ShapeError, design_shape
 from .iwp import GapGeometry, find_iwps, gap_geometry
 from .mission import Mission, MissionError, MissionProblem
@@ -43,6 +43,7 @@ class PlanningProblem:
     box: tuple[float, float, float, float] | None = None  # where the centroid's waypoints may lie (ENU m)
     structures_plan: StructureClearance | None = None  # the prisms' and slabs' clearances with the margin
     structures_true: StructureClearance | None = None  # ... and without it
+    screen: CylinderScreen | None = None  # where J2 need not look (built from the planning-margin radii)
 
     @property
     def lower(self) -> np.ndarray:
@@ -61,7 +62,7 @@ class PlanningProblem:
         sr = self.safe_radius_plan if planning_margin else self.safe_radius_true
         band = self.z_band if planning_margin else self.z_band_true
         st = self.structures_plan if planning_margin else self.structures_true
-        return cost_terms(paths, self.obstacles, sr, band, self.iwps_xy, self.turns, st)
+        return cost_terms(paths, self.obstacles, sr, band, self.iwps_xy, self.turns, st, self.screen)
 
     def cost(self, x: np.ndarray) -> np.ndarray:
         """J (Eq. 9, + J_T) for decision vectors (n, d) -> (n,)."""
@@ -256,7 +257,9 @@ def build_problem(m: Mission) -> PlanningProblem:
                        r_f=rf)
     return PlanningProblem(mission=m, layout=layout, obstacles=obstacles, safe_radius_plan=plan_sr,
                            safe_radius_true=true, z_band=z_band, z_band_true=z_band_true, iwps_xy=iwps, candidate_gaps=candidates,
-                           notes=notes, turns=turns, box=box, structures_plan=st_plan, structures_true=st_true)
+                           notes=notes, turns=turns, box=box, structures_plan=st_plan, structures_true=st_true,
+                           screen=CylinderScreen.build(obstacles, plan_sr.max(axis=0), (e0, e1, n0, n1))
+                           if obstacles.size else None)
 
 
 OPTIMISERS = {"theta": theta_pso, "cartesian": cartesian_pso}

@@ -134,26 +134,23 @@ def in_windows(t: float, windows: tuple[tuple[float, float], ...]) -> bool:
     return any(a <= t <= b for a, b in windows)
 
 
-def brake_windows(traj: Trajectories, site: SiteGeometry, heights: np.ndarray, clear_m: float, rp: ReturnParams,
-                  step_s: float = 0.1) -> tuple[tuple[float, float], ...]:
+def brake_windows(traj: Trajectories, site: SiteGeometry, heights: np.ndarray, clear_m: float, rp: ReturnParams
+                  ) -> tuple[tuple[float, float], ...]:
     """Plan-time intervals (s) in which the vehicles must hold FS_GCS_ENABLE 7 (brake and hover)
     instead of RTL: a GCS lost at such a time leaves some UAV, after its GUID_TIMEOUT run-on
     (:func:`lost_hold`), where its own RTL would climb within ``clear_m`` of an overhead.  Each
-    run of such abort times (every ``step_s``) is widened by BRAKE_MARGIN_S on both sides (the
-    switch is a parameter write in flight) and overlapping windows merge."""
+    run of such abort times (at every plan sample) is widened by BRAKE_MARGIN_S on both sides
+    (the switch is a parameter write in flight) and overlapping windows merge."""
     over = [s for s in site.solids if s.overhead]
     if not over:
         return ()
-    ts = np.arange(float(traj.t[0]), float(traj.t[-1]) + 1e-9, step_s)
+    ts = traj.t  # the plan's own samples (lost_hold at each, for every UAV at once)
+    holds = traj.pos + traj.vel * rp.guid_timeout  # (N, T, 3)
     need = np.zeros(ts.size, dtype=bool)
-    for i, t in enumerate(ts):
-        holds = np.stack([lost_hold(traj, float(t), rp.guid_timeout, n) for n in range(traj.n_uavs)])
-        for s in over:
-            s_h = s.horizontal_distance(holds[:, 0], holds[:, 1])
-            s_v = np.maximum(s.base - np.asarray(heights, dtype=float), holds[:, 2] - s.top)
-            if (solid_distance(s_h, s_v) < clear_m).any():
-                need[i] = True
-                break
+    for s in over:
+        s_h = s.horizontal_distance(holds[..., 0], holds[..., 1])
+        s_v = np.maximum(s.base - np.asarray(heights, dtype=float)[:, None], holds[..., 2] - s.top)
+        need |= (solid_distance(s_h, s_v) < clear_m).any(axis=0)
     out: list[list[float]] = []
     for a, b in _true_runs(need):
         lo, hi = float(ts[a]) - BRAKE_MARGIN_S, float(ts[b - 1]) + BRAKE_MARGIN_S

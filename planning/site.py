@@ -59,9 +59,14 @@ class Solid:
             return np.hypot(x - self.centre[0], y - self.centre[1]) - self.radius
         flat_x, flat_y = np.broadcast_arrays(x, y)
         fx, fy = flat_x.ravel(), flat_y.ravel()
-        d = shapely.distance(shapely.points(fx, fy), self.polygon.boundary)
+        d = outline_distance(self.edges, fx, fy)
         inside = shapely.contains_xy(self.polygon, fx, fy)
         return np.where(inside, -d, d).reshape(flat_x.shape)
+
+    @property
+    def edges(self) -> tuple[tuple[float, float, float, float, float], ...]:
+        """The outline's edges as (a_x, a_y, e_x, e_y, 1/|e|^2): start point and edge vector (m)."""
+        return _edges(self.polygon)
 
     def vertical_distance(self, z: np.ndarray) -> np.ndarray:
         """s_v = max(base - z, z - top) (m): negative within the solid's height interval."""
@@ -85,6 +90,39 @@ class Solid:
     def overhead(self) -> bool:
         """True for a solid that does not stand on the ground (a slab)."""
         return self.base > 0.0
+
+
+_EDGE_CACHE: dict[int, tuple] = {}
+
+
+def _edges(poly: Polygon) -> tuple:
+    key = id(poly)
+    hit = _EDGE_CACHE.get(key)
+    if hit is None or hit[0] is not poly:
+        rings = [np.asarray(poly.exterior.coords)] + [np.asarray(r.coords) for r in poly.interiors]
+        edges = tuple((float(a[0]), float(a[1]), float(b[0] - a[0]), float(b[1] - a[1]),
+                       1.0 / max(float((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2), 1e-300))
+                      for ring in rings for a, b in zip(ring[:-1], ring[1:]))
+        hit = (poly, edges)
+        _EDGE_CACHE[key] = hit
+    return hit[1]
+
+
+def outline_distance(edges, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Distance (m) from points (1-D x, y) to a polygon's outline: the smallest point-to-segment
+    distance over its edges (:attr:`Solid.edges`).  The same values as
+    ``shapely.distance(points, polygon.boundary)`` to rounding, about ten times faster, which
+    the return proof needs (it measures thousands of points per abort point)."""
+    best = None
+    for ax, ay, ex, ey, inv in edges:
+        px = x - ax
+        py = y - ay
+        t = np.clip((px * ex + py * ey) * inv, 0.0, 1.0)
+        px -= t * ex
+        py -= t * ey
+        d2 = px * px + py * py
+        best = d2 if best is None else np.minimum(best, d2, out=best)
+    return np.sqrt(best)
 
 
 def solid_distance(s_h: np.ndarray, s_v: np.ndarray) -> np.ndarray:
@@ -145,10 +183,21 @@ class SiteGeometry:
         """Distance (m) from points (..., 3) to each solid's surface (negative inside): (..., K),
         or (..., len(which)) for the solids listed."""
         p = np.asarray(points, dtype=float)
-        ks = range(len(self.solids)) if which is None else which
-        if not len(ks):
+        ks = list(range(len(self.solids)) if which is None else which)
+        if not ks:
             return np.zeros(p.shape[:-1] + (0,))
-        return np.stack([self.solids[k].surface_distance(p) for k in ks], axis=-1)
+        out = np.empty(p.shape[:-1] + (len(ks),))
+        cyl = [j for j, k in enumerate(ks) if self.solids[k].shape == "cylinder"]
+        if cyl:  # all cylinders in one broadcast: (..., Kc)
+            rows = np.array([[*self.solids[ks[j]].centre, self.solids[ks[j]].radius, self.solids[ks[j]].top]
+                             for j in cyl])
+            x, y, z = p[..., 0, None], p[..., 1, None], p[..., 2, None]
+            s_h = np.hypot(x - rows[:, 0], y - rows[:, 1]) - rows[:, 2]
+            out[..., cyl] = solid_distance(s_h, np.maximum(-z, z - rows[:, 3]))
+        for j, k in enumerate(ks):
+            if self.solids[k].shape != "cylinder":
+                out[..., j] = self.solids[k].surface_distance(p)
+        return out
 
     def nearest_clearance(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Per point, the smallest surface distance (m) and the index of that solid."""

@@ -113,3 +113,23 @@ def test_jt_charges_a_hairpin_what_flying_it_slowly_costs():
     # speed caps it at 4.75 / 2.1 = 2.26 m/s: the half turn (6.3 m) costs 6.3 x (3 / 1.82 - 1) = 4.1 m
     assert turn_cost(hairpin, limits)[0] == pytest.approx(np.pi * 2 * (3 / np.sqrt(1.66 * 2) - 1), rel=0.1)
     assert turn_cost(hairpin, None)[0] == 0.0
+
+
+def test_the_j2_screen_never_changes_j2():
+    """The raster screen only skips midpoints that clear every safe radius: J2 with and without it
+    is the same on random obstacles, radii varying along the path, and paths that leave the raster."""
+    from planning.costs import CylinderScreen, Segments
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        K, L = 6, 60
+        obs = np.column_stack([rng.uniform(0, 50, K), rng.uniform(0, 40, K), rng.uniform(0.1, 2, K),
+                               rng.uniform(5, 15, K)])
+        sr = obs[None, :, 2] + rng.uniform(1.0, 4.0, (L, K))
+        paths = np.cumsum(rng.normal(0, 1.5, (40, L + 1, 3)), axis=1) + np.array([25.0, 20.0, 8.0])
+        paths[:3] += np.array([60.0, 0.0, 0.0])  # some off the raster entirely
+        screen = CylinderScreen.build(obs, sr.max(axis=0), (0.0, 50.0, 0.0, 40.0), cell=0.7, pad=2.0)
+        seg = Segments.of(paths)
+        plain = obstacle_violation(paths, obs, sr, None, seg)
+        assert np.array_equal(obstacle_violation(paths, obs, sr, None, seg, screen), plain)
+        assert (plain > 0).any()

@@ -60,7 +60,7 @@ def test_brake_point_and_lost_hold_by_hand():
 def test_a_line_flying_away_from_home_is_safe_with_the_leader_highest(mission):
     """The leader of a line must pass over the others' climbs on the way home: the proof finds that
     giving it the lowest height (it sets off first, under the others) is unsafe, and names it."""
-    m = mission.model_copy(update={"obstacles": []})
+    m = mission.model_copy(update={"obstacles": [], "structures": []})
     tr = _line_traj(n=2, spacing=3.0)
     tr.pos[1, :, 2] -= 1.0  # the follower flies a metre lower
     rp = ReturnParams.from_mission(m, fs_gcs_stagger=0.0)  # all set off together on a lost GCS
@@ -78,7 +78,7 @@ def test_a_line_flying_away_from_home_is_safe_with_the_leader_highest(mission):
 def test_a_vertical_stack_climbs_in_the_order_it_stands(mission):
     """Stacked UAVs (the rotation shape): RTL heights in the reverse order would make the lower one
     climb through the upper one; the chosen heights keep the stack's order."""
-    m = mission.model_copy(update={"obstacles": []})
+    m = mission.model_copy(update={"obstacles": [], "structures": []})
     tr = _line_traj(n=2, spacing=2.0, stacked=True)  # UAV2 2 m above UAV1
     crossing = prove_return(tr, m, heights=[23.0, 20.0])
     assert not crossing.feasible
@@ -89,7 +89,7 @@ def test_a_vertical_stack_climbs_in_the_order_it_stands(mission):
 
 
 def test_low_battery_gets_the_lower_height_when_both_are_safe(mission):
-    m = mission.model_copy(update={"obstacles": []})
+    m = mission.model_copy(update={"obstacles": [], "structures": []})
     tr = _line_traj(n=2, spacing=4.0)
     tr.pos[1, :, 1] = 6.0  # side by side, far apart: every assignment is safe
     tr.pos[1, :, 0] = tr.pos[0, :, 0]

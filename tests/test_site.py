@@ -186,3 +186,18 @@ def test_geojson_problems_name_the_feature():
     fields = {p.field for p in ei.value.problems}
     assert {"features[0].geometry", "features[1].properties.kind", "features[2].geometry.type", "features"} <= fields
     assert "survey.geojson" in str(ei.value)
+
+
+def test_outline_distance_matches_shapely_on_concave_and_holed_footprints():
+    import shapely
+    from shapely.geometry import Polygon
+
+    from planning.site import Solid, outline_distance
+
+    holed = Polygon([(0, 0), (10, 0), (10, 8), (0, 8)], [[(3, 3), (6, 3), (6, 5), (3, 5)]])
+    rng = np.random.default_rng(5)
+    x, y = rng.uniform(-5, 15, 4000), rng.uniform(-5, 13, 4000)
+    for poly in (ELL.polygon, holed, DECK.polygon):
+        want = shapely.distance(shapely.points(x, y), poly.boundary)
+        assert np.abs(outline_distance(Solid("p", "other", "prism", 0.0, 1.0, polygon=poly).edges, x, y)
+                      - want).max() < 1e-9

@@ -86,7 +86,7 @@ def angle_to_position(theta: np.ndarray, lower: np.ndarray, upper: np.ndarray) -
 
 def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: int = 150,
               rng: np.random.Generator, w: float = 0.6, c1: float = 2.0, c2: float = 1.5,
-              w_end: float | None = 0.1, polish: int = 0,
+              w_end: float | None = 0.1,
               callback: Callable[[PSOState], bool | None] | None = None) -> PSOResult:
     """Minimise ``cost`` over the box [lower, upper] with the angle-encoded PSO (Eq. 1).
 
@@ -100,19 +100,14 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
     with r1, r2 uniform in [0, 1), drawn independently per particle, dimension and iteration
     (the paper prints r_1 twice; the second is r_2).  lambda_i / lambda_g are the personal /
     global best angles.  The inertia weight falls linearly from ``w`` to ``w_end`` over the run
-    (``w_end=None`` keeps it constant).  ``polish`` > 0 spends the last ``polish`` of the
-    ``iterations`` (the same number of cost evaluations) on a local search of the global best
-    (:func:`_polish`) instead of swarm updates.  ``callback(state)`` runs after every iteration;
+    (``w_end=None`` keeps it constant).  ``callback(state)`` runs after every iteration;
     returning True stops the run.  Returns a :class:`PSOResult`; ``history`` has
     iterations + 1 entries.
     """
     lower, upper, n, iters = _check_args(lower, upper, particles, iterations, rng, w, c1, c2)
-    if int(polish) != polish or not 0 <= polish < iters:
-        raise ValueError(f"polish must be an integer in [0, iterations), got {polish!r}")
-    swarm_iters = iters - int(polish)
     if w_end is not None and (not np.isfinite(w_end) or w_end < 0):
         raise ValueError(f"w_end must be a finite number >= 0 or None, got {w_end!r}")
-    w_of = (lambda k: w) if w_end is None else (lambda k: w + (w_end - w) * (k - 1) / max(swarm_iters - 1, 1))
+    w_of = (lambda k: w) if w_end is None else (lambda k: w + (w_end - w) * (k - 1) / max(iters - 1, 1))
     d = lower.size
     theta = rng.uniform(-HALF_PI, HALF_PI, size=(n, d))
     dtheta = rng.uniform(-HALF_PI, HALF_PI, size=(n, d))
@@ -123,7 +118,7 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
     history = [pbest_cost[g]]
     nfev, stopped = n, False
     it = 0
-    for it in range(1, swarm_iters + 1):
+    for it in range(1, iters + 1):
         r1 = rng.random((n, d))
         r2 = rng.random((n, d))
         dtheta = w_of(it) * dtheta + c1 * r1 * (pbest_theta - theta) + c2 * r2 * (pbest_theta[g] - theta)
@@ -141,37 +136,10 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
                                                       float(pbest_cost[g]), nfev)):
             stopped = True
             break
-    best_theta, best_cost = pbest_theta[g].copy(), float(pbest_cost[g])
-    if polish and not stopped:
-        spread = np.std(pbest_theta, axis=0)
-        for it in range(swarm_iters + 1, iters + 1):
-            best_theta, best_cost, spread = _polish(cost, best_theta, best_cost, spread, lower, upper, n, rng)
-            nfev += n
-            history.append(best_cost)
-            if callback is not None and callback(PSOState(it, angle_to_position(best_theta, lower, upper), best_cost,
-                                                          nfev)):
-                stopped = True
-                break
-    best_x = angle_to_position(best_theta, lower, upper)
-    return PSOResult(x=best_x, cost=best_cost, history=np.asarray(history), nit=it, nfev=nfev,
+    best_x = angle_to_position(pbest_theta[g], lower, upper)
+    return PSOResult(x=best_x, cost=float(pbest_cost[g]), history=np.asarray(history), nit=it, nfev=nfev,
                      stopped_by_callback=stopped,
                      message="stopped by callback" if stopped else "maximum number of iterations reached")
-
-
-POLISH_GROW, POLISH_SHRINK = 1.5, 0.5  # step factors after a polish iteration that did / did not improve
-
-
-def _polish(cost: CostFn, theta: np.ndarray, c_best: float, sigma: np.ndarray, lower: np.ndarray,
-            upper: np.ndarray, n: int, rng: np.random.Generator) -> tuple[np.ndarray, float, np.ndarray]:
-    """One local-search iteration around the best angles: n Gaussian steps of per-dimension size
-    ``sigma`` (rad; at first the personal bests' spread), the best of them kept if it improves,
-    the step grown after a success and halved after a failure (a (1, n) evolution strategy)."""
-    cand = np.clip(theta + sigma * rng.standard_normal((n, theta.size)), -HALF_PI, HALF_PI)
-    c = _evaluate(cost, angle_to_position(cand, lower, upper))
-    j = int(np.argmin(c))
-    if c[j] < c_best:
-        return cand[j].copy(), float(c[j]), sigma * POLISH_GROW
-    return theta, c_best, sigma * POLISH_SHRINK
 
 
 def cartesian_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: int = 150,

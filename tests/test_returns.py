@@ -4,6 +4,7 @@ judged on the simulators' ground truth.  benchmarks/abort_returns.py flies every
 from __future__ import annotations
 
 import json
+from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
@@ -33,26 +34,26 @@ def test_ctrl_c_in_the_transition_holds_together_and_returns_in_turn(tmp_path):
 
 
 @pytest.mark.slow
-def test_gcs_killed_under_the_deck_vehicles_brake_and_hover_clear_of_it(tmp_path):
-    """At 25 s the formation is under the bridge deck (brake window 22-30 s): each vehicle holds
-    FS_GCS_ENABLE 7, so its failsafe brakes and hovers where its run-on stopped it, for the pilot,
-    rather than climbing into the deck on its RTL."""
+def test_gcs_killed_under_the_deck_vehicles_hover_and_after_it_they_return_one_by_one(tmp_path):
+    """Two fleets flown at once (real time, mostly waiting), the GCS of each killed:
+
+    - at 25 s the formation is under the bridge deck (brake window 22-30 s): each vehicle holds
+      FS_GCS_ENABLE 7, so its failsafe brakes and hovers where its run-on stopped it, for the
+      pilot, rather than climbing into the deck on its RTL;
+    - at 31 s (out from under the deck, the window closed, the line still restoring) they hold
+      FS_GCS_ENABLE 1 again and return home one by one on their own RTL."""
     m = load_mission(MISSION)
-    r = killed(MISSION, 25.0, tmp_path, fast=True, wait_s=32.0)  # every FS_GCS_TIMEOUT (5, 13, 21 s) has passed
+    with ThreadPoolExecutor(2) as pool:
+        # wait_s: every FS_GCS_TIMEOUT (5, 13, 21 s) has passed and the vehicles have braked
+        under = pool.submit(killed, MISSION, 25.0, tmp_path, True, 26.0)
+        after = pool.submit(killed, MISSION, 31.0, tmp_path, True)
+        r, q = under.result(), after.result()
     assert "error" not in r, r
     assert r["min_clearance_m"] >= m.constraints.r_q, r   # the deck included: nobody climbed into it
     assert r["min_separation_m"] >= 2 * m.constraints.r_q, r
     assert r["max_rise_m"] < 1.0 and r["max_drift_m"] < 8.0, r   # braked and hovering, not returning
     assert not r["all_down"], r
-
-
-@pytest.mark.slow
-def test_gcs_killed_in_the_transition_vehicles_return_one_by_one_on_their_failsafe(tmp_path):
-    """At 31 s (out from under the deck, the brake window closed, the line still restoring) the
-    vehicles hold FS_GCS_ENABLE 1 again and return home one by one on their own RTL."""
-    m = load_mission(MISSION)
-    r = killed(MISSION, 31.0, tmp_path, fast=True)
-    assert "error" not in r, r
-    assert r["min_separation_m"] >= 2 * m.constraints.r_q, r
-    assert r["min_clearance_m"] >= m.constraints.r_q, r
-    assert r["all_down"] and r["worst_home_m"] < 2.0, r
+    assert "error" not in q, q
+    assert q["min_separation_m"] >= 2 * m.constraints.r_q, q
+    assert q["min_clearance_m"] >= m.constraints.r_q, q
+    assert q["all_down"] and q["worst_home_m"] < 2.0, q

@@ -669,22 +669,23 @@ class MissionExecutor:
         which the abort moved on along the plan to where no climb meets an overhead; at most the
         time the plan takes there at half the ground speed, plus 10 s."""
         far = {v.sysid: self._holds[v.sysid] for v in vehicles if v.sysid in self._holds}
+
+        def away(s: int) -> float:  # horizontal distance to its hold (m); 0 without a position
+            enu = self.link.states[s].enu
+            return 0.0 if enu is None else float(np.linalg.norm(enu[:2] - far[s][:2]))
+
         start = time.monotonic()
-        dist = {s: float(np.linalg.norm(self.link.states[s].enu[:2] - p[:2])) if self.link.states[s].enu is not None
-                else 0.0 for s, p in far.items()}
+        dist = {s: away(s) for s in far}
         deadline = start + 2.0 * max(dist.values(), default=0.0) / self.mission.constraints.ground_speed + 10.0
         while time.monotonic() < deadline:
             now = time.monotonic()
-            left = [s for s, p in far.items() if self.link.states[s].link_age(now) <= self.limits.link_timeout
-                    and self.link.states[s].mode == "GUIDED" and self.link.states[s].enu is not None
-                    and float(np.linalg.norm(self.link.states[s].enu[:2] - p[:2])) > HOLD_REACHED_M]
-            if not left:
+            if not [s for s in far if self.link.states[s].link_age(now) <= self.limits.link_timeout
+                    and self.link.states[s].mode == "GUIDED" and away(s) > HOLD_REACHED_M]:
                 break
             await asyncio.sleep(0.1)
         self.log.event("hold_reached", waited_s=round(time.monotonic() - start, 1),
                        distance_m={str(s): round(d, 1) for s, d in dist.items()},
-                       missing=[s for s, p in far.items() if self.link.states[s].enu is not None
-                                and float(np.linalg.norm(self.link.states[s].enu[:2] - p[:2])) > HOLD_REACHED_M])
+                       missing=[s for s in far if away(s) > HOLD_REACHED_M])
 
     def _runaway(self, sysid: int, climb_to: np.ndarray) -> bool:
         """A climber that does not follow its climb setpoint (farther than tracking_abort from it

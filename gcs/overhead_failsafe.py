@@ -41,7 +41,6 @@ class OverheadFailsafe:
         self.held: dict[int, int | None] = {}   # sysid -> FS_GCS_ENABLE read back (None: unknown)
         self._stage = [0] * len(self.windows)    # 0 idle, 1 brake asked, 2 window open, 3 restored
         self._tasks: set[asyncio.Task] = set()
-        self._label: dict[int, str] = {}
 
     @property
     def active(self) -> bool:

@@ -23,6 +23,7 @@ def uav_colour(n: int) -> str:
 def draw_obstacles(ax, m) -> None:
     """Plan view of every solid: cylinders filled, prisms filled lighter, slabs (overhead) hatched."""
     for o in m.site().solids:
+        label = o.label
         if o.shape == "cylinder":
             ax.add_patch(plt.Circle(o.centre, o.radius, color="0.35", zorder=2))
             at = o.centre
@@ -32,10 +33,9 @@ def draw_obstacles(ax, m) -> None:
             ax.add_patch(plt.Polygon(xy, closed=True, zorder=1 if slab else 2, fill=not slab, color="0.6",
                                      hatch="//" if slab else None, lw=0.8, alpha=0.8))
             at = tuple(xy[:-1].mean(axis=0))
-            label = f"{o.label} ({o.base:g}-{o.top:g} m)" if slab else o.label
-            ax.annotate(label, at, xytext=(4, 4), textcoords="offset points", fontsize=8)
-            continue
-        ax.annotate(o.label, at, xytext=(4, 4), textcoords="offset points", fontsize=8)
+            if slab:
+                label = f"{o.label} ({o.base:g}-{o.top:g} m)"
+        ax.annotate(label, at, xytext=(4, 4), textcoords="offset points", fontsize=8)
 
 
 def draw_obstacles_3d(ax3, m) -> None:

@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .fence import fence_for, inside_distance
+from .geometry import true_runs
 from .positioning import spacing_for
 from .mission import Mission
 from .trajectory import HOLDING, TAKEOFF, Trajectories
@@ -73,17 +74,9 @@ class CheckReport:
         return not self.violations
 
 
-def _runs(mask: np.ndarray):
-    """(start, stop) index pairs of the True runs of a 1-D boolean mask."""
-    if not mask.any():
-        return []
-    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
-
-
 def _report(out: list, rule: str, uavs: tuple[int, ...], mask: np.ndarray, value: np.ndarray, limit: float,
             worst: str, t: np.ndarray, where: np.ndarray, text: str) -> None:
-    for a, b in _runs(mask):
+    for a, b in true_runs(mask):
         seg = value[a:b]
         k = a + int(np.argmin(seg) if worst == "min" else np.argmax(seg))
         pos = tuple(float(v) for v in where[k])

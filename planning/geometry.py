@@ -23,6 +23,14 @@ def smoothstep5_integral(x: np.ndarray | float) -> np.ndarray:
     return x**4 * (2.5 + x * (-3.0 + x))
 
 
+def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(start, stop) index pairs of the True runs of a 1-D boolean mask (stop exclusive)."""
+    if not mask.any():
+        return []
+    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
+
+
 def cylinder_distance(px, py, pz, ox, oy, radius, height):
     """Elementwise core of :func:`centre_distance` (all arguments broadcast together)."""
     dx = px - ox

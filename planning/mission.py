@@ -466,10 +466,10 @@ def _semantic_problems(m: Mission) -> list[MissionProblem]:
                 field=f"obstacles[{i}]", value={"label": o.label, "east": round(float(x), 2), "north": round(float(y), 2)},
                 rule=f"centre must lie inside the workspace (east {e0:.1f}..{e1:.1f}, north {n0:.1f}..{n1:.1f} m)"))
 
-    p += _structure_problems(m, labels, (e0, e1, n0, n1))
+    site = m.site()
+    p += _structure_problems(m, site, labels, (e0, e1, n0, n1))
 
     rs = m.formation_safe_radius
-    site = m.site()
     for name in ("start", "goal"):
         pt: Point3 = getattr(m, name)
         x, y = m.enu_xy(pt)
@@ -531,7 +531,7 @@ def _semantic_problems(m: Mission) -> list[MissionProblem]:
     return p
 
 
-def _structure_problems(m: Mission, labels: list[str], bounds) -> list[MissionProblem]:
+def _structure_problems(m: Mission, site: SiteGeometry, labels: list[str], bounds) -> list[MissionProblem]:
     """Structures: unique labels, a simple polygon footprint of some area, inside the workspace."""
     from shapely.validation import explain_validity
 
@@ -544,7 +544,7 @@ def _structure_problems(m: Mission, labels: list[str], bounds) -> list[MissionPr
             out.append(MissionProblem(field=f"{where}.label", value=st.label,
                                       rule="labels must be unique among obstacles and structures"))
         xy = np.array([m.enu_xy(v) for v in st.footprint])
-        poly = m.site().solids[kc + i].polygon
+        poly = site.solids[kc + i].polygon
         if not poly.is_valid or poly.area < 0.01:
             why = explain_validity(poly) if not poly.is_valid else f"area {poly.area:.3f} m^2"
             out.append(MissionProblem(field=f"{where}.footprint", value=xy.round(2).tolist(),

@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .mission import Mission
+from .geometry import true_runs
 from .site import SiteGeometry, solid_distance
 from .trajectory import Trajectories
 
@@ -134,6 +135,18 @@ def in_windows(t: float, windows: tuple[tuple[float, float], ...]) -> bool:
     return any(a <= t <= b for a, b in windows)
 
 
+def _climbs_meet(over, start: np.ndarray, heights: np.ndarray, clear_m: float) -> np.ndarray:
+    """(T,) True where some UAV's straight climb from ``start`` (N, T, 3) to its RTL height
+    (``heights``, (N,)) comes within ``clear_m`` of one of the overhead solids ``over``."""
+    top_of_climb = np.asarray(heights, dtype=float)[:, None]
+    out = np.zeros(start.shape[1], dtype=bool)
+    for s in over:
+        s_h = s.horizontal_distance(start[..., 0], start[..., 1])
+        s_v = np.maximum(s.base - top_of_climb, start[..., 2] - s.top)
+        out |= (solid_distance(s_h, s_v) < clear_m).any(axis=0)
+    return out
+
+
 def brake_windows(traj: Trajectories, site: SiteGeometry, heights: np.ndarray, clear_m: float, rp: ReturnParams
                   ) -> tuple[tuple[float, float], ...]:
     """Plan-time intervals (s) in which the vehicles must hold FS_GCS_ENABLE 7 (brake and hover)
@@ -145,25 +158,15 @@ def brake_windows(traj: Trajectories, site: SiteGeometry, heights: np.ndarray, c
     if not over:
         return ()
     ts = traj.t  # the plan's own samples (lost_hold at each, for every UAV at once)
-    holds = traj.pos + traj.vel * rp.guid_timeout  # (N, T, 3)
-    need = np.zeros(ts.size, dtype=bool)
-    for s in over:
-        s_h = s.horizontal_distance(holds[..., 0], holds[..., 1])
-        s_v = np.maximum(s.base - np.asarray(heights, dtype=float)[:, None], holds[..., 2] - s.top)
-        need |= (solid_distance(s_h, s_v) < clear_m).any(axis=0)
+    need = _climbs_meet(over, traj.pos + traj.vel * rp.guid_timeout, heights, clear_m)
     out: list[list[float]] = []
-    for a, b in _true_runs(need):
+    for a, b in true_runs(need):
         lo, hi = float(ts[a]) - BRAKE_MARGIN_S, float(ts[b - 1]) + BRAKE_MARGIN_S
         if out and lo <= out[-1][1]:
             out[-1][1] = max(out[-1][1], hi)
         else:
             out.append([lo, hi])
     return tuple((a, b) for a, b in out)
-
-
-def _true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    d = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1)))
 
 
 def covered_times(traj: Trajectories, site: SiteGeometry, heights: np.ndarray, clear_m: float
@@ -175,14 +178,9 @@ def covered_times(traj: Trajectories, site: SiteGeometry, heights: np.ndarray, c
     over = [s for s in site.solids if s.overhead]
     if not over:
         return ()
-    pos = traj.pos
-    mask = np.zeros(traj.t.size, dtype=bool)
-    for s in over:
-        s_h = s.horizontal_distance(pos[..., 0], pos[..., 1])
-        s_v = np.maximum(s.base - np.asarray(heights, dtype=float)[:, None], pos[..., 2] - s.top)
-        mask |= (solid_distance(s_h, s_v) < clear_m).any(axis=0)
+    mask = _climbs_meet(over, traj.pos, heights, clear_m)
     last = traj.t.size - 1
-    return tuple((float(traj.t[a]), float(traj.t[min(b, last)])) for a, b in _true_runs(mask))
+    return tuple((float(traj.t[a]), float(traj.t[min(b, last)])) for a, b in true_runs(mask))
 
 
 def lost_hold(traj: Trajectories, t_heard: float, guid_timeout: float, n: int) -> np.ndarray:

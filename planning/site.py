@@ -41,6 +41,12 @@ class Solid:
     centre: tuple[float, float] | None = None   # cylinder only
     radius: float = 0.0                           # cylinder only
     polygon: Polygon | None = field(default=None, compare=False)  # prism and slab
+    edges: tuple = field(default=(), init=False, compare=False, repr=False)
+    """The outline's edges as (a_x, a_y, e_x, e_y, 1/|e|^2): start point and edge vector (m)."""
+
+    def __post_init__(self):
+        if self.polygon is not None:
+            object.__setattr__(self, "edges", _edges(self.polygon))
 
     @property
     def core(self):
@@ -62,11 +68,6 @@ class Solid:
         d = outline_distance(self.edges, fx, fy)
         inside = shapely.contains_xy(self.polygon, fx, fy)
         return np.where(inside, -d, d).reshape(flat_x.shape)
-
-    @property
-    def edges(self) -> tuple[tuple[float, float, float, float, float], ...]:
-        """The outline's edges as (a_x, a_y, e_x, e_y, 1/|e|^2): start point and edge vector (m)."""
-        return _edges(self.polygon)
 
     def vertical_distance(self, z: np.ndarray) -> np.ndarray:
         """s_v = max(base - z, z - top) (m): negative within the solid's height interval."""
@@ -92,20 +93,12 @@ class Solid:
         return self.base > 0.0
 
 
-_EDGE_CACHE: dict[int, tuple] = {}
-
-
 def _edges(poly: Polygon) -> tuple:
-    key = id(poly)
-    hit = _EDGE_CACHE.get(key)
-    if hit is None or hit[0] is not poly:
-        rings = [np.asarray(poly.exterior.coords)] + [np.asarray(r.coords) for r in poly.interiors]
-        edges = tuple((float(a[0]), float(a[1]), float(b[0] - a[0]), float(b[1] - a[1]),
-                       1.0 / max(float((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2), 1e-300))
-                      for ring in rings for a, b in zip(ring[:-1], ring[1:]))
-        hit = (poly, edges)
-        _EDGE_CACHE[key] = hit
-    return hit[1]
+    """Every ring's edges (outline and holes) as (a_x, a_y, e_x, e_y, 1/|e|^2)."""
+    rings = [np.asarray(poly.exterior.coords)] + [np.asarray(r.coords) for r in poly.interiors]
+    return tuple((float(a[0]), float(a[1]), float(b[0] - a[0]), float(b[1] - a[1]),
+                  1.0 / max(float((b[0] - a[0]) ** 2 + (b[1] - a[1]) ** 2), 1e-300))
+                 for ring in rings for a, b in zip(ring[:-1], ring[1:]))
 
 
 def outline_distance(edges, x: np.ndarray, y: np.ndarray) -> np.ndarray:

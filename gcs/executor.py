@@ -743,17 +743,17 @@ class MissionExecutor:
                     res = (await self._send_holds([mover], {mover.sysid: pos[mover.sysid]}, "guard_hold"))[0]
                 else:
                     res = await self.link.hold(mover.sysid)
-                action = {"kind": "stop", "sysid": mover.sysid, "pair": [a.sysid, b.sysid], "distance_m": round(d, 2),
-                          "ok": res.ok}
-                self.return_guard_actions.append(action)
-                self.log.event("return_guard", **action)
+                act = {"guard": "stop", "sysid": mover.sysid, "pair": [a.sysid, b.sysid], "distance_m": round(d, 2),
+                       "ok": res.ok}
+                self.return_guard_actions.append(act)
+                self.log.event("return_guard", **act)
             for s, t0 in list(paused.items()):
                 if now - t0 > 2.0 and close_to.get(s, math.inf) > limit + 1.0:
                     del paused[s]
                     if self.link.states[s].mode not in ("GUIDED", mode):
                         send = (lambda v: v.action.return_to_launch()) if action == "rtl" else (lambda v: v.action.land())
                         await self.link.command(s, f"resume_{action}", send, 3.0)
-                    self.log.event("return_guard", kind="resume", sysid=s)
+                    self.log.event("return_guard", guard="resume", sysid=s)
 
     async def _return(self, vehicles: list[VehicleLink], action: str) -> None:
         """Return (climb to the RTL heights, then RTL) or land, watched by the return guard, and

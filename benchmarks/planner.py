@@ -1,7 +1,8 @@
 """Planner benchmark: θ-PSO against a Cartesian PSO, the spherical-vector PSO (SPSO, Phung &
 Ha 2021) and scipy's differential evolution.
 
-For each shipped mission (one gap each; two and three gaps with turns) and 20 seeds, at the
+For each shipped mission (one gap each; two and three gaps with turns), the rail-yard benchmark
+mission (32 masts and trees, a building and a footbridge, two gaps, turns) and 20 seeds, at the
 paper's setting (100 particles, 7 waypoints, 150 iterations) and the same number of cost
 evaluations for every optimiser, prints the median and IQR of the final cost J and of the wall
 time, the share of θ-PSO plans whose trajectories pass the pre-flight check, and whether
@@ -30,7 +31,10 @@ from planning.planner import build_problem, plan_path  # noqa: E402
 from planning.spso import SphericalEncoding, spso  # noqa: E402
 from planning.trajectory import build_trajectories  # noqa: E402
 
-MISSIONS = Path(__file__).resolve().parents[1] / "missions"
+ROOT = Path(__file__).resolve().parents[1]
+# the shipped missions, and the benchmark's own harder ones (many obstacles, several gaps, turns)
+MISSIONS = sorted((ROOT / "missions").glob("bridge-*.yaml")) + sorted(
+    p for p in (ROOT / "benchmarks" / "missions").glob("*.yaml") if not p.name.endswith(".site.yaml"))
 
 
 def iqr(a):
@@ -55,7 +59,7 @@ def main() -> None:
     args = ap.parse_args()
     print(f"{'mission':18s} {'optimiser':10s} {'cost median':>12s} {'cost IQR':>9s} {'time median':>12s} "
           f"{'time IQR':>9s} {'evals':>7s} {'feasible':>9s}")
-    for path in sorted(MISSIONS.glob("bridge-*.yaml")):
+    for path in MISSIONS:
         m = load_mission(path)
         problem = build_problem(m)
         budget = m.planner.particles * (m.planner.iterations + 1)

@@ -229,16 +229,20 @@ class Reconfiguration(_Model):
 
 
 class PlannerParams(_Model):
-    """theta-PSO parameters (paper: swarm 100, waypoints 7, iterations 150)."""
+    """theta-PSO parameters (paper: swarm 100, waypoints 7, iterations 150).  The paper gives no
+    w, c1, c2; these defaults were chosen by ``benchmarks/theta_sweep.py`` (docs/method.md)."""
 
     particles: Annotated[int, Field(ge=2, le=100000)] = 100
     waypoints: Annotated[int, Field(ge=1, le=100)] = 7
     iterations: Annotated[int, Field(ge=1, le=100000)] = 150
     w: Annotated[float, Field(ge=0, le=2, allow_inf_nan=False)] = 0.6
     w_end: Annotated[float, Field(ge=0, le=2, allow_inf_nan=False)] | None = Field(
-        0.1, description="inertia at the last iteration (linear decrease from w); null: constant w")
-    c1: Annotated[float, Field(ge=0, le=5, allow_inf_nan=False)] = 2.0
-    c2: Annotated[float, Field(ge=0, le=5, allow_inf_nan=False)] = 1.5
+        0.5, description="inertia at the last iteration (linear decrease from w); null: constant w")
+    c1: Annotated[float, Field(ge=0, le=5, allow_inf_nan=False)] = 1.5
+    c2: Annotated[float, Field(ge=0, le=5, allow_inf_nan=False)] = 2.0
+    dtheta_max: Annotated[float, Field(gt=0, le=1.5707963267948966, allow_inf_nan=False)] = Field(
+        0.1 * 3.141592653589793, description="bound on each phase-angle increment |Δθ| (rad; the paper's π/2 "
+        "leaves the swarm no velocity limit)")
     beta: tuple[NonNeg, NonNeg, NonNeg] = (1.0, 1.0e5, 100.0)
     beta_r: NonNeg = 1.0
     beta_t: NonNeg = Field(1.0, description="weight of J_T, the metres the turns cost in time (0: the paper's J)")

@@ -24,9 +24,12 @@ from scipy.interpolate import make_interp_spline
 
 from .geometry import smoothstep5
 
-ALONG_SHARE = 0.2  # a free waypoint slides along its leg at most this share of the spacing either way
-# (0.45 let two waypoints come close enough for the spline to kink: 7 of 60 single-gap plans then
-# broke max_accel for an instant; 0.2: 100 of 100 plans pass, at 0.03 % more cost than 0.45)
+ALONG_SHARE = 0.3  # a free waypoint slides along its leg at most this share of the spacing either way
+# Two neighbours then stay at least 0.4 of their nominal spacing apart.  Closer, the spline (its
+# knots fixed at the nominal spacing) nearly stops and kinks there, and the formation's heading
+# flicks faster than the time law resolves: at 0.35, 14 of 20 shrink plans broke max_accel for
+# an instant, at 0.45 14 of 20 shrink, 10 of 20 rotation, 5 of 20 alignment plans; at 0.3 all 100 plans of the five shipped missions (20 seeds)
+# pass the checker, and the optimum is 0.01-0.06 m shorter than at 0.2 (benchmarks/planner.py).
 
 
 @dataclass(frozen=True)

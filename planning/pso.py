@@ -86,12 +86,13 @@ def angle_to_position(theta: np.ndarray, lower: np.ndarray, upper: np.ndarray) -
 
 def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: int = 150,
               rng: np.random.Generator, w: float = 0.6, c1: float = 2.0, c2: float = 1.5,
-              w_end: float | None = 0.1,
+              w_end: float | None = 0.1, dtheta_max: float = HALF_PI,
               callback: Callable[[PSOState], bool | None] | None = None) -> PSOResult:
     """Minimise ``cost`` over the box [lower, upper] with the angle-encoded PSO (Eq. 1).
 
     Each particle is a phase-angle vector theta in [-pi/2, pi/2]^d with increment Delta theta in
-    [-pi/2, pi/2]^d (both clamped after every update).  The update is
+    [-dtheta_max, dtheta_max]^d (both clamped after every update; the paper's bound is pi/2, the
+    default here, and a smaller one is the velocity limit a Cartesian PSO has).  The update is
 
         Delta theta <- w Delta theta + c1 r1 (lambda_i - theta) + c2 r2 (lambda_g - theta)
         theta       <- theta + Delta theta
@@ -105,6 +106,8 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
     iterations + 1 entries.
     """
     lower, upper, n, iters = _check_args(lower, upper, particles, iterations, rng, w, c1, c2)
+    if not (np.isfinite(dtheta_max) and 0 < dtheta_max <= HALF_PI):
+        raise ValueError(f"dtheta_max must be in (0, pi/2] rad, got {dtheta_max!r}")
     if w_end is not None and (not np.isfinite(w_end) or w_end < 0):
         raise ValueError(f"w_end must be a finite number >= 0 or None, got {w_end!r}")
     w_of = (lambda k: w) if w_end is None else (lambda k: w + (w_end - w) * (k - 1) / max(iters - 1, 1))
@@ -122,7 +125,7 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
         r1 = rng.random((n, d))
         r2 = rng.random((n, d))
         dtheta = w_of(it) * dtheta + c1 * r1 * (pbest_theta - theta) + c2 * r2 * (pbest_theta[g] - theta)
-        np.clip(dtheta, -HALF_PI, HALF_PI, out=dtheta)
+        np.clip(dtheta, -dtheta_max, dtheta_max, out=dtheta)
         theta = np.clip(theta + dtheta, -HALF_PI, HALF_PI)
         x = angle_to_position(theta, lower, upper)
         c = _evaluate(cost, x)

@@ -83,12 +83,28 @@ def test_infinite_and_nan_costs_are_tolerated():
     ({"iterations": 0}, "iterations"),
     ({"rng": 42}, "Generator"),
     ({"w": -1.0}, "w must"),
+    ({"dtheta_max": 0.0}, "dtheta_max"),
+    ({"dtheta_max": 2.0}, "dtheta_max"),
 ])
 def test_eager_value_errors(kwargs, match):
     args = {"lower": [0.0], "upper": [1.0], "particles": 4, "iterations": 2, "rng": np.random.default_rng(0)}
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
         theta_pso(sphere, args.pop("lower"), args.pop("upper"), **args)
+
+
+def test_dtheta_max_bounds_every_step_of_every_particle():
+    """With |Δθ| <= dtheta_max, after k iterations the best point lies within k dtheta_max (in
+    angle) of the initial particle it came from: rebuild the initial swarm from the same seed."""
+    lo, hi, n, d, k, cap = np.zeros(3), np.full(3, 10.0), 6, 3, 4, 1e-4
+    res = theta_pso(sphere, lo, hi, particles=n, iterations=k, rng=np.random.default_rng(7), dtheta_max=cap)
+    theta0 = np.random.default_rng(7).uniform(-np.pi / 2, np.pi / 2, size=(n, d))
+    best = np.arcsin(np.clip((2 * res.x - hi - lo) / (hi - lo), -1, 1))
+    assert np.min(np.max(np.abs(theta0 - best), axis=1)) <= k * cap + 1e-12
+    # and the paper's pi/2 lets the same run travel much further
+    free = theta_pso(sphere, lo, hi, particles=n, iterations=k, rng=np.random.default_rng(7))
+    far = np.arcsin(np.clip((2 * free.x - hi - lo) / (hi - lo), -1, 1))
+    assert np.min(np.max(np.abs(theta0 - far), axis=1)) > 100 * k * cap
 
 
 def test_cost_with_wrong_shape_is_an_error():

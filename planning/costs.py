@@ -103,7 +103,9 @@ class CylinderScreen:
     def build(cls, obstacles: np.ndarray, r_max: np.ndarray, bounds: tuple[float, float, float, float],
               cell: float = 0.5, pad: float = 10.0) -> "CylinderScreen":
         """``r_max`` (K,): each cylinder's largest safe radius r^S (m); ``bounds`` (east_min,
-        east_max, north_min, north_max) of the region to cover, grown by ``pad`` m."""
+        east_max, north_min, north_max) of the region to cover, grown by ``pad`` m.  The outer
+        ring of cells is always marked: a point off the raster is looked up in the ring cell
+        nearest to it, and so is always evaluated."""
         x0, y0 = bounds[0] - pad, bounds[2] - pad
         nx = int(np.ceil((bounds[1] - bounds[0] + 2 * pad) / cell))
         ny = int(np.ceil((bounds[3] - bounds[2] + 2 * pad) / cell))
@@ -113,17 +115,24 @@ class CylinderScreen:
         half_diag = cell * np.sqrt(0.5)
         for (ox, oy, _r, _h), rk in zip(obstacles, r_max):
             near |= np.hypot(cx[:, None] - ox, cy[None, :] - oy) < rk + half_diag + 1e-6
+        near[[0, -1], :] = True
+        near[:, [0, -1]] = True
         return cls(x0=float(x0), y0=float(y0), cell=float(cell), near=near)
 
     def candidates(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Flat indices of the points (1-D x, y, m) that may lie within a safe radius."""
         nx, ny = self.near.shape
-        ix = np.floor((x - self.x0) * (1.0 / self.cell)).astype(np.intp)
-        iy = np.floor((y - self.y0) * (1.0 / self.cell)).astype(np.intp)
-        off = (ix < 0) | (ix >= nx) | (iy < 0) | (iy >= ny)
-        np.clip(ix, 0, nx - 1, out=ix)
-        np.clip(iy, 0, ny - 1, out=iy)
-        return np.flatnonzero(self.near.ravel()[ix * ny + iy] | off)
+        inv = 1.0 / self.cell
+        fx = (x - self.x0) * inv
+        fy = (y - self.y0) * inv
+        # clipped into the raster, a point off it lands in the (marked) outer ring; on it,
+        # truncation is the floor
+        np.clip(fx, 0.0, nx - 0.5, out=fx)
+        np.clip(fy, 0.0, ny - 0.5, out=fy)
+        idx = fx.astype(np.intp)
+        idx *= ny
+        idx += fy.astype(np.intp)
+        return np.flatnonzero(self.near.ravel()[idx])
 
 
 def obstacle_violation(paths: np.ndarray, obstacles: np.ndarray, safe_radius: np.ndarray,
@@ -203,12 +212,15 @@ def iwp_attraction(paths: np.ndarray, iwps_xy: np.ndarray, seg: Segments | None 
         return np.zeros(n)
     seg = seg or Segments.of(paths)
     x, y = seg.mx, seg.my  # segment midpoints: the midpoint rule of the mean along the path
-    w = seg.h / np.maximum(seg.h.sum(axis=1, keepdims=True), 1e-12)
-    acc = 0.0
+    acc = np.zeros_like(x)
     for cx, cy in iwps_xy:
         ex, ey = x - cx, y - cy
-        acc = acc + np.sqrt(ex * ex + ey * ey)
-    return (acc * w).sum(axis=1) / iwps_xy.shape[0]
+        ex *= ex
+        ey *= ey
+        ex += ey
+        acc += np.sqrt(ex, out=ex)
+    total = np.maximum(seg.h.sum(axis=1), 1e-12)
+    return (acc * seg.h).sum(axis=1) / total / iwps_xy.shape[0]
 
 
 @dataclass(frozen=True)

@@ -68,13 +68,15 @@ class TimeLaw:
 
 
 def time_law(s: np.ndarray, dp_ds: np.ndarray, d2p_ds2: np.ndarray, *, v_nom: float, a_nom: float,
-             v_max: float, a_max: float, fill: float = FILL, turn_share: float = TURN_SHARE) -> TimeLaw:
+             v_max: float, a_max: float, fill: float = FILL, turn_share: float = TURN_SHARE,
+             x_scale: np.ndarray | None = None) -> TimeLaw:
     """The fastest law within the limits (see the module's doc), from rest to rest.
 
     ``s``: (M,) increasing arc lengths (m); ``dp_ds``, ``d2p_ds2``: (N, M, 3) first and second
     derivatives of every UAV's position with respect to s (ENU, m/m and 1/m); ``v_nom``, ``a_nom``:
     the centroid's own cruise speed (m/s) and acceleration (m/s²); ``v_max``, ``a_max``: every
-    UAV's limits.  Raises ValueError on inputs that cannot make a law."""
+    UAV's limits; ``x_scale`` (M,) in (0, 1], a further factor on the cap of ṡ² at each sample
+    (where the caller wants it slower).  Raises ValueError on inputs that cannot make a law."""
     s = np.asarray(s, dtype=float)
     if s.ndim != 1 or s.size < 2 or np.any(np.diff(s) <= 0):
         raise ValueError("s must be at least two increasing arc lengths")
@@ -89,6 +91,11 @@ def time_law(s: np.ndarray, dp_ds: np.ndarray, d2p_ds2: np.ndarray, *, v_nom: fl
     with np.errstate(divide="ignore"):
         x_cap = np.minimum.reduce([np.full(s.size, v_nom ** 2), np.min((vm / d1) ** 2, axis=0),
                                    np.min(np.where(d2 > 1e-12, turn_share * am / d2, np.inf), axis=0)])
+    if x_scale is not None:
+        x_scale = np.asarray(x_scale, dtype=float)
+        if x_scale.shape != s.shape or np.any(x_scale <= 0) or np.any(x_scale > 1):
+            raise ValueError("x_scale must be (M,) factors in (0, 1]")
+        x_cap = x_cap * x_scale
     ds = np.diff(s)
 
     def accel(i: int, x: float) -> float:

@@ -34,6 +34,10 @@ TAKEOFF, NOMINAL, TRANSFORMING, HOLDING, RESTORING, HOLD = range(len(PHASES))
 HOLD_S = 2.0
 OVERSAMPLE = 4  # internal samples per output sample, for accurate finite differences
 LAW_SPACING_M = 0.05  # m between the samples the time law is computed on
+HEADING_BASE_M = 0.5  # m either side: the formation heads along the path's chord over this
+LIMIT_SHARE = 0.98    # a UAV over this share of max_speed / max_accel slows the law there
+SLOW_REACH_M = 1.0    # m either side of such a point where the law is slowed
+SLOW_PASSES = 10      # at most this many slow-downs (each halves ṡ² there)
 
 
 @dataclass
@@ -129,7 +133,6 @@ def build_trajectories(plan: CentroidPlan, *, rate_hz: float | None = None,
     N = nominal.shape[0]
 
     spl = plan.spline()
-    dspl = spl.derivative()
     U = layout.knots[-1]
     u_d = np.linspace(0.0, U, max(2000, int(U / 0.05)))
     p_d = spl(u_d)
@@ -155,11 +158,21 @@ def build_trajectories(plan: CentroidPlan, *, rate_hz: float | None = None,
                      f"gap {'-'.join(ga.labels)} is restored ({wa[3]:.1f} m); use shorter approach/departure "
                      "distances or move the gaps apart")])
 
+    def heading_tangent(s_q: np.ndarray) -> np.ndarray:
+        """The formation's forward direction (unsnormalised, (M, 2)) at arc lengths s_q: the chord
+        of the centroid path over ±HEADING_BASE_M.  On a straight stretch it is the tangent; where
+        the spline nearly stops and kinks (two waypoints close together), the tangent turns within
+        centimetres and the formation would spin faster than the time law's grid resolves, while
+        the chord turns over 2 HEADING_BASE_M."""
+        lo = np.interp(np.clip(s_q - HEADING_BASE_M, 0.0, S), s_d, u_d)
+        hi = np.interp(np.clip(s_q + HEADING_BASE_M, 0.0, S), s_d, u_d)
+        return (spl(hi) - spl(lo))[:, :2]
+
     def geometry(s_q: np.ndarray):
         """Centroid, heading frame and formation offsets at arc lengths s_q: positions are
         functions of s alone (the blends too), so the time law can bound their derivatives."""
         u_q = np.interp(s_q, s_d, u_d)
-        fwd_q, right_q = heading_frame(dspl(u_q)[:, :2])
+        fwd_q, right_q = heading_frame(heading_tangent(s_q))
         off = np.broadcast_to(nominal, (s_q.size, N, 3)).copy()
         ph = np.full(s_q.size, NOMINAL)
         for _, shape, (sa, s2, s3, sd) in windows:
@@ -177,21 +190,48 @@ def build_trajectories(plan: CentroidPlan, *, rate_hz: float | None = None,
     p_g = cg[None] + formation_to_enu(og, fg, rg).transpose(1, 0, 2)
     d1 = np.gradient(p_g, s_g, axis=1, edge_order=2)
     d2 = np.gradient(d1, s_g, axis=1, edge_order=2)
-    law = time_law(s_g, d1, d2, v_nom=c.ground_speed, a_nom=c.ground_speed / c.speed_ramp_s,
-                   v_max=c.max_speed, a_max=c.max_accel)
-    T_path = law.duration_s
 
     # take-off: every UAV climbs from the ground under its start slot to the slot
     start_centroid = spl(0.0)
-    fwd0, right0 = heading_frame(dspl(0.0)[None, :2])
+    fwd0, right0 = heading_frame(heading_tangent(np.array([0.0])))
     slots0 = start_centroid[None] + formation_to_enu(nominal[None], fwd0, right0)[0]
     climb = float(np.max(slots0[:, 2]))
     T_to = np.ceil(1.875 * climb / m.trajectory.takeoff_speed / dt) * dt
 
-    t_f = np.arange(-round(T_to / dtf), round((T_path + HOLD_S) / dtf) + 1) * dtf
-    path_mask = t_f >= 0.0
-    s_t = law.s_at(np.clip(t_f, 0.0, T_path))
-    centroid, fwd, right, offsets_f, phase = geometry(s_t)
+    # The law bounds the derivatives it sees on its grid; a feature narrower than the grid (the
+    # spline nearly stopping and kinking between two close waypoints) can still put a UAV over
+    # its limits for an instant.  So the flown trajectory is measured as the checker measures it,
+    # and wherever some UAV exceeds LIMIT_SHARE of a limit the law is slowed there (x = ṡ² halved
+    # within SLOW_REACH_M) and rebuilt, up to SLOW_PASSES times.
+    slow = np.ones(s_g.size)
+    reach = max(1, int(round(SLOW_REACH_M / (s_g[1] - s_g[0]))))
+    for attempt in range(SLOW_PASSES + 1):
+        law = time_law(s_g, d1, d2, v_nom=c.ground_speed, a_nom=c.ground_speed / c.speed_ramp_s,
+                       v_max=c.max_speed, a_max=c.max_accel, x_scale=slow)
+        T_path = law.duration_s
+        t_f = np.arange(-round(T_to / dtf), round((T_path + HOLD_S) / dtf) + 1) * dtf
+        path_mask = t_f >= 0.0
+        s_t = law.s_at(np.clip(t_f, 0.0, T_path))
+        centroid, fwd, right, offsets_f, phase = geometry(s_t)
+        pos = centroid[None] + formation_to_enu(offsets_f, fwd, right).transpose(1, 0, 2)
+        pre = ~path_mask
+        if pre.any():
+            frac = smoothstep5((t_f[pre] + T_to) / T_to)
+            pos[:, pre, :2] = slots0[:, None, :2]
+            pos[:, pre, 2] = slots0[:, None, 2] * frac[None]
+            centroid[pre, :2] = start_centroid[:2]
+            centroid[pre, 2] = start_centroid[2] * frac
+        vel = np.gradient(pos, dtf, axis=1, edge_order=2)
+        acc = np.gradient(vel, dtf, axis=1, edge_order=2)
+        over = ((np.linalg.norm(acc, axis=-1) > LIMIT_SHARE * c.max_accel)
+                | (np.linalg.norm(vel, axis=-1) > LIMIT_SHARE * c.max_speed)).any(axis=0)
+        over &= path_mask & (t_f <= T_path)
+        if not over.any() or attempt == SLOW_PASSES:
+            break
+        hit = np.zeros(s_g.size)
+        hit[np.clip(np.searchsorted(s_g, s_t[over]), 0, s_g.size - 1)] = 1.0
+        slow[np.convolve(hit, np.ones(2 * reach + 1), mode="same") > 0] *= 0.5
+
     phase = np.where(path_mask, phase, TAKEOFF)
     transitions: list[Transition] = []
     for gp, shape, win in windows:
@@ -199,17 +239,6 @@ def build_trajectories(plan: CentroidPlan, *, rate_hz: float | None = None,
         transitions.append(Transition(gap_index=gp.index, labels=gp.labels, shape=shape, t1=t1, t2=t2, t3=t3,
                                       t4=t4, inspect=gp.inspect))
     phase = np.where(t_f > T_path, HOLD, phase)
-
-    pos = centroid[None] + formation_to_enu(offsets_f, fwd, right).transpose(1, 0, 2)
-    pre = ~path_mask
-    if pre.any():
-        frac = smoothstep5((t_f[pre] + T_to) / T_to)
-        pos[:, pre, :2] = slots0[:, None, :2]
-        pos[:, pre, 2] = slots0[:, None, 2] * frac[None]
-        centroid[pre, :2] = start_centroid[:2]
-        centroid[pre, 2] = start_centroid[2] * frac
-    vel = np.gradient(pos, dtf, axis=1, edge_order=2)
-    acc = np.gradient(vel, dtf, axis=1, edge_order=2)
 
     # paper's Delta d_n / Delta V_n per transition window
     seg = np.linalg.norm(np.diff(pos, axis=1), axis=-1)

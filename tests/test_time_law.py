@@ -94,3 +94,20 @@ def test_bad_inputs_are_refused():
         time_law(np.array([0.0, 0.0]), np.zeros((1, 2, 3)), np.zeros((1, 2, 3)), v_nom=1, a_nom=1, v_max=1, a_max=1)
     with pytest.raises(ValueError):
         time_law(np.array([0.0, 1.0]), np.zeros((1, 2, 3)), np.zeros((1, 2, 3)), v_nom=0, a_nom=1, v_max=1, a_max=1)
+
+
+def test_x_scale_slows_the_law_where_asked_and_bad_scales_are_refused():
+    s = np.linspace(0.0, 60.0, 1201)
+    d1 = np.zeros((1, s.size, 3))
+    d1[..., 0] = 1.0
+    d2 = np.zeros_like(d1)
+    scale = np.where((s > 25.0) & (s < 35.0), 0.25, 1.0)
+    free = time_law(s, d1, d2, v_nom=3.0, a_nom=0.75, v_max=5.0, a_max=2.5)
+    slowed = time_law(s, d1, d2, v_nom=3.0, a_nom=0.75, v_max=5.0, a_max=2.5, x_scale=scale)
+    inside = (s > 25.0) & (s < 35.0)
+    assert free.speed[inside].min() == pytest.approx(3.0)
+    assert slowed.speed[inside].max() <= 0.5 * 3.0 + 1e-9  # x = ṡ² capped at a quarter
+    assert slowed.duration_s > free.duration_s
+    for bad in (np.zeros(s.size), np.full(s.size, 1.5), np.ones(3)):
+        with pytest.raises(ValueError, match="x_scale"):
+            time_law(s, d1, d2, v_nom=3.0, a_nom=0.75, v_max=5.0, a_max=2.5, x_scale=bad)

@@ -86,3 +86,50 @@ def test_delta_v_accounts_for_the_longer_routes(planned):
     assert abs(x.delta_d_in[0]) < 0.05
     assert np.any(np.abs(x.delta_d_in[1:]) > 0.3)
     assert np.allclose(x.delta_v_in, x.delta_d_in / (x.t2 - x.t1))
+
+
+def _slid_together(k: int):
+    """The shrink mission's default plan with free waypoints k and k+1 slid as far towards each
+    other as the layout allows (0.1 of their spacing apart) and a metre apart sideways: the
+    spline nearly stops and kinks between them."""
+    from pathlib import Path
+
+    from planning.mission import load_mission
+    from planning.planner import build_problem, finish_plan, plan_path
+
+    m = load_mission(Path(__file__).resolve().parents[1] / "missions" / "bridge-shrink.yaml")
+    pr = build_problem(m)
+    p = plan_path(m, problem=pr)
+    lay = pr.layout
+    assert lay.free_nodes[k + 1] == lay.free_nodes[k] + 1, "the two waypoints must share a leg"
+    x = p.x.copy()
+    x[3 * k + 2], x[3 * (k + 1) + 2] = pr.upper[3 * k + 2], pr.lower[3 * (k + 1) + 2]
+    x[3 * k], x[3 * (k + 1)] = 0.0, 1.0
+    return m, finish_plan(pr, x, p.result, 0.0, "theta")
+
+
+@pytest.mark.parametrize("k", [0, 1, 2, 3, 4])
+def test_waypoints_slid_together_are_flown_within_the_limits(k):
+    """A kink narrower than the time law's grid: the formation heads along the chord and the law
+    slows where a UAV would still exceed a limit, so the checker passes the flight."""
+    from planning.constraints import check_trajectories
+    from planning.trajectory import build_trajectories
+
+    m, plan = _slid_together(k)
+    tr = build_trajectories(plan)
+    report = check_trajectories(tr, m)
+    assert report.feasible, [str(v) for v in report.violations[:3]]
+    assert np.linalg.norm(tr.acc, axis=-1).max() <= m.constraints.max_accel
+    assert np.linalg.norm(tr.vel, axis=-1).max() <= m.constraints.max_speed
+
+
+def test_without_the_chord_heading_and_slow_down_such_a_kink_breaks_max_accel(monkeypatch):
+    import planning.trajectory as T
+    from planning.constraints import check_trajectories
+
+    m, plan = _slid_together(0)
+    monkeypatch.setattr(T, "SLOW_PASSES", 0)
+    monkeypatch.setattr(T, "HEADING_BASE_M", 1e-6)
+    tr = T.build_trajectories(plan)
+    assert np.linalg.norm(tr.acc, axis=-1).max() > 2 * m.constraints.max_accel
+    assert not check_trajectories(tr, m).feasible

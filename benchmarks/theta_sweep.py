@@ -1,7 +1,8 @@
 """θ-PSO settings sweep: the shipped settings are chosen by evidence (issue 11, point 5).
 
-For every combination of the inertia w (start and end of its linear decrease) and the
-acceleration coefficients c1, c2 of the paper's Eq. 1 update, plans every shipped mission on
+For every combination of the inertia w (start and end of its linear decrease), the acceleration
+coefficients c1, c2 and the step bound dtheta_max (|Δθ|; the paper's is π/2) of the paper's
+Eq. 1 update, plans every shipped mission on
 ``--seeds`` seeds at the paper's budget (100 particles x 150 iterations) and prints the median
 cost per mission and the mean, over missions, of the median relative to the best median any
 setting reached on that mission (1.000 = best everywhere).  Best first.
@@ -27,7 +28,8 @@ from planning.planner import build_problem  # noqa: E402
 from planning.pso import theta_pso  # noqa: E402
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
-GRID = {"w": (0.6, 0.8, 0.9), "w_end": (0.1, 0.3), "c1": (1.5, 2.0), "c2": (1.5, 2.0)}
+GRID = {"w": (0.6,), "w_end": (0.3, 0.4, 0.5), "c1": (1.5, 2.0), "c2": (1.5, 2.0),
+        "dtheta_max": (0.25, 0.1 * np.pi, 0.4, np.pi / 2)}
 
 
 def main() -> None:
@@ -45,12 +47,12 @@ def main() -> None:
                                rng=np.random.default_rng(s), **kw).cost for s in range(args.seeds)]
             med[name] = float(np.median(costs))
         rows.append((kw, med))
-        print(kw, {k: round(v, 2) for k, v in med.items()}, flush=True)
+        print(kw, {k: round(v, 3) for k, v in med.items()}, flush=True)
     best = {name: min(r[1][name] for r in rows) for name in problems}
     score = lambda r: float(np.mean([r[1][n] / best[n] for n in problems]))  # noqa: E731
     print("\nranked (mean of median / best median over missions):")
     for kw, med in sorted(rows, key=score):
-        print(f"{score((kw, med)):.4f}  {kw}  " + "  ".join(f"{n.removeprefix('bridge-')} {v:.2f}" for n, v in med.items()))
+        print(f"{score((kw, med)):.4f}  {kw}  " + "  ".join(f"{n.removeprefix('bridge-')} {v:.3f}" for n, v in med.items()))
 
 
 if __name__ == "__main__":

@@ -237,7 +237,7 @@ class PlannerParams(_Model):
     iterations: Annotated[int, Field(ge=1, le=100000)] = 150
     w: Annotated[float, Field(ge=0, le=2, allow_inf_nan=False)] = 0.6
     w_end: Annotated[float, Field(ge=0, le=2, allow_inf_nan=False)] | None = Field(
-        0.5, description="inertia at the last iteration (linear decrease from w); null: constant w")
+        0.4, description="inertia at the last iteration (linear decrease from w); null: constant w")
     c1: Annotated[float, Field(ge=0, le=5, allow_inf_nan=False)] = 1.5
     c2: Annotated[float, Field(ge=0, le=5, allow_inf_nan=False)] = 2.0
     dtheta_max: Annotated[float, Field(gt=0, le=1.5707963267948966, allow_inf_nan=False)] = Field(

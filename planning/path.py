@@ -24,12 +24,12 @@ from scipy.interpolate import make_interp_spline
 
 from .geometry import smoothstep5
 
-ALONG_SHARE = 0.3  # a free waypoint slides along its leg at most this share of the spacing either way
-# Two neighbours then stay at least 0.4 of their nominal spacing apart.  Closer, the spline (its
-# knots fixed at the nominal spacing) nearly stops and kinks there, and the formation's heading
-# flicks faster than the time law resolves: at 0.35, 14 of 20 shrink plans broke max_accel for
-# an instant, at 0.45 14 of 20 shrink, 10 of 20 rotation, 5 of 20 alignment plans; at 0.3 all 100 plans of the five shipped missions (20 seeds)
-# pass the checker, and the optimum is 0.01-0.06 m shorter than at 0.2 (benchmarks/planner.py).
+ALONG_SHARE = 0.45  # a free waypoint slides along its leg at most this share of the spacing either way
+# Two neighbours then stay at least 0.1 of their nominal spacing apart, so they cannot swap.  So
+# close, the spline (its knots fixed at the nominal spacing) nearly stops and kinks there; the
+# trajectory copes (the formation heads along the chord, and the law slows where a UAV would
+# still exceed a limit: planning.trajectory).  20 seeds of the five shipped missions: 100 of 100
+# plans pass the checker, and the optimum is 0.01-0.1 m shorter than at 0.2 (benchmarks/planner.py).
 
 
 @dataclass(frozen=True)

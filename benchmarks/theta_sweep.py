@@ -2,12 +2,12 @@
 
 For every combination of the inertia w (start and end of its linear decrease), the acceleration
 coefficients c1, c2 and the step bound dtheta_max (|Δθ|; the paper's is π/2) of the paper's
-Eq. 1 update, plans every shipped mission on
+Eq. 1 update, plans every mission of benchmarks/planner.py on
 ``--seeds`` seeds at the paper's budget (100 particles x 150 iterations) and prints the median
 cost per mission and the mean, over missions, of the median relative to the best median any
 setting reached on that mission (1.000 = best everywhere).  Best first.
 
-    python benchmarks/theta_sweep.py [--seeds 10]
+    python benchmarks/theta_sweep.py [--seeds 20]
 """
 
 from __future__ import annotations
@@ -19,24 +19,22 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import itertools  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 from planning.mission import load_mission  # noqa: E402
 from planning.planner import build_problem  # noqa: E402
 from planning.pso import theta_pso  # noqa: E402
+from planner import MISSIONS  # noqa: E402  (benchmarks/planner.py: the same missions)
 
-MISSIONS = Path(__file__).resolve().parents[1] / "missions"
-GRID = {"w": (0.6,), "w_end": (0.3, 0.4, 0.5), "c1": (1.5, 2.0), "c2": (1.5, 2.0),
-        "dtheta_max": (0.25, 0.1 * np.pi, 0.4, np.pi / 2)}
+GRID = {"w": (0.6, 0.73), "w_end": (0.3, 0.4), "c1": (1.5, 2.0), "c2": (2.0,), "dtheta_max": (0.3, 0.5)}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--seeds", type=int, default=20)
     args = ap.parse_args()
-    problems = {p.stem: build_problem(load_mission(p)) for p in sorted(MISSIONS.glob("bridge-*.yaml"))}
+    problems = {p.stem: build_problem(load_mission(p)) for p in MISSIONS}
     rows = []
     for combo in itertools.product(*GRID.values()):
         kw = dict(zip(GRID, combo))

@@ -226,12 +226,15 @@ def iwp_attraction(paths: np.ndarray, iwps_xy: np.ndarray, seg: Segments | None 
 @dataclass(frozen=True)
 class TurnLimits:
     """What the turn cost needs: the nominal speed V and the outer UAV's speed limit v_out (m/s),
-    the turn's share of the acceleration budget a_turn (m/s^2), the formation radius r_F (m)."""
+    the turn's share of the acceleration budget a_turn (m/s^2), the formation radius r_F (m) and
+    the path acceleration a_ramp the formation slows and speeds up at (m/s^2; None: the time
+    lost braking is not charged)."""
 
     v_nom: float
     v_outer: float
     a_turn: float
     r_f: float
+    a_ramp: float | None = None
 
 
 def turn_cost(paths: np.ndarray, limits: TurnLimits | None, seg: Segments | None = None) -> np.ndarray:
@@ -243,7 +246,11 @@ def turn_cost(paths: np.ndarray, limits: TurnLimits | None, seg: Segments | None
     speed the turn allows, v(κ) = min(V, sqrt(a_turn / κ), v_out / (1 + κ r_F)), and J_T =
     Σ ds (V / v(κ) − 1): the extra metres the path would be at the nominal speed V.  So J1 + J_T
     is the flight time times V, and a path with a hairpin the checker would refuse at V costs
-    what flying it slowly costs.  Zero when ``limits`` is None or every turn is gentle.
+    what flying it slowly costs.  Slowing from V to v and back at a_ramp loses (V − v)² / (a_ramp V)
+    seconds, so J_T adds (V − v_min)² / a_ramp for the slowest point of the path: without it a
+    kink a few centimetres long (two waypoints slid together, the spline nearly stopping) cost
+    next to nothing however slowly it must be flown.  Zero when ``limits`` is None or every turn
+    is gentle.
 
     Only the samples where v(κ) can fall below V are evaluated: below κ* = min(a_turn / V²,
     (v_out / V − 1) / r_F) nothing binds, and for a turn of less than 90 degrees θ ≤ (π/2) sin θ,
@@ -268,7 +275,12 @@ def turn_cost(paths: np.ndarray, limits: TurnLimits | None, seg: Segments | None
     kappa = np.abs(np.arctan2(cross[i, j], dot[i, j])) / np.maximum(d, 1e-9)
     v = np.minimum.reduce([np.full_like(kappa, V), np.sqrt(limits.a_turn / np.maximum(kappa, 1e-12)),
                            limits.v_outer / (1.0 + kappa * limits.r_f)])
-    return np.bincount(i, weights=d * np.maximum(V / np.maximum(v, 1e-6) - 1.0, 0.0), minlength=n)
+    out = np.bincount(i, weights=d * np.maximum(V / np.maximum(v, 1e-6) - 1.0, 0.0), minlength=n)
+    if limits.a_ramp:
+        v_min = np.full(n, V)
+        np.minimum.at(v_min, i, v)
+        out += (V - v_min) ** 2 / limits.a_ramp
+    return out
 
 
 def total_cost(terms: dict[str, np.ndarray], beta: tuple[float, float, float], beta_r: float,

@@ -241,8 +241,8 @@ class PlannerParams(_Model):
     c1: Annotated[float, Field(ge=0, le=5, allow_inf_nan=False)] = 1.5
     c2: Annotated[float, Field(ge=0, le=5, allow_inf_nan=False)] = 2.0
     dtheta_max: Annotated[float, Field(gt=0, le=1.5707963267948966, allow_inf_nan=False)] = Field(
-        0.1 * 3.141592653589793, description="bound on each phase-angle increment |Δθ| (rad; the paper's π/2 "
-        "leaves the swarm no velocity limit)")
+        0.3, description="bound on each phase-angle increment |Δθ| (rad; the paper's π/2 leaves the swarm "
+        "no velocity limit)")
     beta: tuple[NonNeg, NonNeg, NonNeg] = (1.0, 1.0e5, 100.0)
     beta_r: NonNeg = 1.0
     beta_t: NonNeg = Field(1.0, description="weight of J_T, the metres the turns cost in time (0: the paper's J)")

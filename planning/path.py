@@ -26,10 +26,10 @@ from .geometry import smoothstep5
 
 ALONG_SHARE = 0.45  # a free waypoint slides along its leg at most this share of the spacing either way
 # Two neighbours then stay at least 0.1 of their nominal spacing apart, so they cannot swap.  So
-# close, the spline (its knots fixed at the nominal spacing) nearly stops and kinks there; the
-# trajectory copes (the formation heads along the chord, and the law slows where a UAV would
-# still exceed a limit: planning.trajectory).  20 seeds of the five shipped missions: 100 of 100
-# plans pass the checker, and the optimum is 0.01-0.1 m shorter than at 0.2 (benchmarks/planner.py).
+# close, the spline (its knots fixed at the nominal spacing) nearly stops and kinks there: J_T
+# charges the braking that needs (planning.costs.turn_cost) and the trajectory flies it within
+# the limits (planning.trajectory).  20 seeds of the five shipped missions: 100 of 100 plans pass
+# the checker, the optimum 0.01-0.1 m shorter than at 0.2 (benchmarks/planner.py).
 
 
 @dataclass(frozen=True)

@@ -254,7 +254,7 @@ def build_problem(m: Mission) -> PlanningProblem:
     candidates = find_iwps(site, c.r_q, rsf) if len(site) else []
     iwps = np.array([g.iwp for g in layout.gaps]).reshape(-1, 2)
     turns = TurnLimits(v_nom=c.ground_speed, v_outer=FILL * c.max_speed, a_turn=TURN_SHARE * FILL * c.max_accel,
-                       r_f=rf)
+                       r_f=rf, a_ramp=c.ground_speed / c.speed_ramp_s)
     return PlanningProblem(mission=m, layout=layout, obstacles=obstacles, safe_radius_plan=plan_sr,
                            safe_radius_true=true, z_band=z_band, z_band_true=z_band_true, iwps_xy=iwps, candidate_gaps=candidates,
                            notes=notes, turns=turns, box=box, structures_plan=st_plan, structures_true=st_true,

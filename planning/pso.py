@@ -98,7 +98,9 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
         theta       <- theta + Delta theta
         x           =  1/2 [(x_max - x_min) sin theta + x_max + x_min]
 
-    with r1, r2 uniform in [0, 1), drawn independently per particle, dimension and iteration
+    The initial swarm is a random path: positions uniform in the box (so theta = arcsin(2u - 1)),
+    increments uniform in [-pi/2, pi/2]; r1, r2 uniform in [0, 1), drawn independently per
+    particle, dimension and iteration
     (the paper prints r_1 twice; the second is r_2).  lambda_i / lambda_g are the personal /
     global best angles.  The inertia weight falls linearly from ``w`` to ``w_end`` over the run
     (``w_end=None`` keeps it constant).  ``callback(state)`` runs after every iteration;
@@ -112,7 +114,10 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
         raise ValueError(f"w_end must be a finite number >= 0 or None, got {w_end!r}")
     w_of = (lambda k: w) if w_end is None else (lambda k: w + (w_end - w) * (k - 1) / max(iters - 1, 1))
     d = lower.size
-    theta = rng.uniform(-HALF_PI, HALF_PI, size=(n, d))
+    # the algorithm's "random path connecting start and target": positions uniform in the box,
+    # their angles theta = arcsin(2u - 1) in [-pi/2, pi/2] (uniform angles would crowd the swarm
+    # against the walls, where sin is flat: the arcsine density)
+    theta = np.arcsin(rng.uniform(-1.0, 1.0, size=(n, d)))
     dtheta = rng.uniform(-HALF_PI, HALF_PI, size=(n, d))
     x = angle_to_position(theta, lower, upper)
     c = _evaluate(cost, x)

@@ -133,3 +133,20 @@ def test_the_j2_screen_never_changes_j2():
         plain = obstacle_violation(paths, obs, sr, None, seg)
         assert np.array_equal(obstacle_violation(paths, obs, sr, None, seg, screen), plain)
         assert (plain > 0).any()
+
+
+def test_jt_charges_the_braking_a_short_kink_needs():
+    """A kink one centimetre long costs next to nothing by its length, but the formation must slow
+    to the kink's speed and back: (V - v)^2 / a_ramp metres more."""
+    from planning.costs import TurnLimits, turn_cost
+
+    pts = [(x, 0.0, 10.0) for x in range(0, 11)] + [(10.01, 0.01, 10.0)] + [(x, 0.0, 10.0) for x in range(11, 21)]
+    kinked = paths(*pts)
+    straight = paths(*[(x, 0.0, 10.0) for x in range(0, 21)])
+    plain = TurnLimits(v_nom=3.0, v_outer=4.75, a_turn=1.66, r_f=2.2)
+    braking = TurnLimits(v_nom=3.0, v_outer=4.75, a_turn=1.66, r_f=2.2, a_ramp=0.75)
+    assert turn_cost(straight, braking)[0] == 0.0
+    extra = turn_cost(kinked, braking)[0] - turn_cost(kinked, plain)[0]
+    # the sharper corner turns 45 degrees within half a metre: v = sqrt(1.66 / 1.6) ~ 1 m/s at most
+    assert extra >= (3.0 - 1.1) ** 2 / 0.75
+    assert turn_cost(kinked, plain)[0] < 2.0

@@ -98,7 +98,7 @@ def test_dtheta_max_bounds_every_step_of_every_particle():
     angle) of the initial particle it came from: rebuild the initial swarm from the same seed."""
     lo, hi, n, d, k, cap = np.zeros(3), np.full(3, 10.0), 6, 3, 4, 1e-4
     res = theta_pso(sphere, lo, hi, particles=n, iterations=k, rng=np.random.default_rng(7), dtheta_max=cap)
-    theta0 = np.random.default_rng(7).uniform(-np.pi / 2, np.pi / 2, size=(n, d))
+    theta0 = np.arcsin(np.random.default_rng(7).uniform(-1.0, 1.0, size=(n, d)))
     best = np.arcsin(np.clip((2 * res.x - hi - lo) / (hi - lo), -1, 1))
     assert np.min(np.max(np.abs(theta0 - best), axis=1)) <= k * cap + 1e-12
     # and the paper's pi/2 lets the same run travel much further

@@ -48,7 +48,12 @@ async def fly_sim(mp: MissionPlan, tmp_path: Path, *, faults: tuple[str, ...] = 
             op = asyncio.create_task(operator(ex)) if operator else None
             res = await fly(ex, preflight_wait=20.0)
             if op is not None:
-                await asyncio.wait_for(op, 5.0)
+                try:
+                    await asyncio.wait_for(op, 5.0)
+                except TimeoutError:
+                    s = ex.summary()
+                    raise AssertionError(f"the flight ended (outcome {s['outcome']!r}, rule {s['abort_rule']!r}: "
+                                         f"{s['abort_reason']}) while the operator still waited") from None
     summary = json.loads((log_dir / "summary.json").read_text())
     events = [json.loads(line) for line in (log_dir / "events.jsonl").read_text().splitlines()]
     truth = [load_truth(truth_dir / f"truth-{n}.csv", mp.mission.frame) for n in range(1, mp.trajectories.n_uavs + 1)]

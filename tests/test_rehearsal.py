@@ -21,6 +21,7 @@ import pytest
 
 from planning.geometry import surface_distance
 from planning.mission import load_mission
+from sitl.wind import DEFAULT_TURB_FRACTION, SCALE_LENGTH_M
 
 from .gcs_helpers import SIM_FAST
 from .truth import load_truth
@@ -83,7 +84,12 @@ def test_run_flies_the_bundle_in_the_days_conditions_and_talks_json(tmp_path):
         first, last = (dict(zip(head, rows[k].split(","))) for k in (1, -1))
         assert float(first["battery_pct"]) == pytest.approx(70.0) and float(last["battery_pct"]) < 70.0
         wind_e = np.array([float(r.split(",")[head.index("wind_e")]) for r in rows[1:]])
-        assert wind_e.mean() == pytest.approx(-3.0, abs=0.5)
+        t = np.array([float(r.split(",")[head.index("t")]) for r in rows[1:]])
+        # the mean over the flight of Dryden turbulence (sigma 15 % of 3 m/s, tau = L / U) wanders
+        # about sigma sqrt(2 tau / T) from the day's mean: allow four of that (0.5 m/s at least)
+        sigma, tau = DEFAULT_TURB_FRACTION * 3.0, SCALE_LENGTH_M / 3.0
+        spread = sigma * np.sqrt(2.0 * tau / max(t[-1] - t[0], 2.0 * tau))
+        assert wind_e.mean() == pytest.approx(-3.0, abs=max(0.5, 4.0 * spread))
     tel = (log / "telemetry-1.csv").read_text().splitlines()
     col = tel[0].split(",").index("battery_pct")
     seen = [float(r.split(",")[col]) for r in tel[1:] if r.split(",")[col]]
@@ -173,7 +179,7 @@ def test_rehearsal_figures_agree_with_ground_truth(tmp_path):
         seps.append(sep)
     tot = report["totals"]
     assert tot["runs"] == 3 and tot["completed"] + tot["aborted"] == 3
-    assert tot["completion_rate"] == pytest.approx(tot["completed"] / 3)
+    assert tot["completion_rate"] == pytest.approx(tot["completed"] / 3, abs=5e-5)  # reported to 4 places
     assert sum(tot["abort_rules"].values()) == tot["aborted"]
     assert tot["true_min_separation_m"]["p50"] == pytest.approx(float(np.median(seps)), abs=0.01)
     assert tot["true_min_separation_m"]["min"] == pytest.approx(min(seps), abs=0.01)

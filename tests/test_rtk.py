@@ -213,7 +213,9 @@ def test_the_issue_flights_on_ground_truth(tmp_path, mission_path, planned):
     for name, (d, p) in procs.items():
         out[name] = p.communicate(timeout=420)[0]
     codes = {name: p.returncode for name, (_, p) in procs.items()}
-    assert codes == {"standalone": 5, "rtk": 0, "rtk-loss": 4}, (codes, {k: v[-1500:] for k, v in out.items()})
+    for name, want in {"standalone": 5, "rtk": 0, "rtk-loss": 4}.items():
+        # one assertion a run, so a failure shows that run's own last lines (pytest folds long ones)
+        assert codes[name] == want, f"{name}: exit {codes[name]}, not {want}:\n{out[name][-1200:]}"
 
     refusal = out["standalone"]
     assert "positioning - measured 3-D, h_acc up to 1.20 m" in refusal and "sim-1 (sysid 1)" in refusal

@@ -172,6 +172,12 @@ class Constraints(_Model):
     )
     speed_ramp_s: Positive = Field(4.0, description="time to accelerate 0 -> ground speed")
 
+    @property
+    def ramp_accel(self) -> float:
+        """The path acceleration the formation speeds up and slows down at (m/s^2): ground
+        speed over speed_ramp_s (the time law's A, and J_T's braking term)."""
+        return self.ground_speed / self.speed_ramp_s
+
 
 class Inspection(_Model):
     """Standoff band to the inspected surfaces and standalone photo waypoints."""

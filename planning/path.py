@@ -18,6 +18,7 @@ decoded with one matrix product (:meth:`PathLayout.sample`).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.interpolate import make_interp_spline
@@ -92,6 +93,39 @@ class PathLayout:
         contiguous: the cost terms work per component and run several times faster so."""
         nodes = self.decode(x)
         return np.moveaxis(np.matmul(nodes.transpose(2, 0, 1), self.basis.T), 0, -1)
+
+    @cached_property
+    def _sample_map(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """Per ENU component: the nodes a decision vector moves (cols), their columns of the
+        spline basis (L+1, k) and the samples' part from the nodes it never moves ((L+1,) m)."""
+        d = self.dimension
+        base = self.decode(np.zeros((1, d)))[0]                              # (n_nodes, 3)
+        moved = np.any(self.decode(np.eye(d)) != base, axis=0)              # (n_nodes, 3)
+        out = []
+        for c in range(3):
+            cols = np.flatnonzero(moved[:, c])
+            fixed = np.flatnonzero(~moved[:, c])
+            out.append((cols, np.ascontiguousarray(self.basis[:, cols]), self.basis[:, fixed] @ base[fixed, c]))
+        return out
+
+    def segment_components(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Decision vectors (n, d) -> six (n, L) arrays: each sampled path's segment components
+        dx, dy, dz and midpoints mx, my, mz (ENU m): what the cost needs
+        (:class:`planning.costs.Segments`).  The same values as :meth:`sample` then differencing,
+        to rounding, for less: each component's samples come from the few nodes the decision
+        vector moves, in sample-major order (a BLAS product with the swarm as its long side is
+        several times faster than with the 7-12 nodes as its inner side), so the arrays returned
+        are transposed views."""
+        nodes = self.decode(x)
+        diffs, mids = [], []
+        for c, (cols, basis, const) in enumerate(self._sample_map):
+            p = basis @ nodes[:, cols, c].T                                  # (L+1, n)
+            p += const[:, None]
+            diffs.append((p[1:] - p[:-1]).T)
+            m = p[1:] + p[:-1]
+            m *= 0.5
+            mids.append(m.T)
+        return (*diffs, *mids)
 
     def spline(self, x: np.ndarray):
         """The centroid path for one decision vector as a scipy BSpline of the chord parameter."""

@@ -16,7 +16,7 @@ from typing import Callable
 import numpy as np
 from shapely.geometry import LineString
 
-from .costs import CylinderScreen, StructureClearance, TurnLimits, cost_terms, total_cost
+from .costs import Segments, SiteScreen, StructureClearance, TurnLimits, cost_terms, total_cost
 from .formation import ShapeError, design_shape
 from .iwp import GapGeometry, find_iwps, gap_geometry
 from .mission import Mission, MissionError, MissionProblem
@@ -43,7 +43,7 @@ class PlanningProblem:
     box: tuple[float, float, float, float] | None = None  # where the centroid's waypoints may lie (ENU m)
     structures_plan: StructureClearance | None = None  # the prisms' and slabs' clearances with the margin
     structures_true: StructureClearance | None = None  # ... and without it
-    screen: CylinderScreen | None = None  # where J2 need not look (built from the planning-margin radii)
+    screen: SiteScreen | None = None  # where J2 need not look (built from the planning-margin clearances)
 
     @property
     def lower(self) -> np.ndarray:
@@ -55,14 +55,16 @@ class PlanningProblem:
 
     def terms(self, x: np.ndarray, *, planning_margin: bool = True) -> dict[str, np.ndarray]:
         """J1, J2, J3, JR, JT for decision vectors (n, d)."""
-        return self.path_terms(self.layout.sample(x), planning_margin=planning_margin)
+        seg = Segments.from_components(self.layout.segment_components(x))
+        return self.path_terms(None, planning_margin=planning_margin, seg=seg)
 
-    def path_terms(self, paths: np.ndarray, *, planning_margin: bool = True) -> dict[str, np.ndarray]:
-        """The cost terms of sampled paths (n, L+1, 3)."""
+    def path_terms(self, paths: np.ndarray | None, *, planning_margin: bool = True,
+                   seg: Segments | None = None) -> dict[str, np.ndarray]:
+        """The cost terms of sampled paths (n, L+1, 3), or of their segments ``seg``."""
         sr = self.safe_radius_plan if planning_margin else self.safe_radius_true
         band = self.z_band if planning_margin else self.z_band_true
         st = self.structures_plan if planning_margin else self.structures_true
-        return cost_terms(paths, self.obstacles, sr, band, self.iwps_xy, self.turns, st, self.screen)
+        return cost_terms(paths, self.obstacles, sr, band, self.iwps_xy, self.turns, st, self.screen, seg)
 
     def cost(self, x: np.ndarray) -> np.ndarray:
         """J (Eq. 9, + J_T) for decision vectors (n, d) -> (n,)."""
@@ -254,12 +256,13 @@ def build_problem(m: Mission) -> PlanningProblem:
     candidates = find_iwps(site, c.r_q, rsf) if len(site) else []
     iwps = np.array([g.iwp for g in layout.gaps]).reshape(-1, 2)
     turns = TurnLimits(v_nom=c.ground_speed, v_outer=FILL * c.max_speed, a_turn=TURN_SHARE * FILL * c.max_accel,
-                       r_f=rf, a_ramp=c.ground_speed / c.speed_ramp_s)
+                       r_f=rf, a_ramp=c.ramp_accel)
     return PlanningProblem(mission=m, layout=layout, obstacles=obstacles, safe_radius_plan=plan_sr,
                            safe_radius_true=true, z_band=z_band, z_band_true=z_band_true, iwps_xy=iwps, candidate_gaps=candidates,
                            notes=notes, turns=turns, box=box, structures_plan=st_plan, structures_true=st_true,
-                           screen=CylinderScreen.build(obstacles, plan_sr.max(axis=0), (e0, e1, n0, n1))
-                           if obstacles.size else None)
+                           screen=SiteScreen.build(obstacles, plan_sr.max(axis=0) if obstacles.size else np.zeros(0),
+                                                   (e0, e1, n0, n1), structures=st_plan)
+                           if obstacles.size or st_plan is not None else None)
 
 
 OPTIMISERS = {"theta": theta_pso, "cartesian": cartesian_pso}

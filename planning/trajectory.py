@@ -206,7 +206,7 @@ def build_trajectories(plan: CentroidPlan, *, rate_hz: float | None = None,
     slow = np.ones(s_g.size)
     reach = max(1, int(round(SLOW_REACH_M / (s_g[1] - s_g[0]))))
     for attempt in range(SLOW_PASSES + 1):
-        law = time_law(s_g, d1, d2, v_nom=c.ground_speed, a_nom=c.ground_speed / c.speed_ramp_s,
+        law = time_law(s_g, d1, d2, v_nom=c.ground_speed, a_nom=c.ramp_accel,
                        v_max=c.max_speed, a_max=c.max_accel, x_scale=slow)
         T_path = law.duration_s
         t_f = np.arange(-round(T_to / dtf), round((T_path + HOLD_S) / dtf) + 1) * dtf

@@ -116,23 +116,41 @@ def test_jt_charges_a_hairpin_what_flying_it_slowly_costs():
 
 
 def test_the_j2_screen_never_changes_j2():
-    """The raster screen only skips midpoints that clear every safe radius: J2 with and without it
-    is the same on random obstacles, radii varying along the path, and paths that leave the raster."""
-    from planning.costs import CylinderScreen, Segments
+    """The raster screen only skips midpoints that clear every safe radius and grown solid: J2 with
+    and without it is the same on random cylinders, prisms and slabs, radii and clearances varying
+    along the path, and paths that leave the raster; a screen drawn without the structures does
+    not screen them."""
+    from planning.costs import Segments, SiteScreen, StructureClearance
+    from planning.site import polygon_solid
 
     rng = np.random.default_rng(7)
+    solids_hit = 0
     for _ in range(20):
         K, L = 6, 60
         obs = np.column_stack([rng.uniform(0, 50, K), rng.uniform(0, 40, K), rng.uniform(0.1, 2, K),
                                rng.uniform(5, 15, K)])
         sr = obs[None, :, 2] + rng.uniform(1.0, 4.0, (L, K))
+        solids = []
+        for j in range(3):
+            cx, cy = rng.uniform(0, 50), rng.uniform(0, 40)
+            w, d = rng.uniform(1, 6, 2)
+            base = 0.0 if j == 0 else rng.uniform(6, 12)
+            solids.append(polygon_solid(f"s{j}", "wall", "prism" if base == 0 else "slab",
+                                        [(cx, cy), (cx + w, cy), (cx + w, cy + d), (cx, cy + d)], base, base + 2))
+        st = StructureClearance(tuple(solids), rng.uniform(1.0, 3.0, L), 1.5)
         paths = np.cumsum(rng.normal(0, 1.5, (40, L + 1, 3)), axis=1) + np.array([25.0, 20.0, 8.0])
         paths[:3] += np.array([60.0, 0.0, 0.0])  # some off the raster entirely
-        screen = CylinderScreen.build(obs, sr.max(axis=0), (0.0, 50.0, 0.0, 40.0), cell=0.7, pad=2.0)
+        screen = SiteScreen.build(obs, sr.max(axis=0), (0.0, 50.0, 0.0, 40.0), cell=0.7, pad=2.0, structures=st)
         seg = Segments.of(paths)
         plain = obstacle_violation(paths, obs, sr, None, seg)
         assert np.array_equal(obstacle_violation(paths, obs, sr, None, seg, screen), plain)
         assert (plain > 0).any()
+        with_st = obstacle_violation(paths, obs, sr, st, seg)
+        assert np.allclose(obstacle_violation(paths, obs, sr, st, seg, screen), with_st, rtol=0, atol=1e-15)
+        solids_hit += int((with_st * (L * (K + 3)) > plain * (L * K) + 1e-9).sum())
+        cyl_only = SiteScreen.build(obs, sr.max(axis=0), (0.0, 50.0, 0.0, 40.0), cell=0.7, pad=2.0)
+        assert np.allclose(obstacle_violation(paths, obs, sr, st, seg, cyl_only), with_st, rtol=0, atol=1e-15)
+    assert solids_hit > 20  # paths did reach into the solids' grown volumes
 
 
 def test_jt_charges_the_braking_a_short_kink_needs():
@@ -150,3 +168,26 @@ def test_jt_charges_the_braking_a_short_kink_needs():
     # the sharper corner turns 45 degrees within half a metre: v = sqrt(1.66 / 1.6) ~ 1 m/s at most
     assert extra >= (3.0 - 1.1) ** 2 / 0.75
     assert turn_cost(kinked, plain)[0] < 2.0
+
+
+@pytest.mark.parametrize("name", ["bridge-rotation", "bridge-three-gaps"])
+def test_the_swarms_segments_come_straight_from_the_decision_vectors(name):
+    """The cost takes each path's segments from the decision vector in one affine map
+    (PathLayout.segment_components): the same segments, and so the same cost terms, as sampling
+    the spline and differencing the samples."""
+    from pathlib import Path
+
+    from planning.costs import Segments
+    from planning.mission import load_mission
+    from planning.planner import build_problem
+
+    pr = build_problem(load_mission(Path(__file__).resolve().parents[1] / "missions" / f"{name}.yaml"))
+    x = np.random.default_rng(3).uniform(pr.lower, pr.upper, size=(50, pr.lower.size))
+    direct = Segments.from_components(pr.layout.segment_components(x))
+    sampled = Segments.of(pr.layout.sample(x))
+    for f in ("dx", "dy", "dz", "mx", "my", "mz", "h", "s"):
+        assert np.allclose(getattr(direct, f), getattr(sampled, f), rtol=0, atol=1e-9), f
+    a, b = pr.terms(x), pr.path_terms(pr.layout.sample(x))
+    for k in a:
+        assert np.allclose(a[k], b[k], rtol=1e-12, atol=1e-12), k
+    assert (b["J2"] > 0).any() and (b["JT"] > 0).any()  # the terms that could differ do not vanish

@@ -1,8 +1,8 @@
 """θ-PSO settings sweep: the shipped settings are chosen by evidence (issue 11, point 5).
 
 For every combination of the inertia w (start and end of its linear decrease), the acceleration
-coefficients c1, c2 and the step bound dtheta_max (|Δθ|; the paper's is π/2) of the paper's
-Eq. 1 update, plans every mission of benchmarks/planner.py on
+coefficients c1, c2, the step bound dtheta_max (|Δθ|; the paper's is π/2) of the paper's Eq. 1
+update and the growing neighbourhood of its social term (None: the paper's global best), plans every mission of benchmarks/planner.py on
 ``--seeds`` seeds at the paper's budget (100 particles x 150 iterations) and prints the median
 cost per mission and the mean, over missions, of the median relative to the best median any
 setting reached on that mission (1.000 = best everywhere).  Best first.
@@ -27,7 +27,11 @@ from planning.planner import build_problem  # noqa: E402
 from planning.pso import theta_pso  # noqa: E402
 from planner import MISSIONS  # noqa: E402  (benchmarks/planner.py: the same missions)
 
-GRID = {"w": (0.6, 0.73), "w_end": (0.3, 0.4), "c1": (1.5, 2.0), "c2": (2.0,), "dtheta_max": (0.3, 0.5)}
+# the last sweep: the growing neighbourhood about the earlier sweep's shipped setting (w 0.6 -> 0.4,
+# c1 1.5, c2 2.0, dtheta_max 0.3; that sweep's grid, w (0.6, 0.73) x w_end (0.3, 0.4) x c1 (1.5, 2.0)
+# x dtheta_max (0.3, 0.5) with the global best, is in docs/method.md)
+GRID = {"w": (0.6, 0.7), "w_end": (0.4,), "c1": (1.5,), "c2": (2.0,), "dtheta_max": (0.3,),
+        "neighbourhood_growth": (None, 0.7, 0.85, 1.0)}
 
 
 def main() -> None:

@@ -236,12 +236,13 @@ class Reconfiguration(_Model):
 
 class PlannerParams(_Model):
     """theta-PSO parameters (paper: swarm 100, waypoints 7, iterations 150).  The paper gives no
-    w, c1, c2; these defaults were chosen by ``benchmarks/theta_sweep.py`` (docs/method.md)."""
+    w, c1, c2; these defaults, the step bound and the growing neighbourhood were chosen by
+    ``benchmarks/theta_sweep.py`` (docs/method.md)."""
 
     particles: Annotated[int, Field(ge=2, le=100000)] = 100
     waypoints: Annotated[int, Field(ge=1, le=100)] = 7
     iterations: Annotated[int, Field(ge=1, le=100000)] = 150
-    w: Annotated[float, Field(ge=0, le=2, allow_inf_nan=False)] = 0.6
+    w: Annotated[float, Field(ge=0, le=2, allow_inf_nan=False)] = 0.7
     w_end: Annotated[float, Field(ge=0, le=2, allow_inf_nan=False)] | None = Field(
         0.4, description="inertia at the last iteration (linear decrease from w); null: constant w")
     c1: Annotated[float, Field(ge=0, le=5, allow_inf_nan=False)] = 1.5
@@ -249,6 +250,9 @@ class PlannerParams(_Model):
     dtheta_max: Annotated[float, Field(gt=0, le=1.5707963267948966, allow_inf_nan=False)] = Field(
         0.3, description="bound on each phase-angle increment |Δθ| (rad; the paper's π/2 leaves the swarm "
         "no velocity limit)")
+    neighbourhood_growth: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] | None = Field(
+        0.85, description="share of the iterations over which each particle's social attractor grows from its "
+        "ring neighbours' best to the swarm's (null: the paper's global best throughout)")
     beta: tuple[NonNeg, NonNeg, NonNeg] = (1.0, 1.0e5, 100.0)
     beta_r: NonNeg = 1.0
     beta_t: NonNeg = Field(1.0, description="weight of J_T, the metres the turns cost in time (0: the paper's J)")

@@ -283,7 +283,8 @@ def plan_path(m: Mission, *, seed: int | None = None, rng: np.random.Generator |
     if rng is None:
         rng = np.random.default_rng(m.planner.seed if seed is None else seed)
     p = m.planner
-    kwargs = {"w": p.w, "c1": p.c1, "c2": p.c2, "w_end": p.w_end, "dtheta_max": p.dtheta_max} if optimiser == "theta" else {}
+    kwargs = {"w": p.w, "c1": p.c1, "c2": p.c2, "w_end": p.w_end, "dtheta_max": p.dtheta_max,
+              "neighbourhood_growth": p.neighbourhood_growth} if optimiser == "theta" else {}
     t0 = time.perf_counter()
     res = OPTIMISERS[optimiser](problem.cost, problem.lower, problem.upper, particles=p.particles,
                                 iterations=p.iterations, rng=rng, callback=callback, **kwargs)

@@ -84,9 +84,29 @@ def angle_to_position(theta: np.ndarray, lower: np.ndarray, upper: np.ndarray) -
     return 0.5 * ((upper - lower) * np.sin(theta) + upper + lower)
 
 
+def ring_radius(k: int, n: int, iterations: int, growth: float | None) -> int:
+    """The ring neighbourhood's radius at iteration k (from 1) of a swarm of n: it grows as
+    1 + floor(n / 2) (k / (growth K))^2 from the two nearest neighbours (k = 1) to the whole
+    swarm at k = growth K and after; ``growth`` None: the whole swarm throughout."""
+    if growth is None:
+        return n // 2
+    return min(n // 2, int(round(1 + (n // 2) * min(1.0, k / (growth * iterations)) ** 2)))
+
+
+def neighbourhood_best(pbest_cost: np.ndarray, radius: int) -> np.ndarray:
+    """For each particle i of a ring (indices mod n), the index of the lowest personal-best cost
+    among particles i - radius .. i + radius; the swarm's best for everyone once the ring
+    covers the swarm (radius >= n / 2)."""
+    n = pbest_cost.size
+    if 2 * radius + 1 >= n:
+        return np.full(n, int(np.argmin(pbest_cost)))
+    idx = (np.arange(n)[:, None] + np.arange(-radius, radius + 1)[None, :]) % n
+    return idx[np.arange(n), np.argmin(pbest_cost[idx], axis=1)]
+
+
 def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: int = 150,
               rng: np.random.Generator, w: float = 0.6, c1: float = 2.0, c2: float = 1.5,
-              w_end: float | None = 0.1, dtheta_max: float = HALF_PI,
+              w_end: float | None = 0.1, dtheta_max: float = HALF_PI, neighbourhood_growth: float | None = None,
               callback: Callable[[PSOState], bool | None] | None = None) -> PSOResult:
     """Minimise ``cost`` over the box [lower, upper] with the angle-encoded PSO (Eq. 1).
 
@@ -103,13 +123,23 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
     particle, dimension and iteration
     (the paper prints r_1 twice; the second is r_2).  lambda_i / lambda_g are the personal /
     global best angles.  The inertia weight falls linearly from ``w`` to ``w_end`` over the run
-    (``w_end=None`` keeps it constant).  ``callback(state)`` runs after every iteration;
+    (``w_end=None`` keeps it constant).
+
+    ``neighbourhood_growth`` (None: the paper's global best throughout) makes lambda_g the best
+    personal best of the particle's ring neighbourhood, which grows from its two nearest
+    neighbours to the whole swarm by iteration ``neighbourhood_growth`` x ``iterations``
+    (:func:`ring_radius`; Suganthan's growing neighbourhood, 1999).  Eq. 1 is unchanged; until
+    the ring covers the swarm, parts of it explore other basins instead of all following the
+    first good one.  The result is always the swarm's best.  ``callback(state)`` runs after every iteration;
     returning True stops the run.  Returns a :class:`PSOResult`; ``history`` has
     iterations + 1 entries.
     """
     lower, upper, n, iters = _check_args(lower, upper, particles, iterations, rng, w, c1, c2)
     if not (np.isfinite(dtheta_max) and 0 < dtheta_max <= HALF_PI):
         raise ValueError(f"dtheta_max must be in (0, pi/2] rad, got {dtheta_max!r}")
+    if neighbourhood_growth is not None and not (np.isfinite(neighbourhood_growth) and 0 < neighbourhood_growth <= 1):
+        raise ValueError(f"neighbourhood_growth must be in (0, 1] (a share of the iterations) or None, "
+                         f"got {neighbourhood_growth!r}")
     if w_end is not None and (not np.isfinite(w_end) or w_end < 0):
         raise ValueError(f"w_end must be a finite number >= 0 or None, got {w_end!r}")
     w_of = (lambda k: w) if w_end is None else (lambda k: w + (w_end - w) * (k - 1) / max(iters - 1, 1))
@@ -129,7 +159,8 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
     for it in range(1, iters + 1):
         r1 = rng.random((n, d))
         r2 = rng.random((n, d))
-        dtheta = w_of(it) * dtheta + c1 * r1 * (pbest_theta - theta) + c2 * r2 * (pbest_theta[g] - theta)
+        social = pbest_theta[neighbourhood_best(pbest_cost, ring_radius(it, n, iters, neighbourhood_growth))]
+        dtheta = w_of(it) * dtheta + c1 * r1 * (pbest_theta - theta) + c2 * r2 * (social - theta)
         np.clip(dtheta, -dtheta_max, dtheta_max, out=dtheta)
         theta = np.clip(theta + dtheta, -HALF_PI, HALF_PI)
         x = angle_to_position(theta, lower, upper)

@@ -85,6 +85,8 @@ def test_infinite_and_nan_costs_are_tolerated():
     ({"w": -1.0}, "w must"),
     ({"dtheta_max": 0.0}, "dtheta_max"),
     ({"dtheta_max": 2.0}, "dtheta_max"),
+    ({"neighbourhood_growth": 0.0}, "neighbourhood_growth"),
+    ({"neighbourhood_growth": 1.5}, "neighbourhood_growth"),
 ])
 def test_eager_value_errors(kwargs, match):
     args = {"lower": [0.0], "upper": [1.0], "particles": 4, "iterations": 2, "rng": np.random.default_rng(0)}
@@ -105,6 +107,47 @@ def test_dtheta_max_bounds_every_step_of_every_particle():
     free = theta_pso(sphere, lo, hi, particles=n, iterations=k, rng=np.random.default_rng(7))
     far = np.arcsin(np.clip((2 * free.x - hi - lo) / (hi - lo), -1, 1))
     assert np.min(np.max(np.abs(theta0 - far), axis=1)) > 100 * k * cap
+
+
+def test_ring_neighbourhood_hand_values():
+    from planning.pso import neighbourhood_best, ring_radius
+
+    costs = np.array([5.0, 1.0, 4.0, 3.0, 2.0, 6.0, 7.0, 8.0])
+    # radius 1: each particle sees itself and the particles either side, round the ring
+    assert neighbourhood_best(costs, 1).tolist() == [1, 1, 1, 4, 4, 4, 5, 0]
+    assert neighbourhood_best(costs, 2).tolist() == [1, 1, 1, 1, 4, 4, 4, 1]
+    assert neighbourhood_best(costs, 4).tolist() == [1] * 8  # the whole ring: the global best
+    # 100 particles, 150 iterations, whole swarm from 0.85 x 150 = 127.5 on
+    radii = [ring_radius(k, 100, 150, 0.85) for k in range(1, 151)]
+    assert radii[0] == 1 and radii[63] == round(1 + 50 * (64 / 127.5) ** 2) == 14
+    assert all(a <= b for a, b in zip(radii, radii[1:])) and radii[127] == 50 and radii[100] == 32
+    assert ring_radius(1, 100, 150, None) == 50
+
+
+def test_the_social_term_follows_the_neighbourhood_best():
+    """Eq. 1 with w = c1 = 0: every particle's first step goes c2 r2 of the way to the best of its
+    ring neighbourhood (radius 1 at the first iteration), not to the swarm's best; rebuilt from the
+    seed and compared with the points the cost was asked for."""
+    seen = []
+
+    def recording(x):
+        seen.append(x.copy())
+        return sphere(x)
+
+    lo, hi, n, d, c2 = np.full(2, -1.0), np.full(2, 1.0), 10, 2, 1.2
+    theta_pso(recording, lo, hi, particles=n, iterations=20, rng=np.random.default_rng(3), w=0.0, c1=0.0, c2=c2,
+              dtheta_max=1.5, neighbourhood_growth=1.0)
+    rng = np.random.default_rng(3)
+    theta0 = np.arcsin(rng.uniform(-1.0, 1.0, size=(n, d)))
+    rng.uniform(-np.pi / 2, np.pi / 2, size=(n, d))  # the initial increments (w = 0 forgets them)
+    rng.random((n, d))  # r1
+    r2 = rng.random((n, d))
+    cost0 = sphere(np.sin(theta0))
+    nb = [min((i - 1) % n, i, (i + 1) % n, key=lambda j: cost0[j]) for i in range(n)]
+    step = np.clip(c2 * r2 * (theta0[nb] - theta0), -1.5, 1.5)
+    expect = np.sin(np.clip(theta0 + step, -np.pi / 2, np.pi / 2))
+    assert np.allclose(seen[1], expect, rtol=0, atol=1e-12)
+    assert len(set(nb)) > 1  # the neighbourhoods' bests differ: a global best would not give this
 
 
 def test_cost_with_wrong_shape_is_an_error():

@@ -32,7 +32,9 @@ async def connect_preflight(pilot, app) -> None:
     await pilot.press("c")
     await until(pilot, lambda: s.executor is not None, 60, "connection")
     await pilot.press("f")
-    await until(pilot, lambda: s.executor.phase in ("ready", "refused"), 30, "preflight")
+    # preflight proves the return again at the live positions (planning.return_proof, in a thread):
+    # seconds on a desk machine, 35-53 s measured on a slow shared one; the bound only ends a hang
+    await until(pilot, lambda: s.executor.phase in ("ready", "refused"), 120, "preflight")
     assert s.executor.phase == "ready", [str(i) for i in s.executor.preflight_report.failures]
 
 
@@ -163,6 +165,8 @@ async def test_tui_shows_the_bundles_digest_and_whether_it_was_rehearsed(tmp_pat
         (rehearsals / "monday" / "rehearsal.json").write_text(json.dumps(
             {"plan_digest": flown.provenance.digest, "totals": {"runs": 6, "completed": 5, "failures": 0}}))
         (rehearsals / "other.json").write_text("{}")
-        await pilot.press("p")  # the bundle is checked again, and the rehearsals looked up again
-        await until(pilot, lambda: "rehearsed: ok: 5/6 completed" in app.query_one(SafetyPanel).render().plain, 20,
+        # the bundle is checked again (planned again to check its digest, in a thread: about 30 s on a
+        # slow shared machine), and the rehearsals looked up again
+        await pilot.press("p")
+        await until(pilot, lambda: "rehearsed: ok: 5/6 completed" in app.query_one(SafetyPanel).render().plain, 90,
                     "the rehearsal found")

@@ -2,7 +2,8 @@
 
 For every combination of the inertia w (start and end of its linear decrease), the acceleration
 coefficients c1, c2, the step bound dtheta_max (|Δθ|; the paper's is π/2) of the paper's Eq. 1
-update and the growing neighbourhood of its social term (None: the paper's global best), plans every mission of benchmarks/planner.py on
+update and the growing neighbourhood of its social term (None: the paper's global best), plans
+every mission of benchmarks/planner.py on
 ``--seeds`` seeds at the paper's budget (100 particles x 150 iterations) and prints the median
 cost per mission and the mean, over missions, of the median relative to the best median any
 setting reached on that mission (1.000 = best everywhere).  Best first.

@@ -89,12 +89,11 @@ def structure_violation(paths: np.ndarray | None, sc: StructureClearance | None,
 
     ``cand``: flat indices (into the n x L midpoints) of the only midpoints that may be near a
     solid (:meth:`SiteScreen.flags`); None: all."""
-    n = seg.n if seg is not None else paths.shape[0]
+    seg = seg or Segments.of(paths)
+    n, L = seg.n, seg.L
     out = np.zeros(n)
     if sc is None or not sc.solids:
         return out
-    seg = seg or Segments.of(paths)
-    L = seg.L
     if cand is None:
         cand = np.arange(n * L)
     if cand.size == 0:
@@ -176,10 +175,6 @@ class SiteScreen:
         idx *= ny
         idx += fy.astype(np.intp)
         return self.near.ravel()[idx]
-
-    def candidates(self, x: np.ndarray, y: np.ndarray, flag: np.uint8 = NEAR_CYLINDER) -> np.ndarray:
-        """Flat indices of the points (1-D x, y, m) in cells carrying ``flag``."""
-        return np.flatnonzero(self.flags(x, y) & flag)
 
 
 def obstacle_violation(paths: np.ndarray | None, obstacles: np.ndarray, safe_radius: np.ndarray,
@@ -263,9 +258,9 @@ def iwp_attraction(paths: np.ndarray | None, iwps_xy: np.ndarray, seg: Segments 
     nodes at fixed spline parameters an optimiser could otherwise lower J_R by bunching the
     waypoints (and so the nodes) near an IWP, or stretching the segments that approach one,
     without a better path (measured: SPSO did both).  Zero when there are no IWPs."""
-    if iwps_xy.shape[0] == 0:
-        return np.zeros(seg.n if seg is not None else paths.shape[0])
     seg = seg or Segments.of(paths)
+    if iwps_xy.shape[0] == 0:
+        return np.zeros(seg.n)
     x, y = seg.mx, seg.my  # segment midpoints: the midpoint rule of the mean along the path
     acc = None
     for cx, cy in iwps_xy:
@@ -315,10 +310,10 @@ def turn_cost(paths: np.ndarray | None, limits: TurnLimits | None, seg: Segments
     Only the samples where v(κ) can fall below V are evaluated: below κ* = min(a_turn / V²,
     (v_out / V − 1) / r_F) nothing binds, and for a turn of less than 90 degrees θ ≤ (π/2) sin θ,
     so a sample with dot > 0 and (π/2)|cross| ≤ κ* |a| |b| ds costs nothing."""
-    n, L = (seg.n, seg.L) if seg is not None else (paths.shape[0], paths.shape[1] - 1)
-    if limits is None or L < 2:
-        return np.zeros(n)
     seg = seg or Segments.of(paths)
+    n = seg.n
+    if limits is None or seg.L < 2:
+        return np.zeros(n)
     dx, dy, h = seg.dx, seg.dy, seg.h
     ha, hb = h[:, :-1], h[:, 1:]
     # in place where it can be: this runs on every swarm evaluation

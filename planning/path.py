@@ -114,7 +114,7 @@ class PathLayout:
         (:class:`planning.costs.Segments`).  The same values as :meth:`sample` then differencing,
         to rounding, for less: each component's samples come from the few nodes the decision
         vector moves, in sample-major order (a BLAS product with the swarm as its long side is
-        several times faster than with the 7-12 nodes as its inner side), so the arrays returned
+        faster than with the 7-12 nodes as its inner side), so the arrays returned
         are transposed views."""
         nodes = self.decode(x)
         diffs, mids = [], []

@@ -130,9 +130,10 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
     neighbours to the whole swarm by iteration ``neighbourhood_growth`` x ``iterations``
     (:func:`ring_radius`; Suganthan's growing neighbourhood, 1999).  Eq. 1 is unchanged; until
     the ring covers the swarm, parts of it explore other basins instead of all following the
-    first good one.  The result is always the swarm's best.  ``callback(state)`` runs after every iteration;
-    returning True stops the run.  Returns a :class:`PSOResult`; ``history`` has
-    iterations + 1 entries.
+    first good one.  The result is always the swarm's best.
+
+    ``callback(state)`` runs after every iteration; returning True stops the run.  Returns a
+    :class:`PSOResult`; ``history`` has iterations + 1 entries.
     """
     lower, upper, n, iters = _check_args(lower, upper, particles, iterations, rng, w, c1, c2)
     if not (np.isfinite(dtheta_max) and 0 < dtheta_max <= HALF_PI):

@@ -9,6 +9,7 @@ Randomness comes only from the ``rng`` :class:`numpy.random.Generator` passed in
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -69,8 +70,8 @@ def _check_args(lower, upper, particles, iterations, rng, w, c1, c2):
     return lower, upper, int(particles), int(iterations)
 
 
-def _evaluate(cost: CostFn, x: np.ndarray) -> np.ndarray:
-    c = np.asarray(cost(x), dtype=float)
+def _evaluate(cost: CostFn, x: np.ndarray, bound: np.ndarray | None = None) -> np.ndarray:
+    c = np.asarray(cost(x) if bound is None else cost(x, bound), dtype=float)
     if c.shape != (x.shape[0],):
         raise ValueError(f"cost must return an array of shape ({x.shape[0]},), got {c.shape}")
     # NaN would poison every comparison: treat it as the worst cost.
@@ -81,7 +82,12 @@ def angle_to_position(theta: np.ndarray, lower: np.ndarray, upper: np.ndarray) -
     """Eq. 1, third line: x = 1/2 [(x_max - x_min) sin(theta) + x_max + x_min].
 
     Maps any theta to [lower, upper] (the bounds are reached at theta = -pi/2 and +pi/2)."""
-    return 0.5 * ((upper - lower) * np.sin(theta) + upper + lower)
+    x = np.sin(theta)
+    x *= upper - lower
+    x += upper
+    x += lower
+    x *= 0.5
+    return x
 
 
 def ring_radius(k: int, n: int, iterations: int, growth: float | None) -> int:
@@ -100,14 +106,22 @@ def neighbourhood_best(pbest_cost: np.ndarray, radius: int) -> np.ndarray:
     n = pbest_cost.size
     if 2 * radius + 1 >= n:
         return np.full(n, int(np.argmin(pbest_cost)))
-    idx = (np.arange(n)[:, None] + np.arange(-radius, radius + 1)[None, :]) % n
+    idx = _ring(n, radius)
     return idx[np.arange(n), np.argmin(pbest_cost[idx], axis=1)]
+
+
+@functools.lru_cache(maxsize=256)
+def _ring(n: int, radius: int) -> np.ndarray:
+    """(n, 2 radius + 1): row i holds i - radius .. i + radius mod n (read-only)."""
+    idx = (np.arange(n)[:, None] + np.arange(-radius, radius + 1)[None, :]) % n
+    idx.flags.writeable = False
+    return idx
 
 
 def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: int = 150,
               rng: np.random.Generator, w: float = 0.6, c1: float = 2.0, c2: float = 1.5,
               w_end: float | None = 0.1, dtheta_max: float = HALF_PI, neighbourhood_growth: float | None = None,
-              callback: Callable[[PSOState], bool | None] | None = None) -> PSOResult:
+              bounded: bool = False, callback: Callable[[PSOState], bool | None] | None = None) -> PSOResult:
     """Minimise ``cost`` over the box [lower, upper] with the angle-encoded PSO (Eq. 1).
 
     Each particle is a phase-angle vector theta in [-pi/2, pi/2]^d with increment Delta theta in
@@ -131,6 +145,11 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
     (:func:`ring_radius`; Suganthan's growing neighbourhood, 1999).  Eq. 1 is unchanged; until
     the ring covers the swarm, parts of it explore other basins instead of all following the
     first good one.  The result is always the swarm's best.
+
+    ``bounded``: after the first swarm, call ``cost(x, bound)`` with ``bound`` the particles'
+    personal-best costs (n,).  The run only asks whether a particle beat its personal best, so
+    the cost may return, for a particle that did not, any value >= its bound instead of its cost
+    (and skip the work: :meth:`planning.planner.PlanningProblem.cost`); the run is then the same.
 
     ``callback(state)`` runs after every iteration; returning True stops the run.  Returns a
     :class:`PSOResult`; ``history`` has iterations + 1 entries.
@@ -158,14 +177,24 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
     nfev, stopped = n, False
     it = 0
     for it in range(1, iters + 1):
-        r1 = rng.random((n, d))
-        r2 = rng.random((n, d))
+        r1, r2 = rng.random((2, n, d))  # the same numbers as two draws of (n, d) in turn
         social = pbest_theta[neighbourhood_best(pbest_cost, ring_radius(it, n, iters, neighbourhood_growth))]
-        dtheta = w_of(it) * dtheta + c1 * r1 * (pbest_theta - theta) + c2 * r2 * (social - theta)
-        np.clip(dtheta, -dtheta_max, dtheta_max, out=dtheta)
-        theta = np.clip(theta + dtheta, -HALF_PI, HALF_PI)
+        # dtheta = w dtheta + c1 r1 (lambda_i - theta) + c2 r2 (lambda_g - theta), in place
+        dtheta *= w_of(it)
+        r1 *= c1
+        r1 *= pbest_theta - theta
+        dtheta += r1
+        r2 *= c2
+        social -= theta
+        r2 *= social
+        dtheta += r2
+        np.maximum(dtheta, -dtheta_max, out=dtheta)
+        np.minimum(dtheta, dtheta_max, out=dtheta)
+        theta = theta + dtheta
+        np.maximum(theta, -HALF_PI, out=theta)
+        np.minimum(theta, HALF_PI, out=theta)
         x = angle_to_position(theta, lower, upper)
-        c = _evaluate(cost, x)
+        c = _evaluate(cost, x, pbest_cost if bounded else None)
         nfev += n
         better = c < pbest_cost
         pbest_theta[better] = theta[better]
@@ -184,13 +213,14 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
 
 def cartesian_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: int = 150,
                   rng: np.random.Generator, w: float = 0.7298, c1: float = 1.49618, c2: float = 1.49618,
-                  vmax_fraction: float = 0.2,
+                  vmax_fraction: float = 0.2, bounded: bool = False,
                   callback: Callable[[PSOState], bool | None] | None = None) -> PSOResult:
     """Standard (Cartesian-encoded) global-best PSO on the same box, the paper's baseline.
 
     Velocities are clamped to ``vmax_fraction`` of each dimension's range and positions are
     clipped to the bounds (a particle hitting a wall loses that velocity component).  r1, r2 are
-    drawn per particle and dimension, the usual choice.  Same result type as :func:`theta_pso`.
+    drawn per particle and dimension, the usual choice.  ``bounded`` as in :func:`theta_pso`.
+    Same result type as :func:`theta_pso`.
     """
     lower, upper, n, iters = _check_args(lower, upper, particles, iterations, rng, w, c1, c2)
     d = lower.size
@@ -212,7 +242,7 @@ def cartesian_pso(cost: CostFn, lower, upper, *, particles: int = 100, iteration
         hit = (x < lower) | (x > upper)
         v[hit] = 0.0
         np.clip(x, lower, upper, out=x)
-        c = _evaluate(cost, x)
+        c = _evaluate(cost, x, pbest_cost if bounded else None)
         nfev += n
         better = c < pbest_cost
         pbest_x[better] = x[better]

@@ -11,8 +11,9 @@ leg.  The decision vector holds, for each free node, its sideways offset from th
 positive to the left) and its altitude (m), then one altitude per gap (A, IWP and D share it).
 
 The path is the natural cubic spline through all nodes with knots at the nominal chord lengths.
-Because the knots are fixed, a sampled path is a fixed linear map of the nodes: the swarm is
-decoded with one matrix product (:meth:`PathLayout.sample`).
+Because the knots are fixed, a sampled path is a fixed linear map of the nodes, and the nodes an
+affine map of the decision vector: the swarm is decoded with one matrix product per component
+(:meth:`PathLayout.sample`, :meth:`PathLayout.sample_major`).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import numpy as np
 from scipy.interpolate import make_interp_spline
 
 from .geometry import smoothstep5
+from .scratch import Scratch, empty
 
 ALONG_SHARE = 0.45  # a free waypoint slides along its leg at most this share of the spacing either way
 # Two neighbours then stay at least 0.1 of their nominal spacing apart, so they cannot swap.  So
@@ -95,37 +97,43 @@ class PathLayout:
         return np.moveaxis(np.matmul(nodes.transpose(2, 0, 1), self.basis.T), 0, -1)
 
     @cached_property
-    def _sample_map(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-        """Per ENU component: the nodes a decision vector moves (cols), their columns of the
-        spline basis (L+1, k) and the samples' part from the nodes it never moves ((L+1,) m)."""
+    def _sample_map(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per ENU component, decoding being affine in x: the map A (d+1, k+1) from [x, 1] to
+        the k distinct moving node coordinates and 1, and W (L+1, k+1) from those to the
+        samples (m).  Nodes that move alike (a gap's A, IWP and D share its altitude) are one
+        column, their basis columns summed; W's last column is the nominal path (x = 0)."""
         d = self.dimension
-        base = self.decode(np.zeros((1, d)))[0]                              # (n_nodes, 3)
-        moved = np.any(self.decode(np.eye(d)) != base, axis=0)              # (n_nodes, 3)
+        base = self.decode(np.zeros((1, d)))[0]                  # (n_nodes, 3)
+        unit = self.decode(np.eye(d)) - base                      # (d, n_nodes, 3): each entry's effect
         out = []
         for c in range(3):
-            cols = np.flatnonzero(moved[:, c])
-            fixed = np.flatnonzero(~moved[:, c])
-            out.append((cols, np.ascontiguousarray(self.basis[:, cols]), self.basis[:, fixed] @ base[fixed, c]))
+            moved = np.flatnonzero(np.any(unit[:, :, c] != 0.0, axis=0))
+            cols, group = np.unique(unit[:, moved, c], axis=1, return_inverse=True)
+            k = cols.shape[1]
+            a = np.zeros((d + 1, k + 1))
+            a[:d, :k] = cols
+            a[d, k] = 1.0
+            w = np.zeros((self.basis.shape[0], k + 1))
+            np.add.at(w.T, np.ravel(group), self.basis[:, moved].T)
+            w[:, k] = self.basis @ base[:, c]  # every node's nominal coordinate
+            out.append((a, np.ascontiguousarray(w)))
         return out
 
-    def segment_components(self, x: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Decision vectors (n, d) -> six (n, L) arrays: each sampled path's segment components
-        dx, dy, dz and midpoints mx, my, mz (ENU m): what the cost needs
-        (:class:`planning.costs.Segments`).  The same values as :meth:`sample` then differencing,
-        to rounding, for less: each component's samples come from the few nodes the decision
-        vector moves, in sample-major order (a BLAS product with the swarm as its long side is
-        faster than with the 7-12 nodes as its inner side), so the arrays returned
-        are transposed views."""
-        nodes = self.decode(x)
-        diffs, mids = [], []
-        for c, (cols, basis, const) in enumerate(self._sample_map):
-            p = basis @ nodes[:, cols, c].T                                  # (L+1, n)
-            p += const[:, None]
-            diffs.append((p[1:] - p[:-1]).T)
-            m = p[1:] + p[:-1]
-            m *= 0.5
-            mids.append(m.T)
-        return (*diffs, *mids)
+    def sample_major(self, x: np.ndarray, scratch: Scratch | None = None) -> np.ndarray:
+        """Decision vectors (n, d) -> sampled paths, sample-major: (3, L+1, n), ENU m, [c, l, i]
+        component c of sample l of path i.  The same values as :meth:`sample` to rounding, for
+        less: two small matrix products per component (:attr:`_sample_map`;
+        :class:`planning.costs.Segments` takes the swarm's segments from it).  With a
+        ``scratch``, the result is its array "samples"."""
+        x = np.atleast_2d(x)
+        n, d = x.shape
+        xa = np.empty((n, d + 1))
+        xa[:, :d] = x
+        xa[:, d] = 1.0
+        p = empty(scratch, "samples", (3, self.basis.shape[0], n))
+        for c, (a, w) in enumerate(self._sample_map):
+            np.matmul(w, (xa @ a).T, out=p[c])
+        return p
 
     def spline(self, x: np.ndarray):
         """The centroid path for one decision vector as a scipy BSpline of the chord parameter."""

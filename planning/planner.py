@@ -16,12 +16,13 @@ from typing import Callable
 import numpy as np
 from shapely.geometry import LineString
 
-from .costs import Segments, SiteScreen, StructureClearance, TurnLimits, cost_terms, total_cost
+from .costs import CostModel, CylinderClearance, Segments, SiteScreen, StructureClearance, TurnLimits, total_cost
 from .formation import ShapeError, design_shape
 from .iwp import GapGeometry, find_iwps, gap_geometry
 from .mission import Mission, MissionError, MissionProblem
 from .path import PathLayout, build_layout
 from .pso import PSOResult, PSOState, cartesian_pso, theta_pso
+from .scratch import Scratch
 from .time_law import FILL, TURN_SHARE
 
 
@@ -53,23 +54,49 @@ class PlanningProblem:
     def upper(self) -> np.ndarray:
         return self.layout.upper
 
+    def cost_model(self, planning_margin: bool = True) -> CostModel:
+        """What J needs, prepared once (with the planning margin, or without it)."""
+        key = "_model_plan" if planning_margin else "_model_true"
+        if key not in self.__dict__:
+            p = self.mission.planner
+            sr = self.safe_radius_plan if planning_margin else self.safe_radius_true
+            cyl = CylinderClearance.of(self.obstacles, sr, sr.shape[0]) if self.obstacles.size else None
+            self.__dict__[key] = CostModel(
+                cyl, self.structures_plan if planning_margin else self.structures_true,
+                self.z_band if planning_margin else self.z_band_true, self.iwps_xy, self.turns, self.screen,
+                p.beta, p.beta_r, p.beta_t)
+        return self.__dict__[key]
+
+    def segments(self, x: np.ndarray, scratch: Scratch | None = None) -> Segments:
+        """The segments of the paths of decision vectors (n, d) (in ``scratch``'s arrays if given)."""
+        return Segments.from_samples(self.layout.sample_major(x, scratch), scratch)
+
     def terms(self, x: np.ndarray, *, planning_margin: bool = True) -> dict[str, np.ndarray]:
         """J1, J2, J3, JR, JT for decision vectors (n, d)."""
-        seg = Segments.from_components(self.layout.segment_components(x))
-        return self.path_terms(None, planning_margin=planning_margin, seg=seg)
+        return self.cost_model(planning_margin).terms(self.segments(x))
 
     def path_terms(self, paths: np.ndarray | None, *, planning_margin: bool = True,
                    seg: Segments | None = None) -> dict[str, np.ndarray]:
         """The cost terms of sampled paths (n, L+1, 3), or of their segments ``seg``."""
-        sr = self.safe_radius_plan if planning_margin else self.safe_radius_true
-        band = self.z_band if planning_margin else self.z_band_true
-        st = self.structures_plan if planning_margin else self.structures_true
-        return cost_terms(paths, self.obstacles, sr, band, self.iwps_xy, self.turns, st, self.screen, seg)
+        return self.cost_model(planning_margin).terms(seg or Segments.of(paths))
 
-    def cost(self, x: np.ndarray) -> np.ndarray:
-        """J (Eq. 9, + J_T) for decision vectors (n, d) -> (n,)."""
-        p = self.mission.planner
-        return total_cost(self.terms(x), p.beta, p.beta_r, p.beta_t)
+    def cost(self, x: np.ndarray, bound: np.ndarray | None = None) -> np.ndarray:
+        """J (Eq. 9, + J_T) for decision vectors (n, d) -> (n,).
+
+        With ``bound`` ((n,), e.g. the particles' personal bests): J where it is below the
+        bound, and some value >= the bound elsewhere, for less work (:meth:`CostModel.total`)."""
+        return self.cost_model().total(self.segments(x), bound)
+
+    def swarm_cost(self) -> Callable[..., np.ndarray]:
+        """:meth:`cost` for one optimiser run, the same values for less: the swarm's paths and
+        segments are made in arrays it keeps from call to call (:mod:`planning.scratch`).  Not
+        for sharing between threads."""
+        scratch, model = Scratch(), self.cost_model()
+
+        def cost(x: np.ndarray, bound: np.ndarray | None = None) -> np.ndarray:
+            return model.total(self.segments(x, scratch), bound)
+
+        return cost
 
     def cost_of_nodes(self, nodes: np.ndarray) -> np.ndarray:
         """J for path nodes (n, n_nodes, 3) put anywhere (another encoding than the layout's, e.g.
@@ -286,8 +313,8 @@ def plan_path(m: Mission, *, seed: int | None = None, rng: np.random.Generator |
     kwargs = {"w": p.w, "c1": p.c1, "c2": p.c2, "w_end": p.w_end, "dtheta_max": p.dtheta_max,
               "neighbourhood_growth": p.neighbourhood_growth} if optimiser == "theta" else {}
     t0 = time.perf_counter()
-    res = OPTIMISERS[optimiser](problem.cost, problem.lower, problem.upper, particles=p.particles,
-                                iterations=p.iterations, rng=rng, callback=callback, **kwargs)
+    res = OPTIMISERS[optimiser](problem.swarm_cost(), problem.lower, problem.upper, particles=p.particles,
+                                iterations=p.iterations, rng=rng, bounded=True, callback=callback, **kwargs)
     elapsed = time.perf_counter() - t0
     return finish_plan(problem, res.x, res, elapsed, optimiser)
 

@@ -9,6 +9,8 @@ them instead.  What is written into it lasts only until the next evaluation writ
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -21,7 +23,7 @@ class Scratch:
 
     def array(self, name: str, shape: tuple[int, ...], dtype=float) -> np.ndarray:
         """A C-contiguous array of this shape and dtype (contents undefined) in buffer ``name``."""
-        size = int(np.prod(shape))
+        size = math.prod(shape)
         buf = self._buffers.get(name)
         if buf is None or buf.dtype != np.dtype(dtype) or buf.size < size:
             buf = self._buffers[name] = np.empty(max(size, 1), dtype=dtype)

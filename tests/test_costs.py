@@ -172,9 +172,9 @@ def test_jt_charges_the_braking_a_short_kink_needs():
 
 @pytest.mark.parametrize("name", ["bridge-rotation", "bridge-three-gaps"])
 def test_the_swarms_segments_come_straight_from_the_decision_vectors(name):
-    """The cost takes each path's segments from the decision vector in one affine map
-    (PathLayout.segment_components): the same segments, and so the same cost terms, as sampling
-    the spline and differencing the samples."""
+    """The cost takes each path's samples from the decision vector in one affine map per component
+    (PathLayout.sample_major): the same segments, and so the same cost terms, as decoding the
+    nodes, sampling the spline and differencing the samples."""
     from pathlib import Path
 
     from planning.costs import Segments
@@ -183,7 +183,7 @@ def test_the_swarms_segments_come_straight_from_the_decision_vectors(name):
 
     pr = build_problem(load_mission(Path(__file__).resolve().parents[1] / "missions" / f"{name}.yaml"))
     x = np.random.default_rng(3).uniform(pr.lower, pr.upper, size=(50, pr.lower.size))
-    direct = Segments.from_components(pr.layout.segment_components(x))
+    direct = Segments.from_samples(pr.layout.sample_major(x))
     sampled = Segments.of(pr.layout.sample(x))
     for f in ("dx", "dy", "dz", "mx", "my", "mz", "h", "s"):
         assert np.allclose(getattr(direct, f), getattr(sampled, f), rtol=0, atol=1e-9), f

@@ -7,6 +7,9 @@ paper's setting (100 particles, 7 waypoints, 150 iterations) and the same number
 evaluations for every optimiser, prints the median and IQR of the final cost J and of the wall
 time, the share of θ-PSO plans whose trajectories pass the pre-flight check, and whether
 θ-PSO's median is no worse than the best baseline's.  Runs on one core (BLAS threads pinned to 1).
+The three PSOs pass their personal bests to the cost, which stops where a particle cannot beat
+its own (the same runs, for less time: planning.costs.CostModel.total); scipy's DE is given the
+full cost, its API having no such bound, so its times are not comparable with theirs.
 
     python benchmarks/planner.py [--seeds 20]
 """
@@ -75,7 +78,7 @@ def main() -> None:
             rows["cart-PSO"].append((c.cost, c.planning_time_s, c.result.nfev))
             t0 = time.perf_counter()
             sres, _ = spso(problem.cost_of_nodes, enc, particles=m.planner.particles, iterations=m.planner.iterations,
-                           rng=np.random.default_rng(seed))
+                           rng=np.random.default_rng(seed), bounded=True)
             rows["SPSO"].append((sres.cost, time.perf_counter() - t0, sres.nfev))
             rows["scipy-DE"].append(run_de(problem, budget, seed))
         for name, r in rows.items():

@@ -46,8 +46,8 @@ def main() -> None:
         med = {}
         for name, pr in problems.items():
             pp = pr.mission.planner
-            costs = [theta_pso(pr.cost, pr.lower, pr.upper, particles=pp.particles, iterations=pp.iterations,
-                               rng=np.random.default_rng(s), **kw).cost for s in range(args.seeds)]
+            costs = [theta_pso(pr.swarm_cost(), pr.lower, pr.upper, particles=pp.particles, iterations=pp.iterations,
+                               rng=np.random.default_rng(s), bounded=True, **kw).cost for s in range(args.seeds)]
             med[name] = float(np.median(costs))
         rows.append((kw, med))
         print(kw, {k: round(v, 3) for k, v in med.items()}, flush=True)

@@ -98,12 +98,11 @@ class PlanningProblem:
 
         return cost
 
-    def cost_of_nodes(self, nodes: np.ndarray) -> np.ndarray:
+    def cost_of_nodes(self, nodes: np.ndarray, bound: np.ndarray | None = None) -> np.ndarray:
         """J for path nodes (n, n_nodes, 3) put anywhere (another encoding than the layout's, e.g.
-        SPSO's), through the same spline basis -> (n,)."""
-        paths = np.moveaxis(np.matmul(np.asarray(nodes).transpose(2, 0, 1), self.layout.basis.T), 0, -1)
-        p = self.mission.planner
-        return total_cost(self.path_terms(paths), p.beta, p.beta_r, p.beta_t)
+        SPSO's), through the same spline basis -> (n,); ``bound`` as in :meth:`cost`."""
+        p = np.matmul(self.layout.basis, np.asarray(nodes, dtype=float).transpose(2, 1, 0))  # (3, L+1, n)
+        return self.cost_model().total(Segments.from_samples(p), bound)
 
 
 @dataclass

@@ -85,18 +85,20 @@ class SphericalEncoding:
         return out
 
 
-def spso(cost_of_nodes: Callable[[np.ndarray], np.ndarray], encoding: SphericalEncoding, *, particles: int,
-         iterations: int, rng: np.random.Generator) -> tuple[PSOResult, np.ndarray]:
+def spso(cost_of_nodes: Callable[..., np.ndarray], encoding: SphericalEncoding, *, particles: int,
+         iterations: int, rng: np.random.Generator, bounded: bool = False) -> tuple[PSOResult, np.ndarray]:
     """Minimise ``cost_of_nodes`` (nodes (n, n_nodes, 3) -> (n,)) with SPSO; the result (its
-    ``x`` in SPSO's own coordinates) and the best path's nodes."""
+    ``x`` in SPSO's own coordinates) and the best path's nodes.  ``bounded``: after the first
+    swarm, call ``cost_of_nodes(nodes, bound)`` with the personal bests, as
+    :func:`planning.pso.theta_pso` does."""
     lo, hi = encoding.lower, encoding.upper
     n, d = int(particles), lo.size
     vmax = VEL_FRACTION * (hi - lo)
     x = rng.uniform(lo, hi, size=(n, d))
     v = np.zeros((n, d))
 
-    def cost(y):
-        return _evaluate(lambda z: cost_of_nodes(encoding.nodes(z)), y)
+    def cost(y, bound=None):
+        return _evaluate(lambda z, *b: cost_of_nodes(encoding.nodes(z), *b), y, bound)
 
     c = cost(x)
     pbest, pcost = x.copy(), c.copy()
@@ -109,7 +111,7 @@ def spso(cost_of_nodes: Callable[[np.ndarray], np.ndarray], encoding: SphericalE
         out = (x < lo) | (x > hi)
         v[out] = -v[out]
         np.clip(x, lo, hi, out=x)
-        c = cost(x)
+        c = cost(x, pcost if bounded else None)
         nfev += n
         better = c < pcost
         pbest[better], pcost[better] = x[better], c[better]

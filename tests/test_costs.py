@@ -1,3 +1,5 @@
+import functools
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -191,3 +193,79 @@ def test_the_swarms_segments_come_straight_from_the_decision_vectors(name):
     for k in a:
         assert np.allclose(a[k], b[k], rtol=1e-12, atol=1e-12), k
     assert (b["J2"] > 0).any() and (b["JT"] > 0).any()  # the terms that could differ do not vanish
+
+
+def _shipped(name):
+    from pathlib import Path
+
+    from planning.mission import load_mission
+    from planning.planner import build_problem
+
+    return build_problem(load_mission(Path(__file__).resolve().parents[1] / "missions" / f"{name}.yaml"))
+
+
+@pytest.mark.parametrize("name", ["bridge-rotation", "bridge-three-gaps"])
+def test_a_term_gives_a_path_the_same_value_whichever_paths_share_the_swarm(name):
+    """Segments.take: every term of a subset of the swarm equals, bit for bit, the same rows of
+    the term of the whole swarm (what lets CostModel.total finish only some paths)."""
+    from planning.costs import Segments
+    from planning.scratch import Scratch
+
+    pr = _shipped(name)
+    model = pr.cost_model()
+    rng = np.random.default_rng(7)
+    centre = rng.uniform(pr.lower, pr.upper)
+    x = np.clip(centre + 0.2 * (rng.uniform(pr.lower, pr.upper, (60, pr.lower.size)) - centre), pr.lower, pr.upper)
+    seg = pr.segments(x, Scratch())
+    whole = model.terms(seg)
+    assert (whole["J2"] > 0).any() and (whole["JT"] > 0).any()
+    for rows in (np.array([5]), np.array([0, 1, 2, 3]), np.sort(rng.choice(60, 23, replace=False))):
+        sub = seg.take(rows)
+        for key in ("J2", "JT"):
+            assert np.array_equal(model.term(key, sub), whole[key][rows]), (key, rows.size)
+    # and a swarm made in a scratch is the swarm made afresh
+    fresh = model.terms(Segments.from_samples(pr.layout.sample_major(x)))
+    for key in whole:
+        assert np.array_equal(fresh[key], whole[key]), key
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), spread=st.floats(0.0, 1.0))
+def test_bounded_cost_is_exact_below_the_bound_and_at_least_the_bound_above(seed, spread):
+    """CostModel.total(seg, bound): J bit for bit where J < bound, and some value >= bound where
+    J >= bound (so a particle's comparison with its personal best never changes)."""
+    pr = _two_gaps()
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(pr.lower, pr.upper, (40, pr.lower.size))
+    full = pr.cost(x)
+    bound = full * rng.uniform(1.0 - spread, 1.0 + spread, full.size)
+    bound[::7] = np.inf
+    bounded = pr.cost(x, bound)
+    below = full < bound
+    assert np.array_equal(bounded[below], full[below])
+    assert np.all(bounded[~below] >= bound[~below])
+
+
+@functools.lru_cache(maxsize=1)
+def _two_gaps():
+    return _shipped("bridge-two-gaps")
+
+
+@pytest.mark.parametrize("optimiser", ["theta", "cartesian"])
+def test_the_bounded_cost_does_not_change_the_run(optimiser):
+    """The planner's bounded evaluation (the optimiser passes its personal bests; CostModel.total
+    stops where J cannot beat them) gives the same run as the full J: the same plan, bit for bit,
+    and the same best-cost history."""
+    from planning.pso import cartesian_pso, theta_pso
+
+    pr = _shipped("bridge-shrink")
+    p = pr.mission.planner
+    kwargs = {"w": p.w, "c1": p.c1, "c2": p.c2, "w_end": p.w_end, "dtheta_max": p.dtheta_max,
+              "neighbourhood_growth": p.neighbourhood_growth} if optimiser == "theta" else {}
+    opt = theta_pso if optimiser == "theta" else cartesian_pso
+    runs = [opt(cost, pr.lower, pr.upper, particles=40, iterations=40, rng=np.random.default_rng(11),
+                bounded=bounded, **kwargs)
+            for cost, bounded in ((pr.cost, False), (pr.swarm_cost(), True))]
+    assert np.array_equal(runs[0].x, runs[1].x)
+    assert np.array_equal(runs[0].history, runs[1].history)
+    assert runs[0].history[-1] < runs[0].history[0]  # the run did improve

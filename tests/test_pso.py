@@ -176,6 +176,7 @@ def test_spso_baseline_decodes_onto_the_layout_and_is_reproducible():
     assert free[..., 0].min() >= e0 and free[..., 0].max() <= e1 and free[..., 1].min() >= n0 and free[..., 1].max() <= n1
     assert free[..., 2].min() >= pr.z_band[0] - 1e-9 and free[..., 2].max() <= pr.z_band[1] + 1e-9
     a, na = spso(pr.cost_of_nodes, enc, particles=20, iterations=10, rng=np.random.default_rng(5))
-    b, nb = spso(pr.cost_of_nodes, enc, particles=20, iterations=10, rng=np.random.default_rng(5))
-    assert a.cost == b.cost and np.array_equal(na, nb) and a.nfev == 20 * 11
+    b, nb = spso(pr.cost_of_nodes, enc, particles=20, iterations=10, rng=np.random.default_rng(5), bounded=True)
+    # the same run whether or not the cost may stop at the personal bests
+    assert a.cost == b.cost and np.array_equal(na, nb) and np.array_equal(a.history, b.history) and a.nfev == 20 * 11
     assert np.all(np.diff(a.history) <= 0) and a.cost == pytest.approx(pr.cost_of_nodes(na[None])[0])

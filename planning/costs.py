@@ -484,6 +484,10 @@ def turn_cost(paths: np.ndarray | None, limits: TurnLimits | None, seg: Segments
     return out
 
 
+TAKE_SHARE = 0.75
+"""CostModel.total evaluates a term for the whole swarm, not a copy of the paths left, when
+more than this share of them is left."""
+
 TERM_ORDER = ("J1", "J3", "JR", "JT", "J2")
 """The order J sums its terms in: the cheap ones first, so :meth:`CostModel.total` can stop early."""
 
@@ -556,7 +560,9 @@ class CostModel:
             if idx.size == 0:
                 break
             if weight:
-                part = self.term(key, seg if idx.size == seg.n else seg.take(idx, blocks))
+                # most paths left: the term for all of them is cheaper than copying those out
+                part = (self.term(key, seg)[idx] if idx.size > TAKE_SHARE * seg.n else
+                        self.term(key, seg.take(idx, blocks)))
                 part *= weight
                 part += out[idx]
                 out[idx] = part

@@ -230,16 +230,17 @@ def test_a_term_gives_a_path_the_same_value_whichever_paths_share_the_swarm(name
 
 
 @settings(max_examples=25, deadline=None)
-@given(seed=st.integers(0, 10_000), spread=st.floats(0.0, 1.0))
-def test_bounded_cost_is_exact_below_the_bound_and_at_least_the_bound_above(seed, spread):
+@given(seed=st.integers(0, 10_000), spread=st.floats(0.0, 1.0), share=st.floats(0.0, 1.0))
+def test_bounded_cost_is_exact_below_the_bound_and_at_least_the_bound_above(seed, spread, share):
     """CostModel.total(seg, bound): J bit for bit where J < bound, and some value >= bound where
-    J >= bound (so a particle's comparison with its personal best never changes)."""
+    J >= bound (so a particle's comparison with its personal best never changes); whatever share
+    of the paths is left at each stage (a copy of them, or the whole swarm: TAKE_SHARE)."""
     pr = _two_gaps()
     rng = np.random.default_rng(seed)
     x = rng.uniform(pr.lower, pr.upper, (40, pr.lower.size))
     full = pr.cost(x)
     bound = full * rng.uniform(1.0 - spread, 1.0 + spread, full.size)
-    bound[::7] = np.inf
+    bound[rng.random(full.size) < share] = np.inf  # these are always finished
     bounded = pr.cost(x, bound)
     below = full < bound
     assert np.array_equal(bounded[below], full[below])

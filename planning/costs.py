@@ -61,15 +61,6 @@ class Segments:
         """From sampled paths (n, L+1, 3), ENU m."""
         return cls.from_samples(np.ascontiguousarray(np.transpose(np.asarray(paths, dtype=float), (2, 1, 0))))
 
-    @classmethod
-    def from_components(cls, comp) -> "Segments":
-        """From dx, dy, dz, mx, my, mz: six (n, L) arrays."""
-        d = np.stack([np.asarray(a, dtype=float).T for a in comp[:3]])
-        m = np.stack([np.asarray(a, dtype=float).T for a in comp[3:]])
-        sq = d * d
-        hs = np.stack([sq[0] + sq[1], sq[2] + (sq[0] + sq[1])])
-        return cls(d=d, m=m, hs=np.sqrt(hs, out=hs))
-
     dx = property(lambda self: self.d[0].T)
     dy = property(lambda self: self.d[1].T)
     dz = property(lambda self: self.d[2].T)
@@ -132,9 +123,11 @@ class CylinderClearance:
     safe_radius: np.ndarray
 
     @classmethod
-    def of(cls, cylinders: np.ndarray, safe_radius: np.ndarray, L: int) -> "CylinderClearance":
-        """``safe_radius`` broadcast to (L, K)."""
+    def of(cls, cylinders: np.ndarray, safe_radius: np.ndarray, L: int) -> "CylinderClearance | None":
+        """``safe_radius`` broadcast to (L, K); None when there are no cylinders."""
         cylinders = np.asarray(cylinders, dtype=float).reshape(-1, 4)
+        if cylinders.shape[0] == 0:
+            return None
         return cls(cylinders, np.ascontiguousarray(np.broadcast_to(safe_radius, (L, cylinders.shape[0])), dtype=float))
 
     @property
@@ -268,12 +261,9 @@ class SiteScreen:
         return cls(x0=float(x0), y0=float(y0), cell=float(cell), near=near,
                    structures=structures is not None and bool(structures.solids))
 
-    def flags(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """The flags of the cells holding the points (1-D x, y, m)."""
-        return self.flags_xy(np.stack([np.asarray(x, dtype=float), np.asarray(y, dtype=float)]))
-
     def flags_xy(self, xy: np.ndarray, scratch: Scratch | None = None) -> np.ndarray:
-        """The same for points (2, N) (east, north; m); ``scratch`` for the working arrays."""
+        """The flags of the cells holding the points (2, N) (east, north; m); ``scratch`` for
+        the working arrays."""
         f = np.subtract(xy, self._corner, out=empty(scratch, "screen.f", xy.shape))
         f *= 1.0 / self.cell
         ij = empty(scratch, "screen.ij", xy.shape, np.intp)
@@ -361,8 +351,7 @@ def obstacle_violation(paths: np.ndarray | None, obstacles: np.ndarray, safe_rad
     smaller than these) only saves work: J2 is the same with or without it.
     """
     seg = seg or Segments.of(paths)
-    cyl = CylinderClearance.of(obstacles, safe_radius, seg.L) if np.size(obstacles) else None
-    return site_violation(seg, cyl, structures, screen)
+    return site_violation(seg, CylinderClearance.of(obstacles, safe_radius, seg.L), structures, screen)
 
 
 def altitude_cost(paths: np.ndarray | None, z_min: float, z_max: float, seg: Segments | None = None) -> np.ndarray:
@@ -569,13 +558,3 @@ class CostModel:
                 idx = idx[part < bound[idx]]
         return out
 
-
-def cost_terms(paths: np.ndarray | None, obstacles: np.ndarray, safe_radius: np.ndarray,
-               z_band: tuple[float, float], iwps_xy: np.ndarray, turns: TurnLimits | None = None,
-               structures: StructureClearance | None = None, screen: SiteScreen | None = None,
-               seg: Segments | None = None) -> dict[str, np.ndarray]:
-    """All the terms for a swarm of sampled paths (the segments computed once for all, unless
-    given as ``seg``)."""
-    seg = seg or Segments.of(paths)
-    cyl = CylinderClearance.of(obstacles, safe_radius, seg.L) if np.size(obstacles) else None
-    return CostModel(cyl, structures, z_band, iwps_xy, turns, screen).terms(seg)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import itertools
 import time
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Callable
 
 import numpy as np
@@ -56,16 +57,18 @@ class PlanningProblem:
 
     def cost_model(self, planning_margin: bool = True) -> CostModel:
         """What J needs, prepared once (with the planning margin, or without it)."""
-        key = "_model_plan" if planning_margin else "_model_true"
-        if key not in self.__dict__:
-            p = self.mission.planner
-            sr = self.safe_radius_plan if planning_margin else self.safe_radius_true
-            cyl = CylinderClearance.of(self.obstacles, sr, sr.shape[0]) if self.obstacles.size else None
-            self.__dict__[key] = CostModel(
-                cyl, self.structures_plan if planning_margin else self.structures_true,
-                self.z_band if planning_margin else self.z_band_true, self.iwps_xy, self.turns, self.screen,
-                p.beta, p.beta_r, p.beta_t)
-        return self.__dict__[key]
+        return self._model_plan if planning_margin else self._model_true
+
+    def _model(self, planning_margin: bool) -> CostModel:
+        p = self.mission.planner
+        sr = self.safe_radius_plan if planning_margin else self.safe_radius_true
+        return CostModel(CylinderClearance.of(self.obstacles, sr, sr.shape[0]),
+                         self.structures_plan if planning_margin else self.structures_true,
+                         self.z_band if planning_margin else self.z_band_true, self.iwps_xy, self.turns, self.screen,
+                         p.beta, p.beta_r, p.beta_t)
+
+    _model_plan = cached_property(lambda self: self._model(True))
+    _model_true = cached_property(lambda self: self._model(False))
 
     def segments(self, x: np.ndarray, scratch: Scratch | None = None) -> Segments:
         """The segments of the paths of decision vectors (n, d) (in ``scratch``'s arrays if given)."""

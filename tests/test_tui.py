@@ -36,6 +36,8 @@ async def connect_preflight(pilot, app) -> None:
     # seconds on a desk machine, 35-53 s measured on a slow shared one; the bound only ends a hang
     await until(pilot, lambda: s.executor.phase in ("ready", "refused"), 120, "preflight")
     assert s.executor.phase == "ready", [str(i) for i in s.executor.preflight_report.failures]
+    # the screen redraws from the session on its own timer: the checks reach it a moment later
+    await until(pilot, lambda: bool(app.last_view and app.last_view.preflight), 10, "the preflight checks on screen")
 
 
 async def confirm_takeoff(pilot, app) -> None:

@@ -36,7 +36,8 @@ from typing import Callable
 import numpy as np
 
 from planning.fence import fence_for
-from planning.return_proof import LOST_MARGIN_S, ReturnProof, hold_time, lost_hold
+from planning.return_proof import (COVER_MARGIN_M, LOST_MARGIN_S, ReturnProof, climb_clearance, covered_times,
+                                    hold_time, lost_hold, polyline_distance, segment_clearance)
 from planning.trajectory import PHASES
 
 from .fence_watch import FenceWatch
@@ -56,6 +57,10 @@ RETURN_MODES = {"rtl": "RETURN_TO_LAUNCH", "land": "LAND"}
 FACTOR_RATE = 0.6  # rate factor change per second (3 m/s -> 0 in ~1.7 s: within max_accel)
 GATE_LOOKAHEAD_S = 2.0
 HOLD_REACHED_M = 0.3  # m: a hold moved out from under an overhead counts as reached this close (horizontally)
+ROUTE_STEP_S = 0.5    # plan s between the waypoints of a way out from under an overhead
+ROUTE_LOOKBACK_S = 5.0  # plan s before the clock searched for the nearest point of a vehicle's own track
+ROUTE_REACHED_M = 1.0   # m: a waypoint of the way out counts as passed this close (horizontally)
+ROUTE_SLACK_M = 0.05    # m: a way out may start this much closer to a solid than where the vehicle already is
 
 
 @dataclass
@@ -134,8 +139,12 @@ class MissionExecutor:
         self._guard_paused: dict[int, float] = {}
         self._guard_task: asyncio.Task | None = None
         self._holds: dict[int, np.ndarray] = {}
+        self._routes: dict[int, list[np.ndarray]] = {}  # sysid -> waypoints out from under an overhead (ENU m)
         self._hold_far = False
-        self.staying: set[int] = set()  # held where they are, for the pilot (under a hovering lost vehicle)
+        self.staying: set[int] = set()  # held where they are, for the pilot (under a hovering lost vehicle, or an overhead)
+        self.site = self.mission.site()
+        self._over = [s for s in self.site.solids if s.overhead]
+        self._cover_margin_m = COVER_MARGIN_M  # m: set at the abort from the tracking errors flown (see _cover_margin)
         self.runaways: set[int] = set()  # vehicles that did not follow their return-climb setpoints
         self.touchdowns = TouchdownWatch()
         self._side_tasks: set[asyncio.Task] = set()
@@ -477,6 +486,29 @@ class MissionExecutor:
                                            timeout=0.5))
         return await asyncio.gather(*holds)
 
+    def _cover_margin(self) -> float:
+        """m beyond r_Q + return_margin by which an abort's climb keeps clear of an overhead: the
+        proof's COVER_MARGIN_M, or the largest tracking error flown so far if that is more (the
+        day's wind moves the vehicles about their setpoints by as much while they hold and climb),
+        at most ``tracking_abort``."""
+        seen = self.monitor.max_tracking_error
+        seen = seen if math.isfinite(seen) else 0.0
+        return max(COVER_MARGIN_M, min(seen, self.x.tracking_abort))
+
+    def climb_gate_m(self) -> float:
+        """m: a vehicle climbs to its RTL height only while its straight climb from where it is
+        clears every overhead by this much (r_Q + return_margin + half the cover margin: the
+        other half is left for its drift in the climb)."""
+        return self.return_proof.obstacle_limit_m + self._cover_margin_m / 2.0
+
+    def _climb_blocked(self, sysid: int, p: np.ndarray | None) -> bool:
+        """True if the straight climb from p (ENU m) to the vehicle's RTL height comes closer to an
+        overhead than :meth:`climb_gate_m` (False on a site without overheads)."""
+        if not self._over or p is None:
+            return False
+        height = self.return_proof.heights[self.slot_of[sysid]]
+        return float(climb_clearance(self._over, np.asarray(p, dtype=float), height)) < self.climb_gate_m()
+
     def _clock_when(self, t: float) -> tuple[float, float]:
         """(plan clock, rate factor) of the stream at monotonic time t (the nearest tick before)."""
         for when, clock, factor in reversed(self._clock_log):
@@ -494,9 +526,18 @@ class MissionExecutor:
         with it).  A UAV far from its setpoint, or before the stream started, stops where its own
         braking ends; a silent one is expected at its last setpoint run on for GUID_TIMEOUT.
 
+        Under an overhead (a bridge deck) no climb may start beneath it: the hold moves on along
+        the plan to where every UAV's climb clears the overheads by r_Q + return_margin plus
+        :meth:`_cover_margin` (the day's tracking errors).  When a UAV far from its setpoint would
+        stop where its climb meets an overhead, the whole formation moves out together instead:
+        every linked UAV gets the same plan-time waypoints along its own track, from the brake
+        point to the hold (:meth:`_reach_holds` steps them in lockstep), the off-track one first
+        back to its slot, if that way clears every solid; otherwise it holds where it stops, for
+        the pilot, and the others still move out.
+
         For a separation abort the two UAVs involved are also split apart: the one with the higher
         RTL height rises ``abort_split`` metres, the other descends as much (not below 2 m) and
-        both step away from each other horizontally by half that."""
+        both step away from each other horizontally by half that (not toward an overhead)."""
         out: dict[int, np.ndarray] = {}
         a_brake = self.mission.constraints.max_accel
         streaming = self._stream_task is not None and bool(self._clock_log)
@@ -506,12 +547,17 @@ class MissionExecutor:
                 clock_heard, factor = self._clock_when(v.state.last_heard)
                 t_lost = clock_heard + self.x.guid_timeout * factor
                 not_before = t_lost if not_before is None else min(not_before, t_lost)
-        t_hold = hold_time(self.traj, self.clock, self.return_proof.params, not_before,
-                           self.return_proof.covered) if streaming else None
+        self._cover_margin_m = self._cover_margin()
+        covered = self.return_proof.covered
+        if self._over and streaming and self._cover_margin_m > COVER_MARGIN_M:
+            covered = covered_times(self.traj, self.site, np.asarray(self.return_proof.heights),
+                                    self.return_proof.obstacle_limit_m + self._cover_margin_m)
+        t_hold = hold_time(self.traj, self.clock, self.return_proof.params, not_before, covered) if streaming else None
+        t_brake = hold_time(self.traj, self.clock, self.return_proof.params, not_before) if streaming else None
         # a hold moved on along the plan, out from under an overhead: the climb waits until it is reached
-        self._hold_far = t_hold is not None and t_hold > hold_time(self.traj, self.clock, self.return_proof.params,
-                                                                   not_before) + 1e-6
+        self._hold_far = t_hold is not None and t_hold > t_brake + 1e-6
         plan_hold = self.traj.sample_at(t_hold)[0] if t_hold is not None else None
+        off_track: list[VehicleLink] = []  # linked, far from their setpoints, braking to below an overhead
         for v in targets:
             st = v.state
             fresh = st.link_age(now) <= self.limits.link_timeout
@@ -524,6 +570,8 @@ class MissionExecutor:
                 # where braking at max_accel ends, so it stops without overshooting and coming back
                 vh = np.array([*st.vel_enu[:2], 0.0])
                 p = p + vh * float(np.linalg.norm(vh)) / (2.0 * a_brake)
+            if p is not None and plan_hold is not None and self._climb_blocked(v.sysid, p):
+                off_track.append(v)
             if p is None and streaming:
                 self.lost_at[v.sysid] = st.last_heard
                 clock_heard, factor = self._clock_when(st.last_heard)
@@ -532,16 +580,83 @@ class MissionExecutor:
                 p = self._sp.get(v.sysid, (st.enu, None))[0]
             if p is not None:
                 out[v.sysid] = np.array(p, dtype=float)
+        if off_track:
+            self._plan_way_out(targets, off_track, out, t_brake, t_hold, now)
         split = self.x.abort_split
         if rule in ("separation", "predicted_separation") and len(sysids) == 2 and split > 0 and all(s in out for s in sysids):
             lo, hi = sorted(sysids, key=lambda s: self.return_proof.heights[self.slot_of[s]])
             away = out[hi][:2] - out[lo][:2]
             away = away / max(float(np.linalg.norm(away)), 1e-6)
-            out[hi] = out[hi] + np.array([*(away * split / 2), split])
-            out[lo] = out[lo] + np.array([*(-away * split / 2), 0.0])
-            out[lo][2] = max(out[lo][2] - split, 2.0)
+            for s_, dz, side in ((hi, split, 1.0), (lo, -split, -1.0)):
+                step = np.array([*(side * away * split / 2), 0.0])
+                if self._climb_blocked(s_, out[s_] + step) and not self._climb_blocked(s_, out[s_]):
+                    step[:2] = 0.0  # the step aside would put its climb under an overhead: up/down only
+                for q in [out[s_], *self._routes.get(s_, [])[:-1]]:  # the hold, and the way to it
+                    q += step
+                    q[2] = q[2] + dz if dz > 0 else max(q[2] + dz, 2.0)
+                if s_ in self._routes:
+                    self._routes[s_][-1] = out[s_]
         self._holds = out
-        return out
+        # what is sent now: the hold itself, or the first waypoint of the way out from under
+        return {s_: (self._routes[s_][0] if s_ in self._routes else q) for s_, q in out.items()}
+
+    def _plan_way_out(self, targets: list[VehicleLink], off_track: list[VehicleLink], out: dict[int, np.ndarray],
+                      t_brake: float, t_hold: float, now: float) -> None:
+        """The formation moves out from under an overhead together: waypoints every ROUTE_STEP_S of
+        plan time from ``t_brake`` to ``t_hold`` along each linked UAV's own track (the same plan
+        times for all, so the plan's separations hold at every step), into ``self._routes`` and
+        ``out`` (the holds).  An off-track UAV whose way back to its slot, or along its track,
+        would pass closer to a solid than r_Q + return_margin (or than it already is, if it was
+        blown closer) keeps its braking hold, for the pilot."""
+        ts = [*np.arange(t_brake, t_hold, ROUTE_STEP_S), t_hold]
+        track = np.stack([self.traj.sample_at(float(t))[0] for t in ts], axis=1)  # (N, W, 3)
+        for v in targets:
+            st = v.state
+            if st.link_age(now) > self.limits.link_timeout or st.enu is None:
+                continue
+            route = [np.array(q, dtype=float) for q in track[v.cfg.slot]]
+            if v in off_track:
+                here = extrapolated(st, now)
+                legs = np.vstack([here, *route])
+                path = min(segment_clearance(self.site, a, b) for a, b in zip(legs[:-1], legs[1:]))
+                need = min(self.return_proof.obstacle_limit_m, self._clearance(here) - ROUTE_SLACK_M)
+                ok = path >= need and not self._climb_blocked(v.sysid, route[-1])
+                err = self.tracking_errors.get(v.sysid, math.inf)
+                self.log.event("hold_out_from_under", sysid=v.sysid, ok=ok,
+                               tracking_error_m=round(err, 2) if math.isfinite(err) else None,
+                               brake_point=[round(float(c), 2) for c in out[v.sysid]],
+                               rejoin=[round(float(c), 2) for c in route[0]],
+                               hold=[round(float(c), 2) for c in route[-1]], waypoints=len(route),
+                               path_clearance_m=round(path, 2),
+                               why=(f"{st.label} is off its setpoint and would stop where its climb meets an "
+                                    "overhead: " + ("the formation moves out together along the plan, it back to "
+                                                    f"its slot first, {path:.2f} m clear of every solid" if ok else
+                                                    f"its way back to its slot and along the plan comes {path:.2f} m "
+                                                    "from a solid; it holds where it stops, for the pilot")))
+                if not ok:
+                    continue
+            self._routes[v.sysid] = route
+            out[v.sysid] = route[-1]
+        held = {s: q for s, q in out.items() if s not in self._routes}  # they stay: the others must pass clear
+        label = {v.sysid: v.state.label for v in targets}
+        ways = {s: np.vstack([self.link.states[s].enu, *r]) for s, r in self._routes.items()}
+        near = [(s, h) for s, w in ways.items() for h, q in held.items()
+                if polyline_distance(w, q) < self.return_proof.pair_limit_m]
+        if near:
+            self.log.event("hold_out_from_under", ok=False, sysids=sorted(self._routes),
+                           why="the formation's way out along the plan passes within "
+                               f"{self.return_proof.pair_limit_m:.2f} m of a vehicle that stays ("
+                               + ", ".join(f"{label.get(a, a)} near {label.get(b, b)}" for a, b in near)
+                               + "): every vehicle holds where it brakes, for the pilot")
+            for s in list(self._routes):
+                out[s] = np.array(track[self.slot_of[s], 0], dtype=float)
+            self._routes.clear()
+        if self._routes:
+            self._hold_far = True
+
+    def _clearance(self, p: np.ndarray) -> float:
+        """m from p (ENU) to the nearest solid's surface (inf on a site without solids)."""
+        return float(self.site.surface_distance(np.asarray(p, dtype=float)).min()) if len(self.site) else math.inf
 
     async def hand_over_to_failsafe(self, reason: str) -> None:
         """The GCS is going away with vehicles in the air: the formation brakes together along the
@@ -556,8 +671,9 @@ class MissionExecutor:
         else:
             holds = {v.sysid: extrapolated(v.state, now) for v in vehicles if v.state.enu is not None}
         await self._send_holds(vehicles, holds)
-        if self.overhead.active:  # they hold out from under the overheads: their own RTL may take them home
-            await self.overhead.restore(vehicles, self.clock, "handover")
+        if self.overhead.active:  # those holding out from under the overheads: their own RTL may take them home
+            await self.overhead.restore([v for v in vehicles if not self._climb_blocked(v.sysid, holds.get(v.sysid))],
+                                        self.clock, "handover")
         proof = self.return_proof
         self.log.event("handover", reason=reason, held=[v.sysid for v in vehicles],
                        failsafe={str(v.sysid): {"rtl_alt_m": proof.heights[v.cfg.slot],
@@ -602,9 +718,6 @@ class MissionExecutor:
         if self._hold_far:
             await self._reach_holds(vehicles)
             now = time.monotonic()
-        if self.overhead.active:  # the holds are out from under the overheads: a failsafe may take them home
-            self.overhead.restore_soon([v for v in vehicles if v.state.link_age(now) <= self.limits.link_timeout],
-                                       self.clock, "return climb")
         climbers: dict[int, np.ndarray] = {}
         for v in vehicles:
             st = v.state
@@ -613,7 +726,14 @@ class MissionExecutor:
             p = self._holds.get(v.sysid)
             p = np.array(p if p is not None else (extrapolated(st, now) if st.enu is not None else st.enu), dtype=float)
             if p is not None and np.all(np.isfinite(p)) and p[2] < heights[v.sysid] - 0.3:
+                if self._climb_blocked(v.sysid, p):  # its hold is below an overhead: it stays, for the pilot
+                    self._stay_under_overhead(v, p, "its hold is below an overhead")
+                    continue
                 climbers[v.sysid] = np.array([p[0], p[1], heights[v.sysid]])
+        if self.overhead.active:  # out from under the overheads: a failsafe may take them home; climbers on their way up
+            self.overhead.restore_soon([v for v in vehicles if v.state.link_age(now) <= self.limits.link_timeout
+                                        and v.sysid not in climbers and v.sysid not in self.staying],
+                                       self.clock, "return climb")
         lost = {}
         climb_after = {s: now for s in climbers}
         clear = 2 * self.mission.constraints.r_q + self.x.return_margin
@@ -645,6 +765,7 @@ class MissionExecutor:
             self.link.states[s].rel_alt) else 0.0)) / climb for s, c in climbers.items()] + [0.0])
         deadline = now + need + 15.0
         last_send = -math.inf
+        climbing: set[int] = set()  # passed the climb gate at least once (their failsafe is RTL again)
         while time.monotonic() < deadline:
             t = time.monotonic()
             up = [s for s, c in climbers.items() if self.link.states[s].rel_alt >= c[2] - 0.5
@@ -659,10 +780,40 @@ class MissionExecutor:
                 last_send = t
                 todo = [v for v in vehicles if v.sysid in climbers and v.sysid not in self._guard_paused
                         and v.sysid not in up and t >= climb_after[v.sysid]]
-                await self._send_holds(todo, climbers, "climb_setpoint")
+                # a climb goes on only while the vehicle's own column, from where it is, clears the
+                # overheads; blown toward one, it stops climbing and is pulled back over its hold
+                blocked = [v for v in todo if self._climb_blocked(v.sysid, v.state.enu)]
+                go = [v for v in todo if v not in blocked]
+                if self.overhead.active and [v for v in go if v.sysid not in climbing]:
+                    self.overhead.restore_soon([v for v in go if v.sysid not in climbing], self.clock, "return climb")
+                climbing.update(v.sysid for v in go)
+                await self._send_holds(go, climbers, "climb_setpoint")
+                if blocked:
+                    await self._send_holds(blocked, {v.sysid: np.array([*climbers[v.sysid][:2], v.state.enu[2]])
+                                                     for v in blocked}, "climb_paused")
             await asyncio.sleep(0.1)
+        for v in vehicles:  # still below an overhead's reach at the end: no RTL climbs it into one
+            if v.sysid in climbers and v.state.mode == "GUIDED" and self._climb_blocked(v.sysid, v.state.enu):
+                self._stay_under_overhead(v, v.state.enu, "its climb never cleared the overhead")
         self.log.event("return_start", waited_s=round(time.monotonic() - now, 1),
                        heights={str(s): round(self.link.states[s].rel_alt, 1) for s in heights})
+
+    def _stay_under_overhead(self, v: VehicleLink, p: np.ndarray, why: str) -> None:
+        """The vehicle holds in GUIDED where it is, for the pilot, and gets no RTL: its straight
+        climb from p (ENU m) would come within :meth:`climb_gate_m` of an overhead solid."""
+        over = min(self._over, key=lambda s: float(climb_clearance([s], p, self.return_proof.heights[v.cfg.slot])))
+        clear = float(climb_clearance([over], p, self.return_proof.heights[v.cfg.slot]))
+        self.staying.add(v.sysid)
+        if self.overhead.active:  # a lost GCS now must leave it braking and hovering, not climbing on its RTL
+            self.overhead.brake_soon([v], self.clock, "held below an overhead")
+        self.left_alone[v.sysid] = (f"GUIDED, holding below {over.label!r} at {p[2]:.1f} m for the pilot "
+                                    f"(its climb would pass {clear:.2f} m from it)")
+        self.log.event("climb_blocked", sysid=v.sysid, vehicle=v.state.label, overhead=over.label,
+                       at=[round(float(c), 2) for c in p], clearance_m=round(clear, 2),
+                       gate_m=round(self.climb_gate_m(), 2),
+                       reason=f"{v.state.label}: {why} ({over.label!r}: its climb to "
+                              f"{self.return_proof.heights[v.cfg.slot]:.0f} m would pass {clear:.2f} m from it, "
+                              f"limit {self.climb_gate_m():.2f} m); it holds in GUIDED for the pilot, no RTL")
 
     async def _reach_holds(self, vehicles: list[VehicleLink]) -> None:
         """Wait until every linked GUIDED vehicle is within HOLD_REACHED_M (horizontally) of its hold,
@@ -676,9 +827,24 @@ class MissionExecutor:
 
         start = time.monotonic()
         dist = {s: away(s) for s in far}
-        deadline = start + 2.0 * max(dist.values(), default=0.0) / self.mission.constraints.ground_speed + 10.0
+        length = {s: sum(float(np.linalg.norm(b[:2] - a[:2])) for a, b in zip(r[:-1], r[1:])) + dist[s]
+                  for s, r in self._routes.items() if s in far}
+        deadline = start + 2.0 * max([*dist.values(), *length.values(), 0.0]) / self.mission.constraints.ground_speed \
+            + 10.0
+        by_id = {v.sysid: v for v in vehicles}
+        step = 0  # the formation's common waypoint on its way out from under an overhead
         while time.monotonic() < deadline:
             now = time.monotonic()
+            live = [s for s in self._routes if s in by_id and self.link.states[s].mode == "GUIDED"
+                    and self.link.states[s].link_age(now) <= self.limits.link_timeout
+                    and self.link.states[s].enu is not None]
+            last = min((len(self._routes[s]) for s in live), default=1) - 1
+            if live and step < last and all(
+                    float(np.linalg.norm(self.link.states[s].enu[:2] - self._routes[s][step][:2])) <= ROUTE_REACHED_M
+                    for s in live):  # every one has passed this waypoint: all on to the next, together
+                step += 1
+                await self._send_holds([by_id[s] for s in live], {s: self._routes[s][step] for s in live},
+                                       "route_setpoint")
             if not [s for s in far if self.link.states[s].link_age(now) <= self.limits.link_timeout
                     and self.link.states[s].mode == "GUIDED" and away(s) > HOLD_REACHED_M]:
                 break

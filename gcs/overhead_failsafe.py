@@ -84,6 +84,12 @@ class OverheadFailsafe:
         """:meth:`restore` in the background (a return does not wait for the writes)."""
         self._spawn(self.restore(vehicles, clock, why))
 
+    def brake_soon(self, vehicles: list[VehicleLink], clock: float, why: str) -> None:
+        """FS_GCS_ENABLE 7 (brake) in the background on every vehicle not known to hold it."""
+        todo = [v for v in vehicles if not self.brakes(v.sysid)]
+        if todo:
+            self._spawn(self.write(todo, FS_BRAKE, clock, why))
+
     async def write(self, vehicles: list[VehicleLink], value: int, clock: float, why: str) -> None:
         """Write FS_GCS_ENABLE = value to every vehicle at once and read each back."""
         await asyncio.gather(*(self._write_one(v, value, clock, why) for v in vehicles))

@@ -135,16 +135,49 @@ def in_windows(t: float, windows: tuple[tuple[float, float], ...]) -> bool:
     return any(a <= t <= b for a, b in windows)
 
 
-def _climbs_meet(over, start: np.ndarray, heights: np.ndarray, clear_m: float) -> np.ndarray:
-    """(T,) True where some UAV's straight climb from ``start`` (N, T, 3) to its RTL height
-    (``heights``, (N,)) comes within ``clear_m`` of one of the overhead solids ``over``."""
-    top_of_climb = np.asarray(heights, dtype=float)[:, None]
-    out = np.zeros(start.shape[1], dtype=bool)
+def climb_clearance(over, start: np.ndarray, heights) -> np.ndarray:
+    """Distance (m) from each straight vertical climb, from ``start`` (..., 3; ENU m) up to
+    ``heights`` (m, broadcast against start[..., 2]), to the nearest of the overhead solids
+    ``over`` (negative inside one; inf without overheads).  A climb that starts above a solid's
+    top is clear of it by its height above the top."""
+    start = np.asarray(start, dtype=float)
+    top_of_climb = np.broadcast_to(np.asarray(heights, dtype=float), start.shape[:-1])
+    out = np.full(start.shape[:-1], np.inf)
     for s in over:
         s_h = s.horizontal_distance(start[..., 0], start[..., 1])
         s_v = np.maximum(s.base - top_of_climb, start[..., 2] - s.top)
-        out |= (solid_distance(s_h, s_v) < clear_m).any(axis=0)
+        out = np.minimum(out, solid_distance(s_h, s_v))
     return out
+
+
+def segment_clearance(site: SiteGeometry, a: np.ndarray, b: np.ndarray, step_m: float = 0.2) -> float:
+    """Smallest distance (m) from the straight flight a -> b (ENU m) to any solid's surface,
+    sampled every ``step_m`` metres and at both ends (inf on a site without solids)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if not len(site):
+        return math.inf
+    k = max(2, int(math.ceil(float(np.linalg.norm(b - a)) / step_m)) + 1)
+    pts = a + np.linspace(0.0, 1.0, k)[:, None] * (b - a)
+    return float(site.surface_distance(pts).min())
+
+
+def polyline_distance(points: np.ndarray, q: np.ndarray) -> float:
+    """Smallest distance (m) from point q (3,) to the polyline through ``points`` (W, 3), ENU m."""
+    pts = np.asarray(points, dtype=float)
+    q = np.asarray(q, dtype=float)
+    if len(pts) == 1:
+        return float(np.linalg.norm(pts[0] - q))
+    a, d = pts[:-1], np.diff(pts, axis=0)
+    u = np.clip(np.einsum("ij,ij->i", q - a, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-12), 0.0, 1.0)
+    return float(np.linalg.norm(a + u[:, None] * d - q, axis=1).min())
+
+
+def _climbs_meet(over, start: np.ndarray, heights: np.ndarray, clear_m: float) -> np.ndarray:
+    """(T,) True where some UAV's straight climb from ``start`` (N, T, 3) to its RTL height
+    (``heights``, (N,)) comes within ``clear_m`` of one of the overhead solids ``over``."""
+    if not over:
+        return np.zeros(start.shape[1], dtype=bool)
+    return (climb_clearance(over, start, np.asarray(heights, dtype=float)[:, None]) < clear_m).any(axis=0)
 
 
 def brake_windows(traj: Trajectories, site: SiteGeometry, heights: np.ndarray, clear_m: float, rp: ReturnParams

@@ -84,10 +84,11 @@ def judge(truth_dir: Path, mission, since: float, n: int = 3, wait_s: float = 24
             "max_rise_m": rise, "max_drift_m": drift}
 
 
-def ctrl_c(mission_path: str, t: float, out: Path, fast: bool) -> dict:
+def ctrl_c(mission_path: str, t: float, out: Path, fast: bool, extra: tuple[str, ...] = ()) -> dict:
+    """``formation-gcs run --sim`` (with ``extra`` arguments) interrupted at mission time t."""
     d = out / f"ctrl-c-{t:g}"
     cmd = [sys.executable, "-m", "gcs.cli", "run", mission_path, "--sim", "--log", str(d / "log"),
-           "--truth-dir", str(d / "truth"), "--ready-delay", "1"]
+           "--truth-dir", str(d / "truth"), "--ready-delay", "1", *extra]
     for prm in SIM_FAST if fast else []:
         cmd += ["--sim-param", prm]
     p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

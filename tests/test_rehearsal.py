@@ -19,7 +19,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planning.geometry import surface_distance
 from planning.mission import load_mission
 from sitl.wind import DEFAULT_TURB_FRACTION, SCALE_LENGTH_M
 
@@ -38,7 +37,8 @@ def _cli(*args, timeout=120):
 
 def _truth_figures(folder: Path, m) -> tuple[float, float]:
     """This test's own reading of a run's truth CSVs: the smallest distance between two vehicles
-    while either flies, and the smallest distance of a flying vehicle to an obstacle surface."""
+    while either flies, and the smallest distance of a flying vehicle to an obstacle surface (the
+    site's true surfaces: the bridge deck as well as the cylinders)."""
     truths = [load_truth(p, m.frame) for p in sorted(folder.glob("truth-*.csv"))]
     t0, t1 = max(tr["t"][0] for tr in truths), min(tr["t"][-1] for tr in truths)
     grid = np.arange(t0, t1, 0.05)
@@ -46,7 +46,7 @@ def _truth_figures(folder: Path, m) -> tuple[float, float]:
     up = pos[:, :, 2] > 0.3
     sep = min(np.linalg.norm(pos[a] - pos[b], axis=1)[up[a] | up[b]].min()
               for a, b in itertools.combinations(range(len(truths)), 2))
-    clear = min(surface_distance(pos[n][up[n]], m.obstacle_array()).min() for n in range(len(truths)))
+    clear = min(m.site().surface_distance(pos[n][up[n]]).min() for n in range(len(truths)))
     return float(sep), float(clear)
 
 

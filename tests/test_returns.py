@@ -34,6 +34,31 @@ def test_ctrl_c_in_the_transition_holds_together_and_returns_in_turn(tmp_path):
 
 
 @pytest.mark.slow
+def test_a_vehicle_blown_off_its_track_under_the_deck_moves_out_with_the_formation_before_it_climbs(tmp_path):
+    """A gust (9 m/s toward the south, 23.5-26 s) blows UAV 2 some 3 m off its track, toward pier 5,
+    while the line passes under the deck; Ctrl-C at 26 s.  Braking where it is would leave UAV 2
+    under the deck, and the climb to its RTL height would take it into the deck (as it did before
+    this was mended: -0.74 m, and 0.52 m from UAV 3).  The formation instead moves out from under
+    together along the plan, UAV 2 first back to its slot, and climbs in the clear."""
+    m = load_mission(MISSION)
+    r = ctrl_c(MISSION, 26.0, tmp_path, True, ("--inject", "gust:2@23.5+2.5,mps=9,dir=180"))
+    assert "error" not in r, r
+    assert r["exit"] == 4
+    assert r["min_clearance_m"] >= m.constraints.r_q + m.execution.return_margin, r  # the deck included
+    assert r["min_separation_m"] >= 2 * m.constraints.r_q, r
+    assert r["all_down"] and r["worst_home_m"] < 2.0, r
+    events = [json.loads(x) for x in (tmp_path / "ctrl-c-26" / "log" / "events.jsonl").read_text().splitlines()]
+    out = [e for e in events if e["kind"] == "hold_out_from_under"]
+    assert [(e["sysid"], e["ok"]) for e in out] == [(2, True)], out
+    assert out[0]["tracking_error_m"] > 2 * m.execution.tracking_tolerance
+    assert not [e for e in events if e["kind"] == "climb_blocked"]
+    kinds = [e["kind"] for e in events]
+    assert kinds.index("abort") < kinds.index("hold_reached") < kinds.index("return_climb")
+    steps = [e for e in events if e["kind"] == "command" and e["command"] == "route_setpoint"]
+    assert {e["sysid"] for e in steps} == {1, 2, 3}  # all three went out together, step by step
+
+
+@pytest.mark.slow
 def test_gcs_killed_under_the_deck_vehicles_hover_and_after_it_they_return_one_by_one(tmp_path):
     """Two fleets flown at once (real time, mostly waiting), the GCS of each killed:
 

@@ -41,6 +41,28 @@ def bundle(tmp_path, site_copy):
     return out, p.stdout
 
 
+@pytest.fixture(scope="module")
+def planned_once(tmp_path_factory):
+    """One bundle of the rotation mission, planned once for the tests that damage a copy of it
+    and leave its mission and site files alone (planning takes ~12 s a time on CI's machine)."""
+    base = tmp_path_factory.mktemp("bundle")
+    d = base / "missions"
+    d.mkdir()
+    for name in ("bridge-rotation.yaml", "light-rail-bridge.site.yaml"):
+        shutil.copy(ROOT / "missions" / name, d / name)
+    p = _cli("plan", d / "bridge-rotation.yaml", "--out", base / "P", "--no-plots")
+    assert p.returncode == 0, p.stderr
+    return base / "P", p.stdout
+
+
+@pytest.fixture()
+def bundle_copy(tmp_path, planned_once):
+    """A copy of :func:`planned_once`'s bundle, this test's to damage."""
+    out = tmp_path / "P"
+    shutil.copytree(planned_once[0], out)
+    return out, planned_once[1]
+
+
 def test_plan_writes_a_bundle_whose_digest_is_its_inputs(bundle, site_copy):
     out, stdout = bundle
     data = json.loads((out / "bundle.json").read_text())
@@ -101,8 +123,8 @@ def test_a_moved_bundle_flies_its_own_copies(bundle, site_copy, tmp_path):
      "wrong digest"),
     (lambda d: (d / "bundle.json").write_text("{not json"), "bundle.json cannot be read"),
 ])
-def test_a_damaged_bundle_is_one_line_exit_2(bundle, damage, says):
-    out, _ = bundle
+def test_a_damaged_bundle_is_one_line_exit_2(bundle_copy, damage, says):
+    out, _ = bundle_copy
     damage(out)
     p = _cli("run", "--plan", out, "--sim")
     assert p.returncode == 2, p.stderr
@@ -110,8 +132,8 @@ def test_a_damaged_bundle_is_one_line_exit_2(bundle, damage, says):
     assert len(p.stderr.strip().splitlines()) == 1
 
 
-def test_a_bundle_from_another_planner_is_refused(bundle):
-    out, _ = bundle
+def test_a_bundle_from_another_planner_is_refused(bundle_copy):
+    out, _ = bundle_copy
     data = read_bundle(out)
     with np.load(out / "trajectories.npz") as z:
         arrays = {k: z[k] for k in z.files}
@@ -125,8 +147,8 @@ def test_a_bundle_from_another_planner_is_refused(bundle):
         load_bundle(out)
 
 
-def test_plan_arguments_are_checked(bundle):
-    out, _ = bundle
+def test_plan_arguments_are_checked(bundle_copy):
+    out, _ = bundle_copy
     for args, says in ((["run", "missions/bridge-rotation.yaml", "--plan", out, "--sim"], "one of the two"),
                        (["run", "--sim"], "one of the two"),
                        (["run", "--plan", out, "--sim", "--seed", "3"], "the bundle was planned with its own seed"),

@@ -7,8 +7,9 @@ import pytest
 
 from planning.frames import LocalFrame
 from planning.mission import Obstacle, load_mission
-from planning.return_proof import (ReturnParams, brake_point, choose_return, failsafe_delays, hold_time, lost_hold,
-                                   prove_return, staggered_heights, stop_distance)
+from planning.return_proof import (ReturnParams, brake_point, choose_return, climb_clearance, failsafe_delays,
+                                   hold_time, lost_hold, polyline_distance, prove_return, segment_clearance,
+                                   staggered_heights, stop_distance)
 from planning.trajectory import Trajectories
 
 
@@ -55,6 +56,28 @@ def test_brake_point_and_lost_hold_by_hand():
     assert p == pytest.approx([10.0 + 3.0 * 5.0 + 6.0, 0.0, 10.0], abs=0.05)
     # the highest RTL height leaves first on a lost GCS, each next one stagger s later
     assert list(failsafe_delays([20.0, 26.0, 23.0], 5.0, 8.0)) == [21.0, 5.0, 13.0]
+
+
+def test_climb_and_flight_clearances_by_hand(mission_path):
+    """The shipped site's deck: footprint east 81.5-88.5, north 1-101, base 16 m, top 17.5 m;
+    pier 5 at (85, 65), radius 1; light pole 4 at (85, 70.15), radius 0.15."""
+    site = load_mission(mission_path("bridge-alignment")).site()
+    over = [s for s in site.solids if s.overhead]
+    assert [s.label for s in over] == ["deck"]
+    starts = np.array([[80.0, 50.0, 10.0],    # beside the deck: 1.5 m from its edge all the way up
+                       [85.0, 50.0, 10.0],    # under it: the climb is 3.5 m inside the slab
+                       [85.0, 50.0, 18.0],    # above it: 0.5 m over its top
+                       [85.0, 50.0, 10.0]])   # under it, climbing to 15 m: stops 1 m below its base
+    got = climb_clearance(over, starts, np.array([20.0, 20.0, 20.0, 15.0]))
+    assert got == pytest.approx([1.5, -3.5, 0.5, 1.0])
+    assert climb_clearance([], starts, 20.0).tolist() == [np.inf] * 4
+    # a flight east through pier 5, and one along north 67.5 (1.5 m from the pier, 2.5 m from the pole)
+    assert segment_clearance(site, [80.0, 65.0, 10.0], [90.0, 65.0, 10.0]) == pytest.approx(-1.0, abs=0.02)
+    assert segment_clearance(site, [80.0, 67.5, 10.0], [90.0, 67.5, 10.0]) == pytest.approx(1.5, abs=0.02)
+    line = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [10.0, 10.0, 0.0]])
+    assert polyline_distance(line, [5.0, 3.0, 0.0]) == pytest.approx(3.0)
+    assert polyline_distance(line, [13.0, 14.0, 0.0]) == pytest.approx(5.0)
+    assert polyline_distance(line[:1], [3.0, 4.0, 0.0]) == pytest.approx(5.0)
 
 
 def test_a_line_flying_away_from_home_is_safe_with_the_leader_highest(mission):

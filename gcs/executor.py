@@ -58,7 +58,6 @@ FACTOR_RATE = 0.6  # rate factor change per second (3 m/s -> 0 in ~1.7 s: within
 GATE_LOOKAHEAD_S = 2.0
 HOLD_REACHED_M = 0.3  # m: a hold moved out from under an overhead counts as reached this close (horizontally)
 ROUTE_STEP_S = 0.5    # plan s between the waypoints of a way out from under an overhead
-ROUTE_LOOKBACK_S = 5.0  # plan s before the clock searched for the nearest point of a vehicle's own track
 ROUTE_REACHED_M = 1.0   # m: a waypoint of the way out counts as passed this close (horizontally)
 ROUTE_SLACK_M = 0.05    # m: a way out may start this much closer to a solid than where the vehicle already is
 

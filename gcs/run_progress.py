@@ -92,6 +92,10 @@ class ProgressPrinter:
             return f"{r.get('vehicle')}: its fence put it in {r.get('mode')}"
         if kind == "runaway":
             return f"RUNAWAY: {r.get('reason')}"
+        if kind == "climb_blocked":
+            return f"PILOT: {r.get('reason')}"
+        if kind == "hold_out_from_under":
+            return ("out from under the overhead: " if r.get("ok") else "PILOT: ") + str(r.get("why"))
         if kind == "safety":
             return f"SAFETY {r.get('rule')}: {r.get('message')}"
         if kind == "abort":

@@ -104,6 +104,7 @@ def ctrl_c(mission_path: str, t: float, out: Path, fast: bool, extra: tuple[str,
         out_text = "timeout"
     res = judge(d / "truth", load_mission(mission_path), since)
     res["exit"] = p.returncode
+    res["output"] = out_text
     return res
 
 

@@ -52,6 +52,7 @@ def test_a_vehicle_blown_off_its_track_under_the_deck_moves_out_with_the_formati
     assert [(e["sysid"], e["ok"]) for e in out] == [(2, True)], out
     assert out[0]["tracking_error_m"] > 2 * m.execution.tracking_tolerance
     assert not [e for e in events if e["kind"] == "climb_blocked"]
+    assert "out from under the overhead: sim-2 (sysid 2) is off its setpoint" in r["output"]  # the operator sees it
     kinds = [e["kind"] for e in events]
     assert kinds.index("abort") < kinds.index("hold_reached") < kinds.index("return_climb")
     steps = [e for e in events if e["kind"] == "command" and e["command"] == "route_setpoint"]

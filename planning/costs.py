@@ -250,7 +250,11 @@ class SiteScreen:
         near = np.zeros((nx, ny), dtype=np.uint8)
         half_diag = cell * np.sqrt(0.5)
         for (ox, oy, _r, _h), rk in zip(obstacles, r_max):
-            near[np.hypot(cx[:, None] - ox, cy[None, :] - oy) < rk + half_diag + 1e-6] |= NEAR_CYLINDER
+            reach = rk + half_diag + 1e-6  # only the cells within reach on both axes can be flagged
+            i0, i1 = np.searchsorted(cx, [ox - reach, ox + reach])
+            j0, j1 = np.searchsorted(cy, [oy - reach, oy + reach])
+            win = near[i0:i1, j0:j1]
+            win[np.hypot(cx[i0:i1, None] - ox, cy[None, j0:j1] - oy) < reach] |= NEAR_CYLINDER
         if structures is not None and structures.solids:
             grow = float(np.max(structures.clear_h)) + half_diag + 1e-6
             for solid in structures.solids:

@@ -19,14 +19,16 @@ class Scratch:
     which every request gets a C-contiguous view."""
 
     def __init__(self) -> None:
-        self._buffers: dict[str, np.ndarray] = {}
+        self._buffers: dict[tuple, np.ndarray] = {}
 
     def array(self, name: str, shape: tuple[int, ...], dtype=float) -> np.ndarray:
-        """A C-contiguous array of this shape and dtype (contents undefined) in buffer ``name``."""
+        """A C-contiguous array of this shape and dtype (contents undefined) in buffer ``name``
+        (one buffer per name and dtype)."""
         size = math.prod(shape)
-        buf = self._buffers.get(name)
-        if buf is None or buf.dtype != np.dtype(dtype) or buf.size < size:
-            buf = self._buffers[name] = np.empty(max(size, 1), dtype=dtype)
+        key = (name, dtype)
+        buf = self._buffers.get(key)
+        if buf is None or buf.size < size:
+            buf = self._buffers[key] = np.empty(max(size, 1), dtype=dtype)
         return buf[:size].reshape(shape)
 
 

@@ -244,6 +244,9 @@ class FormationApp(App):
                         title="FENCE BREACH", severity="error", timeout=20)
         elif kind == "crash":
             self.notify(f"{record.get('name')}: {record.get('why')}", title="CRASH", severity="error", timeout=30)
+        elif kind == "climb_blocked" or (kind == "hold_out_from_under" and not record.get("ok", True)):
+            self.notify(str(record.get("reason") or record.get("why", "")), title="PILOT: below an overhead",
+                        severity="error", timeout=60)
         elif kind == "gcs_failsafe" and record.get("held") != record.get("want"):
             self.notify(f"{record.get('vehicle')}: FS_GCS_ENABLE is {record.get('held')}, not {record.get('want')} "
                         f"({record.get('why')})", title="GCS FAILSAFE", severity="error", timeout=15)

@@ -618,7 +618,8 @@ class MissionExecutor:
                 here = extrapolated(st, now)
                 legs = np.vstack([here, *route])
                 path = min(segment_clearance(self.site, a, b) for a, b in zip(legs[:-1], legs[1:]))
-                need = min(self.return_proof.obstacle_limit_m, self._clearance(here) - ROUTE_SLACK_M)
+                need = min(self.return_proof.obstacle_limit_m,
+                           float(self.site.nearest_clearance(here)[0]) - ROUTE_SLACK_M)
                 ok = path >= need and not self._climb_blocked(v.sysid, route[-1])
                 err = self.tracking_errors.get(v.sysid, math.inf)
                 self.log.event("hold_out_from_under", sysid=v.sysid, ok=ok,
@@ -652,10 +653,6 @@ class MissionExecutor:
             self._routes.clear()
         if self._routes:
             self._hold_far = True
-
-    def _clearance(self, p: np.ndarray) -> float:
-        """m from p (ENU) to the nearest solid's surface (inf on a site without solids)."""
-        return float(self.site.surface_distance(np.asarray(p, dtype=float)).min()) if len(self.site) else math.inf
 
     async def hand_over_to_failsafe(self, reason: str) -> None:
         """The GCS is going away with vehicles in the air: the formation brakes together along the
@@ -800,8 +797,8 @@ class MissionExecutor:
     def _stay_under_overhead(self, v: VehicleLink, p: np.ndarray, why: str) -> None:
         """The vehicle holds in GUIDED where it is, for the pilot, and gets no RTL: its straight
         climb from p (ENU m) would come within :meth:`climb_gate_m` of an overhead solid."""
-        over = min(self._over, key=lambda s: float(climb_clearance([s], p, self.return_proof.heights[v.cfg.slot])))
-        clear = float(climb_clearance([over], p, self.return_proof.heights[v.cfg.slot]))
+        clear, over = min(((float(climb_clearance([s], p, self.return_proof.heights[v.cfg.slot])), s)
+                           for s in self._over), key=lambda c: c[0])
         self.staying.add(v.sysid)
         if self.overhead.active:  # a lost GCS now must leave it braking and hovering, not climbing on its RTL
             self.overhead.brake_soon([v], self.clock, "held below an overhead")

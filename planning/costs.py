@@ -367,7 +367,9 @@ def altitude_cost(paths: np.ndarray | None, z_min: float, z_max: float, seg: Seg
     rows = np.flatnonzero((lo < z_min) | (hi > z_max))  # the others are in the band throughout
     if rows.size:
         zr = z[:, rows]
-        out[rows] = (np.maximum(zr - z_max, 0.0) + np.maximum(z_min - zr, 0.0)).sum(axis=0)
+        # cumsum adds the segments in turn whatever the number of rows (sum would add a single
+        # row pairwise): the same value bit for bit as with the whole swarm, and as the kernel's
+        out[rows] = np.cumsum(np.maximum(zr - z_max, 0.0) + np.maximum(z_min - zr, 0.0), axis=0)[-1]
     out[lo <= 0.0] = np.inf
     return out
 
@@ -513,6 +515,49 @@ class CostModel:
     beta: tuple[float, float, float] = (1.0, 0.0, 0.0)
     beta_r: float = 0.0
     beta_t: float = 0.0
+
+    @cached_property
+    def kernel_arrays(self) -> tuple:
+        """This model as the arrays :func:`planning.cost_kernel.swarm_total` takes, after the
+        samples and bounds (all C-contiguous float64 but the screen's uint8 flags)."""
+        f = np.ascontiguousarray
+        weights = f([self.beta[0], self.beta[2], self.beta_r, self.beta_t, self.beta[1]], dtype=float)
+        t = self.turns
+        turn = np.zeros(6) if t is None else f([1.0, t.v_nom, t.v_outer, t.a_turn, t.r_f, t.a_ramp or 0.0], dtype=float)
+        c = self.cylinders
+        cyl = np.zeros((0, 4)) if c is None else f(c.cylinders, dtype=float)
+        safe = np.zeros((1, 0)) if c is None else f(c.safe_radius, dtype=float)
+        sc = self.screen
+        near = np.zeros((1, 1), dtype=np.uint8) if sc is None else f(sc.near, dtype=np.uint8)
+        screen = (f([0.0, 0.0, 1.0, 0.0, 0.0]) if sc is None else
+                  f([sc.x0, sc.y0, sc.cell, 1.0, float(sc.structures)], dtype=float))
+        st = self.structures
+        edges, rows = [], []
+        for solid, box in zip(st.solids, st.boxes) if st is not None else ():
+            rows.append([len(edges), len(edges) + len(solid.edges), solid.base, solid.top, *box])
+            edges += solid.edges
+        clear_h = np.zeros(1) if st is None else f(st.clear_h, dtype=float)
+        clear_v = 1.0 if st is None else float(st.clear_v)
+        return (weights, f(self.z_band, dtype=float), f(np.reshape(self.iwps_xy, (-1, 2)), dtype=float), turn, cyl,
+                safe, near, screen, f(np.reshape(edges, (-1, 5)), dtype=float), f(np.reshape(rows, (-1, 10)), dtype=float),
+                clear_h, clear_v)
+
+    def total_of_samples(self, p: np.ndarray, bound: np.ndarray | None = None,
+                         out: np.ndarray | None = None) -> np.ndarray:
+        """:meth:`total` of path-major samples ``p`` (3, n, L+1), ENU m
+        (:meth:`planning.path.PathLayout.sample_path_major`), by the compiled kernel
+        (:mod:`planning.cost_kernel`): the same values bit for bit, some times faster.  ``out``:
+        an (n,) array to write J into."""
+        from .cost_kernel import swarm_total  # numba loads with the first plan, not with planning
+
+        p = np.ascontiguousarray(p, dtype=float)
+        n = p.shape[1]
+        b = np.full(n, np.inf) if bound is None else np.ascontiguousarray(bound, dtype=float)
+        if b.shape != (n,):
+            raise ValueError(f"bound must have shape ({n},), got {b.shape}")
+        out = np.empty(n) if out is None else out
+        swarm_total(p, b, *self.kernel_arrays, out)
+        return out
 
     def term(self, key: str, seg: Segments) -> np.ndarray:
         """One term, "J1" ... "JT", of the segments ``seg``."""

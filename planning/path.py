@@ -135,6 +135,21 @@ class PathLayout:
             np.matmul(w, (xa @ a).T, out=p[c])
         return p
 
+    def sample_path_major(self, x: np.ndarray, scratch: Scratch | None = None) -> np.ndarray:
+        """Decision vectors (n, d) -> sampled paths, path-major: (3, n, L+1), ENU m, [c, i, l]
+        component c of sample l of path i (what :mod:`planning.cost_kernel` reads).  The same
+        products as :meth:`sample_major`, transposed, so the same values; with a ``scratch``,
+        the result is its array "samples.path"."""
+        x = np.atleast_2d(x)
+        n, d = x.shape
+        xa = np.empty((n, d + 1))
+        xa[:, :d] = x
+        xa[:, d] = 1.0
+        p = empty(scratch, "samples.path", (3, n, self.basis.shape[0]))
+        for c, (a, w) in enumerate(self._sample_map):
+            np.matmul(xa @ a, w.T, out=p[c])
+        return p
+
     def spline(self, x: np.ndarray):
         """The centroid path for one decision vector as a scipy BSpline of the chord parameter."""
         nodes = self.decode(x)[0]

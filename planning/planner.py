@@ -87,25 +87,28 @@ class PlanningProblem:
         """J (Eq. 9, + J_T) for decision vectors (n, d) -> (n,).
 
         With ``bound`` ((n,), e.g. the particles' personal bests): J where it is below the
-        bound, and some value >= the bound elsewhere, for less work (:meth:`CostModel.total`)."""
-        return self.cost_model().total(self.segments(x), bound)
+        bound, and some value >= the bound elsewhere, for less work (:meth:`CostModel.total`).
+        Computed by the compiled kernel (:meth:`CostModel.total_of_samples`)."""
+        return self.cost_model().total_of_samples(self.layout.sample_path_major(x), bound)
 
     def swarm_cost(self) -> Callable[..., np.ndarray]:
-        """:meth:`cost` for one optimiser run, the same values for less: the swarm's paths and
-        segments are made in arrays it keeps from call to call (:mod:`planning.scratch`).  Not
-        for sharing between threads."""
+        """:meth:`cost` for one optimiser run, the same values for less: the swarm's samples are
+        made in an array it keeps from call to call (:mod:`planning.scratch`).  Not for
+        sharing between threads.  Loads the compiled kernel now (the first time in a process:
+        about half a second), so that the run's time is the run's own."""
         scratch, model = Scratch(), self.cost_model()
+        model.total_of_samples(self.layout.sample_path_major(self.layout.lower[None]))
 
         def cost(x: np.ndarray, bound: np.ndarray | None = None) -> np.ndarray:
-            return model.total(self.segments(x, scratch), bound)
+            return model.total_of_samples(self.layout.sample_path_major(x, scratch), bound)
 
         return cost
 
     def cost_of_nodes(self, nodes: np.ndarray, bound: np.ndarray | None = None) -> np.ndarray:
         """J for path nodes (n, n_nodes, 3) put anywhere (another encoding than the layout's, e.g.
         SPSO's), through the same spline basis -> (n,); ``bound`` as in :meth:`cost`."""
-        p = np.matmul(self.layout.basis, np.asarray(nodes, dtype=float).transpose(2, 1, 0))  # (3, L+1, n)
-        return self.cost_model().total(Segments.from_samples(p), bound)
+        p = np.matmul(np.asarray(nodes, dtype=float).transpose(2, 0, 1), self.layout.basis.T)  # (3, n, L+1)
+        return self.cost_model().total_of_samples(p, bound)
 
 
 @dataclass
@@ -314,8 +317,9 @@ def plan_path(m: Mission, *, seed: int | None = None, rng: np.random.Generator |
     p = m.planner
     kwargs = {"w": p.w, "c1": p.c1, "c2": p.c2, "w_end": p.w_end, "dtheta_max": p.dtheta_max,
               "neighbourhood_growth": p.neighbourhood_growth} if optimiser == "theta" else {}
+    cost = problem.swarm_cost()
     t0 = time.perf_counter()
-    res = OPTIMISERS[optimiser](problem.swarm_cost(), problem.lower, problem.upper, particles=p.particles,
+    res = OPTIMISERS[optimiser](cost, problem.lower, problem.upper, particles=p.particles,
                                 iterations=p.iterations, rng=rng, bounded=True, callback=callback, **kwargs)
     elapsed = time.perf_counter() - t0
     return finish_plan(problem, res.x, res, elapsed, optimiser)

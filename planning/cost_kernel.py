@@ -104,12 +104,13 @@ def swarm_total(p, bound, weights, z_band, iwps, turn, cyl, safe_radius, near, s
     my = np.empty(L)
     mz = np.empty(L)
     h = np.empty(L)
+    s3 = np.empty(L)
+    acc = np.empty(L)
     flag = np.empty(L, dtype=np.uint8)
     cand = np.empty(L, dtype=np.int64)
+    want_jr = wr != 0.0 and M > 0
     for i in range(n):
-        j1 = 0.0
-        lo = np.inf
-        hi = -np.inf
+        # the segments, in loops without sums (so that they compile to vector instructions)
         for l in range(L):
             ax = p[0, i, l + 1] - p[0, i, l]
             ay = p[1, i, l + 1] - p[1, i, l]
@@ -118,42 +119,46 @@ def swarm_total(p, bound, weights, z_band, iwps, turn, cyl, safe_radius, near, s
             dy[l] = ay
             mx[l] = (p[0, i, l + 1] + p[0, i, l]) * 0.5
             my[l] = (p[1, i, l + 1] + p[1, i, l]) * 0.5
-            z = (p[2, i, l + 1] + p[2, i, l]) * 0.5
-            mz[l] = z
+            mz[l] = (p[2, i, l + 1] + p[2, i, l]) * 0.5
             h2 = ax * ax + ay * ay
             h[l] = math.sqrt(h2)
-            j1 += math.sqrt(az * az + h2)
+            s3[l] = math.sqrt(az * az + h2)
+        if want_jr:
+            for k in range(M):
+                cx, cy = iwps[k, 0], iwps[k, 1]
+                for l in range(L):
+                    ex = mx[l] - cx
+                    ey = my[l] - cy
+                    r = math.sqrt(ex * ex + ey * ey)
+                    acc[l] = r if k == 0 else acc[l] + r
+        # then J1, J3 and J_R, each summed over the segments in turn
+        j1 = 0.0
+        j3 = 0.0  # exactly 0 for a path in the band throughout (every excess 0)
+        lo = np.inf
+        jr = 0.0
+        hsum = 0.0
+        for l in range(L):
+            z = mz[l]
+            j1 += s3[l]
+            j3 += max(z - z_max, 0.0) + max(z_min - z, 0.0)
             lo = min(lo, z)
-            hi = max(hi, z)
-        total = w1 * j1 if w1 != 0.0 else 0.0
-        first = w1 != 0.0
+        if want_jr:
+            for l in range(L):
+                jr += acc[l] * h[l]
+                hsum += h[l]
+        if lo <= 0.0:
+            j3 = np.inf
+        if want_jr:
+            jr = jr / max(hsum, 1e-12) / M
+        # J = beta1 J1 + beta3 J3 + beta_R J_R + ..., a term with a zero weight left out (0.0 + a
+        # is a, bit for bit, as numpy's sum starting from its first term)
+        total = 0.0
+        if w1 != 0.0:
+            total += w1 * j1
         if w3 != 0.0:
-            j3 = 0.0
-            if lo <= 0.0:
-                j3 = np.inf
-            elif lo < z_min or hi > z_max:
-                for l in range(L):
-                    j3 += max(mz[l] - z_max, 0.0) + max(z_min - mz[l], 0.0)
-            total = total + w3 * j3 if first else w3 * j3
-            first = True
+            total += w3 * j3
         if wr != 0.0:
-            jr = 0.0
-            if M:
-                hsum = 0.0
-                for l in range(L):
-                    acc = 0.0
-                    for k in range(M):
-                        ex = mx[l] - iwps[k, 0]
-                        ey = my[l] - iwps[k, 1]
-                        r = math.sqrt(ex * ex + ey * ey)
-                        acc = r if k == 0 else acc + r
-                    jr += acc * h[l]
-                    hsum += h[l]
-                jr = jr / max(hsum, 1e-12) / M
-            total = total + wr * jr if first else wr * jr
-            first = True
-        if not first:
-            total = 0.0
+            total += wr * jr
         if not total < bound[i]:
             out[i] = total
             continue

@@ -7,6 +7,8 @@ paths' segments (:class:`Segments`): given ``seg``, ``paths`` may be None.
 A planner evaluates the same site thousands of times: :class:`CostModel` holds what J needs,
 prepared once, and :meth:`CostModel.total` skips the dear terms of a path whose cheap ones
 already reach a bound (the optimiser's personal best), with the same values where it does not.
+This module defines J; the optimisers evaluate the same J, bit for bit, compiled
+(:meth:`CostModel.total_of_samples`, :mod:`planning.cost_kernel`).
 """
 
 from __future__ import annotations

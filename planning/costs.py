@@ -109,6 +109,12 @@ class Segments:
         return empty(self.scratch, name, shape, dtype)
 
 
+def _writeable(a: np.ndarray) -> np.ndarray:
+    """``a`` as a C-contiguous, writeable float64 array (itself if it is one)."""
+    a = np.ascontiguousarray(a, dtype=float)
+    return a if a.flags.writeable else a.copy()
+
+
 def path_length(paths: np.ndarray | None, seg: Segments | None = None) -> np.ndarray:
     """J1 (Eq. 3): sum of the L segment lengths, metres."""
     seg = seg or Segments.of(paths)
@@ -521,8 +527,12 @@ class CostModel:
     @cached_property
     def kernel_arrays(self) -> tuple:
         """This model as the arrays :func:`planning.cost_kernel.swarm_total` takes, after the
-        samples and bounds (all C-contiguous float64 but the screen's uint8 flags)."""
-        f = np.ascontiguousarray
+        samples and bounds: fresh C-contiguous, writeable copies (float64, the screen's flags
+        uint8), so that every call has the one signature the kernel is compiled (and cached) for;
+        a read-only array (a broadcast view) would compile it again, for seconds."""
+        def f(a, dtype=float):
+            return np.array(a, dtype=dtype, order="C")
+
         weights = f([self.beta[0], self.beta[2], self.beta_r, self.beta_t, self.beta[1]], dtype=float)
         t = self.turns
         turn = np.zeros(6) if t is None else f([1.0, t.v_nom, t.v_outer, t.a_turn, t.r_f, t.a_ramp or 0.0], dtype=float)
@@ -552,9 +562,9 @@ class CostModel:
         an (n,) array to write J into."""
         from .cost_kernel import swarm_total  # numba loads with the first plan, not with planning
 
-        p = np.ascontiguousarray(p, dtype=float)
+        p = _writeable(p)
         n = p.shape[1]
-        b = np.full(n, np.inf) if bound is None else np.ascontiguousarray(bound, dtype=float)
+        b = np.full(n, np.inf) if bound is None else _writeable(bound)
         if b.shape != (n,):
             raise ValueError(f"bound must have shape ({n},), got {b.shape}")
         out = np.empty(n) if out is None else out

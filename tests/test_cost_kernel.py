@@ -144,3 +144,26 @@ def test_a_zero_weight_leaves_its_term_out_and_infinity_stays():
     ground = pr.layout.sample_path_major(x)
     ground[2] -= 100.0  # every path below the ground
     assert np.all(np.isinf(low.total_of_samples(ground)))
+
+
+def test_every_call_has_the_one_signature_the_kernel_is_compiled_for():
+    """Read-only inputs (a broadcast safe radius, a frozen sample array) are copied, not given to
+    numba as another type: a second signature would compile the kernel again, for seconds, in
+    the middle of a plan (CI saw a bad-input check take 21 s so)."""
+    from planning.cost_kernel import swarm_total
+
+    pr = _problem(MISSIONS[1])
+    x = np.random.default_rng(4).uniform(pr.lower, pr.upper, (6, pr.lower.size))
+    p = pr.layout.sample_path_major(x)
+    p.flags.writeable = False
+    bound = np.full(6, 1e9)
+    bound.flags.writeable = False
+    L = p.shape[2] - 1
+    obs = np.array([[10.0, 0.0, 1.0, 8.0]])
+    broadcast = CostModel(CylinderClearance.of(obs, np.broadcast_to(np.array([3.0]), (L, 1)), L), None, (1.0, 20.0),
+                          np.zeros((0, 2)), beta=(1.0, 1.0, 1.0))
+    for model in (pr.cost_model(True), pr.cost_model(False), broadcast):
+        model.total_of_samples(p)
+        model.total_of_samples(p, bound)
+    pr.cost_of_nodes(pr.layout.decode(x))
+    assert len(swarm_total.signatures) == 1, swarm_total.signatures

@@ -214,6 +214,12 @@ def _cmd_run(args) -> int:
     fleet = load_fleet(args.fleet) if args.fleet else None  # bad fleet files are bad input, before anything flies
     if args.download_logs and args.log is None:
         raise BadInput("--download-logs puts the vehicles' logs in the --log folder: give --log DIR")
+    if args.sim and faults and args.plan is None:
+        # a fault for a vehicle the mission has not is bad input now, not after the planning and
+        # the return proof (seconds); a bundle's vehicles are counted once it is checked, below
+        from planning.mission import load_mission
+
+        check_fault_vehicles(faults, load_mission(args.mission).offsets.shape[0])
     human = sys.stderr if args.json else sys.stdout  # --json: stdout carries only JSON lines
     mp = resolve_plan(args, seed=args.seed, say=lambda text: print(text, file=human, flush=True))
     if args.sim:

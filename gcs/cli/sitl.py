@@ -22,9 +22,10 @@ def _cmd_sitl(args) -> int:
 
     check_plan_arguments(args)
     conditions = conditions_from(args)
-    if args.mission is not None:
-        load_mission(args.mission)  # bad input before anything is planned
     faults = [parse_fault(s) for s in args.inject]
+    if args.mission is not None:
+        mission = load_mission(args.mission)  # bad input before anything is planned
+        check_fault_vehicles(faults, args.count or mission.offsets.shape[0])  # ... and so is a fault for no vehicle
     refusals = refusals_from(args)
     if refusals and args.ardupilot:
         raise BadInput("--sim-refuse-param is a simulated vehicle's option; ArduPilot SITL has none")

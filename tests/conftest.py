@@ -13,6 +13,18 @@ MISSIONS = ROOT / "missions"
 SHIPPED = ["bridge-alignment", "bridge-rotation", "bridge-shrink", "bridge-two-gaps", "bridge-three-gaps"]
 
 
+def pytest_configure(config):
+    """Compile the cost kernel (planning.cost_kernel) once, in the process that starts the run,
+    before the workers and the CLI processes they start plan: on a fresh clone each would
+    otherwise compile it at the same time (6-8 s each, more under load) in whatever test plans
+    first.  Afterwards numba's cache (planning/__pycache__) serves every process."""
+    if hasattr(config, "workerinput"):
+        return  # an xdist worker: the controller did it
+    from planning.planner import build_problem
+
+    build_problem(load_mission(MISSIONS / "bridge-alignment.yaml")).swarm_cost()
+
+
 @pytest.fixture(scope="session")
 def mission_path():
     return lambda name: MISSIONS / f"{name}.yaml"

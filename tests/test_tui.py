@@ -49,7 +49,10 @@ async def confirm_takeoff(pilot, app) -> None:
 
 
 async def test_tui_flies_pauses_and_aborts_from_the_keys(planned, tmp_path):
-    mp = with_execution(planned("bridge-alignment"), abort_action="land")
+    # link_timeout 4 s, not 1.5: this test is about the keys, and CI on 5d24f42 saw the loaded
+    # machine starve this process for 2.2 s (no telemetry logged from any vehicle), which aborted
+    # the flight as a link loss before t1; link losses are tested on their own (test_gcs_faults)
+    mp = with_execution(planned("bridge-alignment"), abort_action="land", link_timeout=4.0)
     # the alignment needs RTK fixed: RTK receivers and the simulated base, as `tui --sim --gnss rtk --rtk-base`
     app = make_app(plan=mp, sim=True, sim_params=SIM_FAST, log_dir=tmp_path / "log", preflight_wait=25,
                    positioning={"gnss": "rtk", "rtk_base": True})

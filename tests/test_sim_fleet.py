@@ -235,24 +235,35 @@ def test_launcher_leaves_no_orphans_when_killed(tmp_path, mission_path):
     p = subprocess.Popen([sys.executable, "-m", "gcs.cli", "sitl", str(mission_path("bridge-alignment")),
                           "--fleet-out", str(fleet_file), "--ready-delay", "0.5"],
                          stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + 30
-    while not fleet_file.exists() and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert fleet_file.exists(), p.stdout.read() if p.poll() is not None else "no fleet file"
-    import yaml
-    data = yaml.safe_load(fleet_file.read_text())
-    assert [v["sysid"] for v in data["vehicles"]] == [1, 2, 3]
-    assert all(v["url"].startswith("udpin://127.0.0.1:") for v in data["vehicles"])
-    kids = subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True, text=True).stdout.split()
-    assert len(kids) == 3
-    os.kill(p.pid, signal.SIGKILL)
-    p.wait()
-    deadline = time.monotonic() + 5
-    alive = kids
-    while alive and time.monotonic() < deadline:
-        alive = [k for k in kids if os.path.exists(f"/proc/{k}") and "Z" not in open(f"/proc/{k}/stat").read().split()[2]]
-        time.sleep(0.1)
-    assert not alive, f"orphaned vehicles: {alive}"
+    try:
+        # the launcher plans and proves the return first (9 s on an idle machine; CI on a loaded
+        # one took over 30 s): this test is about what a SIGKILL leaves, not about start-up time
+        deadline = time.monotonic() + 120
+        while not fleet_file.exists() and time.monotonic() < deadline and p.poll() is None:
+            time.sleep(0.2)
+        assert fleet_file.exists(), p.stdout.read() if p.poll() is not None else "no fleet file"
+        import yaml
+        data = yaml.safe_load(fleet_file.read_text())
+        assert [v["sysid"] for v in data["vehicles"]] == [1, 2, 3]
+        assert all(v["url"].startswith("udpin://127.0.0.1:") for v in data["vehicles"])
+        kids = subprocess.run(["pgrep", "-P", str(p.pid)], capture_output=True, text=True).stdout.split()
+        assert len(kids) == 3
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait()
+        deadline = time.monotonic() + 5
+        alive = kids
+        while alive and time.monotonic() < deadline:
+            alive = [k for k in kids if os.path.exists(f"/proc/{k}") and "Z" not in open(f"/proc/{k}/stat").read().split()[2]]
+            time.sleep(0.1)
+        assert not alive, f"orphaned vehicles: {alive}"
+    finally:
+        if p.poll() is None:  # a failed assertion above: stop the launcher (SIGTERM: it stops its vehicles)
+            p.terminate()
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=5)
 
 
 def test_ardupilot_sitl_launch(tmp_path, mission_path):

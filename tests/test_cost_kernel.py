@@ -13,7 +13,9 @@ from shapely.geometry import Polygon
 from planning.costs import CostModel, CylinderClearance, Segments, SiteScreen, StructureClearance, TurnLimits
 from planning.mission import load_mission
 from planning.planner import build_problem
-from planning.site import Solid, polygon_solid
+from planning.site import Solid
+
+from .random_sites import random_cylinders_and_solids
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSIONS = [ROOT / "missions" / f"bridge-{n}.yaml" for n in ("alignment", "rotation", "shrink", "two-gaps", "three-gaps")]
@@ -72,16 +74,7 @@ def test_the_path_major_samples_are_the_sample_major_ones():
 
 
 def _random_site(rng, L):
-    K = 6
-    obs = np.column_stack([rng.uniform(0, 50, K), rng.uniform(0, 40, K), rng.uniform(0.1, 2, K), rng.uniform(5, 15, K)])
-    sr = obs[None, :, 2] + rng.uniform(1.0, 4.0, (L, K))
-    solids = []
-    for j in range(3):
-        cx, cy = rng.uniform(0, 50), rng.uniform(0, 40)
-        w, d = rng.uniform(1, 6, 2)
-        base = 0.0 if j == 0 else rng.uniform(6, 12)
-        solids.append(polygon_solid(f"s{j}", "wall", "prism" if base == 0 else "slab",
-                                    [(cx, cy), (cx + w, cy), (cx + w * 0.7, cy + d), (cx, cy + d)], base, base + 2))
+    obs, sr, solids = random_cylinders_and_solids(rng, L, skew=0.7)
     # a building round a courtyard: inside the hole is outside the solid
     cx, cy = rng.uniform(10, 40), rng.uniform(10, 30)
     poly = Polygon([(cx - 12, cy - 10), (cx + 12, cy - 10), (cx + 12, cy + 10), (cx - 12, cy + 10)],

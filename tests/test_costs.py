@@ -123,22 +123,14 @@ def test_the_j2_screen_never_changes_j2():
     along the path, and paths that leave the raster; a screen drawn without the structures does
     not screen them."""
     from planning.costs import Segments, SiteScreen, StructureClearance
-    from planning.site import polygon_solid
+
+    from .random_sites import random_cylinders_and_solids
 
     rng = np.random.default_rng(7)
     solids_hit = 0
     for _ in range(20):
-        K, L = 6, 60
-        obs = np.column_stack([rng.uniform(0, 50, K), rng.uniform(0, 40, K), rng.uniform(0.1, 2, K),
-                               rng.uniform(5, 15, K)])
-        sr = obs[None, :, 2] + rng.uniform(1.0, 4.0, (L, K))
-        solids = []
-        for j in range(3):
-            cx, cy = rng.uniform(0, 50), rng.uniform(0, 40)
-            w, d = rng.uniform(1, 6, 2)
-            base = 0.0 if j == 0 else rng.uniform(6, 12)
-            solids.append(polygon_solid(f"s{j}", "wall", "prism" if base == 0 else "slab",
-                                        [(cx, cy), (cx + w, cy), (cx + w, cy + d), (cx, cy + d)], base, base + 2))
+        L = 60
+        obs, sr, solids = random_cylinders_and_solids(rng, L)
         st = StructureClearance(tuple(solids), rng.uniform(1.0, 3.0, L), 1.5)
         paths = np.cumsum(rng.normal(0, 1.5, (40, L + 1, 3)), axis=1) + np.array([25.0, 20.0, 8.0])
         paths[:3] += np.array([60.0, 0.0, 0.0])  # some off the raster entirely
@@ -149,6 +141,7 @@ def test_the_j2_screen_never_changes_j2():
         assert (plain > 0).any()
         with_st = obstacle_violation(paths, obs, sr, st, seg)
         assert np.allclose(obstacle_violation(paths, obs, sr, st, seg, screen), with_st, rtol=0, atol=1e-15)
+        K = obs.shape[0]
         solids_hit += int((with_st * (L * (K + 3)) > plain * (L * K) + 1e-9).sum())
         cyl_only = SiteScreen.build(obs, sr.max(axis=0), (0.0, 50.0, 0.0, 40.0), cell=0.7, pad=2.0)
         assert np.allclose(obstacle_violation(paths, obs, sr, st, seg, cyl_only), with_st, rtol=0, atol=1e-15)

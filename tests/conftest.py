@@ -17,10 +17,15 @@ def pytest_configure(config):
     """Compile the cost kernel (planning.cost_kernel) once, in the process that starts the run,
     before the workers and the CLI processes they start plan: on a fresh clone each would
     otherwise compile it at the same time (6-8 s each, more under load) in whatever test plans
-    first.  Afterwards numba's cache (planning/__pycache__) serves every process."""
+    first.  Afterwards numba's cache (planning/__pycache__) serves every process.  First of all
+    it times the idle machine for :func:`tests.load.slowdown`."""
     if hasattr(config, "workerinput"):
         return  # an xdist worker: the controller did it
     from planning.planner import build_problem
+
+    from .load import record_reference
+
+    record_reference()  # before anything loads the machine: the workers inherit it (tests/load.py)
 
     build_problem(load_mission(MISSIONS / "bridge-alignment.yaml")).swarm_cost()
 

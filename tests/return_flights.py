@@ -41,8 +41,10 @@ def _events(log: Path) -> list[dict]:
     return out
 
 
-def _wait_mission_time(log: Path, p: subprocess.Popen, t: float, timeout: float = 180.0) -> float | None:
-    """Wall time (epoch s) at which the mission clock passes t, waiting for it; None if it never does."""
+def _wait_mission_time(log: Path, p: subprocess.Popen, t: float, timeout: float = 400.0) -> float | None:
+    """Wall time (epoch s) at which the mission clock passes t, waiting for it; None if it never does.
+    The run plans, proves the return, runs preflight, takes off and climbs first: about 40 s on an
+    idle machine, four times that in a loaded CI run, hence the long timeout."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline and p.poll() is None:
         start = next((e["t"] for e in _events(log) if e["kind"] == "mission_start"), None)
@@ -84,6 +86,16 @@ def judge(truth_dir: Path, mission, since: float, n: int = 3, wait_s: float = 24
             "max_rise_m": rise, "max_drift_m": drift}
 
 
+def _never_reached(p: subprocess.Popen, t: float) -> dict:
+    """The error of a run whose mission clock never reached t, with what the run printed."""
+    ended = p.poll() is not None
+    if not ended:
+        p.kill()
+    out, _ = p.communicate(timeout=30)
+    return {"error": f"mission never reached t = {t:g} s ({'the run ended' if ended else 'timed out'})",
+            "exit": p.returncode, "output": out[-4000:]}
+
+
 def ctrl_c(mission_path: str, t: float, out: Path, fast: bool, extra: tuple[str, ...] = ()) -> dict:
     """``formation-gcs run --sim`` (with ``extra`` arguments) interrupted at mission time t."""
     d = out / f"ctrl-c-{t:g}"
@@ -94,8 +106,7 @@ def ctrl_c(mission_path: str, t: float, out: Path, fast: bool, extra: tuple[str,
     p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     since = _wait_mission_time(d / "log", p, t)
     if since is None:
-        p.kill()
-        return {"error": "mission never reached T"}
+        return _never_reached(p, t)
     p.send_signal(signal.SIGINT)
     try:
         out_text, _ = p.communicate(timeout=400)
@@ -115,14 +126,16 @@ def killed(mission_path: str, t: float, out: Path, fast: bool, wait_s: float = 2
     args = ["--truth-dir", str(d / "truth"), "--ready-delay", "1"]
     for prm in SIM_FAST if fast else []:
         args += ["--sim-param", prm]
-    with sitl_cli(mission_path, fleet_file, *args, ready_s=90):
+    with sitl_cli(mission_path, fleet_file, *args) as sitl:
+        if not fleet_file.exists():
+            return {"error": "the sitl fleet never became ready",
+                    "output": sitl.stdout.read() if sitl.poll() is not None else "(still starting)"}
         run = subprocess.Popen([sys.executable, "-m", "gcs.cli", "run", mission_path, "--fleet", str(fleet_file),
                                 "--log", str(d / "log")], cwd=ROOT, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)
         since = _wait_mission_time(d / "log", run, t)
         if since is None:
-            run.kill()
-            return {"error": "mission never reached T"}
+            return _never_reached(run, t)
         run.kill()  # SIGKILL: no abort, no RTL command, nothing more from the GCS
         run.wait(10)
         return judge(d / "truth", load_mission(mission_path), since, wait_s=wait_s)

@@ -1,5 +1,9 @@
 """``formation-gcs sitl`` as a test fixture: started, waited for until it writes its fleet file,
-and always stopped (SIGTERM, then SIGKILL after 20 s)."""
+and always stopped (SIGTERM, then SIGKILL after 20 s).
+
+It plans and proves the return before it starts the vehicles: 10-20 s on an idle machine, over
+40 s in a loaded CI run (where a 40 s wait once ran out), so the wait for the fleet file is long;
+it ends as soon as the file is there or the process has ended."""
 
 from __future__ import annotations
 
@@ -15,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 @contextlib.contextmanager
-def sitl_cli(mission: str | Path, fleet_file: Path, *args: str, ready_s: float = 60.0):
+def sitl_cli(mission: str | Path, fleet_file: Path, *args: str, ready_s: float = 240.0):
     """Yield the running ``sitl`` process once ``fleet_file`` exists (or ``ready_s`` ran out, or
     the process ended: the caller asserts on the file)."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from .gcs_helpers import SIM_FAST, fly_sim
+from .load import slowdown
 from .truth import common_grid, load_truth, min_separation, obstacle_intrusions
 
 
@@ -90,10 +91,14 @@ def test_run_cli_shrink_mission_with_rtl(tmp_path, mission_path):
                 "transitions", "setpoint_rate_hz", "setpoint_jitter_p99_ms"):
         assert key in s
     assert s["outcome"] == "completed" and s["abort_reason"] is None
-    # the stream keeps its period: p99 lateness under half a 20 Hz tick, far inside GUID_TIMEOUT (0.5 s).
-    # How small the jitter is on an idle machine is a benchmark figure (benchmarks/gcs.py), not a test's:
-    # on a loaded CI machine this run once measured 13 ms
-    assert s["setpoint_jitter_p99_ms"] < 0.5 * 1000.0 / s["setpoint_rate_hz"]
+    # the stream keeps its schedule: the rate is 20 Hz, whole ticks are skipped rarely, and the p99
+    # lateness is under half a tick on an idle machine (times its slowdown now: a loaded CI machine
+    # measured 13 and 47 ms), far inside GUID_TIMEOUT.  How small the jitter is on an idle machine
+    # is a benchmark figure (benchmarks/gcs.py), not a test's
+    assert abs(s["setpoint_rate_hz"] - 20.0) < 0.4, s["setpoint_rate_hz"]
+    assert s["setpoint_ticks_skipped"] <= 0.02 * s["setpoint_ticks"], s
+    slow = slowdown()
+    assert s["setpoint_jitter_p99_ms"] < 0.5 * 1000.0 / 20.0 * slow, f"{s['setpoint_jitter_p99_ms']} ms, {slow:.1f}x"
     events = [json.loads(x) for x in (log / "events.jsonl").read_text().splitlines()]
     assert [e["point"] for e in events if e["kind"] == "transition"] == ["t1", "t2", "t3", "t4"]
     assert any(e["kind"] == "command" and e["command"] == "rtl" for e in events)

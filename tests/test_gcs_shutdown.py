@@ -21,6 +21,7 @@ from gcs.fleet_link import FleetLink, reap_left_alive
 from planning.frames import LocalFrame
 
 from .gcs_helpers import SIM_FAST
+from .load import slowdown
 from .sim_helpers import HOME, make_fleet
 from .truth import load_truth
 
@@ -143,7 +144,11 @@ def _wait_event(log, pred, timeout):
 
 
 def _signal_and_wait(p: subprocess.Popen, sig: int, timeout: float = 30.0) -> tuple[str, float]:
-    """Send ``sig``, wait for the process to end: (its output, seconds it took to end)."""
+    """Send ``sig``, wait for the process to end: (its output, seconds it took to end).  Bounds
+    on those seconds are idle-machine seconds times :func:`tests.load.slowdown`: on an idle
+    machine the exit before take-off takes 0.8 s, on a loaded CI machine 3.4 s.  A wait on a
+    MAVSDK call or on the link's drain adds DRAIN_S (3 s) of sleep: an idle run still catches it,
+    a hang (the reason these tests exist) fails on any machine."""
     try:
         p.send_signal(sig)
         t0 = time.monotonic()
@@ -166,7 +171,8 @@ def test_link_drop_then_ctrl_c_twice_leaves_at_once_and_vehicles_land_on_their_o
         time.sleep(1.0)
     finally:
         out, took = _signal_and_wait(p, signal.SIGINT)
-    assert took < 2.0, f"left {took:.1f} s after the second Ctrl-C\n{out}"
+    slow = slowdown()
+    assert took < 2.0 * slow, f"left {took:.1f} s after the second Ctrl-C (machine {slow:.1f}x slower)\n{out}"
     assert p.returncode == 130, out
     assert "Traceback" not in out
     assert "fly on and land on their own GCS failsafe" in out, out
@@ -194,7 +200,8 @@ def test_signal_before_take_off_leaves_at_once(tmp_path):
         assert _wait_event(log, lambda e: e["kind"] == "phase" and e["phase"] == "preflight", 60)
     finally:
         out, took = _signal_and_wait(p, signal.SIGTERM)
-    assert took < 3.0 and p.returncode == 143, out
+    slow = slowdown()
+    assert took < 3.0 * slow and p.returncode == 143, f"{took:.1f} s (machine {slow:.1f}x slower)\n{out}"
     assert "nothing was airborne" in out and "Traceback" not in out
 
 
@@ -206,7 +213,8 @@ def test_sigterm_once_everyone_is_down_leaves_at_once(tmp_path):
         assert down is not None, "the vehicles never came down"
     finally:
         out, took = _signal_and_wait(p, signal.SIGTERM)
-    assert took < 2.0, f"{took:.1f} s after SIGTERM\n{out}"
+    slow = slowdown()
+    assert took < 2.0 * slow, f"{took:.1f} s after SIGTERM (machine {slow:.1f}x slower)\n{out}"
     # 143 when the GCS caught it; -15 (a shell's 143) when it came as the process was already ending;
     # 4 when it had finished on its own in the meantime
     assert p.returncode in (4, 143, -signal.SIGTERM), out

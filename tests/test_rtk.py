@@ -302,8 +302,7 @@ def test_sitl_rtk_base_prints_its_caster_and_writes_it_into_the_fleet_file(tmp_p
     from .sitl_cli import sitl_cli
 
     fleet_file = tmp_path / "fleet.yaml"
-    with sitl_cli(mission_path("bridge-alignment"), fleet_file, "--gnss", "rtk", "--rtk-base", "--ready-delay", "1",
-                  ready_s=40) as p:
+    with sitl_cli(mission_path("bridge-alignment"), fleet_file, "--gnss", "rtk", "--rtk-base", "--ready-delay", "1") as p:
         assert fleet_file.exists(), p.stdout.read() if p.poll() is not None else "no fleet file"
         d = yaml.safe_load(fleet_file.read_text())
         assert d["rtk"].startswith("ntrip://sim:sim@127.0.0.1:") and d["rtk"].endswith("/SIM")

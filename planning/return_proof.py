@@ -223,6 +223,34 @@ def lost_hold(traj: Trajectories, t_heard: float, guid_timeout: float, n: int) -
     return p[n] + v[n] * guid_timeout
 
 
+class _Samples:
+    """A plan whose :meth:`Trajectories.sample_at` is memoised by time: the paper flights sample
+    the same plan times over and over (every scenario of an abort point, every height assignment
+    of :func:`choose_return`).  The arrays handed out are read-only, so no track can change a
+    sample another shares; every other attribute is the plan's."""
+
+    def __init__(self, traj: Trajectories):
+        self.traj = traj
+        self._memo: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+
+    def __getattr__(self, name: str):
+        return getattr(self.traj, name)
+
+    def sample_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        key = float(t)
+        hit = self._memo.get(key)
+        if hit is None:
+            p, v = self.traj.sample_at(key)
+            p.flags.writeable = False
+            v.flags.writeable = False
+            hit = self._memo[key] = (p, v)
+        return hit
+
+
+def _memoised(traj) -> _Samples:
+    return traj if isinstance(traj, _Samples) else _Samples(traj)
+
+
 class _Track:
     """A piecewise-linear track (time, position) for one UAV of one paper flight."""
 
@@ -498,6 +526,7 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
     if step_s <= 0:
         raise ValueError(f"step_s must be > 0, not {step_s}")
     N = traj.n_uavs
+    traj = _memoised(traj)
     rp = params or ReturnParams.from_mission(m)
     heights = np.asarray(staggered_heights(m, N) if heights is None else heights, dtype=float)
     if heights.shape != (N,):
@@ -514,12 +543,20 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
     aborts = np.arange(t_first, t_last + 1e-9, step_s)
     proven, single = _Tally(), _Tally()
     for t_a in aborts:
+        flights = []
         for name, tracks in _scenarios(traj, m, float(t_a), rp, heights, homes, covered, brake):
-            tally = single if name.startswith("lost-") else proven
             end = max(tr.end for tr in tracks.values())
             grid = np.arange(0.0, end + DT, DT)
-            pos = np.stack([tracks[n].sample(grid) for n in range(N)])  # (N, G, 3)
+            flights.append((name, grid, np.stack([tracks[n].sample(grid) for n in range(N)])))  # (N, G, 3)
+        # the surface distances of all the abort point's flights in one call (point by point, so
+        # the same values as one call per flight): true surfaces, so a climb into a deck counts
+        sd_all = site.surface_distance(np.concatenate([f[2] for f in flights], axis=1)) if len(site) else None
+        g0 = 0
+        for name, grid, pos in flights:
+            tally = single if name.startswith("lost-") else proven
             up = pos[:, :, 2] > AIRBORNE_M
+            sd = sd_all[:, g0:g0 + grid.size] if sd_all is not None else None  # (N, G, K)
+            g0 += grid.size
             for i, j in itertools.combinations(range(N), 2):
                 both = up[i] & up[j]
                 if not both.any():
@@ -532,9 +569,8 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
                               lambda: f"return: UAV{i + 1} & UAV{j + 1} come {d[g]:.2f} m apart (limit 2*r_Q + "
                                       f"return_margin = {limit:.2f} m) {grid[g]:.1f} s after an abort at t = "
                                       f"{t_a:.1f} s ({_what(name)})")
-            if not len(site):
+            if sd is None:
                 continue
-            sd = site.surface_distance(pos)  # (N, G, K): true surfaces, so a climb into a deck counts
             for n in range(N):
                 s = np.where(up[n][:, None], sd[n], np.inf)
                 g, k = np.unravel_index(int(np.argmin(s)), s.shape)
@@ -583,6 +619,7 @@ def choose_return(traj: Trajectories, m: Mission, params: ReturnParams | None = 
     distance (to 0.25 m), then the lowest height for the lowest battery (``battery_pct``: slot ->
     percent), then the slot order.  Single-link warnings break ties before the battery does."""
     N = traj.n_uavs
+    traj = _memoised(traj)  # one memo for every assignment's proof
     levels = staggered_heights(m, N)
     if N > MAX_PERMUTE:
         homes = traj.start_slots()[:, :2]

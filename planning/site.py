@@ -181,12 +181,15 @@ class SiteGeometry:
             return np.zeros(p.shape[:-1] + (0,))
         out = np.empty(p.shape[:-1] + (len(ks),))
         cyl = [j for j, k in enumerate(ks) if self.solids[k].shape == "cylinder"]
-        if cyl:  # all cylinders in one broadcast: (..., Kc)
+        if cyl:  # all cylinders in one compiled pass (the same values as solid_distance's): (..., Kc)
+            from .site_kernel import cylinder_distances
+
             rows = np.array([[*self.solids[ks[j]].centre, self.solids[ks[j]].radius, self.solids[ks[j]].top]
                              for j in cyl])
-            x, y, z = p[..., 0, None], p[..., 1, None], p[..., 2, None]
-            s_h = np.hypot(x - rows[:, 0], y - rows[:, 1]) - rows[:, 2]
-            out[..., cyl] = solid_distance(s_h, np.maximum(-z, z - rows[:, 3]))
+            flat = np.ascontiguousarray(p.reshape(-1, 3).T)  # x, y, z rows, each contiguous
+            d = np.empty((flat.shape[1], len(cyl)))
+            cylinder_distances(flat[0], flat[1], flat[2], rows, d)
+            out[..., cyl] = d.reshape(p.shape[:-1] + (len(cyl),))
         for j, k in enumerate(ks):
             if self.solids[k].shape != "cylinder":
                 out[..., j] = self.solids[k].surface_distance(p)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from planning.mission import load_mission
@@ -14,9 +15,9 @@ SHIPPED = ["bridge-alignment", "bridge-rotation", "bridge-shrink", "bridge-two-g
 
 
 def pytest_configure(config):
-    """Compile the cost kernel (planning.cost_kernel) once, in the process that starts the run,
-    before the workers and the CLI processes they start plan: on a fresh clone each would
-    otherwise compile it at the same time (6-8 s each, more under load) in whatever test plans
+    """Compile the cost kernel (planning.cost_kernel) and the cylinder distances
+    (planning.site_kernel) once, in the process that starts the run, before the workers and the
+    CLI processes they start plan: on a fresh clone each would otherwise compile them at the same time (6-8 s each, more under load) in whatever test plans
     first.  Afterwards numba's cache (planning/__pycache__) serves every process.  First of all
     it times the idle machine for :func:`tests.load.slowdown`."""
     if hasattr(config, "workerinput"):
@@ -27,7 +28,9 @@ def pytest_configure(config):
 
     record_reference()  # before anything loads the machine: the workers inherit it (tests/load.py)
 
-    build_problem(load_mission(MISSIONS / "bridge-alignment.yaml")).swarm_cost()
+    m = load_mission(MISSIONS / "bridge-alignment.yaml")
+    build_problem(m).swarm_cost()
+    m.site().surface_distance(np.zeros((1, 3)))  # and the cylinder distances (planning.site_kernel)
 
 
 @pytest.fixture(scope="session")

@@ -201,3 +201,80 @@ def test_outline_distance_matches_shapely_on_concave_and_holed_footprints():
         want = shapely.distance(shapely.points(x, y), poly.boundary)
         assert np.abs(outline_distance(Solid("p", "other", "prism", 0.0, 1.0, polygon=poly).edges, x, y)
                       - want).max() < 1e-9
+
+
+def test_cylinder_distances_are_the_numpy_formula_bit_for_bit():
+    """The compiled pass (planning.site_kernel) gives what the broadcast through solid_distance
+    gives: beside, above, inside, on the axis, on the rim and on the top, any point array shape."""
+    from planning.site import SiteGeometry, solid_distance
+
+    rng = np.random.default_rng(5)
+    rows = np.column_stack([rng.uniform(0, 30, 8), rng.uniform(0, 20, 8), rng.uniform(0.1, 3, 8),
+                            rng.uniform(2, 15, 8)])
+    pts = np.column_stack([rng.uniform(-5, 35, 4000), rng.uniform(-5, 25, 4000), rng.uniform(-1, 20, 4000)])
+    pts[:8, :2] = rows[:, :2]                          # on each axis
+    pts[8:16, 0] = rows[:, 0] + rows[:, 2]             # on each rim ...
+    pts[8:16, 1] = rows[:, 1]
+    pts[16:24, :2] = rows[:, :2]                       # ... and each top
+    pts[16:24, 2] = rows[:, 3]
+    site = SiteGeometry.from_cylinders(rows)
+    x, y, z = pts[:, 0, None], pts[:, 1, None], pts[:, 2, None]
+    want = solid_distance(np.hypot(x - rows[:, 0], y - rows[:, 1]) - rows[:, 2], np.maximum(-z, z - rows[:, 3]))
+    got = site.surface_distance(pts)
+    assert np.array_equal(got, want)
+    assert (got < 0).any() and (got > 0).any() and (got == 0).any()
+    grid = pts[:3990].reshape(3, 665, 2, 3)[:, ::2]    # a non-contiguous (3, 333, 2, 3) view
+    assert np.array_equal(site.surface_distance(grid), want[:3990].reshape(3, 665, 2, 8)[:, ::2])
+
+
+def test_the_memoised_return_proof_is_the_plain_one(planned):
+    """prove_return samples the plan through a memo (planning.return_proof._Samples) and measures
+    all of an abort point's flights in one call: the same proof, figure for figure, as sampling
+    the plan afresh each time and measuring flight by flight."""
+    import planning.return_proof as rp
+
+    mp = planned("bridge-two-gaps")
+    memo = rp.prove_return(mp.trajectories, mp.mission, step_s=2.0)
+
+    class Fresh(rp._Samples):  # no memo: every sample computed again, as before
+        def sample_at(self, t):
+            return self.traj.sample_at(t)
+
+    plain_site = mp.mission.site()
+
+    class OneByOne:  # one surface_distance call per flight, as before
+        def __init__(self, site):
+            self.site, self.calls = site, 0
+
+        def __len__(self):
+            return len(self.site)
+
+        def __getattr__(self, name):
+            return getattr(self.site, name)
+
+        def surface_distance(self, pos):
+            self.calls += 1
+            parts = np.split(pos, np.cumsum(sizes)[:-1], axis=1)
+            return np.concatenate([self.site.surface_distance(p) for p in parts], axis=1)
+
+    # the batched call's flights: recover their grid sizes from the proof's own scenarios
+    sizes = []
+    original = rp._scenarios
+
+    def recording(*a, **k):
+        sizes.clear()
+        for name, tracks in original(*a, **k):
+            sizes.append(np.arange(0.0, max(tr.end for tr in tracks.values()) + rp.DT, rp.DT).size)
+            yield name, tracks
+
+    one = OneByOne(plain_site)
+    m = mp.mission.model_copy()
+    object.__setattr__(m, "site", lambda: one)
+    rp._scenarios, saved_memo = recording, rp._memoised
+    rp._memoised = Fresh
+    try:
+        plain = rp.prove_return(mp.trajectories, m, step_s=2.0)
+    finally:
+        rp._scenarios, rp._memoised = original, saved_memo
+    assert one.calls == plain.abort_points > 10
+    assert repr(plain) == repr(memo)

@@ -22,7 +22,7 @@ from gcs.mission_plan import plan_mission  # noqa: E402
 from planning.mission import load_mission  # noqa: E402
 from planning.return_proof import ReturnParams, choose_return, prove_return  # noqa: E402
 
-MISSIONS = ("bridge-alignment", "bridge-rotation", "bridge-shrink")
+MISSIONS = ("bridge-alignment", "bridge-rotation", "bridge-shrink", "bridge-two-gaps", "bridge-three-gaps")
 
 
 def main() -> int:

@@ -60,12 +60,51 @@ def _ephemeral_low() -> int:
         return 32768
 
 
+_RESERVED: dict[int, socket.socket] = {}  # port -> this process's reservation of it (see free_udp_ports)
+
+
+def _reserve(port: int) -> bool:
+    """Reserve ``port`` for this machine's fleets: a Linux abstract UNIX socket named for it,
+    which no other process can bind while this one (or a child it was passed to) holds it, and
+    which goes with the last process holding it, however it ends.  Elsewhere: always True."""
+    if not sys.platform.startswith("linux"):
+        return True
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    try:
+        s.bind(f"\0formation-gcs/udp-port/{port}")
+    except OSError:
+        s.close()
+        return False
+    _RESERVED[port] = s
+    return True
+
+
+def reservation_fds(ports) -> list[int]:
+    """The file descriptors of this process's reservations of ``ports`` (to pass to a child
+    process, so that the reservation lasts as long as the vehicle using the port)."""
+    return [_RESERVED[p].fileno() for p in ports if p in _RESERVED]
+
+
+def release_ports(ports) -> None:
+    """Give up this process's reservations of ``ports`` (children passed them keep theirs)."""
+    for p in ports:
+        s = _RESERVED.pop(p, None)
+        if s is not None:
+            s.close()
+
+
 def free_udp_ports(n: int) -> list[int]:
-    """n distinct UDP ports on 127.0.0.1 that are free right now, drawn at random below the
-    kernel's ephemeral range.  A port the kernel hands out by itself (port 0) may be handed to
-    any other socket, such as a vehicle's or MAVSDK's client socket, before this fleet binds it;
-    with several fleets starting at once (a rehearsal) that happened.  Outside the ephemeral
-    range only another fleet drawing the same port at the same moment can collide."""
+    """n distinct UDP ports on 127.0.0.1 that are free right now and reserved for the caller
+    (:func:`_reserve`), drawn at random below the kernel's ephemeral range.
+
+    A port the kernel hands out by itself (port 0) may be handed to any other socket, such as a
+    vehicle's or MAVSDK's client socket, before this fleet binds it; outside the ephemeral range
+    only another fleet can take it.  A free port is not yet a bound one: between the draw and the
+    bind (the vehicles' start, MAVSDK's connection: seconds) another fleet starting at the same
+    time could draw it too, and a CI run of parallel rehearsals did ("Address already in use").
+    The reservation closes that window for every fleet on this machine: a port reserved by a
+    live launcher or vehicle is never drawn again until they are gone.  Release with
+    :func:`release_ports` (a fleet's :meth:`_Fleet.stop` does)."""
     lo, hi = PORT_RANGE[0], min(PORT_RANGE[1], _ephemeral_low())
     rng = random.SystemRandom()
     ports: list[int] = []
@@ -73,15 +112,17 @@ def free_udp_ports(n: int) -> list[int]:
         if len(ports) == n:
             break
         port = rng.randrange(lo, hi)
-        if port in ports:
+        if port in ports or port in _RESERVED or not _reserve(port):
             continue
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             try:
                 s.bind(("127.0.0.1", port))
             except OSError:
+                release_ports([port])
                 continue
         ports.append(port)
     if len(ports) < n:
+        release_ports(ports)
         raise OSError(f"no {n} free UDP ports in {lo}-{hi} on 127.0.0.1")
     return ports
 
@@ -117,7 +158,8 @@ class _Fleet:
         for spec in self.specs:
             cmd, cwd = self.command(spec)
             p = subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                                 preexec_fn=_preexec, bufsize=1)
+                                 preexec_fn=_preexec, bufsize=1,
+                                 pass_fds=reservation_fds([spec.gcs_port, spec.control_port]))
             self.procs[spec.sysid] = p
             threading.Thread(target=self._reader, args=(spec, p), daemon=True).start()
 
@@ -177,6 +219,8 @@ class _Fleet:
                 except ProcessLookupError:
                     pass
                 p.wait()
+        # the ports go back (a detached vehicle keeps the reservation passed to it until it exits)
+        release_ports([port for s in self.specs for port in (s.gcs_port, s.control_port)])
 
     def __enter__(self):
         self.start()
@@ -265,6 +309,7 @@ class SimFleet(_Fleet):
 
     def stop(self, timeout: float = 3.0) -> None:
         super().stop(timeout)
+        release_ports([self.rtk_control_port])
         if self._logs_temporary and not self.detached:  # a detached vehicle still writes its log
             shutil.rmtree(self.onboard_logs, ignore_errors=True)
 
@@ -280,7 +325,8 @@ class SimFleet(_Fleet):
                 cmd += ["--inject", f.to_spec()]
         cmd += self.base_args
         p = subprocess.Popen(cmd, cwd=str(Path(__file__).resolve().parents[1]), stdout=subprocess.PIPE,
-                             stderr=subprocess.STDOUT, text=True, preexec_fn=_preexec, bufsize=1)
+                             stderr=subprocess.STDOUT, text=True, preexec_fn=_preexec, bufsize=1,
+                             pass_fds=reservation_fds([self.rtk_control_port]))
         self.procs[BASE_KEY] = p
         threading.Thread(target=self._base_reader, args=(p,), daemon=True).start()
 

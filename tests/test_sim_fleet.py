@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ast
 import asyncio
 import math
 import os
@@ -279,3 +280,48 @@ def test_ardupilot_sitl_launch(tmp_path, mission_path):
     with fleet:
         assert fleet.wait_ready(30) == []
         assert not fleet.dead()
+
+
+_DRAW = """
+import sys, time
+import sitl.fleet as f
+f.PORT_RANGE = (32100, 32105)   # above the fleets' range, below the ephemeral one: only this test draws here
+try:
+    print(sorted(f.free_udp_ports(int(sys.argv[1]))), flush=True)
+except OSError as exc:
+    print("OSError", exc, flush=True)
+"""
+
+
+def _draw_elsewhere(n: int) -> str:
+    """What another process on this machine draws from the test's five ports."""
+    return subprocess.run([sys.executable, "-c", _DRAW, str(n)], capture_output=True, text=True, timeout=30,
+                          cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__)))).stdout.strip()
+
+
+def test_a_port_reserved_by_one_fleet_is_never_drawn_by_another(monkeypatch):
+    """Two fleets starting at once on one machine never draw the same port (a CI run of parallel
+    rehearsals once did: "Address already in use"), while the launcher or a vehicle passed the
+    reservation lives; released, the ports can be drawn again."""
+    import sitl.fleet as f
+
+    monkeypatch.setattr(f, "PORT_RANGE", (32100, 32105))
+    mine = f.free_udp_ports(3)
+    try:
+        assert _draw_elsewhere(3).startswith("OSError")           # two of the five are left
+        theirs = ast.literal_eval(_draw_elsewhere(2))
+        assert len(theirs) == 2 and not set(theirs) & set(mine)
+        # a vehicle given the reservation keeps it after the launcher lets go (a detached vehicle
+        # landing on its own still sends to its GCS port)
+        child = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"],
+                                 pass_fds=f.reservation_fds(mine[:1]))
+        try:
+            f.release_ports(mine)
+            got = ast.literal_eval(_draw_elsewhere(4))
+            assert len(got) == 4 and mine[0] not in got
+        finally:
+            child.kill()
+            child.wait(10)
+        assert len(ast.literal_eval(_draw_elsewhere(5))) == 5      # all back
+    finally:
+        f.release_ports(mine)

@@ -54,7 +54,7 @@ TLOG_TYPES = {"HEARTBEAT", "GLOBAL_POSITION_INT", "SET_POSITION_TARGET_LOCAL_NED
 
 def check_tlogs(log: Path) -> None:
     """Each vehicle's .tlog opens with pymavlink and holds both directions in time order: the
-    vehicle's telemetry (as many GLOBAL_POSITION_INT as the telemetry CSV has samples, within 5 %)
+    vehicle's telemetry (at least as many GLOBAL_POSITION_INT as the telemetry CSV has samples, less 5 %)
     and the GCS's setpoints, commands and their acknowledgements."""
     from pymavlink import mavutil
 
@@ -72,7 +72,10 @@ def check_tlogs(log: Path) -> None:
         assert senders == {n, 255}, senders  # the vehicle and this GCS (MAV_GCS_SYSID 255)
         with open(log / f"telemetry-{n}.csv") as fh:
             rows = sum(1 for _ in fh) - 1
-        assert abs(counts["GLOBAL_POSITION_INT"] - rows) <= 0.05 * rows, (counts["GLOBAL_POSITION_INT"], rows)
+        # the tlog holds every packet, the CSV a row each time the GCS's 10 Hz log loop runs (the
+        # vehicles send 10 Hz too): a loaded machine delays that loop and the CSV comes up short
+        # (6.5 % in one CI run), but the tlog never does, nor doubles anything
+        assert 0.95 * rows <= counts["GLOBAL_POSITION_INT"] <= 1.25 * rows, (counts["GLOBAL_POSITION_INT"], rows)
         assert counts["SET_POSITION_TARGET_LOCAL_NED"] >= summary["setpoint_ticks"]  # every tick, and the holds
 
 

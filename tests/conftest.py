@@ -17,9 +17,10 @@ SHIPPED = ["bridge-alignment", "bridge-rotation", "bridge-shrink", "bridge-two-g
 def pytest_configure(config):
     """Compile the cost kernel (planning.cost_kernel) and the cylinder distances
     (planning.site_kernel) once, in the process that starts the run, before the workers and the
-    CLI processes they start plan: on a fresh clone each would otherwise compile them at the same time (6-8 s each, more under load) in whatever test plans
-    first.  Afterwards numba's cache (planning/__pycache__) serves every process.  First of all
-    it times the idle machine for :func:`tests.load.slowdown`."""
+    CLI processes they start plan: on a fresh clone each would otherwise compile them at the
+    same time (6-8 s each, more under load) in whatever test plans first.  Afterwards numba's
+    cache (planning/__pycache__) serves every process.  First of all it times the idle machine
+    for :func:`tests.load.slowdown`."""
     if hasattr(config, "workerinput"):
         return  # an xdist worker: the controller did it
     from planning.planner import build_problem

@@ -19,6 +19,7 @@ from mavsdk.plugins.telemetry import FlightMode
 from sitl.faults import FaultSpecError, parse_fault
 
 from .sim_helpers import connect, make_fleet, read_truth, wait_for
+from .sitl_cli import sitl_cli
 
 
 
@@ -233,15 +234,9 @@ def test_solo_parameter_names(tmp_path):
 
 def test_launcher_leaves_no_orphans_when_killed(tmp_path, mission_path):
     fleet_file = tmp_path / "fleet.yaml"
-    p = subprocess.Popen([sys.executable, "-m", "gcs.cli", "sitl", str(mission_path("bridge-alignment")),
-                          "--fleet-out", str(fleet_file), "--ready-delay", "0.5"],
-                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    try:
-        # the launcher plans and proves the return first (9 s on an idle machine; CI on a loaded
-        # one took over 30 s): this test is about what a SIGKILL leaves, not about start-up time
-        deadline = time.monotonic() + 120
-        while not fleet_file.exists() and time.monotonic() < deadline and p.poll() is None:
-            time.sleep(0.2)
+    # the launcher plans and proves the return first (9 s on an idle machine; CI on a loaded one
+    # took over 30 s): sitl_cli waits for it, and stops it if an assertion below fails
+    with sitl_cli(mission_path("bridge-alignment"), fleet_file, "--ready-delay", "0.5") as p:
         assert fleet_file.exists(), p.stdout.read() if p.poll() is not None else "no fleet file"
         import yaml
         data = yaml.safe_load(fleet_file.read_text())
@@ -257,14 +252,6 @@ def test_launcher_leaves_no_orphans_when_killed(tmp_path, mission_path):
             alive = [k for k in kids if os.path.exists(f"/proc/{k}") and "Z" not in open(f"/proc/{k}/stat").read().split()[2]]
             time.sleep(0.1)
         assert not alive, f"orphaned vehicles: {alive}"
-    finally:
-        if p.poll() is None:  # a failed assertion above: stop the launcher (SIGTERM: it stops its vehicles)
-            p.terminate()
-            try:
-                p.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait(timeout=5)
 
 
 def test_ardupilot_sitl_launch(tmp_path, mission_path):
@@ -283,7 +270,7 @@ def test_ardupilot_sitl_launch(tmp_path, mission_path):
 
 
 _DRAW = """
-import sys, time
+import sys
 import sitl.fleet as f
 f.PORT_RANGE = (32100, 32105)   # above the fleets' range, below the ephemeral one: only this test draws here
 try:

@@ -12,12 +12,15 @@ positive to the left) and its altitude (m), then one altitude per gap (A, IWP an
 
 The path is the natural cubic spline through all nodes with knots at the nominal chord lengths.
 Because the knots are fixed, a sampled path is a fixed linear map of the nodes, and the nodes an
-affine map of the decision vector: the swarm is decoded with one matrix product per component
-(:meth:`PathLayout.sample`, :meth:`PathLayout.sample_major`).
+affine map of the decision vector: the swarm is decoded with two small products per component
+(:meth:`PathLayout.sample`, :meth:`PathLayout.sample_major`), computed in one fixed order
+(:mod:`planning.sampling_kernel`), not by BLAS, so that a seed plans the same path bit for bit
+on any processor.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -25,6 +28,7 @@ import numpy as np
 from scipy.interpolate import make_interp_spline
 
 from .geometry import smoothstep5
+from .sampling_kernel import affine_path_major, affine_sample_major
 from .scratch import Scratch, empty
 
 ALONG_SHARE = 0.45  # a free waypoint slides along its leg at most this share of the spacing either way
@@ -91,16 +95,16 @@ class PathLayout:
     def sample(self, x: np.ndarray) -> np.ndarray:
         """Decision vectors (n, d) -> sampled paths (n, L+1, 3), ENU metres.
 
-        The result is a view of a component-major (3, n, L+1) array, so ``paths[..., c]`` is
-        contiguous: the cost terms work per component and run several times faster so."""
-        nodes = self.decode(x)
-        return np.moveaxis(np.matmul(nodes.transpose(2, 0, 1), self.basis.T), 0, -1)
+        The result is a view of a component-major (3, n, L+1) array (:meth:`sample_path_major`),
+        so ``paths[..., c]`` is contiguous: the cost terms work per component and run several
+        times faster so."""
+        return np.moveaxis(self.sample_path_major(x), 0, -1)
 
     @cached_property
-    def _sample_map(self) -> list[tuple[np.ndarray, np.ndarray]]:
+    def _sample_map(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """Per ENU component, decoding being affine in x: the map A (d+1, k+1) from [x, 1] to
-        the k distinct moving node coordinates and 1, and W (L+1, k+1) from those to the
-        samples (m).  Nodes that move alike (a gap's A, IWP and D share its altitude) are one
+        the k distinct moving node coordinates and 1, W (L+1, k+1) from those to the samples
+        (m), and W transposed (k+1, L+1), each C-contiguous.  Nodes that move alike (a gap's A, IWP and D share its altitude) are one
         column, their basis columns summed; W's last column is the nominal path (x = 0)."""
         d = self.dimension
         base = self.decode(np.zeros((1, d)))[0]                  # (n_nodes, 3)
@@ -115,39 +119,41 @@ class PathLayout:
             a[d, k] = 1.0
             w = np.zeros((self.basis.shape[0], k + 1))
             np.add.at(w.T, np.ravel(group), self.basis[:, moved].T)
-            w[:, k] = self.basis @ base[:, c]  # every node's nominal coordinate
-            out.append((a, np.ascontiguousarray(w)))
+            # the nominal path: every node's nominal coordinate, each sample a correctly rounded
+            # sum (not a BLAS product, whose rounding depends on the processor's kernel)
+            w[:, k] = [math.fsum(row) for row in self.basis * base[:, c]]
+            out.append((a, np.ascontiguousarray(w), np.ascontiguousarray(w.T)))
         return out
 
-    def sample_major(self, x: np.ndarray, scratch: Scratch | None = None) -> np.ndarray:
-        """Decision vectors (n, d) -> sampled paths, sample-major: (3, L+1, n), ENU m, [c, l, i]
-        component c of sample l of path i.  The same values as :meth:`sample` to rounding, for
-        less: two small matrix products per component (:attr:`_sample_map`;
-        :class:`planning.costs.Segments` takes the swarm's segments from it).  With a
-        ``scratch``, the result is its array "samples"."""
+    def _augmented(self, x: np.ndarray) -> np.ndarray:
+        """Decision vectors (n, d) with a trailing 1: (n, d+1)."""
         x = np.atleast_2d(x)
         n, d = x.shape
         xa = np.empty((n, d + 1))
         xa[:, :d] = x
         xa[:, d] = 1.0
-        p = empty(scratch, "samples", (3, self.basis.shape[0], n))
-        for c, (a, w) in enumerate(self._sample_map):
-            np.matmul(w, (xa @ a).T, out=p[c])
+        return xa
+
+    def sample_major(self, x: np.ndarray, scratch: Scratch | None = None) -> np.ndarray:
+        """Decision vectors (n, d) -> sampled paths, sample-major: (3, L+1, n), ENU m, [c, l, i]
+        component c of sample l of path i.  The same values as :meth:`sample_path_major`, bit
+        for bit (:mod:`planning.sampling_kernel`; :class:`planning.costs.Segments` takes the
+        swarm's segments from it).  With a ``scratch``, the result is its array "samples"."""
+        xa = self._augmented(x)
+        p = empty(scratch, "samples", (3, self.basis.shape[0], xa.shape[0]))
+        for c, (a, w, _wt) in enumerate(self._sample_map):
+            affine_sample_major(xa, a, w, p[c])
         return p
 
     def sample_path_major(self, x: np.ndarray, scratch: Scratch | None = None) -> np.ndarray:
         """Decision vectors (n, d) -> sampled paths, path-major: (3, n, L+1), ENU m, [c, i, l]
         component c of sample l of path i (what :mod:`planning.cost_kernel` reads).  The same
-        products as :meth:`sample_major`, transposed, so the same values; with a ``scratch``,
-        the result is its array "samples.path"."""
-        x = np.atleast_2d(x)
-        n, d = x.shape
-        xa = np.empty((n, d + 1))
-        xa[:, :d] = x
-        xa[:, d] = 1.0
-        p = empty(scratch, "samples.path", (3, n, self.basis.shape[0]))
-        for c, (a, w) in enumerate(self._sample_map):
-            np.matmul(xa @ a, w.T, out=p[c])
+        values as :meth:`sample_major`, transposed, bit for bit; with a ``scratch``, the result
+        is its array "samples.path"."""
+        xa = self._augmented(x)
+        p = empty(scratch, "samples.path", (3, xa.shape[0], self.basis.shape[0]))
+        for c, (a, _w, wt) in enumerate(self._sample_map):
+            affine_path_major(xa, a, wt, p[c])
         return p
 
     def spline(self, x: np.ndarray):

@@ -6,7 +6,7 @@
    the 20 Hz stream to three vehicles and the GCS process's CPU use while streaming (the
    simulated vehicles are separate processes and not counted).  Targets: 20 Hz held, p99 under
    10 ms, under 20 % of one core.  Then the same flight again with the ``.tlog`` relay
-   (:mod:`gcs.tlog_relay`) between MAVSDK and the vehicles: the same figures, and its CPU as a
+   (:mod:`gcs.link_adapter`) between MAVSDK and the vehicles: the same figures, and its CPU as a
    ratio of the first flight's, measured in one run.
 2. Flies three aborted flights (link drop, pilot mode change, a gust pushing two UAVs together)
    and prints each abort latency: from the telemetry sample that showed the violation (or the

@@ -1020,6 +1020,16 @@ class MissionExecutor:
     def crashes(self) -> dict[int, Touchdown]:
         return self.touchdowns.crashed()
 
+    def _link_summary(self) -> dict:
+        """Per vehicle (GCS id): who it is on its own wire (name, system id, URL, interface, MAVLink
+        version configured and heard) and its link's health (gcs.link_adapter)."""
+        health = self.link.link_health()
+        out = {}
+        for v in self.link.config.vehicles:
+            out[str(v.sysid)] = {"name": v.name, "label": v.label, "wire_sysid": v.wire_sysid, "url": v.url,
+                                 "interface": v.interface, "mavlink": v.mavlink_version, **health.get(v.name, {})}
+        return out
+
     def summary(self) -> dict:
         m = self.monitor
         crashes = self.crashes
@@ -1056,11 +1066,13 @@ class MissionExecutor:
                 "need": self.positioning_need.to_dict(),
                 "vehicles": {str(s): {"fix_types_seen": sorted(self.fixes_seen.get(s, ())),
                                       "worst_h_acc_m": (round(self.worst_h_acc[s], 3) if s in self.worst_h_acc else None),
-                                      "fix_type": st.fix_type, "h_acc_m": st.h_acc if math.isfinite(st.h_acc) else None}
+                                      "fix_type": st.fix_type, "h_acc_m": st.h_acc if math.isfinite(st.h_acc) else None,
+                                      "h_acc_judged_from_fix": st.h_acc_assumed}
                              for s, st in sorted(self.link.states.items())},
                 "holds": self.monitor.positioning_events,
                 "corrections": self.corrections.stats.to_dict() if self.corrections is not None else None},
             "preflight": self.preflight_report.to_list() if self.preflight_report else [],
             "fence": self.fence.summary(),
             "overhead_failsafe": self.overhead.summary(),
+            "links": self._link_summary(),
         }

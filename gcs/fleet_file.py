@@ -7,7 +7,14 @@
       - {name: solo-1, sysid: 1, url: "udpin://0.0.0.0:14551", slot: 0}
       - {name: solo-2, sysid: 2, url: "udpin://0.0.0.0:14552", slot: 1, control: "127.0.0.1:15552"}
 
-``slot`` n flies the mission's UAV n+1.  ``control`` (simulated vehicles only) is the fault
+``slot`` n flies the mission's UAV n+1.  ``sysid`` is the system id the vehicle answers as on
+its own link; several vehicles may share one (stock 3DR Solos all answer as 1) when each has a
+link of its own.  Inside the GCS every vehicle then has a fleet-unique id
+(:attr:`FleetVehicle.sysid` after loading; the file's id is :attr:`FleetVehicle.wire_sysid`),
+which the link adapter (:mod:`gcs.link_adapter`) maps to the vehicle's own id on its wire.
+``mavlink`` (1, 2 or auto, the default: what the vehicle's frames say) is the MAVLink version
+its link speaks; ``interface`` binds its link to one network interface (three Solos behind three
+controllers' Wi-Fi share their addresses).  ``control`` (simulated vehicles only) is the fault
 injection socket.  ``rtk`` (optional) is the RTK corrections source sent to every vehicle
 (:mod:`gcs.corrections`: ``ntrip://USER:PASS@HOST:PORT/MOUNT``, ``tcp:``, ``serial:``, ``file:``);
 ``rtk_control`` the fault socket of a simulated base station.  Errors are :class:`planning.mission.MissionError` values naming the field.
@@ -16,9 +23,9 @@ injection socket.  ``rtk`` (optional) is the RTK corrections source sent to ever
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
 from planning.mission import MissionError, MissionProblem, load_yaml_file
 
@@ -34,6 +41,36 @@ class FleetVehicle(BaseModel):
     slot: Annotated[int, Field(ge=0)]
     control: str | None = None
     truth_log: str | None = None
+    mavlink: Literal[1, 2, "auto"] = "auto"
+    interface: Annotated[str, Field(min_length=1, max_length=15)] | None = None
+    _wire_sysid: int | None = PrivateAttr(default=None)
+
+    @field_validator("interface")
+    @classmethod
+    def _interface_exists(cls, name):
+        from .link_adapter import interface_exists
+
+        if name is not None and not interface_exists(name):
+            raise ValueError(f"no network interface {name!r} on this machine")
+        return name
+
+    @property
+    def wire_sysid(self) -> int:
+        """The system id the vehicle answers as on its own link (the fleet file's ``sysid``)."""
+        return self.sysid if self._wire_sysid is None else self._wire_sysid
+
+    @property
+    def mavlink_version(self) -> str:
+        """"1", "2" or "auto"."""
+        return str(self.mavlink)
+
+    @property
+    def label(self) -> str:
+        """How the GCS names the vehicle: its name and own system id, and its link where the
+        system id alone does not tell it from another vehicle."""
+        if self._wire_sysid is None:
+            return f"{self.name} (sysid {self.sysid})"
+        return f"{self.name} (sysid {self.wire_sysid} at {self.url}{' on ' + self.interface if self.interface else ''})"
 
 
 class FleetConfig(BaseModel):
@@ -57,14 +94,48 @@ class FleetConfig(BaseModel):
 
     @model_validator(mode="after")
     def _unique(self):
-        for key in ("sysid", "slot", "name", "url"):
+        for key in ("slot", "name"):
             vals = [getattr(v, key) for v in self.vehicles]
             dup = {x for x in vals if vals.count(x) > 1}
             if dup:
                 raise ValueError(f"vehicles: {key} must be unique, repeated: {sorted(dup)}")
+        links = [(v.url, v.interface) for v in self.vehicles]
+        dup = sorted({u for u, i in links if links.count((u, i)) > 1})
+        if dup:
+            raise ValueError(f"vehicles: two vehicles on the same url {', '.join(dup)} (each vehicle needs a link of "
+                             "its own: another port, or another network interface)")
         if self.gcs_sysid in {v.sysid for v in self.vehicles}:
             raise ValueError(f"gcs_sysid {self.gcs_sysid} is also a vehicle's sysid")
         return self
+
+    @model_validator(mode="after")
+    def _link_ids(self):
+        """Vehicles sharing a system id keep it on their wire and get a fleet-unique one inside
+        the GCS: the first (by slot) keeps its own, each other the smallest id no vehicle and
+        not the GCS uses."""
+        ids = [v.sysid for v in self.vehicles]
+        if len(set(ids)) == len(ids):
+            return self
+        taken = set(ids) | {self.gcs_sysid}
+        seen: set[int] = set()
+        out = {}
+        for v in sorted(self.vehicles, key=lambda v: v.slot):
+            own = v.sysid
+            link = own
+            if own in seen:
+                link = next(i for i in range(1, 255) if i not in taken)
+                taken.add(link)
+            seen.add(own)
+            moved = v.model_copy(update={"sysid": link})
+            moved._wire_sysid = own
+            out[v.name] = moved
+        object.__setattr__(self, "vehicles", [out[v.name] for v in self.vehicles])
+        return self
+
+    @property
+    def shares_sysids(self) -> bool:
+        """Whether some vehicles answer as the same system id (each is then told by its link)."""
+        return any(v._wire_sysid is not None for v in self.vehicles)
 
     def by_slot(self) -> list[FleetVehicle]:
         return sorted(self.vehicles, key=lambda v: v.slot)

@@ -59,7 +59,7 @@ from planning.frames import LocalFrame
 from .call_pool import CallPool
 from .fleet_file import FleetConfig, FleetVehicle
 from .tasks import TaskScope, with_timeout
-from .tlog_relay import TlogRelay
+from .link_adapter import LinkAdapter
 from .frames import VehicleFrame, geodetic_to_mission, mission_to_vehicle_ned, ned_to_enu_vector
 
 log = logging.getLogger("gcs.link")
@@ -95,6 +95,11 @@ CALL_S = 3.0       # s any MAVSDK call of the link's own may take
 RTCM_SEND_S = 1.0  # s one send_rtcm_data may take (it only queues GPS_RTCM_DATA; a late frame is stale anyway)
 # GPS_RAW_INT fix_type -> the names MAVSDK's FixType uses (the rest of the GCS keys on them)
 FIX_NAMES = {0: "NO_GPS", 1: "NO_FIX", 2: "FIX_2D", 3: "FIX_3D", 4: "FIX_DGPS", 5: "RTK_FLOAT", 6: "RTK_FIXED"}
+# What a fix type says of a receiver's 1-sigma horizontal accuracy (m) where the vehicle does not
+# report h_acc (GPS_RAW_INT over MAVLink 1 has no h_acc; 0 means "unknown"): the upper end of each
+# class (RTK fixed 2-5 cm, RTK float 0.2-0.5 m, a standalone u-blox wanders 1-1.5 m; DGPS/SBAS
+# between), so a judgement from the fix is never kinder than a measurement would be
+ASSUMED_H_ACC = {6: 0.05, 5: 0.5, 4: 1.0, 3: 1.5}
 SETPOINT_S = 0.5   # s a setpoint send may take (a UDP send: no answer is awaited)
 _LEFT_ALIVE: list = []  # (Mavsdk, its CallPool) not destroyed because a call was still blocked in them
 
@@ -127,6 +132,13 @@ def exit_now_if_left_alive(code: int) -> None:
         with contextlib.suppress(Exception):
             stream.flush()
     os._exit(code)
+
+
+def mavsdk_error(exc: BaseException) -> str:
+    """A MAVSDK error in words: its result (e.g. "TIMEOUT"), without the call's origin and the
+    reprs of its arguments that MAVSDK appends."""
+    text = str(exc).split("; origin:")[0].strip()
+    return text or type(exc).__name__
 
 
 class ConnectionOpenError(ValueError):
@@ -194,9 +206,10 @@ def route_mavsdk_log() -> None:
 class VehicleState:
     """Latest telemetry of one vehicle.  Times are ``time.monotonic()`` seconds."""
 
-    sysid: int
+    sysid: int                         # the fleet-unique id inside the GCS (gcs.fleet_file)
     name: str
     slot: int
+    display: str = ""                  # how to name it (name, own sysid, and its link where ids are shared)
     lat: float = math.nan
     lon: float = math.nan
     rel_alt: float = math.nan          # m above home
@@ -216,6 +229,7 @@ class VehicleState:
     gps_fix: str = "UNKNOWN"           # MAVSDK's FixType name (FIX_3D, FIX_DGPS, RTK_FLOAT, RTK_FIXED, ...)
     fix_type: int = -1                 # GPS_RAW_INT fix_type: 3 3-D, 4 DGPS, 5 RTK float, 6 RTK fixed
     h_acc: float = math.nan            # GPS_RAW_INT h_acc, m (the receiver's 1-sigma horizontal accuracy)
+    h_acc_assumed: bool = False        # h_acc not reported (MAVLink 1): judged from the fix (ASSUMED_H_ACC)
     v_acc: float = math.nan            # m
     ekf_pos_var: float = math.nan      # EKF_STATUS_REPORT pos_horiz_variance (test ratio, 1 = at the gate)
     last_gps: float = -math.inf        # when GPS_RAW_INT last arrived
@@ -250,7 +264,7 @@ class VehicleState:
 
     @property
     def label(self) -> str:
-        return f"{self.name} (sysid {self.sysid})"
+        return self.display or f"{self.name} (sysid {self.sysid})"
 
     @property
     def in_air(self) -> bool:
@@ -315,6 +329,12 @@ class VehicleLink:
     def sysid(self) -> int:
         return self.cfg.sysid
 
+    @property
+    def mavlink1(self) -> bool:
+        """Whether this vehicle's link carries MAVLink 1 only (said in the fleet file, or heard)."""
+        relay = self.fleet._relay
+        return relay.speaks_v1(self.cfg.name) if relay is not None else self.cfg.mavlink_version == "1"
+
     # -- telemetry ---------------------------------------------------------------------------
     def stream_specs(self) -> list[tuple[str, Callable[[], Any], Callable[[Any], None]]]:
         t, s = self.telemetry, self.state
@@ -365,7 +385,8 @@ class VehicleLink:
             s.gps_fix = FIX_NAMES.get(s.fix_type, f"FIX_{s.fix_type}")
             s.satellites = int(g.get("satellites_visible", 0))
             h, v = g.get("h_acc"), g.get("v_acc")
-            s.h_acc = float(h) / 1000.0 if h not in (None, 0) else math.nan  # 0: not reported
+            s.h_acc_assumed = h in (None, 0)  # 0: not reported (and absent over MAVLink 1)
+            s.h_acc = ASSUMED_H_ACC.get(s.fix_type, math.nan) if s.h_acc_assumed else float(h) / 1000.0
             s.v_acc = float(v) / 1000.0 if v not in (None, 0) else math.nan
             s.last_gps = time.monotonic()
 
@@ -598,18 +619,20 @@ class FleetLink:
     def __init__(self, config: FleetConfig, mission_frame: LocalFrame, *, rates: TelemetryRates = TelemetryRates(),
                  on_event: Callable[[str, dict], None] | None = None, tlog_dir: Path | None = None):
         self.config = config
-        self.tlog_dir = tlog_dir  # a .tlog per UDP vehicle connection goes here (gcs.tlog_relay)
-        self._relay: TlogRelay | None = None
+        self.tlog_dir = tlog_dir  # a .tlog per UDP vehicle connection goes here (gcs.link_adapter)
+        self._relay: LinkAdapter | None = None
         self.tlogs: dict[str, dict] = {}  # vehicle name -> path and packet counts, once closed
         self.mission_frame = mission_frame
         self.rates = rates
         self.on_event = on_event
-        self.states: dict[int, VehicleState] = {v.sysid: VehicleState(v.sysid, v.name, v.slot) for v in config.vehicles}
+        self.states: dict[int, VehicleState] = {v.sysid: VehicleState(v.sysid, v.name, v.slot, v.label)
+                                                for v in config.vehicles}
         self.vehicles: dict[int, VehicleLink] = {}
         self.updated = asyncio.Event()  # set on every position / mode sample (the safety monitor waits on it)
         self.statustext_listeners: list[Callable[[VehicleState, str, str], None]] = []
         self.last_update = 0.0
         self._ignored: set[int] = set()
+        self._loop: asyncio.AbstractEventLoop | None = None
         self._mavsdk: Mavsdk | None = None
         self._scope = TaskScope("fleet-link")
         self._pool: CallPool | None = None
@@ -637,7 +660,7 @@ class FleetLink:
     # -- lifecycle ---------------------------------------------------------------------------
     async def __aenter__(self) -> "FleetLink":
         route_mavsdk_log()
-        loop = asyncio.get_running_loop()
+        loop = self._loop = asyncio.get_running_loop()
         # MAVSDK's asyncio calls run in the default executor.  A vehicle that stops answering
         # holds a thread for the command timeout, or for ever if its answer never comes: the
         # pool has room for every vehicle, and its daemon threads never hold up the exit.
@@ -647,14 +670,14 @@ class FleetLink:
         urls = self._relayed_urls()
         for v in self.config.vehicles:
             url = urls.get(v.sysid, v.url)
-            mavsdk_log_vehicle(_url_port(url), v.sysid, f"{v.name} (sysid {v.sysid})")
+            mavsdk_log_vehicle(_url_port(url), v.sysid, v.label)
             try:
                 await with_timeout(self._mavsdk.add_any_connection(url), CALL_S)
             except MavsdkConnectionError as exc:
                 self.event("connection_failed", sysid=v.sysid, url=v.url, error=str(exc))
                 await self.close()
                 why = " (another program holds that port)" if "BIND" in str(exc) else ""
-                raise ConnectionOpenError(f"{v.name} (sysid {v.sysid}): cannot open {v.url}: {exc}{why}") from None
+                raise ConnectionOpenError(f"{v.label}: cannot open {v.url}: {exc}{why}") from None
             self.event("connection_added", sysid=v.sysid, url=v.url, **({"relayed_as": url} if url != v.url else {}))
         if self._relay is not None:
             self._relay.start()
@@ -663,24 +686,36 @@ class FleetLink:
         return self
 
     def _relayed_urls(self) -> dict[int, str]:
-        """With ``tlog_dir``: a tlog relay for every UDP vehicle connection; the URL MAVSDK uses
-        for each relayed one.  A port that cannot be bound is a ConnectionOpenError, as MAVSDK's."""
-        if self.tlog_dir is None:
-            return {}
-        self._relay = TlogRelay(self.tlog_dir)
+        """A link adapter (:mod:`gcs.link_adapter`) for every UDP vehicle connection, with a tlog
+        when ``tlog_dir`` is set; the URL MAVSDK uses for each.  A port that cannot be bound is a
+        ConnectionOpenError, as MAVSDK's."""
+        self._relay = LinkAdapter(self.tlog_dir, self._adapter_event)
         urls = {}
         for v in self.config.vehicles:
             try:
-                local = self._relay.add(v.name, v.sysid, v.url)
+                local = self._relay.add(v.name, v.sysid, v.url, wire_sysid=v.wire_sysid, mavlink=v.mavlink_version,
+                                        interface=v.interface)
             except OSError as exc:
                 self._close_relay()
-                raise ConnectionOpenError(f"{v.name} (sysid {v.sysid}): cannot open {v.url}: {exc.strerror} "
+                raise ConnectionOpenError(f"{v.label}: cannot open {v.url}: {exc.strerror} "
                                           "(another program holds that port)") from None
             if local is None:
                 self.event("tlog_unavailable", sysid=v.sysid, url=v.url, reason="only UDP connections are relayed")
             else:
                 urls[v.sysid] = local
         return urls
+
+    def _adapter_event(self, kind: str, fields: dict) -> None:
+        """An adapter's decision (from its thread): into the event log on the loop's thread."""
+        loop = self._loop
+        if loop is not None and not loop.is_closed():
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(lambda: self.event(kind, **fields))
+
+    def link_health(self) -> dict[str, dict]:
+        """Per vehicle name: packets each way, packets lost (sequence gaps in what it sent),
+        unparsable frames, messages dropped for its MAVLink 1 link, the MAVLink version heard."""
+        return self._relay.health() if self._relay is not None else {}
 
     def _close_relay(self) -> None:
         if self._relay is not None:

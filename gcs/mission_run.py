@@ -72,7 +72,7 @@ async def simulated_fleet(mp: MissionPlan, *, ready_delay: float = 1.5, firmware
 class FlightSession:
     """Logs + fleet link + executor for one mission, as one ``async with``.  With a ``log_dir``
     and ``tlog``, every UDP vehicle connection is relayed and logged to ``vehicle-<sysid>.tlog``
-    there (:mod:`gcs.tlog_relay`)."""
+    there (:mod:`gcs.link_adapter`)."""
 
     def __init__(self, mp: MissionPlan, fleet: FleetConfig, log_dir: Path | None, *, rate_hz: float | None = None,
                  rtk: str | None = None, tlog: bool = True):

@@ -24,7 +24,7 @@ from planning.fence import FencePlan, fence_for
 from planning.positioning import fix_label
 from planning.return_proof import ReturnParams, ReturnProof, choose_return
 
-from .fleet_link import FleetLink, VehicleLink
+from .fleet_link import FleetLink, VehicleLink, mavsdk_error
 from .mission_plan import MissionPlan
 from .tasks import with_timeout
 
@@ -163,11 +163,16 @@ async def set_fence(v: VehicleLink, fence: FencePlan) -> list[CheckItem]:
     """Upload the inclusion polygon, read it back, then set FENCE_* (FENCE_ENABLE last) and read
     them back.  A polygon the vehicle does not hold leaves the fence disabled, and says so."""
     label = v.state.label
-    try:
-        await v.upload_fence(fence.polygon_geo)
-        why = fence_matches(fence.polygon_geo, await v.download_fence())
-    except Exception as exc:  # noqa: BLE001 - MAVSDK GeofenceError / timeout: a named refusal
-        why = f"not accepted: {str(exc) or type(exc).__name__}"
+    if v.mavlink1:
+        why = ("cannot go up over this vehicle's MAVLink 1 link: the fence's mission protocol needs MAVLink 2 "
+               "(mission_type); give the vehicle a MAVLink 2 link, or set execution.fence.enabled: false in the mission to "
+               "fly without the on-board fence")
+    else:
+        try:
+            await v.upload_fence(fence.polygon_geo)
+            why = fence_matches(fence.polygon_geo, await v.download_fence())
+        except Exception as exc:  # noqa: BLE001 - MAVSDK GeofenceError / timeout: a named refusal
+            why = f"not accepted: {mavsdk_error(exc)}"
     items = [CheckItem("fence polygon", not why, why or f"{len(fence.polygon_geo)} vertices uploaded and read back "
                        f"({fence.margin_m:g} m inside the workspace)", v.sysid, label)]
     for key, value in fence.params():
@@ -252,13 +257,13 @@ class PositioningWatch:
         self.need = mp.positioning
         p = mp.mission.execution.positioning
         self.sample_s, self.max_ekf, self.max_age = p.sample_s, p.max_ekf_variance, p.max_corrections_age
-        self.samples: dict[int, list[tuple[float, int, float, float]]] = {}
+        self.samples: dict[int, list[tuple[float, int, float, float, bool]]] = {}
 
     def sample(self, link: FleetLink, now: float) -> None:
         for st in link.states.values():
             if now - st.last_gps <= 1.5:
                 buf = self.samples.setdefault(st.sysid, [])
-                buf.append((now, st.fix_type, st.h_acc, st.ekf_pos_var))
+                buf.append((now, st.fix_type, st.h_acc, st.ekf_pos_var, st.h_acc_assumed))
                 del buf[: max(0, len(buf) - 400)]
 
     def items(self, link: FleetLink, now: float, corrections=None) -> list[CheckItem]:
@@ -277,8 +282,12 @@ class PositioningWatch:
             worst_fix = min(w[1] for w in window)
             worst_h = max((w[2] for w in window), key=lambda h: h if math.isfinite(h) else math.inf)
             worst_ekf = max((w[3] for w in window if math.isfinite(w[3])), default=math.nan)
-            measured = (f"measured {fix_label(worst_fix)}, h_acc up to {worst_h:.2f} m, EKF test ratio "
-                        f"{worst_ekf:.2f} over {span:.1f} s")
+            if any(w[4] for w in window):  # over MAVLink 1 GPS_RAW_INT has no h_acc: judged, and said so
+                h_text = (f"h_acc not reported (MAVLink 1 link has no h_acc): judged from its fix as "
+                          f"{worst_h:.2f} m" if math.isfinite(worst_h) else "h_acc not reported and no fix to judge it by")
+            else:
+                h_text = f"h_acc up to {worst_h:.2f} m"
+            measured = f"measured {fix_label(worst_fix)}, {h_text}, EKF test ratio {worst_ekf:.2f} over {span:.1f} s"
             ok = (need.flyable and span >= self.sample_s - 0.6 and worst_fix >= need.fix_level
                   and worst_h <= need.max_h_acc and not worst_ekf > self.max_ekf)
             rows.append(ok)

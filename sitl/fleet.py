@@ -45,6 +45,8 @@ class VehicleSpec:
     control_port: int | None = None
     name: str = ""
     truth_log: str | None = None
+    mav_sysid: int | None = None   # the system id it answers as, when not ``sysid`` (a Solo: 1)
+    mavlink: int | None = None     # the MAVLink version its link speaks, when the fleet file should say
 
     def __post_init__(self):
         self.name = self.name or f"sim-{self.sysid}"
@@ -187,7 +189,10 @@ class _Fleet:
     def fleet_dict(self) -> dict:
         vehicles = []
         for s in self.specs:
-            v = {"name": s.name, "sysid": s.sysid, "url": f"udpin://127.0.0.1:{s.gcs_port}", "slot": s.slot}
+            v = {"name": s.name, "sysid": s.mav_sysid or s.sysid, "url": f"udpin://127.0.0.1:{s.gcs_port}",
+                 "slot": s.slot}
+            if s.mavlink is not None:
+                v["mavlink"] = s.mavlink
             if s.control_port is not None:
                 v["control"] = f"127.0.0.1:{s.control_port}"
             if s.truth_log:
@@ -284,9 +289,13 @@ class SimFleet(_Fleet):
         for s in specs:
             if s.control_port is None:
                 s.control_port = ports.pop()
+            if firmware == "solo":  # stock Solos: every one system id 1, MAVLink 1 on its link
+                s.mav_sysid = 1 if s.mav_sysid is None else s.mav_sysid
+                s.mavlink = 1 if s.mavlink is None else s.mavlink
 
     def command(self, spec):
-        cmd = [sys.executable, "-m", "sitl.vehicle", "--sysid", str(spec.sysid),
+        cmd = [sys.executable, "-m", "sitl.vehicle", "--sysid", str(spec.mav_sysid or spec.sysid),
+               "--vehicle", str(spec.sysid), *(["--mavlink", str(spec.mavlink)] if spec.mavlink else []),
                "--home=" + ",".join(f"{v:.8f}" for v in spec.home), "--gcs-port", str(spec.gcs_port),
                "--firmware", self.firmware, "--gcs-sysid", str(self.gcs_sysid), "--ready-delay", str(self.ready_delay),
                "--seed", str(self.seed * 100 + spec.sysid), *self.conditions.vehicle_args(),
@@ -426,12 +435,20 @@ class ArduPilotFleet(_Fleet):
             raise FileNotFoundError(f"no copter.parm found above {binary}; pass --ardupilot-defaults")
         self.firmware = firmware
         self.fs = (fs_gcs_enable, fs_gcs_timeout)
+        if firmware == "solo":
+            for s in specs:
+                s.mav_sysid = 1 if s.mav_sysid is None else s.mav_sysid
+                s.mavlink = 1 if s.mavlink is None else s.mavlink
         self.workdir = Path(tempfile.mkdtemp(prefix="formation-sitl-"))
 
     def extra_params(self, spec: VehicleSpec) -> str:
-        n = PARAM_NAMES[self.firmware]
-        lines = [f"{n['sysid']} {spec.sysid}", f"{n['gcs']} {self.gcs_sysid}",
+        # the binary's own parameter names; --firmware solo makes the link Solo-shaped: every
+        # instance system id 1 and its telemetry port MAVLink 1 (SERIAL0_PROTOCOL 1)
+        n = PARAM_NAMES["4x"]
+        lines = [f"{n['sysid']} {spec.mav_sysid or spec.sysid}", f"{n['gcs']} {self.gcs_sysid}",
                  f"FS_GCS_ENABLE {self.fs[0]}", f"FS_GCS_TIMEOUT {self.fs[1]}"]
+        if self.firmware == "solo":
+            lines.append("SERIAL0_PROTOCOL 1")
         lines += [f"{name} {value:g}" for name, value in self.sim_params.items()]
         for stream, rate in (("POSITION", 10), ("EXTRA1", 10), ("EXTRA2", 4), ("EXT_STAT", 2), ("EXTRA3", 2)):
             lines.append(f"{n['stream'].format(stream)} {rate}")
@@ -448,7 +465,7 @@ class ArduPilotFleet(_Fleet):
         extra.write_text(self.extra_params(spec))
         home = ",".join(f"{v:.8f}" for v in spec.home)
         cmd = [self.binary, "-I", str(spec.sysid - 1), f"--home={home}", "--model", "x", "-w",
-               "--defaults", f"{self.defaults},{extra}", "--sysid", str(spec.sysid),
+               "--defaults", f"{self.defaults},{extra}", "--sysid", str(spec.mav_sysid or spec.sysid),
                "--serial0", f"udpclient:127.0.0.1:{spec.gcs_port}", "--serial1", "none", "--serial2", "none"]
         return cmd, str(wd)
 

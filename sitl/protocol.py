@@ -224,7 +224,7 @@ class MavlinkProtocol:
                 | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
         version = (3 << 24) | (3 << 16) | (0 << 8) | 255 if self.firmware == "solo" else (4 << 24) | (7 << 16) | (0 << 8) | 0
         self.mav.autopilot_version_send(caps, version, 0, 0, 0, b"\0" * 8, b"\0" * 8, b"\0" * 8, 0x1209, 0x5740,
-                                        0x5349_4D00 + self.sysid, b"\0" * 18)
+                                        0x5349_4D00 + self.vehicle, b"\0" * 18)
 
     def _arm(self, force: bool) -> int:
         M = mavlink

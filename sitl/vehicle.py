@@ -48,15 +48,30 @@ from .protocol import MavlinkProtocol  # noqa: E402
 from .telemetry import Telemetry  # noqa: E402
 from .truth_log import TruthLog  # noqa: E402
 from .wind import CALM, Wind, WindSpec, WindSpecError, parse_wind  # noqa: E402
+from wire.reframe import MAGIC_V2, Framer, new_parser  # noqa: E402
 
 
 class _Writer:
-    """File-like sink pymavlink writes packed messages into; the link applies its faults."""
+    """File-like sink pymavlink writes packed messages into; the link applies its faults.  On a
+    MAVLink 1 link (``vehicle.wire_v1``) each frame goes out as MAVLink 1, extension fields left
+    out, as a MAVLink 1 autopilot sends it."""
 
-    def __init__(self, link: Link):
+    def __init__(self, link: Link, vehicle: "SimVehicle"):
         self.link = link
+        self.vehicle = vehicle
+        self._parser = new_parser()
+        self._framer = Framer()
 
     def write(self, buf: bytes) -> None:
+        if self.vehicle.wire_v1:
+            out = []
+            for m in self._parser.parse_buffer(bytes(buf)) or []:
+                frame = self._framer.v1(m, m.get_srcSystem(), drop_extensions=True)
+                if isinstance(frame, bytes):  # a message MAVLink 1 lacks is not sent at all
+                    out.append(frame)
+            buf = b"".join(out)
+            if not buf:
+                return
         self.link.send(bytes(buf))
 
 
@@ -67,8 +82,15 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence):
                  gcs_sysid: int = 255, ready_delay: float = 2.0, seed: int = 0, wind: WindSpec = CALM,
                  air_seed: int = 0, battery_pct: float = 100.0, gnss: str = "ideal", sky_seed: int = 0, control_port: int | None = None,
                  truth_log: str | None = None, faults: list[Fault] | None = None, speedup: float = 1.0,
-                 log_dir: str | None = None, refuse_params: tuple[str, ...] = ()):
+                 log_dir: str | None = None, refuse_params: tuple[str, ...] = (), mavlink_version: int | None = None,
+                 vehicle: int | None = None):
         self.sysid, self.home, self.firmware = sysid, home, firmware
+        self.vehicle = sysid if vehicle is None else vehicle  # its number in the fleet (messages, faults)
+        # the MAVLink version it sends: a Solo's link is MAVLink 1 (its controller and gimbal read
+        # nothing else); like the Solo's ArduCopter 3.x it answers in MAVLink 2 once it hears
+        # MAVLink 2, which is how a GCS that leaks MAVLink 2 to a Solo confuses its controller
+        self.wire_v1 = (mavlink_version or (1 if firmware == "solo" else 2)) == 1
+        self.v2_heard = 0  # MAVLink 2 frames received while speaking MAVLink 1 (then: switched)
         self.refused_params = set(refuse_params)  # writes the firmware denies ("Param write denied")
         self.rng = random.Random(seed)
         self.params = default_params(firmware, sysid, gcs_sysid)
@@ -79,7 +101,7 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence):
         self.gnss_class, self.sky_seed = gnss, sky_seed
         self.speedup = speedup
         self.link = Link(gcs_addr, self.rng, self.now, control_port)
-        self.mav = mavlink.MAVLink(_Writer(self.link), srcSystem=sysid, srcComponent=1)
+        self.mav = mavlink.MAVLink(_Writer(self.link, self), srcSystem=sysid, srcComponent=1)
         self.mav.robust_parsing = True
         self.in_mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
         self.in_mav.robust_parsing = True
@@ -199,6 +221,11 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence):
     # ---------------------------------------------------------------- I/O
     def _receive(self) -> None:
         for data in self.link.received():
+            if self.wire_v1 and data[:1] == bytes([MAGIC_V2]):
+                self.v2_heard += 1
+                self.wire_v1 = False
+                print(f"[sim {self.vehicle}] MAVLink 2 heard on a MAVLink 1 link: answering in MAVLink 2 from now on",
+                      file=sys.stderr, flush=True)
             try:
                 msgs = self.in_mav.parse_buffer(data) or []
             except mavlink.MAVError:
@@ -367,7 +394,11 @@ def _die_with_parent() -> None:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sitl.vehicle", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--sysid", type=int, required=True)
+    ap.add_argument("--sysid", type=int, required=True, help="the system id it answers as")
+    ap.add_argument("--vehicle", type=int, default=None,
+                    help="its number in the fleet (READY line, faults), by default its sysid")
+    ap.add_argument("--mavlink", type=int, choices=(1, 2), default=None,
+                    help="the MAVLink version it sends (default: 1 for --firmware solo, else 2)")
     ap.add_argument("--home", required=True, help="LAT,LON,ALT,HEADING (deg, deg, m AMSL, deg)")
     ap.add_argument("--gcs-port", type=int, required=True, help="UDP port on 127.0.0.1 the GCS listens on")
     ap.add_argument("--gcs-host", default="127.0.0.1")
@@ -399,11 +430,12 @@ def main(argv: list[str] | None = None) -> int:
     except (ValueError, FaultSpecError, WindSpecError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    number = args.sysid if args.vehicle is None else args.vehicle
     v = SimVehicle(sysid=args.sysid, home=Home(lat, lon, alt, hdg), gcs_addr=(args.gcs_host, args.gcs_port),
                    firmware=args.firmware, gcs_sysid=args.gcs_sysid, ready_delay=args.ready_delay, seed=args.seed,
                    wind=wind, air_seed=args.air_seed, battery_pct=args.battery, gnss=args.gnss, sky_seed=args.sky_seed, control_port=args.control_port, truth_log=args.truth_log,
-                   faults=[f for f in faults if f.sysid == args.sysid], log_dir=args.log_dir,
-                   refuse_params=tuple(args.refuse_param))
+                   faults=[f for f in faults if f.sysid == number], log_dir=args.log_dir,
+                   refuse_params=tuple(args.refuse_param), mavlink_version=args.mavlink, vehicle=number)
     if args.rtcm_log:
         v.gnss.arrivals = open(args.rtcm_log, "w", buffering=1)
     for item in args.param:
@@ -412,7 +444,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: unknown parameter {name!r}", file=sys.stderr)
             return 2
         v.params[name] = (float(value), v.params[name][1])
-    print(f"vehicle {args.sysid} up: MAVLink to udp {args.gcs_host}:{args.gcs_port}", flush=True)
+    print(f"vehicle {number} up: sysid {args.sysid}, MAVLink {1 if v.wire_v1 else 2} to udp "
+          f"{args.gcs_host}:{args.gcs_port}", flush=True)
 
     import signal
 
@@ -423,7 +456,7 @@ def main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, _stop)
     try:
-        v.run(announce=lambda: print(f"vehicle {args.sysid} READY", flush=True))
+        v.run(announce=lambda: print(f"vehicle {number} READY", flush=True))
     except (KeyboardInterrupt, SystemExit):
         pass
     finally:

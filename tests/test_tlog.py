@@ -11,7 +11,7 @@ import time
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from gcs.tlog_relay import TlogRelay
+from gcs.link_adapter import LinkAdapter
 
 
 def _packet(sysid: int, seq: int) -> bytes:
@@ -28,7 +28,7 @@ def _recv(sock: socket.socket, timeout: float = 2.0) -> bytes:
 def test_relay_forwards_both_ways_and_logs_every_packet(tmp_path):
     vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     vehicle.bind(("127.0.0.1", 0))
-    relay = TlogRelay(tmp_path)
+    relay = LinkAdapter(tmp_path)
     url = relay.add("v", 7, f"udpout://127.0.0.1:{vehicle.getsockname()[1]}")
     assert url is not None and url.startswith("udpout://127.0.0.1:")
     assert relay.add("serial", 8, "serial:///dev/ttyUSB0:57600") is None

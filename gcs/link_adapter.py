@@ -1,0 +1,329 @@
+"""The link adapter: one per UDP vehicle connection, between the vehicle's address and MAVSDK on
+the loopback.  It makes every vehicle what MAVSDK can fly, and logs the wire.
+
+* **Identity.** MAVSDK tells systems apart by their system id; stock 3DR Solos all answer as
+  system id 1 (changing SYSID_THISMAV breaks the Solo's controller link).  Each vehicle has a
+  fleet-unique *link id* inside the GCS (:class:`gcs.fleet_file.FleetVehicle`: ``sysid``) and
+  keeps its own on the wire (``wire_sysid``): toward MAVSDK its frames come from the link id,
+  toward the vehicle a ``target_system`` of the link id becomes its own id again.
+* **MAVLink version.** MAVSDK speaks MAVLink 2 only.  Toward a MAVLink 1 vehicle (``mavlink:
+  1``, or ``auto`` once the vehicle's frames say 1) every frame MAVSDK sends is re-framed as
+  MAVLink 1; one MAVLink 1 cannot carry (an id above 255, extension fields in use) is dropped,
+  counted per message and named once in the events (``link_dropped``).  The vehicle's MAVLink 1
+  frames reach MAVSDK as MAVLink 2.  Nothing but MAVLink 1 goes to a MAVLink 1 vehicle.
+* **Network.** ``interface`` binds the vehicle's socket to one network interface
+  (SO_BINDTODEVICE), so three Solos behind three controllers' Wi-Fi, all 10.1.1.10, are three
+  sockets on three adapters.
+* **The tlog** (optional): every packet both ways, as it crossed the vehicle's wire, in the
+  standard ``.tlog`` format (an 8-byte big-endian timestamp in microseconds since the Unix
+  epoch, then the frame), which pymavlink, MAVExplorer, UAV Log Viewer and QGroundControl
+  replay.  MAVSDK gives no copy of what it sends, so the wire is the only place to take it.
+* **Link health**: packets each way, sequence gaps in what the vehicle sends (packets lost on
+  the way here), frames that did not parse.
+
+A leg whose vehicle needs nothing adapted (its own id is its link id, MAVLink 2) forwards
+datagrams unchanged and parses them only for the tlog.  Datagrams are forwarded first and logged
+after, on one daemon thread that waits at most :data:`POLL_S` for a datagram, so the adapter
+adds no more than a loopback hop.  Connections that are not UDP (serial, TCP) are not adapted:
+:meth:`LinkAdapter.add` returns None for them.
+"""
+
+from __future__ import annotations
+
+import logging
+import selectors
+import socket
+import struct
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+from wire.reframe import Framer, frame_version, new_parser
+
+log = logging.getLogger("gcs.link")
+
+POLL_S = 0.2          # s the adapter thread waits for a datagram before it looks at its stop flag
+FLUSH_S = 1.0         # s between flushes of the tlog files
+MAX_DATAGRAM = 65535
+MAVLINK_VERSIONS = ("1", "2", "auto")
+
+
+@dataclass
+class _Leg:
+    """One adapted vehicle connection."""
+
+    name: str
+    url: str
+    link_sysid: int                      # the vehicle's id toward MAVSDK (fleet-unique)
+    wire_sysid: int                      # its own id on its wire
+    mavlink: str                         # "1", "2" or "auto"
+    vehicle_sock: socket.socket          # towards the vehicle (bound to the fleet file's port for udpin)
+    gcs_sock: socket.socket              # towards MAVSDK on the loopback
+    vehicle_addr: tuple | None           # where the vehicle is (udpout: given; udpin: learned)
+    learn: bool                          # udpin: the vehicle is wherever it last sent from
+    out: object | None                   # the open .tlog file, or None
+    path: Path | None
+    mavsdk_addr: tuple | None = None     # MAVSDK's socket, learned from its first datagram
+    parsers: dict = field(default_factory=dict)
+    framer: Framer = field(default_factory=Framer)
+    heard_version: int | None = None     # the MAVLink version of the vehicle's frames
+    packets: int = 0                     # both ways, as logged
+    packets_in: int = 0
+    packets_out: int = 0
+    bad: int = 0
+    lost_in: int = 0                     # sequence gaps in the vehicle's frames
+    last_seq: dict = field(default_factory=dict)  # component id -> last sequence number
+    dropped: dict = field(default_factory=dict)   # message name -> count (could not go to the vehicle)
+
+    @property
+    def speaks_v1(self) -> bool:
+        """Whether only MAVLink 1 may go to this vehicle (said, or heard under ``auto``; before
+        anything is heard under ``auto``, MAVLink 1, which every MAVLink vehicle reads)."""
+        return self.mavlink == "1" or (self.mavlink == "auto" and self.heard_version != 2)
+
+    @property
+    def passthrough(self) -> bool:
+        """Whether frames cross unchanged (nothing to re-address or re-frame)."""
+        return self.link_sysid == self.wire_sysid and not self.speaks_v1
+
+    def health(self) -> dict:
+        return {"packets_in": self.packets_in, "packets_out": self.packets_out, "lost_in": self.lost_in,
+                "bad": self.bad, "dropped": dict(self.dropped), "mavlink_heard": self.heard_version}
+
+
+def parse_udp(url: str) -> tuple[str, str, int] | None:
+    """('udpin'|'udpout', host, port) of a UDP MAVSDK URL, None for other kinds."""
+    kind, sep, rest = url.partition("://")
+    if not sep or kind not in ("udpin", "udpout", "udp"):
+        return None
+    host, _, port = rest.rpartition(":")
+    if not port.isdigit():
+        return None
+    return ("udpin" if kind == "udp" else kind), (host or "0.0.0.0"), int(port)
+
+
+def interface_exists(name: str) -> bool:
+    """Whether this machine has a network interface of that name."""
+    return name in {n for _i, n in socket.if_nameindex()}
+
+
+class LinkAdapter:
+    """Adapts (and logs) the UDP vehicle connections of one flight; ``start()`` after ``add()``ing
+    every vehicle, ``stop()`` at the end (closes the files; never blocks more than a second).
+    ``on_event(kind, fields)`` hears what the adapter decides (a message dropped, a version
+    heard), from its own thread."""
+
+    def __init__(self, folder: Path | None, on_event: Callable[[str, dict], None] | None = None):
+        self.folder = Path(folder) if folder is not None else None
+        self.on_event = on_event
+        self.legs: list[_Leg] = []
+        self._sel = selectors.DefaultSelector()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def add(self, name: str, sysid: int, url: str, *, wire_sysid: int | None = None, mavlink: str = "2",
+            interface: str | None = None) -> str | None:
+        """Adapt one vehicle connection (``sysid``: its link id; ``wire_sysid``: its own, by
+        default the same); the URL MAVSDK is to use instead, or None when the connection is not
+        UDP (it is then used as it is).  OSError if the fleet file's port cannot be bound or the
+        interface not used (the caller names it, as for MAVSDK's own bind)."""
+        parsed = parse_udp(url)
+        if parsed is None:
+            return None
+        if mavlink not in MAVLINK_VERSIONS:
+            raise ValueError(f"mavlink must be one of {', '.join(MAVLINK_VERSIONS)}, not {mavlink!r}")
+        kind, host, port = parsed
+        vs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        gs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            if interface:
+                vs.setsockopt(socket.SOL_SOCKET, socket.SO_BINDTODEVICE, interface.encode() + b"\0")
+            if kind == "udpin":
+                vs.bind((host, port))
+                vehicle_addr = None
+            else:
+                vs.bind(("0.0.0.0", 0))
+                vehicle_addr = (socket.gethostbyname(host), port)
+            gs.bind(("127.0.0.1", 0))
+        except OSError:
+            vs.close()
+            gs.close()
+            raise
+        out = path = None
+        if self.folder is not None:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            path = self.folder / f"vehicle-{sysid}.tlog"
+            out = open(path, "wb", buffering=1 << 16)
+        leg = _Leg(name, url, sysid, sysid if wire_sysid is None else wire_sysid, mavlink, vs, gs, vehicle_addr,
+                   kind == "udpin", out, path)
+        for direction in ("in", "out"):
+            leg.parsers[direction] = new_parser()
+        vs.setblocking(False)
+        gs.setblocking(False)
+        self._sel.register(vs, selectors.EVENT_READ, (leg, "in"))
+        self._sel.register(gs, selectors.EVENT_READ, (leg, "out"))
+        self.legs.append(leg)
+        return f"udpout://127.0.0.1:{gs.getsockname()[1]}"
+
+    def start(self) -> None:
+        if self.legs and self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="link-adapter", daemon=True)
+            self._thread.start()
+
+    def speaks_v1(self, name: str) -> bool:
+        """Whether only MAVLink 1 goes to the vehicle of that name."""
+        return any(leg.speaks_v1 for leg in self.legs if leg.name == name)
+
+    def health(self) -> dict[str, dict]:
+        """Per vehicle name: packets each way, lost, unparsable, dropped, the version heard."""
+        return {leg.name: leg.health() for leg in self.legs}
+
+    def _event(self, kind: str, **fields) -> None:
+        if self.on_event is not None:
+            try:
+                self.on_event(kind, fields)
+            except Exception:  # noqa: BLE001 - a listener's fault must not stop the link
+                log.exception("link adapter event listener failed")
+
+    def _run(self) -> None:
+        last_flush = time.monotonic()
+        while not self._stop.is_set():
+            for key, _ in self._sel.select(POLL_S):
+                leg, direction = key.data
+                try:
+                    self._pump(leg, direction, key.fileobj)
+                except OSError as exc:  # a send to a vehicle gone away: the link's own watch sees it
+                    log.debug("%s: adapter %s: %s", leg.name, direction, exc)
+            now = time.monotonic()
+            if now - last_flush >= FLUSH_S:
+                last_flush = now
+                for leg in self.legs:
+                    if leg.out is not None:
+                        leg.out.flush()
+
+    def _pump(self, leg: _Leg, direction: str, sock: socket.socket) -> None:
+        while True:
+            try:
+                data, addr = sock.recvfrom(MAX_DATAGRAM)
+            except BlockingIOError:
+                return
+            if direction == "in":
+                if leg.learn:
+                    leg.vehicle_addr = addr
+                self._from_vehicle(leg, data)
+            else:
+                leg.mavsdk_addr = addr
+                self._to_vehicle(leg, data)
+
+    # -- vehicle -> MAVSDK ----------------------------------------------------------------------
+    def _from_vehicle(self, leg: _Leg, data: bytes) -> None:
+        version = frame_version(data)
+        if version is not None and version != leg.heard_version:
+            first = leg.heard_version is None
+            leg.heard_version = version
+            self._event("link_version", vehicle=leg.name, url=leg.url, mavlink=version, first=first,
+                        configured=leg.mavlink)
+        if leg.passthrough:
+            if leg.mavsdk_addr is not None:
+                leg.gcs_sock.sendto(data, leg.mavsdk_addr)
+            self._log(leg, [m.get_msgbuf() for m in self._parse(leg, "in", data)])
+            return
+        msgs = self._parse(leg, "in", data)
+        self._log(leg, [m.get_msgbuf() for m in msgs])
+        if leg.mavsdk_addr is None or not msgs:
+            return
+        frames = []
+        for m in msgs:
+            src = leg.link_sysid if m.get_srcSystem() == leg.wire_sysid else m.get_srcSystem()
+            frames.append(leg.framer.v2(m, src))
+        leg.gcs_sock.sendto(b"".join(frames), leg.mavsdk_addr)
+
+    # -- MAVSDK -> vehicle ----------------------------------------------------------------------
+    def _to_vehicle(self, leg: _Leg, data: bytes) -> None:
+        if leg.vehicle_addr is None:
+            return
+        if leg.passthrough:
+            leg.vehicle_sock.sendto(data, leg.vehicle_addr)
+            self._log(leg, [m.get_msgbuf() for m in self._parse(leg, "out", data, count=True)])
+            return
+        frames = []
+        target = (leg.link_sysid, leg.wire_sysid)
+        for m in self._parse(leg, "out", data, count=False):
+            buf = leg.framer.v1(m, m.get_srcSystem(), target) if leg.speaks_v1 else leg.framer.v2(
+                m, m.get_srcSystem(), target)
+            if isinstance(buf, str):
+                name = m.get_type()
+                leg.dropped[name] = leg.dropped.get(name, 0) + 1
+                if leg.dropped[name] == 1:
+                    log.info("%s: not sent (MAVLink 1 link): %s", leg.name, buf)
+                    self._event("link_dropped", vehicle=leg.name, url=leg.url, message=name, reason=buf)
+                continue
+            frames.append(buf)
+        if frames:
+            leg.vehicle_sock.sendto(b"".join(frames), leg.vehicle_addr)
+            leg.packets_out += len(frames)
+            self._log(leg, frames)  # the tlog holds what crossed the wire: the re-framed packets
+
+    # -- parsing and the tlog -------------------------------------------------------------------
+    def _parse(self, leg: _Leg, direction: str, data: bytes, count: bool = True) -> list:
+        """The packets of a datagram, by the parser of ``direction`` ("in": the vehicle's,
+        "out": MAVSDK's); ``count``: MAVSDK's packets that crossed to the vehicle as they are."""
+        parser = leg.parsers.get(direction)
+        if parser is None:
+            parser = leg.parsers[direction] = new_parser()
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception as exc:  # noqa: BLE001 - pymavlink raises on some malformed input; counted
+            leg.bad += 1
+            log.debug("%s: unparsable datagram (%s)", leg.name, exc)
+            return []
+        good = []
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                leg.bad += 1
+                continue
+            good.append(m)
+            if direction == "in":
+                leg.packets_in += 1
+                comp, seq = m.get_srcComponent(), m.get_seq()
+                last = leg.last_seq.get(comp)
+                if last is not None:
+                    leg.lost_in += (seq - last - 1) % 256
+                leg.last_seq[comp] = seq
+            elif count:
+                leg.packets_out += 1
+        return good
+
+    @staticmethod
+    def _log(leg: _Leg, frames: list[bytes]) -> None:
+        if leg.out is None or not frames:
+            return
+        stamp = struct.pack(">Q", int(time.time() * 1e6))
+        for f in frames:
+            leg.out.write(stamp + f)
+            leg.packets += 1
+
+    def stop(self, timeout: float = 1.0) -> dict[str, dict]:
+        """Stop adapting, close the files; per vehicle name: the tlog's path (None without a
+        tlog), packet counts and link health."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout)
+            if self._thread.is_alive():
+                log.error("the link adapter did not stop within %.1f s; its files are closed under it", timeout)
+        out = {}
+        for leg in self.legs:
+            for s in (leg.vehicle_sock, leg.gcs_sock):
+                try:
+                    self._sel.unregister(s)
+                except (KeyError, ValueError):
+                    pass
+                s.close()
+            if leg.out is not None:
+                leg.out.close()
+            out[leg.name] = {"path": str(leg.path) if leg.path else None, "packets": leg.packets, "bad": leg.bad,
+                             **leg.health()}
+        self._sel.close()
+        return out

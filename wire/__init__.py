@@ -1,0 +1,2 @@
+"""MAVLink on the wire, shared by the GCS (``gcs``) and the simulated vehicles (``sitl``):
+frames re-addressed and re-framed between MAVLink 1 and 2 with pymavlink.  Imports neither."""

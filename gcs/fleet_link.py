@@ -56,6 +56,8 @@ from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw
 
 from planning.frames import LocalFrame
 
+from . import fence_point
+from .autopilot import Autopilot
 from .call_pool import CallPool
 from .fleet_file import FleetConfig, FleetVehicle
 from .tasks import TaskScope, with_timeout
@@ -87,7 +89,7 @@ PARAM_NAMES = {
     "gcs_sysid": ("MAV_GCS_SYSID", "SYSID_MYGCS"),
 }
 INT_PARAMS = {"sysid", "gcs_sysid", "FS_GCS_ENABLE", "RTL_ALT", "LAND_SPEED", "RTL_SPEED", "FENCE_ENABLE", "FENCE_TYPE",
-              "FENCE_ACTION"}
+              "FENCE_ACTION", "FENCE_TOTAL"}
 FENCE_S = 20.0     # s a fence upload or download may take (MAVSDK's mission transfer retries on its own)
 DRAIN_S = 3.0      # s a closing link waits for MAVSDK calls under way (its command timeout x retries)
 DESTROY_S = 3.0    # s a closing link waits for Mavsdk.destroy()
@@ -246,6 +248,7 @@ class VehicleState:
     last_velocity: float = -math.inf
     position_samples: int = 0
     rate_requests: int = 0
+    autopilot: Autopilot | None = None  # from AUTOPILOT_VERSION (gcs.autopilot), once heard
 
     def link_age(self, now: float | None = None) -> float:
         """Seconds since the last telemetry sample (inf if none yet)."""
@@ -282,10 +285,11 @@ class CommandResult:
     error: str = ""
     elapsed_s: float = 0.0
     value: Any = None
+    vehicle: str = ""   # how the GCS names it (VehicleState.label: its own sysid, and its link where shared)
 
     def __str__(self) -> str:
         what = "ok" if self.ok else f"FAILED: {self.error}"
-        return f"{self.name} (sysid {self.sysid}): {self.command} {what}"
+        return f"{self.vehicle or f'{self.name} (sysid {self.sysid})'}: {self.command} {what}"
 
 
 @dataclass(frozen=True)
@@ -321,6 +325,7 @@ class VehicleLink:
         self.state = fleet.states[cfg.sysid]
         self.frame: VehicleFrame | None = None
         self.generation: str | None = None
+        self.fence_via = "mission"  # how its fence goes up: "mission" or "fence_point" (preflight decides)
         self._param_names: dict[str, str] = {}
         self._setpoint_lock = asyncio.Lock()
         self.setpoints_sent = 0
@@ -415,6 +420,14 @@ class VehicleLink:
             severity = SEVERITY_NAMES.get(st.type.name, st.type.name.lower())
             self.fleet.statustext(self.state, severity, str(st.text))
 
+        def on_autopilot(msg):
+            if msg.component_id != 1:
+                return
+            try:
+                s.autopilot = Autopilot.from_message(json.loads(msg.fields_json))
+            except (ValueError, TypeError):
+                return
+
         def on_heartbeat(msg):
             if msg.component_id != 1:
                 return  # the autopilot's heartbeat only (not a camera's or gimbal's)
@@ -439,7 +452,8 @@ class VehicleLink:
                 ("health", t.subscribe_health, on_health),
                 ("home", t.subscribe_home, on_home),
                 ("status_text", t.subscribe_status_text, on_statustext),
-                ("heartbeat", lambda: self.direct.subscribe_message("HEARTBEAT"), on_heartbeat)]
+                ("heartbeat", lambda: self.direct.subscribe_message("HEARTBEAT"), on_heartbeat),
+                ("autopilot_version", lambda: self.direct.subscribe_message("AUTOPILOT_VERSION"), on_autopilot)]
 
     async def consume(self, name: str, subscribe, apply) -> None:
         """Keep one stream's latest value, for as long as the link lives."""
@@ -549,15 +563,73 @@ class VehicleLink:
         await with_timeout(self.offboard.start(), CALL_S)
 
     # -- parameters --------------------------------------------------------------------------
+    async def send_direct(self, message: str, fields: dict) -> None:
+        """Send one MAVLink message as it is (MAVSDK's mavlink_direct), addressed to the
+        vehicle's autopilot (``target_system``/``target_component`` filled in)."""
+        fields = {"target_system": self.sysid, "target_component": 1, **fields}
+        await with_timeout(self.direct.send_message(MavlinkMessage(
+            message, self.fleet.config.gcs_sysid, 190, self.sysid, 1, json.dumps(fields))), CALL_S)
+
+    @contextlib.asynccontextmanager
+    async def receive_direct(self, message: str):
+        """An asyncio.Queue of the fields (dict) of every ``message`` the vehicle's autopilot sends
+        while the context is open."""
+        queue: asyncio.Queue = asyncio.Queue()
+
+        async def listen() -> None:
+            async with contextlib.aclosing(self.direct.subscribe_message(message)) as gen:
+                async for m in gen:
+                    if m.system_id == self.sysid and m.component_id == 1:
+                        with contextlib.suppress(ValueError):
+                            queue.put_nowait(json.loads(m.fields_json))
+
+        task = asyncio.create_task(listen(), name=f"{self.sysid}-{message}")
+        try:
+            yield queue
+        finally:
+            task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await asyncio.wait_for(task, CALL_S)
+
+    async def command_long(self, command: int, *params: float) -> None:
+        """Send one COMMAND_LONG as it is (no answer awaited)."""
+        p = list(params) + [0.0] * (7 - len(params))
+        await self.send_direct("COMMAND_LONG", {"command": command, "confirmation": 0,
+                                                **{f"param{i + 1}": float(x) for i, x in enumerate(p)}})
+
+    async def read_autopilot(self, timeout: float = 4.0) -> Autopilot:
+        """The vehicle's AUTOPILOT_VERSION (:class:`gcs.autopilot.Autopilot`): as heard, else asked
+        for (MAV_CMD_REQUEST_MESSAGE, then the older MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES a 3.x
+        firmware knows), else MAVSDK's version without capabilities, else "not heard"."""
+        deadline = time.monotonic() + timeout
+        # REQUEST_MESSAGE(AUTOPILOT_VERSION), then REQUEST_AUTOPILOT_CAPABILITIES; each given a second
+        for cmd, p1 in ((512, 148.0), (520, 1.0)):
+            if self.state.autopilot is not None:
+                break
+            with contextlib.suppress(asyncio.TimeoutError, Exception):
+                await self.command_long(cmd, p1)
+            wait_until = min(deadline, time.monotonic() + 1.0)
+            while self.state.autopilot is None and time.monotonic() < wait_until:
+                await asyncio.sleep(0.05)
+        while self.state.autopilot is None and time.monotonic() < deadline:
+            await asyncio.sleep(0.05)
+        if self.state.autopilot is None:
+            try:
+                v = await with_timeout(self.info.get_version(), max(0.5, deadline - time.monotonic()))
+                self.state.autopilot = Autopilot(v.flight_sw_major, v.flight_sw_minor, v.flight_sw_patch,
+                                                 heard=True, capabilities_known=False)
+            except (asyncio.TimeoutError, Exception) as exc:  # noqa: BLE001 - "not heard" is the answer
+                log.info("%s: no autopilot version (%s)", self.state.label, exc)
+                return Autopilot()
+        return self.state.autopilot
+
     async def detect_generation(self) -> str:
         """'4x' (ArduCopter 4.7+ names) or 'solo' (SYSID_MYGCS & co.), from AUTOPILOT_VERSION."""
         if self.generation is None:
-            try:
-                v = await with_timeout(self.info.get_version(), 3.0)
-                self.generation = "4x" if (v.flight_sw_major, v.flight_sw_minor) >= (4, 7) else "solo"
-            except (asyncio.TimeoutError, Exception) as exc:
-                log.info("%s: no autopilot version (%s); trying new parameter names first", self.state.label, exc)
-                self.generation = "4x"
+            ap = await self.read_autopilot(3.0)
+            if not ap.heard:
+                log.info("%s: no autopilot version; trying new parameter names first", self.state.label)
+            self.generation = ap.param_generation
         return self.generation
 
     async def _param_candidates(self, key: str) -> list[str]:
@@ -591,7 +663,9 @@ class VehicleLink:
             await with_timeout(self.param.set_param_float(name, float(value)), CALL_S)
         return name
 
-    # -- the on-board fence (MAVSDK's geofence plugin: the mission protocol, fence type) ---------
+    # -- the on-board fence: MAVSDK's geofence plugin (the mission protocol, fence type) or
+    #    FENCE_POINT + FENCE_TOTAL (gcs.fence_point), as ``fence_via`` says (preflight sets it
+    #    from the firmware and the link: gcs.autopilot.Autopilot.fence_protocol) ---------------
     def _geofence(self) -> GeofenceAsync:
         if self.geofence is None:
             self.geofence = GeofenceAsync(self.system)
@@ -599,16 +673,24 @@ class VehicleLink:
 
     async def upload_fence(self, polygon_geo) -> None:
         """Replace the vehicle's fence by one inclusion polygon of (lat, lon) degrees."""
+        if self.fence_via == "fence_point":
+            await fence_point.upload(self, polygon_geo)
+            return
         poly = Polygon([Point(float(a), float(b)) for a, b in polygon_geo], FenceType.INCLUSION)
         await with_timeout(self._geofence().upload_geofence(GeofenceData(polygons=[poly], circles=[])), FENCE_S)
 
     async def download_fence(self) -> list[list[tuple[float, float]]]:
         """The inclusion polygons the vehicle holds, each as (lat, lon) degrees."""
+        if self.fence_via == "fence_point":
+            return await with_timeout(fence_point.download(self), FENCE_S)
         data = await with_timeout(self._geofence().download_geofence(), FENCE_S)
         return [[(p.latitude_deg, p.longitude_deg) for p in poly.points] for poly in data.polygons
                 if poly.fence_type == FenceType.INCLUSION]
 
     async def clear_fence(self) -> None:
+        if self.fence_via == "fence_point":
+            await fence_point.clear(self)
+            return
         await with_timeout(self._geofence().clear_geofence(), FENCE_S)
 
 
@@ -825,17 +907,17 @@ class FleetLink:
         t0 = time.monotonic()
         vl = self.vehicles.get(sysid)
         if vl is None:
-            res = CommandResult(sysid, st.name, name, False, "vehicle not connected")
+            res = CommandResult(sysid, st.name, name, False, "vehicle not connected", vehicle=st.label)
         else:
             try:
                 value = await with_timeout(fn(vl), timeout)
-                res = CommandResult(sysid, st.name, name, True, value=value)
+                res = CommandResult(sysid, st.name, name, True, value=value, vehicle=st.label)
             except asyncio.TimeoutError:
-                res = CommandResult(sysid, st.name, name, False, f"no answer within {timeout:.1f} s")
+                res = CommandResult(sysid, st.name, name, False, f"no answer within {timeout:.1f} s", vehicle=st.label)
             except asyncio.CancelledError:
                 raise
             except Exception as exc:  # MAVSDK ActionError/OffboardError/ParamError: reported per vehicle
-                res = CommandResult(sysid, st.name, name, False, str(exc) or type(exc).__name__)
+                res = CommandResult(sysid, st.name, name, False, str(exc) or type(exc).__name__, vehicle=st.label)
         res.elapsed_s = time.monotonic() - t0
         self.event("command", sysid=sysid, command=name, ok=res.ok, error=res.error,
                    elapsed_ms=round(res.elapsed_s * 1000, 1))

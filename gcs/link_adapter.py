@@ -5,7 +5,10 @@ the loopback.  It makes every vehicle what MAVSDK can fly, and logs the wire.
   system id 1 (changing SYSID_THISMAV breaks the Solo's controller link).  Each vehicle has a
   fleet-unique *link id* inside the GCS (:class:`gcs.fleet_file.FleetVehicle`: ``sysid``) and
   keeps its own on the wire (``wire_sysid``): toward MAVSDK its frames come from the link id,
-  toward the vehicle a ``target_system`` of the link id becomes its own id again.
+  toward the vehicle a ``target_system`` of the link id becomes its own id again.  Frames from
+  any other system heard on a vehicle's link are not passed on (MAVSDK would take them for the
+  fleet's vehicle of that id): counted, and named once in the events (``unknown_system``); nor
+  do they move where the link sends (only the vehicle's own frames say its address).
 * **MAVLink version.** MAVSDK speaks MAVLink 2 only.  Toward a MAVLink 1 vehicle (``mavlink:
   1``, or ``auto`` once the vehicle's frames say 1) every frame MAVSDK sends is re-framed as
   MAVLink 1; one MAVLink 1 cannot carry (an id above 255, extension fields in use) is dropped,
@@ -22,8 +25,7 @@ the loopback.  It makes every vehicle what MAVSDK can fly, and logs the wire.
   the way here), frames that did not parse.
 
 A leg whose vehicle needs nothing adapted (its own id is its link id, MAVLink 2) forwards
-datagrams unchanged and parses them only for the tlog.  Datagrams are forwarded first and logged
-after, on one daemon thread that waits at most :data:`POLL_S` for a datagram, so the adapter
+datagrams unchanged once parsed (to see who sent them).  Everything runs on one daemon thread that waits at most :data:`POLL_S` for a datagram, so the adapter
 adds no more than a loopback hop.  Connections that are not UDP (serial, TCP) are not adapted:
 :meth:`LinkAdapter.add` returns None for them.
 """
@@ -74,8 +76,9 @@ class _Leg:
     packets_out: int = 0
     bad: int = 0
     lost_in: int = 0                     # sequence gaps in the vehicle's frames
-    last_seq: dict = field(default_factory=dict)  # component id -> last sequence number
+    last_seq: dict = field(default_factory=dict)  # (system, component) -> last sequence number
     dropped: dict = field(default_factory=dict)   # message name -> count (could not go to the vehicle)
+    foreign: dict = field(default_factory=dict)   # system id -> frames from another system on this link
 
     @property
     def speaks_v1(self) -> bool:
@@ -90,7 +93,8 @@ class _Leg:
 
     def health(self) -> dict:
         return {"packets_in": self.packets_in, "packets_out": self.packets_out, "lost_in": self.lost_in,
-                "bad": self.bad, "dropped": dict(self.dropped), "mavlink_heard": self.heard_version}
+                "bad": self.bad, "dropped": dict(self.dropped), "foreign": dict(self.foreign),
+                "mavlink_heard": self.heard_version}
 
 
 def parse_udp(url: str) -> tuple[str, str, int] | None:
@@ -210,35 +214,48 @@ class LinkAdapter:
             except BlockingIOError:
                 return
             if direction == "in":
-                if leg.learn:
-                    leg.vehicle_addr = addr
-                self._from_vehicle(leg, data)
+                self._from_vehicle(leg, data, addr)
             else:
                 leg.mavsdk_addr = addr
                 self._to_vehicle(leg, data)
 
     # -- vehicle -> MAVSDK ----------------------------------------------------------------------
-    def _from_vehicle(self, leg: _Leg, data: bytes) -> None:
-        version = frame_version(data)
-        if version is not None and version != leg.heard_version:
+    def _from_vehicle(self, leg: _Leg, data: bytes, addr: tuple) -> None:
+        msgs = self._parse(leg, "in", data)
+        self._log(leg, [m.get_msgbuf() for m in msgs])
+        own = [m for m in msgs if m.get_srcSystem() == leg.wire_sysid]
+        if len(own) < len(msgs):
+            self._foreign(leg, [m for m in msgs if m.get_srcSystem() != leg.wire_sysid], addr)
+        if not own:
+            return
+        if leg.learn:  # only the vehicle's own frames say where it is: a stranger's cannot redirect the link
+            leg.vehicle_addr = addr
+        version = frame_version(own[-1].get_msgbuf())
+        if version != leg.heard_version:
             first = leg.heard_version is None
             leg.heard_version = version
             self._event("link_version", vehicle=leg.name, url=leg.url, mavlink=version, first=first,
                         configured=leg.mavlink)
+        if leg.mavsdk_addr is None:
+            return
         if leg.passthrough:
-            if leg.mavsdk_addr is not None:
-                leg.gcs_sock.sendto(data, leg.mavsdk_addr)
-            self._log(leg, [m.get_msgbuf() for m in self._parse(leg, "in", data)])
-            return
-        msgs = self._parse(leg, "in", data)
-        self._log(leg, [m.get_msgbuf() for m in msgs])
-        if leg.mavsdk_addr is None or not msgs:
-            return
-        frames = []
+            out = data if len(own) == len(msgs) else b"".join(m.get_msgbuf() for m in own)
+        else:
+            out = b"".join(leg.framer.v2(m, leg.link_sysid) for m in own)
+        leg.gcs_sock.sendto(out, leg.mavsdk_addr)
+
+    def _foreign(self, leg: _Leg, msgs: list, addr: tuple) -> None:
+        """Frames from another system on a vehicle's link never reach MAVSDK: there they could
+        pass for another vehicle of the fleet (stock Solos all answer as 1).  Counted per system
+        id; the first of each named in the events (``unknown_system``)."""
         for m in msgs:
-            src = leg.link_sysid if m.get_srcSystem() == leg.wire_sysid else m.get_srcSystem()
-            frames.append(leg.framer.v2(m, src))
-        leg.gcs_sock.sendto(b"".join(frames), leg.mavsdk_addr)
+            sid = m.get_srcSystem()
+            leg.foreign[sid] = leg.foreign.get(sid, 0) + 1
+            if leg.foreign[sid] == 1:
+                log.warning("%s: ignoring system %d heard on its link (from %s:%d): not the vehicle's own id %d",
+                            leg.name, sid, addr[0], addr[1], leg.wire_sysid)
+                self._event("unknown_system", sysid=sid, vehicle=leg.name, url=leg.url, source=f"{addr[0]}:{addr[1]}",
+                            expected=leg.wire_sysid)
 
     # -- MAVSDK -> vehicle ----------------------------------------------------------------------
     def _to_vehicle(self, leg: _Leg, data: bytes) -> None:
@@ -287,7 +304,7 @@ class LinkAdapter:
             good.append(m)
             if direction == "in":
                 leg.packets_in += 1
-                comp, seq = m.get_srcComponent(), m.get_seq()
+                comp, seq = (m.get_srcSystem(), m.get_srcComponent()), m.get_seq()
                 last = leg.last_seq.get(comp)
                 if last is not None:
                     leg.lost_in += (seq - last - 1) % 256

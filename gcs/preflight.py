@@ -24,6 +24,8 @@ from planning.fence import FencePlan, fence_for
 from planning.positioning import fix_label
 from planning.return_proof import ReturnParams, ReturnProof, choose_return
 
+from . import fence_point
+from .autopilot import Autopilot
 from .fleet_link import FleetLink, VehicleLink, mavsdk_error
 from .mission_plan import MissionPlan
 from .tasks import with_timeout
@@ -122,16 +124,16 @@ def battery_need_pct(mp: MissionPlan) -> float:
 FENCE_VERTEX_TOL_DEG = 2e-7  # the firmware stores vertices as 1e-7 degree integers
 
 
-def fence_matches(want, got: list[list[tuple[float, float]]]) -> str:
+def fence_matches(want, got: list[list[tuple[float, float]]], tol_deg: float = FENCE_VERTEX_TOL_DEG) -> str:
     """'' when the vehicle holds exactly the one inclusion polygon ``want`` (lat, lon degrees, in
-    order), else what differs."""
+    order, each within ``tol_deg``), else what differs."""
     if len(got) != 1:
         return f"holds {len(got)} inclusion polygons, not 1"
     have = got[0]
     if len(have) != len(want):
         return f"holds {len(have)} vertices, not {len(want)}"
     for i, (a, b) in enumerate(zip(want, have)):
-        if abs(a[0] - b[0]) > FENCE_VERTEX_TOL_DEG or abs(a[1] - b[1]) > FENCE_VERTEX_TOL_DEG:
+        if abs(a[0] - b[0]) > tol_deg or abs(a[1] - b[1]) > tol_deg:
             return f"vertex {i} is {b[0]:.7f}, {b[1]:.7f}, not {a[0]:.7f}, {a[1]:.7f}"
     return ""
 
@@ -160,21 +162,27 @@ async def _set_verified(v: VehicleLink, key: str, value: float, required: bool) 
 
 
 async def set_fence(v: VehicleLink, fence: FencePlan) -> list[CheckItem]:
-    """Upload the inclusion polygon, read it back, then set FENCE_* (FENCE_ENABLE last) and read
-    them back.  A polygon the vehicle does not hold leaves the fence disabled, and says so."""
+    """Upload the inclusion polygon the way the vehicle's firmware and link take it (the mission
+    protocol, or FENCE_POINT: :meth:`gcs.autopilot.Autopilot.fence_protocol`), read it back, then
+    set FENCE_* (FENCE_ENABLE last) and read them back.  A polygon the vehicle does not hold
+    leaves the fence disabled, and says so."""
     label = v.state.label
-    if v.mavlink1:
-        why = ("cannot go up over this vehicle's MAVLink 1 link: the fence's mission protocol needs MAVLink 2 "
-               "(mission_type); give the vehicle a MAVLink 2 link, or set execution.fence.enabled: false in the mission to "
-               "fly without the on-board fence")
+    via, how = (v.state.autopilot or Autopilot()).fence_protocol(v.mavlink1)
+    if via is None:
+        why = (f"cannot go up: {how}, or set execution.fence.enabled: false in the mission to fly without the "
+               "on-board fence")
     else:
+        v.fence_via = via
+        want, tol = fence.polygon_geo, FENCE_VERTEX_TOL_DEG
+        if via == "fence_point":
+            want, tol = fence_point.as_sent(want), fence_point.float32_tolerance_deg(want)
         try:
             await v.upload_fence(fence.polygon_geo)
-            why = fence_matches(fence.polygon_geo, await v.download_fence())
+            why = fence_matches(want, await v.download_fence(), tol)
         except Exception as exc:  # noqa: BLE001 - MAVSDK GeofenceError / timeout: a named refusal
-            why = f"not accepted: {mavsdk_error(exc)}"
+            why = f"not accepted ({how}): {mavsdk_error(exc)}"
     items = [CheckItem("fence polygon", not why, why or f"{len(fence.polygon_geo)} vertices uploaded and read back "
-                       f"({fence.margin_m:g} m inside the workspace)", v.sysid, label)]
+                       f"by {how} ({fence.margin_m:g} m inside the workspace)", v.sysid, label)]
     for key, value in fence.params():
         if key == "FENCE_ENABLE" and why:
             items.append(CheckItem("param FENCE_ENABLE", False, "not set: the vehicle does not hold the fence polygon",
@@ -198,10 +206,17 @@ async def configure_vehicles(link: FleetLink, mp: MissionPlan, proof: ReturnProo
 
     async def one(v: VehicleLink) -> list[CheckItem]:
         slot = v.cfg.slot
+        ap = await v.read_autopilot()
+        lacks = ap.missing()
+        link_v = "MAVLink 1" if v.mavlink1 else "MAVLink 2"
+        items = [CheckItem("autopilot", not lacks,
+                           f"{ap.describe()}; {link_v} link" + (f"; lacks {', '.join(lacks)}, which the flight's GUIDED "
+                                                               "setpoints need" if lacks else ""), v.sysid, v.state.label)]
+        v.fleet.event("autopilot", sysid=v.sysid, vehicle=v.cfg.name, **ap.summary(), link_mavlink=1 if v.mavlink1 else 2)
         want = [("gcs_sysid", gcs, True), ("FS_GCS_ENABLE", x.fs_gcs_enable, True),
                 ("FS_GCS_TIMEOUT", proof.fs_gcs_timeouts[slot], False), ("GUID_TIMEOUT", x.guid_timeout, False),
                 ("RTL_ALT", proof.heights[slot] * 100.0, True), ("RTL_SPEED", x.return_speed * 100.0, False)]
-        items = [await _set_verified(v, key, value, required) for key, value, required in want]
+        items += [await _set_verified(v, key, value, required) for key, value, required in want]
         if fence is not None:
             items += await set_fence(v, fence)
         return items

@@ -7,6 +7,12 @@ breach says "<type> fence breached" and takes FENCE_ACTION (1: RTL, or LAND when
 SYS_STATUS (geofence bit) and FENCE_STATUS.  GUIDED ignores a position target outside the
 fence, as ArduCopter rejects such destinations.
 
+On ``--firmware solo`` (OpenSolo 4: ArduCopter 4.0) the polygon also comes through FENCE_POINT
++ FENCE_TOTAL, the only way over the Solo's MAVLink 1 link: FENCE_TOTAL points, 0 the return
+point, 1..n the vertices, the last the first again (at least 5), each sent without an answer and
+read back with FENCE_FETCH_POINT, as AC_PolyFence_loader had it before 4.7 compiled it out (so
+the 4.7 vehicle ignores FENCE_POINT).  A wrong index is refused with ArduPilot's words.
+
 FENCE_TYPE bits: 1 maximum altitude, 2 circle (not simulated), 4 polygon, 8 minimum altitude
 (not simulated).  Mixin over the vehicle's state (:class:`sitl.vehicle.SimVehicle`).
 """
@@ -55,6 +61,7 @@ class Fence:
         if not hasattr(self, "fence_items"):
             self.fence_items: list = []       # MISSION_ITEM_INT of the fence, as uploaded
             self._fence_poly: list[tuple[float, float]] = []
+            self.fence_points: dict[int, tuple[float, float]] = {}  # FENCE_POINT idx -> (lat, lng) float32 deg
         self.fence_upload: dict | None = None  # {"count", "items", "next", "asked"} while one comes in
         self.fence_breaches = 0               # bit set of the types breached now
         self.fence_breach_count = 0
@@ -105,6 +112,36 @@ class Fence:
             self.params["FENCE_TOTAL"] = (0.0, self.params["FENCE_TOTAL"][1])
             self.mav.mission_ack_send(*src, M.MAV_MISSION_ACCEPTED, FENCE_MISSION)
         return True
+
+    # ------------------------------------------------------------------ FENCE_POINT (before 4.7)
+    def _fence_point_message(self, t: str, m) -> None:
+        if self.firmware != "solo":
+            return  # ArduCopter 4.7 no longer compiles the FENCE_POINT protocol in
+        total = int(self.param("FENCE_TOTAL"))
+        src = (m.get_srcSystem(), m.get_srcComponent())
+        if m.idx >= total:
+            self.statustext(f"Invalid fence point, index past total({m.idx} >= {total})", 4)
+            return
+        if t == "FENCE_POINT":
+            if self.armed and self.fence_enabled():
+                self.statustext("Cannot change fence while armed and enabled", 4)  # what 4.0 refuses
+                return
+            self.fence_points[int(m.idx)] = (float(m.lat), float(m.lng))
+            self._fence_points_changed()
+        else:  # FENCE_FETCH_POINT
+            lat, lng = self.fence_points.get(int(m.idx), (0.0, 0.0))
+            self.mav.fence_point_send(*src, int(m.idx), total, lat, lng)
+
+    def _fence_points_changed(self) -> None:
+        """The polygon from the points held, once FENCE_TOTAL of them are there and it closes
+        (FENCE_TOTAL set lower drops the points past it; 0 clears the fence)."""
+        total = int(self.param("FENCE_TOTAL"))
+        self.fence_points = {i: p for i, p in self.fence_points.items() if i < total}
+        pts = [self.fence_points.get(i) for i in range(total)]
+        if total >= 5 and None not in pts and pts[1] == pts[-1]:
+            self._fence_poly = [geo_to_ne(self.home, lat, lng) for lat, lng in pts[1:-1]]
+        elif self.firmware == "solo":
+            self._fence_poly = []
 
     def _fence_store(self, items: list) -> None:
         src = self.fence_upload["src"]

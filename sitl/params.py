@@ -1,6 +1,6 @@
 """ArduCopter parameters of the simulated vehicle, under either name generation.
 
-``4x`` (ArduCopter 4.7+): MAV_SYSID, MAV_GCS_SYSID, MAVn_*.  ``solo`` (3DR Solo, ArduCopter 3.3
+``4x`` (ArduCopter 4.7+): MAV_SYSID, MAV_GCS_SYSID, MAVn_*.  ``solo`` (3DR Solo: OpenSolo 4, ArduCopter 4.0; the stock 3.3
 fork): SYSID_THISMAV, SYSID_MYGCS, SRn_*.  Units as ArduPilot's: cm, cm/s, cm/s^2, seconds.
 Values are stored as floats; ``kind`` says whether ArduPilot sends them as INT or REAL32.
 """

@@ -75,10 +75,14 @@ class MavlinkProtocol:
                     self.statustext(f"Param write denied ({name})", 4)  # GCS_Param: denied, the old value sent back
                 else:
                     self.params[name] = (value, kind)
+                    if name == "FENCE_TOTAL":
+                        self._fence_points_changed()
                     if self.onboard is not None:  # ArduPilot logs every parameter change
                         self.onboard.write("PARM", self._time_us(), name, value)
                 names = sorted(self.params)
                 self._param_value(name, names.index(name), len(names))
+        elif t in ("FENCE_POINT", "FENCE_FETCH_POINT"):
+            self._fence_point_message(t, m)
         elif t == "SET_POSITION_TARGET_LOCAL_NED":
             self._set_target_local(m)
         elif t == "SET_POSITION_TARGET_GLOBAL_INT":
@@ -221,8 +225,11 @@ class MavlinkProtocol:
                 | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
                 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
                 | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-                | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
-        version = (3 << 24) | (3 << 16) | (0 << 8) | 255 if self.firmware == "solo" else (4 << 24) | (7 << 16) | (0 << 8) | 0
+                | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | M.MAV_PROTOCOL_CAPABILITY_COMPASS_CALIBRATION)
+        if not self.wire_v1:  # ArduPilot says MAVLINK2 per port: only where the port speaks it
+            caps |= M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+        # a Solo: OpenSolo 4 (ArduCopter 4.0.7, official); otherwise ArduCopter 4.7.0-dev
+        version = (4 << 24) | (0 << 16) | (7 << 8) | 255 if self.firmware == "solo" else (4 << 24) | (7 << 16) | (0 << 8) | 0
         self.mav.autopilot_version_send(caps, version, 0, 0, 0, b"\0" * 8, b"\0" * 8, b"\0" * 8, 0x1209, 0x5740,
                                         0x5349_4D00 + self.vehicle, b"\0" * 18)
 

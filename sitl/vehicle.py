@@ -402,7 +402,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--home", required=True, help="LAT,LON,ALT,HEADING (deg, deg, m AMSL, deg)")
     ap.add_argument("--gcs-port", type=int, required=True, help="UDP port on 127.0.0.1 the GCS listens on")
     ap.add_argument("--gcs-host", default="127.0.0.1")
-    ap.add_argument("--firmware", choices=("4x", "solo"), default="4x")
+    ap.add_argument("--firmware", choices=("4x", "solo"), default="4x",
+                    help="4x: ArduCopter 4.7; solo: a 3DR Solo on OpenSolo 4 (ArduCopter 4.0, MAVLink 1, FENCE_POINT)")
     ap.add_argument("--gcs-sysid", type=int, default=255, help="initial MAV_GCS_SYSID / SYSID_MYGCS")
     ap.add_argument("--ready-delay", type=float, default=5.0, help="s from boot to GPS/EKF ready (real: ~42 s)")
     ap.add_argument("--seed", type=int, default=0)

@@ -11,7 +11,7 @@ from gcs.mission_plan import MissionPlan
 from gcs.mission_run import FlightSession, fly, schedule_faults, simulated_fleet
 from sitl.faults import parse_fault
 
-from .truth import load_truth
+from .truth import common_grid, load_truth, min_separation, obstacle_intrusions
 
 # faster climbs and descents than a stock Solo, so returns and landings do not dominate the suite
 SIM_FAST = ["LAND_SPEED=200", "WPNAV_SPEED_UP=300", "WPNAV_SPEED_DN=300"]
@@ -37,12 +37,14 @@ class Flight:
 
 
 async def fly_sim(mp: MissionPlan, tmp_path: Path, *, faults: tuple[str, ...] = (), operator=None,
-                  params=SIM_FAST, **execution) -> Flight:
-    """Preflight, take off, fly and return ``mp`` with three simulated vehicles; logs under tmp_path."""
+                  params=SIM_FAST, firmware: str = "4x", **execution) -> Flight:
+    """Preflight, take off, fly and return ``mp`` with three simulated vehicles (``firmware``:
+    ``solo`` for Solo-shaped ones); logs, tlogs and truth under tmp_path."""
     if execution:
         mp = with_execution(mp, **execution)
     truth_dir, log_dir = tmp_path / "truth", tmp_path / "log"
-    async with simulated_fleet(mp, ready_delay=1.0, truth_dir=truth_dir, params=list(params)) as (cfg, _fleet):
+    async with simulated_fleet(mp, ready_delay=1.0, truth_dir=truth_dir, params=list(params),
+                               firmware=firmware) as (cfg, _fleet):
         async with FlightSession(mp, cfg, log_dir) as ex:
             schedule_faults(ex, cfg, [parse_fault(f) for f in faults])
             op = asyncio.create_task(operator(ex)) if operator else None
@@ -58,3 +60,37 @@ async def fly_sim(mp: MissionPlan, tmp_path: Path, *, faults: tuple[str, ...] = 
     events = [json.loads(line) for line in (log_dir / "events.jsonl").read_text().splitlines()]
     truth = [load_truth(truth_dir / f"truth-{n}.csv", mp.mission.frame) for n in range(1, mp.trajectories.n_uavs + 1)]
     return Flight(res, summary, events, truth, ex)
+
+
+def judge_completed(flight, mp, t_tol: float = 1.5) -> None:
+    """A completed flight on ground truth: every vehicle down and disarmed, separation and
+    clearance held, t1..t4 within ``t_tol`` s of plan, the overhead failsafe as proven."""
+    m = mp.mission
+    assert flight.result.outcome == "completed", flight.summary["abort_reason"]
+    assert flight.result.exit_code == 0
+    # every vehicle down and disarmed, on ground truth
+    for n, tr in enumerate(flight.truth):
+        assert tr["landed"][-1] == 1 and tr["armed"][-1] == 0, f"UAV{n + 1} did not end landed and disarmed"
+    _, pos = common_grid(flight.truth)
+    assert min_separation(pos) >= 2 * m.constraints.r_q
+    assert obstacle_intrusions(pos, m.site(), m.constraints.r_q) == []
+    # t1..t4 on the mission clock within t_tol of plan, for every transition
+    assert len(flight.summary["transitions"]) == len(mp.trajectories.transitions) >= 1
+    for tr in flight.summary["transitions"]:
+        assert set(tr["actual"]) == {"t1", "t2", "t3", "t4"}
+        for k, planned in tr["planned"].items():
+            assert abs(tr["actual"][k] - planned) <= t_tol, (tr["shape"], k, planned, tr["actual"][k])
+    s = flight.summary
+    # every shipped mission passes under the deck: each vehicle held FS_GCS_ENABLE 7 through the
+    # proof's brake windows and holds the mission's value (RTL) again at the end
+    over = s["overhead_failsafe"]
+    assert over["windows_s"] and len(over["held"]) == len(flight.truth)
+    assert set(over["held"].values()) == {m.execution.fs_gcs_enable}, over
+    assert over["windows_s"] == [[round(a, 2), round(b, 2)] for a, b in flight.executor.return_proof.brake_windows]
+    for n in range(1, len(flight.truth) + 1):
+        held = [e["held"] for e in flight.events_of("gcs_failsafe") if e["sysid"] == n]
+        assert held[:2] == [7, m.execution.fs_gcs_enable], (n, held)
+    assert s["min_separation_m"] >= 2 * m.constraints.r_q
+    assert s["max_pair_distance_m"] <= m.constraints.d_com
+    assert s["max_tracking_error_m"] < m.execution.tracking_abort
+    assert 19.0 <= s["setpoint_rate_hz"] <= 21.0

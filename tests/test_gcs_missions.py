@@ -13,41 +13,9 @@ import time
 import numpy as np
 import pytest
 
-from .gcs_helpers import SIM_FAST, fly_sim
+from .gcs_helpers import SIM_FAST, fly_sim, judge_completed as _judge_completed
 from .load import slowdown
 from .truth import common_grid, load_truth, min_separation, obstacle_intrusions
-
-
-def _judge_completed(flight, mp):
-    m = mp.mission
-    assert flight.result.outcome == "completed", flight.summary["abort_reason"]
-    assert flight.result.exit_code == 0
-    # every vehicle down and disarmed, on ground truth
-    for n, tr in enumerate(flight.truth):
-        assert tr["landed"][-1] == 1 and tr["armed"][-1] == 0, f"UAV{n + 1} did not end landed and disarmed"
-    _, pos = common_grid(flight.truth)
-    assert min_separation(pos) >= 2 * m.constraints.r_q
-    assert obstacle_intrusions(pos, m.site(), m.constraints.r_q) == []
-    # t1..t4 on the mission clock within 1.5 s of plan, for every transition
-    assert len(flight.summary["transitions"]) == len(mp.trajectories.transitions) >= 1
-    for tr in flight.summary["transitions"]:
-        assert set(tr["actual"]) == {"t1", "t2", "t3", "t4"}
-        for k, planned in tr["planned"].items():
-            assert abs(tr["actual"][k] - planned) <= 1.5, (tr["shape"], k, planned, tr["actual"][k])
-    s = flight.summary
-    # every shipped mission passes under the deck: each vehicle held FS_GCS_ENABLE 7 through the
-    # proof's brake windows and holds the mission's value (RTL) again at the end
-    over = s["overhead_failsafe"]
-    assert over["windows_s"] and len(over["held"]) == len(flight.truth)
-    assert set(over["held"].values()) == {m.execution.fs_gcs_enable}, over
-    assert over["windows_s"] == [[round(a, 2), round(b, 2)] for a, b in flight.executor.return_proof.brake_windows]
-    for n in range(1, len(flight.truth) + 1):
-        held = [e["held"] for e in flight.events_of("gcs_failsafe") if e["sysid"] == n]
-        assert held[:2] == [7, m.execution.fs_gcs_enable], (n, held)
-    assert s["min_separation_m"] >= 2 * m.constraints.r_q
-    assert s["max_pair_distance_m"] <= m.constraints.d_com
-    assert s["max_tracking_error_m"] < m.execution.tracking_abort
-    assert 19.0 <= s["setpoint_rate_hz"] <= 21.0
 
 
 @pytest.mark.slow

@@ -16,7 +16,7 @@ from sitl.fleet import SimFleet
 async def test_preflight_refuses_missing_vehicle_by_name_and_ignores_unknown_sysid(planned, tmp_path):
     mp = planned("bridge-alignment")
     specs = build_specs(start_slot_homes(mp.mission, mp=mp))
-    specs[2].sysid, specs[2].name = 7, "stray-7"  # the third link carries a vehicle the fleet file does not list
+    specs[2].mav_sysid, specs[2].name = 7, "stray-7"  # the third link carries a vehicle the fleet file does not list
     fleet = SimFleet(specs, firmware="solo", ready_delay=1.0)
     with fleet:
         assert fleet.wait_ready(20) == []
@@ -30,14 +30,19 @@ async def test_preflight_refuses_missing_vehicle_by_name_and_ignores_unknown_sys
     report = ex.preflight_report
     bad = [str(i) for i in report.failures]
     assert any("solo-3" in b and "connected" in b and "not heard" in b for b in bad), bad
-    assert all(i.ok for i in report.items if i.sysid in (1, 2)), bad
+    # the first two are stock Solos, both system id 1 on their own links: told apart, both fine
+    by_name = {v.name: v for v in cfg.vehicles}
+    assert by_name["sim-1"].wire_sysid == by_name["sim-2"].wire_sysid == 1
+    ids = (by_name["sim-1"].sysid, by_name["sim-2"].sysid)
+    assert all(i.ok for i in report.items if i.sysid in ids), bad
     # old firmware: the GCS system id lives in SYSID_MYGCS; it was found and checked on both vehicles
     names = {(i.sysid, i.name) for i in report.items}
-    assert (1, "param SYSID_MYGCS") in names and (2, "param SYSID_MYGCS") in names
+    assert all((i, "param SYSID_MYGCS") in names for i in ids)
     events = [json.loads(x) for x in (tmp_path / "log" / "events.jsonl").read_text().splitlines()]
-    assert any(e["kind"] == "unknown_system" and e["sysid"] == 7 for e in events)
+    # the stray (system 7 on solo-3's link) is named with the link it came on, and never reached MAVSDK
+    assert any(e["kind"] == "unknown_system" and e["sysid"] == 7 and e.get("vehicle") == "solo-3" for e in events)
     assert not any(e["kind"] == "command" and e["command"] == "arm" for e in events), "armed after a refusal"
-    assert states[1][0] is False and states[2][0] is False
+    assert all(states[i][0] is False for i in ids)
 
 
 def test_run_cli_bad_inputs_exit_2(tmp_path, mission_path):
@@ -57,14 +62,19 @@ def test_run_cli_bad_inputs_exit_2(tmp_path, mission_path):
 
 def test_bad_inputs_are_one_line_exit_2_before_anything_starts(tmp_path, mission_path):
     """Binary mission/fleet files, unwritable --log/--truth-dir, faults for absent vehicles, a
-    duplicate sysid: exit 2, one line naming the thing, no traceback, no vehicle started."""
+    two vehicles on one URL, ``mavlink: 3``, an interface this machine lacks: exit 2, one line
+    naming the thing, no traceback, no vehicle started."""
     binary = tmp_path / "binary.yaml"
     binary.write_bytes(bytes(range(128, 256)) * 4)
     a_file = tmp_path / "a-file"
     a_file.write_text("x")
     dup = tmp_path / "dup.yaml"
     dup.write_text("vehicles:\n  - {name: a, sysid: 1, url: 'udpin://0.0.0.0:14551', slot: 0}\n"
-                   "  - {name: b, sysid: 1, url: 'udpin://0.0.0.0:14552', slot: 1}\n")
+                   "  - {name: b, sysid: 1, url: 'udpin://0.0.0.0:14551', slot: 1}\n")
+    v3 = tmp_path / "v3.yaml"
+    v3.write_text("vehicles:\n  - {name: a, sysid: 1, url: 'udpin://0.0.0.0:14551', slot: 0, mavlink: 3}\n")
+    no_if = tmp_path / "no-if.yaml"
+    no_if.write_text("vehicles:\n  - {name: a, sysid: 1, url: 'udpin://0.0.0.0:14551', slot: 0, interface: wlx-nope}\n")
     m = str(mission_path("bridge-alignment"))
     cases = [
         (["run", str(binary), "--sim"], [str(binary), "invalid mission", "not a text file"]),
@@ -74,7 +84,9 @@ def test_bad_inputs_are_one_line_exit_2_before_anything_starts(tmp_path, mission
         (["run", m, "--sim", "--truth-dir", str(a_file / "t")], ["--truth-dir", "cannot be written"]),
         (["run", m, "--sim", "--inject", "link-drop:9@3+4"], ["no vehicle 9"]),
         (["sitl", m, "--inject", "gps-loss:4@3+4"], ["no vehicle 4"]),
-        (["run", m, "--fleet", str(dup)], ["invalid fleet file", "sysid must be unique"]),
+        (["run", m, "--fleet", str(dup)], ["invalid fleet file", "two vehicles on the same url udpin://0.0.0.0:14551"]),
+        (["run", m, "--fleet", str(v3)], ["invalid fleet file", "vehicles.0.mavlink: 3"]),
+        (["run", m, "--fleet", str(no_if)], ["invalid fleet file", "vehicles.0.interface", "no network interface"]),
         (["plan", m, "--out", str(a_file)], ["--out", "not a folder"]),
     ]
     for args, needles in cases:
@@ -85,7 +97,7 @@ def test_bad_inputs_are_one_line_exit_2_before_anything_starts(tmp_path, mission
         assert len(lines) == 1 and "Traceback" not in p.stderr, (args, p.stderr)
         for needle in needles:
             assert needle in lines[0], (args, lines[0])
-        assert "udpin" not in lines[0], "the error must not print the whole file"
+        assert "'vehicles'" not in lines[0] and "'name'" not in lines[0], "the error must not print the whole file"
         assert "planned" not in p.stdout and "vehicle sim-" not in p.stdout, "something started before the error"
         assert time.monotonic() - t0 < 20
 

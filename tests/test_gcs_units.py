@@ -119,10 +119,17 @@ def test_safety_limits_come_from_the_mission(planned):
 def test_fleet_file_errors_name_the_field():
     good = {"gcs_sysid": 255, "vehicles": [{"name": "a", "sysid": 1, "url": "udpin://127.0.0.1:14551", "slot": 0}]}
     assert parse_fleet(good).vehicles[0].name == "a"
-    bad = {"vehicles": [{"name": "a", "sysid": 1, "url": "udpin://127.0.0.1:1", "slot": 0},
-                        {"name": "b", "sysid": 1, "url": "udpin://127.0.0.1:2", "slot": 1}]}
-    with pytest.raises(MissionError, match="sysid must be unique"):
-        parse_fleet(bad)
+    # two vehicles may answer as the same system id (stock Solos), never share a link
+    shared = {"vehicles": [{"name": "a", "sysid": 1, "url": "udpin://127.0.0.1:1", "slot": 0},
+                           {"name": "b", "sysid": 1, "url": "udpin://127.0.0.1:2", "slot": 1}]}
+    a, b = parse_fleet(shared).by_slot()
+    assert (a.sysid, a.wire_sysid, b.wire_sysid) == (1, 1, 1) and b.sysid not in (1, 255)
+    same_url = {"vehicles": [{"name": "a", "sysid": 1, "url": "udpin://127.0.0.1:1", "slot": 0},
+                             {"name": "b", "sysid": 2, "url": "udpin://127.0.0.1:1", "slot": 1}]}
+    with pytest.raises(MissionError, match="two vehicles on the same url udpin://127.0.0.1:1"):
+        parse_fleet(same_url)
+    with pytest.raises(MissionError, match=r"vehicles\.0\.mavlink: 3"):
+        parse_fleet({"vehicles": [{"name": "a", "sysid": 1, "url": "udpin://127.0.0.1:1", "slot": 0, "mavlink": 3}]})
     with pytest.raises(MissionError, match=r"vehicles\.0\.url"):
         parse_fleet({"vehicles": [{"name": "a", "sysid": 1, "url": "127.0.0.1:14551", "slot": 0}]})
     cfg = parse_fleet(good)

@@ -13,17 +13,19 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 import yaml
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as v2
 
+from gcs.fleet_file import parse_fleet
+from gcs.fleet_launch import build_specs, start_slot_homes
 from gcs.link_adapter import LinkAdapter
+from gcs.mission_run import FlightSession, fly
+from sitl.fleet import SimFleet
 from wire.reframe import MAGIC_V1, MAGIC_V2
 
-from .gcs_helpers import SIM_FAST
-from .truth import common_grid, load_truth, min_separation, obstacle_intrusions
+from .gcs_helpers import fly_sim, judge_completed
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -152,37 +154,10 @@ def test_three_vehicles_on_system_id_1_are_one_fleet_of_three(tmp_path):
     assert cfg.vehicles[1].label == "solo-2 (sysid 1 at udpin://127.0.0.1:14562)"
 
 
-@pytest.mark.slow
-def test_a_solo_shaped_fleet_flies_the_alignment_mission_with_only_mavlink1_on_its_wire(tmp_path):
-    """Three simulated Solos (ArduCopter 3.3's parameter names and version, all system id 1,
-    MAVLink 1, answering MAVLink 2 in MAVLink 2 as the Solo's firmware does) fly the alignment
-    mission to completion, judged on ground truth; the tlogs show not one MAVLink 2 frame went
-    to a vehicle, and no vehicle ever switched to MAVLink 2.  The on-board fence cannot go up
-    over MAVLink 1 (preflight refuses it by name, tested below), so this mission flies without
-    it; the GCS's own geofence rule still watches."""
-    mission = yaml.safe_load((ROOT / "missions" / "bridge-alignment.yaml").read_text())
-    mission["site"] = str(ROOT / "missions" / mission["site"])
-    mission.setdefault("execution", {}).setdefault("fence", {})["enabled"] = False
-    path = tmp_path / "solo-alignment.yaml"
-    path.write_text(yaml.safe_dump(mission))
-    log, truth_dir = tmp_path / "log", tmp_path / "truth"
-    cmd = [sys.executable, "-m", "gcs.cli", "run", str(path), "--sim", "--firmware", "solo", "--log", str(log),
-           "--truth-dir", str(truth_dir), "--ready-delay", "1"] + [a for p in SIM_FAST for a in ("--sim-param", p)]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=500, cwd=ROOT)
-    assert p.returncode == 0, p.stdout[-4000:] + p.stderr[-2000:]
-    summary = json.loads((log / "summary.json").read_text())
-    assert summary["outcome"] == "completed"
-    links = summary["links"]
-    assert sorted(int(k) for k in links) == [1, 2, 3]
-    assert [links[k]["wire_sysid"] for k in sorted(links)] == [1, 1, 1]
-    assert all(links[k]["mavlink_heard"] == 1 and links[k]["packets_in"] > 500 for k in links), links
-    # the positioning judged h_acc from the fix, and said so (GPS_RAW_INT over MAVLink 1 has none)
-    assert all(v["h_acc_judged_from_fix"] for v in summary["positioning"]["vehicles"].values())
-    events = [json.loads(line) for line in (log / "events.jsonl").read_text().splitlines()]
-    judged = [e for e in events if e["kind"] == "preflight_item" and e["name"] == "positioning"]
-    assert judged and all("h_acc not reported (MAVLink 1 link has no h_acc)" in e["reason"] for e in judged), judged
-    # the wire: nothing but MAVLink 1 each way
-    for n in (1, 2, 3):
+def assert_only_mavlink1_to_the_vehicles(log: Path, n_vehicles: int) -> None:
+    """The tlogs (what crossed each vehicle's wire, both ways): not one MAVLink 2 frame, and on
+    the wire every vehicle is system 1."""
+    for n in range(1, n_vehicles + 1):
         conn = mavutil.mavlink_connection(str(log / f"vehicle-{n}.tlog"))
         kinds = {1: 0, 2: 0}
         sources = set()
@@ -190,40 +165,93 @@ def test_a_solo_shaped_fleet_flies_the_alignment_mission_with_only_mavlink1_on_i
             kinds[1 if m.get_msgbuf()[0] == MAGIC_V1 else 2] += 1
             sources.add(m.get_srcSystem())
         assert kinds[2] == 0 and kinds[1] > 1000, (n, kinds)
-        assert 1 in sources and n not in sources - {1}  # on the wire the vehicle is system 1
-    assert "MAVLink 2 heard" not in p.stdout + p.stderr
-    # ground truth: separation, clearance, every vehicle down and disarmed
-    mp_frame = None
-    from planning.mission import load_mission
-
-    m = load_mission(path)
-    mp_frame = m.frame
-    truths = [load_truth(truth_dir / f"truth-{n}.csv", mp_frame) for n in (1, 2, 3)]
-    for n, tr in enumerate(truths):
-        assert tr["landed"][-1] == 1 and tr["armed"][-1] == 0, f"UAV{n + 1} did not end landed and disarmed"
-    _, pos = common_grid(truths)
-    assert min_separation(pos) >= 2 * m.constraints.r_q
-    assert obstacle_intrusions(pos, m.site(), m.constraints.r_q) == []
-    (tr,) = summary["transitions"]
-    for k, planned in tr["planned"].items():
-        assert abs(tr["actual"][k] - planned) <= 0.1, (k, planned, tr["actual"][k])
-    assert np.isfinite(summary["min_separation_m"])
+        assert 1 in sources and n not in sources - {1}, (n, sources)
 
 
 @pytest.mark.slow
-def test_preflight_refuses_the_on_board_fence_over_mavlink1_by_name(tmp_path):
-    """The shipped alignment mission (fence enabled) on Solo-shaped vehicles: refused before
-    anything arms, each vehicle's fence item saying why and what to do; no object reprs."""
-    log = tmp_path / "log"
-    cmd = [sys.executable, "-m", "gcs.cli", "run", str(ROOT / "missions" / "bridge-alignment.yaml"), "--sim",
-           "--firmware", "solo", "--log", str(log), "--ready-delay", "1"]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=400, cwd=ROOT)
-    assert p.returncode == 5, p.stdout[-3000:] + p.stderr[-2000:]
-    red = [line for line in p.stdout.splitlines() if line.startswith("  preflight NO: ")]
-    fence = [line for line in red if "): fence polygon - " in line]
-    assert len(fence) == 3 and all("MAVLink 1 link" in line and "execution.fence.enabled: false" in line for line in fence)
-    # nothing else is red: only the fence polygon and the FENCE_ENABLE it leaves unset, per vehicle
-    assert len(red) == 6 and sum("param FENCE_ENABLE - not set" in line for line in red) == 3, red
-    assert all(" at 0x" not in line for line in red)
-    assert not [e for e in map(json.loads, (log / "events.jsonl").read_text().splitlines())
-                if e["kind"] == "command" and e.get("command") in ("arm", "takeoff")]
+@pytest.mark.parametrize("name", ["bridge-alignment", "bridge-rotation", "bridge-shrink", "bridge-two-gaps",
+                                  "bridge-three-gaps"])
+async def test_a_solo_fleet_flies_every_shipped_mission_with_only_mavlink1_on_its_wire(name, planned, tmp_path):
+    """Three simulated Solos (OpenSolo 4: ArduCopter 4.0, the old parameter names, all system id
+    1, MAVLink 1, answering MAVLink 2 in MAVLink 2 as ArduPilot does) fly each shipped mission to
+    completion with the on-board fence up through FENCE_POINT, judged on ground truth with
+    t1..t4 within 0.1 s of plan; the tlogs show not one MAVLink 2 frame crossed a vehicle's wire
+    (so none ever switched to MAVLink 2)."""
+    mp = planned(name)
+    flight = await fly_sim(mp, tmp_path, firmware="solo", end_action="land")
+    judge_completed(flight, mp, t_tol=0.1)
+    s = flight.summary
+    links = s["links"]
+    assert sorted(int(k) for k in links) == [1, 2, 3]
+    assert [links[k]["wire_sysid"] for k in sorted(links)] == [1, 1, 1]
+    assert all(links[k]["mavlink_heard"] == 1 and links[k]["foreign"] == {} for k in links), links
+    assert all(links[k]["autopilot"]["firmware"] == "ArduCopter 4.0.7" for k in links), links
+    # the positioning judged h_acc from the fix, and said so (GPS_RAW_INT over MAVLink 1 has none)
+    assert all(v["h_acc_judged_from_fix"] for v in s["positioning"]["vehicles"].values())
+    judged = [e for e in flight.events_of("preflight_item") if e["name"] == "positioning"]
+    assert judged and all("h_acc not reported (MAVLink 1 link has no h_acc)" in e["reason"] for e in judged), judged
+    # the fence went up by FENCE_POINT on each, was read back point by point, and was enabled
+    fence = [e for e in flight.events_of("preflight_item") if e["name"] == "fence polygon"]
+    assert len(fence) == 3 and all(e["ok"] and "by FENCE_POINT + FENCE_TOTAL" in e["reason"] for e in fence), fence
+    enabled = [e for e in flight.events_of("preflight_item") if e["name"] == "param FENCE_ENABLE"]
+    assert len(enabled) == 3 and all(e["ok"] and e["reason"] == "is 1" for e in enabled), enabled
+    assert_only_mavlink1_to_the_vehicles(tmp_path / "log", 3)
+
+
+@pytest.mark.slow
+async def test_preflight_refuses_the_fence_of_a_47_vehicle_on_a_mavlink1_link_by_name(planned, tmp_path):
+    """ArduCopter 4.7 takes a fence only through the mission protocol (FENCE_POINT is compiled
+    out), which MAVLink 1 cannot carry: on such a link preflight refuses the fence by name, says
+    what to do, and arms nothing; the vehicles on MAVLink 2 take it."""
+    mp = planned("bridge-alignment")
+    specs = build_specs(start_slot_homes(mp.mission, mp=mp))
+    specs[0].mavlink = 1
+    fleet = SimFleet(specs, firmware="4x", ready_delay=1.0)
+    with fleet:
+        assert fleet.wait_ready(20) == []
+        cfg = parse_fleet(fleet.fleet_dict())
+        async with FlightSession(mp, cfg, tmp_path / "log") as ex:
+            res = await fly(ex, preflight_wait=4.0)
+    assert res.outcome == "refused" and res.exit_code == 5
+    bad = [str(i) for i in ex.preflight_report.failures]
+    fence = [b for b in bad if "): fence polygon - " in b]
+    assert len(fence) == 1 and "sim-1" in fence[0], bad
+    assert ("ArduCopter 4.7.0 (dev) takes a fence only through the mission protocol, which a MAVLink 1 link cannot "
+            "carry" in fence[0] and "execution.fence.enabled: false" in fence[0]), fence
+    assert all(" at 0x" not in b for b in bad)
+    ok = [i for i in ex.preflight_report.items if i.name == "fence polygon" and i.ok]
+    assert len(ok) == 2 and all("by mission protocol" in i.reason for i in ok), ok
+    events = [json.loads(x) for x in (tmp_path / "log" / "events.jsonl").read_text().splitlines()]
+    assert not [e for e in events if e["kind"] == "command" and e.get("command") in ("arm", "takeoff")]
+
+
+def test_the_firmware_decides_how_the_fence_goes_up_and_which_parameter_names_it_has():
+    """From AUTOPILOT_VERSION's fields: the stock Solo's 3.3 has no polygon fence, OpenSolo's 4.0
+    takes FENCE_POINT over MAVLink 1 and the mission protocol over MAVLink 2, 4.7 only the
+    mission protocol; the old parameter names until 4.7; a missing capability is named."""
+    from gcs.autopilot import Autopilot
+    from gcs.fence_point import fence_points
+
+    def ap(major, minor, patch=0, caps=0b1_1111_1111):
+        return Autopilot.from_message({"flight_sw_version": (major << 24) | (minor << 16) | (patch << 8) | 255,
+                                       "capabilities": caps})
+
+    stock, opensolo, new = ap(3, 3), ap(4, 0, 7), ap(4, 7)
+    assert stock.firmware == "ArduCopter 3.3.0" and opensolo.firmware == "ArduCopter 4.0.7"
+    assert stock.fence_protocol(True)[0] is None and "has no polygon fence" in stock.fence_protocol(True)[1]
+    assert ap(3, 5).fence_protocol(True)[0] == ap(3, 5).fence_protocol(False)[0] == "fence_point"
+    assert opensolo.fence_protocol(True)[0] == "fence_point" and opensolo.fence_protocol(False)[0] == "mission"
+    assert new.fence_protocol(False)[0] == "mission"
+    via, why = new.fence_protocol(True)
+    assert via is None and "a MAVLink 1 link cannot carry (mission_type)" in why
+    assert (stock.param_generation, opensolo.param_generation, new.param_generation) == ("solo", "solo", "4x")
+    assert Autopilot().fence_protocol(True)[0] is None and Autopilot().fence_protocol(False)[0] == "mission"
+    assert ap(4, 0, caps=0).missing() == ["SET_POSITION_TARGET_LOCAL_NED"] and opensolo.missing() == []
+    assert "SET_POSITION_TARGET_LOCAL_NED" in opensolo.describe()
+    # FENCE_POINT items: the return point, the vertices, the first vertex again
+    square = [(-35.0, 149.0), (-35.0, 149.001), (-35.001, 149.001), (-35.001, 149.0)]
+    pts = fence_points(square)
+    assert len(pts) == 6 and pts[1:-1] == square and pts[-1] == square[0]
+    assert pts[0] == pytest.approx((-35.0005, 149.0005))
+    with pytest.raises(ValueError, match="at least 3 vertices"):
+        fence_points(square[:2])

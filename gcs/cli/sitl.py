@@ -103,7 +103,7 @@ def register(sub) -> None:
     p.add_argument("--fleet-out", type=Path, default=None, help="write the fleet file here once all are ready")
     p.add_argument("--inject", action="append", default=[], metavar="SPEC",
                    help="fault KIND:SYSID@T[+DURATION][,key=value…], T from launch; repeatable")
-    p.add_argument("--firmware", choices=("4x", "solo"), default="4x", help="parameter-name generation")
+    p.add_argument("--firmware", choices=("4x", "solo"), default="4x", help="the vehicles' firmware: 4x (ArduCopter 4.7) or solo (3DR Solos on OpenSolo 4, ArduCopter 4.0: all system id 1, MAVLink 1, the old parameter names, the fence by FENCE_POINT)")
     p.add_argument("--ready-delay", type=float, default=5.0, help="simulated GPS/EKF warm-up, s (real: ~42 s)")
     p.add_argument("--ready-timeout", type=float, default=120.0)
     p.add_argument("--base-port", type=int, default=None, help="GCS ports base+1..base+N (default: free ports)")

@@ -17,7 +17,9 @@ its link speaks; ``interface`` binds its link to one network interface (three So
 controllers' Wi-Fi share their addresses).  ``control`` (simulated vehicles only) is the fault
 injection socket.  ``rtk`` (optional) is the RTK corrections source sent to every vehicle
 (:mod:`gcs.corrections`: ``ntrip://USER:PASS@HOST:PORT/MOUNT``, ``tcp:``, ``serial:``, ``file:``);
-``rtk_control`` the fault socket of a simulated base station.  Errors are :class:`planning.mission.MissionError` values naming the field.
+``rtk_control`` the fault socket of a simulated base station.  ``key`` (optional, relative to
+the fleet file) is the vehicle's MAVLink 2 signing key file (:mod:`gcs.signing_keys`; made by
+``formation-gcs keys new``): preflight installs it and the link is signed from then on.  Errors are :class:`planning.mission.MissionError` values naming the field.
 """
 
 from __future__ import annotations
@@ -43,7 +45,14 @@ class FleetVehicle(BaseModel):
     truth_log: str | None = None
     mavlink: Literal[1, 2, "auto"] = "auto"
     interface: Annotated[str, Field(min_length=1, max_length=15)] | None = None
+    key: Annotated[str, Field(min_length=1)] | None = None  # its signing key file (gcs.signing_keys)
     _wire_sysid: int | None = PrivateAttr(default=None)
+    _key: bytes | None = PrivateAttr(default=None)
+
+    @property
+    def signing_key(self) -> bytes | None:
+        """The secret key read from ``key`` at load (None: the vehicle is flown unsigned)."""
+        return self._key
 
     @field_validator("interface")
     @classmethod
@@ -128,6 +137,7 @@ class FleetConfig(BaseModel):
             seen.add(own)
             moved = v.model_copy(update={"sysid": link})
             moved._wire_sysid = own
+            moved._key = v._key
             out[v.name] = moved
         object.__setattr__(self, "vehicles", [out[v.name] for v in self.vehicles])
         return self
@@ -149,9 +159,11 @@ class FleetConfig(BaseModel):
                 rule=f"the mission's formation has {n_uavs} UAVs: slots must be exactly 0..{n_uavs - 1}")], KIND)
 
 
-def parse_fleet(data, source: str = "<fleet>") -> FleetConfig:
+def parse_fleet(data, source: str = "<fleet>", base: Path | None = None) -> FleetConfig:
+    """Validate a fleet file's data; ``key`` paths are relative to ``base`` (the fleet file's
+    folder; the working folder when None) and each key is read here (gcs.signing_keys)."""
     try:
-        return FleetConfig.model_validate(data)
+        cfg = FleetConfig.model_validate(data)
     except ValidationError as exc:
         problems = []
         for e in exc.errors():
@@ -161,9 +173,28 @@ def parse_fleet(data, source: str = "<fleet>") -> FleetConfig:
             problems.append(MissionProblem(field=loc or "(top level)", value=value,
                                            rule=e["msg"].removeprefix("Value error, ")))
         raise MissionError(source, problems, KIND) from None
+    _read_keys(cfg, data, source, base)
+    return cfg
+
+
+def _read_keys(cfg: FleetConfig, data, source: str, base: Path | None) -> None:
+    from .signing_keys import KeyFileError, read_key
+
+    order = {v.get("name"): i for i, v in enumerate(data.get("vehicles", []))} if isinstance(data, dict) else {}
+    for v in cfg.vehicles:
+        if v.key is None:
+            continue
+        path = Path(v.key).expanduser()
+        if not path.is_absolute():
+            path = (base or Path.cwd()) / path
+        try:
+            v._key = read_key(path)
+        except KeyFileError as exc:
+            raise MissionError(source, [MissionProblem(field=f"vehicles.{order.get(v.name, '?')}.key", value=v.key,
+                                                       rule=str(exc))], KIND) from None
 
 
 def load_fleet(path: str | Path) -> FleetConfig:
     """Read and validate a fleet file; every error is a :class:`MissionError` saying "fleet file"."""
     path = Path(path)
-    return parse_fleet(load_yaml_file(path, KIND), str(path))
+    return parse_fleet(load_yaml_file(path, KIND), str(path), base=path.resolve().parent)

@@ -591,6 +591,21 @@ class VehicleLink:
             with contextlib.suppress(asyncio.CancelledError, Exception):
                 await asyncio.wait_for(task, CALL_S)
 
+    async def install_signing(self, tries: int = 3, wait_s: float = 1.0) -> bool:
+        """Install the vehicle's signing key (SETUP_SIGNING through the link adapter) until its
+        frames come signed with it: True then; False after ``tries`` (or without an adapter)."""
+        relay = self.fleet._relay
+        if relay is None:
+            return False
+        for _ in range(tries):
+            if relay.vehicle_signs(self.cfg.name):
+                return True
+            relay.install_key(self.cfg.name)
+            deadline = time.monotonic() + wait_s
+            while time.monotonic() < deadline and not relay.vehicle_signs(self.cfg.name):
+                await asyncio.sleep(0.05)
+        return relay.vehicle_signs(self.cfg.name)
+
     async def command_long(self, command: int, *params: float) -> None:
         """Send one COMMAND_LONG as it is (no answer awaited)."""
         p = list(params) + [0.0] * (7 - len(params))
@@ -776,7 +791,7 @@ class FleetLink:
         for v in self.config.vehicles:
             try:
                 local = self._relay.add(v.name, v.sysid, v.url, wire_sysid=v.wire_sysid, mavlink=v.mavlink_version,
-                                        interface=v.interface)
+                                        interface=v.interface, key=v.signing_key, gcs_sysid=self.config.gcs_sysid)
             except OSError as exc:
                 self._close_relay()
                 raise ConnectionOpenError(f"{v.label}: cannot open {v.url}: {exc.strerror} "

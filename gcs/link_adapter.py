@@ -17,6 +17,12 @@ the loopback.  It makes every vehicle what MAVSDK can fly, and logs the wire.
 * **Network.** ``interface`` binds the vehicle's socket to one network interface
   (SO_BINDTODEVICE), so three Solos behind three controllers' Wi-Fi, all 10.1.1.10, are three
   sockets on three adapters.
+* **Signing** (a vehicle with a ``key``: :mod:`gcs.signing_keys`).  MAVSDK cannot sign
+  (MAVSDK#1060), so the adapter signs every frame it sends to the vehicle (MAVLink 2 signing,
+  pymavlink's), and :meth:`LinkAdapter.install_key` sends the vehicle SETUP_SIGNING (signed,
+  never logged).  Once the vehicle's own frames come signed with the key, the link is strict:
+  unsigned or wrongly signed packets on it are dropped, counted, and named once per source
+  address in the events (``link_unsigned``).  Nothing signs over MAVLink 1.
 * **The tlog** (optional): every packet both ways, as it crossed the vehicle's wire, in the
   standard ``.tlog`` format (an 8-byte big-endian timestamp in microseconds since the Unix
   epoch, then the frame), which pymavlink, MAVExplorer, UAV Log Viewer and QGroundControl
@@ -42,6 +48,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from pymavlink.dialects.v20 import ardupilotmega as _v2
+
 from wire.reframe import Framer, frame_version, new_parser
 
 log = logging.getLogger("gcs.link")
@@ -50,6 +58,13 @@ POLL_S = 0.2          # s the adapter thread waits for a datagram before it look
 FLUSH_S = 1.0         # s between flushes of the tlog files
 MAX_DATAGRAM = 65535
 MAVLINK_VERSIONS = ("1", "2", "auto")
+ACCEPT_UNSIGNED = frozenset({_v2.MAVLINK_MSG_ID_RADIO_STATUS, _v2.MAVLINK_MSG_ID_RADIO})  # a radio's own
+EPOCH_2015 = 1420070400  # s: signing timestamps count 10 us units from 2015-01-01 UTC
+
+
+def signing_timestamp() -> int:
+    """Now as a MAVLink signing timestamp (10 us units since 2015-01-01 UTC)."""
+    return int(max(time.time() - EPOCH_2015, 0.0) * 1e5)
 
 
 @dataclass
@@ -79,6 +94,12 @@ class _Leg:
     last_seq: dict = field(default_factory=dict)  # (system, component) -> last sequence number
     dropped: dict = field(default_factory=dict)   # message name -> count (could not go to the vehicle)
     foreign: dict = field(default_factory=dict)   # system id -> frames from another system on this link
+    key: bytes | None = None                     # its signing key (never logged)
+    gcs_sysid: int = 255
+    sign_out: object | None = None               # pymavlink MAVLinkSigning of what goes to the vehicle
+    vehicle_signs: bool = False                  # its frames came signed with the key: the link is strict
+    unsigned: int = 0                            # packets dropped: unsigned or wrongly signed
+    unsigned_from: set = field(default_factory=set)  # source addresses already named in the events
 
     @property
     def speaks_v1(self) -> bool:
@@ -89,12 +110,24 @@ class _Leg:
     @property
     def passthrough(self) -> bool:
         """Whether frames cross unchanged (nothing to re-address or re-frame)."""
-        return self.link_sysid == self.wire_sysid and not self.speaks_v1
+        return self.link_sysid == self.wire_sysid and not self.speaks_v1 and not self.signs
+
+    @property
+    def signs(self) -> bool:
+        """Whether what goes to the vehicle is signed (a key, and a MAVLink 2 link)."""
+        return self.key is not None and not self.speaks_v1
+
+    def signing_state(self) -> str | None:
+        if self.key is None:
+            return None
+        if self.speaks_v1:
+            return "unsigned: MAVLink 1 cannot sign"
+        return "signed both ways" if self.vehicle_signs else "signing to it; it does not sign yet"
 
     def health(self) -> dict:
         return {"packets_in": self.packets_in, "packets_out": self.packets_out, "lost_in": self.lost_in,
                 "bad": self.bad, "dropped": dict(self.dropped), "foreign": dict(self.foreign),
-                "mavlink_heard": self.heard_version}
+                "mavlink_heard": self.heard_version, "signing": self.signing_state(), "unsigned_dropped": self.unsigned}
 
 
 def parse_udp(url: str) -> tuple[str, str, int] | None:
@@ -128,10 +161,10 @@ class LinkAdapter:
         self._thread: threading.Thread | None = None
 
     def add(self, name: str, sysid: int, url: str, *, wire_sysid: int | None = None, mavlink: str = "2",
-            interface: str | None = None) -> str | None:
+            interface: str | None = None, key: bytes | None = None, gcs_sysid: int = 255) -> str | None:
         """Adapt one vehicle connection (``sysid``: its link id; ``wire_sysid``: its own, by
-        default the same); the URL MAVSDK is to use instead, or None when the connection is not
-        UDP (it is then used as it is).  OSError if the fleet file's port cannot be bound or the
+        default the same; ``key``: sign its link with it); the URL MAVSDK is to use instead, or
+        None when the connection is not UDP (it is then used as it is).  OSError if the fleet file's port cannot be bound or the
         interface not used (the caller names it, as for MAVSDK's own bind)."""
         parsed = parse_udp(url)
         if parsed is None:
@@ -164,6 +197,16 @@ class LinkAdapter:
                    kind == "udpin", out, path)
         for direction in ("in", "out"):
             leg.parsers[direction] = new_parser()
+        if key is not None:
+            leg.key, leg.gcs_sysid = key, gcs_sysid
+            out_sig = leg.sign_out = _v2.MAVLinkSigning()
+            out_sig.secret_key, out_sig.sign_outgoing = key, True
+            out_sig.link_id, out_sig.timestamp = len(self.legs) % 256, signing_timestamp()
+            in_sig = leg.parsers["in"].signing
+            in_sig.secret_key, in_sig.timestamp = key, signing_timestamp()
+            # unsigned frames pass until the vehicle is seen to sign: then only a radio's own
+            in_sig.allow_unsigned_callback = lambda _mav, msg_id, leg=leg: (not leg.vehicle_signs
+                                                                           or msg_id in ACCEPT_UNSIGNED)
         vs.setblocking(False)
         gs.setblocking(False)
         self._sel.register(vs, selectors.EVENT_READ, (leg, "in"))
@@ -175,6 +218,25 @@ class LinkAdapter:
         if self.legs and self._thread is None:
             self._thread = threading.Thread(target=self._run, name="link-adapter", daemon=True)
             self._thread.start()
+
+    def install_key(self, name: str) -> bool:
+        """Send the vehicle of that name SETUP_SIGNING with its key (signed with it, as a vehicle
+        that holds the key already requires; never written to the tlog).  False when it has no
+        key, speaks MAVLink 1, or has not been heard (nowhere to send)."""
+        for leg in self.legs:
+            if leg.name != name or not leg.signs or leg.vehicle_addr is None:
+                continue
+            mav = _v2.MAVLink(None, srcSystem=leg.gcs_sysid, srcComponent=190)
+            mav.signing = leg.sign_out
+            msg = _v2.MAVLink_setup_signing_message(leg.wire_sysid, 1, leg.key, signing_timestamp())
+            leg.vehicle_sock.sendto(msg.pack(mav), leg.vehicle_addr)
+            leg.packets_out += 1
+            return True
+        return False
+
+    def vehicle_signs(self, name: str) -> bool:
+        """Whether the vehicle of that name signs its frames with its key."""
+        return any(leg.vehicle_signs for leg in self.legs if leg.name == name)
 
     def speaks_v1(self, name: str) -> bool:
         """Whether only MAVLink 1 goes to the vehicle of that name."""
@@ -221,7 +283,22 @@ class LinkAdapter:
 
     # -- vehicle -> MAVSDK ----------------------------------------------------------------------
     def _from_vehicle(self, leg: _Leg, data: bytes, addr: tuple) -> None:
+        sig = leg.parsers["in"].signing if leg.key is not None else None
+        before = (sig.reject_count, sig.goodsig_count) if sig is not None else None
         msgs = self._parse(leg, "in", data)
+        if sig is not None:
+            rejected, good = sig.reject_count - before[0], sig.goodsig_count - before[1]
+            if good and not leg.vehicle_signs:
+                leg.vehicle_signs = True
+                self._event("link_signed", vehicle=leg.name, url=leg.url)
+            if rejected:
+                leg.unsigned += rejected
+                leg.bad -= rejected  # a refused signature is not a corrupt frame
+                source = f"{addr[0]}:{addr[1]}"
+                if source not in leg.unsigned_from:
+                    leg.unsigned_from.add(source)
+                    log.warning("%s: dropping unsigned or wrongly signed packets from %s", leg.name, source)
+                    self._event("link_unsigned", vehicle=leg.name, url=leg.url, source=source)
         self._log(leg, [m.get_msgbuf() for m in msgs])
         own = [m for m in msgs if m.get_srcSystem() == leg.wire_sysid]
         if len(own) < len(msgs):
@@ -269,7 +346,7 @@ class LinkAdapter:
         target = (leg.link_sysid, leg.wire_sysid)
         for m in self._parse(leg, "out", data, count=False):
             buf = leg.framer.v1(m, m.get_srcSystem(), target) if leg.speaks_v1 else leg.framer.v2(
-                m, m.get_srcSystem(), target)
+                m, m.get_srcSystem(), target, signing=leg.sign_out)
             if isinstance(buf, str):
                 name = m.get_type()
                 leg.dropped[name] = leg.dropped.get(name, 0) + 1

@@ -195,6 +195,24 @@ async def set_fence(v: VehicleLink, fence: FencePlan) -> list[CheckItem]:
     return items
 
 
+async def set_signing(v: VehicleLink) -> CheckItem:
+    """Install the vehicle's signing key (gcs.link_adapter) before anything else is set, so every
+    later write and command goes signed; amber on a MAVLink 1 link, which cannot sign."""
+    from .signing_keys import fingerprint
+
+    label, fp = v.state.label, fingerprint(v.cfg.signing_key)
+    if v.mavlink1:
+        return CheckItem("signing", True, f"WARNING: flown unsigned: its link is MAVLink 1, which cannot sign (key "
+                         f"{fp} not installed); anyone on its network can command it", v.sysid, label)
+    if await v.install_signing():
+        v.fleet.event("signing", sysid=v.sysid, vehicle=v.cfg.name, ok=True, key=fp)
+        return CheckItem("signing", True, f"key {fp} installed (SETUP_SIGNING); the vehicle signs its frames, and "
+                         "unsigned or wrongly signed packets on its link are dropped", v.sysid, label)
+    v.fleet.event("signing", sysid=v.sysid, vehicle=v.cfg.name, ok=False, key=fp)
+    return CheckItem("signing", False, f"SETUP_SIGNING sent, but the vehicle does not sign its frames with key {fp} (it "
+                     "may hold another key, be armed, or not keep keys)", v.sysid, label)
+
+
 async def configure_vehicles(link: FleetLink, mp: MissionPlan, proof: ReturnProof | None = None) -> list[CheckItem]:
     """Set and verify each vehicle's GCS id, failsafe and return parameters (all vehicles at once):
     RTL_ALT and FS_GCS_TIMEOUT per slot as the return proof chose them; then its fence, when the
@@ -213,6 +231,8 @@ async def configure_vehicles(link: FleetLink, mp: MissionPlan, proof: ReturnProo
                            f"{ap.describe()}; {link_v} link" + (f"; lacks {', '.join(lacks)}, which the flight's GUIDED "
                                                                "setpoints need" if lacks else ""), v.sysid, v.state.label)]
         v.fleet.event("autopilot", sysid=v.sysid, vehicle=v.cfg.name, **ap.summary(), link_mavlink=1 if v.mavlink1 else 2)
+        if v.cfg.signing_key is not None:
+            items.append(await set_signing(v))
         want = [("gcs_sysid", gcs, True), ("FS_GCS_ENABLE", x.fs_gcs_enable, True),
                 ("FS_GCS_TIMEOUT", proof.fs_gcs_timeouts[slot], False), ("GUID_TIMEOUT", x.guid_timeout, False),
                 ("RTL_ALT", proof.heights[slot] * 100.0, True), ("RTL_SPEED", x.return_speed * 100.0, False)]

@@ -81,6 +81,8 @@ class MavlinkProtocol:
                         self.onboard.write("PARM", self._time_us(), name, value)
                 names = sorted(self.params)
                 self._param_value(name, names.index(name), len(names))
+        elif t == "SETUP_SIGNING":
+            self._setup_signing(m)
         elif t in ("FENCE_POINT", "FENCE_FETCH_POINT"):
             self._fence_point_message(t, m)
         elif t == "SET_POSITION_TARGET_LOCAL_NED":

@@ -45,6 +45,7 @@ from .link import Link  # noqa: E402
 from .modes import GUIDED, LOITER, MODE_BY_NAME, MODE_NAMES, STABILIZE  # noqa: E402
 from .params import default_params  # noqa: E402
 from .protocol import MavlinkProtocol  # noqa: E402
+from .signing import Signing  # noqa: E402
 from .telemetry import Telemetry  # noqa: E402
 from .truth_log import TruthLog  # noqa: E402
 from .wind import CALM, Wind, WindSpec, WindSpecError, parse_wind  # noqa: E402
@@ -75,7 +76,7 @@ class _Writer:
         self.link.send(bytes(buf))
 
 
-class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence):
+class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence, Signing):
     """One simulated ArduCopter.  Call :meth:`step` at the physics rate; it does I/O too."""
 
     def __init__(self, *, sysid: int, home: Home, gcs_addr: tuple[str, int], firmware: str = "4x",
@@ -254,7 +255,8 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence):
             g = self.gnss
             return (f"mode={MODE_NAMES.get(self.mode, self.mode)} armed={int(self.armed)} landed={int(self.landed)} "
                     f"n={self.pos[0]:.3f} e={self.pos[1]:.3f} d={self.pos[2]:.3f} fix={g.fix_type} "
-                    f"h_acc={g.h_acc:.3f} rtcm_ok={g.frames_ok} rtcm_bad={g.frames_bad}")
+                    f"h_acc={g.h_acc:.3f} rtcm_ok={g.frames_ok} rtcm_bad={g.frames_bad} "
+                    f"signing={int(self.signing_key is not None)} sig_rejected={self.in_mav.signing.reject_count}")
         if line.startswith("inject "):
             try:
                 f = parse_fault(line[7:])

@@ -7,9 +7,12 @@ import dataclasses
 import json
 from pathlib import Path
 
+from pymavlink import mavutil
+
 from gcs.mission_plan import MissionPlan
 from gcs.mission_run import FlightSession, fly, schedule_faults, simulated_fleet
 from sitl.faults import parse_fault
+from wire.reframe import MAGIC_V1
 
 from .truth import common_grid, load_truth, min_separation, obstacle_intrusions
 
@@ -94,3 +97,17 @@ def judge_completed(flight, mp, t_tol: float = 1.5) -> None:
     assert s["max_pair_distance_m"] <= m.constraints.d_com
     assert s["max_tracking_error_m"] < m.execution.tracking_abort
     assert 19.0 <= s["setpoint_rate_hz"] <= 21.0
+
+
+def assert_only_mavlink1_to_the_vehicles(log: Path, n_vehicles: int) -> None:
+    """The tlogs (what crossed each vehicle's wire, both ways): not one MAVLink 2 frame, and on
+    the wire every vehicle is system 1."""
+    for n in range(1, n_vehicles + 1):
+        conn = mavutil.mavlink_connection(str(log / f"vehicle-{n}.tlog"))
+        kinds = {1: 0, 2: 0}
+        sources = set()
+        while (m := conn.recv_match()) is not None:
+            kinds[1 if m.get_msgbuf()[0] == MAGIC_V1 else 2] += 1
+            sources.add(m.get_srcSystem())
+        assert kinds[2] == 0 and kinds[1] > 1000, (n, kinds)
+        assert 1 in sources and n not in sources - {1}, (n, sources)

@@ -68,6 +68,50 @@ def test_alignment_mission_flies_on_real_arducopter_sitl(tmp_path):
 
 
 @pytest.mark.slow
+def test_solo_shaped_sitl_fleet_all_system_id_1_on_mavlink1_flies_the_alignment_mission(tmp_path):
+    """``sitl --ardupilot --firmware solo``: three real arducopter instances, every one system id
+    1 with its telemetry port on MAVLink 1 (SERIAL0_PROTOCOL 1), flown as one fleet through the
+    link adapter.  ArduCopter 4.7 takes a fence only through the mission protocol, which MAVLink 1
+    cannot carry, so this flight has the on-board fence off (preflight refuses it by name
+    otherwise: test_solo_links); the GCS's own geofence rule still watches."""
+    import yaml
+
+    from sitl.fleet import find_arducopter
+
+    from .gcs_helpers import assert_only_mavlink1_to_the_vehicles
+
+    binary = find_arducopter()
+    if binary is None:
+        pytest.skip("no ArduPilot SITL: put arducopter on PATH or set ARDUPILOT_SITL to run this test")
+    mission = yaml.safe_load((ROOT / "missions" / "bridge-alignment.yaml").read_text())
+    mission["site"] = str(ROOT / "missions" / mission["site"])
+    mission.setdefault("execution", {}).setdefault("fence", {})["enabled"] = False
+    path = tmp_path / "solo-alignment.yaml"
+    path.write_text(yaml.safe_dump(mission))
+    fleet_file = tmp_path / "fleet.yaml"
+    with sitl_cli(str(path), fleet_file, "--ardupilot", binary, "--firmware", "solo"):
+        assert fleet_file.exists(), "the SITL fleet never became ready"
+        listed = yaml.safe_load(fleet_file.read_text())["vehicles"]
+        assert [v["sysid"] for v in listed] == [1, 1, 1] and {v["mavlink"] for v in listed} == {1}, listed
+        log = tmp_path / "log"
+        run = subprocess.run([sys.executable, "-m", "gcs.cli", "run", str(path), "--fleet", str(fleet_file),
+                              "--log", str(log), "--preflight-wait", "120"], cwd=ROOT, capture_output=True,
+                             text=True, timeout=600)
+    assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
+    summary = json.loads((log / "summary.json").read_text())
+    assert summary["outcome"] == "completed" and not summary["crashed"]
+    for tr in summary["transitions"]:
+        for key, planned in tr["planned"].items():
+            assert abs(tr["actual"][key] - planned) < 1.0, (key, tr)
+    links = summary["links"]
+    assert [links[k]["wire_sysid"] for k in sorted(links)] == [1, 1, 1]
+    assert all(links[k]["mavlink_heard"] == 1 and links[k]["autopilot"]["firmware"].startswith("ArduCopter 4.7")
+               for k in links), links
+    assert summary["vehicles"] == {"1": "landed, disarmed", "2": "landed, disarmed", "3": "landed, disarmed"}
+    assert_only_mavlink1_to_the_vehicles(log, 3)
+
+
+@pytest.mark.slow
 def test_the_days_wind_is_ardupilot_sitls_own_parameters(tmp_path):
     """``sitl --ardupilot --wind`` writes SIM_WIND_* into each instance's parameter file, and the
     running firmware reports them back (PARAM_VALUE) after boot."""

@@ -25,7 +25,7 @@ from gcs.mission_run import FlightSession, fly
 from sitl.fleet import SimFleet
 from wire.reframe import MAGIC_V1, MAGIC_V2
 
-from .gcs_helpers import fly_sim, judge_completed
+from .gcs_helpers import assert_only_mavlink1_to_the_vehicles, fly_sim, judge_completed
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -152,20 +152,6 @@ def test_three_vehicles_on_system_id_1_are_one_fleet_of_three(tmp_path):
     assert sorted(v.sysid for v in cfg.vehicles) == [1, 2, 3]  # fleet-unique inside the GCS
     assert cfg.shares_sysids
     assert cfg.vehicles[1].label == "solo-2 (sysid 1 at udpin://127.0.0.1:14562)"
-
-
-def assert_only_mavlink1_to_the_vehicles(log: Path, n_vehicles: int) -> None:
-    """The tlogs (what crossed each vehicle's wire, both ways): not one MAVLink 2 frame, and on
-    the wire every vehicle is system 1."""
-    for n in range(1, n_vehicles + 1):
-        conn = mavutil.mavlink_connection(str(log / f"vehicle-{n}.tlog"))
-        kinds = {1: 0, 2: 0}
-        sources = set()
-        while (m := conn.recv_match()) is not None:
-            kinds[1 if m.get_msgbuf()[0] == MAGIC_V1 else 2] += 1
-            sources.add(m.get_srcSystem())
-        assert kinds[2] == 0 and kinds[1] > 1000, (n, kinds)
-        assert 1 in sources and n not in sources - {1}, (n, sources)
 
 
 @pytest.mark.slow

@@ -1,4 +1,4 @@
-"""``formation-gcs`` command line: plan, sitl, run, tui, rehearse, report, logs, site.
+"""``formation-gcs`` command line: plan, sitl, run, tui, rehearse, report, logs, site, keys.
 
 Exit codes: 0 success, 2 bad input (mission or arguments), 3 plan infeasible, 4 mission aborted,
 5 preflight refused.
@@ -15,7 +15,7 @@ from sitl.faults import FaultSpecError
 from ..corrections import CorrectionsError
 from ..fleet_link import ConnectionOpenError
 from ..plan_bundle import PlanBundleError
-from . import logs, plan, rehearse, report, run, site, sitl, tui
+from . import keys, logs, plan, rehearse, report, run, site, sitl, tui
 from .common import EXIT_BAD_INPUT, BadInput
 
 
@@ -23,7 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="formation-gcs", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
-    for mod in (plan, sitl, run, tui, rehearse, report, logs, site):
+    for mod in (plan, sitl, run, tui, rehearse, report, logs, site, keys):
         mod.register(sub)
     return ap
 

@@ -1,0 +1,59 @@
+"""``formation-gcs keys new --fleet F [--replace]``: a MAVLink 2 signing key per vehicle of a
+fleet file, each in a file only its owner may read (:mod:`gcs.signing_keys`).  The key is
+written where the vehicle's ``key:`` says, else to ``keys/<name>.key`` beside the fleet file
+(then the line to add is printed: the fleet file is not rewritten).  Keys are never printed,
+only their fingerprints.  Exit 0, or 2 on bad input (a key already there without --replace)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from .common import EXIT_OK, BadInput
+
+
+def _cmd_keys_new(args) -> int:
+    from planning.mission import load_yaml_file
+
+    from ..fleet_file import KIND, FleetConfig, parse_fleet
+    from ..signing_keys import KeyFileError, default_key_path, fingerprint, new_key_file
+
+    path = Path(args.fleet)
+    data = load_yaml_file(path, KIND)
+    if isinstance(data, dict):  # the keys named need not exist yet: validate all but them
+        data = {**data, "vehicles": [{k: v for k, v in x.items() if k != "key"} if isinstance(x, dict) else x
+                                     for x in data.get("vehicles", [])]}
+    cfg: FleetConfig = parse_fleet(data, str(path))
+    named = {x.get("name"): x.get("key") for x in (load_yaml_file(path, KIND).get("vehicles") or [])
+             if isinstance(x, dict)}
+    base = path.resolve().parent
+    plans = []
+    for v in cfg.by_slot():
+        key_field = named.get(v.name)
+        target = (base / key_field) if key_field and not Path(key_field).is_absolute() else (
+            Path(key_field) if key_field else default_key_path(path, v.name))
+        if target.exists() and not args.replace:
+            raise BadInput(f"{target}: {v.name}'s key is already there (--replace to make a new one; the vehicle then "
+                           "needs it installed by the next preflight)")
+        plans.append((v, key_field, target))
+    for v, key_field, target in plans:
+        try:
+            key = new_key_file(target, replace=args.replace)
+        except (KeyFileError, OSError) as exc:
+            raise BadInput(str(exc) if isinstance(exc, KeyFileError) else f"{target}: cannot be written ({exc.strerror})") from None
+        shown = str(target.relative_to(base)) if target.is_relative_to(base) else str(target)
+        line = f"{v.name}: {target} (owner-only, fingerprint {fingerprint(key)})"
+        if v.mavlink_version == "1":
+            line += "; its link is MAVLink 1, which cannot sign: it flies unsigned until it speaks MAVLink 2"
+        print(line)
+        if not key_field:
+            print(f"  add to {v.name} in {path}:  key: {shown}")
+    return EXIT_OK
+
+
+def register(sub) -> None:
+    p = sub.add_parser("keys", help="MAVLink 2 signing keys of the fleet's vehicles")
+    verbs = p.add_subparsers(dest="verb", required=True)
+    n = verbs.add_parser("new", help="a new secret signing key per vehicle (installed by the next preflight)")
+    n.add_argument("--fleet", type=Path, required=True, help="fleet file")
+    n.add_argument("--replace", action="store_true", help="replace keys that are already there")
+    n.set_defaults(func=_cmd_keys_new)

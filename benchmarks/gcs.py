@@ -4,10 +4,15 @@
 
 1. Flies the mission end to end and prints the setpoint rate, p50/p99 tick lateness (jitter) of
    the 20 Hz stream to three vehicles and the GCS process's CPU use while streaming (the
-   simulated vehicles are separate processes and not counted).  Targets: 20 Hz held, p99 under
-   10 ms, under 20 % of one core.  Then the same flight again with the ``.tlog`` relay
-   (:mod:`gcs.link_adapter`) between MAVSDK and the vehicles: the same figures, and its CPU as a
-   ratio of the first flight's, measured in one run.
+   simulated vehicles are separate processes and not counted), first with MAVSDK straight on
+   the vehicles' ports (the baseline), then through the link adapter (:mod:`gcs.link_adapter`)
+   writing tlogs, then three Solo-shaped vehicles (all system id 1, MAVLink 1: every frame
+   re-framed), then the same signed: each with its CPU as a ratio of the baseline's, measured in
+   one run.  Targets: 20 Hz held, p99 lateness at most 5 ms, at most 15 % of one core for three
+   vehicles through the adapter.
+   Then the link load with 3, 6 and 12 Solo-shaped vehicles: every vehicle's telemetry at the
+   flight's rates and a 20 Hz setpoint to each, through the adapter, for ``--load-s`` seconds
+   (the growth with fleet size).
 2. Flies three aborted flights (link drop, pilot mode change, a gust pushing two UAVs together)
    and prints each abort latency: from the telemetry sample that showed the violation (or the
    moment the link timeout ran out) to the last hold command sent.  Target: under 200 ms.
@@ -20,6 +25,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import dataclasses
+import os
 import resource
 import sys
 import tempfile
@@ -51,9 +57,13 @@ def land_at_end(mp: MissionPlan) -> MissionPlan:
     return dataclasses.replace(mp, mission=m.model_copy(update={"execution": x}))
 
 
-async def flight(mp: MissionPlan, faults=(), tmp: Path | None = None, tlog: bool = False) -> dict:
-    async with simulated_fleet(mp, ready_delay=1.0, params=FAST) as (cfg, _):
-        async with FlightSession(mp, cfg, tmp, tlog=tlog) as ex:
+async def flight(mp: MissionPlan, faults=(), tmp: Path | None = None, tlog: bool = False, *, adapter: bool = True,
+                 firmware: str = "4x", signed: bool = False) -> dict:
+    async with simulated_fleet(mp, ready_delay=1.0, params=FAST, firmware=firmware) as (cfg, _):
+        if signed:
+            for v in cfg.vehicles:  # as a fleet file's key: would give it (gcs.signing_keys)
+                v._key = os.urandom(32)
+        async with FlightSession(mp, cfg, tmp, tlog=tlog, adapter=adapter) as ex:
             schedule_faults(ex, cfg, [parse_fault(f) for f in faults])
             marks = {}
 
@@ -69,6 +79,49 @@ async def flight(mp: MissionPlan, faults=(), tmp: Path | None = None, tlog: bool
             if "cpu1" in marks:
                 s["cpu_pct_one_core"] = 100.0 * (marks["cpu1"] - marks["cpu0"]) / (marks["t1"] - marks["t0"])
             return s
+
+
+async def link_load(mp: MissionPlan, n: int, seconds: float, firmware: str = "solo") -> dict:
+    """``n`` simulated vehicles on one fleet link through the adapter: their telemetry at the
+    flight's rates and a 20 Hz setpoint to each (where it stands: it is on the ground and not in
+    GUIDED, so it ignores it, as the GCS's cost is the same); the GCS process's CPU (% of one
+    core) and the stream's tick lateness over ``seconds``."""
+    from gcs.fleet_file import parse_fleet
+    from gcs.fleet_launch import build_specs, start_slot_homes
+    from gcs.fleet_link import FleetLink
+    from sitl.fleet import SimFleet
+
+    fleet = SimFleet(build_specs(start_slot_homes(mp.mission, n, mp=mp)), firmware=firmware, ready_delay=1.0)
+    with fleet:
+        missing = await asyncio.to_thread(fleet.wait_ready, 60 + 5 * n)
+        if missing:
+            raise RuntimeError(f"simulated vehicles {missing} did not start")
+        cfg = parse_fleet(fleet.fleet_dict(), "benchmark fleet")
+        async with FleetLink(cfg, mp.mission.frame) as link:
+            if await link.wait_discovered(30 + 2 * n):
+                raise RuntimeError("not every vehicle was discovered")
+            await asyncio.sleep(3.0)  # rates requested, streams flowing
+            vls = list(link.vehicles.values())
+            for v in vls:
+                await v.resolve_frame()
+            period, late = 0.05, []
+            c0, t0 = cpu_s(), time.monotonic()
+            k = 0
+            while (now := time.monotonic()) - t0 < seconds:
+                due = t0 + k * period
+                if now < due:
+                    await asyncio.sleep(due - now)
+                late.append(time.monotonic() - due)
+                await asyncio.gather(*(v.send_setpoint(v.state.enu if v.state.enu is not None else (0.0, 0.0, 0.0),
+                                                       (0.0, 0.0, 0.0), 0.0) for v in vls if v.frame is not None))
+                k += 1
+            cpu = 100.0 * (cpu_s() - c0) / (time.monotonic() - t0)
+            health = link.link_health()
+    late_ms = sorted(1000 * x for x in late)
+    return {"n": n, "cpu_pct_one_core": cpu, "late_p50_ms": late_ms[len(late_ms) // 2],
+            "late_p99_ms": late_ms[int(0.99 * (len(late_ms) - 1))], "ticks": len(late_ms),
+            "packets_in": sum(h["packets_in"] for h in health.values()),
+            "packets_out": sum(h["packets_out"] for h in health.values())}
 
 
 async def tui_flight(mp: MissionPlan) -> dict:
@@ -95,16 +148,29 @@ async def main(args) -> None:
               f"jitter p50 {s['setpoint_jitter_p50_ms']:.2f} ms, p99 {s['setpoint_jitter_p99_ms']:.2f} ms")
         return
     with tempfile.TemporaryDirectory() as d:
-        s = await flight(mp, tmp=Path(d) / "plain")
-        t = await flight(mp, tmp=Path(d) / "tlog", tlog=True)
+        s = await flight(mp, tmp=Path(d) / "plain", adapter=False)
+        runs = [("through the adapter, with tlogs", await flight(mp, tmp=Path(d) / "tlog", tlog=True)),
+                ("3 Solos (system id 1, MAVLink 1), tlogs", await flight(mp, tmp=Path(d) / "solo", tlog=True,
+                                                                         firmware="solo")),
+                ("3 signed vehicles, tlogs", await flight(mp, tmp=Path(d) / "signed", tlog=True, signed=True))]
         tlog_bytes = sum(f.stat().st_size for f in (Path(d) / "tlog").glob("*.tlog"))
+    base = s.get("cpu_pct_one_core", float("nan"))
     print(f"stream:  {s['setpoint_rate_hz']:.2f} Hz over {s['setpoint_ticks']} ticks, jitter p50 "
-          f"{s['setpoint_jitter_p50_ms']:.2f} ms, p99 {s['setpoint_jitter_p99_ms']:.2f} ms (target p99 < 10 ms)")
-    print(f"CPU:     {s.get('cpu_pct_one_core', float('nan')):.1f} % of one core while streaming (target < 20 %)")
-    print(f"with the .tlog relay: {t['setpoint_rate_hz']:.2f} Hz, jitter p50 {t['setpoint_jitter_p50_ms']:.2f} ms, "
-          f"p99 {t['setpoint_jitter_p99_ms']:.2f} ms; CPU {t.get('cpu_pct_one_core', float('nan')):.1f} % of one core "
-          f"({t.get('cpu_pct_one_core', float('nan')) / s.get('cpu_pct_one_core', float('nan')):.2f} x without); "
-          f"{tlog_bytes / 1e6:.2f} MB of tlog")
+          f"{s['setpoint_jitter_p50_ms']:.2f} ms, p99 {s['setpoint_jitter_p99_ms']:.2f} ms, MAVSDK straight on the "
+          f"vehicles' ports")
+    print(f"CPU:     {base:.1f} % of one core while streaming (the baseline)")
+    for what, t in runs:
+        cpu = t.get("cpu_pct_one_core", float("nan"))
+        print(f"{what}: {t['outcome']}, {t['setpoint_rate_hz']:.2f} Hz, jitter p50 {t['setpoint_jitter_p50_ms']:.2f} ms, "
+              f"p99 {t['setpoint_jitter_p99_ms']:.2f} ms (target <= 5 ms); CPU {cpu:.1f} % of one core "
+              f"({cpu / base:.2f} x the baseline; target <= 15 %)")
+    print(f"tlogs of one flight: {tlog_bytes / 1e6:.2f} MB")
+    for n in (3, 6, 12):
+        r = await link_load(mp, n, args.load_s)
+        print(f"link load, {n:2d} Solo-shaped vehicles through the adapter: CPU {r['cpu_pct_one_core']:.1f} % of one "
+              f"core, {r['cpu_pct_one_core'] / n:.2f} % per vehicle; 20 Hz setpoints to all, tick lateness p50 "
+              f"{r['late_p50_ms']:.2f} ms, p99 {r['late_p99_ms']:.2f} ms; {r['packets_in'] / args.load_s:.0f} packets/s in, "
+              f"{r['packets_out'] / args.load_s:.0f} out")
     print(f"outcome: {s['outcome']} ({s['abort_reason'] or 'no abort'}), min separation {fmt(s['min_separation_m'])} m, "
           f"max tracking error {fmt(s['max_tracking_error_m'])} m")
     if not args.skip_faults and not args.tui_only:
@@ -123,6 +189,7 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--mission", default=str(Path(__file__).resolve().parents[1] / "missions" / "bridge-alignment.yaml"))
     ap.add_argument("--skip-faults", action="store_true")
+    ap.add_argument("--load-s", type=float, default=20.0, help="seconds of each link-load measurement")
     ap.add_argument("--tui", action="store_true", help="also fly from the TUI running headless")
     ap.add_argument("--tui-only", action="store_true", help="only the TUI flight")
     with tempfile.TemporaryDirectory():

@@ -714,7 +714,15 @@ class FleetLink:
     """All vehicles of a fleet file behind one ``Mavsdk``.  Use as ``async with FleetLink(...)``."""
 
     def __init__(self, config: FleetConfig, mission_frame: LocalFrame, *, rates: TelemetryRates = TelemetryRates(),
-                 on_event: Callable[[str, dict], None] | None = None, tlog_dir: Path | None = None):
+                 on_event: Callable[[str, dict], None] | None = None, tlog_dir: Path | None = None,
+                 adapter: bool = True):
+        """``adapter`` False (the benchmark's baseline only): MAVSDK on the vehicles' URLs itself,
+        for a fleet that needs nothing adapted (own system ids, MAVLink 2, unsigned, no tlog)."""
+        if not adapter and (config.shares_sysids or tlog_dir is not None or any(
+                v.mavlink_version == "1" or v.signing_key is not None for v in config.vehicles)):
+            raise ValueError("only a fleet of distinct system ids on MAVLink 2, unsigned and without tlogs can be "
+                             "flown without the link adapter")
+        self.adapter = adapter
         self.config = config
         self.tlog_dir = tlog_dir  # a .tlog per UDP vehicle connection goes here (gcs.link_adapter)
         self._relay: LinkAdapter | None = None
@@ -764,7 +772,7 @@ class FleetLink:
         self._pool = CallPool(max_workers=16 + 8 * len(self.states), name="mavsdk")
         loop.set_default_executor(self._pool)
         self._mavsdk = Mavsdk(Configuration.create_manual(self.config.gcs_sysid, 190, True))
-        urls = self._relayed_urls()
+        urls = self._relayed_urls() if self.adapter else {}
         for v in self.config.vehicles:
             url = urls.get(v.sysid, v.url)
             mavsdk_log_vehicle(_url_port(url), v.sysid, v.label)

@@ -28,7 +28,10 @@ the loopback.  It makes every vehicle what MAVSDK can fly, and logs the wire.
   epoch, then the frame), which pymavlink, MAVExplorer, UAV Log Viewer and QGroundControl
   replay.  MAVSDK gives no copy of what it sends, so the wire is the only place to take it.
 * **Link health**: packets each way, sequence gaps in what the vehicle sends (packets lost on
-  the way here), frames that did not parse.
+  the way here), frames that did not parse, the round trip (the adapter's own TIMESYNC, once a
+  second, answered by the firmware and not passed to MAVSDK), and the radio's RADIO_STATUS
+  where a radio on the link sends it (its RSSI, noise and receive errors both ends: what can be
+  seen of losses toward the vehicle).
 
 A leg whose vehicle needs nothing adapted (its own id is its link id, MAVLink 2) forwards
 datagrams unchanged once parsed (to see who sent them).  Everything runs on one daemon thread that waits at most :data:`POLL_S` for a datagram, so the adapter
@@ -55,6 +58,8 @@ from wire.reframe import Framer, frame_version, new_parser
 log = logging.getLogger("gcs.link")
 
 POLL_S = 0.2          # s the adapter thread waits for a datagram before it looks at its stop flag
+TIMESYNC_S = 1.0      # s between the adapter's round-trip probes (TIMESYNC) to each vehicle
+RTT_KEEP = 120        # round trips kept per vehicle (the median and the latest are reported)
 FLUSH_S = 1.0         # s between flushes of the tlog files
 MAX_DATAGRAM = 65535
 MAVLINK_VERSIONS = ("1", "2", "auto")
@@ -100,6 +105,9 @@ class _Leg:
     vehicle_signs: bool = False                  # its frames came signed with the key: the link is strict
     unsigned: int = 0                            # packets dropped: unsigned or wrongly signed
     unsigned_from: set = field(default_factory=set)  # source addresses already named in the events
+    timesync_sent: dict = field(default_factory=dict)  # ts1 (ns) -> monotonic s it was sent
+    rtts: list = field(default_factory=list)     # s, the latest RTT_KEEP round trips
+    radio: dict | None = None                    # the last RADIO_STATUS heard on the link
 
     @property
     def speaks_v1(self) -> bool:
@@ -125,9 +133,15 @@ class _Leg:
         return "signed both ways" if self.vehicle_signs else "signing to it; it does not sign yet"
 
     def health(self) -> dict:
+        rtts = sorted(self.rtts)
+        seen = self.packets_in + self.lost_in
         return {"packets_in": self.packets_in, "packets_out": self.packets_out, "lost_in": self.lost_in,
+                "lost_in_pct": round(100.0 * self.lost_in / seen, 2) if seen else None,
                 "bad": self.bad, "dropped": dict(self.dropped), "foreign": dict(self.foreign),
-                "mavlink_heard": self.heard_version, "signing": self.signing_state(), "unsigned_dropped": self.unsigned}
+                "mavlink_heard": self.heard_version, "signing": self.signing_state(), "unsigned_dropped": self.unsigned,
+                "rtt_ms": round(self.rtts[-1] * 1000, 1) if self.rtts else None,
+                "rtt_p50_ms": round(rtts[len(rtts) // 2] * 1000, 1) if rtts else None,
+                "rtt_samples": len(rtts), "radio": self.radio}
 
 
 def parse_udp(url: str) -> tuple[str, str, int] | None:
@@ -254,7 +268,7 @@ class LinkAdapter:
                 log.exception("link adapter event listener failed")
 
     def _run(self) -> None:
-        last_flush = time.monotonic()
+        last_flush = last_sync = time.monotonic()
         while not self._stop.is_set():
             for key, _ in self._sel.select(POLL_S):
                 leg, direction = key.data
@@ -263,6 +277,13 @@ class LinkAdapter:
                 except OSError as exc:  # a send to a vehicle gone away: the link's own watch sees it
                     log.debug("%s: adapter %s: %s", leg.name, direction, exc)
             now = time.monotonic()
+            if now - last_sync >= TIMESYNC_S:
+                last_sync = now
+                for leg in self.legs:
+                    try:
+                        self._timesync(leg, now)
+                    except OSError as exc:
+                        log.debug("%s: timesync: %s", leg.name, exc)
             if now - last_flush >= FLUSH_S:
                 last_flush = now
                 for leg in self.legs:
@@ -280,6 +301,33 @@ class LinkAdapter:
             else:
                 leg.mavsdk_addr = addr
                 self._to_vehicle(leg, data)
+
+    # -- the round trip ------------------------------------------------------------------------
+    def _timesync(self, leg: _Leg, now: float) -> None:
+        """Send the vehicle a TIMESYNC request (tc1 0, ts1 a unique stamp) as the GCS, framed and
+        signed as everything to it; its answer (tc1 set, the same ts1) gives the round trip."""
+        if leg.vehicle_addr is None or leg.heard_version is None:
+            return
+        ts1 = time.monotonic_ns()
+        leg.timesync_sent = {k: v for k, v in leg.timesync_sent.items() if now - v < 10.0}
+        leg.timesync_sent[ts1] = now
+        mav = _v2.MAVLink(None, srcSystem=leg.gcs_sysid, srcComponent=190)
+        msg = _v2.MAVLink_timesync_message(0, ts1)
+        msg.pack(mav)  # sets the header fields the framer reads
+        buf = leg.framer.v1(msg, leg.gcs_sysid) if leg.speaks_v1 else leg.framer.v2(msg, leg.gcs_sysid,
+                                                                                     signing=leg.sign_out)
+        if isinstance(buf, bytes):
+            leg.vehicle_sock.sendto(buf, leg.vehicle_addr)
+            leg.packets_out += 1
+            self._log(leg, [buf])
+
+    def _own_answer(self, leg: _Leg, m) -> bool:
+        """Whether ``m`` answers the adapter's own probe (then it is taken, not passed on)."""
+        if m.get_type() != "TIMESYNC" or m.tc1 == 0 or m.ts1 not in leg.timesync_sent:
+            return False
+        leg.rtts.append(time.monotonic() - leg.timesync_sent.pop(m.ts1))
+        del leg.rtts[:-RTT_KEEP]
+        return True
 
     # -- vehicle -> MAVSDK ----------------------------------------------------------------------
     def _from_vehicle(self, leg: _Leg, data: bytes, addr: tuple) -> None:
@@ -300,9 +348,14 @@ class LinkAdapter:
                     log.warning("%s: dropping unsigned or wrongly signed packets from %s", leg.name, source)
                     self._event("link_unsigned", vehicle=leg.name, url=leg.url, source=source)
         self._log(leg, [m.get_msgbuf() for m in msgs])
-        own = [m for m in msgs if m.get_srcSystem() == leg.wire_sysid]
-        if len(own) < len(msgs):
-            self._foreign(leg, [m for m in msgs if m.get_srcSystem() != leg.wire_sysid], addr)
+        for m in msgs:
+            if m.get_type() == "RADIO_STATUS":  # the link's radio (SiK: system 51), whoever it answers as
+                leg.radio = {k: int(getattr(m, k)) for k in ("rssi", "remrssi", "noise", "remnoise", "rxerrors",
+                                                             "fixed", "txbuf")}
+        own = [m for m in msgs if m.get_srcSystem() == leg.wire_sysid and not self._own_answer(leg, m)]
+        strangers = [m for m in msgs if m.get_srcSystem() != leg.wire_sysid and m.get_type() != "RADIO_STATUS"]
+        if strangers:
+            self._foreign(leg, strangers, addr)
         if not own:
             return
         if leg.learn:  # only the vehicle's own frames say where it is: a stranger's cannot redirect the link
@@ -317,6 +370,8 @@ class LinkAdapter:
             return
         if leg.passthrough:
             out = data if len(own) == len(msgs) else b"".join(m.get_msgbuf() for m in own)
+            if not out:
+                return
         else:
             out = b"".join(leg.framer.v2(m, leg.link_sysid) for m in own)
         leg.gcs_sock.sendto(out, leg.mavsdk_addr)

@@ -75,14 +75,14 @@ class FlightSession:
     there (:mod:`gcs.link_adapter`)."""
 
     def __init__(self, mp: MissionPlan, fleet: FleetConfig, log_dir: Path | None, *, rate_hz: float | None = None,
-                 rtk: str | None = None, tlog: bool = True):
+                 rtk: str | None = None, tlog: bool = True, adapter: bool = True):
         fleet.check_formation(mp.trajectories.n_uavs)
         self.mp, self.fleet = mp, fleet
         rtk = rtk or fleet.rtk
         self.rtk_source = parse_source(rtk) if rtk else None  # CorrectionsError (bad input) before anything opens
         self.log = MissionLog(log_dir, [v.sysid for v in fleet.vehicles])
         self.link = FleetLink(fleet, mp.mission.frame, on_event=lambda kind, f: self.log.event(kind, **f),
-                              tlog_dir=Path(log_dir) if log_dir is not None and tlog else None)
+                              tlog_dir=Path(log_dir) if log_dir is not None and tlog else None, adapter=adapter)
         self.executor: MissionExecutor | None = None
         self.rate_hz = rate_hz
 

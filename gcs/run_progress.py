@@ -51,7 +51,8 @@ class ProgressPrinter:
             print(f"{self._stamp()} {text}", file=self.out, flush=True)
 
     def figures(self) -> str:
-        """Clock against the plan, smallest separation, largest tracking error, corrections age."""
+        """Clock against the plan, smallest separation, largest tracking error, corrections age,
+        the worst link's round trip and losses."""
         ex = self.ex
         sep = ex.monitor.latest.get("min_separation", math.nan)
         rtk = ""
@@ -59,7 +60,21 @@ class ProgressPrinter:
             age = ex.corrections.stats.age()
             rtk = f", RTK {age:.1f} s old" if math.isfinite(age) else ", RTK none yet"
         return (f"clock {ex.clock:5.1f}/{ex.t_end:.0f} s{' (held)' if ex.factor < 0.05 else ''}, "
-                f"min separation {sep:.2f} m, tracking {ex.tracking_error:.2f} m{rtk}")
+                f"min separation {sep:.2f} m, tracking {ex.tracking_error:.2f} m{rtk}{self.links()}")
+
+    def links(self) -> str:
+        """The worst link: its round trip and the packets it lost (empty without an adapter)."""
+        health = self.ex.link.link_health()
+        rtts = [(h["rtt_ms"], n) for n, h in health.items() if h.get("rtt_ms") is not None]
+        lost = [(h["lost_in_pct"], n) for n, h in health.items() if h.get("lost_in_pct") is not None]
+        parts = []
+        if rtts:
+            ms, name = max(rtts)
+            parts.append(f"RTT {ms:.0f} ms ({name})")
+        if lost:
+            pct, name = max(lost)
+            parts.append(f"lost {pct:.1f} % ({name})")
+        return ", worst link " + ", ".join(parts) if parts else ""
 
     def status_text(self) -> str:
         """The live status line: phase, then (in flight) :meth:`figures`."""
@@ -85,7 +100,14 @@ class ProgressPrinter:
             return {"rtk_connected": "RTK corrections flowing from", "rtk_lost": "RTK corrections LOST:",
                     "rtk_error": "RTK corrections failing:"}[kind] + f" {r.get('source')} {r.get('error', '')}".rstrip()
         if kind == "statustext" and r.get("severity") in WARN:
-            return f"vehicle {r.get('sysid')} says: {r.get('text')}"
+            st = self.ex.link.states.get(r.get("sysid"))
+            return f"{st.label if st is not None else 'vehicle ' + str(r.get('sysid'))} says: {r.get('text')}"
+        if kind == "link_unsigned":
+            return f"LINK: {r.get('vehicle')}: unsigned or wrongly signed packets from {r.get('source')} dropped"
+        if kind == "link_dropped":
+            return f"LINK: {r.get('vehicle')}: not sent over MAVLink 1: {r.get('reason')}"
+        if kind == "unknown_system" and r.get("vehicle"):
+            return f"LINK: {r.get('vehicle')}: system {r.get('sysid')} heard on its link from {r.get('source')}, ignored"
         if kind == "fence_breach" and not r.get("cleared"):
             return f"FENCE BREACH: {r.get('vehicle')}: {r.get('text')} (the vehicle's own fence acts)"
         if kind == "fence_action":

@@ -44,7 +44,8 @@ def _recv_all(sock: socket.socket, seconds: float) -> list[bytes]:
 def test_the_adapter_gives_a_sysid_1_mavlink1_vehicle_its_fleet_id_and_speaks_it_only_mavlink1(tmp_path):
     """Toward MAVSDK the vehicle (own id 1, MAVLink 1) is system 3 in MAVLink 2; toward the
     vehicle a command for system 3 arrives as MAVLink 1 for system 1; a message MAVLink 1 cannot
-    carry is dropped, counted and named; the tlog holds the wire."""
+    carry is dropped, counted and named; the adapter's own round-trip probe (TIMESYNC, MAVLink 1)
+    is answered and measured, and its answer not passed to MAVSDK; the tlog holds the wire."""
     vehicle = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     vehicle.bind(("127.0.0.1", 0))
     events = []
@@ -67,6 +68,11 @@ def test_the_adapter_gives_a_sysid_1_mavlink1_vehicle_its_fleet_id_and_speaks_it
         hb = solo.heartbeat_encode(2, 3, 81, 0, 3).pack(solo, force_mavlink1=True)
         assert hb[0] == MAGIC_V1
         vehicle.sendto(hb, to_adapter_vehicle := ("127.0.0.1", adapter.legs[0].vehicle_sock.getsockname()[1]))
+        probes = [m for d in _recv_all(vehicle, 1.5) for m in (v2.MAVLink(None).parse_buffer(d) or [])]
+        assert probes and all(m.get_type() == "TIMESYNC" and m.tc1 == 0 and m.get_msgbuf()[0] == MAGIC_V1
+                              for m in probes), probes
+        vehicle.sendto(solo.timesync_encode(123456789, probes[-1].ts1).pack(solo, force_mavlink1=True),
+                       to_adapter_vehicle)
         at_gcs = _recv_all(gcs, 0.5)
         del to_adapter_vehicle
     finally:
@@ -84,13 +90,14 @@ def test_the_adapter_gives_a_sysid_1_mavlink1_vehicle_its_fleet_id_and_speaks_it
     assert [m.get_type() for m in mine] == ["HEARTBEAT"]
     assert mine[0].get_srcSystem() == 3 and mine[0].get_msgbuf()[0] == MAGIC_V2
     assert stats["solo-3"]["dropped"] == {"MISSION_COUNT": 1}
+    assert stats["solo-3"]["rtt_samples"] == 1 and 0 < stats["solo-3"]["rtt_ms"] < 1500
     dropped = [f for k, f in events if k == "link_dropped"]
     assert len(dropped) == 1 and "mission_type" in dropped[0]["reason"] and dropped[0]["vehicle"] == "solo-3"
     conn = mavutil.mavlink_connection(str(tmp_path / "vehicle-3.tlog"))
     logged = []
     while (m := conn.recv_match()) is not None:
         logged.append(m)
-    assert [m.get_type() for m in logged] == ["HEARTBEAT", "COMMAND_LONG", "HEARTBEAT"]
+    assert [m.get_type() for m in logged if m.get_type() != "TIMESYNC"] == ["HEARTBEAT", "COMMAND_LONG", "HEARTBEAT"]
     assert all(m.get_msgbuf()[0] == MAGIC_V1 for m in logged)  # the wire, as it crossed
 
 
@@ -118,7 +125,7 @@ def test_auto_follows_what_the_vehicle_sends(tmp_path):
         adapter.stop()
         gcs.close()
         vehicle.close()
-    assert [b[0] for b in before] == [MAGIC_V1] and [b[0] for b in after] == [MAGIC_V2]
+    assert [b[0] for b in before] == [MAGIC_V1] and {b[0] for b in after} == {MAGIC_V2}
 
 
 def _fleet_file(tmp_path: Path, **second) -> Path:

@@ -91,7 +91,7 @@ class FormationApp(App):
     CSS = """
     #top { height: 1fr; }
     #map { width: 1fr; height: 100%; border: round $primary; }
-    #side { width: 72; }
+    #side { width: 96; }
     #fleet { height: 7; border: round $primary; }
     #safety { height: 1fr; border: round $primary; padding: 0 1; }
     #timeline { height: 6; border: round $primary; padding: 0 1; }

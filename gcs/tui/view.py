@@ -34,6 +34,9 @@ class VehicleRow:
     ground_speed: float = math.nan
     tracking_error: float = math.nan
     enu: tuple[float, float, float] | None = None
+    wire: str = ""                # its own link: MAVLink version heard, own system id, signed or not
+    rtt_ms: float = math.nan      # the link's latest round trip (TIMESYNC), ms
+    lost_pct: float = math.nan    # packets lost from the vehicle (sequence gaps), %
 
 
 @dataclass
@@ -112,8 +115,19 @@ def build_view(name: str, mp: MissionPlan | None, link=None, executor=None, *, c
     if link is not None:
         errs = executor.tracking_errors if executor is not None else {}
         rtk_age = feed.stats.age(now) if feed is not None else math.nan
+        health = link.link_health()
+        configured = {v.sysid: v for v in link.config.vehicles}
         for st in link.by_slot():
+            cfg = configured.get(st.sysid)
+            h = health.get(st.name, {})
+            wire = ""
+            if cfg is not None:
+                heard = h.get("mavlink_heard")
+                wire = f"v{heard or cfg.mavlink_version}#{cfg.wire_sysid}" + (
+                    " sig" if h.get("signing") == "signed both ways" else " UNSIG" if h.get("signing") else "")
             vm.vehicles.append(VehicleRow(
+                wire=wire, rtt_ms=h.get("rtt_ms") if h.get("rtt_ms") is not None else math.nan,
+                lost_pct=h.get("lost_in_pct") if h.get("lost_in_pct") is not None else math.nan,
                 sysid=st.sysid, name=st.name, link_age=st.link_age(now), mode=st.mode, armed=st.armed,
                 gps_fix=st.gps_fix, satellites=st.satellites, h_acc=st.h_acc, rtk_age=rtk_age,
                 battery_pct=st.battery_pct, altitude=st.rel_alt, ground_speed=st.ground_speed, tracking_error=errs.get(st.sysid, math.nan),
@@ -159,6 +173,7 @@ def plan_view(name: str, mp: MissionPlan, t: float | None, *, abort_reason: str 
                                       gps_fix="RTK_FIXED", satellites=18, h_acc=0.03, rtk_age=0.4,
                                       battery_pct=92.0 - n, altitude=float(pos[n, 2]),
                                       ground_speed=float(np.hypot(*vel[n, :2])), tracking_error=0.2 + 0.05 * n,
+                                      wire=f"v2#{n + 1} sig", rtt_ms=9.0 + n, lost_pct=0.0,
                                       enu=tuple(float(v) for v in pos[n])))
     vm.min_separation, vm.max_pair_distance = _pair_figures([pos[n] for n in range(tr.n_uavs)])
     for row in vm.transitions:

@@ -22,10 +22,11 @@ def _num(v: float, fmt: str = "{:.1f}", unit: str = "") -> str:
 
 
 class FleetPanel(DataTable):
-    """One row per vehicle: link age (coloured), mode, armed, GPS fix and reported h_acc, age of the
-    RTK corrections, battery, altitude, speed, tracking."""
+    """One row per vehicle: link age (coloured), its wire (MAVLink version, own system id, signed),
+    round trip and packets lost, mode, armed, GPS fix and reported h_acc, age of the RTK
+    corrections, battery, altitude, speed, tracking."""
 
-    COLUMNS = ("UAV", "Link", "Mode", "Arm", "GPS hAcc", "RTK", "Batt", "Alt m", "m/s", "Trk m")
+    COLUMNS = ("UAV", "Link", "Wire", "RTT lost", "Mode", "Arm", "GPS hAcc", "RTK", "Batt", "Alt m", "m/s", "Trk m")
 
     def on_mount(self) -> None:
         self.cursor_type = "none"
@@ -50,7 +51,11 @@ class FleetPanel(DataTable):
             batt_style = RED if v.battery_pct < 25 else AMBER if v.battery_pct < 40 else GREEN
             batt = Text(_num(v.battery_pct, "{:.0f}", "%"), style=batt_style if math.isfinite(v.battery_pct) else "")
             trk_style = RED if v.tracking_error > 2.0 else AMBER if v.tracking_error > 1.0 else ""
-            self.add_row(f"{v.name}/{v.sysid}", link, Text(mode, style=mode_style), armed, gps, rtk, batt,
+            net = Text(_num(v.rtt_ms, "{:.0f}", "ms"), style=AMBER if v.rtt_ms > 200 else "")
+            net.append(" " + _num(v.lost_pct, "{:.1f}", "%"), style=RED if v.lost_pct > 5 else AMBER if v.lost_pct > 1
+                       else "")
+            wire = Text(v.wire or "-", style=AMBER if "UNSIG" in v.wire else "")
+            self.add_row(v.name, link, wire, net, Text(mode, style=mode_style), armed, gps, rtk, batt,
                          _num(v.altitude, "{:.1f}"), _num(v.ground_speed, "{:.1f}"),
                          Text(_num(v.tracking_error, "{:.1f}"), style=trk_style))
 

@@ -8,7 +8,9 @@ the loopback.  It makes every vehicle what MAVSDK can fly, and logs the wire.
   toward the vehicle a ``target_system`` of the link id becomes its own id again.  Frames from
   any other system heard on a vehicle's link are not passed on (MAVSDK would take them for the
   fleet's vehicle of that id): counted, and named once in the events (``unknown_system``); nor
-  do they move where the link sends (only the vehicle's own frames say its address).
+  do they move where the link sends.  On a ``udpin`` link the vehicle is where its own frames
+  come from, and stays there while that address is alive: frames with its id from another
+  address meanwhile are an impostor's (dropped, ``link_impostor``).
 * **MAVLink version.** MAVSDK speaks MAVLink 2 only.  Toward a MAVLink 1 vehicle (``mavlink:
   1``, or ``auto`` once the vehicle's frames say 1) every frame MAVSDK sends is re-framed as
   MAVLink 1; one MAVLink 1 cannot carry (an id above 255, extension fields in use) is dropped,
@@ -59,6 +61,7 @@ log = logging.getLogger("gcs.link")
 
 POLL_S = 0.2          # s the adapter thread waits for a datagram before it looks at its stop flag
 TIMESYNC_S = 1.0      # s between the adapter's round-trip probes (TIMESYNC) to each vehicle
+ADDRESS_STALE_S = 3.0  # s a udpin vehicle's address must be silent before another may take its place
 RTT_KEEP = 120        # round trips kept per vehicle (the median and the latest are reported)
 FLUSH_S = 1.0         # s between flushes of the tlog files
 MAX_DATAGRAM = 65535
@@ -108,6 +111,8 @@ class _Leg:
     timesync_sent: dict = field(default_factory=dict)  # ts1 (ns) -> monotonic s it was sent
     rtts: list = field(default_factory=list)     # s, the latest RTT_KEEP round trips
     radio: dict | None = None                    # the last RADIO_STATUS heard on the link
+    addr_heard: float = -1e9                     # monotonic s the vehicle's own frames last came from vehicle_addr
+    impostors: dict = field(default_factory=dict)  # "host:port" -> frames claiming the vehicle's id from elsewhere
 
     @property
     def speaks_v1(self) -> bool:
@@ -119,6 +124,15 @@ class _Leg:
     def passthrough(self) -> bool:
         """Whether frames cross unchanged (nothing to re-address or re-frame)."""
         return self.link_sysid == self.wire_sysid and not self.speaks_v1 and not self.signs
+
+    def signing(self):
+        """The signing state for the next frames to the vehicle, its timestamp brought up to now
+        (a vehicle refuses a new stream more than a minute behind its own clock; ArduPilot's runs
+        a minute ahead of the key's initial timestamp), or None when nothing is signed."""
+        if not self.signs:
+            return None
+        self.sign_out.timestamp = max(self.sign_out.timestamp, signing_timestamp())
+        return self.sign_out
 
     @property
     def signs(self) -> bool:
@@ -141,7 +155,7 @@ class _Leg:
                 "mavlink_heard": self.heard_version, "signing": self.signing_state(), "unsigned_dropped": self.unsigned,
                 "rtt_ms": round(self.rtts[-1] * 1000, 1) if self.rtts else None,
                 "rtt_p50_ms": round(rtts[len(rtts) // 2] * 1000, 1) if rtts else None,
-                "rtt_samples": len(rtts), "radio": self.radio}
+                "rtt_samples": len(rtts), "radio": self.radio, "impostors": dict(self.impostors)}
 
 
 def parse_udp(url: str) -> tuple[str, str, int] | None:
@@ -241,7 +255,7 @@ class LinkAdapter:
             if leg.name != name or not leg.signs or leg.vehicle_addr is None:
                 continue
             mav = _v2.MAVLink(None, srcSystem=leg.gcs_sysid, srcComponent=190)
-            mav.signing = leg.sign_out
+            mav.signing = leg.signing()
             msg = _v2.MAVLink_setup_signing_message(leg.wire_sysid, 1, leg.key, signing_timestamp())
             leg.vehicle_sock.sendto(msg.pack(mav), leg.vehicle_addr)
             leg.packets_out += 1
@@ -315,7 +329,7 @@ class LinkAdapter:
         msg = _v2.MAVLink_timesync_message(0, ts1)
         msg.pack(mav)  # sets the header fields the framer reads
         buf = leg.framer.v1(msg, leg.gcs_sysid) if leg.speaks_v1 else leg.framer.v2(msg, leg.gcs_sysid,
-                                                                                     signing=leg.sign_out)
+                                                                                     signing=leg.signing())
         if isinstance(buf, bytes):
             leg.vehicle_sock.sendto(buf, leg.vehicle_addr)
             leg.packets_out += 1
@@ -358,8 +372,8 @@ class LinkAdapter:
             self._foreign(leg, strangers, addr)
         if not own:
             return
-        if leg.learn:  # only the vehicle's own frames say where it is: a stranger's cannot redirect the link
-            leg.vehicle_addr = addr
+        if leg.learn and not self._learn(leg, addr, len(own)):
+            return
         version = frame_version(own[-1].get_msgbuf())
         if version != leg.heard_version:
             first = leg.heard_version is None
@@ -375,6 +389,28 @@ class LinkAdapter:
         else:
             out = b"".join(leg.framer.v2(m, leg.link_sysid) for m in own)
         leg.gcs_sock.sendto(out, leg.mavsdk_addr)
+
+    def _learn(self, leg: _Leg, addr: tuple, n: int) -> bool:
+        """udpin: the vehicle is where its own frames come from.  Once heard at one address, frames
+        with its id from another are not its own while that address is alive (a stranger
+        spoofing it, or another fleet's vehicle): dropped, counted and named once
+        (``link_impostor``); after ADDRESS_STALE_S of silence a new address is taken (a rebooted
+        vehicle, a new DHCP lease).  False: drop these frames."""
+        now = time.monotonic()
+        if leg.vehicle_addr is None or addr == leg.vehicle_addr or now - leg.addr_heard > ADDRESS_STALE_S:
+            if leg.vehicle_addr is not None and addr != leg.vehicle_addr:
+                self._event("link_moved", vehicle=leg.name, url=leg.url, source=f"{addr[0]}:{addr[1]}",
+                            was=f"{leg.vehicle_addr[0]}:{leg.vehicle_addr[1]}")
+            leg.vehicle_addr, leg.addr_heard = addr, now
+            return True
+        source = f"{addr[0]}:{addr[1]}"
+        leg.impostors[source] = leg.impostors.get(source, 0) + n
+        if leg.impostors[source] == n:
+            log.warning("%s: frames with its system id %d from %s while it is at %s:%d: not passed on", leg.name,
+                        leg.wire_sysid, source, *leg.vehicle_addr)
+            self._event("link_impostor", vehicle=leg.name, url=leg.url, source=source,
+                        vehicle_at=f"{leg.vehicle_addr[0]}:{leg.vehicle_addr[1]}")
+        return False
 
     def _foreign(self, leg: _Leg, msgs: list, addr: tuple) -> None:
         """Frames from another system on a vehicle's link never reach MAVSDK: there they could
@@ -399,9 +435,10 @@ class LinkAdapter:
             return
         frames = []
         target = (leg.link_sysid, leg.wire_sysid)
+        signing = leg.signing()
         for m in self._parse(leg, "out", data, count=False):
             buf = leg.framer.v1(m, m.get_srcSystem(), target) if leg.speaks_v1 else leg.framer.v2(
-                m, m.get_srcSystem(), target, signing=leg.sign_out)
+                m, m.get_srcSystem(), target, signing=signing)
             if isinstance(buf, str):
                 name = m.get_type()
                 leg.dropped[name] = leg.dropped.get(name, 0) + 1

@@ -106,6 +106,9 @@ class ProgressPrinter:
             return f"LINK: {r.get('vehicle')}: unsigned or wrongly signed packets from {r.get('source')} dropped"
         if kind == "link_dropped":
             return f"LINK: {r.get('vehicle')}: not sent over MAVLink 1: {r.get('reason')}"
+        if kind == "link_impostor":
+            return (f"LINK: {r.get('vehicle')}: frames with its system id from {r.get('source')} while it is at "
+                    f"{r.get('vehicle_at')}: ignored")
         if kind == "unknown_system" and r.get("vehicle"):
             return f"LINK: {r.get('vehicle')}: system {r.get('sysid')} heard on its link from {r.get('source')}, ignored"
         if kind == "fence_breach" and not r.get("cleared"):

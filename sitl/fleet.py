@@ -424,8 +424,16 @@ class ArduPilotFleet(_Fleet):
 
     def __init__(self, specs: list[VehicleSpec], *, binary: str, defaults: str | None = None, firmware: str = "4x",
                  gcs_sysid: int = 255, fs_gcs_enable: int = 1, fs_gcs_timeout: float = 5.0, gnss: str = "ideal",
-                 wind: WindSpec = CALM, battery_pct: float = 100.0):
+                 wind: WindSpec = CALM, battery_pct: float = 100.0, telemetry_serial: int = 0):
+        """``telemetry_serial``: the SITL serial port the GCS's link is on.  0 (SERIAL0, the
+        default) is ArduPilot's MAVLink channel 0, which always accepts unsigned frames (USB on a
+        flight controller, held to be secure); 2 puts the link on SERIAL2 (channel 1, as a
+        telemetry radio is), where a signed vehicle refuses them, with SERIAL0 left listening on
+        TCP unused."""
         super().__init__(specs, gcs_sysid)
+        if telemetry_serial not in (0, 2):
+            raise ValueError(f"telemetry_serial must be 0 or 2, not {telemetry_serial}")
+        self.telemetry_serial = telemetry_serial
         # the day's conditions as ArduPilot's own SIM_* parameters (ConditionsError if it has none)
         self.conditions = Conditions(wind, gnss, battery_pct)
         self.sim_params, self.notes = self.conditions.ardupilot_params()
@@ -447,11 +455,12 @@ class ArduPilotFleet(_Fleet):
         n = PARAM_NAMES["4x"]
         lines = [f"{n['sysid']} {spec.mav_sysid or spec.sysid}", f"{n['gcs']} {self.gcs_sysid}",
                  f"FS_GCS_ENABLE {self.fs[0]}", f"FS_GCS_TIMEOUT {self.fs[1]}"]
-        if self.firmware == "solo":
-            lines.append("SERIAL0_PROTOCOL 1")
+        port = self.telemetry_serial
+        lines.append(f"SERIAL{port}_PROTOCOL {1 if self.firmware == 'solo' else 2}")
         lines += [f"{name} {value:g}" for name, value in self.sim_params.items()]
-        for stream, rate in (("POSITION", 10), ("EXTRA1", 10), ("EXTRA2", 4), ("EXT_STAT", 2), ("EXTRA3", 2)):
-            lines.append(f"{n['stream'].format(stream)} {rate}")
+        stream = n["stream"] if port == 0 else "MAV2_{}"  # the link's MAVLink channel: 0, or 1 on SERIAL2
+        for group, rate in (("POSITION", 10), ("EXTRA1", 10), ("EXTRA2", 4), ("EXT_STAT", 2), ("EXTRA3", 2)):
+            lines.append(f"{stream.format(group)} {rate}")
         return "\n".join(lines) + "\n"
 
     def param_file(self, spec: VehicleSpec) -> Path:
@@ -466,7 +475,9 @@ class ArduPilotFleet(_Fleet):
         home = ",".join(f"{v:.8f}" for v in spec.home)
         cmd = [self.binary, "-I", str(spec.sysid - 1), f"--home={home}", "--model", "x", "-w",
                "--defaults", f"{self.defaults},{extra}", "--sysid", str(spec.mav_sysid or spec.sysid),
-               "--serial0", f"udpclient:127.0.0.1:{spec.gcs_port}", "--serial1", "none", "--serial2", "none"]
+               *(["--serial0", f"udpclient:127.0.0.1:{spec.gcs_port}", "--serial1", "none", "--serial2", "none"]
+                 if self.telemetry_serial == 0 else
+                 ["--serial0", "tcp:0", "--serial1", "none", "--serial2", f"udpclient:127.0.0.1:{spec.gcs_port}"])]
         return cmd, str(wd)
 
     def ready_marker(self, spec):

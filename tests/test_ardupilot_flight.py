@@ -164,3 +164,60 @@ def test_the_days_wind_is_ardupilot_sitls_own_parameters(tmp_path):
     for name, value in want.items():
         assert got.get(name) == pytest.approx(value, abs=1e-3), (name, got)
     assert got["SIM_WIND_TURB"] == pytest.approx(turb, abs=1e-3)
+
+
+@pytest.mark.slow
+async def test_real_arducopter_takes_the_key_and_then_refuses_unsigned_commands(planned, tmp_path):
+    """Three real arducopter instances with their GCS link on SERIAL2 (MAVLink channel 1, as a
+    telemetry radio is: ArduPilot takes unsigned frames on channel 0 whatever the key).  Vehicles
+    1 and 2 get keys: preflight installs them with SETUP_SIGNING and the firmware then signs its
+    frames.  An unsigned force-arm to each (sent from the adapter's own socket: a SITL
+    ``udpclient`` link takes frames from no other address) arms only the vehicle without a key."""
+    import asyncio
+    import os
+
+    import yaml
+
+    from gcs.fleet_file import load_fleet
+    from gcs.fleet_launch import build_specs, start_slot_homes
+    from gcs.mission_run import FlightSession
+    from gcs.preflight import run_preflight
+    from pymavlink.dialects.v20 import ardupilotmega as M
+    from sitl.fleet import ArduPilotFleet, find_arducopter
+
+    binary = find_arducopter()
+    if binary is None:
+        pytest.skip("no ArduPilot SITL: put arducopter on PATH or set ARDUPILOT_SITL to run this test")
+    os.environ.setdefault("MAVLINK20", "1")
+    mp = planned("bridge-alignment")
+    fleet = ArduPilotFleet(build_specs(start_slot_homes(mp.mission, mp=mp)), binary=binary, telemetry_serial=2)
+    with fleet:
+        d = fleet.fleet_dict()
+        for v in d["vehicles"][:2]:
+            v["key"] = f"keys/{v['name']}.key"
+        fleet_file = tmp_path / "fleet.yaml"
+        fleet_file.write_text(yaml.safe_dump(d))
+        made = subprocess.run([sys.executable, "-m", "gcs.cli", "keys", "new", "--fleet", str(fleet_file)],
+                              capture_output=True, text=True, timeout=60, cwd=ROOT)
+        assert made.returncode == 0, made.stderr
+        cfg = load_fleet(fleet_file)
+        async with FlightSession(mp, cfg, tmp_path / "log") as ex:
+            report = await run_preflight(ex.link, mp, wait_s=120.0)
+            items = {(i.vehicle.split(" ")[0], i.name): i for i in report.items}
+            for name in (d["vehicles"][0]["name"], d["vehicles"][1]["name"]):
+                assert items[(name, "signing")].ok, [str(i) for i in report.items if i.name == "signing"]
+            health = ex.link.link_health()
+            assert [health[v["name"]]["signing"] for v in d["vehicles"]] == ["signed both ways", "signed both ways",
+                                                                              None], health
+            mav = M.MAVLink(None, srcSystem=cfg.gcs_sysid, srcComponent=190)
+            for leg in ex.link._relay.legs:
+                arm = mav.command_long_encode(leg.wire_sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 21196,
+                                              0, 0, 0, 0, 0).pack(mav)
+                for _ in range(3):
+                    leg.vehicle_sock.sendto(arm, leg.vehicle_addr)
+            await asyncio.sleep(3.0)
+            armed = {st.name: st.armed for st in ex.link.by_slot()}
+            third = d["vehicles"][2]["name"]
+            if armed[third]:
+                await ex.link.command(ex.link.by_slot()[2].sysid, "disarm", lambda v: v.action.disarm())
+    assert armed == {d["vehicles"][0]["name"]: False, d["vehicles"][1]["name"]: False, third: True}, armed

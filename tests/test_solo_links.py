@@ -248,3 +248,43 @@ def test_the_firmware_decides_how_the_fence_goes_up_and_which_parameter_names_it
     assert pts[0] == pytest.approx((-35.0005, 149.0005))
     with pytest.raises(ValueError, match="at least 3 vertices"):
         fence_points(square[:2])
+
+
+def test_a_second_sender_claiming_the_vehicles_id_does_not_take_its_link(tmp_path):
+    """udpin: the vehicle is where its own frames come from.  Another address sending frames with
+    its system id while it is alive (a stranger spoofing it, another fleet's vehicle) is not
+    passed to MAVSDK, does not receive the GCS's commands, and is named (``link_impostor``)."""
+    events = []
+    adapter = LinkAdapter(None, on_event=lambda kind, f: events.append((kind, f)))
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    url = adapter.add("solo-1", 1, f"udpin://127.0.0.1:{port}", mavlink="2")
+    adapter.start()
+    real, impostor, gcs = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(3))
+    for s in (real, impostor, gcs):
+        s.bind(("127.0.0.1", 0))
+    impostor_at = f"127.0.0.1:{impostor.getsockname()[1]}"
+    to_adapter = ("127.0.0.1", int(url.rsplit(":", 1)[1]))
+    mav, mavsdk = v2.MAVLink(None, srcSystem=1, srcComponent=1), v2.MAVLink(None, srcSystem=245, srcComponent=190)
+    try:
+        gcs.sendto(mavsdk.heartbeat_encode(6, 8, 0, 0, 4).pack(mavsdk), to_adapter)  # MAVSDK is heard first
+        time.sleep(0.2)
+        real.sendto(mav.heartbeat_encode(2, 3, 81, 0, 3).pack(mav), ("127.0.0.1", port))
+        time.sleep(0.2)
+        impostor.sendto(mav.heartbeat_encode(2, 3, 209, 4, 3).pack(mav), ("127.0.0.1", port))
+        at_gcs = _recv_all(gcs, 0.4)
+        gcs.sendto(mavsdk.command_long_encode(1, 1, 400, 0, 0, 21196, 0, 0, 0, 0, 0).pack(mavsdk), to_adapter)
+        to_real, to_impostor = _recv_all(real, 0.4), _recv_all(impostor, 0.4)
+    finally:
+        stats = adapter.stop()
+        for s in (real, impostor, gcs):
+            s.close()
+    heard = [m for d in at_gcs for m in (v2.MAVLink(None).parse_buffer(d) or [])]
+    assert [m.base_mode for m in heard if m.get_type() == "HEARTBEAT"] == [81], heard  # the real one only
+    commands = [m for d in to_real for m in (v2.MAVLink(None).parse_buffer(d) or []) if m.get_type() == "COMMAND_LONG"]
+    assert len(commands) == 1 and to_impostor == []
+    named = [f for k, f in events if k == "link_impostor"]
+    assert len(named) == 1 and named[0]["vehicle"] == "solo-1" and named[0]["source"] == impostor_at, events
+    assert stats["solo-1"]["impostors"] == {impostor_at: 1}

@@ -49,6 +49,14 @@ class FleetVehicle(BaseModel):
     _wire_sysid: int | None = PrivateAttr(default=None)
     _key: bytes | None = PrivateAttr(default=None)
 
+    def key_path(self, base: Path | None) -> Path | None:
+        """The ``key`` file's path, relative to ``base`` (the fleet file's folder; the working
+        folder when None), or None when the vehicle has no key."""
+        if self.key is None:
+            return None
+        path = Path(self.key).expanduser()
+        return path if path.is_absolute() else (base or Path.cwd()) / path
+
     @property
     def signing_key(self) -> bytes | None:
         """The secret key read from ``key`` at load (None: the vehicle is flown unsigned)."""
@@ -159,9 +167,10 @@ class FleetConfig(BaseModel):
                 rule=f"the mission's formation has {n_uavs} UAVs: slots must be exactly 0..{n_uavs - 1}")], KIND)
 
 
-def parse_fleet(data, source: str = "<fleet>", base: Path | None = None) -> FleetConfig:
+def parse_fleet(data, source: str = "<fleet>", base: Path | None = None, read_keys: bool = True) -> FleetConfig:
     """Validate a fleet file's data; ``key`` paths are relative to ``base`` (the fleet file's
-    folder; the working folder when None) and each key is read here (gcs.signing_keys)."""
+    folder; the working folder when None) and each key is read here (gcs.signing_keys) unless
+    ``read_keys`` is False (``keys new``: they need not exist yet)."""
     try:
         cfg = FleetConfig.model_validate(data)
     except ValidationError as exc:
@@ -173,7 +182,8 @@ def parse_fleet(data, source: str = "<fleet>", base: Path | None = None) -> Flee
             problems.append(MissionProblem(field=loc or "(top level)", value=value,
                                            rule=e["msg"].removeprefix("Value error, ")))
         raise MissionError(source, problems, KIND) from None
-    _read_keys(cfg, data, source, base)
+    if read_keys:
+        _read_keys(cfg, data, source, base)
     return cfg
 
 
@@ -182,11 +192,9 @@ def _read_keys(cfg: FleetConfig, data, source: str, base: Path | None) -> None:
 
     order = {v.get("name"): i for i, v in enumerate(data.get("vehicles", []))} if isinstance(data, dict) else {}
     for v in cfg.vehicles:
-        if v.key is None:
+        path = v.key_path(base)
+        if path is None:
             continue
-        path = Path(v.key).expanduser()
-        if not path.is_absolute():
-            path = (base or Path.cwd()) / path
         try:
             v._key = read_key(path)
         except KeyFileError as exc:
@@ -194,7 +202,7 @@ def _read_keys(cfg: FleetConfig, data, source: str, base: Path | None) -> None:
                                                        rule=str(exc))], KIND) from None
 
 
-def load_fleet(path: str | Path) -> FleetConfig:
+def load_fleet(path: str | Path, read_keys: bool = True) -> FleetConfig:
     """Read and validate a fleet file; every error is a :class:`MissionError` saying "fleet file"."""
     path = Path(path)
-    return parse_fleet(load_yaml_file(path, KIND), str(path), base=path.resolve().parent)
+    return parse_fleet(load_yaml_file(path, KIND), str(path), base=path.resolve().parent, read_keys=read_keys)

@@ -56,6 +56,7 @@ from typing import Callable
 from pymavlink.dialects.v20 import ardupilotmega as _v2
 
 from wire.reframe import Framer, frame_version, new_parser
+from wire.signing import ACCEPT_UNSIGNED, signing_timestamp
 
 log = logging.getLogger("gcs.link")
 
@@ -66,13 +67,6 @@ RTT_KEEP = 120        # round trips kept per vehicle (the median and the latest 
 FLUSH_S = 1.0         # s between flushes of the tlog files
 MAX_DATAGRAM = 65535
 MAVLINK_VERSIONS = ("1", "2", "auto")
-ACCEPT_UNSIGNED = frozenset({_v2.MAVLINK_MSG_ID_RADIO_STATUS, _v2.MAVLINK_MSG_ID_RADIO})  # a radio's own
-EPOCH_2015 = 1420070400  # s: signing timestamps count 10 us units from 2015-01-01 UTC
-
-
-def signing_timestamp() -> int:
-    """Now as a MAVLink signing timestamp (10 us units since 2015-01-01 UTC)."""
-    return int(max(time.time() - EPOCH_2015, 0.0) * 1e5)
 
 
 @dataclass

@@ -11,20 +11,7 @@ so it takes none.  A mixin of :class:`sitl.vehicle.SimVehicle`.
 
 from __future__ import annotations
 
-import os
-import time
-
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import ardupilotmega as M  # noqa: E402
-
-ACCEPT_UNSIGNED = frozenset({M.MAVLINK_MSG_ID_RADIO_STATUS, M.MAVLINK_MSG_ID_RADIO})
-EPOCH_2015 = 1420070400  # s: MAVLink signing timestamps count 10 us units from 2015-01-01
-
-
-def signing_timestamp(unix_s: float | None = None) -> int:
-    """A MAVLink signing timestamp (10 us units since 2015-01-01 UTC) for a Unix time."""
-    t = time.time() if unix_s is None else unix_s
-    return int(max(t - EPOCH_2015, 0.0) * 1e5)
+from wire.signing import ACCEPT_UNSIGNED, signing_timestamp
 
 
 class Signing:

@@ -12,30 +12,20 @@ from .common import EXIT_OK, BadInput
 
 
 def _cmd_keys_new(args) -> int:
-    from planning.mission import load_yaml_file
-
-    from ..fleet_file import KIND, FleetConfig, parse_fleet
+    from ..fleet_file import load_fleet
     from ..signing_keys import KeyFileError, default_key_path, fingerprint, new_key_file
 
     path = Path(args.fleet)
-    data = load_yaml_file(path, KIND)
-    if isinstance(data, dict):  # the keys named need not exist yet: validate all but them
-        data = {**data, "vehicles": [{k: v for k, v in x.items() if k != "key"} if isinstance(x, dict) else x
-                                     for x in data.get("vehicles", [])]}
-    cfg: FleetConfig = parse_fleet(data, str(path))
-    named = {x.get("name"): x.get("key") for x in (load_yaml_file(path, KIND).get("vehicles") or [])
-             if isinstance(x, dict)}
+    cfg = load_fleet(path, read_keys=False)  # the keys named need not exist yet
     base = path.resolve().parent
     plans = []
     for v in cfg.by_slot():
-        key_field = named.get(v.name)
-        target = (base / key_field) if key_field and not Path(key_field).is_absolute() else (
-            Path(key_field) if key_field else default_key_path(path, v.name))
+        target = v.key_path(base) or default_key_path(path, v.name)
         if target.exists() and not args.replace:
             raise BadInput(f"{target}: {v.name}'s key is already there (--replace to make a new one; the vehicle then "
                            "needs it installed by the next preflight)")
-        plans.append((v, key_field, target))
-    for v, key_field, target in plans:
+        plans.append((v, target))
+    for v, target in plans:
         try:
             key = new_key_file(target, replace=args.replace)
         except (KeyFileError, OSError) as exc:
@@ -45,7 +35,7 @@ def _cmd_keys_new(args) -> int:
         if v.mavlink_version == "1":
             line += "; its link is MAVLink 1, which cannot sign: it flies unsigned until it speaks MAVLink 2"
         print(line)
-        if not key_field:
+        if v.key is None:
             print(f"  add to {v.name} in {path}:  key: {shown}")
     return EXIT_OK
 

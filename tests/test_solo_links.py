@@ -26,6 +26,7 @@ from sitl.fleet import SimFleet
 from wire.reframe import MAGIC_V1, MAGIC_V2
 
 from .gcs_helpers import assert_only_mavlink1_to_the_vehicles, fly_sim, judge_completed
+from .load import slowdown
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -168,11 +169,13 @@ async def test_a_solo_fleet_flies_every_shipped_mission_with_only_mavlink1_on_it
     """Three simulated Solos (OpenSolo 4: ArduCopter 4.0, the old parameter names, all system id
     1, MAVLink 1, answering MAVLink 2 in MAVLink 2 as ArduPilot does) fly each shipped mission to
     completion with the on-board fence up through FENCE_POINT, judged on ground truth with
-    t1..t4 within 0.1 s of plan; the tlogs show not one MAVLink 2 frame crossed a vehicle's wire
+    t1..t4 within 0.1 s of plan (scaled by the machine's slowdown); the tlogs show not one
+    MAVLink 2 frame crossed a vehicle's wire
     (so none ever switched to MAVLink 2)."""
     mp = planned(name)
     flight = await fly_sim(mp, tmp_path, firmware="solo", end_action="land")
-    judge_completed(flight, mp, t_tol=0.1)
+    # 0.1 s on a machine as fast as at the session's start; a loaded CI run once missed it by 0.05 s
+    judge_completed(flight, mp, t_tol=0.1 * slowdown())
     s = flight.summary
     links = s["links"]
     assert sorted(int(k) for k in links) == [1, 2, 3]

@@ -385,7 +385,7 @@ class MissionExecutor:
             results = await asyncio.gather(*sends, return_exceptions=True)
             for v, r in zip(vehicles, results):
                 if isinstance(r, Exception):
-                    self.log.event("setpoint_error", sysid=v.sysid, error=str(r))
+                    self.log.event("setpoint_error", sysid=v.sysid, error=str(r) or type(r).__name__)
             if self.clock >= self.t_end:
                 self._end_task = asyncio.get_running_loop().create_task(self._complete(), name="complete")
                 return

@@ -551,9 +551,13 @@ class VehicleLink:
         async with self._setpoint_lock:
             if unless is not None and unless.is_set():
                 return False
-            await with_timeout(self.offboard.set_position_velocity_ned(PositionNedYaw(n, e, d, yaw_deg),
-                                                                       VelocityNedYaw(vn, ve, -vu, yaw_deg)),
-                               SETPOINT_S)
+            try:
+                await with_timeout(self.offboard.set_position_velocity_ned(PositionNedYaw(n, e, d, yaw_deg),
+                                                                           VelocityNedYaw(vn, ve, -vu, yaw_deg)),
+                                   SETPOINT_S)
+            except TimeoutError:
+                raise TimeoutError(f"{self.label}: setpoint send took over {SETPOINT_S:.1f} s (a UDP send: the "
+                                   "GCS process or MAVSDK is stalled)") from None
         self.setpoints_sent += 1
         return True
 

@@ -51,8 +51,12 @@ async def confirm_takeoff(pilot, app) -> None:
 async def test_tui_flies_pauses_and_aborts_from_the_keys(planned, tmp_path):
     # link_timeout 4 s, not 1.5: this test is about the keys, and CI on 5d24f42 saw the loaded
     # machine starve this process for 2.2 s (no telemetry logged from any vehicle), which aborted
-    # the flight as a link loss before t1; link losses are tested on their own (test_gcs_faults)
-    mp = with_execution(planned("bridge-alignment"), abort_action="land", link_timeout=4.0)
+    # the flight as a link loss before t1; link losses are tested on their own (test_gcs_faults).
+    # tracking_abort 6 m, not 3, for the same reason: CI on 2294a4a starved the machine for 1.5 s
+    # mid-leg (no telemetry logged, setpoint sends timed out), and sim-3, still flying its last
+    # target, was 3.6 m from the GCS's stale setpoint when it woke: a tracking abort before t1.
+    # The tracking rule is not this test's subject
+    mp = with_execution(planned("bridge-alignment"), abort_action="land", link_timeout=4.0, tracking_abort=6.0)
     # the alignment needs RTK fixed: RTK receivers and the simulated base, as `tui --sim --gnss rtk --rtk-base`
     app = make_app(plan=mp, sim=True, sim_params=SIM_FAST, log_dir=tmp_path / "log", preflight_wait=25,
                    positioning={"gnss": "rtk", "rtk_base": True})

@@ -40,6 +40,7 @@ from planning.return_proof import (COVER_MARGIN_M, LOST_MARGIN_S, ReturnProof, c
                                     hold_time, lost_hold, polyline_distance, segment_clearance)
 from planning.trajectory import PHASES
 
+from .disarm_watch import DisarmWatch
 from .fence_watch import FenceWatch
 from .fleet_link import GUIDED, FleetLink, VehicleLink
 from .frames import heading_deg_enu
@@ -146,6 +147,11 @@ class MissionExecutor:
         self._cover_margin_m = COVER_MARGIN_M  # m: set at the abort from the tracking errors flown (see _cover_margin)
         self.runaways: set[int] = set()  # vehicles that did not follow their return-climb setpoints
         self.touchdowns = TouchdownWatch()
+        self.disarms = DisarmWatch()
+        # sysid -> why: vehicles the run ends with armed (or not confirmed disarmed) that the GCS
+        # brought down or held; ``left_armed_with_pilot``: those left to a pilot or failsafe
+        self.left_armed: dict[int, str] = {}
+        self.left_armed_with_pilot: dict[int, str] = {}
         self._side_tasks: set[asyncio.Task] = set()
         link.statustext_listeners.append(lambda st, _sev, text: self.touchdowns.statustext(st.sysid, text))
         self.fence = FenceWatch(link, fence_for(self.mission), self.x.fence.at_end, self.log.event,
@@ -430,6 +436,10 @@ class MissionExecutor:
         action = self.x.end_action
         if action == "hold":
             self._set_phase("holding")
+            for v in self.controlled:
+                self.left_armed[v.sysid] = (f"holding in {v.state.mode} at {v.state.rel_alt:.1f} m (end_action hold): "
+                                            "still armed and in the air")
+            self.log.event("left_armed", vehicles={str(k): w for k, w in self.left_armed.items()})
             self.done.set()
             return
         await self._return(self.controlled, action)
@@ -939,7 +949,9 @@ class MissionExecutor:
         deadline = time.monotonic() + self.x.landed_timeout
         last_try = time.monotonic()
         while time.monotonic() < deadline:
-            pending = [s for s in ids if self.link.states[s].armed is not False]
+            await self._disarm_the_landed(ids)
+            given_up = set(self.disarms.given_up())
+            pending = [s for s in ids if self.link.states[s].armed is not False and s not in given_up]
             if not pending:
                 break
             if time.monotonic() - last_try > 3.0:
@@ -949,21 +961,59 @@ class MissionExecutor:
                 if retry:
                     await self.link.for_all(action, send, sysids=retry, timeout=3.0)
             await asyncio.sleep(0.25)
+        self._judge_endings(ids)
+        await self.fence.finish(ids)
+        self.log.event("down", vehicles={str(k): v for k, v in self.vehicle_results.items()})
+        if self.left_armed or self.left_armed_with_pilot:
+            self.log.event("left_armed", vehicles={str(k): w for k, w in self.left_armed.items()},
+                           with_pilot={str(k): w for k, w in self.left_armed_with_pilot.items()})
+        self._set_phase("landed" if all(self.link.states[s].armed is False for s in ids) else "aborted")
+        self.done.set()
+
+    async def _disarm_the_landed(self, ids: list[int]) -> None:
+        """Disarm (never forced) each vehicle landed, still and armed for DisarmWatch's settle
+        time; record what it answered."""
+        now = time.monotonic()
+        for s in ids:
+            st = self.link.states[s]
+            self.disarms.sample(s, now=now, landed=self.touchdowns.landed(s), armed=st.armed, vel_enu=st.vel_enu)
+        due = self.disarms.due(now)
+        if not due:
+            return
+        res = await self.link.for_all("disarm", lambda v: v.action.disarm(), sysids=due, timeout=3.0)
+        for s, r in res.items():
+            self.disarms.attempted(s, time.monotonic(), r.ok, r.error)
+            self.log.event("disarm", sysid=s, vehicle=self.link.states[s].label, ok=r.ok, error=r.error,
+                           attempt=self.disarms.attempts(s))
+
+    def _judge_endings(self, ids: list[int]) -> None:
+        """Each vehicle's ending in words (``vehicle_results``), and the ones left armed."""
         crashed = self.touchdowns.crashed()
         for s in ids:
             st = self.link.states[s]
-            self.vehicle_results[s] = (crashed[s].describe() if s in crashed else
-                                       "landed, disarmed" if st.armed is False else
-                                       f"NOT confirmed down: {st.mode}, armed {st.armed}, {st.rel_alt:.1f} m")
+            did = self.disarms.describe(s)
+            if st.armed is False:
+                text = crashed[s].describe() if s in crashed else (
+                    "landed, " + did if self.disarms.disarmed_by_gcs(s) else "landed, disarmed")
+            else:
+                where = f"{st.mode}, armed {st.armed}, {st.rel_alt:.1f} m"
+                if s in crashed:
+                    text = f"{crashed[s].describe()}; STILL ARMED ({where})"
+                elif self.touchdowns.landed(s):
+                    text = f"ARMED ON THE GROUND ({where}): {did or 'it did not disarm'}"
+                else:
+                    text = f"NOT confirmed down: {where}"
+                self.left_armed[s] = text
+            self.vehicle_results[s] = text
         for s, mode in self.left_alone.items():
-            self.vehicle_results[s] = (crashed[s].describe() if s in crashed
-                                       else f"left to its pilot/failsafe in {mode}")
+            st = self.link.states[s]
+            text = (crashed[s].describe() if s in crashed else f"left to its pilot/failsafe in {mode}")
+            if st.armed is not False:
+                self.left_armed_with_pilot[s] = f"{text}; still armed ({st.mode}, {st.rel_alt:.1f} m)"
+                text = self.left_armed_with_pilot[s]
+            self.vehicle_results[s] = text
         for s in self.vehicle_results:
             self.vehicle_results[s] += self.fence.describe(s)
-        await self.fence.finish(ids)
-        self.log.event("down", vehicles={str(k): v for k, v in self.vehicle_results.items()})
-        self._set_phase("landed" if all(self.link.states[s].armed is False for s in ids) else "aborted")
-        self.done.set()
 
     # ------------------------------------------------------------------ logs and summary
     def _watch_touchdown(self, st, now: float, mt: float | None) -> None:
@@ -1065,6 +1115,8 @@ class MissionExecutor:
             "return_guard_actions": self.return_guard_actions,
             "return_proof": self.return_proof.to_dict(),
             "vehicles": {str(s): r for s, r in self.vehicle_results.items()},
+            "left_armed": {str(s): r for s, r in self.left_armed.items()},
+            "left_armed_with_pilot": {str(s): r for s, r in self.left_armed_with_pilot.items()},
             "positioning": {
                 "need": self.positioning_need.to_dict(),
                 "vehicles": {str(s): {"fix_types_seen": sorted(self.fixes_seen.get(s, ())),

@@ -944,7 +944,7 @@ class FleetLink:
             except asyncio.CancelledError:
                 raise
             except Exception as exc:  # MAVSDK ActionError/OffboardError/ParamError: reported per vehicle
-                res = CommandResult(sysid, st.name, name, False, str(exc) or type(exc).__name__, vehicle=st.label)
+                res = CommandResult(sysid, st.name, name, False, mavsdk_error(exc), vehicle=st.label)
         res.elapsed_s = time.monotonic() - t0
         self.event("command", sysid=sysid, command=name, ok=res.ok, error=res.error,
                    elapsed_ms=round(res.elapsed_s * 1000, 1))

@@ -27,12 +27,15 @@ GRID_S = 0.05  # common time grid of the fleet's truth, s
 
 @dataclass
 class Truth:
-    """One vehicle's truth: t (T,) epoch s, enu (T, 3) m in the mission frame, wind (T, 2) n/e m/s."""
+    """One vehicle's truth: t (T,) epoch s, enu (T, 3) m in the mission frame, wind (T, 2) n/e m/s;
+    ``armed_at_end``: whether its motors were armed in the last row (the simulator writes one as it
+    stops)."""
 
     sysid: int
     t: np.ndarray
     enu: np.ndarray
     wind: np.ndarray
+    armed_at_end: bool = False
 
 
 def read_truth(path: Path, sysid: int, mission: Mission) -> Truth:
@@ -44,7 +47,8 @@ def read_truth(path: Path, sysid: int, mission: Mission) -> Truth:
     e, n, _ = mission.frame.to_enu(col["lat"], col["lon"])
     wind = (np.stack([[float(r.get("wind_n") or 0.0) for r in rows], [float(r.get("wind_e") or 0.0) for r in rows]],
                      axis=1))
-    return Truth(sysid, col["t"], np.stack([e, n, -col["down"]], axis=1), wind)
+    armed = rows[-1].get("armed", "0") not in ("0", "", "False")
+    return Truth(sysid, col["t"], np.stack([e, n, -col["down"]], axis=1), wind, armed_at_end=armed)
 
 
 def _on_grid(truths: list[Truth]) -> tuple[np.ndarray, np.ndarray]:

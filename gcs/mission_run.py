@@ -22,6 +22,7 @@ from sitl.wind import CALM, WindSpec
 
 from .corrections import CorrectionsError, CorrectionsFeed, parse_source
 from .executor import MissionExecutor
+from .exit_codes import EXIT_ABORTED, EXIT_LEFT_ARMED, EXIT_OK, EXIT_PREFLIGHT
 from .fleet_file import FleetConfig, parse_fleet
 from .fleet_link import DRAIN_S, FleetLink
 from .mission_log import MissionLog
@@ -29,7 +30,6 @@ from .mission_plan import MissionPlan
 
 log = logging.getLogger("gcs.run")
 
-EXIT_OK, EXIT_ABORTED, EXIT_PREFLIGHT = 0, 4, 5
 LEAVE_DRAIN_S = 0.3  # s the link waits for MAVSDK calls under way when the operator leaves at once
 
 
@@ -191,5 +191,13 @@ async def fly(ex: MissionExecutor, *, preflight_wait: float = 30.0) -> FlightRes
     await ex.done.wait()
     summary = ex.summary()
     outcome = summary["outcome"] or "aborted"
-    return FlightResult(outcome, EXIT_OK if outcome == "completed" else EXIT_ABORTED, summary)
+    return FlightResult(outcome, exit_code_of(summary), summary)
+
+
+def exit_code_of(summary: dict) -> int:
+    """A flown run's exit code: any vehicle left armed wins (:data:`EXIT_LEFT_ARMED`, whatever the
+    outcome), then an abort or crash, then 0 for a completed mission."""
+    if summary.get("left_armed"):
+        return EXIT_LEFT_ARMED
+    return EXIT_OK if summary.get("outcome") == "completed" else EXIT_ABORTED
 

@@ -51,6 +51,7 @@ class OperatorSession:
         # rtk_base (start a simulated base), rtk (corrections source)
         self.positioning = positioning or {}
         self.executor: MissionExecutor | None = None
+        self.ended_armed: dict[int, str] = {}  # what the last flight left armed (kept after disconnecting)
         self.connection = "not connected"
         self.planning = False
         self.plan_progress = 0.0
@@ -114,6 +115,14 @@ class OperatorSession:
         if self.executor is None:
             return False
         return any(s.armed or s.in_air for s in self.executor.link.states.values())
+
+    @property
+    def left_armed(self) -> dict[int, str]:
+        """sysid -> why, for every vehicle the flight ended with armed (its pilot's ones too)."""
+        ex = self.executor
+        if ex is None:
+            return dict(self.ended_armed)
+        return {**ex.left_armed, **ex.left_armed_with_pilot}
 
     async def connect(self) -> MissionExecutor:
         if self.executor is not None:
@@ -205,6 +214,8 @@ class OperatorSession:
 
     async def _close(self) -> None:
         ex = self.executor
+        if ex is not None:
+            self.ended_armed = {**ex.left_armed, **ex.left_armed_with_pilot}
         if ex is not None and self.airborne and ex.phase not in ("returning", "landing", "aborting"):
             await ex.hand_over_to_failsafe("operator: quit")
             ex.log.event("quit", action="failsafe", sysids=[s for s, st in ex.link.states.items() if st.armed])

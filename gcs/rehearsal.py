@@ -9,8 +9,9 @@ start to as long before the end).  After a run its figures are taken from the si
 CSVs (:mod:`gcs.ground_truth`) and its summary.json.
 
 A run **fails** when, on ground truth, two vehicles came closer than 2 r_Q (their frames touch),
-a vehicle's centre came closer than r_Q to an obstacle's surface (it struck it), or a vehicle
-crashed.  An abort is not a failure: it is the safety rules doing their job, and the report
+a vehicle's centre came closer than r_Q to an obstacle's surface (it struck it), a vehicle
+crashed, or a vehicle the GCS brought down was still armed when the run ended (one left to its
+pilot or failsafe is not judged so).  An abort is not a failure: it is the safety rules doing their job, and the report
 counts aborts by rule.  A run that could not be flown (the runner ended without a result, or
 ran past its time limit) is an **error**.
 """
@@ -50,7 +51,6 @@ RANDOM_FAULTS: dict[str, str | None] = {
 }
 FAULT_WINDOW_S = 5.0
 RUN_SLACK_S = 240.0  # s a run may take beyond the plan's duration (boot, preflight, climb, return, landing)
-EXIT_REHEARSAL_FAILED = 6
 
 
 def max_parallel() -> int:
@@ -237,6 +237,12 @@ def judge_run(spec: RunSpec, result: dict, mp: MissionPlan, bundle: Path, condit
                             f"came {fig.min_clearance_m:.2f} m from the surface (r_Q {r_q:.2f} m)")
     for sysid, td in (s.get("crashed") or {}).items():
         failures.append(f"vehicle {sysid} crashed ({td.get('why')})")
+    with_pilot = s.get("left_armed_with_pilot") or {}
+    for tr in truths:  # judged on truth: a vehicle the GCS brought down must end disarmed
+        if tr.armed_at_end and str(tr.sysid) not in with_pilot:
+            failures.append(f"vehicle {tr.sysid} still armed at the end of the run"
+                            + (f" ({s['left_armed'][str(tr.sysid)]})" if str(tr.sysid) in (s.get("left_armed") or {})
+                               else ""))
     rec["failures"] = failures
     return rec
 

@@ -138,6 +138,11 @@ class TouchdownWatch:
         self.touchdowns.append(td)
         return td
 
+    def landed(self, sysid: int) -> bool:
+        """Whether the vehicle's latest touchdown was a landing and it has not flown since."""
+        last = next((td for td in reversed(self.touchdowns) if td.sysid == sysid), None)
+        return last is not None and not last.crashed and not self._tracks[sysid].flying
+
     def crashed(self) -> dict[int, Touchdown]:
         """sysid -> its (last) crash."""
         return {td.sysid: td for td in self.touchdowns if td.crashed}

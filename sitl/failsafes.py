@@ -13,7 +13,7 @@ class Failsafes:
 
     def _housekeeping(self, now: float, dt: float) -> None:
         # take-off finished -> flying; touchdown in LAND/RTL -> disarm after a short delay
-        if self.landed and self.armed:
+        if self.landed and self.armed and self.land_detector == "normal":
             if self.land_touch_time is not None and self.mode in (LAND, RTL) and now - self.land_touch_time > 1.0:
                 self.armed = False
                 self.statustext("Disarming motors")

@@ -12,6 +12,14 @@ launch for ``sitl``, on the mission clock for ``run --sim``).  Examples::
 sent that setpoint, and takes no GCS setpoint or mode command any more: only its own fence (or
 another failsafe of its own) ends it.
 
+Endings that do not disarm (from T on; inject them at 0 to cover the whole flight):
+``land-unsettled:2@0``: after touchdown its land detector never confirms the landing (as
+ArduCopter's did on real SITL in wind): it stays armed at idle on the ground in LAND or RTL,
+reports MAV_LANDED_STATE_LANDING, and refuses a GCS disarm (MAV_RESULT_FAILED), as ArduCopter
+refuses one while it may be flying; a forced disarm (param2 21196) is taken.
+``no-auto-disarm:2@0``: its land detector confirms the landing (ON_GROUND) but it never disarms
+by itself; a GCS disarm is accepted.
+
 Faults of the simulated RTK base station (``--rtk-base``) name no vehicle::
 
     rtk-loss@20+30               rtk-corrupt@10+20,pct=50
@@ -35,6 +43,8 @@ KINDS = {
     "motor-failure": {"duration": False, "keys": {}},
     "gust": {"duration": True, "keys": {"mps": 6.0, "dir": 0.0}},
     "flyaway": {"duration": False, "keys": {"dir": 90.0, "mps": 4.0}},
+    "land-unsettled": {"duration": False, "keys": {}},
+    "no-auto-disarm": {"duration": False, "keys": {}},
     "rtk-loss": {"duration": True, "keys": {}, "base": True},
     "rtk-corrupt": {"duration": True, "keys": {"pct": 50.0}, "base": True},
 }

@@ -150,7 +150,7 @@ class MavlinkProtocol:
             if p[0] >= 0.5:
                 self._ack(cmd, self._arm(force=int(p[1]) == 21196))
             else:
-                if self.landed or int(p[1]) == 21196:
+                if (self.landed and self.land_complete) or int(p[1]) == 21196:
                     self.armed = False
                     self.statustext("Disarming motors")
                     self._ack(cmd, M.MAV_RESULT_ACCEPTED)

@@ -37,7 +37,7 @@ class Telemetry:
     """Heartbeat and streams (mixin)."""
 
     def _landed_state(self) -> int:
-        if self.landed:
+        if self.landed and self.land_complete:
             return mavlink.MAV_LANDED_STATE_ON_GROUND
         if self.target_kind == "takeoff":
             return mavlink.MAV_LANDED_STATE_TAKEOFF

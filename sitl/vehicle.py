@@ -117,6 +117,12 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence, Si
     def clock(self) -> float:
         return time.monotonic() * self.speedup
 
+    @property
+    def land_complete(self) -> bool:
+        """ArduCopter's ``ap.land_complete``: on the ground and its land detector agrees (the
+        ``land-unsettled`` fault keeps it from agreeing)."""
+        return self.landed and self.land_detector != "land-unsettled"
+
     def now(self) -> float:
         """Seconds since this process booted the simulated firmware."""
         return self.clock() - self.t0
@@ -142,6 +148,7 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence, Si
         self._rtl_alt: float | None = None
         self.land_touch_time = None
         self.armed_idle_since = None
+        self.land_detector = "normal"    # or the faults "land-unsettled", "no-auto-disarm"
         self.intervals: dict[int, float] = {}   # msg id -> interval s (streams off until asked)
         self.next_send: dict[int, float] = {}
         self.last_hb = -1.0
@@ -291,6 +298,8 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence, Si
             self._set_mode(MODE_BY_NAME.get(str(f.params["mode"]).upper(), LOITER))
         elif k == "low-battery":
             self.battery.override_pct = float(f.params["pct"])
+        elif k in ("land-unsettled", "no-auto-disarm"):
+            self.land_detector = k
         elif k == "motor-failure":
             self.motor_failed = True
             self.statustext("Motor 1 failure", 1)

@@ -7,8 +7,8 @@ import argparse
 import os
 from pathlib import Path
 
-EXIT_OK, EXIT_BAD_INPUT, EXIT_INFEASIBLE, EXIT_ABORTED, EXIT_PREFLIGHT = 0, 2, 3, 4, 5
-EXIT_SIGINT, EXIT_SIGTERM = 130, 143  # left at once on a second signal (128 + signal number)
+from ..exit_codes import (EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_INFEASIBLE, EXIT_OK,  # noqa: F401 - the CLI's names
+                          EXIT_PREFLIGHT, EXIT_SIGINT, EXIT_SIGTERM)
 
 
 class BadInput(ValueError):

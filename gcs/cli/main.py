@@ -1,7 +1,6 @@
 """``formation-gcs`` command line: plan, sitl, run, tui, rehearse, report, logs, site, keys.
 
-Exit codes: 0 success, 2 bad input (mission or arguments), 3 plan infeasible, 4 mission aborted,
-5 preflight refused.
+Exit codes (:mod:`gcs.exit_codes`, listed in the help).
 """
 
 from __future__ import annotations
@@ -16,11 +15,13 @@ from ..corrections import CorrectionsError
 from ..fleet_link import ConnectionOpenError
 from ..plan_bundle import PlanBundleError
 from . import keys, logs, plan, rehearse, report, run, site, sitl, tui
-from .common import EXIT_BAD_INPUT, BadInput
+from ..exit_codes import EXIT_BAD_INPUT, EXIT_SIGINT, exit_codes_text
+from .common import BadInput
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="formation-gcs", description=__doc__,
+    ap = argparse.ArgumentParser(prog="formation-gcs", description=__doc__.split("Exit codes")[0].strip(),
+                                 epilog="exit codes:\n" + exit_codes_text(),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = ap.add_subparsers(dest="command", required=True)
     for mod in (plan, sitl, run, tui, rehearse, report, logs, site, keys):
@@ -41,4 +42,4 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 130
+        return EXIT_SIGINT

@@ -120,7 +120,8 @@ def _print_report(report: dict, out: Path) -> None:
 
 def _cmd_rehearse(args) -> int:
     from ..fleet_link import exit_now_if_left_alive
-    from ..rehearsal import EXIT_REHEARSAL_FAILED, max_parallel, plan_runs, rehearse, write_report
+    from ..exit_codes import EXIT_REHEARSAL_FAILED, EXIT_SIGINT
+    from ..rehearsal import max_parallel, plan_runs, rehearse, write_report
 
     check_plan_arguments(args)
     if args.runs < 1:
@@ -156,7 +157,7 @@ def _cmd_rehearse(args) -> int:
     except KeyboardInterrupt:
         progress.close()
         print("interrupted: the runs under way were aborted and landed", file=sys.stderr)
-        return 130
+        return EXIT_SIGINT
     progress.close()
     report = write_report(out, mp, bundle, records, conditions, faults=faults, seed=args.seed, parallel=parallel,
                           wall_s=time.monotonic() - t0)

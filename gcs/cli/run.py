@@ -4,8 +4,10 @@ Plans the mission (or checks the approved plan bundle of ``--plan DIR``), then f
 simulated fleet (``--sim``, in the day's ``--wind``/``--gnss``/``--battery``) or the vehicles of
 a fleet file (``--fleet``): preflight, take-off, the mission, return.  It says what it does as it
 flies (a line per phase and transition, a live status line on a terminal; ``--quiet``: only the
-report; ``--json``: one JSON event per line on stdout).  Exit 0 completed, 4 aborted (the
-reason printed), 5 preflight refused, 2 bad input, 130/143 left at once on a second SIGINT/SIGTERM.
+report; ``--json``: one JSON event per line on stdout).  Exit 0 completed (every vehicle landed
+and disarmed), 4 aborted (the reason printed), 5 preflight refused, 2 bad input, 7 a vehicle left
+armed (whatever the outcome: named first in the report), 130/143 left at once on a second
+SIGINT/SIGTERM (:mod:`gcs.exit_codes`).
 A signal in flight aborts (hold, then the mission's abort action) and waits for the vehicles to
 come down; a second one leaves at once (each vehicle's own GCS failsafe then brings it home; with
 ``--sim`` the simulated vehicles fly on until they have landed).  When nothing is airborne a
@@ -32,6 +34,10 @@ def _print_result(res, mp, log_dir, out=sys.stdout) -> None:
     print = functools.partial(builtins.print, file=out)  # noqa: A001 - every line of the report to ``out``
     s = res.summary
     print(f"mission {mp.mission.name}: {res.outcome.upper()}")
+    for sysid, what in s.get("left_armed", {}).items():
+        print(f"  STILL ARMED: vehicle {sysid}: {what}")
+    for sysid, what in s.get("left_armed_with_pilot", {}).items():
+        print(f"  STILL ARMED (with its pilot): vehicle {sysid}: {what}")
     for sysid, td in s.get("crashed", {}).items():
         where = f"({td['enu'][0]:.1f}, {td['enu'][1]:.1f}) m" if td.get("enu") else "unknown place"
         when = f"t {td['mission_t']:.1f} s" if td.get("mission_t") is not None else "before the mission clock"

@@ -36,7 +36,9 @@ def _cmd_tui(args) -> int:
                                 "refuse_params": refusals_from(args)}, plan=plan, bundle=args.plan,
                    replan=args.replan, conditions=conditions, rehearsals=args.rehearsals)
     app.run()
-    return 0
+    from ..exit_codes import EXIT_LEFT_ARMED, EXIT_OK
+
+    return EXIT_LEFT_ARMED if app.session.left_armed else EXIT_OK
 
 
 def register(sub) -> None:

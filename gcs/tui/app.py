@@ -228,7 +228,8 @@ class FormationApp(App):
         bar.set_class(vm.planning, "busy")
         if vm.planning:
             bar.update(progress=vm.plan_progress)
-        self.title = f"formation-gcs - {vm.phase.upper()}" + (" - ABORTED" if vm.abort_reason else "")
+        self.title = (f"formation-gcs - {vm.phase.upper()}" + (" - ABORTED" if vm.abort_reason else "")
+                      + (" - STILL ARMED" if vm.left_armed else ""))
 
     def on_flight_event(self, kind: str, record: dict) -> None:
         log_widget = self._events
@@ -353,7 +354,14 @@ class FormationApp(App):
 
     @work(group="quit", exclusive=True)
     async def action_quit_safely(self) -> None:
-        if self.session.airborne:
+        armed = self.session.left_armed
+        if armed:
+            ok = await self.push_screen_wait(ConfirmScreen(
+                f"The flight left {len(armed)} vehicle(s) STILL ARMED ({', '.join(str(s) for s in sorted(armed))}). "
+                "Disarm them from their controllers before anyone approaches. Quit anyway?"))
+            if not ok:
+                return
+        elif self.session.airborne:
             ok = await self.push_screen_wait(ConfirmScreen(
                 "Vehicles are AIRBORNE. Quit anyway? They hold together, then their own failsafe brings them home one by one."))
             if not ok:

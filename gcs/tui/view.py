@@ -69,6 +69,7 @@ class ViewModel:
     preflight: list[CheckRow] = field(default_factory=list)
     abort_reason: str | None = None
     outcome: str | None = None
+    left_armed: list[str] = field(default_factory=list)  # "vehicle: why" for each vehicle the run left armed
     planning: bool = False
     plan_progress: float = 0.0
     plan_status: str = ""
@@ -142,6 +143,10 @@ def build_view(name: str, mp: MissionPlan | None, link=None, executor=None, *, c
         if executor.preflight_report is not None:
             vm.preflight = [CheckRow(i.vehicle, i.name, i.ok, i.reason) for i in executor.preflight_report.items]
         vm.abort_reason, vm.outcome = executor.abort_reason, executor.outcome
+        for s, why in {**executor.left_armed, **executor.left_armed_with_pilot}.items():
+            st = link.states.get(s) if link is not None else None
+            now_ = "; now DISARMED" if st is not None and st.armed is False else ""
+            vm.left_armed.append(f"{st.label if st is not None else s}: {why}{now_}")
         vm.positioning_need = executor.positioning_need.describe()
         vm.positioning_hold = executor.monitor.positioning_hold
         if feed is not None:

@@ -271,9 +271,11 @@ class SafetyPanel(Static):
         out.append("max pair dist  ", style="bold")
         out.append(self._bar(pair, vm.d_com, st if math.isfinite(pair) else DIM, w))
         out.append(f" {_num(pair, '{:.1f}', ' m'):>7} (d_com {vm.d_com:.0f} m)\n", style=st if math.isfinite(pair) else DIM)
+        for line in vm.left_armed:  # stays for the session: the run left this vehicle armed
+            out.append(f"STILL ARMED - {line}\n", style="bold white on red")
         if vm.abort_reason:
             out.append(f"ABORT: {vm.abort_reason}\n", style="bold white on red")
-        elif vm.outcome == "completed":
+        elif vm.outcome == "completed" and not vm.left_armed:
             out.append("MISSION COMPLETED\n", style="bold black on green")
         out.append(f"plan: {vm.plan_status or ('planning...' if vm.planning else 'none')}   link: {vm.connection}\n",
                    style=DIM)

@@ -19,6 +19,7 @@ BATTERY_MIN_PCT = 10.0
 # SIM_GPS1_ACC (m): the accuracy ArduPilot SITL's simulated GPS *reports* for each GNSS class; its
 # positions keep no horizontal error whatever the class (the simulated fleet's receivers do)
 ARDUPILOT_GPS_ACC = {"ideal": 0.03, "standalone": 1.2, "dgps": 0.7}
+WIND_FULL_ALT_M = 1.0  # m above the ground from which ArduPilot SITL's wind blows at full speed (below: square law)
 
 
 class ConditionsError(ValueError):
@@ -69,8 +70,13 @@ class Conditions:
     def ardupilot_params(self) -> tuple[dict[str, float], list[str]]:
         """ArduPilot SITL parameters for these conditions, and notes on what it cannot model.
 
-        SIM_WIND_DIR is where the wind comes from, like --wind; SIM_WIND_T 1 keeps the speed the
-        same at every height (ArduPilot's default square law would weaken it below 60 m).  It has
+        SIM_WIND_DIR is where the wind comes from, like --wind.  SIM_WIND_T 0 with SIM_WIND_T_ALT
+        1 m: the full speed from 1 m above the ground up (ArduPilot's default 60 m would weaken it
+        where the formation flies), falling as the square root of height to none at the ground.
+        With the full wind on a landed airframe (SIM_WIND_T 1) SITL adds its drag to the
+        accelerometer but no ground friction to balance it, so ArduCopter's land detector (at
+        most 1 m/s^2) never confirmed a landing: measured, all three vehicles sat armed in RTL
+        after the three-gap mission in 6 m/s, refusing a GCS disarm.  It has
         no discrete gusts: their share goes into SIM_WIND_TURB (half the gust increment as one
         more sigma, so gusts reach about G at two sigma)."""
         if self.gnss not in ARDUPILOT_GPS_ACC:
@@ -88,7 +94,7 @@ class Conditions:
             notes.append(f"ArduPilot SITL has no discrete gusts: gust={w.gust:g} is folded into SIM_WIND_TURB "
                          f"{turb:.2f} m/s")
         params = {"SIM_WIND_SPD": w.speed, "SIM_WIND_DIR": w.from_deg, "SIM_WIND_TURB": round(turb, 3),
-                  "SIM_WIND_T": 1, "SIM_GPS1_ACC": ARDUPILOT_GPS_ACC[self.gnss]}
+                  "SIM_WIND_T": 0, "SIM_WIND_T_ALT": WIND_FULL_ALT_M, "SIM_GPS1_ACC": ARDUPILOT_GPS_ACC[self.gnss]}
         return params, notes
 
     def to_dict(self) -> dict:

@@ -67,6 +67,41 @@ def test_alignment_mission_flies_on_real_arducopter_sitl(tmp_path):
     check_tlogs(log)  # the real firmware's traffic, both ways, in each vehicle's .tlog
 
 
+SHIPPED = ["bridge-alignment", "bridge-rotation", "bridge-shrink", "bridge-two-gaps", "bridge-three-gaps"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", SHIPPED)
+def test_every_shipped_mission_completes_and_ends_disarmed_on_real_sitl_in_wind(name, tmp_path):
+    """Issue 31: in 6 m/s wind (turbulence 2) on real arducopter every shipped mission completes
+    and every vehicle ends on the ground disarmed, by the firmware's own word (its last
+    heartbeat in the telemetry CSV), and the run exits 0.  Before the wind profile stopped at
+    the ground (sitl/conditions.py) the three-gap mission left all three armed in RTL."""
+    from sitl.fleet import find_arducopter
+
+    binary = find_arducopter()
+    if binary is None:
+        pytest.skip("no ArduPilot SITL: put arducopter on PATH or set ARDUPILOT_SITL to run this test")
+    mission = str(ROOT / "missions" / f"{name}.yaml")
+    fleet_file, log = tmp_path / "fleet.yaml", tmp_path / "log"
+    with sitl_cli(mission, fleet_file, "--ardupilot", binary, "--wind", "6@200,turb=2"):
+        assert fleet_file.exists(), "the SITL fleet never became ready"
+        run = subprocess.run([sys.executable, "-m", "gcs.cli", "run", mission, "--fleet", str(fleet_file),
+                              "--log", str(log), "--preflight-wait", "120", "--quiet"], cwd=ROOT,
+                             capture_output=True, text=True, timeout=900)
+    assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
+    summary = json.loads((log / "summary.json").read_text())
+    assert summary["outcome"] == "completed" and not summary["crashed"] and summary["left_armed"] == {}
+    assert all(v.startswith("landed, disarmed") for v in summary["vehicles"].values()), summary["vehicles"]
+    for sysid in (1, 2, 3):
+        with open(log / f"telemetry-{sysid}.csv") as fh:
+            last = [r for r in csv.DictReader(fh) if r["armed"] in ("True", "False")][-1]
+        assert last["armed"] == "False" and last["landed"] == "ON_GROUND", (sysid, last)
+    from planning.mission import load_mission
+
+    assert summary["min_separation_m"] >= 2 * load_mission(mission).constraints.r_q
+
+
 @pytest.mark.slow
 def test_solo_shaped_sitl_fleet_all_system_id_1_on_mavlink1_flies_the_alignment_mission(tmp_path):
     """``sitl --ardupilot --firmware solo``: three real arducopter instances, every one system id
@@ -127,7 +162,8 @@ def test_the_days_wind_is_ardupilot_sitls_own_parameters(tmp_path):
     if binary is None:
         pytest.skip("no ArduPilot SITL: put arducopter on PATH or set ARDUPILOT_SITL to run this test")
     fleet_file = tmp_path / "fleet.yaml"
-    want = {"SIM_WIND_SPD": 5.0, "SIM_WIND_DIR": 270.0, "SIM_WIND_T": 1.0, "SIM_GPS1_ACC": 1.2}
+    want = {"SIM_WIND_SPD": 5.0, "SIM_WIND_DIR": 270.0, "SIM_WIND_T": 0.0, "SIM_WIND_T_ALT": 1.0,
+            "SIM_GPS1_ACC": 1.2}
     with sitl_cli(MISSION, fleet_file, "--ardupilot", binary, "--wind", "5@270,gust=8", "--gnss", "standalone") as p:
         assert fleet_file.exists(), "the SITL fleet never became ready"
         lines = []

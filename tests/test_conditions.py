@@ -79,7 +79,8 @@ def test_battery_takes_off_at_the_days_charge():
 def test_conditions_as_ardupilot_parameters():
     params, notes = Conditions.parse("5@270,gust=8", "standalone").ardupilot_params()
     assert params["SIM_WIND_SPD"] == 5.0 and params["SIM_WIND_DIR"] == 270.0  # ArduPilot's DIR is "coming from"
-    assert params["SIM_WIND_T"] == 1 and params["SIM_GPS1_ACC"] == 1.2
+    # full speed from 1 m up, square law below it: no wind drag on a landed airframe
+    assert params["SIM_WIND_T"] == 0 and params["SIM_WIND_T_ALT"] == 1.0 and params["SIM_GPS1_ACC"] == 1.2
     assert params["SIM_WIND_TURB"] == pytest.approx(math.hypot(0.75, 1.5), abs=1e-3)
     assert "no discrete gusts" in notes[0]
     with pytest.raises(ConditionsError, match="100 % at start"):

@@ -89,7 +89,7 @@ PARAM_NAMES = {
     "gcs_sysid": ("MAV_GCS_SYSID", "SYSID_MYGCS"),
 }
 INT_PARAMS = {"sysid", "gcs_sysid", "FS_GCS_ENABLE", "RTL_ALT", "LAND_SPEED", "RTL_SPEED", "FENCE_ENABLE", "FENCE_TYPE",
-              "FENCE_ACTION", "FENCE_TOTAL"}
+              "FENCE_ACTION", "FENCE_TOTAL", "BATT_FS_LOW_ACT", "BATT_FS_CRT_ACT"}
 FENCE_S = 20.0     # s a fence upload or download may take (MAVSDK's mission transfer retries on its own)
 DRAIN_S = 3.0      # s a closing link waits for MAVSDK calls under way (its command timeout x retries)
 DESTROY_S = 3.0    # s a closing link waits for Mavsdk.destroy()

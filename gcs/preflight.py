@@ -26,6 +26,7 @@ from planning.return_proof import ReturnParams, ReturnProof, choose_return
 
 from . import fence_point
 from .autopilot import Autopilot
+from .brake_hover import hover_end
 from .fleet_link import FleetLink, VehicleLink, mavsdk_error
 from .mission_plan import MissionPlan
 from .tasks import with_timeout
@@ -213,6 +214,24 @@ async def set_signing(v: VehicleLink) -> CheckItem:
                      "may hold another key, be armed, or not keep keys)", v.sysid, label)
 
 
+async def brake_hover_item(v: VehicleLink, mp: MissionPlan, proof: ReturnProof) -> CheckItem:
+    """What the vehicle does if the GCS dies in a brake window (:mod:`gcs.brake_hover`): red when
+    its own low-battery failsafe would then climb it into the overhead."""
+    actions = []
+    for key in ("BATT_FS_LOW_ACT", "BATT_FS_CRT_ACT"):
+        try:
+            actions.append(int((await with_timeout(v.get_param(key), 8.0))[1]))
+        except Exception:  # noqa: BLE001 - said as "not readable" in the item
+            actions.append(None)
+    x = mp.mission.execution
+    end = hover_end(v.sysid, v.state.label, proof.brake_windows, float(mp.trajectories.t[0]), v.state.battery_pct,
+                    x.battery_use_pct_per_min, x.battery_critical_pct, *actions)
+    v.fleet.event("brake_hover", sysid=v.sysid, vehicle=v.state.label, minutes=round(end.minutes, 1),
+                  battery_at_window_pct=round(end.battery_at_window_pct, 1), low_action=end.low_action,
+                  critical_action=end.critical_action, windows_s=[list(w) for w in end.windows])
+    return CheckItem("GCS lost under the deck", not end.climbs, end.describe(), v.sysid, v.state.label)
+
+
 async def configure_vehicles(link: FleetLink, mp: MissionPlan, proof: ReturnProof | None = None) -> list[CheckItem]:
     """Set and verify each vehicle's GCS id, failsafe and return parameters (all vehicles at once):
     RTL_ALT and FS_GCS_TIMEOUT per slot as the return proof chose them; then its fence, when the
@@ -237,6 +256,8 @@ async def configure_vehicles(link: FleetLink, mp: MissionPlan, proof: ReturnProo
                 ("FS_GCS_TIMEOUT", proof.fs_gcs_timeouts[slot], False), ("GUID_TIMEOUT", x.guid_timeout, False),
                 ("RTL_ALT", proof.heights[slot] * 100.0, True), ("RTL_SPEED", x.return_speed * 100.0, False)]
         items += [await _set_verified(v, key, value, required) for key, value, required in want]
+        if proof.brake_windows:
+            items.append(await brake_hover_item(v, mp, proof))
         if fence is not None:
             items += await set_fence(v, fence)
         return items

@@ -90,6 +90,10 @@ class ProgressPrinter:
             return f"phase {shown}" + (f" ({r['reason']})" if r.get("reason") else "")
         if kind == "preflight":
             return "preflight GO" if r.get("ok") else f"preflight NO: {len(r.get('failures', []))} item(s) red"
+        if kind == "brake_hover":  # said before take-off: what a dead GCS under the deck leaves to each pilot
+            return (f"if the GCS dies under the deck (plan {', '.join(f'{a:.1f}-{b:.1f}' for a, b in r['windows_s'])} s), "
+                    f"{r['vehicle']} brakes and hovers for its own pilot: about {r['minutes']:.0f} min, then "
+                    f"BATT_FS_LOW_ACT {r['low_action'] if r['low_action'] is not None else 'unknown'}")
         if kind == "transition":
             return (f"{r.get('point')} of the {r.get('shape')} at {r.get('gap')}: {r.get('actual', math.nan):.1f} s "
                     f"(planned {r.get('planned', math.nan):.1f} s)")
@@ -125,6 +129,10 @@ class ProgressPrinter:
             return f"SAFETY {r.get('rule')}: {r.get('message')}"
         if kind == "abort":
             return f"ABORT ({r.get('rule')}): {r.get('reason')}"
+        if kind == "disarm":
+            return (f"{r.get('vehicle')}: still armed on the ground: disarmed by the GCS" if r.get("ok") else
+                    f"{r.get('vehicle')}: still armed on the ground: disarm REFUSED ({r.get('error')}), attempt "
+                    f"{r.get('attempt')}")
         if kind in ("crash", "fault_injected", "down"):
             return f"{kind.replace('_', ' ')}: " + ", ".join(f"{k}={v}" for k, v in r.items() if k not in ("t", "kind"))
         return None

@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -141,3 +142,81 @@ def killed(mission_path: str, t: float, out: Path, fast: bool, wait_s: float = 2
         return judge(d / "truth", load_mission(mission_path), since, wait_s=wait_s)
 
 
+
+
+def _truths(truth_dir: Path, mission, n: int = 3) -> list[dict]:
+    """Every vehicle's truth so far (a line being written as it is read is retried)."""
+    for _ in range(20):
+        try:
+            return [load_truth(truth_dir / f"truth-{k}.csv", mission.frame) for k in range(1, n + 1)]
+        except (ValueError, KeyError, FileNotFoundError):
+            time.sleep(0.2)
+    return [load_truth(truth_dir / f"truth-{k}.csv", mission.frame) for k in range(1, n + 1)]
+
+
+def killed_under_the_deck(mission_path: str, out: Path, *, into_window_s: float = 2.0, hover_s: float = 10.0,
+                          pilot_mode: str = "LAND") -> dict:
+    """The GCS SIGKILLed ``into_window_s`` into the first brake window its preflight named (the
+    ``brake_hover`` events): every vehicle should brake and hover under the deck on its own GCS
+    failsafe (FS_GCS_ENABLE 7); ``hover_s`` after the last one braked, each vehicle's pilot
+    switches it to ``pilot_mode`` (the simulated ``mode-change`` fault on its control socket).
+    Judged on ground truth from the kill (:func:`judge`), plus: seconds from the kill to each
+    vehicle's BRAKE, its horizontal drift while braking (m), the modes it flew before its pilot
+    acted, and the preflight's words."""
+    import yaml
+
+    from sitl.fleet import send_control
+
+    d = out / "under-the-deck"
+    d.mkdir(parents=True, exist_ok=True)
+    fleet_file, log = d / "fleet.yaml", d / "log"
+    args = ["--truth-dir", str(d / "truth"), "--ready-delay", "1"]
+    for prm in SIM_FAST:
+        args += ["--sim-param", prm]
+    mission = load_mission(mission_path)
+    with sitl_cli(mission_path, fleet_file, *args) as sitl:
+        if not fleet_file.exists():
+            return {"error": "the sitl fleet never became ready",
+                    "output": sitl.stdout.read() if sitl.poll() is not None else "(still starting)"}
+        run = subprocess.Popen([sys.executable, "-m", "gcs.cli", "run", mission_path, "--fleet", str(fleet_file),
+                                "--log", str(log)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                               text=True)
+        deadline = time.monotonic() + 300
+        said = []
+        while not said and time.monotonic() < deadline and run.poll() is None:
+            said = [e for e in _events(log) if e["kind"] == "brake_hover"]
+            time.sleep(0.2)
+        if not said:
+            return _never_reached(run, math.nan)
+        window = said[0]["windows_s"][0]
+        since = _wait_mission_time(log, run, window[0] + into_window_s)
+        if since is None:
+            return _never_reached(run, window[0] + into_window_s)
+        run.kill()  # SIGKILL: no abort, no command, nothing more from the GCS
+        run.wait(10)
+        events = _events(log)
+        wait_until = time.monotonic() + 60
+        while True:
+            truths = _truths(d / "truth", mission)
+            if all(tr["mode"][-1] == "BRAKE" for tr in truths) or time.monotonic() > wait_until:
+                break
+            time.sleep(0.5)
+        braked = [float(tr["t"][(tr["t"] >= since) & (tr["mode"] == "BRAKE")][0])
+                  if ((tr["t"] >= since) & (tr["mode"] == "BRAKE")).any() else math.nan for tr in truths]
+        time.sleep(hover_s)
+        t_pilot = time.time()
+        replies = [send_control(v["control"], f"inject mode-change:{v['sysid']}@0,mode={pilot_mode}")
+                   for v in yaml.safe_load(fleet_file.read_text())["vehicles"]]
+        res = judge(d / "truth", mission, since, wait_s=120)
+        truths = _truths(d / "truth", mission)
+    drift, modes = [], []
+    for tr, b in zip(truths, braked):
+        m = (tr["t"] >= b) & (tr["t"] <= t_pilot)
+        p = tr["enu"][m][:, :2] if m.any() else np.zeros((1, 2))
+        drift.append(float(np.linalg.norm(p - p[0], axis=1).max()))
+        modes.append(sorted(set(tr["mode"][(tr["t"] >= since) & (tr["t"] <= t_pilot)])))
+    res.update(window_s=window, killed_at_clock_s=window[0] + into_window_s,
+               braked_after_s=[b - since for b in braked], hover_drift_m=drift, modes_before_pilot=modes,
+               pilot_replies=replies, said=said, preflight=[e for e in events if e["kind"] == "preflight_item"],
+               final_armed=[int(tr["armed"][-1]) for tr in truths], final_landed=[int(tr["landed"][-1]) for tr in truths])
+    return res

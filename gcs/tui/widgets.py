@@ -307,6 +307,9 @@ class SafetyPanel(Static):
         for who, n in groups.items():
             out.append("✔ ", style=GREEN)
             out.append(f"{who}: {n} check{'s' if n > 1 else ''} green\n")
+        for c in vm.preflight:  # before take-off: what a dead GCS under the deck leaves to each pilot
+            if c.ok and c.name == "GCS lost under the deck":
+                out.append(f"{c.who}: {c.reason}\n", style=AMBER)
         return out
 
 

@@ -1,0 +1,54 @@
+"""The GCS dies under the bridge deck: the vehicles brake and hover for their pilots (issue 31, item 2).
+
+Before take-off preflight says, per vehicle, which plan windows hold it in BRAKE, how long it can
+hover there and what its own battery failsafe then does; an RTL battery failsafe (it would climb
+into the deck) is refused by name.  Flown: the simulated fleet, the GCS SIGKILLed inside the
+window, judged on ground truth until each vehicle's pilot lands it."""
+
+from __future__ import annotations
+
+import math
+
+from gcs.brake_hover import hover_end
+
+from .return_flights import ROOT, killed_under_the_deck
+
+MISSION = str(ROOT / "missions" / "bridge-alignment.yaml")
+
+
+def test_hover_end_figures_and_the_battery_failsafe_that_would_climb_into_the_deck():
+    # 99 % at take-off, the last window ends at plan 29.6 s (plan starts at -8 s, one minute of
+    # take-off allowed): 99 - 5 * (37.6 + 60) / 60 = 90.9 % left, 14.2 min down to 20 %
+    e = hover_end(1, "solo-1", [(21.6, 29.6)], -8.0, 99.0, 5.0, 20.0, 0, 0)
+    assert math.isclose(e.battery_at_window_pct, 99.0 - 5.0 * 97.6 / 60.0)
+    assert math.isclose(e.minutes, (e.battery_at_window_pct - 20.0) / 5.0)
+    assert not e.climbs and "hovers on until the battery is flat, and falls" in e.describe()
+    for climbing in (2, 3, 6):
+        bad = hover_end(1, "solo-1", [(21.6, 29.6)], -8.0, 99.0, 5.0, 20.0, 1, climbing)
+        assert bad.climbs and "climbs into the overhead" in bad.describe() and "(1 LAND, 0 none)" in bad.describe()
+    assert not hover_end(1, "solo-1", [(21.6, 29.6)], -8.0, 99.0, 5.0, 20.0, 1, 1).climbs
+
+
+def test_gcs_killed_under_the_deck_leaves_them_braking_until_their_pilots_land_them(tmp_path):
+    r = killed_under_the_deck(MISSION, tmp_path, into_window_s=2.0, hover_s=10.0, pilot_mode="LAND")
+    assert "error" not in r, r.get("error", "") + r.get("output", "")
+    # said before take-off, for every vehicle: the window, the hover, the battery failsafe
+    said = {e["sysid"]: e for e in r["preflight"] if e["name"] == "GCS lost under the deck"}
+    assert sorted(said) == [1, 2, 3] and all(e["ok"] for e in said.values())
+    assert all("min of hover" in e["reason"] and "BATT_FS_LOW_ACT 0" in e["reason"] for e in said.values())
+    assert all(h["minutes"] > 5.0 for h in r["said"])
+    timeouts = {e["sysid"]: float(e["reason"].split()[1]) for e in r["preflight"]
+                if e["name"] == "param FS_GCS_TIMEOUT"}
+    # every vehicle braked on its own failsafe, after its own (staggered) FS_GCS_TIMEOUT, and did
+    # nothing else until its pilot acted: no RTL, no climb toward the deck
+    for k, after in enumerate(r["braked_after_s"]):
+        assert timeouts[k + 1] - 1.0 <= after <= timeouts[k + 1] + 3.0, (k + 1, after, timeouts)
+        assert set(r["modes_before_pilot"][k]) <= {"GUIDED", "BRAKE"}, r["modes_before_pilot"]
+        assert r["hover_drift_m"][k] <= 0.5, r["hover_drift_m"]
+    assert r["max_rise_m"] <= 0.5, r["max_rise_m"]
+    # ground truth from the kill until all were down: apart, clear of the deck and the piers,
+    # landed and disarmed where their pilots put them down
+    assert r["min_separation_m"] >= 2 * 0.5 and r["min_clearance_m"] >= 0.5, r
+    assert all(reply.startswith("ok") for reply in r["pilot_replies"]), r["pilot_replies"]
+    assert r["all_down"] and r["final_armed"] == [0, 0, 0] and r["final_landed"] == [1, 1, 1], r
+    assert r["max_drift_m"] <= 5.0  # landed under where they hovered (it flew on 0.5 s, then braked)

@@ -15,12 +15,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import signal
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -50,27 +47,15 @@ def fly_sim(mission: str, wind: str, out: Path) -> dict:
 
 
 def fly_sitl(mission: str, wind: str, out: Path, binary: str) -> dict:
+    from tests.sitl_cli import sitl_cli
+
     log, fleet = out / f"sitl-{mission}", out / f"fleet-{mission}.yaml"
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    sitl = subprocess.Popen([sys.executable, "-m", "gcs.cli", "sitl", f"missions/{mission}.yaml", "--ardupilot", binary,
-                             "--fleet-out", str(fleet), "--wind", wind], cwd=ROOT, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.monotonic() + 300
-        while not fleet.exists() and sitl.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.5)
+    with sitl_cli(ROOT / "missions" / f"{mission}.yaml", fleet, "--ardupilot", binary, "--wind", wind, ready_s=300):
         if not fleet.exists():
             raise RuntimeError(f"{mission}: the SITL fleet never became ready")
         p = _cli("run", f"missions/{mission}.yaml", "--fleet", str(fleet), "--log", str(log), "--quiet",
                  "--preflight-wait", "120")
-        return figures(log, p.returncode)
-    finally:
-        sitl.send_signal(signal.SIGTERM)
-        try:
-            sitl.wait(30)
-        except subprocess.TimeoutExpired:
-            sitl.kill()
-            sitl.wait()
+    return figures(log, p.returncode)
 
 
 def _f(v, fmt: str) -> str:

@@ -190,6 +190,34 @@ def test_bad_rtk_input_is_one_line_and_exit_2(tmp_path, mission_path):
         assert len(lines) == 1 and text in lines[0] and "Traceback" not in r.stderr, (extra, r.stderr)
 
 
+def test_rtk_refusals_through_the_cli_are_one_line_exit_2_and_nothing_armed(tmp_path, mission_path, base):
+    """Issue 26, item 4: a caster refusing the credentials (401), one without the mountpoint,
+    and nothing listening, each through ``run --sim --rtk``: exit 2, one line naming what is
+    wrong, the password never printed, and no vehicle ever armed (ground truth)."""
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    host = base.url.split("@", 1)[1].rsplit("/", 1)[0]  # 127.0.0.1:PORT
+    cases = {"401": (f"ntrip://sim:s3cret-pw@{host}/SIM", "401"),
+             "mountpoint": (f"ntrip://sim:sim@{host}/NOWHERE", "'NOWHERE' is not in the caster's source table"),
+             "nobody": ("ntrip://sim:s3cret-pw@127.0.0.1:9/SIM", "refused")}
+    procs = {}
+    for name, (url, _) in cases.items():
+        cmd = [sys.executable, "-m", "gcs.cli", "run", str(mission_path("bridge-alignment")), "--sim", "--quiet",
+               "--ready-delay", "1", "--rtk", url, "--log", str(tmp_path / name / "log"),
+               "--truth-dir", str(tmp_path / name / "truth")]
+        procs[name] = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                       text=True)
+    for name, p in procs.items():
+        out, err = p.communicate(timeout=240)
+        assert p.returncode == 2, (name, out[-500:], err[-800:])
+        lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("WARNING")]
+        assert len(lines) == 1 and lines[0].startswith("error: ") and cases[name][1] in lines[0], (name, err)
+        assert "s3cret-pw" not in out + err and "Traceback" not in err, (name, err)
+        truths = sorted((tmp_path / name / "truth").glob("truth-*.csv"))
+        assert len(truths) == 3, (name, truths)
+        for truth in truths:
+            assert not any(float(a) for a in load_truth(truth, LocalFrame(*HOME[:3]))["armed"]), (name, truth)
+
+
 @pytest.mark.slow
 def test_the_issue_flights_on_ground_truth(tmp_path, mission_path, planned):
     """Three flights at once (distinct ports): standalone GPS refused at preflight (exit 5), naming

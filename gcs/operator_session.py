@@ -216,6 +216,9 @@ class OperatorSession:
         ex = self.executor
         if ex is not None:
             self.ended_armed = {**ex.left_armed, **ex.left_armed_with_pilot}
+            for s, st in ex.link.states.items():  # quitting in the air leaves them armed too: the TUI exits 7
+                if st.armed and s not in self.ended_armed:
+                    self.ended_armed[s] = f"{st.label}: armed in {st.mode} when the operator quit (its own failsafe takes it)"
         if ex is not None and self.airborne and ex.phase not in ("returning", "landing", "aborting"):
             await ex.hand_over_to_failsafe("operator: quit")
             ex.log.event("quit", action="failsafe", sysids=[s for s, st in ex.link.states.items() if st.armed])

@@ -122,6 +122,9 @@ async def test_tui_quit_while_airborne_confirms_and_hands_over_to_the_failsafe(p
         assert "AIRBORNE" in app.screen.question
         await pilot.press("y")
         await until(pilot, lambda: not app.is_running, 20, "quit")
+    # they were left armed in the air, so `formation-gcs tui` exits 7 (gcs.exit_codes), not 0
+    assert sorted(app.session.left_armed) == [1, 2, 3], app.session.left_armed
+    assert all("when the operator quit" in why for why in app.session.left_armed.values())
     events = [json.loads(x) for x in (tmp_path / "log" / "events.jsonl").read_text().splitlines()]
     # never left without a command, never all sent home at once: held together, then each on its
     # own proven failsafe (RTL_ALT and FS_GCS_TIMEOUT as the return proof set them)

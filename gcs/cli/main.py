@@ -19,10 +19,20 @@ from ..exit_codes import EXIT_BAD_INPUT, EXIT_SIGINT, exit_codes_text
 from .common import BadInput
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("formation-gcs")
+    except PackageNotFoundError:  # run from a checkout that was never installed
+        return "unknown (not installed)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="formation-gcs", description=__doc__.split("Exit codes")[0].strip(),
                                  epilog="exit codes:\n" + exit_codes_text(),
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--version", action="version", version=f"formation-gcs {_version()}")
     sub = ap.add_subparsers(dest="command", required=True)
     for mod in (plan, sitl, run, tui, rehearse, report, logs, site, keys):
         mod.register(sub)

@@ -194,6 +194,11 @@ class MissionExecutor:
         return any(st.armed or st.in_air for st in self.link.states.values())
 
     @property
+    def armed_at_end(self) -> dict[int, str]:
+        """sysid -> why, for every vehicle the flight ended with armed: the GCS's and its pilots'."""
+        return {**self.left_armed, **self.left_armed_with_pilot}
+
+    @property
     def controlled(self) -> list[VehicleLink]:
         return [self.link.vehicles[s] for s in sorted(self.link.vehicles) if s not in self.left_alone]
 

@@ -120,9 +120,7 @@ class OperatorSession:
     def left_armed(self) -> dict[int, str]:
         """sysid -> why, for every vehicle the flight ended with armed (its pilot's ones too)."""
         ex = self.executor
-        if ex is None:
-            return dict(self.ended_armed)
-        return {**ex.left_armed, **ex.left_armed_with_pilot}
+        return dict(self.ended_armed) if ex is None else ex.armed_at_end
 
     async def connect(self) -> MissionExecutor:
         if self.executor is not None:
@@ -215,7 +213,7 @@ class OperatorSession:
     async def _close(self) -> None:
         ex = self.executor
         if ex is not None:
-            self.ended_armed = {**ex.left_armed, **ex.left_armed_with_pilot}
+            self.ended_armed = ex.armed_at_end
             for s, st in ex.link.states.items():  # quitting in the air leaves them armed too: the TUI exits 7
                 if st.armed and s not in self.ended_armed:
                     self.ended_armed[s] = f"{st.label}: armed in {st.mode} when the operator quit (its own failsafe takes it)"

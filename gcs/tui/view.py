@@ -143,7 +143,7 @@ def build_view(name: str, mp: MissionPlan | None, link=None, executor=None, *, c
         if executor.preflight_report is not None:
             vm.preflight = [CheckRow(i.vehicle, i.name, i.ok, i.reason) for i in executor.preflight_report.items]
         vm.abort_reason, vm.outcome = executor.abort_reason, executor.outcome
-        for s, why in {**executor.left_armed, **executor.left_armed_with_pilot}.items():
+        for s, why in executor.armed_at_end.items():
             st = link.states.get(s) if link is not None else None
             now_ = "; now DISARMED" if st is not None and st.armed is False else ""
             vm.left_armed.append(f"{st.label if st is not None else s}: {why}{now_}")

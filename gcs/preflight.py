@@ -26,7 +26,7 @@ from planning.return_proof import ReturnParams, ReturnProof, choose_return
 
 from . import fence_point
 from .autopilot import Autopilot
-from .brake_hover import hover_end
+from .brake_hover import hover_end, stacking
 from .fleet_link import FleetLink, VehicleLink, mavsdk_error
 from .mission_plan import MissionPlan
 from .tasks import with_timeout
@@ -224,12 +224,15 @@ async def brake_hover_item(v: VehicleLink, mp: MissionPlan, proof: ReturnProof) 
         except Exception:  # noqa: BLE001 - said as "not readable" in the item
             actions.append(None)
     x = mp.mission.execution
+    by_slot = {o.cfg.slot: o.state.label for o in v.fleet.vehicles.values()}
+    above, below = stacking(proof.hover_stacked, v.cfg.slot, lambda s: by_slot.get(s, f"UAV{s + 1}"))
     end = hover_end(v.sysid, v.state.label, proof.brake_windows, float(mp.trajectories.t[0]), v.state.battery_pct,
-                    x.battery_use_pct_per_min, x.battery_critical_pct, *actions)
+                    x.battery_use_pct_per_min, x.battery_critical_pct, *actions, above=above, below=below)
     v.fleet.event("brake_hover", sysid=v.sysid, vehicle=v.state.label, minutes=round(end.minutes, 1),
                   battery_at_window_pct=round(end.battery_at_window_pct, 1), low_action=end.low_action,
-                  critical_action=end.critical_action, windows_s=[list(w) for w in end.windows])
-    return CheckItem("GCS lost under the deck", not end.climbs, end.describe(), v.sysid, v.state.label)
+                  critical_action=end.critical_action, windows_s=[list(w) for w in end.windows],
+                  above=list(above), below=list(below))
+    return CheckItem("GCS lost under the deck", not end.refused, end.describe(), v.sysid, v.state.label)
 
 
 async def configure_vehicles(link: FleetLink, mp: MissionPlan, proof: ReturnProof | None = None) -> list[CheckItem]:

@@ -93,7 +93,9 @@ class ProgressPrinter:
         if kind == "brake_hover":  # said before take-off: what a dead GCS under the deck leaves to each pilot
             return (f"if the GCS dies under the deck (plan {', '.join(f'{a:.1f}-{b:.1f}' for a, b in r['windows_s'])} s), "
                     f"{r['vehicle']} brakes and hovers for its own pilot: about {r['minutes']:.0f} min, then "
-                    f"BATT_FS_LOW_ACT {r['low_action'] if r['low_action'] is not None else 'unknown'}")
+                    f"BATT_FS_LOW_ACT {r['low_action'] if r['low_action'] is not None else 'unknown'}"
+                    + (f"; hovers over {', '.join(r['below'])}: wait until it is out" if r.get("below") else "")
+                    + (f"; {', '.join(r['above'])} hovers over it: take it out sideways first" if r.get("above") else ""))
         if kind == "transition":
             return (f"{r.get('point')} of the {r.get('shape')} at {r.get('gap')}: {r.get('actual', math.nan):.1f} s "
                     f"(planned {r.get('planned', math.nan):.1f} s)")

@@ -15,6 +15,19 @@ WPNAV_SPEED at that height, descend at WPNAV_SPEED_DN, the last 10 m at LAND_SPE
 ``lost-k`` – UAV k's link drops at t_a: it does the failsafe above, while the GCS, noticing after
     ``link_timeout``, brakes and returns the others as in ``commanded``.
 
+Inside a brake window (FS_GCS_ENABLE 7, :func:`brake_windows`) the failsafe ends in a hover under
+the overhead, for the pilots.  If nobody takes them, each vehicle's low-battery failsafe ends it,
+one vehicle at a time in the order their batteries run low; the proof models that end as LAND
+(BATT_FS_LOW_ACT 1: an RTL would climb into the overhead, refused before take-off by
+:mod:`gcs.brake_hover`): straight down from the hover point.  A straight descent keeps its
+horizontal distance to every other vehicle, hovering, landing or landed, so the hover's end is
+safe for a pair only if their hover points are ``2 r_Q + return_margin`` apart horizontally, and
+for each UAV only if the column below its hover point clears the solids that stand under it by
+``r_Q + return_margin`` (:func:`hover_end_check`).  What breaks there is a warning, not a
+refusal: it is reached only after the minutes of hover :mod:`gcs.brake_hover` states, with a
+pilot standing by each vehicle; it names the pair, so the pilots know which vehicles to take out
+from under the others first.
+
 Every pair must stay at least 2 r_Q + ``return_margin`` apart while both are in the air, and every
 UAV at least r_Q + ``return_margin`` from every obstacle surface (the inspection standoff d_min is
 a bar for the held shape, which the plan's checker enforces; a return only has to stay clear).
@@ -214,6 +227,21 @@ def covered_times(traj: Trajectories, site: SiteGeometry, heights: np.ndarray, c
     mask = _climbs_meet(over, traj.pos, heights, clear_m)
     last = traj.t.size - 1
     return tuple((float(traj.t[a]), float(traj.t[min(b, last)])) for a, b in true_runs(mask))
+
+
+def hover_end_check(hover: np.ndarray, site: SiteGeometry) -> tuple[np.ndarray, np.ndarray]:
+    """The hover's end on a low-battery LAND (see the module doc) from the hover points ``hover``
+    (N, 3; ENU m): the (N, N) horizontal distances between them (m; inf on the diagonal) and each
+    straight descent's (N,) clearance from the solids that stand below an overhead's base (m; inf
+    without such solids).  Overheads are left out: the descent leaves them, and the hover itself is
+    judged against them with the failsafe flight."""
+    hover = np.asarray(hover, dtype=float)
+    d = np.linalg.norm(hover[:, None, :2] - hover[None, :, :2], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    ground = [s for s in site.solids if not s.overhead]
+    foot = hover.copy()
+    foot[:, 2] = 0.0
+    return d, climb_clearance(ground, foot, hover[:, 2])
 
 
 def lost_hold(traj: Trajectories, t_heard: float, guid_timeout: float, n: int) -> np.ndarray:
@@ -474,6 +502,11 @@ class ReturnProof:
     brake_windows: tuple[tuple[float, float], ...] = ()  # plan times (s) the vehicles hold FS_GCS_ENABLE 7
     violations: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    # the hover's end in a brake window, on a low-battery LAND (:func:`hover_end_check`)
+    hover_end_pair_m: float = math.inf        # smallest horizontal distance between two hover points (m)
+    hover_end_clearance_m: float = math.inf   # smallest clearance of a descent from the hover (m)
+    hover_stacked: tuple[tuple[int, int], ...] = ()  # slot pairs (upper, lower; 0-based) hovering within the pair bar
+    hover_warnings: list[str] = field(default_factory=list)
 
     @property
     def feasible(self) -> bool:
@@ -490,7 +523,16 @@ class ReturnProof:
                 "covered_s": [[round(a, 2), round(b, 2)] for a, b in self.covered],
                 "brake_windows_s": [[round(a, 2), round(b, 2)] for a, b in self.brake_windows],
                 "abort_points": self.abort_points, "assumed": {k: round(v, 3) for k, v in self.params.__dict__.items()},
-                "violations": self.violations[:20], "warnings": self.warnings[:20]}
+                "violations": self.violations[:20], "warnings": self.warnings[:20],
+                "hover_end": {"modelled": "LAND (BATT_FS_LOW_ACT 1) straight down from the brake hover",
+                              "worst_pair_horizontal_m": _finite(self.hover_end_pair_m),
+                              "worst_column_clearance_m": _finite(self.hover_end_clearance_m),
+                              "stacked_uavs": [[a + 1, b + 1] for a, b in self.hover_stacked],
+                              "warnings": self.hover_warnings[:20]}}
+
+
+def _finite(x: float) -> float | None:
+    return round(float(x), 3) if math.isfinite(x) else None
 
 
 class _Tally:
@@ -541,7 +583,8 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
     airborne_t = traj.t[(traj.pos[:, :, 2].min(axis=0) > 1.0)]
     t_first, t_last = (float(airborne_t[0]), float(airborne_t[-1])) if airborne_t.size else (0.0, 0.0)
     aborts = np.arange(t_first, t_last + 1e-9, step_s)
-    proven, single = _Tally(), _Tally()
+    proven, single, hover = _Tally(), _Tally(), _Tally()
+    stacked: dict[tuple[int, int], tuple[float, tuple[int, int]]] = {}
     for t_a in aborts:
         flights = []
         for name, tracks in _scenarios(traj, m, float(t_a), rp, heights, homes, covered, brake):
@@ -553,6 +596,8 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
         sd_all = site.surface_distance(np.concatenate([f[2] for f in flights], axis=1)) if len(site) else None
         g0 = 0
         for name, grid, pos in flights:
+            if name == "failsafe" and in_windows(float(t_a), brake):
+                _judge_hover_end(pos[:, -1, :], site, float(t_a), limit, obstacle_limit, hover, stacked)
             tally = single if name.startswith("lost-") else proven
             up = pos[:, :, 2] > AIRBORNE_M
             sd = sd_all[:, g0:g0 + grid.size] if sd_all is not None else None  # (N, G, K)
@@ -590,7 +635,38 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
                        worst_pair=proven.pair[1], worst_clearance_m=proven.clear[0], worst_clearance=proven.clear[1],
                        single_link_worst_pair_m=single.pair[0], single_link_worst_clearance_m=single.clear[0],
                        abort_points=int(aborts.size), params=rp, covered=covered, brake_windows=brake, violations=proven.messages(),
-                       warnings=single.messages())
+                       warnings=single.messages(), hover_end_pair_m=hover.pair[0], hover_end_clearance_m=hover.clear[0],
+                       hover_stacked=tuple(sorted(order for _, order in stacked.values())),
+                       hover_warnings=hover.messages())
+
+
+def _judge_hover_end(points: np.ndarray, site: SiteGeometry, t_a: float, limit: float, obstacle_limit: float,
+                     tally: "_Tally", stacked: dict) -> None:
+    """Tally the hover's end (:func:`hover_end_check`) from the failsafe flight's hover points
+    (N, 3) after a GCS lost at plan time t_a; ``stacked`` keeps, per pair within ``limit``, its
+    closest hover and which of the two is the upper."""
+    d, clear = hover_end_check(points, site)
+    for i, j in itertools.combinations(range(len(points)), 2):
+        h = float(d[i, j])
+        hi, lo = (i, j) if points[i, 2] >= points[j, 2] else (j, i)
+        if h < limit - 1e-6 and ((i, j) not in stacked or h < stacked[(i, j)][0]):
+            stacked[(i, j)] = (h, (hi, lo))
+        tally.pair_at(h, {"uavs": [i + 1, j + 1], "t_abort": round(t_a, 2), "scenario": "hover-end"}, limit,
+                      ("hover-pair", i, j),
+                      lambda: f"hover end: UAV{hi + 1} hovers {h:.2f} m (horizontally) from UAV{lo + 1}, "
+                              f"{points[hi, 2] - points[lo, 2]:.1f} m above it, under the overhead after a GCS lost "
+                              f"at t = {t_a:.1f} s (limit 2*r_Q + return_margin = {limit:.2f} m): the first whose "
+                              "battery failsafe lands it (LAND) comes down through or onto the other; their pilots "
+                              f"must take them before that, UAV{lo + 1} out from under UAV{hi + 1} sideways first")
+    for n in range(len(points)):
+        c = float(clear[n])
+        if not math.isfinite(c):
+            continue
+        tally.clear_at(c, {"uav": n + 1, "t_abort": round(t_a, 2), "scenario": "hover-end"}, obstacle_limit,
+                       ("hover-column", n),
+                       lambda: f"hover end: UAV{n + 1}'s LAND from its hover after a GCS lost at t = {t_a:.1f} s "
+                               f"comes {c:.2f} m from a solid below it (limit r_Q + return_margin = "
+                               f"{obstacle_limit:.2f} m); its pilot must take it before its battery failsafe")
 
 
 def _overhead_hint(solid, scenario: str) -> str:
@@ -641,5 +717,6 @@ def choose_return(traj: Trajectories, m: Mission, params: ReturnParams | None = 
     return best
 
 
-__all__ = ["ReturnParams", "ReturnProof", "brake_point", "choose_return", "failsafe_delays", "hold_time", "lost_hold",
+__all__ = ["ReturnParams", "ReturnProof", "brake_point", "choose_return", "failsafe_delays", "hold_time",
+           "hover_end_check", "lost_hold",
            "lost_offsets", "prove_return", "staggered_heights", "stop_distance"]

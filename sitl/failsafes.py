@@ -7,6 +7,10 @@ from __future__ import annotations
 from .battery import DISARMED_A, HOVER_A, IDLE_ARMED_A
 from .modes import BRAKE, LAND, RTL
 
+# BATT_FS_LOW_ACT / BATT_FS_CRT_ACT -> the mode ArduCopter's do_failsafe_action picks (no SmartRTL
+# path here, so SmartRTL falls back as the firmware's does: 3 to RTL, 4 to LAND); 5 TERMINATE
+BATTERY_MODES = {1: LAND, 2: RTL, 3: RTL, 4: LAND, 6: RTL, 7: BRAKE}
+
 
 class Failsafes:
     """Housekeeping each tick (mixin)."""
@@ -50,5 +54,11 @@ class Failsafes:
                 self.batt_warned.add(level)
                 self.statustext(text, 2)
                 act = int(self.param(act_param))
-                if act and self.armed and not self.landed:
-                    self._set_mode({1: LAND, 2: RTL}.get(act, LAND))
+                if act and self.armed and self.landed:
+                    self.armed = False  # ArduCopter disarms on a battery failsafe on the ground
+                    self.statustext("Disarming motors")
+                elif act == 5 and self.armed:
+                    self.motor_failed = True  # TERMINATE: motors off in the air, it falls
+                    self.statustext("Battery Failsafe - Terminating", 2)
+                elif act in BATTERY_MODES and self.armed:
+                    self._set_mode(BATTERY_MODES[act])

@@ -154,12 +154,17 @@ def _truths(truth_dir: Path, mission, n: int = 3) -> list[dict]:
     return [load_truth(truth_dir / f"truth-{k}.csv", mission.frame) for k in range(1, n + 1)]
 
 
+PILOT_LANDS = "mode-change:{sysid}@0,mode=LAND"  # the pilot switches the vehicle to LAND
+BATTERY_RUNS_LOW = "low-battery:{sysid}@0,pct=24"  # below the simulated low-battery level (25 %)
+
+
 def killed_under_the_deck(mission_path: str, out: Path, *, into_window_s: float = 2.0, hover_s: float = 10.0,
-                          pilot_mode: str = "LAND") -> dict:
+                          ends: dict[int, str] | None = None, sim_params: tuple[str, ...] = ()) -> dict:
     """The GCS SIGKILLed ``into_window_s`` into the first brake window its preflight named (the
     ``brake_hover`` events): every vehicle should brake and hover under the deck on its own GCS
-    failsafe (FS_GCS_ENABLE 7); ``hover_s`` after the last one braked, each vehicle's pilot
-    switches it to ``pilot_mode`` (the simulated ``mode-change`` fault on its control socket).
+    failsafe (FS_GCS_ENABLE 7); ``hover_s`` after the last one braked, each vehicle's hover ends
+    as ``ends`` says (sysid -> a fault on its control socket: :data:`PILOT_LANDS`, the default, or
+    :data:`BATTERY_RUNS_LOW`); ``sim_params``: more ``--sim-param`` values.
     Judged on ground truth from the kill (:func:`judge`), plus: seconds from the kill to each
     vehicle's BRAKE, its horizontal drift while braking (m), the modes it flew before its pilot
     acted, and the preflight's words."""
@@ -171,9 +176,10 @@ def killed_under_the_deck(mission_path: str, out: Path, *, into_window_s: float 
     d.mkdir(parents=True, exist_ok=True)
     fleet_file, log = d / "fleet.yaml", d / "log"
     args = ["--truth-dir", str(d / "truth"), "--ready-delay", "1"]
-    for prm in SIM_FAST:
+    for prm in (*SIM_FAST, *sim_params):
         args += ["--sim-param", prm]
     mission = load_mission(mission_path)
+    ends = ends or {}
     with sitl_cli(mission_path, fleet_file, *args) as sitl:
         if not fleet_file.exists():
             return {"error": "the sitl fleet never became ready",
@@ -205,7 +211,7 @@ def killed_under_the_deck(mission_path: str, out: Path, *, into_window_s: float 
                   if ((tr["t"] >= since) & (tr["mode"] == "BRAKE")).any() else math.nan for tr in truths]
         time.sleep(hover_s)
         t_pilot = time.time()
-        replies = [send_control(v["control"], f"inject mode-change:{v['sysid']}@0,mode={pilot_mode}")
+        replies = [send_control(v["control"], "inject " + ends.get(v["sysid"], PILOT_LANDS).format(sysid=v["sysid"]))
                    for v in yaml.safe_load(fleet_file.read_text())["vehicles"]]
         res = judge(d / "truth", mission, since, wait_s=120)
         truths = _truths(d / "truth", mission)
@@ -218,5 +224,16 @@ def killed_under_the_deck(mission_path: str, out: Path, *, into_window_s: float 
     res.update(window_s=window, killed_at_clock_s=window[0] + into_window_s,
                braked_after_s=[b - since for b in braked], hover_drift_m=drift, modes_before_pilot=modes,
                pilot_replies=replies, said=said, preflight=[e for e in events if e["kind"] == "preflight_item"],
-               final_armed=[int(tr["armed"][-1]) for tr in truths], final_landed=[int(tr["landed"][-1]) for tr in truths])
+               final_armed=[int(tr["armed"][-1]) for tr in truths], final_landed=[int(tr["landed"][-1]) for tr in truths],
+               modes_after_pilot=[sorted(set(tr["mode"][tr["t"] > t_pilot])) for tr in truths],
+               landing_drift_m=[_landing_drift(tr, t_pilot) for tr in truths])
     return res
+
+
+def _landing_drift(tr: dict, t_from: float) -> float:
+    """Horizontal distance (m) from where the vehicle was at ``t_from`` to where it came down."""
+    m = tr["t"] >= t_from
+    if not m.any():
+        return math.nan
+    p = tr["enu"][m][:, :2]
+    return float(np.linalg.norm(p[-1] - p[0]))

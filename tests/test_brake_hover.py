@@ -3,15 +3,16 @@
 Before take-off preflight says, per vehicle, which plan windows hold it in BRAKE, how long it can
 hover there and what its own battery failsafe then does; an RTL battery failsafe (it would climb
 into the deck) is refused by name.  Flown: the simulated fleet, the GCS SIGKILLed inside the
-window, judged on ground truth until each vehicle's pilot lands it."""
+window, judged on ground truth until each vehicle's pilot lands it, or, for one of them, until its
+low-battery failsafe does (BATT_FS_LOW_ACT 1, LAND: the end the return proof models)."""
 
 from __future__ import annotations
 
 import math
 
-from gcs.brake_hover import hover_end
+from gcs.brake_hover import hover_end, stacking
 
-from .return_flights import ROOT, killed_under_the_deck
+from .return_flights import BATTERY_RUNS_LOW, ROOT, killed_under_the_deck
 
 MISSION = str(ROOT / "missions" / "bridge-alignment.yaml")
 
@@ -27,15 +28,34 @@ def test_hover_end_figures_and_the_battery_failsafe_that_would_climb_into_the_de
         bad = hover_end(1, "solo-1", [(21.6, 29.6)], -8.0, 99.0, 5.0, 20.0, 1, climbing)
         assert bad.climbs and "climbs into the overhead" in bad.describe() and "(1 LAND, 0 none)" in bad.describe()
     assert not hover_end(1, "solo-1", [(21.6, 29.6)], -8.0, 99.0, 5.0, 20.0, 1, 1).climbs
+    terminate = hover_end(1, "solo-1", [(21.6, 29.6)], -8.0, 99.0, 5.0, 20.0, 1, 5)
+    assert terminate.refused and not terminate.climbs and "TERMINATE: motors off, it falls" in terminate.describe()
+    assert not hover_end(1, "solo-1", [(21.6, 29.6)], -8.0, 99.0, 5.0, 20.0, 1, 1).refused
+
+
+def test_stacked_vehicles_are_named_with_who_goes_out_first():
+    # the return proof's (upper, lower) slot pairs: slot 1 hovers over slot 2
+    labels = {0: "solo-1", 1: "solo-2", 2: "solo-3"}.__getitem__
+    assert stacking(((1, 2),), 1, labels) == ((), ("solo-3",))
+    assert stacking(((1, 2),), 2, labels) == (("solo-2",), ())
+    assert stacking(((1, 2),), 0, labels) == ((), ())
+    upper = hover_end(2, "solo-2", [(21.6, 29.6)], -8.0, 99.0, 5.0, 20.0, 1, 1, below=("solo-3",))
+    lower = hover_end(3, "solo-3", [(21.6, 29.6)], -8.0, 99.0, 5.0, 20.0, 1, 1, above=("solo-2",))
+    assert "it hovers over solo-3: its LAND would come down through or onto it" in upper.describe()
+    assert "solo-2 hovers over it: its pilot takes it out sideways first" in lower.describe()
 
 
 def test_gcs_killed_under_the_deck_leaves_them_braking_until_their_pilots_land_them(tmp_path):
-    r = killed_under_the_deck(MISSION, tmp_path, into_window_s=2.0, hover_s=10.0, pilot_mode="LAND")
+    # vehicles 1 and 2: their pilots switch them to LAND; vehicle 3: nobody acts, and its battery
+    # runs low (BATT_FS_LOW_ACT 1 on every vehicle)
+    r = killed_under_the_deck(MISSION, tmp_path, into_window_s=2.0, hover_s=10.0, ends={3: BATTERY_RUNS_LOW},
+                              sim_params=("BATT_FS_LOW_ACT=1",))
     assert "error" not in r, r.get("error", "") + r.get("output", "")
     # said before take-off, for every vehicle: the window, the hover, the battery failsafe
     said = {e["sysid"]: e for e in r["preflight"] if e["name"] == "GCS lost under the deck"}
     assert sorted(said) == [1, 2, 3] and all(e["ok"] for e in said.values())
-    assert all("min of hover" in e["reason"] and "BATT_FS_LOW_ACT 0" in e["reason"] for e in said.values())
+    assert all("min of hover" in e["reason"] and "BATT_FS_LOW_ACT 1: LAND" in e["reason"] for e in said.values())
+    assert all(not h["above"] and not h["below"] for h in r["said"])  # alignment: nobody hovers over another
     assert all(h["minutes"] > 5.0 for h in r["said"])
     timeouts = {e["sysid"]: float(e["reason"].split()[1]) for e in r["preflight"]
                 if e["name"] == "param FS_GCS_TIMEOUT"}
@@ -52,3 +72,7 @@ def test_gcs_killed_under_the_deck_leaves_them_braking_until_their_pilots_land_t
     assert all(reply.startswith("ok") for reply in r["pilot_replies"]), r["pilot_replies"]
     assert r["all_down"] and r["final_armed"] == [0, 0, 0] and r["final_landed"] == [1, 1, 1], r
     assert r["max_drift_m"] <= 5.0  # landed under where they hovered (it flew on 0.5 s, then braked)
+    # the hover's end as the return proof models it: each came straight down from its hover, the
+    # third on its own battery failsafe
+    assert "LAND" in r["modes_after_pilot"][2] and set(r["modes_after_pilot"][2]) <= {"BRAKE", "LAND"}, r
+    assert all(d <= 0.5 for d in r["landing_drift_m"]), r["landing_drift_m"]

@@ -52,11 +52,15 @@ def test_cli_plan_writes_everything(tmp_path, mission_path, capsys):
     printed = capsys.readouterr().out
     assert code == 0, printed
     assert "FEASIBLE" in printed and "planning time" in printed and "IWP 1-2" in printed
+    # the brake window under the deck, and the hover's end there: UAV2 straight over UAV3
+    assert "brake windows (FS_GCS_ENABLE 7" in printed
+    assert "WARNING (GCS lost in a brake window): hover end: UAV2 hovers" in printed
     rep = json.loads((out / "report.json").read_text())
     assert rep["feasible"] is True
     assert set(rep["cost"]) >= {"total", "J1", "J2", "J3", "JR"}
     assert rep["planning_time_s"] > 0
     assert rep["iwps"][0]["between"] == ["1", "2"]
+    assert rep["return_proof"]["hover_end"]["stacked_uavs"] == [[2, 3]]
     for key in ("min_separation_m", "max_pair_distance_m", "min_obstacle_clearance_m", "altitude_range_m",
                 "max_speed_mps", "violations", "transitions"):
         assert key in rep

@@ -8,6 +8,7 @@ import pytest
 from planning.frames import LocalFrame
 from planning.mission import Obstacle, load_mission
 from planning.return_proof import (ReturnParams, brake_point, choose_return, climb_clearance, failsafe_delays,
+                                   hover_end_check,
                                    hold_time, lost_hold, polyline_distance, prove_return, segment_clearance,
                                    staggered_heights, stop_distance)
 from planning.trajectory import Trajectories
@@ -187,3 +188,38 @@ def test_plan_refuses_a_mission_whose_return_cannot_be_made_safe(tmp_path, missi
     report = json.loads((tmp_path / "out" / "report.json").read_text())
     assert report["feasible"] is False and report["return_proof"]["feasible"] is False
     assert report["return_proof"]["worst_pair_distance_m"] < report["return_proof"]["pair_limit_m"]
+
+
+def test_the_hover_ends_descents_by_hand(mission):
+    """A low-battery LAND from the brake hover goes straight down: the pair test is the horizontal
+    distance between hover points (whatever the order they come down in), the column's the
+    distance from the vertical below each hover to the solids standing on the ground."""
+    pole = Obstacle(label="P", kind="pole", east=5.0, north=3.0, radius=0.5, height=30.0)
+    m = mission.model_copy(update={"obstacles": [pole], "structures": []})
+    e, n = m.enu_xy(pole)
+    hover = np.array([[e - 5.0, n - 3.0, 10.0], [e - 4.5, n - 3.0, 14.0], [e, n - 3.0, 10.0]])
+    d, clear = hover_end_check(hover, m.site())
+    assert d[0, 1] == pytest.approx(0.5) and d[0, 2] == pytest.approx(5.0) and d[1, 2] == pytest.approx(4.5)
+    assert np.isinf(np.diag(d)).all()
+    assert clear == pytest.approx([np.sqrt(34.0) - 0.5, np.hypot(4.5, 3.0) - 0.5, 2.5])
+
+
+@pytest.mark.parametrize("name, stacked", [("bridge-alignment", ()), ("bridge-rotation", ((1, 2),))])
+def test_the_proof_names_the_vehicles_stacked_in_the_brake_hover(planned, name, stacked):
+    """Under the deck the rotation mission flies UAV2 straight over UAV3: a GCS lost there leaves
+    them hovering so, and the first battery failsafe LAND would come down through or onto the
+    other.  Said as a warning (the pilots have the hover's minutes), naming who goes out first;
+    the alignment mission's vehicles hover apart and land apart."""
+    proof = planned(name).return_proof
+    assert proof.feasible and proof.brake_windows
+    assert proof.hover_stacked == stacked
+    hover = proof.to_dict()["hover_end"]
+    assert hover["worst_column_clearance_m"] >= proof.obstacle_limit_m
+    if stacked:
+        assert proof.hover_end_pair_m < 0.1
+        assert hover["stacked_uavs"] == [[2, 3]]
+        msg = proof.hover_warnings[0]
+        assert msg.startswith("hover end: UAV2 hovers") and "4.0 m above it" in msg
+        assert "UAV3 out from under UAV2 sideways first" in msg
+    else:
+        assert proof.hover_end_pair_m >= proof.pair_limit_m and not proof.hover_warnings

@@ -45,6 +45,11 @@ def _cmd_plan(args) -> int:
           f"  return proven from {rp.abort_points} abort points")
     for w in rp.warnings[:5]:
         print(f"  WARNING (one vehicle's link lost): {w}")
+    if rp.brake_windows:
+        print("  brake windows (FS_GCS_ENABLE 7: a GCS lost there leaves every vehicle hovering under the overhead "
+              f"for its own pilot): {', '.join(f'{a:.1f}-{b:.1f}' for a, b in rp.brake_windows)} s")
+    for w in rp.hover_warnings[:5]:
+        print(f"  WARNING (GCS lost in a brake window): {w}")
     for note in p.problem.notes:
         print(f"  note: {note}")
     if not mp.feasible:

@@ -67,24 +67,38 @@ def judge(truth_dir: Path, mission, since: float, n: int = 3, wait_s: float = 24
         if down or time.monotonic() > deadline:
             break
         time.sleep(1.0)
+    res = judge_truths(truths, mission, since)
+    res["all_down"] = down
+    return res
+
+
+def judge_truths(truths: list[dict], mission, since: float) -> dict:
+    """Separation, clearance, rise and drift on ground truth (:func:`tests.truth.load_truth`'s
+    dicts) from ``since`` to the end of the shortest record; ``all_down``: every vehicle's last
+    row disarmed on the ground."""
+    n = len(truths)
+    down = all(tr["armed"][-1] == 0 and tr["landed"][-1] == 1 for tr in truths)
     t0 = since
     t1 = min(tr["t"][-1] for tr in truths)
     grid = np.arange(t0, t1, 0.05)
     pos = np.stack([np.stack([np.interp(grid, tr["t"], tr["enu"][:, k]) for k in range(3)], axis=1) for tr in truths])
     up = pos[:, :, 2] > 0.3
-    sep = np.inf
+    sep, sep_at, sep_pair = np.inf, math.nan, None
     for a in range(n):
         for b in range(a + 1, n):
             both = up[a] & up[b]
             if both.any():
-                sep = min(sep, float(np.linalg.norm(pos[a] - pos[b], axis=-1)[both].min()))
+                dist = np.where(both, np.linalg.norm(pos[a] - pos[b], axis=-1), np.inf)
+                g = int(np.argmin(dist))
+                if dist[g] < sep:
+                    sep, sep_at, sep_pair = float(dist[g]), float(grid[g] - t0), (a + 1, b + 1)
     site = mission.site()
     clear = float(np.where(up[..., None], site.surface_distance(pos), np.inf).min()) if len(site) else np.inf
     home = max(float(np.hypot(*(tr["enu"][-1, :2] - tr["enu"][0, :2]))) for tr in truths)
     rise = float((pos[:, :, 2].max(axis=1) - pos[:, 0, 2]).max())
     drift = float(np.linalg.norm(pos[:, -1, :2] - pos[:, 0, :2], axis=-1).max())
-    return {"min_separation_m": sep, "min_clearance_m": clear, "all_down": down, "worst_home_m": home,
-            "max_rise_m": rise, "max_drift_m": drift}
+    return {"min_separation_m": sep, "min_separation_after_s": sep_at, "min_separation_pair": sep_pair,
+            "min_clearance_m": clear, "all_down": down, "worst_home_m": home, "max_rise_m": rise, "max_drift_m": drift}
 
 
 def _never_reached(p: subprocess.Popen, t: float) -> dict:
@@ -237,3 +251,87 @@ def _landing_drift(tr: dict, t_from: float) -> float:
         return math.nan
     p = tr["enu"][m][:, :2]
     return float(np.linalg.norm(p[-1] - p[0]))
+
+
+def killed_under_the_deck_on_sitl(mission_path: str, out: Path, binary: str, *, into_window_s: float = 2.0,
+                                  hover_s: float = 10.0, battery_sysid: int | None = 3) -> dict:
+    """:func:`killed_under_the_deck` on three real ArduCopter SITL instances: the GCS SIGKILLed
+    ``into_window_s`` into the first brake window; its UDP ports then taken by the pilots' side
+    (:class:`tests.sitl_pilot.SitlPilot`: SIM_STATE truth, mode switches).  ``hover_s`` after the
+    last one braked, every pilot switches to LAND, except that vehicle ``battery_sysid``'s hover is
+    ended by its own battery failsafe: BATT_FS_LOW_ACT 1 and its simulated battery dropped under
+    BATT_LOW_VOLT (the firmware's low-voltage failsafe fires after BATT_LOW_TIMER)."""
+    import yaml
+
+    from .sitl_pilot import SitlPilot
+
+    d = out / "under-the-deck-sitl"
+    d.mkdir(parents=True, exist_ok=True)
+    fleet_file, log = d / "fleet.yaml", d / "log"
+    mission = load_mission(mission_path)
+    with sitl_cli(mission_path, fleet_file, "--ardupilot", binary):
+        if not fleet_file.exists():
+            return {"error": "the SITL fleet never became ready"}
+        vehicles = yaml.safe_load(fleet_file.read_text())["vehicles"]
+        run = subprocess.Popen([sys.executable, "-m", "gcs.cli", "run", mission_path, "--fleet", str(fleet_file),
+                                "--log", str(log), "--preflight-wait", "120"], cwd=ROOT, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True)
+        deadline = time.monotonic() + 400
+        said = []
+        while not said and time.monotonic() < deadline and run.poll() is None:
+            said = [e for e in _events(log) if e["kind"] == "brake_hover"]
+            time.sleep(0.2)
+        if not said:
+            return _never_reached(run, math.nan)
+        window = said[0]["windows_s"][0]
+        since = _wait_mission_time(log, run, window[0] + into_window_s)
+        if since is None:
+            return _never_reached(run, window[0] + into_window_s)
+        run.kill()
+        run.wait(10)
+        events = _events(log)
+        pilot = SitlPilot({v["sysid"]: int(v["url"].rsplit(":", 1)[1]) for v in vehicles}, mission.frame)
+        try:
+            if not pilot.wait_heard(10.0):
+                return {"error": f"the pilots' side heard {sorted(pilot.addr)} of {[v['sysid'] for v in vehicles]}"}
+            pilot.request_truth()
+            wait_until = time.monotonic() + 60
+            while time.monotonic() < wait_until and not all(m == "BRAKE" for m in pilot.mode.values()):
+                time.sleep(0.5)
+            braked_at = {s: pilot.first(s, "BRAKE") - since for s in pilot.mode if pilot.first(s, "BRAKE")}
+            first_heard = {s: pilot.modes_seen[s][0] for s in pilot.modes_seen if pilot.modes_seen[s]}
+            time.sleep(hover_s)
+            t_pilot = time.time()
+            for v in vehicles:
+                s = v["sysid"]
+                if s == battery_sysid:
+                    for name, value in (("BATT_FS_LOW_ACT", 1), ("BATT_LOW_VOLT", 11.0), ("SIM_BATT_VOLTAGE", 10.8)):
+                        pilot.set_param(s, name, value)
+                else:
+                    pilot.set_mode(s, "LAND")
+            wait_down = time.monotonic() + 120
+            while time.monotonic() < wait_down:
+                truths = pilot.truths()
+                if all(tr["landed"][-1] == 1 for tr in truths):
+                    break
+                time.sleep(1.0)
+            truths = pilot.truths()
+        finally:
+            pilot.close()
+    for k, tr in enumerate(truths, start=1):  # kept beside the GCS's log, as the simulated fleet's truth is
+        np.savetxt(d / f"truth-{k}.csv", np.column_stack([tr["t"], tr["enu"], tr["armed"]]), delimiter=",",
+                   header="t,east,north,up,armed", comments="", fmt="%.3f")
+    res = judge_truths(truths, mission, since)
+    hover = [(tr["t"] <= t_pilot) & (tr["mode"] == "BRAKE") for tr in truths]
+    res.update(window_s=window, said=said, preflight=[e for e in events if e["kind"] == "preflight_item"],
+               braked_after_s=[braked_at.get(v["sysid"], math.nan) for v in vehicles],
+               hover_drift_m=[float(np.linalg.norm(tr["enu"][h][:, :2] - tr["enu"][h][0, :2], axis=1).max())
+                              if h.any() else math.nan for tr, h in zip(truths, hover)],
+               modes_before_pilot=[sorted(set(tr["mode"][tr["t"] <= t_pilot])) for tr in truths],
+               modes_after_pilot=[sorted(set(tr["mode"][tr["t"] > t_pilot])) for tr in truths],
+               landing_drift_m=[_landing_drift(tr, t_pilot) for tr in truths],
+               final_armed=[int(tr["armed"][-1]) for tr in truths], final_landed=[int(tr["landed"][-1]) for tr in truths],
+               truth_rows=[int(tr["t"].size) for tr in truths],
+               first_heard=[(first_heard[v["sysid"]][0] - since, first_heard[v["sysid"]][1]) if v["sysid"] in first_heard
+                            else None for v in vehicles])
+    return res

@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from gcs.brake_hover import hover_end, stacking
 
-from .return_flights import BATTERY_RUNS_LOW, ROOT, killed_under_the_deck
+from .return_flights import BATTERY_RUNS_LOW, ROOT, killed_under_the_deck, killed_under_the_deck_on_sitl
 
 MISSION = str(ROOT / "missions" / "bridge-alignment.yaml")
 
@@ -76,3 +78,33 @@ def test_gcs_killed_under_the_deck_leaves_them_braking_until_their_pilots_land_t
     # third on its own battery failsafe
     assert "LAND" in r["modes_after_pilot"][2] and set(r["modes_after_pilot"][2]) <= {"BRAKE", "LAND"}, r
     assert all(d <= 0.5 for d in r["landing_drift_m"]), r["landing_drift_m"]
+
+
+def test_gcs_killed_under_the_deck_on_real_sitl_they_brake_until_their_pilots_land_them(tmp_path):
+    """The same rehearsal on three real ArduCopter 4.7 SITL instances (FS_GCS_ENABLE 7 as the
+    firmware flies it), judged on the simulator's own truth (SIM_STATE) heard on the dead GCS's
+    ports; vehicle 3's hover ended by the firmware's own low-voltage failsafe (BATT_FS_LOW_ACT 1)."""
+    from sitl.fleet import find_arducopter
+
+    binary = find_arducopter()
+    if binary is None:
+        pytest.skip("no ArduPilot SITL: put arducopter on PATH or set ARDUPILOT_SITL to run this test")
+    r = killed_under_the_deck_on_sitl(MISSION, tmp_path, binary, into_window_s=2.0, hover_s=10.0, battery_sysid=3)
+    assert "error" not in r, r.get("error", "") + r.get("output", "")
+    said = {e["sysid"]: e for e in r["preflight"] if e["name"] == "GCS lost under the deck"}
+    assert sorted(said) == [1, 2, 3] and all(e["ok"] and "min of hover" in e["reason"] for e in said.values())
+    timeouts = {e["sysid"]: float(e["reason"].split()[1]) for e in r["preflight"]
+                if e["name"] == "param FS_GCS_TIMEOUT"}
+    assert min(r["truth_rows"]) > 100, r["truth_rows"]  # the simulator's truth at 10 Hz, heard throughout
+    assert all(h is not None and h[1] == "GUIDED" for h in r["first_heard"]), r["first_heard"]  # heard before any braked
+    print({k: r[k] for k in ("braked_after_s", "hover_drift_m", "max_rise_m", "min_separation_m",
+                             "min_separation_after_s", "min_separation_pair", "min_clearance_m", "landing_drift_m")})
+    for k, after in enumerate(r["braked_after_s"]):
+        assert timeouts[k + 1] - 1.0 <= after <= timeouts[k + 1] + 4.0, (k + 1, after, timeouts)
+        assert set(r["modes_before_pilot"][k]) <= {"GUIDED", "BRAKE"}, r["modes_before_pilot"]
+        assert r["hover_drift_m"][k] <= 0.5, r["hover_drift_m"]
+    assert r["max_rise_m"] <= 0.5, r["max_rise_m"]
+    assert r["min_separation_m"] >= 2 * 0.5 and r["min_clearance_m"] >= 0.5, r
+    assert "LAND" in r["modes_after_pilot"][2] and set(r["modes_after_pilot"][2]) <= {"BRAKE", "LAND"}, r
+    assert all(d <= 0.5 for d in r["landing_drift_m"]), r["landing_drift_m"]
+    assert r["all_down"] and r["final_armed"] == [0, 0, 0] and r["final_landed"] == [1, 1, 1], r

@@ -136,6 +136,69 @@ def truth_figures(truths: list[Truth], mission: Mission, telemetry: dict[int, Pa
         duration_s=float(grid[-1] - grid[0]) if grid.size else 0.0)
 
 
+@dataclass
+class ShapeTimes:
+    """When the formation held one transition's shape (:func:`shape_times`); times in seconds
+    from the mission's start (t = 0), planned on the plan's own positions, true on the truth."""
+
+    shape: str
+    tol_m: float
+    planned_reached_s: float | None
+    planned_left_s: float | None
+    true_reached_s: float | None
+    true_left_s: float | None
+    true_best_m: float     # the smallest true shape error over the transition (m)
+
+    def to_dict(self) -> dict:
+        return {k: (round(v, 3) if isinstance(v, float) else v) for k, v in asdict(self).items()}
+
+
+def _run_around(ok: np.ndarray, k: int) -> tuple[int, int] | None:
+    """First and last index of the run of True in ``ok`` that contains index k (None if ok[k] is False)."""
+    if not ok[k]:
+        return None
+    lo, hi = k, k
+    while lo > 0 and ok[lo - 1]:
+        lo -= 1
+    while hi < ok.size - 1 and ok[hi + 1]:
+        hi += 1
+    return lo, hi
+
+
+def shape_error(pos: np.ndarray, held: np.ndarray) -> np.ndarray:
+    """Largest distance (m) of a vehicle's offset from the fleet centroid to its offset in the held
+    shape ``held`` (N, 3), at every sample of ``pos`` (N, T, 3; ENU m): 0 when the formation has
+    the shape exactly, wherever its centroid is."""
+    off = pos - pos.mean(axis=0, keepdims=True)
+    return np.linalg.norm(off - held[:, None, :], axis=-1).max(axis=0)
+
+
+def shape_times(truths: list[Truth], traj, transition, start_epoch: float, tol_m: float = 0.5,
+                slack_s: float = 10.0) -> ShapeTimes:
+    """When the formation reached and left ``transition``'s shape, on the plan and on the truth.
+
+    The held shape is the plan's formation (offsets from its centroid) halfway between t2 and t3.
+    The formation "has" it while :func:`shape_error` is below ``tol_m``; reached and left are the
+    ends of the run below it that holds the plan's midpoint (planned), or the truth's smallest
+    error within [t1, t4 + ``slack_s``] on the mission clock (true: ``start_epoch`` is the epoch of
+    mission t = 0; truths in slot order)."""
+    mid = 0.5 * (transition.t2 + transition.t3)
+    k = int(np.clip(np.searchsorted(traj.t, mid), 0, traj.t.size - 1))
+    held = traj.pos[:, k] - traj.pos[:, k].mean(axis=0)
+    plan_run = _run_around(shape_error(traj.pos, held) < tol_m, k)
+    p_reached, p_left = (float(traj.t[plan_run[0]]), float(traj.t[plan_run[1]])) if plan_run else (None, None)
+    grid, pos = _on_grid(truths)
+    since = grid - start_epoch
+    inside = (since >= transition.t1) & (since <= transition.t4 + slack_s)
+    if not inside.any():
+        return ShapeTimes(transition.shape.kind, tol_m, p_reached, p_left, None, None, math.inf)
+    err = np.where(inside, shape_error(pos, held), np.inf)
+    best = int(np.argmin(err))
+    run = _run_around(err < tol_m, best)
+    reached, left = (float(since[run[0]]), float(since[run[1]])) if run else (None, None)
+    return ShapeTimes(transition.shape.kind, tol_m, p_reached, p_left, reached, left, float(err[best]))
+
+
 def centroid_at(truths: list[Truth], t: float) -> tuple[float, float, float]:
     """The fleet's true centroid (ENU m) at epoch ``t``."""
     p = np.mean([[np.interp(t, tr.t, tr.enu[:, k]) for k in range(3)] for tr in truths], axis=0)

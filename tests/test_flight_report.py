@@ -79,8 +79,35 @@ def check_tlogs(log: Path) -> None:
         assert counts["SET_POSITION_TARGET_LOCAL_NED"] >= summary["setpoint_ticks"]  # every tick, and the holds
 
 
+def judge_the_main_job_on_truth(log: Path, truth_dir: Path, mp) -> None:
+    """The README's main job on ground truth (issue 26, item 5): the formation kept apart and
+    clear of every surface, and truly held the rotated shape when the plan said it would.
+
+    Bounds: true separation at least 2 r_Q, and no more than 0.3 m below the plan's own minimum;
+    true clearance at least r_Q + the return margin; the shape (every vehicle within 0.5 m of its
+    offset from the centroid in the held rotation) reached and left within 1.0 s of when the
+    plan itself reaches and leaves it by the same measure, and held for all but 1.0 s of it."""
+    from gcs.ground_truth import read_truth, shape_times, truth_figures
+
+    events = [json.loads(x) for x in (log / "events.jsonl").read_text().splitlines()]
+    start = next(e["t"] for e in events if e["kind"] == "mission_start")
+    truths = [read_truth(truth_dir / f"truth-{k}.csv", k, mp.mission) for k in (1, 2, 3)]
+    fig = truth_figures(truths, mp.mission)
+    c = mp.mission.constraints
+    assert fig.min_separation_m >= 2 * c.r_q and fig.min_separation_m >= mp.check.min_separation_m - 0.3, fig
+    assert fig.min_clearance_m >= c.r_q + mp.mission.execution.return_margin, fig
+    (tr,) = mp.trajectories.transitions
+    st = shape_times(truths, mp.trajectories, tr, start)
+    assert st.shape == "rotation" and st.true_best_m < 0.25, st
+    assert tr.t1 < st.planned_reached_s <= tr.t2 and tr.t3 <= st.planned_left_s < tr.t4, (st, tr)
+    assert abs(st.true_reached_s - st.planned_reached_s) <= 1.0, st
+    assert abs(st.true_left_s - st.planned_left_s) <= 1.0, st
+    assert st.true_left_s - st.true_reached_s >= st.planned_left_s - st.planned_reached_s - 1.0, st
+    print("main job on truth:", fig.to_dict(), st.to_dict())
+
+
 @pytest.mark.slow
-def test_report_of_the_main_job(tmp_path):
+def test_report_of_the_main_job(tmp_path, planned):
     log = tmp_path / "rotation-flight"
     p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", "missions/bridge-rotation.yaml", "--sim", "--log",
                         str(log), "--truth-dir", str(tmp_path / "truth"), "--ready-delay", "1", "--quiet",
@@ -88,6 +115,7 @@ def test_report_of_the_main_job(tmp_path):
                         *[a for prm in SIM_FAST for a in ("--sim-param", prm)]],
                        cwd=ROOT, capture_output=True, text=True, timeout=400)
     assert p.returncode == 0, p.stdout + p.stderr
+    judge_the_main_job_on_truth(log, tmp_path / "truth", planned("bridge-rotation"))
     # --download-logs: each vehicle's own log of the flight, after landing, that DFReader reads
     from pymavlink import DFReader
 

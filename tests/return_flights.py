@@ -168,6 +168,25 @@ def _truths(truth_dir: Path, mission, n: int = 3) -> list[dict]:
     return [load_truth(truth_dir / f"truth-{k}.csv", mission.frame) for k in range(1, n + 1)]
 
 
+def _kill_in_brake_window(run: subprocess.Popen, log: Path, into_window_s: float, wait_s: float = 400.0):
+    """SIGKILL the GCS ``into_window_s`` into the first brake window its preflight named (its
+    ``brake_hover`` events): (failure dict or None, those events, the window, epoch s of the kill)."""
+    deadline = time.monotonic() + wait_s
+    said: list[dict] = []
+    while not said and time.monotonic() < deadline and run.poll() is None:
+        said = [e for e in _events(log) if e["kind"] == "brake_hover"]
+        time.sleep(0.2)
+    if not said:
+        return _never_reached(run, math.nan), said, None, math.nan
+    window = said[0]["windows_s"][0]
+    since = _wait_mission_time(log, run, window[0] + into_window_s)
+    if since is None:
+        return _never_reached(run, window[0] + into_window_s), said, window, math.nan
+    run.kill()  # SIGKILL: no abort, no command, nothing more from the GCS
+    run.wait(10)
+    return None, said, window, since
+
+
 PILOT_LANDS = "mode-change:{sysid}@0,mode=LAND"  # the pilot switches the vehicle to LAND
 BATTERY_RUNS_LOW = "low-battery:{sysid}@0,pct=24"  # below the simulated low-battery level (25 %)
 
@@ -201,19 +220,9 @@ def killed_under_the_deck(mission_path: str, out: Path, *, into_window_s: float 
         run = subprocess.Popen([sys.executable, "-m", "gcs.cli", "run", mission_path, "--fleet", str(fleet_file),
                                 "--log", str(log)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                text=True)
-        deadline = time.monotonic() + 300
-        said = []
-        while not said and time.monotonic() < deadline and run.poll() is None:
-            said = [e for e in _events(log) if e["kind"] == "brake_hover"]
-            time.sleep(0.2)
-        if not said:
-            return _never_reached(run, math.nan)
-        window = said[0]["windows_s"][0]
-        since = _wait_mission_time(log, run, window[0] + into_window_s)
-        if since is None:
-            return _never_reached(run, window[0] + into_window_s)
-        run.kill()  # SIGKILL: no abort, no command, nothing more from the GCS
-        run.wait(10)
+        failed, said, window, since = _kill_in_brake_window(run, log, into_window_s)
+        if failed:
+            return failed
         events = _events(log)
         wait_until = time.monotonic() + 60
         while True:
@@ -276,19 +285,9 @@ def killed_under_the_deck_on_sitl(mission_path: str, out: Path, binary: str, *, 
         run = subprocess.Popen([sys.executable, "-m", "gcs.cli", "run", mission_path, "--fleet", str(fleet_file),
                                 "--log", str(log), "--preflight-wait", "120"], cwd=ROOT, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)
-        deadline = time.monotonic() + 400
-        said = []
-        while not said and time.monotonic() < deadline and run.poll() is None:
-            said = [e for e in _events(log) if e["kind"] == "brake_hover"]
-            time.sleep(0.2)
-        if not said:
-            return _never_reached(run, math.nan)
-        window = said[0]["windows_s"][0]
-        since = _wait_mission_time(log, run, window[0] + into_window_s)
-        if since is None:
-            return _never_reached(run, window[0] + into_window_s)
-        run.kill()
-        run.wait(10)
+        failed, said, window, since = _kill_in_brake_window(run, log, into_window_s)
+        if failed:
+            return failed
         events = _events(log)
         pilot = SitlPilot({v["sysid"]: int(v["url"].rsplit(":", 1)[1]) for v in vehicles}, mission.frame)
         try:

@@ -67,9 +67,7 @@ def judge(truth_dir: Path, mission, since: float, n: int = 3, wait_s: float = 24
         if down or time.monotonic() > deadline:
             break
         time.sleep(1.0)
-    res = judge_truths(truths, mission, since)
-    res["all_down"] = down
-    return res
+    return judge_truths(truths, mission, since)
 
 
 def judge_truths(truths: list[dict], mission, since: float) -> dict:

@@ -19,6 +19,19 @@ from .return_flights import BATTERY_RUNS_LOW, ROOT, killed_under_the_deck, kille
 MISSION = str(ROOT / "missions" / "bridge-alignment.yaml")
 
 
+def _braked_on_time_and_held(r: dict, late_s: float) -> None:
+    """Each vehicle switched to BRAKE between 1 s before and ``late_s`` after its own FS_GCS_TIMEOUT
+    (as preflight set it) from the kill, flew nothing but GUIDED and BRAKE until its pilot acted,
+    drifted at most 0.5 m while braking, and none rose more than 0.5 m."""
+    timeouts = {e["sysid"]: float(e["reason"].split()[1]) for e in r["preflight"]
+                if e["name"] == "param FS_GCS_TIMEOUT"}
+    for k, after in enumerate(r["braked_after_s"]):
+        assert timeouts[k + 1] - 1.0 <= after <= timeouts[k + 1] + late_s, (k + 1, after, timeouts)
+        assert set(r["modes_before_pilot"][k]) <= {"GUIDED", "BRAKE"}, r["modes_before_pilot"]
+        assert r["hover_drift_m"][k] <= 0.5, r["hover_drift_m"]
+    assert r["max_rise_m"] <= 0.5, r["max_rise_m"]
+
+
 def test_hover_end_figures_and_the_battery_failsafe_that_would_climb_into_the_deck():
     # 99 % at take-off, the last window ends at plan 29.6 s (plan starts at -8 s, one minute of
     # take-off allowed): 99 - 5 * (37.6 + 60) / 60 = 90.9 % left, 14.2 min down to 20 %
@@ -59,15 +72,9 @@ def test_gcs_killed_under_the_deck_leaves_them_braking_until_their_pilots_land_t
     assert all("min of hover" in e["reason"] and "BATT_FS_LOW_ACT 1: LAND" in e["reason"] for e in said.values())
     assert all(not h["above"] and not h["below"] for h in r["said"])  # alignment: nobody hovers over another
     assert all(h["minutes"] > 5.0 for h in r["said"])
-    timeouts = {e["sysid"]: float(e["reason"].split()[1]) for e in r["preflight"]
-                if e["name"] == "param FS_GCS_TIMEOUT"}
     # every vehicle braked on its own failsafe, after its own (staggered) FS_GCS_TIMEOUT, and did
     # nothing else until its pilot acted: no RTL, no climb toward the deck
-    for k, after in enumerate(r["braked_after_s"]):
-        assert timeouts[k + 1] - 1.0 <= after <= timeouts[k + 1] + 3.0, (k + 1, after, timeouts)
-        assert set(r["modes_before_pilot"][k]) <= {"GUIDED", "BRAKE"}, r["modes_before_pilot"]
-        assert r["hover_drift_m"][k] <= 0.5, r["hover_drift_m"]
-    assert r["max_rise_m"] <= 0.5, r["max_rise_m"]
+    _braked_on_time_and_held(r, late_s=3.0)
     # ground truth from the kill until all were down: apart, clear of the deck and the piers,
     # landed and disarmed where their pilots put them down
     assert r["min_separation_m"] >= 2 * 0.5 and r["min_clearance_m"] >= 0.5, r
@@ -93,17 +100,11 @@ def test_gcs_killed_under_the_deck_on_real_sitl_they_brake_until_their_pilots_la
     assert "error" not in r, r.get("error", "") + r.get("output", "")
     said = {e["sysid"]: e for e in r["preflight"] if e["name"] == "GCS lost under the deck"}
     assert sorted(said) == [1, 2, 3] and all(e["ok"] and "min of hover" in e["reason"] for e in said.values())
-    timeouts = {e["sysid"]: float(e["reason"].split()[1]) for e in r["preflight"]
-                if e["name"] == "param FS_GCS_TIMEOUT"}
     assert min(r["truth_rows"]) > 100, r["truth_rows"]  # the simulator's truth at 10 Hz, heard throughout
     assert all(h is not None and h[1] == "GUIDED" for h in r["first_heard"]), r["first_heard"]  # heard before any braked
     print({k: r[k] for k in ("braked_after_s", "hover_drift_m", "max_rise_m", "min_separation_m",
                              "min_separation_after_s", "min_separation_pair", "min_clearance_m", "landing_drift_m")})
-    for k, after in enumerate(r["braked_after_s"]):
-        assert timeouts[k + 1] - 1.0 <= after <= timeouts[k + 1] + 4.0, (k + 1, after, timeouts)
-        assert set(r["modes_before_pilot"][k]) <= {"GUIDED", "BRAKE"}, r["modes_before_pilot"]
-        assert r["hover_drift_m"][k] <= 0.5, r["hover_drift_m"]
-    assert r["max_rise_m"] <= 0.5, r["max_rise_m"]
+    _braked_on_time_and_held(r, late_s=4.0)
     assert r["min_separation_m"] >= 2 * 0.5 and r["min_clearance_m"] >= 0.5, r
     assert "LAND" in r["modes_after_pilot"][2] and set(r["modes_after_pilot"][2]) <= {"BRAKE", "LAND"}, r
     assert all(d <= 0.5 for d in r["landing_drift_m"]), r["landing_drift_m"]

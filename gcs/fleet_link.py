@@ -62,7 +62,7 @@ from .call_pool import CallPool
 from .fleet_file import FleetConfig, FleetVehicle
 from .tasks import TaskScope, with_timeout
 from .link_adapter import LinkAdapter
-from .frames import VehicleFrame, geodetic_to_mission, mission_to_vehicle_ned, ned_to_enu_vector
+from .frames import SetpointFrame, VehicleFrame, ned_to_enu_vector
 
 log = logging.getLogger("gcs.link")
 _mavsdk_log = logging.getLogger("mavsdk")
@@ -323,7 +323,8 @@ class VehicleLink:
         self.log_files: LogFilesAsync | None = None  # created when its logs are first asked for
         self.geofence: GeofenceAsync | None = None    # created when its fence is first set
         self.state = fleet.states[cfg.sysid]
-        self.frame: VehicleFrame | None = None
+        self._frame: VehicleFrame | None = None
+        self.frames = SetpointFrame(fleet.mission_frame, None)  # per-sample conversions, both ways
         self.generation: str | None = None
         self.fence_via = "mission"  # how its fence goes up: "mission" or "fence_point" (preflight decides)
         self._param_names: dict[str, str] = {}
@@ -335,6 +336,16 @@ class VehicleLink:
         return self.cfg.sysid
 
     @property
+    def frame(self) -> VehicleFrame | None:
+        """The vehicle's LOCAL_NED frame (None until :meth:`resolve_frame` found it)."""
+        return self._frame
+
+    @frame.setter
+    def frame(self, frame: VehicleFrame | None) -> None:
+        self._frame = frame
+        self.frames = SetpointFrame(self.fleet.mission_frame, frame)
+
+    @property
     def mavlink1(self) -> bool:
         """Whether this vehicle's link carries MAVLink 1 only (said in the fleet file, or heard)."""
         relay = self.fleet._relay
@@ -343,13 +354,12 @@ class VehicleLink:
     # -- telemetry ---------------------------------------------------------------------------
     def stream_specs(self) -> list[tuple[str, Callable[[], Any], Callable[[Any], None]]]:
         t, s = self.telemetry, self.state
-        mframe = self.fleet.mission_frame
 
         def on_position(p):
             if math.isnan(p.latitude_deg):
                 return
             s.lat, s.lon, s.rel_alt, s.abs_alt = p.latitude_deg, p.longitude_deg, p.relative_altitude_m, p.absolute_altitude_m
-            s.enu = geodetic_to_mission(mframe, s.lat, s.lon, s.rel_alt)
+            s.enu = self.frames.to_mission(s.lat, s.lon, s.rel_alt)
             now = time.monotonic()
             s.last_heard = s.last_position = now
             s.position_samples += 1
@@ -535,10 +545,11 @@ class VehicleLink:
         return self.frame
 
     # -- setpoints ---------------------------------------------------------------------------
-    def to_ned(self, enu) -> np.ndarray:
+    def to_ned(self, enu) -> tuple[float, float, float]:
+        """A mission ENU point (m) -> (north, east, down) m in the vehicle's LOCAL_NED."""
         if self.frame is None:
             raise RuntimeError(f"{self.state.label}: vehicle frame unknown (no home / EKF origin yet)")
-        return mission_to_vehicle_ned(self.fleet.mission_frame, self.frame, enu)
+        return self.frames.to_ned(float(enu[0]), float(enu[1]), float(enu[2]))
 
     async def send_setpoint(self, pos_enu, vel_enu, yaw_deg: float, unless: asyncio.Event | None = None) -> bool:
         """Position + velocity target (GUIDED, type mask 0x0DC0 plus yaw), mission ENU in.
@@ -546,7 +557,7 @@ class VehicleLink:
         ``unless``: skip the send if this event is set by the time the vehicle's setpoint lock
         is ours (an abort's hold setpoint is never overwritten by a stream setpoint queued
         before it).  Returns whether it was sent."""
-        n, e, d = (float(x) for x in self.to_ned(pos_enu))
+        n, e, d = self.to_ned(pos_enu)
         vn, ve, vu = float(vel_enu[1]), float(vel_enu[0]), float(vel_enu[2])
         async with self._setpoint_lock:
             if unless is not None and unless.is_set():

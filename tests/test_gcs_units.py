@@ -10,7 +10,7 @@ import pytest
 
 from gcs.fleet_file import parse_fleet
 from gcs.fleet_link import VehicleState
-from gcs.frames import LATLON_TO_M, VehicleFrame, geodetic_to_mission, mission_to_vehicle_ned
+from gcs.frames import LATLON_TO_M, GridMap, SetpointFrame, VehicleFrame, geodetic_to_mission, mission_to_vehicle_ned
 from gcs.safety import ALL_RULES, SafetyLimits, Setpoint, evaluate
 from planning.frames import LocalFrame
 from planning.mission import MissionError
@@ -43,6 +43,56 @@ def test_mission_enu_to_each_vehicles_ned_with_homes_metres_apart():
     # round trip through the vehicle frame
     lat, lon, up = frames[2].ned_to_geodetic(neds[2])
     assert np.allclose(geodetic_to_mission(SITE, lat, lon, up), target, atol=1e-3)
+
+
+@pytest.mark.parametrize("site", [SITE, LocalFrame(47.397742, 8.545594, 488.0), LocalFrame(69.65, 18.96, 5.0)],
+                         ids=["sydney", "zurich", "tromso"])
+def test_the_links_cached_frames_agree_with_the_exact_maps(site):
+    """The link's per-sample conversions (a grid of exact values, bilinear between) agree with
+    the exact pymap3d + flat-earth maps to 2 micrometres over 2 km of site, both ways, at
+    every node, and across cell edges; heights exactly."""
+    rng = np.random.default_rng(7)
+    vehicle = _vehicle_frame_at(site, 12.0, -31.0, home_above_origin=1.5)
+    frames = SetpointFrame(site, vehicle)
+    pts = np.concatenate([rng.uniform(-1000.0, 1000.0, (2000, 3)) * [1, 1, 0.05],
+                          np.array([[0.0, 0.0, 3.0], [5.0, 10.0, 2.0], [4.999999999, 10.000000001, 2.0],
+                                    [-5.0, -0.0, 1.0], [1234.5, -987.25, 40.0]])])
+    exact = mission_to_vehicle_ned(site, vehicle, pts)
+    fast = np.array([frames.to_ned(*p) for p in pts])
+    assert np.max(np.abs(fast - exact)) < 2e-6
+    assert np.array_equal(fast[:, 2], exact[:, 2])
+    lat, lon, _ = site.to_geodetic(pts[:, 0], pts[:, 1], np.zeros(len(pts)))
+    back = np.array([frames.to_mission(a, b, p[2]) for a, b, p in zip(lat, lon, pts)])
+    exact_back = np.array([geodetic_to_mission(site, a, b, p[2]) for a, b, p in zip(lat, lon, pts)])
+    assert np.max(np.abs(back - exact_back)) < 2e-6
+    assert np.array_equal(back[:, 2], pts[:, 2])
+    # a non-finite input is passed to the exact map (NaN out), never a grid cell
+    assert all(math.isnan(x) for x in frames.to_ned(math.nan, 1.0, 2.0)[:2])
+
+
+def test_a_grid_map_is_exact_at_its_nodes_and_bilinear_between():
+    calls = []
+
+    def exact(x, y):
+        calls.append(len(x))
+        return x * y, x * x
+
+    g = GridMap(exact, 1.0, -2.0, 0.5)
+    assert g(1.0, -2.0) == (-2.0, 1.0) and g(1.5, -1.5) == (-2.25, 2.25)  # nodes: exact
+    # x*y is bilinear, so it is reproduced everywhere; x*x (second derivative 2) is off by at
+    # most cell**2 / 8 * 2, reached mid-cell
+    a, b = g(1.25, -1.8)
+    assert a == pytest.approx(1.25 * -1.8, abs=1e-12) and b == pytest.approx(1.25 ** 2 + 0.5 ** 2 / 4, abs=1e-12)
+    assert calls == [4, 4]  # one fill per cell touched (here two), four nodes in one call of ``exact``
+    g(1.3, -1.9)
+    assert calls == [4, 4]
+    with pytest.raises(ValueError, match="cell"):
+        GridMap(exact, 0.0, 0.0, 0.0)
+
+
+def _vehicle_frame_at(site: LocalFrame, east: float, north: float, home_above_origin: float) -> VehicleFrame:
+    lat, lon, alt = site.to_geodetic(east, north, 0.0)
+    return VehicleFrame(float(lat), float(lon), float(alt), float(alt) + home_above_origin)
 
 
 def test_home_altitude_differs_from_ekf_origin():

@@ -35,9 +35,12 @@ the loopback.  It makes every vehicle what MAVSDK can fly, and logs the wire.
   where a radio on the link sends it (its RSSI, noise and receive errors both ends: what can be
   seen of losses toward the vehicle).
 
-A leg whose vehicle needs nothing adapted (its own id is its link id, MAVLink 2) forwards
-datagrams unchanged once parsed (to see who sent them).  Everything runs on one daemon thread that waits at most :data:`POLL_S` for a datagram, so the adapter
-adds no more than a loopback hop.  Connections that are not UDP (serial, TCP) are not adapted:
+Frames are split and re-framed as bytes (:mod:`wire.frames`: headers read and CRCs checked,
+payloads not decoded, what a frame carries untouched), except on a signed link, where
+pymavlink's parser checks and makes the signatures.  A leg whose vehicle needs nothing adapted
+(its own id is its link id, MAVLink 2, unsigned) forwards datagrams unchanged once split (to
+see who sent them).  Everything runs on one daemon thread that waits at most :data:`POLL_S` for
+a datagram, so the adapter adds no more than a loopback hop.  Connections that are not UDP (serial, TCP) are not adapted:
 :meth:`LinkAdapter.add` returns None for them.
 """
 
@@ -55,7 +58,8 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as _v2
 
-from wire.reframe import Framer, frame_version, new_parser
+from wire.frames import Frame, split, to_v1, to_v2
+from wire.reframe import Framer, new_parser
 from wire.signing import ACCEPT_UNSIGNED, signing_timestamp
 
 log = logging.getLogger("gcs.link")
@@ -66,6 +70,17 @@ ADDRESS_STALE_S = 3.0  # s a udpin vehicle's address must be silent before anoth
 RTT_KEEP = 120        # round trips kept per vehicle (the median and the latest are reported)
 FLUSH_S = 1.0         # s between flushes of the tlog files
 MAX_DATAGRAM = 65535
+TIMESYNC_ID = _v2.MAVLINK_MSG_ID_TIMESYNC
+RADIO_STATUS_ID = _v2.MAVLINK_MSG_ID_RADIO_STATUS
+_DECODER = _v2.MAVLink(None)  # decodes the few frames whose fields the adapter reads (no signing state)
+
+
+def _decode(f: Frame):
+    """The pymavlink message of one checked frame, or None when it does not decode."""
+    try:
+        return _DECODER.decode(bytearray(f.buf))
+    except Exception:  # noqa: BLE001 - pymavlink raises MAVError (and struct errors) on odd frames
+        return None
 MAVLINK_VERSIONS = ("1", "2", "auto")
 
 
@@ -329,9 +344,12 @@ class LinkAdapter:
             leg.packets_out += 1
             self._log(leg, [buf])
 
-    def _own_answer(self, leg: _Leg, m) -> bool:
-        """Whether ``m`` answers the adapter's own probe (then it is taken, not passed on)."""
-        if m.get_type() != "TIMESYNC" or m.tc1 == 0 or m.ts1 not in leg.timesync_sent:
+    def _own_answer(self, leg: _Leg, f: Frame) -> bool:
+        """Whether frame ``f`` answers the adapter's own probe (then it is taken, not passed on)."""
+        if f.msgid != TIMESYNC_ID or not leg.timesync_sent:
+            return False
+        m = _decode(f)
+        if m is None or m.tc1 == 0 or m.ts1 not in leg.timesync_sent:
             return False
         leg.rtts.append(time.monotonic() - leg.timesync_sent.pop(m.ts1))
         del leg.rtts[:-RTT_KEEP]
@@ -339,10 +357,48 @@ class LinkAdapter:
 
     # -- vehicle -> MAVSDK ----------------------------------------------------------------------
     def _from_vehicle(self, leg: _Leg, data: bytes, addr: tuple) -> None:
-        sig = leg.parsers["in"].signing if leg.key is not None else None
-        before = (sig.reject_count, sig.goodsig_count) if sig is not None else None
-        msgs = self._parse(leg, "in", data)
-        if sig is not None:
+        frames = self._frames_in(leg, data, addr)
+        self._log(leg, [f.buf for f in frames])
+        for f in frames:
+            if f.msgid == RADIO_STATUS_ID:  # the link's radio (SiK: system 51), whoever it answers as
+                m = _decode(f)
+                if m is not None:
+                    leg.radio = {k: int(getattr(m, k)) for k in ("rssi", "remrssi", "noise", "remnoise", "rxerrors",
+                                                                 "fixed", "txbuf")}
+        own = [f for f in frames if f.sysid == leg.wire_sysid and not self._own_answer(leg, f)]
+        strangers = [f for f in frames if f.sysid != leg.wire_sysid and f.msgid != RADIO_STATUS_ID]
+        if strangers:
+            self._foreign(leg, strangers, addr)
+        if not own:
+            return
+        if leg.learn and not self._learn(leg, addr, len(own)):
+            return
+        version = own[-1].version
+        if version != leg.heard_version:
+            first = leg.heard_version is None
+            leg.heard_version = version
+            self._event("link_version", vehicle=leg.name, url=leg.url, mavlink=version, first=first,
+                        configured=leg.mavlink)
+        if leg.mavsdk_addr is None:
+            return
+        if leg.passthrough:
+            out = data if len(own) == len(frames) and leg.key is None else b"".join(f.buf for f in own)
+        else:
+            out = b"".join(b for b in (to_v2(f, leg.link_sysid) for f in own) if b is not None)
+        if out:
+            leg.gcs_sock.sendto(out, leg.mavsdk_addr)
+
+    def _frames_in(self, leg: _Leg, data: bytes, addr: tuple) -> list[Frame]:
+        """The good frames of a datagram from the vehicle's side, counted (packets, sequence
+        gaps, bad).  On a signed link pymavlink's parser checks the signatures: unsigned or
+        wrongly signed frames are dropped once the vehicle signs, counted, and their source named."""
+        if leg.key is None:
+            frames, bad = split(data)
+            leg.bad += bad
+        else:
+            sig = leg.parsers["in"].signing
+            before = (sig.reject_count, sig.goodsig_count)
+            frames = [split(bytes(m.get_msgbuf()))[0][0] for m in self._parse(leg, "in", data)]
             rejected, good = sig.reject_count - before[0], sig.goodsig_count - before[1]
             if good and not leg.vehicle_signs:
                 leg.vehicle_signs = True
@@ -355,34 +411,14 @@ class LinkAdapter:
                     leg.unsigned_from.add(source)
                     log.warning("%s: dropping unsigned or wrongly signed packets from %s", leg.name, source)
                     self._event("link_unsigned", vehicle=leg.name, url=leg.url, source=source)
-        self._log(leg, [m.get_msgbuf() for m in msgs])
-        for m in msgs:
-            if m.get_type() == "RADIO_STATUS":  # the link's radio (SiK: system 51), whoever it answers as
-                leg.radio = {k: int(getattr(m, k)) for k in ("rssi", "remrssi", "noise", "remnoise", "rxerrors",
-                                                             "fixed", "txbuf")}
-        own = [m for m in msgs if m.get_srcSystem() == leg.wire_sysid and not self._own_answer(leg, m)]
-        strangers = [m for m in msgs if m.get_srcSystem() != leg.wire_sysid and m.get_type() != "RADIO_STATUS"]
-        if strangers:
-            self._foreign(leg, strangers, addr)
-        if not own:
-            return
-        if leg.learn and not self._learn(leg, addr, len(own)):
-            return
-        version = frame_version(own[-1].get_msgbuf())
-        if version != leg.heard_version:
-            first = leg.heard_version is None
-            leg.heard_version = version
-            self._event("link_version", vehicle=leg.name, url=leg.url, mavlink=version, first=first,
-                        configured=leg.mavlink)
-        if leg.mavsdk_addr is None:
-            return
-        if leg.passthrough:
-            out = data if len(own) == len(msgs) else b"".join(m.get_msgbuf() for m in own)
-            if not out:
-                return
-        else:
-            out = b"".join(leg.framer.v2(m, leg.link_sysid) for m in own)
-        leg.gcs_sock.sendto(out, leg.mavsdk_addr)
+        for f in frames:
+            leg.packets_in += 1
+            comp = (f.sysid, f.compid)
+            last = leg.last_seq.get(comp)
+            if last is not None:
+                leg.lost_in += (f.seq - last - 1) % 256
+            leg.last_seq[comp] = f.seq
+        return frames
 
     def _learn(self, leg: _Leg, addr: tuple, n: int) -> bool:
         """udpin: the vehicle is where its own frames come from.  Once heard at one address, frames
@@ -406,12 +442,12 @@ class LinkAdapter:
                         vehicle_at=f"{leg.vehicle_addr[0]}:{leg.vehicle_addr[1]}")
         return False
 
-    def _foreign(self, leg: _Leg, msgs: list, addr: tuple) -> None:
+    def _foreign(self, leg: _Leg, frames: list[Frame], addr: tuple) -> None:
         """Frames from another system on a vehicle's link never reach MAVSDK: there they could
         pass for another vehicle of the fleet (stock Solos all answer as 1).  Counted per system
         id; the first of each named in the events (``unknown_system``)."""
-        for m in msgs:
-            sid = m.get_srcSystem()
+        for f in frames:
+            sid = f.sysid
             leg.foreign[sid] = leg.foreign.get(sid, 0) + 1
             if leg.foreign[sid] == 1:
                 log.warning("%s: ignoring system %d heard on its link (from %s:%d): not the vehicle's own id %d",
@@ -423,33 +459,54 @@ class LinkAdapter:
     def _to_vehicle(self, leg: _Leg, data: bytes) -> None:
         if leg.vehicle_addr is None:
             return
+        if leg.signs:  # pymavlink signs: it packs from the decoded message
+            self._to_signed_vehicle(leg, data)
+            return
+        frames, bad = split(data)
+        leg.bad += bad
         if leg.passthrough:
             leg.vehicle_sock.sendto(data, leg.vehicle_addr)
-            self._log(leg, [m.get_msgbuf() for m in self._parse(leg, "out", data, count=True)])
+            leg.packets_out += len(frames)
+            self._log(leg, [f.buf for f in frames])
             return
-        frames = []
+        out = []
+        target = (leg.link_sysid, leg.wire_sysid)
+        for f in frames:
+            buf = to_v1(f, f.sysid, target) if leg.speaks_v1 else to_v2(f, f.sysid, target)
+            if buf is None:
+                self._not_sent(leg, f)
+                continue
+            out.append(buf)
+        self._send(leg, out)
+
+    def _to_signed_vehicle(self, leg: _Leg, data: bytes) -> None:
         target = (leg.link_sysid, leg.wire_sysid)
         signing = leg.signing()
-        for m in self._parse(leg, "out", data, count=False):
-            buf = leg.framer.v1(m, m.get_srcSystem(), target) if leg.speaks_v1 else leg.framer.v2(
-                m, m.get_srcSystem(), target, signing=signing)
-            if isinstance(buf, str):
-                name = m.get_type()
-                leg.dropped[name] = leg.dropped.get(name, 0) + 1
-                if leg.dropped[name] == 1:
-                    log.info("%s: not sent (MAVLink 1 link): %s", leg.name, buf)
-                    self._event("link_dropped", vehicle=leg.name, url=leg.url, message=name, reason=buf)
-                continue
-            frames.append(buf)
+        self._send(leg, [leg.framer.v2(m, m.get_srcSystem(), target, signing=signing)
+                         for m in self._parse(leg, "out", data)])
+
+    def _not_sent(self, leg: _Leg, f: Frame) -> None:
+        """A frame from MAVSDK the vehicle's link cannot carry: dropped, counted, named once."""
+        m = _decode(f)
+        name = m.get_type() if m is not None else f"message id {f.msgid}"
+        reason = leg.framer.v1(m, f.sysid) if m is not None and leg.speaks_v1 else f"{name}: not in this dialect"
+        if not isinstance(reason, str):
+            reason = f"{name}: not framed"
+        leg.dropped[name] = leg.dropped.get(name, 0) + 1
+        if leg.dropped[name] == 1:
+            log.info("%s: not sent (MAVLink 1 link): %s", leg.name, reason)
+            self._event("link_dropped", vehicle=leg.name, url=leg.url, message=name, reason=reason)
+
+    def _send(self, leg: _Leg, frames: list[bytes]) -> None:
         if frames:
             leg.vehicle_sock.sendto(b"".join(frames), leg.vehicle_addr)
             leg.packets_out += len(frames)
             self._log(leg, frames)  # the tlog holds what crossed the wire: the re-framed packets
 
     # -- parsing and the tlog -------------------------------------------------------------------
-    def _parse(self, leg: _Leg, direction: str, data: bytes, count: bool = True) -> list:
-        """The packets of a datagram, by the parser of ``direction`` ("in": the vehicle's,
-        "out": MAVSDK's); ``count``: MAVSDK's packets that crossed to the vehicle as they are."""
+    def _parse(self, leg: _Leg, direction: str, data: bytes) -> list:
+        """The messages of a datagram decoded by pymavlink's parser of ``direction`` ("in": the
+        vehicle's, with its signing state; "out": MAVSDK's), for a signed link; bad frames counted."""
         parser = leg.parsers.get(direction)
         if parser is None:
             parser = leg.parsers[direction] = new_parser()
@@ -465,15 +522,6 @@ class LinkAdapter:
                 leg.bad += 1
                 continue
             good.append(m)
-            if direction == "in":
-                leg.packets_in += 1
-                comp, seq = (m.get_srcSystem(), m.get_srcComponent()), m.get_seq()
-                last = leg.last_seq.get(comp)
-                if last is not None:
-                    leg.lost_in += (seq - last - 1) % 256
-                leg.last_seq[comp] = seq
-            elif count:
-                leg.packets_out += 1
         return good
 
     @staticmethod

@@ -4,6 +4,7 @@ test_rehearsal.py for the flights)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shutil
 import subprocess
@@ -13,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.plan_bundle import PlanBundleError, load_bundle, plan_file, read_bundle
+from gcs.plan_bundle import PlanBundleError, inputs_digest, load_bundle, plan_file, project_version, read_bundle
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -130,6 +131,42 @@ def test_a_damaged_bundle_is_one_line_exit_2(bundle_copy, damage, says):
     assert p.returncode == 2, p.stderr
     assert says in p.stderr and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1
+
+
+def _rewrite(out: Path, change) -> None:
+    """Edit bundle.json's data with ``change`` and give it the digest its inputs then have (what
+    another formation-gcs, or a careless hand, would have written)."""
+    data = json.loads((out / "bundle.json").read_text())
+    change(data)
+    with contextlib.suppress(KeyError, TypeError):
+        data["digest"] = inputs_digest(data["inputs"])
+    (out / "bundle.json").write_text(json.dumps(data))
+
+
+def _drop_mission_copy(data: dict) -> None:
+    name = data["inputs"]["mission"]["name"]
+    del data["files"][f"inputs/mission-{name}"]
+
+
+@pytest.mark.parametrize("change, replan, says", [
+    (lambda d: d.update(format=99), False, "bundle format 99, this formation-gcs reads format"),
+    (lambda d: d["inputs"].pop("planner"), False, "bundle.json inputs incomplete ('planner')"),
+    (_drop_mission_copy, False, "the copy of the mission file (bridge-rotation.yaml) is not in the bundle"),
+    (lambda d: d["inputs"].update(version="0.0.1"), False,
+     f"planned with formation-gcs 0.0.1, this is {project_version()} (plan it again, or --replan)"),
+    (lambda d: d["inputs"]["mission"].update(path="/nonexistent/bridge-rotation.yaml"), True,
+     "--replan needs the mission file /nonexistent/bridge-rotation.yaml, which is not there"),
+], ids=["format", "inputs-incomplete", "no-mission-copy", "another-version", "replan-mission-gone"])
+def test_a_bundle_that_is_not_this_gcss_to_fly_is_one_line_exit_2(bundle_copy, change, replan, says):
+    """The bundle refusals the README lists, each through the CLI: exit 2, the one line naming
+    what to do, nothing started (no fleet: the refusal comes before it)."""
+    out, _ = bundle_copy
+    _rewrite(out, change)
+    p = _cli("run", "--plan", out, "--sim", *(["--replan"] if replan else []))
+    assert p.returncode == 2, p.stderr
+    assert says in p.stderr and "Traceback" not in p.stderr, p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+    assert "preflight" not in p.stdout.lower() and "simulated vehicle" not in p.stdout.lower(), p.stdout
 
 
 def test_a_bundle_from_another_planner_is_refused(bundle_copy):

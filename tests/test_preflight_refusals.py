@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from .sitl_cli import ROOT
+from .sitl_cli import ROOT, sitl_cli
 
 CASES = {
     # every vehicle 30 % at take-off: the alignment mission needs its reserve plus the flight
@@ -28,6 +28,56 @@ CASES = {
 }
 
 
+def _nothing_armed(log, truth) -> None:
+    events = [json.loads(x) for x in (log / "events.jsonl").read_text().splitlines()]
+    assert not any(e["kind"] == "command" and e["command"] in ("arm", "takeoff") for e in events)
+    for k in (1, 2, 3):  # what really happened: no vehicle's motors ever armed
+        with open(truth / f"truth-{k}.csv") as fh:
+            rows = list(csv.DictReader(fh))
+        assert rows and all(r["armed"] in ("0", "0.0", "False") for r in rows), (k, {r["armed"] for r in rows})
+
+
+# a fleet as it stands: started by ``formation-gcs sitl`` (faults T from its launch), then flown
+# by ``run --fleet``: (the fleet's mission, its sitl arguments, the lines preflight must print)
+FLEET_CASES = {
+    # the fleet stands on the rotation mission's slots, 57-58 m from the alignment's
+    "off the start slots": ("missions/bridge-rotation.yaml", [], [
+        "preflight NO: sim-1 (sysid 1): at its start slot - ",
+        "preflight NO: sim-2 (sysid 2): at its start slot - ",
+        "preflight NO: sim-3 (sysid 3): at its start slot - "]),
+    # vehicle 2's GPS goes out 5 s after power-on (the launcher waits for every fix before it
+    # writes the fleet file; ``run`` then plans for 10 s and more): no fix, no EKF position
+    "GPS and EKF lost before take-off": ("missions/bridge-alignment.yaml", ["--inject", "gps-loss:2@5+900"], [
+        "preflight NO: sim-2 (sysid 2): GPS 3-D fix - ",
+        "preflight NO: sim-2 (sysid 2): EKF / health - "]),
+}
+
+
+@pytest.mark.parametrize("case", list(FLEET_CASES))
+def test_a_fleet_not_ready_where_it_stands_is_refused_exit_5_by_vehicle(case, tmp_path):
+    fleet_mission, sitl_args, lines = FLEET_CASES[case]
+    log, truth, fleet_file = tmp_path / "log", tmp_path / "truth", tmp_path / "fleet.yaml"
+    with sitl_cli(fleet_mission, fleet_file, "--truth-dir", str(truth), "--ready-delay", "1", *sitl_args,
+                  ready_s=240.0) as sitl:
+        assert fleet_file.exists(), sitl.stdout.read() if sitl.poll() is not None else "sitl still starting"
+        p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", "missions/bridge-alignment.yaml", "--fleet",
+                            str(fleet_file), "--log", str(log), "--quiet", "--preflight-wait", "10"],
+                           cwd=ROOT, capture_output=True, text=True, timeout=240)
+    assert p.returncode == 5, p.stdout + p.stderr
+    for line in lines:
+        assert line in p.stdout, p.stdout
+    if case == "off the start slots":
+        metres = [float(x.split("at its start slot - ")[1].split(" m")[0]) for x in p.stdout.splitlines()
+                  if "at its start slot - " in x]
+        assert len(metres) == 3 and all(50.0 < d < 65.0 for d in metres), metres
+        assert "(limit " in p.stdout
+    else:  # the two vehicles with GPS pass every item of their own
+        assert "sim-1 (sysid 1)" not in "".join(x for x in p.stdout.splitlines() if "preflight NO" in x)
+        assert "sim-3 (sysid 3)" not in "".join(x for x in p.stdout.splitlines() if "preflight NO" in x)
+    assert "Traceback" not in p.stdout + p.stderr
+    _nothing_armed(log, truth)
+
+
 @pytest.mark.parametrize("case", list(CASES))
 def test_preflight_refusal_is_exit_5_one_line_each_and_nothing_armed(case, tmp_path):
     extra, lines = CASES[case]
@@ -40,9 +90,4 @@ def test_preflight_refusal_is_exit_5_one_line_each_and_nothing_armed(case, tmp_p
         assert line in p.stdout, p.stdout
     assert p.stdout.count("preflight NO") == len(lines), p.stdout
     assert "Traceback" not in p.stdout + p.stderr
-    events = [json.loads(x) for x in (log / "events.jsonl").read_text().splitlines()]
-    assert not any(e["kind"] == "command" and e["command"] in ("arm", "takeoff") for e in events)
-    for k in (1, 2, 3):  # what really happened: no vehicle's motors ever armed
-        with open(truth / f"truth-{k}.csv") as fh:
-            rows = list(csv.DictReader(fh))
-        assert rows and all(r["armed"] in ("0", "0.0", "False") for r in rows), (k, {r["armed"] for r in rows})
+    _nothing_armed(log, truth)

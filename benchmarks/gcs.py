@@ -9,7 +9,9 @@
    writing tlogs, then three Solo-shaped vehicles (all system id 1, MAVLink 1: every frame
    re-framed), then the same signed: each with its CPU as a ratio of the baseline's, measured in
    one run.  Targets: 20 Hz held, p99 lateness at most 5 ms, at most 15 % of one core for three
-   vehicles through the adapter.
+   vehicles through the adapter.  A flight's CPU varies by a fifth from one flight to the next
+   on a shared machine, so each case flies ``--repeat`` times (default 3), interleaved, and the
+   median is the figure.
    Then the link load with 3, 6 and 12 Solo-shaped vehicles: every vehicle's telemetry at the
    flight's rates and a 20 Hz setpoint to each, through the adapter, for ``--load-s`` seconds
    (the growth with fleet size).
@@ -147,23 +149,36 @@ async def main(args) -> None:
         print(f"with the TUI at full refresh ({s['ui_refreshes']} redraws): {s['setpoint_rate_hz']:.2f} Hz, "
               f"jitter p50 {s['setpoint_jitter_p50_ms']:.2f} ms, p99 {s['setpoint_jitter_p99_ms']:.2f} ms")
         return
+    configs = [("through the adapter, with tlogs", dict(tlog=True)),
+               ("3 Solos (system id 1, MAVLink 1), tlogs", dict(tlog=True, firmware="solo")),
+               ("3 signed vehicles, tlogs", dict(tlog=True, signed=True))]
+    base_runs, runs = [], {what: [] for what, _ in configs}
     with tempfile.TemporaryDirectory() as d:
-        s = await flight(mp, tmp=Path(d) / "plain", adapter=False)
-        runs = [("through the adapter, with tlogs", await flight(mp, tmp=Path(d) / "tlog", tlog=True)),
-                ("3 Solos (system id 1, MAVLink 1), tlogs", await flight(mp, tmp=Path(d) / "solo", tlog=True,
-                                                                         firmware="solo")),
-                ("3 signed vehicles, tlogs", await flight(mp, tmp=Path(d) / "signed", tlog=True, signed=True))]
-        tlog_bytes = sum(f.stat().st_size for f in (Path(d) / "tlog").glob("*.tlog"))
-    base = s.get("cpu_pct_one_core", float("nan"))
+        for r in range(args.repeat):  # interleaved: the machine's drift falls on every case alike
+            base_runs.append(await flight(mp, tmp=Path(d) / f"plain{r}", adapter=False))
+            for k, (what, kw) in enumerate(configs):
+                runs[what].append(await flight(mp, tmp=Path(d) / f"c{k}r{r}", **kw))
+        tlog_bytes = sum(f.stat().st_size for f in (Path(d) / "c0r0").glob("*.tlog"))
+    s = base_runs[len(base_runs) // 2]
+
+    def cpu(rs: list[dict]) -> tuple[float, str]:
+        xs = sorted(r.get("cpu_pct_one_core", float("nan")) for r in rs)
+        spread = f" (runs {', '.join(f'{x:.1f}' for x in xs)})" if len(xs) > 1 else ""
+        return xs[len(xs) // 2], spread
+
+    base, spread = cpu(base_runs)
     print(f"stream:  {s['setpoint_rate_hz']:.2f} Hz over {s['setpoint_ticks']} ticks, jitter p50 "
           f"{s['setpoint_jitter_p50_ms']:.2f} ms, p99 {s['setpoint_jitter_p99_ms']:.2f} ms, MAVSDK straight on the "
           f"vehicles' ports")
-    print(f"CPU:     {base:.1f} % of one core while streaming (the baseline)")
-    for what, t in runs:
-        cpu = t.get("cpu_pct_one_core", float("nan"))
-        print(f"{what}: {t['outcome']}, {t['setpoint_rate_hz']:.2f} Hz, jitter p50 {t['setpoint_jitter_p50_ms']:.2f} ms, "
-              f"p99 {t['setpoint_jitter_p99_ms']:.2f} ms (target <= 5 ms); CPU {cpu:.1f} % of one core "
-              f"({cpu / base:.2f} x the baseline; target <= 15 %)")
+    print(f"CPU:     {base:.1f} % of one core while streaming (the baseline; median of {args.repeat}){spread}")
+    for what, rs in runs.items():
+        c, spread = cpu(rs)
+        t = rs[len(rs) // 2]
+        p99 = max(r["setpoint_jitter_p99_ms"] for r in rs)
+        rate = min(r["setpoint_rate_hz"] for r in rs)
+        print(f"{what}: {', '.join(sorted({r['outcome'] for r in rs}))}, {rate:.2f} Hz, jitter p50 "
+              f"{t['setpoint_jitter_p50_ms']:.2f} ms, p99 {p99:.2f} ms (worst run; target <= 5 ms); CPU {c:.1f} % of "
+              f"one core{spread} ({c / base:.2f} x the baseline; target <= 15 %)")
     print(f"tlogs of one flight: {tlog_bytes / 1e6:.2f} MB")
     for n in (3, 6, 12):
         r = await link_load(mp, n, args.load_s)
@@ -190,6 +205,8 @@ if __name__ == "__main__":
     ap.add_argument("--mission", default=str(Path(__file__).resolve().parents[1] / "missions" / "bridge-alignment.yaml"))
     ap.add_argument("--skip-faults", action="store_true")
     ap.add_argument("--load-s", type=float, default=20.0, help="seconds of each link-load measurement")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="flights of each case, interleaved; their median is the figure (default 3)")
     ap.add_argument("--tui", action="store_true", help="also fly from the TUI running headless")
     ap.add_argument("--tui-only", action="store_true", help="only the TUI flight")
     with tempfile.TemporaryDirectory():

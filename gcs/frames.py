@@ -31,7 +31,7 @@ from planning.frames import LocalFrame
 
 LATLON_TO_M = 0.011131884502145034  # metres per 1e-7 degree of latitude (ArduPilot)
 GRID_M = 5.0          # m between the nodes of a cached map (GridMap), on the ground
-GRID_NODES_MAX = 200_000  # cells a GridMap keeps before it starts again (a 2 km x 2 km site is 160 000)
+GRID_CELLS_MAX = 200_000  # cells a GridMap keeps before it starts again (a 2 km x 2 km site is 160 000)
 
 
 @dataclass(frozen=True)
@@ -110,7 +110,7 @@ class GridMap:
         self._cells: dict[tuple[int, int], tuple[float, ...]] = {}
 
     def _fill(self, i: int, j: int) -> tuple[float, ...]:
-        if len(self._cells) >= GRID_NODES_MAX:
+        if len(self._cells) >= GRID_CELLS_MAX:
             self._cells.clear()
         xs = self.x0 + self.cell * np.array([i, i + 1, i, i + 1], dtype=float)
         ys = self.y0 + self.cell * np.array([j, j, j + 1, j + 1], dtype=float)

@@ -72,6 +72,7 @@ FLUSH_S = 1.0         # s between flushes of the tlog files
 MAX_DATAGRAM = 65535
 TIMESYNC_ID = _v2.MAVLINK_MSG_ID_TIMESYNC
 RADIO_STATUS_ID = _v2.MAVLINK_MSG_ID_RADIO_STATUS
+MAVLINK_VERSIONS = ("1", "2", "auto")
 _DECODER = _v2.MAVLink(None)  # decodes the few frames whose fields the adapter reads (no signing state)
 
 
@@ -81,7 +82,6 @@ def _decode(f: Frame):
         return _DECODER.decode(bytearray(f.buf))
     except Exception:  # noqa: BLE001 - pymavlink raises MAVError (and struct errors) on odd frames
         return None
-MAVLINK_VERSIONS = ("1", "2", "auto")
 
 
 @dataclass
@@ -382,7 +382,7 @@ class LinkAdapter:
         if leg.mavsdk_addr is None:
             return
         if leg.passthrough:
-            out = data if len(own) == len(frames) and leg.key is None else b"".join(f.buf for f in own)
+            out = data if len(own) == len(frames) else b"".join(f.buf for f in own)
         else:
             out = b"".join(b for b in (to_v2(f, leg.link_sysid) for f in own) if b is not None)
         if out:

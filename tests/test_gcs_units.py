@@ -20,8 +20,7 @@ SITE = LocalFrame(-33.8760, 151.1900, 20.0)
 
 
 def _vehicle_frame(east: float, north: float) -> VehicleFrame:
-    lat, lon, alt = SITE.to_geodetic(east, north, 0.0)
-    return VehicleFrame(float(lat), float(lon), float(alt), float(alt))
+    return _vehicle_frame_at(SITE, east, north, home_above_origin=0.0)
 
 
 def test_mission_enu_to_each_vehicles_ned_with_homes_metres_apart():

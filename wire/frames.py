@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v10 import ardupilotmega as _v1
 from pymavlink.dialects.v20 import ardupilotmega as _v2
 
-from wire.reframe import V1_CLASSES, _target_offset
+from wire.reframe import V1_CLASSES, target_offset
 
 MAGIC_V1 = _v1.PROTOCOL_MARKER_V1
 MAGIC_V2 = _v2.PROTOCOL_MARKER_V2
@@ -112,7 +112,7 @@ def _readdressed(payload: bytes, cls, target: tuple[int, int] | None) -> bytes:
     message has one and the frame carries it)."""
     if target is None:
         return payload
-    at = _target_offset(cls)
+    at = target_offset(cls)
     if at is None or at >= len(payload) or payload[at] != target[0]:
         return payload
     return payload[:at] + bytes((target[1],)) + payload[at + 1:]

@@ -79,7 +79,7 @@ class Framer:
         if used:
             return f"{m.get_type()}: extension field(s) {', '.join(used)} in use, which MAVLink 1 cannot carry"
         payload = bytearray(_payload(m).ljust(cls.unpacker.size, b"\0")[:cls.unpacker.size])
-        at = _target_offset(cls)
+        at = target_offset(cls)
         if target is not None and at is not None and payload[at] == target[0]:
             payload[at] = target[1]
         header = _v1.MAVLink_header(m.get_msgId(), mlen=len(payload), seq=m.get_seq(), srcSystem=src_sysid,
@@ -98,7 +98,7 @@ def _payload(m) -> bytes:
 
 
 @functools.lru_cache(maxsize=None)
-def _target_offset(cls) -> int | None:
+def target_offset(cls) -> int | None:
     """Byte offset of ``target_system`` in a message class's payload (fields in wire order), or
     None when it has none."""
     if "target_system" not in cls.ordered_fieldnames:

@@ -11,6 +11,13 @@ launch for ``sitl``, on the mission clock for ``run --sim``).  Examples::
 ``flyaway:2@20,dir=90,mps=4``: from T the vehicle flies toward ``dir`` at ``mps`` as if its GCS
 sent that setpoint, and takes no GCS setpoint or mode command any more: only its own fence (or
 another failsafe of its own) ends it.
+``rogue-setpoint:1@6+3,dir=0,mps=2,up=0``: from T for DURATION a second client on the vehicle's
+link (on a Solo every client of the controller's Wi-Fi hears and may command it) streams a
+velocity setpoint toward ``dir`` at ``mps`` and climbing at ``up`` m/s; the vehicle follows it in
+GUIDED instead of the GCS's setpoints, but still takes the GCS's mode commands, and after the
+duration follows the GCS's setpoints again.  It moves one vehicle off its setpoint on a known
+course, so each flight rule (tracking, altitude band, geofence, communication range, predicted
+separation) can be made to fire on its own.
 
 Endings that do not disarm (from T on; inject them at 0 to cover the whole flight):
 ``land-unsettled:2@0``: after touchdown its land detector never confirms the landing (as
@@ -43,6 +50,7 @@ KINDS = {
     "motor-failure": {"duration": False, "keys": {}},
     "gust": {"duration": True, "keys": {"mps": 6.0, "dir": 0.0}},
     "flyaway": {"duration": False, "keys": {"dir": 90.0, "mps": 4.0}},
+    "rogue-setpoint": {"duration": True, "keys": {"dir": 0.0, "mps": 2.0, "up": 0.0}},
     "land-unsettled": {"duration": False, "keys": {}},
     "no-auto-disarm": {"duration": False, "keys": {}},
     "rtk-loss": {"duration": True, "keys": {}, "base": True},

@@ -255,8 +255,9 @@ class MavlinkProtocol:
         return M.MAV_RESULT_ACCEPTED
 
     def _gcs_mode(self, mode: int) -> bool:
-        """A mode change the GCS asks for; a vehicle in a flyaway (fault) does not take it."""
-        if self.flyaway is not None:
+        """A mode change the GCS asks for; a vehicle in a flyaway (fault) does not take it (one
+        following a rogue client's setpoints does)."""
+        if self.flyaway is not None and not self.flyaway_takes_modes:
             return False
         return self._set_mode(mode)
 

@@ -166,7 +166,9 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence, Si
         self.ready_announced = False
         self.detached_at: float | None = None  # set by the control command ``detach``
         self._ref: dict | None = None  # shaped horizontal reference (p, v, a) the position controller tracks
-        self.flyaway: tuple[float, float] | None = None  # (vn, ve) m/s of the flyaway fault's wrong setpoint
+        self.flyaway: tuple[float, float, float] | None = None  # (vn, ve, vd) m/s of a wrong setpoint it follows
+        self.flyaway_until = math.inf    # when that setpoint stops (the rogue-setpoint fault's end)
+        self.flyaway_takes_modes = False  # a rogue setpoint still lets GCS mode commands through; a flyaway not
         self._fence_reset()
 
     def param(self, name: str) -> float:
@@ -309,7 +311,13 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence, Si
             # it flies a wrong velocity setpoint (as from a faulty GCS) and takes no GCS command or
             # setpoint any more; only its own failsafes (the fence) end it
             d = math.radians(float(f.params["dir"]))
-            self.flyaway = (float(f.params["mps"]) * math.cos(d), float(f.params["mps"]) * math.sin(d))
+            self.flyaway = (float(f.params["mps"]) * math.cos(d), float(f.params["mps"]) * math.sin(d), 0.0)
+            self.flyaway_until, self.flyaway_takes_modes = math.inf, False
+        elif k == "rogue-setpoint":
+            # another client's velocity setpoint stream wins over the GCS's for the duration
+            d, v = math.radians(float(f.params["dir"])), float(f.params["mps"])
+            self.flyaway = (v * math.cos(d), v * math.sin(d), -float(f.params["up"]))
+            self.flyaway_until, self.flyaway_takes_modes = until, True
 
     # ---------------------------------------------------------------- truth and main loop
     def _log_truth(self, now: float, force: bool = False) -> None:
@@ -331,8 +339,10 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence, Si
         self._receive()
         self._apply_due_faults()
         self.gnss.step(now, dt)
+        if self.flyaway is not None and now >= self.flyaway_until:
+            self.flyaway = None  # the rogue stream stopped: the GCS's next setpoint (or GUID_TIMEOUT) takes over
         if self.flyaway is not None and self.mode == GUIDED and not self.landed:
-            self._apply_target("vel", [0.0, 0.0, 0.0], [self.flyaway[0], self.flyaway[1], 0.0], own=True)
+            self._apply_target("vel", [0.0, 0.0, 0.0], list(self.flyaway), own=True)
         self._physics(now, dt)
         self._housekeeping(now, dt)
         self._fence_step(now)

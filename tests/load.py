@@ -1,12 +1,21 @@
-"""How much slower this machine runs now than when the test session began.
+"""How much slower this machine runs now than when the test session began, and the most the
+suite will scale a bound by.
 
 A few tests bound a wall time ("leaves at once", the setpoint stream's lateness).  On a shared CI
-machine running three pytest workers and their flights on two cores, the same exit can take four
-times as long as on an idle one: a fixed bound then fails on load, not on a defect.  Those tests
-scale their bound by :func:`slowdown`: the time a fixed pure-Python workload takes now over the
+machine running three pytest workers and their flights on two cores, the same exit can take
+several times as long as on an idle one: a fixed bound then fails on load, not on a defect.
+Those tests scale their bound by :func:`slowdown`: the time a fixed workload takes now over the
 time it took when the session started (measured once, by the process that starts the run, before
 any worker or flight: :func:`record_reference`, from ``conftest.pytest_configure``).  A ratio
 measured in one run, as the benchmarks compare theirs.
+
+The workload is shaped like the waits it scales: the bounded waits are an asyncio loop's short
+sleeps and wake-ups (timeouts, MAVSDK callbacks) between short bursts of Python, so it is
+:data:`_TICKS` rounds of a 1 ms sleep and a burst of additions; on a loaded machine both the
+wake-up and the burst come late.
+
+The factor is capped at :data:`MAX_SLOWDOWN`: beyond it a scaled bound would prove only "no
+hang", so :func:`slowdown` fails the test as "machine too loaded to judge" rather than pass it.
 """
 
 from __future__ import annotations
@@ -15,17 +24,22 @@ import os
 import statistics
 import time
 
+import pytest
+
 REF_ENV = "FORMATION_TESTS_CPU_REF_S"   # the reference workload time (s), inherited by the workers
-_N = 2_000_000                           # additions: about 0.25 s on an idle core, many scheduler time
-                                         # slices (with five busy processes on two cores: 3.4x)
+MAX_SLOWDOWN = 6.0                       # a scaled bound beyond this proves nothing: the test fails
+_TICKS = 100                             # rounds of sleep + burst: about 0.15 s on an idle machine
+_BURST = 5_000                           # additions a round (about 0.3 ms on an idle core)
 
 
 def _work_s() -> float:
     """Seconds one run of the fixed workload takes now."""
     t0 = time.perf_counter()
-    s = 0
-    for i in range(_N):
-        s += i
+    for _ in range(_TICKS):
+        time.sleep(0.001)
+        s = 0
+        for i in range(_BURST):
+            s += i
     return time.perf_counter() - t0
 
 
@@ -36,9 +50,19 @@ def record_reference() -> float:
     return ref
 
 
-def slowdown(samples: int = 3) -> float:
+def measured_slowdown(samples: int = 3) -> float:
     """This machine's slowdown now against the session's start (>= 1.0): the median of
     ``samples`` runs of the workload over the reference."""
     ref = float(os.environ[REF_ENV]) if REF_ENV in os.environ else record_reference()
     now = statistics.median(_work_s() for _ in range(samples))
     return max(1.0, now / ref)
+
+
+def slowdown(samples: int = 3) -> float:
+    """:func:`measured_slowdown`, for scaling a wall-time bound; fails the calling test when the
+    machine is more than :data:`MAX_SLOWDOWN` times slower than at the session's start."""
+    x = measured_slowdown(samples)
+    if x > MAX_SLOWDOWN:
+        pytest.fail(f"machine too loaded to judge: {x:.1f}x slower than at the session's start "
+                    f"(a bound scaled beyond {MAX_SLOWDOWN:.0f}x proves nothing)", pytrace=False)
+    return x

@@ -67,7 +67,9 @@ async def test_gust_toward_each_other_aborts_before_separation_is_lost(planned, 
                       abort_action="land")
     s = f.summary
     assert s["outcome"] == "aborted"
-    assert s["abort_rule"] in ("separation", "predicted_separation", "tracking")
+    # the gusts close the pair at several m/s: the 1 s prediction sees it before the measured
+    # separation goes, and before either is 3 m off its setpoint (three runs out of three)
+    assert s["abort_rule"] == "predicted_separation" and s["abort_vehicles"] == [2, 3], s["abort_reason"]
     _, pos = common_grid(f.truth)
     assert min_separation(pos) >= 2 * mp.mission.constraints.r_q, "the gust brought two UAVs within 2 r_Q"
 

@@ -1,0 +1,22 @@
+"""The slowdown factor that scales the suite's few wall-time bounds is capped (tests/load.py)."""
+
+from __future__ import annotations
+
+import pytest
+
+from . import load
+
+
+def test_a_machine_beyond_the_cap_fails_as_too_loaded_to_judge(monkeypatch):
+    # a reference a tenth of today's workload: the machine looks 10x slower than at the start
+    monkeypatch.setenv(load.REF_ENV, repr(load._work_s() / 10.0))
+    with pytest.raises(pytest.fail.Exception, match="machine too loaded to judge: .*x slower"):
+        load.slowdown()
+
+
+def test_the_factor_is_the_workload_now_over_the_reference(monkeypatch):
+    now = load._work_s()
+    monkeypatch.setenv(load.REF_ENV, repr(now / 2.0))
+    assert 1.2 < load.measured_slowdown() < 4.0  # about 2: the same workload, timed again
+    monkeypatch.setenv(load.REF_ENV, repr(now * 100.0))
+    assert load.slowdown() == 1.0  # never below 1: a faster machine does not tighten a bound

@@ -297,8 +297,10 @@ def check_states(link: FleetLink, mp: MissionPlan) -> list[CheckItem]:
             ", ".join(f"{k} {'ok' if v else 'NOT ok'}" for k, v in st.health.items()) or "no health report yet")
         add("vehicle frame", vl.frame is not None, "" if vl.frame else "EKF origin unknown")
         add("battery", st.battery_pct >= need, f"{st.battery_pct:.0f} %, mission needs {need:.0f} %")
-        add("on the ground, disarmed", st.armed is False and st.landed in ("ON_GROUND", "UNKNOWN"),
-            f"armed {st.armed}, {st.landed}")
+        down = st.armed is False and st.landed in ("ON_GROUND", "UNKNOWN")
+        arming = {True: "armed", False: "disarmed", None: "arming state not reported"}[st.armed]
+        add("on the ground, disarmed", down, f"{arming}, {st.landed.lower().replace('_', ' ')}"
+            + ("" if down else ": its pilot must land and disarm it before the mission starts"))
         if st.enu is not None and st.slot < len(slots):
             d = float(np.hypot(*(st.enu[:2] - slots[st.slot][:2])))
             add("at its start slot", d <= x.start_slot_tolerance,

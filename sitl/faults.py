@@ -18,6 +18,8 @@ GUIDED instead of the GCS's setpoints, but still takes the GCS's mode commands, 
 duration follows the GCS's setpoints again.  It moves one vehicle off its setpoint on a known
 course, so each flight rule (tracking, altitude band, geofence, communication range, predicted
 separation) can be made to fire on its own.
+``pilot-takeoff:2@4,up=3``: at T its pilot (or another GCS on its link) arms it and takes it
+up ``up`` m, where it hovers: a vehicle already in the air when the mission's preflight runs.
 
 Endings that do not disarm (from T on; inject them at 0 to cover the whole flight):
 ``land-unsettled:2@0``: after touchdown its land detector never confirms the landing (as
@@ -51,6 +53,7 @@ KINDS = {
     "gust": {"duration": True, "keys": {"mps": 6.0, "dir": 0.0}},
     "flyaway": {"duration": False, "keys": {"dir": 90.0, "mps": 4.0}},
     "rogue-setpoint": {"duration": True, "keys": {"dir": 0.0, "mps": 2.0, "up": 0.0}},
+    "pilot-takeoff": {"duration": False, "keys": {"up": 3.0}},
     "land-unsettled": {"duration": False, "keys": {}},
     "no-auto-disarm": {"duration": False, "keys": {}},
     "rtk-loss": {"duration": True, "keys": {}, "base": True},

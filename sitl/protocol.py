@@ -160,13 +160,7 @@ class MavlinkProtocol:
             if not self.armed or self.mode != GUIDED or not self.landed:
                 self._ack(cmd, M.MAV_RESULT_FAILED)
             else:
-                alt = max(float(p[6]), 1.0)
-                self.takeoff_alt = alt
-                self.landed = False
-                self.target_pos = [self.pos[0], self.pos[1], -alt]
-                self.target_vel = [0.0, 0.0, 0.0]
-                self.target_kind = "takeoff"
-                self.target_time = self.now()
+                self._take_off(float(p[6]))
                 self._ack(cmd, M.MAV_RESULT_ACCEPTED)
         elif cmd == M.MAV_CMD_DO_SET_MODE:
             ok = self._gcs_mode(int(p[1]))
@@ -234,6 +228,16 @@ class MavlinkProtocol:
         version = (4 << 24) | (0 << 16) | (7 << 8) | 255 if self.firmware == "solo" else (4 << 24) | (7 << 16) | (0 << 8) | 0
         self.mav.autopilot_version_send(caps, version, 0, 0, 0, b"\0" * 8, b"\0" * 8, b"\0" * 8, 0x1209, 0x5740,
                                         0x5349_4D00 + self.vehicle, b"\0" * 18)
+
+    def _take_off(self, alt: float) -> None:
+        """Climb straight up to ``alt`` m above home (at least 1 m), as GUIDED's takeoff does."""
+        alt = max(alt, 1.0)
+        self.takeoff_alt = alt
+        self.landed = False
+        self.target_pos = [self.pos[0], self.pos[1], -alt]
+        self.target_vel = [0.0, 0.0, 0.0]
+        self.target_kind = "takeoff"
+        self.target_time = self.now()
 
     def _arm(self, force: bool) -> int:
         M = mavlink

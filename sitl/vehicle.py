@@ -313,6 +313,11 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence, Si
             d = math.radians(float(f.params["dir"]))
             self.flyaway = (float(f.params["mps"]) * math.cos(d), float(f.params["mps"]) * math.sin(d), 0.0)
             self.flyaway_until, self.flyaway_takes_modes = math.inf, False
+        elif k == "pilot-takeoff":
+            # its pilot (or another GCS on its link) arms it and takes it up before the mission
+            self._set_mode(GUIDED)
+            if self._arm(force=False) == mavlink.MAV_RESULT_ACCEPTED:
+                self._take_off(float(f.params["up"]))
         elif k == "rogue-setpoint":
             # another client's velocity setpoint stream wins over the GCS's for the duration
             d, v = math.radians(float(f.params["dir"])), float(f.params["mps"])

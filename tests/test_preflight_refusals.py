@@ -28,10 +28,13 @@ CASES = {
 }
 
 
-def _nothing_armed(log, truth) -> None:
+def _nothing_armed(log, truth, by_pilot: tuple[int, ...] = ()) -> None:
+    """The GCS sent no arm, take-off or mode command, and (ground truth) no vehicle's motors ever
+    armed but those its pilot armed (``by_pilot``)."""
     events = [json.loads(x) for x in (log / "events.jsonl").read_text().splitlines()]
-    assert not any(e["kind"] == "command" and e["command"] in ("arm", "takeoff") for e in events)
-    for k in (1, 2, 3):  # what really happened: no vehicle's motors ever armed
+    assert not any(e["kind"] == "command" and e["command"] in ("arm", "takeoff", "land", "rtl", "hold")
+                   for e in events)
+    for k in sorted({1, 2, 3} - set(by_pilot)):
         with open(truth / f"truth-{k}.csv") as fh:
             rows = list(csv.DictReader(fh))
         assert rows and all(r["armed"] in ("0", "0.0", "False") for r in rows), (k, {r["armed"] for r in rows})
@@ -50,6 +53,9 @@ FLEET_CASES = {
     "GPS and EKF lost before take-off": ("missions/bridge-alignment.yaml", ["--inject", "gps-loss:2@5+900"], [
         "preflight NO: sim-2 (sysid 2): GPS 3-D fix - ",
         "preflight NO: sim-2 (sysid 2): EKF / health - "]),
+    # vehicle 2's pilot took it up 3 m before the GCS came: the GCS refuses it and leaves it be
+    "armed and in the air": ("missions/bridge-alignment.yaml", ["--inject", "pilot-takeoff:2@4,up=3"], [
+        "preflight NO: sim-2 (sysid 2): on the ground, disarmed - armed, in air: its pilot must land and disarm it"]),
 }
 
 
@@ -75,7 +81,13 @@ def test_a_fleet_not_ready_where_it_stands_is_refused_exit_5_by_vehicle(case, tm
         assert "sim-1 (sysid 1)" not in "".join(x for x in p.stdout.splitlines() if "preflight NO" in x)
         assert "sim-3 (sysid 3)" not in "".join(x for x in p.stdout.splitlines() if "preflight NO" in x)
     assert "Traceback" not in p.stdout + p.stderr
-    _nothing_armed(log, truth)
+    if case == "armed and in the air":
+        _nothing_armed(log, truth, by_pilot=(2,))
+        with open(truth / "truth-2.csv") as fh:
+            last = [r for r in csv.DictReader(fh) if r.get("down")][-1]  # the last whole row
+        assert float(last["armed"]) == 1 and -float(last["down"]) > 2.5, "the pilot's vehicle was not left in the air"
+    else:
+        _nothing_armed(log, truth)
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -91,3 +103,25 @@ def test_preflight_refusal_is_exit_5_one_line_each_and_nothing_armed(case, tmp_p
     assert p.stdout.count("preflight NO") == len(lines), p.stdout
     assert "Traceback" not in p.stdout + p.stderr
     _nothing_armed(log, truth)
+
+
+def test_an_infeasible_plan_is_refused_exit_3_before_any_vehicle_starts(tmp_path):
+    """``run`` of a mission whose plan breaks a rule (a fence 6 m inside the workspace: the start
+    slots are closer to its edge than FENCE_MARGIN) exits 3 with the violations named, and
+    starts no simulated vehicle, connects to none and sends nothing (no truth, no log)."""
+    src = ROOT / "missions" / "bridge-alignment.yaml"
+    text = src.read_text().replace("site: light-rail-bridge.site.yaml",
+                                   f"site: {src.parent / 'light-rail-bridge.site.yaml'}")
+    bad = tmp_path / "tight-fence.yaml"
+    bad.write_text(text + "execution: {fence: {margin: 6.0}}\n")
+    log, truth = tmp_path / "log", tmp_path / "truth"
+    p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", str(bad), "--sim", "--log", str(log), "--truth-dir",
+                        str(truth), "--ready-delay", "1", "--quiet"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=240)
+    assert p.returncode == 3, p.stdout + p.stderr
+    assert "planned bridge-alignment: INFEASIBLE" in p.stdout
+    err = p.stderr.splitlines()
+    assert err[0] == "REFUSED: the plan breaks the mission's constraints; nothing was started or sent to a vehicle:"
+    assert len(err) > 1 and all(x.startswith("  - UAV") and "FENCE_MARGIN = 6 m" in x for x in err[1:]), p.stderr
+    assert "preflight" not in p.stdout and "Traceback" not in p.stderr
+    assert not list(truth.glob("truth-*.csv")) and not (log / "events.jsonl").exists()

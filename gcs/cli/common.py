@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 
 from ..exit_codes import (EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_INFEASIBLE, EXIT_OK,  # noqa: F401 - the CLI's names
@@ -123,6 +124,17 @@ def resolve_plan(args, *, seed: int | None = None, say=print):
             say(f"plan bundle {args.plan}: checked, digest {prov.short}")
         return mp
     return plan_file(args.mission, seed=seed)
+
+
+def print_refusal(mp, what: str = "", limit: int = 50) -> None:
+    """An infeasible plan's refusal on stderr: the headline, then each violation (at most
+    ``limit``) naming the UAV, time, position and rule; ``what`` ends the headline (what is
+    not done because of it)."""
+    print(f"REFUSED: the plan breaks the mission's constraints{what}:", file=sys.stderr)
+    for r in mp.reasons[:limit]:
+        print(f"  - {r}", file=sys.stderr)
+    if len(mp.reasons) > limit:
+        print(f"  ... and {len(mp.reasons) - limit} more", file=sys.stderr)
 
 
 def add_conditions_arguments(p: argparse.ArgumentParser) -> None:

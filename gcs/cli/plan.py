@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 from planning.mission import load_mission
 
-from .common import EXIT_INFEASIBLE, EXIT_OK, writable_dir
+from .common import EXIT_INFEASIBLE, EXIT_OK, print_refusal, writable_dir
 
 
 def _cmd_plan(args) -> int:
@@ -53,9 +52,7 @@ def _cmd_plan(args) -> int:
     for note in p.problem.notes:
         print(f"  note: {note}")
     if not mp.feasible:
-        print("REFUSED: the plan breaks the mission's constraints:", file=sys.stderr)
-        for r in mp.reasons[:50]:
-            print(f"  - {r}", file=sys.stderr)
+        print_refusal(mp)
     print(f"  plan digest {mp.provenance.digest} (fly this plan with: --plan {args.out})")
     print(f"  wrote {len(files)} files to {args.out}")
     return EXIT_OK if mp.feasible else EXIT_INFEASIBLE

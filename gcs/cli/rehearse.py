@@ -12,9 +12,8 @@ import sys
 import time
 from pathlib import Path
 
-from .common import (EXIT_INFEASIBLE, EXIT_OK, BadInput, add_conditions_arguments,
-                     add_plan_arguments, add_positioning_arguments, check_plan_arguments, conditions_from,
-                     writable_dir)
+from .common import (EXIT_INFEASIBLE, EXIT_OK, BadInput, add_conditions_arguments, add_plan_arguments,
+                     add_positioning_arguments, check_plan_arguments, conditions_from, print_refusal, writable_dir)
 
 
 def _faults(args, n_uavs: int) -> list[str] | str | None:
@@ -139,9 +138,7 @@ def _cmd_rehearse(args) -> int:
     out = writable_dir(args.out, "--out")
     mp, bundle = _plan(args, out)
     if not mp.feasible:
-        print("REFUSED: the plan breaks the mission's constraints; nothing to rehearse:", file=sys.stderr)
-        for r in mp.reasons[:20]:
-            print(f"  - {r}", file=sys.stderr)
+        print_refusal(mp, "; nothing to rehearse", limit=20)
         return EXIT_INFEASIBLE
     faults = _faults(args, mp.trajectories.n_uavs)
     specs = plan_runs(args.runs, args.seed, faults, mp, out, args.sim_param)

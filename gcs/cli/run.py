@@ -202,8 +202,8 @@ def _left_at_once(signals_out: dict) -> int:
 def _cmd_run(args) -> int:
     from ..corrections import parse_source
     from ..fleet_link import exit_now_if_left_alive
-    from .common import (BadInput, check_plan_arguments, check_sim_only, conditions_from, refusals_from, resolve_plan,
-                         writable_dir)
+    from .common import (EXIT_INFEASIBLE, BadInput, check_plan_arguments, check_sim_only, conditions_from,
+                         print_refusal, refusals_from, resolve_plan, writable_dir)
 
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     check_plan_arguments(args, "--seed")
@@ -243,6 +243,10 @@ def _cmd_run(args) -> int:
         emit_json({"kind": "planned", "mission": mp.mission.name, "feasible": mp.feasible,
                    "duration_s": mp.trajectories.duration_s, "plan_digest": prov.digest, "plan_source": prov.source,
                    "conditions": conditions.to_dict() if args.sim else None})
+    if not mp.feasible:
+        # refused before any vehicle is started, connected or configured (preflight would refuse it too)
+        print_refusal(mp, "; nothing was started or sent to a vehicle")
+        return EXIT_INFEASIBLE
     signals_out: dict = {}
     try:
         code = asyncio.run(_run(args, mp, faults, conditions, signals_out))

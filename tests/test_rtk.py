@@ -338,3 +338,56 @@ def test_sitl_rtk_base_prints_its_caster_and_writes_it_into_the_fleet_file(tmp_p
         reply = send_control(d["rtk_control"], "stats", 2.0)
         assert "frames=" in reply
     assert f"rtk base: NTRIP caster {d['rtk']}" in p.stdout.read()
+
+
+def test_corrections_that_stop_before_take_off_are_refused_by_age(tmp_path, mission_path):
+    """Issue 26, item 3: a base station that sends three epochs and then goes silent, its TCP
+    connection still open (a radio link or a base that hung): ``run --sim --gnss rtk --rtk
+    tcp:...`` refuses at preflight (exit 5) with the corrections' age against the limit, the
+    receivers never reach the RTK fixed the plan needs, and nothing arms (ground truth)."""
+    import socket
+    import threading
+
+    from planning.mission import load_mission
+    from sitl.rtk_base import RtcmSource
+
+    m = load_mission(mission_path("bridge-alignment"))
+    src = RtcmSource(m.frame.lat0, m.frame.lon0, m.frame.alt0, station_id=7)
+    server = socket.create_server(("127.0.0.1", 0))
+    server.settimeout(120.0)
+    port = server.getsockname()[1]
+    done = threading.Event()
+
+    def serve() -> None:
+        try:
+            conn, _ = server.accept()
+        except OSError:
+            return
+        with conn:
+            for k in range(3):
+                conn.sendall(b"".join(src.epoch(time.time())))
+                time.sleep(1.0)
+            done.wait(180.0)  # silent, the connection held open
+
+    th = threading.Thread(target=serve, daemon=True)
+    th.start()
+    log, truth = tmp_path / "log", tmp_path / "truth"
+    try:
+        p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", str(mission_path("bridge-alignment")), "--sim",
+                            "--gnss", "rtk", "--rtk", f"tcp:127.0.0.1:{port}", "--quiet", "--ready-delay", "1",
+                            "--preflight-wait", "10", "--log", str(log), "--truth-dir", str(truth)],
+                           cwd=ROOT, capture_output=True, text=True, timeout=240)
+    finally:
+        done.set()
+        server.close()
+    assert p.returncode == 5, p.stdout[-800:] + p.stderr[-800:]
+    line = [x.strip() for x in p.stdout.splitlines() if x.strip().startswith("preflight NO: RTK corrections - ")]
+    assert len(line) == 1, p.stdout
+    age = float(line[0].split("last frame ")[1].split(" s ago")[0])
+    assert age > m.execution.positioning.max_corrections_age, line[0]
+    assert f"tcp:127.0.0.1:{port}" in line[0] and "base station 7" in line[0]
+    for n in (1, 2, 3):
+        assert f"preflight NO: sim-{n} (sysid {n}): positioning - " in p.stdout, p.stdout
+    assert "Traceback" not in p.stdout + p.stderr
+    for k in (1, 2, 3):
+        assert not any(load_truth(truth / f"truth-{k}.csv", m.frame)["armed"]), f"UAV{k} armed"

@@ -25,6 +25,10 @@ CASES = {
     # ... and so is one that will not take its place in the failsafe departure order
     "FS_GCS_TIMEOUT write refused": (["--sim-refuse-param", "1:FS_GCS_TIMEOUT"], [
         "preflight NO: sim-1 (sysid 1): param FS_GCS_TIMEOUT - is 5, mission needs 21 (the write was not taken"]),
+    # the plan's proof assumed WPNAV_ACCEL 2.5 m/s^2; vehicles that brake at 0.5 run on into each
+    # other on a failsafe return: preflight proves the return again with their own and refuses it
+    "return not proven with the vehicles' own braking": (["--sim-param", "WPNAV_ACCEL=50"], [
+        "preflight NO: return proven - return: UAV1 & UAV2 come "]),
 }
 
 

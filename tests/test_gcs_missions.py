@@ -1,5 +1,7 @@
-"""The GCS flies the shipped missions end to end against the simulated fleet (real mavsdk over
-127.0.0.1), judged on the simulators' ground truth (issue: GCS core)."""
+"""The headless runner (``formation-gcs run``) against the simulated fleet (real mavsdk over
+127.0.0.1), judged on the simulators' ground truth (issue: GCS core).  Every shipped mission is
+flown to completion in ``test_solo_links.py`` (on Solo-shaped vehicles), the main job in
+``test_flight_report.py``."""
 
 from __future__ import annotations
 
@@ -13,32 +15,11 @@ import time
 import numpy as np
 import pytest
 
-from .gcs_helpers import SIM_FAST, fly_sim, judge_completed as _judge_completed
+from .gcs_helpers import SIM_FAST
 from .load import slowdown
 from .truth import common_grid, load_truth, min_separation, obstacle_intrusions
 
 
-@pytest.mark.slow
-# three gaps, all three shapes, turns and a return west (the rotation alone is the README's main
-# job, flown by test_flight_report; alignment: test_rtk flies it with RTK, as the field must)
-@pytest.mark.parametrize("name", ["bridge-three-gaps"])
-async def test_mission_completes_end_to_end(name, planned, tmp_path):
-    mp = planned(name)
-    flight = await fly_sim(mp, tmp_path, end_action="land")
-    _judge_completed(flight, mp)
-    kinds = {e["kind"] for e in flight.events}
-    assert {"preflight", "phase", "command", "mission_start", "transition", "complete", "down"} <= kinds
-    assert [t["gap"] for t in flight.summary["transitions"]] == ["4-5", "9-8", "2-1"]
-    for tr in (t for t in mp.trajectories.transitions if t.shape.kind == "rotation"):
-        # in the rotation the triangle stands up: UAV2/UAV3 at different heights while holding the shape
-        t0 = flight.events_of("mission_start")[0]["t"]
-        grid, pos = common_grid(flight.truth)
-        hold = (grid - t0 > tr.t2 + 0.3) & (grid - t0 < tr.t3 - 0.1)
-        assert hold.any()
-        assert np.abs(pos[1, hold, 2] - pos[2, hold, 2]).min() > 3.0
-
-
-@pytest.mark.slow
 def test_run_cli_shrink_mission_with_rtl(tmp_path, mission_path):
     """``formation-gcs run --sim`` end to end: exit 0, summary/events/telemetry files, RTL home."""
     log = tmp_path / "log"

@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from pymavlink import mavutil
@@ -27,6 +28,7 @@ from wire.reframe import MAGIC_V1, MAGIC_V2
 
 from .gcs_helpers import assert_only_mavlink1_to_the_vehicles, fly_sim, judge_completed
 from .load import slowdown
+from .truth import common_grid
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -192,6 +194,18 @@ async def test_a_solo_fleet_flies_every_shipped_mission_with_only_mavlink1_on_it
     enabled = [e for e in flight.events_of("preflight_item") if e["name"] == "param FENCE_ENABLE"]
     assert len(enabled) == 3 and all(e["ok"] and e["reason"] == "is 1" for e in enabled), enabled
     assert_only_mavlink1_to_the_vehicles(tmp_path / "log", 3)
+    kinds = {e["kind"] for e in flight.events}
+    assert {"preflight", "phase", "command", "mission_start", "transition", "complete", "down"} <= kinds
+    if name == "bridge-three-gaps":
+        # three gaps, all three shapes, turns and a return west (this is its one complete flight)
+        assert [t["gap"] for t in s["transitions"]] == ["4-5", "9-8", "2-1"]
+        t0 = flight.events_of("mission_start")[0]["t"]
+        grid, pos = common_grid(flight.truth)
+        for tr in (t for t in mp.trajectories.transitions if t.shape.kind == "rotation"):
+            # in the rotation the triangle stands up: UAV2/UAV3 at different heights while holding the shape
+            hold = (grid - t0 > tr.t2 + 0.3) & (grid - t0 < tr.t3 - 0.1)
+            assert hold.any()
+            assert np.abs(pos[1, hold, 2] - pos[2, hold, 2]).min() > 3.0
 
 
 @pytest.mark.slow

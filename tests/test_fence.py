@@ -101,14 +101,15 @@ def _last_param(log: Path, name: str) -> float | None:
 
 @pytest.mark.slow
 def test_a_flyaway_ends_on_the_vehicles_own_fence(tmp_path):
-    """Vehicle 2 flies east at 4 m/s from mission t 20 s and takes no GCS command: the GCS aborts
-    and brings the others home; vehicle 2 breaches its fence and its own RTL brings it home."""
+    """Vehicle 2 flies west at 4 m/s from mission t 5 s (toward the nearest edge of the workspace,
+    so the flight stays short) and takes no GCS command: the GCS aborts and brings the others
+    home; vehicle 2 breaches its fence and its own RTL brings it home."""
     mission = _copy_mission(tmp_path, "bridge-rotation.yaml", at_end="disable")
     m = load_mission(mission)
     log = tmp_path / "log"
     p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", str(mission), "--sim", "--log", str(log),
                         "--truth-dir", str(tmp_path / "truth"), "--ready-delay", "1", "--quiet", "--download-logs",
-                        "--inject", "flyaway:2@20,dir=90,mps=4",
+                        "--inject", "flyaway:2@5,dir=270,mps=4",
                         *[a for prm in SIM_FAST for a in ("--sim-param", prm)]],
                        cwd=ROOT, capture_output=True, text=True, timeout=400)
     out = p.stdout + p.stderr
@@ -136,7 +137,7 @@ def test_a_flyaway_ends_on_the_vehicles_own_fence(tmp_path):
         assert tr["landed"][-1] == 1 and tr["armed"][-1] == 0
         if s == 2:
             assert beyond > -m.execution.fence.margin - 0.5  # it did reach the fence
-            assert "RTL" in set(tr["mode"][pos[:, 0] > e1 - 10])
+            assert "RTL" in set(tr["mode"][pos[:, 0] < e0 + 10])
     # the report of the flight says it too
     r = subprocess.run([sys.executable, "-m", "gcs.cli", "report", str(log)], cwd=ROOT, capture_output=True,
                        text=True, timeout=120)

@@ -135,11 +135,12 @@ async def test_formation_that_cannot_keep_up_slows_the_clock_then_aborts(planned
 
 async def test_motor_failure_is_reported_as_a_crash_with_the_firmware_messages(planned, tmp_path):
     mp = planned("bridge-alignment")
-    f = await fly_sim(mp, tmp_path, faults=("motor-failure:2@12",))
+    # the others land where they hold (abort_action land): the report, not the way home, is judged here
+    f = await fly_sim(mp, tmp_path, faults=("motor-failure:2@6",), abort_action="land")
     assert f.result.outcome == "aborted" and f.result.exit_code == 4
     crash = f.summary["crashed"]["2"]
     assert set(f.summary["crashed"]) == {"2"}, "only UAV2 crashed"
-    assert crash["impact_mps"] > 5.0 and crash["mission_t"] == pytest.approx(12.0, abs=4.0)
+    assert crash["impact_mps"] > 5.0 and crash["mission_t"] == pytest.approx(6.0, abs=4.0)
     # where it hit the ground: the ground truth's last position of UAV2
     true_end = f.truth[1]["enu"][-1]
     assert np.hypot(*(np.array(crash["enu"][:2]) - true_end[:2])) < 3.0

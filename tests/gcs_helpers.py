@@ -5,7 +5,10 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import json
+import shutil
 from pathlib import Path
+
+import yaml
 
 from pymavlink import mavutil
 
@@ -16,8 +19,23 @@ from wire.reframe import MAGIC_V1
 
 from .truth import common_grid, load_truth, min_separation, obstacle_intrusions
 
+MISSIONS = Path(__file__).resolve().parents[1] / "missions"
+
 # faster climbs and descents than a stock Solo, so returns and landings do not dominate the suite
 SIM_FAST = ["LAND_SPEED=200", "WPNAV_SPEED_UP=300", "WPNAV_SPEED_DN=300"]
+
+
+def mission_copy(folder: Path, name: str, **execution) -> Path:
+    """A shipped mission (``name``: file name in missions/) written into ``folder`` beside a copy
+    of its site file, with some ``execution`` settings changed (a dict value replaces the whole
+    sub-table, e.g. ``fence={...}``): for the CLI tests that fly a variant of a mission file."""
+    d = yaml.safe_load((MISSIONS / name).read_text())
+    d.setdefault("execution", {}).update(execution)
+    folder.mkdir(parents=True, exist_ok=True)
+    shutil.copy(MISSIONS / d["site"], folder / d["site"])
+    out = folder / name
+    out.write_text(yaml.safe_dump(d))
+    return out
 
 
 def with_execution(mp: MissionPlan, **changes) -> MissionPlan:

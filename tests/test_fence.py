@@ -7,21 +7,19 @@ vehicles' own logs."""
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 from pymavlink import DFReader
 
 from gcs.mission_plan import plan_mission
 from planning.fence import default_alt_max, fence_for, inside_distance
 from planning.mission import MissionError, load_mission
 
-from .gcs_helpers import SIM_FAST
+from .gcs_helpers import SIM_FAST, mission_copy
 from .test_flight_report import check_report
 from .truth import load_truth
 
@@ -29,18 +27,9 @@ ROOT = Path(__file__).resolve().parents[1]
 MISSIONS = ROOT / "missions"
 
 
-def _mission_dict(name: str) -> dict:
-    return yaml.safe_load((MISSIONS / name).read_text())
-
-
 def _copy_mission(tmp_path: Path, name: str, **fence) -> Path:
     """The shipped mission with ``execution.fence`` changed, beside a copy of its site file."""
-    d = _mission_dict(name)
-    d.setdefault("execution", {})["fence"] = fence
-    shutil.copy(MISSIONS / d["site"], tmp_path / d["site"])
-    out = tmp_path / name
-    out.write_text(yaml.safe_dump(d))
-    return out
+    return mission_copy(tmp_path, name, fence=fence)
 
 
 def test_the_fence_of_a_mission(tmp_path):

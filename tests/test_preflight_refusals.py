@@ -11,6 +11,7 @@ import sys
 
 import pytest
 
+from .gcs_helpers import mission_copy
 from .sitl_cli import ROOT, sitl_cli
 
 CASES = {
@@ -113,11 +114,7 @@ def test_an_infeasible_plan_is_refused_exit_3_before_any_vehicle_starts(tmp_path
     """``run`` of a mission whose plan breaks a rule (a fence 6 m inside the workspace: the start
     slots are closer to its edge than FENCE_MARGIN) exits 3 with the violations named, and
     starts no simulated vehicle, connects to none and sends nothing (no truth, no log)."""
-    src = ROOT / "missions" / "bridge-alignment.yaml"
-    text = src.read_text().replace("site: light-rail-bridge.site.yaml",
-                                   f"site: {src.parent / 'light-rail-bridge.site.yaml'}")
-    bad = tmp_path / "tight-fence.yaml"
-    bad.write_text(text + "execution: {fence: {margin: 6.0}}\n")
+    bad = mission_copy(tmp_path / "M", "bridge-alignment.yaml", fence={"margin": 6.0})
     log, truth = tmp_path / "log", tmp_path / "truth"
     p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", str(bad), "--sim", "--log", str(log), "--truth-dir",
                         str(truth), "--ready-delay", "1", "--quiet"], cwd=ROOT, capture_output=True, text=True,

@@ -22,7 +22,7 @@ import pytest
 from planning.mission import load_mission
 from sitl.wind import DEFAULT_TURB_FRACTION, SCALE_LENGTH_M
 
-from .gcs_helpers import SIM_FAST
+from .gcs_helpers import SIM_FAST, mission_copy
 from .truth import load_truth
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,7 +53,9 @@ def _truth_figures(folder: Path, m) -> tuple[float, float]:
 @pytest.mark.slow
 def test_run_flies_the_bundle_in_the_days_conditions_and_talks_json(tmp_path):
     bundle = tmp_path / "P"
-    assert _cli("plan", ALIGNMENT, "--out", bundle, "--no-plots").returncode == 0
+    # the alignment mission, landing where it ends (a flight's RTL home is judged in test_gcs_missions)
+    mission = mission_copy(tmp_path / "M", ALIGNMENT.name, end_action="land")
+    assert _cli("plan", mission, "--out", bundle, "--no-plots").returncode == 0
     digest = json.loads((bundle / "bundle.json").read_text())["digest"]
     log, truth = tmp_path / "L", tmp_path / "T"
     p = _cli("run", "--plan", bundle, "--sim", "--json", "--battery", "70", "--wind", "3@90", "--log", log,
@@ -192,7 +194,9 @@ def test_rehearsal_figures_agree_with_ground_truth(tmp_path):
 @pytest.mark.slow
 def test_a_failed_run_leads_the_report_with_its_replay_command(tmp_path):
     out = tmp_path / "R"
-    p = _cli("rehearse", ALIGNMENT, "--runs", 1, "--faults", "motor-failure:2@5", "--out", out, "--no-plots", *FAST,
+    # the others land where they hold: the report of the failure is judged here, not the way home
+    mission = mission_copy(tmp_path / "M", ALIGNMENT.name, abort_action="land")
+    p = _cli("rehearse", mission, "--runs", 1, "--faults", "motor-failure:2@5", "--out", out, "--no-plots", *FAST,
              timeout=600)
     assert p.returncode == 6, p.stdout[-3000:] + p.stderr[-2000:]
     report = json.loads((out / "rehearsal.json").read_text())

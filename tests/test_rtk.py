@@ -20,7 +20,7 @@ from gcs.corrections import CorrectionsFeed, parse_source
 from planning.frames import LocalFrame
 from sitl.fleet import send_control
 
-from .gcs_helpers import SIM_FAST
+from .gcs_helpers import SIM_FAST, mission_copy
 from .sim_helpers import HOME, make_fleet
 from .truth import common_grid, load_truth, min_separation
 
@@ -227,6 +227,8 @@ def test_the_issue_flights_on_ground_truth(tmp_path, mission_path, planned):
     mp = planned("bridge-alignment")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     fast = [a for p in SIM_FAST for a in ("--sim-param", p)]  # quicker climbs and landings, same mission
+    # landing where the mission ends: the RTL home is not what is judged here
+    mission = mission_copy(tmp_path / "M", "bridge-alignment.yaml", end_action="land")
     runs = {"standalone": ["--gnss", "standalone", "--preflight-wait", "10"],
             "rtk": ["--gnss", "rtk", "--rtk-base", *fast],
             "rtk-loss": ["--gnss", "rtk", "--rtk-base", "--inject", "rtk-loss@20+30", *fast]}
@@ -234,7 +236,7 @@ def test_the_issue_flights_on_ground_truth(tmp_path, mission_path, planned):
     for name, extra in runs.items():
         d = tmp_path / name
         procs[name] = (d, subprocess.Popen(
-            [sys.executable, "-m", "gcs.cli", "run", str(mission_path("bridge-alignment")), "--sim", *extra,
+            [sys.executable, "-m", "gcs.cli", "run", str(mission), "--sim", *extra,
              "--log", str(d / "log"), "--truth-dir", str(d / "truth"), "--sim-seed", str(len(procs) + 3)],
             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True))
     out = {}

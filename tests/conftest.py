@@ -14,6 +14,14 @@ MISSIONS = ROOT / "missions"
 SHIPPED = ["bridge-alignment", "bridge-rotation", "bridge-shrink", "bridge-two-gaps", "bridge-three-gaps"]
 
 
+def pytest_collection_modifyitems(config, items):
+    """The long flights (marked ``slow``) first, in their files' order, then the rest: the
+    workers then share out the short tests at the end and finish together, instead of one
+    starting a two-minute flight when the others are done.  Every worker sorts alike, as
+    pytest-xdist requires."""
+    items.sort(key=lambda item: 0 if item.get_closest_marker("slow") else 1)
+
+
 def pytest_configure(config):
     """Compile the cost kernel (planning.cost_kernel) and the cylinder distances
     (planning.site_kernel) once, in the process that starts the run, before the workers and the

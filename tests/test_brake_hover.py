@@ -60,6 +60,7 @@ def test_stacked_vehicles_are_named_with_who_goes_out_first():
     assert "solo-2 hovers over it: its pilot takes it out sideways first" in lower.describe()
 
 
+@pytest.mark.slow
 def test_gcs_killed_under_the_deck_leaves_them_braking_until_their_pilots_land_them(tmp_path):
     # vehicles 1 and 2: their pilots switch them to LAND; vehicle 3: nobody acts, and its battery
     # runs low (BATT_FS_LOW_ACT 1 on every vehicle)

@@ -9,6 +9,7 @@ import asyncio
 import io
 
 import numpy as np
+import pytest
 
 from gcs.cli.run import _print_result
 from gcs.disarm_watch import RETRY_S, SETTLE_S, TRIES, DisarmWatch
@@ -43,6 +44,7 @@ def test_disarm_watch_waits_for_stillness_retries_then_gives_up():
     assert w.due(60.0) == []  # 1 was given up on; 2 is not landed, 3 is moving
 
 
+@pytest.mark.slow
 async def test_a_vehicle_that_stays_armed_is_disarmed_and_one_that_refuses_is_named(planned, tmp_path):
     mp = planned("bridge-alignment")
 

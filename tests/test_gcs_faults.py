@@ -17,6 +17,7 @@ def _speed(tr, t0, t1, horizontal=False):
     return np.linalg.norm(np.diff(p, axis=0), axis=1).sum() / max(t1 - t0, 1e-6)
 
 
+@pytest.mark.slow
 async def test_link_drop_aborts_others_hold_then_rtl_all_land(planned, tmp_path):
     mp = planned("bridge-alignment")
     f = await fly_sim(mp, tmp_path, faults=("link-drop:2@4+8",))

@@ -20,6 +20,7 @@ from .load import slowdown
 from .truth import common_grid, load_truth, min_separation, obstacle_intrusions
 
 
+@pytest.mark.slow
 def test_run_cli_shrink_mission_with_rtl(tmp_path, mission_path):
     """``formation-gcs run --sim`` end to end: exit 0, summary/events/telemetry files, RTL home."""
     log = tmp_path / "log"

@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from planning.mission import load_mission
 
 from .gcs_helpers import SIM_FAST
@@ -18,6 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MISSION = ROOT / "missions" / "bridge-rotation.yaml"
 
 
+@pytest.mark.slow
 def test_a_vehicle_that_refuses_the_brake_failsafe_aborts_before_the_deck(tmp_path):
     log, truth_dir = tmp_path / "log", tmp_path / "truth"
     cmd = [sys.executable, "-m", "gcs.cli", "run", str(MISSION), "--sim", "--log", str(log), "--truth-dir",

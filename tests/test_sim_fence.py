@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 import time
 
+import pytest
 from mavsdk.asyncio.plugins.geofence import GeofenceAsync
 from mavsdk.plugins.geofence import FenceType, GeofenceData, Point, Polygon
 from mavsdk.plugins.offboard import PositionNedYaw
@@ -27,6 +28,7 @@ def test_point_in_polygon_and_distance():
     assert distance_outside(sq, 0, 0) == 0.0 and abs(distance_outside(sq, 0, 3.0) - 2.0) < 1e-9
 
 
+@pytest.mark.slow
 async def test_fence_upload_guided_refusal_and_flyaway_ends_on_the_fence(tmp_path):
     fleet = make_fleet(1, tmp_path)
     home = Home(*HOME)

@@ -53,6 +53,7 @@ def test_fault_spec_syntax():
             parse_fault(bad)
 
 
+@pytest.mark.slow
 async def test_discovery_health_arm_takeoff_track_hold_rtl_land(tmp_path):
     fleet = make_fleet(3, tmp_path)
     with fleet:

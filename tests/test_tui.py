@@ -48,6 +48,7 @@ async def confirm_takeoff(pilot, app) -> None:
     await until(pilot, lambda: app.session.executor.phase == "airborne", 40, "take-off")
 
 
+@pytest.mark.slow
 async def test_tui_flies_pauses_and_aborts_from_the_keys(planned, tmp_path):
     # link_timeout 4 s, not 1.5: this test is about the keys, and CI on 5d24f42 saw the loaded
     # machine starve this process for 2.2 s (no telemetry logged from any vehicle), which aborted

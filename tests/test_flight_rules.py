@@ -44,21 +44,18 @@ from .gcs_helpers import fly_sim
 from .truth import common_grid, min_separation
 
 MISSION = "bridge-alignment"
-FAULT_T = 6.0  # s of mission clock: the formation is flying east at cruise speed by then
 
 
-def course(mp, a: int, b: int | None, t: float, dur: float, closing: float = 0.0, side: float = 0.0) -> str:
-    """``dir=..,mps=..`` of a rogue setpoint for UAV ``a`` (1-based) from mission time t for dur s:
-    its planned mean horizontal velocity over that window, plus ``closing`` m/s toward UAV ``b``
-    (its planned position at t), plus ``side`` m/s toward compass 270 (west).  Compass degrees."""
+def course(mp, a: int, b: int, t: float, dur: float, closing: float) -> str:
+    """``dir=..,mps=..`` of a rogue setpoint for UAV ``a`` (1-based) from mission time t (s) for
+    dur s: its planned mean horizontal velocity over that window plus ``closing`` m/s toward UAV
+    ``b`` (toward b's planned position at t).  Compass degrees, m/s."""
     tj = mp.trajectories
     p0, _ = tj.sample_at(t)
     p1, _ = tj.sample_at(t + dur)
     v = (p1[a - 1, :2] - p0[a - 1, :2]) / dur  # ENU (east, north) m/s
-    if b is not None:
-        u = p0[b - 1, :2] - p0[a - 1, :2]
-        v = v + closing * u / np.linalg.norm(u)
-    v = v + side * np.array([-1.0, 0.0])
+    u = p0[b - 1, :2] - p0[a - 1, :2]
+    v = v + closing * u / np.linalg.norm(u)
     return f"dir={math.degrees(math.atan2(v[0], v[1])) % 360:.1f},mps={np.linalg.norm(v):.2f}"
 
 
@@ -166,7 +163,8 @@ async def test_rule_fires_alone(planned, tmp_path, case: Case):
         tr = f.truth[n]
         land_t = tr["t"][(tr["t"] > abort["t"]) & (tr["mode"] == "LAND")]
         assert land_t.size, f"UAV{n + 1} never landed by the GCS's command"
-        assert land_t[0] >= abort["t"] + execution.get("abort_hold_s", 2.0) - 0.2, f"UAV{n + 1} landed without holding"
+        hold_s = mp.mission.execution.abort_hold_s
+        assert land_t[0] >= abort["t"] + hold_s - 0.2, f"UAV{n + 1} landed without holding"
         if n + 1 not in case.rogue and n + 1 not in split:
             # it stopped near where it was (flying on at 3 m/s it would have gone 6 m); the hold
             # may lie a little ahead along the plan, out from under the deck

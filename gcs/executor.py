@@ -215,7 +215,7 @@ class MissionExecutor:
         return yaw
 
     def yaw_at(self, t: float) -> float:
-        i = int(np.clip(np.searchsorted(self.traj.t, t), 0, self.traj.t.size - 1))
+        i = min(max(int(np.searchsorted(self.traj.t, t)), 0), self.traj.t.size - 1)
         return float(self._yaw[i])
 
     # ------------------------------------------------------------------ preflight
@@ -326,7 +326,7 @@ class MissionExecutor:
             sp = self._sp.get(v.sysid)
             p = extrapolated(v.state, now)
             if sp is not None and p is not None:
-                errs[v.sysid] = float(np.linalg.norm(p - sp[0]))
+                errs[v.sysid] = math.dist(p.tolist(), sp[0].tolist())
         return errs
 
     async def _stream(self) -> None:
@@ -418,7 +418,7 @@ class MissionExecutor:
                 if old < t <= new and key not in rec.actual:
                     rec.actual[key] = elapsed
                     self.log.event("transition", shape=rec.shape, gap=rec.gap, point=key, planned=t, actual=elapsed)
-        i = int(np.clip(np.searchsorted(self.traj.t, new), 0, self.traj.t.size - 1))
+        i = min(max(int(np.searchsorted(self.traj.t, new)), 0), self.traj.t.size - 1)
         mp = PHASES[int(self.traj.phase[i])]
         if mp != self.mission_phase:
             self.mission_phase = mp

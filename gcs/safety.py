@@ -31,6 +31,7 @@ can hide is kept, while a real approach still trips the rule.
 from __future__ import annotations
 
 import asyncio
+import functools
 import itertools
 import math
 import time
@@ -115,10 +116,21 @@ class Setpoint:
     vel: np.ndarray
     ahead: list[tuple[float, np.ndarray]] = field(default_factory=list)  # (tau s, planned position)
 
+    def __post_init__(self) -> None:
+        # the same as Python floats: the monitor computes with them on every telemetry update,
+        # where numpy's per-call cost on 3-vectors would be most of its time
+        self.pos_xyz: list[float] = np.asarray(self.pos, dtype=float).tolist()
+        self.vel_xyz: list[float] = np.asarray(self.vel, dtype=float).tolist()
+        self.ahead_xyz: list[list[float]] = [np.asarray(a, dtype=float).tolist() for _, a in self.ahead]
 
+
+@functools.lru_cache(maxsize=8)
 def prediction_taus(horizon: float) -> np.ndarray:
-    """The look-ahead times (s) of the separation prediction; the executor plans setpoints at the same."""
-    return np.linspace(horizon / 4, horizon, 4)
+    """The look-ahead times (s) of the separation prediction; the executor plans setpoints at the
+    same.  One read-only array per horizon (the monitor asks on every evaluation)."""
+    taus = np.linspace(horizon / 4, horizon, 4)
+    taus.flags.writeable = False
+    return taus
 
 
 def extrapolated(s: VehicleState, now: float) -> np.ndarray | None:
@@ -180,12 +192,12 @@ def evaluate(states: list[VehicleState], limits: SafetyLimits, rules: set[str], 
             why = positioning_problem(s, limits, now, corrections_age)
             if why is not None:
                 out.append(Violation("positioning", (s.sysid,), why, s.h_acc, limits.need_h_acc, now))
-        p = pos[s.sysid]
-        if p is None:
+        if pos[s.sysid] is None:
             continue
+        p = pos[s.sysid].tolist()
         if "altitude" in rules and not (limits.z_low <= p[2] <= limits.z_high):
             out.append(Violation("altitude", (s.sysid,), f"{s.label}: height {p[2]:.1f} m outside "
-                                 f"[{limits.z_low:.1f}, {limits.z_high:.1f}] m", float(p[2]),
+                                 f"[{limits.z_low:.1f}, {limits.z_high:.1f}] m", p[2],
                                  limits.z_low if p[2] < limits.z_low else limits.z_high, s.last_position))
         e0, e1, n0, n1 = limits.fence
         if "geofence" in rules and not (e0 <= p[0] <= e1 and n0 <= p[1] <= n1):
@@ -194,7 +206,7 @@ def evaluate(states: list[VehicleState], limits: SafetyLimits, rules: set[str], 
                                  0.0, 0.0, s.last_position))
         sp = setpoints.get(s.sysid)
         if sp is not None:
-            err = float(np.linalg.norm(p - sp.pos))
+            err = math.dist(p, sp.pos_xyz)
             m = figures["max_tracking_error"]
             figures["max_tracking_error"] = err if math.isnan(m) else max(m, err)
             if "tracking" in rules and err > limits.tracking_abort:
@@ -203,14 +215,16 @@ def evaluate(states: list[VehicleState], limits: SafetyLimits, rules: set[str], 
                                      s.last_position))
 
     fresh = [s for s in states if pos[s.sysid] is not None and s.link_age(now) <= limits.link_timeout]
+    pairs = list(itertools.combinations(range(len(fresh)), 2))
+    xyz = [pos[s.sysid].tolist() for s in fresh]
     pred = None
-    if "predicted_separation" in rules and limits.prediction_horizon > 0 and len(fresh) > 1:
-        taus = prediction_taus(limits.prediction_horizon)
-        pred = {s.sysid: predict_positions(s, pos[s.sysid], setpoints.get(s.sysid), taus) for s in fresh}
+    if "predicted_separation" in rules and limits.prediction_horizon > 0 and pairs:
+        taus = prediction_taus(limits.prediction_horizon).tolist()
+        pred = [predict_positions(s, p, setpoints.get(s.sysid), taus) for s, p in zip(fresh, xyz)]
     dmin, dmax = math.inf, -math.inf
-    for a, b in itertools.combinations(fresh, 2):
-        pa, pb = pos[a.sysid], pos[b.sysid]
-        d = float(np.linalg.norm(pa - pb))
+    for ka, kb in pairs:
+        a, b = fresh[ka], fresh[kb]
+        d = math.dist(xyz[ka], xyz[kb])
         dmin, dmax = min(dmin, d), max(dmax, d)
         t_sample = max(a.last_position, b.last_position, a.last_velocity, b.last_velocity)
         lim = limits.pair_limit(a, b)
@@ -220,10 +234,8 @@ def evaluate(states: list[VehicleState], limits: SafetyLimits, rules: set[str], 
         if "comm_range" in rules and d > limits.d_com:
             out.append(Violation("comm_range", (a.sysid, b.sysid), f"{a.label} and {b.label} are {d:.1f} m apart, "
                                  f"beyond the communication range {limits.d_com:.1f} m", d, limits.d_com, t_sample))
-        if pred is not None:
-            dists = np.linalg.norm(pred[a.sysid] - pred[b.sysid], axis=1)
-            k = int(np.argmin(dists))
-            dp, tau = float(dists[k]), float(taus[k])
+        if pred is not None:  # the pair's closest predicted approach, and when
+            dp, tau = min((math.dist(qa, qb), t) for qa, qb, t in zip(pred[ka], pred[kb], taus))
             if dp < lim and d >= lim:
                 out.append(Violation("predicted_separation", (a.sysid, b.sysid),
                                      f"{a.label} and {b.label} would be {dp:.2f} m apart in {tau:.1f} s "
@@ -233,16 +245,21 @@ def evaluate(states: list[VehicleState], limits: SafetyLimits, rules: set[str], 
     return out, figures
 
 
-def predict_positions(s: VehicleState, p: np.ndarray, sp: Setpoint | None, taus: np.ndarray) -> np.ndarray:
-    """(len(taus), 3) predicted positions (ENU) ``taus`` seconds ahead.
+def predict_positions(s: VehicleState, p: list[float], sp: Setpoint | None,
+                      taus: list[float]) -> list[tuple[float, float, float]]:
+    """The predicted positions (ENU m) of a vehicle at ``p`` now, ``taus`` seconds ahead.
 
     With a setpoint: its planned positions ahead plus the present error and error rate x tau (the
-    plan's own manoeuvres are not mistaken for a collision course).  Without: straight-line motion."""
-    v = s.vel_enu if s.vel_enu is not None else np.zeros(3)
-    if sp is None or len(sp.ahead) != len(taus):
-        return p[None, :] + taus[:, None] * v[None, :]
-    ahead = np.array([a for _, a in sp.ahead])
-    return ahead + (p - sp.pos)[None, :] + taus[:, None] * (v - sp.vel)[None, :]
+    plan's own manoeuvres are not mistaken for a collision course).  Without: straight-line motion.
+    Python floats, not numpy: three vehicles' four look-aheads are cheaper so, each value computed
+    as numpy computes ``ahead + (p - sp) + tau * (v - v_sp)``."""
+    v = s.vel_enu.tolist() if s.vel_enu is not None else [0.0, 0.0, 0.0]
+    if sp is None or len(sp.ahead_xyz) != len(taus):
+        return [(p[0] + t * v[0], p[1] + t * v[1], p[2] + t * v[2]) for t in taus]
+    o = [p[0] - sp.pos_xyz[0], p[1] - sp.pos_xyz[1], p[2] - sp.pos_xyz[2]]
+    r = [v[0] - sp.vel_xyz[0], v[1] - sp.vel_xyz[1], v[2] - sp.vel_xyz[2]]
+    return [(a[0] + o[0] + t * r[0], a[1] + o[1] + t * r[1], a[2] + o[2] + t * r[2])
+            for t, a in zip(taus, sp.ahead_xyz)]
 
 
 class SafetyMonitor:

@@ -108,8 +108,10 @@ class Trajectories:
 
     def sample_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities (N, 3) at mission time t, linearly interpolated (ENU)."""
-        i = int(np.clip(np.searchsorted(self.t, t) - 1, 0, self.t.size - 2))
-        w = float(np.clip((t - self.t[i]) / (self.t[i + 1] - self.t[i]), 0.0, 1.0))
+        # min/max, not np.clip: the same values, without numpy's cost on scalars (the GCS samples
+        # five times a tick)
+        i = min(max(int(np.searchsorted(self.t, t)) - 1, 0), self.t.size - 2)
+        w = min(max(float((t - self.t[i]) / (self.t[i + 1] - self.t[i])), 0.0), 1.0)
         p = self.pos[:, i] * (1 - w) + self.pos[:, i + 1] * w
         v = self.vel[:, i] * (1 - w) + self.vel[:, i + 1] * w
         return p, v

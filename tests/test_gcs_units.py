@@ -273,3 +273,22 @@ def test_a_burst_of_telemetry_is_not_a_crash_but_a_fall_is():
     fall = [5.0 - 0.2 * i for i in range(10)] + [3.2 - 0.5 * i for i in range(1, 7)]
     td = _touch([10.0] + fall, vz=2.0)
     assert td.crashed and td.impact_mps > 4.5, td
+
+
+def test_predicted_positions_are_numpys_formula_value_for_value():
+    """The monitor predicts with Python floats (numpy's per-call cost on 3-vectors was most of its
+    time): each value is what ``ahead + (p - sp) + tau * (v - v_sp)`` gives in numpy, bit for bit
+    (elementwise IEEE operations in the same order), with a plan and without."""
+    from gcs.safety import predict_positions, prediction_taus
+
+    rng = np.random.default_rng(7)
+    taus = prediction_taus(1.3)
+    for _ in range(200):
+        p, v, sp_pos, sp_vel = rng.normal(0.0, 30.0, (4, 3))
+        ahead = sp_pos + taus[:, None] * sp_vel + rng.normal(0.0, 0.5, (4, 3))
+        s = _state(1, p, vel=v)
+        sp = Setpoint(sp_pos, sp_vel, list(zip(taus.tolist(), ahead)))
+        want = ahead + (p - sp_pos)[None, :] + taus[:, None] * (v - sp_vel)[None, :]
+        assert np.array_equal(np.array(predict_positions(s, p.tolist(), sp, taus.tolist())), want)
+        straight = p[None, :] + taus[:, None] * v[None, :]
+        assert np.array_equal(np.array(predict_positions(s, p.tolist(), None, taus.tolist())), straight)

@@ -156,7 +156,8 @@ def test_rehearsal_figures_agree_with_ground_truth(tmp_path):
     p = _cli("rehearse", ALIGNMENT, "--runs", 3, "--parallel", 3, "--wind", "5@270,gust=8", "--out", out, *FAST,
              timeout=900)
     report = json.loads((out / "rehearsal.json").read_text())
-    assert p.returncode == (6 if report["failures"] else 0), p.stdout[-3000:] + p.stderr[-2000:]
+    # the README advertises this wind: no run may fail in it (an abort is a result, not a failure)
+    assert p.returncode == 0 and report["failures"] == [], p.stdout[-3000:] + p.stderr[-2000:]
     m = load_mission(ALIGNMENT)
     bundle_digest = json.loads((out / "plan" / "bundle.json").read_text())["digest"]
     assert report["plan_digest"] == bundle_digest and report["conditions"]["wind_spec"] == "5@270,gust=8"
@@ -189,6 +190,28 @@ def test_rehearsal_figures_agree_with_ground_truth(tmp_path):
     for fig in ("separation.png", "aborts.png"):
         assert (out / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert f"report {out / 'rehearsal.json'}" in p.stdout
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["bridge-rotation", "bridge-shrink", "bridge-two-gaps", "bridge-three-gaps"])
+def test_every_shipped_mission_is_safe_in_the_advertised_wind(name, tmp_path):
+    """The README's wind, west 5 m/s gusting 8, on each shipped mission as shipped (the alignment
+    flies it three times above): the rehearsal exits 0 with no failed run, and this test's own
+    reading of the truth CSVs agrees, 2 r_Q kept between vehicles and r_Q from every surface.
+    An abort is allowed (a result, not a failure); it must say its rule."""
+    mission, out = ROOT / "missions" / f"{name}.yaml", tmp_path / "R"
+    p = _cli("rehearse", mission, "--runs", 1, "--wind", "5@270,gust=8", "--out", out, "--no-plots", *FAST,
+             timeout=900)
+    report = json.loads((out / "rehearsal.json").read_text())
+    assert p.returncode == 0 and report["failures"] == [], p.stdout[-3000:] + p.stderr[-2000:]
+    (run,) = report["runs"]
+    assert run["outcome"] in ("completed", "aborted") and run["failures"] == [], run
+    if run["outcome"] == "aborted":
+        assert run["abort_rule"], run
+    m = load_mission(mission)
+    sep, clear = _truth_figures(Path(run["folder"]) / "truth", m)
+    assert sep >= 2 * m.constraints.r_q and clear >= m.constraints.r_q, (sep, clear)
+    assert run["truth"]["min_separation_m"] == pytest.approx(sep, abs=0.01)
 
 
 @pytest.mark.slow

@@ -11,7 +11,8 @@
    one run.  Targets: 20 Hz held, p99 lateness at most 5 ms, at most 15 % of one core for three
    vehicles through the adapter.  A flight's CPU varies by a fifth from one flight to the next
    on a shared machine, so each case flies ``--repeat`` times (default 3), interleaved, and the
-   median is the figure.
+   median is the figure; the median flight's CPU is also split by thread (event loop, link
+   adapter, MAVSDK's native threads and its callback pool; Linux /proc).
    Then the link load with 3, 6 and 12 Solo-shaped vehicles: every vehicle's telemetry at the
    flight's rates and a 20 Hz setpoint to each, through the adapter, for ``--load-s`` seconds
    (the growth with fleet size).
@@ -53,6 +54,34 @@ def cpu_s() -> float:
     return r.ru_utime + r.ru_stime
 
 
+_TICK = os.sysconf("SC_CLK_TCK")
+
+
+def thread_cpu_s() -> dict[str, float]:
+    """CPU seconds so far of each of this process's threads, by role: the event loop, the link
+    adapter, MAVSDK's callback pool (``mavsdk-N``) and the native threads Python did not start
+    (MAVSDK's own), from /proc/self/task; empty where /proc is not Linux's."""
+    import threading
+
+    names = {t.native_id: t.name for t in threading.enumerate()}
+    out: dict[str, float] = {}
+    try:
+        tasks = os.listdir("/proc/self/task")
+    except OSError:
+        return out
+    for tid in tasks:
+        try:
+            fields = Path(f"/proc/self/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue  # the thread ended meanwhile
+        name = names.get(int(tid), "MAVSDK native")
+        role = ("event loop" if name == "MainThread" else "adapter" if name == "link-adapter"
+                else "MAVSDK callbacks" if name.startswith("mavsdk-") else
+                name if name == "MAVSDK native" else "other")
+        out[role] = out.get(role, 0.0) + (int(fields[11]) + int(fields[12])) / _TICK
+    return out
+
+
 def land_at_end(mp: MissionPlan) -> MissionPlan:
     m = mp.mission
     x = m.execution.model_copy(update={"end_action": "land", "abort_action": "land"})
@@ -71,15 +100,18 @@ async def flight(mp: MissionPlan, faults=(), tmp: Path | None = None, tlog: bool
 
             def on_phase(phase):
                 if phase in ("climb", "mission") and "cpu0" not in marks:
-                    marks["cpu0"], marks["t0"] = cpu_s(), time.monotonic()
+                    marks["cpu0"], marks["t0"], marks["th0"] = cpu_s(), time.monotonic(), thread_cpu_s()
                 if phase in ("complete", "aborting", "landing", "returning") and "cpu1" not in marks:
-                    marks["cpu1"], marks["t1"] = cpu_s(), time.monotonic()
+                    marks["cpu1"], marks["t1"], marks["th1"] = cpu_s(), time.monotonic(), thread_cpu_s()
 
             ex.listeners.append(on_phase)
             res = await fly(ex, preflight_wait=20)
             s = res.summary
             if "cpu1" in marks:
-                s["cpu_pct_one_core"] = 100.0 * (marks["cpu1"] - marks["cpu0"]) / (marks["t1"] - marks["t0"])
+                dt = marks["t1"] - marks["t0"]
+                s["cpu_pct_one_core"] = 100.0 * (marks["cpu1"] - marks["cpu0"]) / dt
+                s["cpu_pct_by_thread"] = {k: 100.0 * (v - marks["th0"].get(k, 0.0)) / dt
+                                          for k, v in marks["th1"].items()}
             return s
 
 
@@ -166,11 +198,17 @@ async def main(args) -> None:
         spread = f" (runs {', '.join(f'{x:.1f}' for x in xs)})" if len(xs) > 1 else ""
         return xs[len(xs) // 2], spread
 
+    def by_thread(rs: list[dict]) -> str:
+        r = sorted(rs, key=lambda r: r.get("cpu_pct_one_core", float("nan")))[len(rs) // 2]
+        split = sorted(r.get("cpu_pct_by_thread", {}).items(), key=lambda kv: -kv[1])
+        return ", ".join(f"{k} {v:.1f} %" for k, v in split if v >= 0.05) or "-"
+
     base, spread = cpu(base_runs)
     print(f"stream:  {s['setpoint_rate_hz']:.2f} Hz over {s['setpoint_ticks']} ticks, jitter p50 "
           f"{s['setpoint_jitter_p50_ms']:.2f} ms, p99 {s['setpoint_jitter_p99_ms']:.2f} ms, MAVSDK straight on the "
           f"vehicles' ports")
     print(f"CPU:     {base:.1f} % of one core while streaming (the baseline; median of {args.repeat}){spread}")
+    print(f"    by thread (median run): {by_thread(base_runs)}")
     for what, rs in runs.items():
         c, spread = cpu(rs)
         t = rs[len(rs) // 2]
@@ -179,6 +217,7 @@ async def main(args) -> None:
         print(f"{what}: {', '.join(sorted({r['outcome'] for r in rs}))}, {rate:.2f} Hz, jitter p50 "
               f"{t['setpoint_jitter_p50_ms']:.2f} ms, p99 {p99:.2f} ms (worst run; target <= 5 ms); CPU {c:.1f} % of "
               f"one core{spread} ({c / base:.2f} x the baseline; target <= 15 %)")
+        print(f"    by thread (median run): {by_thread(rs)}")
     print(f"tlogs of one flight: {tlog_bytes / 1e6:.2f} MB")
     for n in (3, 6, 12):
         r = await link_load(mp, n, args.load_s)

@@ -175,12 +175,14 @@ class _Fleet:
             if marker in line:
                 self.ready[spec.sysid].set()
 
-    def wait_ready(self, timeout: float) -> list[int]:
-        """Wait until every vehicle is ready to arm; returns the sysids that are not (empty = all)."""
+    def wait_ready(self, timeout: float, skip: frozenset[int] = frozenset()) -> list[int]:
+        """Wait until every vehicle (but those in ``skip``) is ready to arm; returns the sysids
+        that are not (empty = all)."""
         deadline = time.monotonic() + timeout
-        for sysid, ev in self.ready.items():
+        waited = {s: ev for s, ev in self.ready.items() if s not in skip}
+        for ev in waited.values():
             ev.wait(max(0.0, deadline - time.monotonic()))
-        return [s for s, ev in self.ready.items() if not ev.is_set()]
+        return [s for s, ev in waited.items() if not ev.is_set()]
 
     def dead(self) -> dict[int, int]:
         """sysid -> exit code of vehicles whose process has ended."""

@@ -1,7 +1,8 @@
 """The headless runner (``formation-gcs run``) against the simulated fleet (real mavsdk over
 127.0.0.1), judged on the simulators' ground truth (issue: GCS core).  Every shipped mission is
 flown to completion in ``test_solo_links.py`` (on Solo-shaped vehicles), the main job in
-``test_flight_report.py``."""
+``test_flight_report.py``, and each in the README's wind in ``test_rehearsal.py`` (the shrink
+here)."""
 
 from __future__ import annotations
 
@@ -22,10 +23,13 @@ from .truth import common_grid, load_truth, min_separation, obstacle_intrusions
 
 @pytest.mark.slow
 def test_run_cli_shrink_mission_with_rtl(tmp_path, mission_path):
-    """``formation-gcs run --sim`` end to end: exit 0, summary/events/telemetry files, RTL home."""
+    """``formation-gcs run --sim`` end to end in the README's wind (west 5 m/s gusting 8: this is
+    the shrink mission's proof that it is safe in it, as ``test_rehearsal.py`` gives the others'):
+    exit 0, summary/events/telemetry files, true separation and clearance kept, RTL home."""
     log = tmp_path / "log"
     cmd = [sys.executable, "-m", "gcs.cli", "run", str(mission_path("bridge-shrink")), "--sim", "--log", str(log),
-           "--truth-dir", str(tmp_path / "truth"), "--ready-delay", "1"] + [a for p in SIM_FAST for a in ("--sim-param", p)]
+           "--truth-dir", str(tmp_path / "truth"), "--ready-delay", "1", "--wind", "5@270,gust=8"
+           ] + [a for p in SIM_FAST for a in ("--sim-param", p)]
     p = subprocess.run(cmd, capture_output=True, text=True, timeout=400)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "COMPLETED" in p.stdout and "transition shrink" in p.stdout

@@ -53,10 +53,11 @@ FLEET_CASES = {
         "preflight NO: sim-1 (sysid 1): at its start slot - ",
         "preflight NO: sim-2 (sysid 2): at its start slot - ",
         "preflight NO: sim-3 (sysid 3): at its start slot - "]),
-    # vehicle 2's GPS goes out 5 s after power-on (the launcher waits for every fix before it
-    # writes the fleet file; ``run`` then plans for 10 s and more): no fix, no EKF position
-    "GPS and EKF lost before take-off": ("missions/bridge-alignment.yaml", ["--inject", "gps-loss:2@5+900"], [
+    # vehicle 2's GPS is out from power-on (the launcher does not wait for it): no fix, no EKF
+    # position, and so never a home
+    "no GPS, EKF or home": ("missions/bridge-alignment.yaml", ["--inject", "gps-loss:2@0+900"], [
         "preflight NO: sim-2 (sysid 2): GPS 3-D fix - ",
+        "preflight NO: sim-2 (sysid 2): home set - no HOME_POSITION yet",
         "preflight NO: sim-2 (sysid 2): EKF / health - "]),
     # vehicle 2's pilot took it up 3 m before the GCS came: the GCS refuses it and leaves it be
     "armed and in the air": ("missions/bridge-alignment.yaml", ["--inject", "pilot-takeoff:2@4,up=3"], [

@@ -193,10 +193,11 @@ def test_rehearsal_figures_agree_with_ground_truth(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["bridge-rotation", "bridge-shrink", "bridge-two-gaps", "bridge-three-gaps"])
+@pytest.mark.parametrize("name", ["bridge-rotation", "bridge-two-gaps", "bridge-three-gaps"])
 def test_every_shipped_mission_is_safe_in_the_advertised_wind(name, tmp_path):
     """The README's wind, west 5 m/s gusting 8, on each shipped mission as shipped (the alignment
-    flies it three times above): the rehearsal exits 0 with no failed run, and this test's own
+    flies it three times above, the shrink ``test_gcs_missions.py``'s ``run --sim`` in the same
+    wind): the rehearsal exits 0 with no failed run, and this test's own
     reading of the truth CSVs agrees, 2 r_Q kept between vehicles and r_Q from every surface.
     An abort is allowed (a result, not a failure); it must say its rule."""
     mission, out = ROOT / "missions" / f"{name}.yaml", tmp_path / "R"

@@ -72,7 +72,13 @@ def _cmd_sitl(args) -> int:
         for s in specs:
             print(f"vehicle {s.name}: sysid {s.sysid}, GCS URL udpin://127.0.0.1:{s.gcs_port}"
                   + (f", control 127.0.0.1:{s.control_port}" if s.control_port else ""), flush=True)
-        missing = fleet.wait_ready(args.ready_timeout)
+        # a vehicle whose GPS is out from power-on can never be ready (no fix, no EKF origin, no
+        # home): the fleet file is written without waiting for it, as a field fleet would stand
+        blind = frozenset(f.sysid for f in faults if f.kind == "gps-loss" and f.at_s <= args.ready_delay)
+        for sysid in sorted(blind):
+            print(f"note: vehicle {sysid}: GPS out from power-on (gps-loss fault): not waited for; it will "
+                  "have no fix, no EKF origin and no home", flush=True)
+        missing = fleet.wait_ready(args.ready_timeout, skip=blind)
         if missing:
             print(f"error: vehicles {missing} not ready after {args.ready_timeout:.0f} s", file=sys.stderr)
             for sysid in missing:

@@ -222,8 +222,8 @@ def test_rtk_refusals_through_the_cli_are_one_line_exit_2_and_nothing_armed(tmp_
 def test_the_issue_flights_on_ground_truth(tmp_path, mission_path, planned):
     """Three flights at once (distinct ports): standalone GPS refused at preflight (exit 5), naming
     the vehicle, its accuracy and the need; RTK through the local caster completes (exit 0) with
-    every vehicle RTK fixed before take-off; corrections cut at 20 s end in a hold and a
-    positioning abort (exit 4), all landed.  The true distance never falls below 2 r_Q."""
+    every vehicle RTK fixed before take-off; corrections cut 10 s into the mission end in a hold
+    of hold_s and a positioning abort (exit 4), all landed.  The true distance never falls below 2 r_Q."""
     mp = planned("bridge-alignment")
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     fast = [a for p in SIM_FAST for a in ("--sim-param", p)]  # quicker climbs and landings, same mission
@@ -231,7 +231,7 @@ def test_the_issue_flights_on_ground_truth(tmp_path, mission_path, planned):
     mission = mission_copy(tmp_path / "M", "bridge-alignment.yaml", end_action="land")
     runs = {"standalone": ["--gnss", "standalone", "--preflight-wait", "10"],
             "rtk": ["--gnss", "rtk", "--rtk-base", *fast],
-            "rtk-loss": ["--gnss", "rtk", "--rtk-base", "--inject", "rtk-loss@20+30", *fast]}
+            "rtk-loss": ["--gnss", "rtk", "--rtk-base", "--inject", "rtk-loss@10+30", *fast]}
     procs = {}
     for name, extra in runs.items():
         d = tmp_path / name
@@ -278,10 +278,13 @@ def test_the_issue_flights_on_ground_truth(tmp_path, mission_path, planned):
     abort = next(e for e in events if e["kind"] == "abort")
     assert "RTK corrections stale" in hold["reason"]
     hold_s = mp.mission.execution.positioning.hold_s
-    # the hold lasts hold_s, unless the receivers degrade first so far that the uncertainty covers
-    # the spacing: then it aborts at once, still under the positioning rule
-    assert 0 <= abort["t"] - hold["t"] <= hold_s + 0.5
-    assert abort["t"] - hold["t"] >= hold_s - 0.2 or "uncertainty now covers" in abort["reason"], abort["reason"]
+    # the hold lasts hold_s and the abort says it did not recover.  (The base's fault clock starts
+    # with the mission's: the corrections stop 10 s in, stale 3 s later, well before the
+    # alignment's t1 at 21 s: the formation holds in its nominal shape, 3.6 m apart, and RTK
+    # float's 0.35 m within the hold widens the pair limit to 2.7 m at most, so the uncertainty
+    # cannot cover the spacing and abort early, as it can in the shrinking line)
+    assert hold_s - 0.2 <= abort["t"] - hold["t"] <= hold_s + 0.5, (abort["t"] - hold["t"], abort["reason"])
+    assert "did not recover" in abort["reason"] and "uncertainty now covers" not in abort["reason"], abort["reason"]
     assert s["vehicles"] and all("landed" in r for r in s["vehicles"].values())
 
     for name in ("rtk", "rtk-loss"):

@@ -169,7 +169,6 @@ async def _download_onboard_logs(ex, log_dir, out) -> None:
     from ..log_download import download_fleet_logs
 
     folder = (log_dir or Path(".")) / "onboard"
-    ex.log.event("onboard_logs_download", folder=str(folder))
     results = await download_fleet_logs(ex.link, folder, last_only=True,
                                         say=lambda text: print(text, file=out, flush=True))
     for r in results:

@@ -61,6 +61,7 @@ async def download_fleet_logs(link: FleetLink, out: Path, *, last_only: bool = F
                 res.skipped.append(dest)
                 continue
             part = dest.with_suffix(".part")
+            say(f"{name}: downloading log {e.id} ({e.size_bytes / 1000:.0f} kB) into {dest}")
             for attempt in range(1, retries + 1):
                 try:
                     await link.download_log(sysid, e, part, on_progress=(

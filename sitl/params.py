@@ -39,6 +39,9 @@ COMMON = {
     "FENCE_RADIUS": (300.0, REAL32),
     "FENCE_TOTAL": (0, INT8),
     "ARMING_CHECK": (1, INT32),
+    # the simulator's own (ArduPilot's SITL has SIM_* parameters of its own): LOG_DATA pieces sent a
+    # loop, as AP_Logger's num_sends (40 in ArduPilot's SITL, 1 on a radio without flow control)
+    "SIM_LOG_SENDS": (40, INT8),
 }
 
 STREAMS = ("RAW_SENS", "EXT_STAT", "RC_CHAN", "POSITION", "EXTRA1", "EXTRA2", "EXTRA3", "PARAMS")

@@ -107,10 +107,13 @@ class MavlinkProtocol:
                 else:
                     self.intervals.pop(mid, None)
 
+    _log_sending = None  # the LOG_REQUEST_DATA under way: [log id, file, next offset, end offset]
+
     def _log_protocol(self, t: str, m) -> None:
-        """MAVLink's log protocol over the on-board DataFlash logs (ArduPilot's AP_Logger does the
-        same): LOG_ENTRY per log for a list request, LOG_DATA in 90-byte pieces for a data
-        request (count bytes from ofs, or to the end), erase keeps the log being written."""
+        """MAVLink's log protocol over the on-board DataFlash logs, as ArduPilot's AP_Logger: a
+        LOG_ENTRY per log for a list request; a data request (count bytes from ofs, or to the
+        end) replaces the one under way and is sent from the vehicle's loop by
+        :meth:`_log_send_step`; LOG_REQUEST_END stops it; erase keeps the log being written."""
         store = self.log_store
         if store is None:
             return
@@ -125,20 +128,38 @@ class MavlinkProtocol:
                 self.mav.log_entry_send(0, 0, 0, 0, 0)
         elif t == "LOG_REQUEST_DATA":
             p = store.entry(int(m.id))
-            if p is None:
-                return
-            with open(p, "rb") as fh:
-                fh.seek(m.ofs)
-                data = fh.read(min(int(m.count), 0xFFFFFFFF))
-            if not data:
-                self.mav.log_data_send(int(m.id), int(m.ofs), 0, bytes(90))
-            for k in range(0, len(data), 90):
-                piece = data[k:k + 90]
-                self.mav.log_data_send(int(m.id), int(m.ofs) + k, len(piece), piece.ljust(90, b"\x00"))
+            self._log_sending = None if p is None else [
+                int(m.id), p, int(m.ofs), min(p.stat().st_size, int(m.ofs) + int(m.count))]
+        elif t == "LOG_REQUEST_END":
+            self._log_sending = None
         elif t == "LOG_ERASE":
             for p in store.logs():
                 if self.onboard is None or p != self.onboard.path:
                     p.unlink()
+
+    def _log_send_step(self) -> None:
+        """Up to SIM_LOG_SENDS LOG_DATA pieces (90 bytes each) of the data request under way, once
+        a loop, as AP_Logger's handle_log_sending does (40 a loop in ArduPilot's SITL, 1 on a
+        telemetry link without flow control; 40 at the 50-Hz loop is 180 kB/s, 1 is 4.5 kB/s).
+        Nothing is sent while armed ("might be flying", as AP_Logger).  A request at or past the
+        end is answered with one empty piece."""
+        job = self._log_sending
+        if job is None or self.armed:
+            return
+        log_id, path, ofs, end = job
+        with open(path, "rb") as fh:
+            fh.seek(ofs)
+            data = fh.read(max(0, min(end - ofs, 90 * int(self.param("SIM_LOG_SENDS")))))
+        if not data:
+            self.mav.log_data_send(log_id, ofs, 0, bytes(90))
+            self._log_sending = None
+            return
+        for k in range(0, len(data), 90):
+            piece = data[k:k + 90]
+            self.mav.log_data_send(log_id, ofs + k, len(piece), piece.ljust(90, b"\x00"))
+        job[2] = ofs + len(data)
+        if job[2] >= end:
+            self._log_sending = None
 
     def _param_value(self, name: str, index: int, count: int) -> None:
         value, kind = self.params[name]

@@ -353,6 +353,7 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence, Si
         self._fence_step(now)
         self.link.flush()
         self._stream(now)
+        self._log_send_step()
         self._log_truth(now)
         self._log_onboard(now)
 

@@ -207,15 +207,20 @@ def test_signal_before_take_off_leaves_at_once(tmp_path):
 
 @pytest.mark.slow
 def test_sigterm_once_everyone_is_down_leaves_at_once(tmp_path):
-    p, log = _run_cli(tmp_path, inject=["link-drop:2@4+8"])
+    """After landing the run downloads the on-board logs, paced as over a radio without flow
+    control (one LOG_DATA a loop, 4.5 kB/s: 7 s for this flight's 33 kB log); a SIGTERM then
+    leaves at once with 143, and the log cut short is never left as a whole-looking .BIN."""
+    p, log = _run_cli(tmp_path, "--download-logs", "--sim-param", "SIM_LOG_SENDS=1", inject=["link-drop:2@4+8"])
     try:
-        down = _wait_event(log, lambda e: e["kind"] == "down", 240)
-        assert down is not None, "the vehicles never came down"
+        assert _wait_event(log, lambda e: e["kind"] == "down", 240), "the vehicles never came down"
+        started = _wait_event(log, lambda e: e["kind"] == "log_download" and "sim-1: downloading" in e["text"], 30)
+        assert started, "the log download never started"
+        time.sleep(1.0)  # 33 kB at 4.5 kB/s: 7 s to go
     finally:
         out, took = _signal_and_wait(p, signal.SIGTERM)
     slow = slowdown()
     assert took < 2.0 * slow, f"{took:.1f} s after SIGTERM (machine {slow:.1f}x slower)\n{out}"
-    # 143 when the GCS caught it; -15 (a shell's 143) when it came as the process was already ending;
-    # 4 when it had finished on its own in the meantime
-    assert p.returncode in (4, 143, -signal.SIGTERM), out
+    assert p.returncode == 143, out
+    assert "left at once: nothing was airborne" in out, out
     assert "Traceback" not in out and "aborting" not in out.split("ABORTED")[-1]
+    assert not list((log / "onboard").rglob("*.BIN")), "a log cut short looks whole"

@@ -169,8 +169,12 @@ async def _download_onboard_logs(ex, log_dir, out) -> None:
     from ..log_download import download_fleet_logs
 
     folder = (log_dir or Path(".")) / "onboard"
-    results = await download_fleet_logs(ex.link, folder, last_only=True,
-                                        say=lambda text: print(text, file=out, flush=True))
+
+    def say(text: str) -> None:
+        print(f"  {text}", file=out, flush=True)
+        ex.log.event("log_download", text=text)
+
+    results = await download_fleet_logs(ex.link, folder, last_only=True, say=say)
     for r in results:
         for f in r.files:
             print(f"  on-board log of {r.vehicle}: {f}", file=out, flush=True)

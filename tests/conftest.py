@@ -15,11 +15,31 @@ SHIPPED = ["bridge-alignment", "bridge-rotation", "bridge-shrink", "bridge-two-g
 
 
 def pytest_collection_modifyitems(config, items):
-    """The long flights (marked ``slow``) first, in their files' order, then the rest: the
-    workers then share out the short tests at the end and finish together, instead of one
-    starting a two-minute flight when the others are done.  Every worker sorts alike, as
-    pytest-xdist requires."""
-    items.sort(key=lambda item: 0 if item.get_closest_marker("slow") else 1)
+    """The long flights (marked ``slow``) first, then the rest, so that the workers share out
+    the short tests at the end and finish together, instead of one starting a two-minute flight
+    when the others are done.  Every worker sorts alike, as pytest-xdist requires.
+
+    Under xdist's work stealing each worker is first given one contiguous block of the
+    collection (and an idle worker later takes the back half of the longest queue), so the
+    flights are dealt out round the blocks: block k starts with every n-th flight from the k-th,
+    then short tests fill it to its size.  Sorted as one list, the first block held all the
+    flights: one worker flew them while the others stole its short tests, and the last
+    flights ran alone at the end (a 2.5-minute tail, measured 2026-12-22)."""
+    slow = [i for i in items if i.get_closest_marker("slow")]
+    fast = [i for i in items if not i.get_closest_marker("slow")]
+    workers = getattr(config, "workerinput", {}).get("workercount", 1)
+    if workers <= 1:
+        items[:] = slow + fast
+        return
+    ordered, rest = [], iter(fast)
+    left = len(items)
+    for k in range(workers):
+        size = left // (workers - k)  # the block xdist's WorkStealingScheduling sends worker k
+        left -= size
+        block = slow[k::workers]
+        block += [next(rest) for _ in range(size - len(block))]
+        ordered += block
+    items[:] = ordered + list(rest)
 
 
 def pytest_configure(config):

@@ -36,8 +36,8 @@ the loopback.  It makes every vehicle what MAVSDK can fly, and logs the wire.
   seen of losses toward the vehicle).
 
 Frames are split and re-framed as bytes (:mod:`wire.frames`: headers read and CRCs checked,
-payloads not decoded, what a frame carries untouched), except on a signed link, where
-pymavlink's parser checks and makes the signatures.  A leg whose vehicle needs nothing adapted
+payloads not decoded, what a frame carries untouched), signed links too: pymavlink's
+``check_signature`` and ``sign_packet`` work on the frame's bytes (:mod:`wire.signing`).  A leg whose vehicle needs nothing adapted
 (its own id is its link id, MAVLink 2, unsigned) forwards datagrams unchanged once split (to
 see who sent them).  Everything runs on one daemon thread that waits at most :data:`POLL_S` for
 a datagram, so the adapter adds no more than a loopback hop.  Connections that are not UDP (serial, TCP) are not adapted:
@@ -60,7 +60,7 @@ from pymavlink.dialects.v20 import ardupilotmega as _v2
 
 from wire.frames import Frame, split, to_v1, to_v2
 from wire.reframe import Framer, new_parser
-from wire.signing import ACCEPT_UNSIGNED, signing_timestamp
+from wire.signing import ACCEPT_UNSIGNED, accepts, signing_timestamp
 
 log = logging.getLogger("gcs.link")
 
@@ -232,8 +232,7 @@ class LinkAdapter:
             out = open(path, "wb", buffering=1 << 16)
         leg = _Leg(name, url, sysid, sysid if wire_sysid is None else wire_sysid, mavlink, vs, gs, vehicle_addr,
                    kind == "udpin", out, path)
-        for direction in ("in", "out"):
-            leg.parsers[direction] = new_parser()
+        leg.parsers["in"] = new_parser()  # its signing state checks the vehicle's signatures
         if key is not None:
             leg.key, leg.gcs_sysid = key, gcs_sysid
             out_sig = leg.sign_out = _v2.MAVLinkSigning()
@@ -392,20 +391,19 @@ class LinkAdapter:
         """The good frames of a datagram from the vehicle's side, counted (packets, sequence
         gaps, bad).  On a signed link pymavlink's parser checks the signatures: unsigned or
         wrongly signed frames are dropped once the vehicle signs, counted, and their source named."""
-        if leg.key is None:
-            frames, bad = split(data)
-            leg.bad += bad
-        else:
-            sig = leg.parsers["in"].signing
+        frames, bad = split(data)
+        leg.bad += bad
+        if leg.key is not None:
+            parser = leg.parsers["in"]
+            sig = parser.signing
             before = (sig.reject_count, sig.goodsig_count)
-            frames = [split(bytes(m.get_msgbuf()))[0][0] for m in self._parse(leg, "in", data)]
+            frames = [f for f in frames if accepts(parser, f)]
             rejected, good = sig.reject_count - before[0], sig.goodsig_count - before[1]
             if good and not leg.vehicle_signs:
                 leg.vehicle_signs = True
                 self._event("link_signed", vehicle=leg.name, url=leg.url)
             if rejected:
                 leg.unsigned += rejected
-                leg.bad -= rejected  # a refused signature is not a corrupt frame
                 source = f"{addr[0]}:{addr[1]}"
                 if source not in leg.unsigned_from:
                     leg.unsigned_from.add(source)
@@ -480,10 +478,18 @@ class LinkAdapter:
         self._send(leg, out)
 
     def _to_signed_vehicle(self, leg: _Leg, data: bytes) -> None:
+        frames, bad = split(data)
+        leg.bad += bad
         target = (leg.link_sysid, leg.wire_sysid)
         signing = leg.signing()
-        self._send(leg, [leg.framer.v2(m, m.get_srcSystem(), target, signing=signing)
-                         for m in self._parse(leg, "out", data)])
+        out = []
+        for f in frames:
+            buf = to_v2(f, f.sysid, target, signing=signing)
+            if buf is None:
+                self._not_sent(leg, f)
+                continue
+            out.append(buf)
+        self._send(leg, out)
 
     def _not_sent(self, leg: _Leg, f: Frame) -> None:
         """A frame from MAVSDK the vehicle's link cannot carry: dropped, counted, named once."""
@@ -503,27 +509,7 @@ class LinkAdapter:
             leg.packets_out += len(frames)
             self._log(leg, frames)  # the tlog holds what crossed the wire: the re-framed packets
 
-    # -- parsing and the tlog -------------------------------------------------------------------
-    def _parse(self, leg: _Leg, direction: str, data: bytes) -> list:
-        """The messages of a datagram decoded by pymavlink's parser of ``direction`` ("in": the
-        vehicle's, with its signing state; "out": MAVSDK's), for a signed link; bad frames counted."""
-        parser = leg.parsers.get(direction)
-        if parser is None:
-            parser = leg.parsers[direction] = new_parser()
-        try:
-            msgs = parser.parse_buffer(data) or []
-        except Exception as exc:  # noqa: BLE001 - pymavlink raises on some malformed input; counted
-            leg.bad += 1
-            log.debug("%s: unparsable datagram (%s)", leg.name, exc)
-            return []
-        good = []
-        for m in msgs:
-            if m.get_type() == "BAD_DATA":
-                leg.bad += 1
-                continue
-            good.append(m)
-        return good
-
+    # -- the tlog ---------------------------------------------------------------------------------
     @staticmethod
     def _log(leg: _Leg, frames: list[bytes]) -> None:
         if leg.out is None or not frames:

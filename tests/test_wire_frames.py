@@ -13,6 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as m2
 
 from wire.frames import split, to_v1, to_v2
 from wire.reframe import Framer, new_parser
+from wire.signing import accepts
 
 INT_RANGES = {"int8_t": (-128, 127), "uint8_t": (0, 255), "int16_t": (-32768, 32767), "uint16_t": (0, 65535),
               "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1), "int64_t": (-2**63, 2**63 - 1),
@@ -141,3 +142,70 @@ def test_only_a_target_system_of_the_link_id_is_re_addressed(version):
         f = split(_packed(cmd, version))[0][0]
         out = to_v2(f, 255, (2, 1))
         assert p.parse_buffer(out)[0].target_system == want
+
+
+def _signing(key: bytes, link_id: int = 3, timestamp: int = 10**12) -> m2.MAVLinkSigning:
+    s = m2.MAVLinkSigning()
+    s.secret_key, s.sign_outgoing, s.link_id, s.timestamp = key, True, link_id, timestamp
+    return s
+
+
+def test_every_message_is_signed_byte_for_byte_as_pymavlink_signs_it():
+    """Signing on the frame's bytes (the adapter's signed link) makes pymavlink's frames: the same
+    SIGNED flag, CRC, link id, timestamp and signature, the timestamp advanced alike."""
+    framer, parser = Framer(), new_parser()
+    ours, theirs = _signing(b"k" * 32), _signing(b"k" * 32)
+    n = 0
+    for m in _messages(26):
+        buf = _packed(m, 2)
+        f = split(buf)[0][0]
+        target = (2, 1)
+        want = framer.v2(parser.parse_buffer(buf)[0], 3, target, signing=theirs)
+        assert to_v2(f, 3, target, signing=ours) == want, m.get_type()
+        assert split(want)[0][0].signed
+        n += 1
+    assert n > 600 and ours.timestamp == theirs.timestamp == 10**12 + n
+
+
+def test_signatures_are_accepted_and_refused_as_pymavlinks_parser_decides():
+    """accepts() on split frames against pymavlink's parser on the same bytes: good signatures,
+    another key, a replayed (old) timestamp, unsigned frames before and after the callback turns
+    strict, and a radio's own message; the same verdicts and the same counts."""
+    key = b"s" * 32
+    good, other = _signing(key, timestamp=5 * 10**11), _signing(b"x" * 32, timestamp=5 * 10**11)
+    framer = Framer()
+    stream = []
+    for k, m in zip(range(60), _messages(7)):
+        buf = _packed(m, 2, seq=k % 256)
+        kind = k % 5
+        if kind == 0:
+            stream.append(buf)  # unsigned
+        elif kind == 1:
+            stream.append(framer.v2(new_parser().parse_buffer(buf)[0], 1, signing=other))
+        else:
+            stream.append(framer.v2(new_parser().parse_buffer(buf)[0], 1, signing=good))
+        if kind == 2 and k in (12, 42):
+            stream.append(stream[-1])  # a replay: its timestamp is not newer
+    stream.append(_packed(m2.MAVLink_radio_status_message(1, 2, 3, 4, 5, 6, 7), 2))
+
+    strict = {"on": False}  # unsigned frames pass until the vehicle is seen to sign, as the adapter's callback
+
+    def checker():
+        p = new_parser()
+        p.signing.secret_key, p.signing.timestamp = key, 5 * 10**11
+        p.signing.allow_unsigned_callback = lambda _mav, msg_id: (not strict["on"]
+                                                                  or msg_id == m2.MAVLINK_MSG_ID_RADIO_STATUS)
+        return p
+
+    ref, ours = checker(), checker()
+    verdicts = {"ref": [], "ours": []}
+    for i, buf in enumerate(stream):
+        strict["on"] = i > len(stream) // 2
+        got = ref.parse_buffer(buf) or []
+        verdicts["ref"].append(bool(got) and got[0].get_type() != "BAD_DATA")
+        verdicts["ours"].append(accepts(ours, split(buf)[0][0]))
+    assert verdicts["ours"] == verdicts["ref"]
+    assert True in verdicts["ours"] and False in verdicts["ours"]
+    for name in ("sig_count", "goodsig_count", "badsig_count", "unsigned_count", "reject_count"):
+        assert getattr(ours.signing, name) == getattr(ref.signing, name), name
+    assert ours.signing.reject_count > 0 and ours.signing.unsigned_count > 0 and ours.signing.badsig_count > 0

@@ -8,8 +8,8 @@ frame it frames, byte-slicing as it goes (about 25 us a frame here, most of the 
 time).  The adapter needs the header of most frames, and the fields of few (TIMESYNC,
 RADIO_STATUS: those it still decodes with pymavlink).  What this module takes from pymavlink is
 everything the protocol defines: the message table (ids, MAVLink 1 payload lengths, CRC extras),
-the header layouts and the X.25 CRC.  Signed frames are not handled here (the adapter gives a
-signed link to pymavlink, which checks and makes signatures).
+the header layouts and the X.25 CRC; signatures are pymavlink's too (:mod:`wire.signing`: its
+``check_signature`` and its ``sign_packet``, on the frame's bytes).
 
 Every frame this module packs is byte for byte what :class:`wire.reframe.Framer` packs from the
 same message through pymavlink (``tests/test_wire_frames.py``, over every message of the
@@ -25,6 +25,7 @@ from pymavlink.dialects.v10 import ardupilotmega as _v1
 from pymavlink.dialects.v20 import ardupilotmega as _v2
 
 from wire.reframe import V1_CLASSES, target_offset
+from wire.signing import sign
 
 MAGIC_V1 = _v1.PROTOCOL_MARKER_V1
 MAGIC_V2 = _v2.PROTOCOL_MARKER_V2
@@ -118,10 +119,12 @@ def _readdressed(payload: bytes, cls, target: tuple[int, int] | None) -> bytes:
     return payload[:at] + bytes((target[1],)) + payload[at + 1:]
 
 
-def to_v2(f: Frame, sysid: int, target: tuple[int, int] | None = None) -> bytes | None:
-    """``f`` as an unsigned MAVLink 2 frame from system ``sysid`` (its component and sequence
-    kept; ``target`` (from, to) re-addresses ``target_system``), or None for a message the
-    dialect lacks (no CRC extra to frame it with)."""
+def to_v2(f: Frame, sysid: int, target: tuple[int, int] | None = None, signing=None) -> bytes | None:
+    """``f`` as a MAVLink 2 frame from system ``sysid`` (its component and sequence kept;
+    ``target`` (from, to) re-addresses ``target_system``), or None for a message the dialect
+    lacks (no CRC extra to frame it with).  ``signing``: a pymavlink ``MAVLinkSigning`` to sign
+    it with (the SIGNED flag in the header, then pymavlink's signature, which advances the
+    state's timestamp), as pymavlink packs it; None: unsigned."""
     cls = V2_CLASSES.get(f.msgid)
     if cls is None:
         return None
@@ -129,9 +132,11 @@ def to_v2(f: Frame, sysid: int, target: tuple[int, int] | None = None) -> bytes 
     plen = len(payload)
     while plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 truncates trailing zeros (keeps one byte)
         plen -= 1
-    head = _V2_HEADER.pack(MAGIC_V2, plen, 0, 0, f.seq, sysid, f.compid, f.msgid & 0xFFFF, f.msgid >> 16)
+    flags = 0 if signing is None else IFLAG_SIGNED
+    head = _V2_HEADER.pack(MAGIC_V2, plen, flags, 0, f.seq, sysid, f.compid, f.msgid & 0xFFFF, f.msgid >> 16)
     body = head + payload[:plen]
-    return body + _CRC_PACK.pack(_crc(body[1:], f.msgid))
+    out = body + _CRC_PACK.pack(_crc(body[1:], f.msgid))
+    return out if signing is None else sign(out, signing)
 
 
 def to_v1(f: Frame, sysid: int, target: tuple[int, int] | None = None) -> bytes | None:

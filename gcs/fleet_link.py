@@ -989,7 +989,9 @@ class FleetLink:
                 try:
                     call()
                 except Exception as exc:  # noqa: BLE001 - one vehicle's refusal must not stop the others' sends
-                    failed[vl.sysid] = str(exc) or type(exc).__name__
+                    # MAVSDK's OffboardError would print its parameters' object reprs: its result's name
+                    why = getattr(getattr(exc, "result", None), "name", None) or str(exc) or type(exc).__name__
+                    failed[vl.sysid] = f"{vl.label}: setpoint not sent ({why})"
             return failed
 
         async with contextlib.AsyncExitStack() as locks:

@@ -146,8 +146,8 @@ async def link_load(mp: MissionPlan, n: int, seconds: float, firmware: str = "so
                 if now < due:
                     await asyncio.sleep(due - now)
                 late.append(time.monotonic() - due)
-                await link.send_setpoints([(v, v.state.enu if v.state.enu is not None else (0.0, 0.0, 0.0),
-                                            (0.0, 0.0, 0.0)) for v in vls if v.frame is not None], 0.0)
+                await asyncio.gather(*(v.send_setpoint(v.state.enu if v.state.enu is not None else (0.0, 0.0, 0.0),
+                                                       (0.0, 0.0, 0.0), 0.0) for v in vls if v.frame is not None))
                 k += 1
             cpu = 100.0 * (cpu_s() - c0) / (time.monotonic() - t0)
             health = link.link_health()

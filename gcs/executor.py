@@ -386,16 +386,17 @@ class MissionExecutor:
             yaw = self.yaw_at(self.clock)
             ahead = [(tau, self.traj.sample_at(self.clock + tau * self.factor)[0])
                      for tau in self._taus]
-            batch = []
-            for v in self.controlled:  # once per tick: an abort may change it while we send
+            sends = []
+            vehicles = self.controlled  # once per tick: an abort may change it while we send
+            for v in vehicles:
                 n = v.cfg.slot
                 self._sp[v.sysid] = (pos[n], vel[n])
                 self.monitor.setpoints[v.sysid] = Setpoint(pos[n], vel[n], [(t, a[n]) for t, a in ahead])
-                batch.append((v, pos[n], vel[n]))
-            failed = await self.link.send_setpoints(batch, yaw, unless=self._stop_stream)
-            if not self._stop_stream.is_set():
-                for sysid, why in failed.items():
-                    self.log.event("setpoint_error", sysid=sysid, error=why)
+                sends.append(v.send_setpoint(pos[n], vel[n], yaw, unless=self._stop_stream))
+            results = await asyncio.gather(*sends, return_exceptions=True)
+            for v, r in zip(vehicles, results):
+                if isinstance(r, Exception):
+                    self.log.event("setpoint_error", sysid=v.sysid, error=str(r) or type(r).__name__)
             if self.clock >= self.t_end:
                 self._end_task = asyncio.get_running_loop().create_task(self._complete(), name="complete")
                 return

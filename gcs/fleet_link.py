@@ -551,27 +551,21 @@ class VehicleLink:
             raise RuntimeError(f"{self.state.label}: vehicle frame unknown (no home / EKF origin yet)")
         return self.frames.to_ned(float(enu[0]), float(enu[1]), float(enu[2]))
 
-    def _setpoint_call(self, pos_enu, vel_enu, yaw_deg: float) -> Callable[[], Any]:
-        """The blocking MAVSDK call that sends one position + velocity target (mission ENU in,
-        converted here, on the caller's thread): for the loop's executor, never the loop."""
-        n, e, d = self.to_ned(pos_enu)
-        vn, ve, vu = float(vel_enu[1]), float(vel_enu[0]), float(vel_enu[2])
-        pos, vel = PositionNedYaw(n, e, d, yaw_deg), VelocityNedYaw(vn, ve, -vu, yaw_deg)
-        plugin = self.offboard._plugin  # the blocking plugin the generated async wrapper runs on the executor
-        return lambda: plugin.set_position_velocity_ned(pos, vel)
-
     async def send_setpoint(self, pos_enu, vel_enu, yaw_deg: float, unless: asyncio.Event | None = None) -> bool:
         """Position + velocity target (GUIDED, type mask 0x0DC0 plus yaw), mission ENU in.
 
         ``unless``: skip the send if this event is set by the time the vehicle's setpoint lock
         is ours (an abort's hold setpoint is never overwritten by a stream setpoint queued
         before it).  Returns whether it was sent."""
-        call = self._setpoint_call(pos_enu, vel_enu, yaw_deg)
+        n, e, d = self.to_ned(pos_enu)
+        vn, ve, vu = float(vel_enu[1]), float(vel_enu[0]), float(vel_enu[2])
         async with self._setpoint_lock:
             if unless is not None and unless.is_set():
                 return False
             try:
-                await with_timeout(asyncio.get_running_loop().run_in_executor(None, call), SETPOINT_S)
+                await with_timeout(self.offboard.set_position_velocity_ned(PositionNedYaw(n, e, d, yaw_deg),
+                                                                           VelocityNedYaw(vn, ve, -vu, yaw_deg)),
+                                   SETPOINT_S)
             except TimeoutError:
                 raise TimeoutError(f"{self.label}: setpoint send took over {SETPOINT_S:.1f} s (a UDP send: the "
                                    "GCS process or MAVSDK is stalled)") from None
@@ -966,48 +960,6 @@ class FleetLink:
         self.event("command", sysid=sysid, command=name, ok=res.ok, error=res.error,
                    elapsed_ms=round(res.elapsed_s * 1000, 1))
         return res
-
-    async def send_setpoints(self, batch: list[tuple[VehicleLink, Any, Any]], yaw_deg: float,
-                             unless: asyncio.Event | None = None) -> dict[int, str]:
-        """One stream tick: a position + velocity target (mission ENU) to each vehicle of
-        ``batch`` ((vehicle, pos, vel) each), sent one after the other in one call on MAVSDK's
-        executor: one thread hop a tick, not one a vehicle (the sends are UDP writes of a few
-        microseconds each).  Each vehicle's setpoint lock is held for it, taken in sysid order,
-        and nothing is sent if ``unless`` is set once they are ours, as in
-        :meth:`VehicleLink.send_setpoint`.  Returns the vehicles not sent to, sysid -> why; all of
-        them if the call takes over SETPOINT_S."""
-        calls, not_framed = [], {}
-        for vl, pos, vel in sorted(batch, key=lambda b: b[0].sysid):
-            try:
-                calls.append((vl, vl._setpoint_call(pos, vel, yaw_deg)))
-            except RuntimeError as exc:  # its frame not known yet: that vehicle only
-                not_framed[vl.sysid] = str(exc)
-
-        def send_all() -> dict[int, str]:
-            failed = dict(not_framed)
-            for vl, call in calls:
-                try:
-                    call()
-                except Exception as exc:  # noqa: BLE001 - one vehicle's refusal must not stop the others' sends
-                    # MAVSDK's OffboardError would print its parameters' object reprs: its result's name
-                    why = getattr(getattr(exc, "result", None), "name", None) or str(exc) or type(exc).__name__
-                    failed[vl.sysid] = f"{vl.label}: setpoint not sent ({why})"
-            return failed
-
-        async with contextlib.AsyncExitStack() as locks:
-            for vl, _ in calls:
-                await locks.enter_async_context(vl._setpoint_lock)
-            if unless is not None and unless.is_set():
-                return {**not_framed, **{vl.sysid: "the stream has stopped" for vl, _ in calls}}
-            try:
-                failed = await with_timeout(asyncio.get_running_loop().run_in_executor(None, send_all), SETPOINT_S)
-            except TimeoutError:
-                why = f"setpoint send took over {SETPOINT_S:.1f} s (a UDP send: the GCS process or MAVSDK is stalled)"
-                return {**not_framed, **{vl.sysid: f"{vl.label}: {why}" for vl, _ in calls}}
-        for vl, _ in calls:
-            if vl.sysid not in failed:
-                vl.setpoints_sent += 1
-        return failed
 
     async def for_all(self, name: str, fn: Callable[[VehicleLink], Awaitable[Any]], *, sysids=None,
                       timeout: float = 5.0) -> dict[int, CommandResult]:

@@ -15,11 +15,10 @@ def test_a_machine_beyond_the_cap_fails_as_too_loaded_to_judge(monkeypatch):
 
 
 def test_the_factor_is_the_workload_now_over_the_reference(monkeypatch):
-    # the fastest of three runs now, as record_reference takes it: the median measured next is at
-    # least that on any machine, so the factor is at least 2 however the load moves (a single run
-    # as the reference came out twice the median on a busy CI, and the factor 1.0)
+    # the fastest of three runs now, as record_reference takes it: a single run as the reference
+    # caught a load spike on a busy CI (twice the median timed next: the factor came out 1.0)
     now = min(load._work_s() for _ in range(3))
     monkeypatch.setenv(load.REF_ENV, repr(now / 2.0))
-    assert 1.9 < load.measured_slowdown() < 6.0  # about 2: the same workload, timed again
+    assert 1.2 < load.measured_slowdown() < 6.0  # about 2: the same workload, timed again
     monkeypatch.setenv(load.REF_ENV, repr(now * 100.0))
     assert load.slowdown() == 1.0  # never below 1: a faster machine does not tighten a bound

@@ -332,10 +332,12 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence, Si
         g = self.gnss
         self.truth.write(now, self.pos, self.vel, lat, lon, self.home.alt - self.pos[2],
                          MODE_NAMES.get(self.mode, str(self.mode)), self.armed, self.landed, g.error(),
-                         g.fix_type if self.ready else 0, g.h_acc, self.wind_now, self.battery.pct())
+                         g.fix_type if self.ready else 0, g.h_acc, self.wind_now, self.battery.pct(),
+                         self.stalled_s)
 
     _steps = 0
     _sim_s = 0.0
+    stalled_s = 0.0  # wall seconds the physics loop fell behind its schedule (a starved process)
 
     def step(self, dt: float) -> None:
         self._steps += 1
@@ -380,7 +382,8 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence, Si
                 rest = next_t - time.monotonic()
                 if rest > 0:
                     time.sleep(rest)
-            else:
+            else:  # starved: the physics lost -delay s of wall time (the vehicle flew that much less)
+                self.stalled_s += -delay
                 next_t = time.monotonic()
 
     def close(self) -> None:

@@ -28,7 +28,7 @@ from wire.reframe import MAGIC_V1, MAGIC_V2
 
 from .gcs_helpers import assert_only_mavlink1_to_the_vehicles, fly_sim, judge_completed
 from .load import slowdown
-from .truth import common_grid
+from .truth import common_grid, sim_stalled_s
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -176,12 +176,16 @@ async def test_a_solo_fleet_flies_every_shipped_mission_with_only_mavlink1_on_it
     (so none ever switched to MAVLink 2)."""
     mp = planned(name)
     flight = await fly_sim(mp, tmp_path, firmware="solo", end_action="land")
-    # 0.1 s on a machine as fast as at the session's start, net of the seconds the GCS's own process
-    # was stalled (the stream caps a tick's step at two ticks, so a starved process arrives late by
-    # the rest of the stall; two fresh-clone CIs on 2026-12-23 saw t1 0.24 and 0.83 s late, before
-    # the stall was recorded)
-    stalled = flight.summary["stalled_s"]
-    assert stalled < 2.0, f"the GCS's process was stalled for {stalled:.2f} s: machine too loaded to judge"
+    # 0.1 s on a machine as fast as at the session's start, net of the seconds a starved process
+    # lost: the GCS's (the stream caps a tick's step at two ticks, so it arrives late by the rest
+    # of the stall) and the worst simulated vehicle's during the mission (its physics flew that much
+    # less, it fell behind its setpoints and the clock waited for it at the next gate). Two
+    # fresh-clone CIs on 2026-12-23 saw t1 0.24 and 0.83 s late before the stalls were recorded;
+    # a link that delays or drops setpoints shows here, a loaded machine does not
+    (start,) = flight.events_of("mission_start")
+    (end,) = flight.events_of("complete")
+    stalled = flight.summary["stalled_s"] + sim_stalled_s(flight.truth, start["t"], end["t"])
+    assert stalled < 2.0, f"the flight's processes were stalled for {stalled:.2f} s: machine too loaded to judge"
     judge_completed(flight, mp, t_tol=0.1 * slowdown() + stalled)
     s = flight.summary
     links = s["links"]

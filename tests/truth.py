@@ -10,7 +10,9 @@ import numpy as np
 
 
 def load_truth(path: Path, frame) -> dict[str, np.ndarray]:
-    """One vehicle's truth CSV -> arrays: t (epoch s), enu (T, 3) mission ENU m, mode, armed, landed."""
+    """One vehicle's truth CSV -> arrays: t (epoch s), enu (T, 3) mission ENU m, mode, armed, landed,
+    stalled_s (the wall seconds its physics loop had lost so far to a starved process; 0 where the
+    simulator does not say)."""
     with open(path) as fh:
         rows = list(csv.DictReader(fh))
     t = np.array([float(r["t"]) for r in rows])
@@ -19,7 +21,15 @@ def load_truth(path: Path, frame) -> dict[str, np.ndarray]:
     up = -np.array([float(r["down"]) for r in rows])
     e, n, _ = frame.to_enu(lat, lon, np.full_like(lat, frame.alt0))
     return {"t": t, "enu": np.stack([e, n, up], axis=1), "mode": np.array([r["mode"] for r in rows]),
-            "armed": np.array([float(r["armed"]) for r in rows]), "landed": np.array([float(r["landed"]) for r in rows])}
+            "armed": np.array([float(r["armed"]) for r in rows]), "landed": np.array([float(r["landed"]) for r in rows]),
+            "stalled_s": np.array([float(r.get("stalled_s") or 0.0) for r in rows])}
+
+
+def sim_stalled_s(truths: list[dict], t_from: float, t_to: float) -> float:
+    """The most wall seconds any vehicle's physics lost between epoch times ``t_from`` and
+    ``t_to`` (s): a vehicle starved that long flew that much less, and fell behind its setpoints."""
+    return max(float(np.interp(t_to, tr["t"], tr["stalled_s"]) - np.interp(t_from, tr["t"], tr["stalled_s"]))
+               for tr in truths)
 
 
 def common_grid(truths: list[dict], dt: float = 0.05, airborne_only: bool = True):

@@ -56,8 +56,12 @@ async def test_tui_flies_pauses_and_aborts_from_the_keys(planned, tmp_path):
     # tracking_abort 6 m, not 3, for the same reason: CI on 2294a4a starved the machine for 1.5 s
     # mid-leg (no telemetry logged, setpoint sends timed out), and sim-3, still flying its last
     # target, was 3.6 m from the GCS's stale setpoint when it woke: a tracking abort before t1.
-    # The tracking rule is not this test's subject
-    mp = with_execution(planned("bridge-alignment"), abort_action="land", link_timeout=4.0, tracking_abort=6.0)
+    # The tracking rule is not this test's subject. Nor is the predicted separation
+    # (test_flight_rules flies it): CI on e3143e4, four workers, saw it abort this flight between t1
+    # and the abort key, "1.19 m apart in 1.0 s (limit 1.31 m; now 1.85 m)", as the starved
+    # formation's clock slowed at the gate into the 1.7 m line of the alignment
+    mp = with_execution(planned("bridge-alignment"), abort_action="land", link_timeout=4.0, tracking_abort=6.0,
+                        prediction_horizon=0.0)
     # the alignment needs RTK fixed: RTK receivers and the simulated base, as `tui --sim --gnss rtk --rtk-base`
     app = make_app(plan=mp, sim=True, sim_params=SIM_FAST, log_dir=tmp_path / "log", preflight_wait=25,
                    positioning={"gnss": "rtk", "rtk_base": True})

@@ -36,14 +36,15 @@ from typing import Callable
 import numpy as np
 
 from planning.fence import fence_for
+from planning.headings import uav_headings
 from planning.return_proof import (COVER_MARGIN_M, LOST_MARGIN_S, ReturnProof, climb_clearance, covered_times,
                                     hold_time, lost_hold, polyline_distance, segment_clearance)
 from planning.trajectory import PHASES
 
+from .camera import CameraRunner
 from .disarm_watch import DisarmWatch
 from .fence_watch import FenceWatch
 from .fleet_link import GUIDED, FleetLink, VehicleLink
-from .frames import heading_deg_enu
 from .mission_log import MissionLog
 from .mission_plan import MissionPlan
 from .overhead_failsafe import OverheadFailsafe
@@ -128,7 +129,7 @@ class MissionExecutor:
         self.stalled_s = 0.0  # wall seconds the stream loop was held up beyond two ticks: the clock skips them
         self._scope = TaskScope("executor")
         self._stream_task: asyncio.Task | None = None
-        self._yaw = self._yaw_table()
+        self._yaw = uav_headings(self.traj, mp.capture, mp.mission.inspection.yaw_rate_deg_s)  # (N, T) deg
         self._sp: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._end_task: asyncio.Task | None = None
         self._taus = prediction_taus(self.limits.prediction_horizon)
@@ -159,6 +160,7 @@ class MissionExecutor:
                                 lambda: (self.clock, self.mission_time))
         self.overhead = OverheadFailsafe(self.return_proof.brake_windows, self.x.fs_gcs_enable, self.log.event,
                                          self._overhead_abort)
+        self.camera = CameraRunner(mp.capture, self.log.event)  # the planned pictures (gcs.camera)
 
     # ------------------------------------------------------------------ lifecycle
     async def __aenter__(self) -> "MissionExecutor":
@@ -169,6 +171,9 @@ class MissionExecutor:
 
     async def __aexit__(self, *exc) -> None:
         await self.overhead.close()
+        await self.camera.close()
+        if self.log.dir is not None:
+            await self.camera.write(self.log.dir)  # photos.csv, photos.geojson
         await self._scope.close()
 
     def _overhead_abort(self, reason: str, sysids: list[int]) -> None:
@@ -203,21 +208,11 @@ class MissionExecutor:
     def controlled(self) -> list[VehicleLink]:
         return [self.link.vehicles[s] for s in sorted(self.link.vehicles) if s not in self.left_alone]
 
-    def _yaw_table(self) -> np.ndarray:
-        """Heading (deg) along the plan: the centroid's direction of travel, held when slow."""
-        v = np.gradient(self.traj.centroid, axis=0)
-        moving = np.hypot(v[:, 0], v[:, 1]) > 1e-4
-        last = heading_deg_enu(v[int(np.argmax(moving))]) if moving.any() else 0.0
-        yaw = np.empty(self.traj.t.size)
-        for i in range(yaw.size):
-            if moving[i]:
-                last = heading_deg_enu(v[i])
-            yaw[i] = last
-        return yaw
-
-    def yaw_at(self, t: float) -> float:
+    def yaw_at(self, t: float, slot: int) -> float:
+        """Compass heading (deg) the UAV in formation slot ``slot`` faces at mission clock ``t``:
+        its direction of travel, turned toward its surface for its pictures (planning.headings)."""
         i = min(max(int(np.searchsorted(self.traj.t, t)), 0), self.traj.t.size - 1)
-        return float(self._yaw[i])
+        return float(self._yaw[slot, i])
 
     # ------------------------------------------------------------------ preflight
     async def preflight(self, wait_s: float = 30.0) -> PreflightReport:
@@ -274,7 +269,7 @@ class MissionExecutor:
         t_c0 = self._climb_start(alt)
         self.clock = t_c0
         pos, _ = self.traj.sample_at(t_c0)
-        res = await self.link.for_all("offboard_start", lambda v: v.enter_guided(pos[v.cfg.slot], self.yaw_at(t_c0)),
+        res = await self.link.for_all("offboard_start", lambda v: v.enter_guided(pos[v.cfg.slot], self.yaw_at(t_c0, v.cfg.slot)),
                                       timeout=5.0)
         bad = [r for r in res.values() if not r.ok]
         if bad:
@@ -305,6 +300,7 @@ class MissionExecutor:
             raise FlightError(f"start needs the formation airborne and holding (phase is {self.phase})")
         self.monitor.rules = set(FLIGHT_RULES) | {"tracking"}
         self._set_phase("climb" if self.clock < 0 else "mission")
+        self.camera.start(self.controlled)
         self._stream_task = self._scope.spawn(self._stream(), "setpoint-stream")
 
     def pause(self) -> bool:
@@ -381,11 +377,13 @@ class MissionExecutor:
             self.clock = new_clock
             if self.overhead.active:
                 self.overhead.on_clock(self.clock, self.controlled)
+            if self.camera.active:
+                self.camera.on_clock(self.clock, self.controlled)
             self._clock_log.append((now, self.clock, self.factor))
 
             pos, vel = self.traj.sample_at(self.clock)
             vel = vel * self.factor
-            yaw = self.yaw_at(self.clock)
+            i_yaw = min(max(int(np.searchsorted(self.traj.t, self.clock)), 0), self.traj.t.size - 1)
             ahead = [(tau, self.traj.sample_at(self.clock + tau * self.factor)[0])
                      for tau in self._taus]
             sends = []
@@ -394,7 +392,7 @@ class MissionExecutor:
                 n = v.cfg.slot
                 self._sp[v.sysid] = (pos[n], vel[n])
                 self.monitor.setpoints[v.sysid] = Setpoint(pos[n], vel[n], [(t, a[n]) for t, a in ahead])
-                sends.append(v.send_setpoint(pos[n], vel[n], yaw, unless=self._stop_stream))
+                sends.append(v.send_setpoint(pos[n], vel[n], float(self._yaw[n, i_yaw]), unless=self._stop_stream))
             results = await asyncio.gather(*sends, return_exceptions=True)
             for v, r in zip(vehicles, results):
                 if isinstance(r, Exception):
@@ -466,6 +464,7 @@ class MissionExecutor:
         self._aborting = True
         t_detect = sample_time if sample_time is not None else time.monotonic()
         self.stop_formation_control()
+        self.camera.stop(f"abort ({rule})")
         self.outcome, self.abort_reason, self.abort_rule = "aborted", reason, rule
         self.abort_vehicles = list(sysids or [])
         now = time.monotonic()
@@ -1107,6 +1106,7 @@ class MissionExecutor:
             "abort_rule": self.abort_rule,
             "abort_vehicles": self.abort_vehicles,
             "abort_latency_ms": self.abort_latency_ms,
+            "photos": self.camera.summary(),
             "min_separation_m": m.min_separation if math.isfinite(m.min_separation) else None,
             "max_pair_distance_m": m.max_pair_distance,
             "max_tracking_error_m": m.max_tracking_error,

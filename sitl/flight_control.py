@@ -132,8 +132,13 @@ class FlightControl:
         acc[0] += drag * self.vel[0] * 0.9
         acc[1] += drag * self.vel[1] * 0.9
         self._integrate(acc, dt)
-        if math.hypot(self.vel[0], self.vel[1]) > 0.2:
-            self.yaw = math.atan2(self.vel[1], self.vel[0]) if self.mode != GUIDED else self.yaw
+        if self.mode == GUIDED:
+            if self.target_yaw is not None and not self.landed:  # slewed at ATC_SLEW_YAW, as the firmware's yaw target
+                step = math.radians(self.param("ATC_SLEW_YAW") / 100.0) * dt
+                turn = (self.target_yaw - self.yaw + math.pi) % (2 * math.pi) - math.pi
+                self.yaw = (self.yaw + max(-step, min(step, turn))) % (2 * math.pi)
+        elif math.hypot(self.vel[0], self.vel[1]) > 0.2:
+            self.yaw = math.atan2(self.vel[1], self.vel[0])
 
     def _shaped_reference(self, tpos, tvel, est_p, est_v, vmax: float, dt: float) -> tuple[float, float]:
         """ArduCopter's position controller, horizontally: the target is not tracked directly but

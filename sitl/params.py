@@ -24,6 +24,7 @@ COMMON = {
     "RTL_ALT": (1500, INT32),
     "RTL_SPEED": (0, INT16),
     "ANGLE_MAX": (3000, INT16),
+    "ATC_SLEW_YAW": (6000.0, REAL32),  # cdeg/s: how fast a commanded heading is slewed to (GUIDED's yaw)
     "DISARM_DELAY": (10, INT8),
     "BATT_MONITOR": (4, INT8),
     "BATT_CAPACITY": (5200, INT32),
@@ -55,11 +56,17 @@ def default_params(firmware: str, sysid: int, gcs_sysid: int = 255) -> dict[str,
         p["SYSID_MYGCS"] = (float(gcs_sysid), INT16)
         for s in STREAMS:
             p[f"SR0_{s}"] = (0.0, INT16)
+        # the Solo gimbal (MNT_TYPE 2) and the GoPro in it (CAM_TRIGG_TYPE 2), its tilt range in cdeg
+        p.update({"MNT_TYPE": (2.0, INT8), "CAM_TRIGG_TYPE": (2.0, INT8),
+                  "MNT_ANGMIN_TIL": (-9000.0, INT16), "MNT_ANGMAX_TIL": (0.0, INT16)})
     elif firmware == "4x":
         p["MAV_SYSID"] = (float(sysid), INT16)
         p["MAV_GCS_SYSID"] = (float(gcs_sysid), INT16)
         for s in STREAMS:
             p[f"MAV1_{s}"] = (0.0, INT16)
+        # a servo gimbal and a camera, as ArduPilot's copter-gimbal.parm and CAM1_TYPE 1 set them up
+        p.update({"MNT1_TYPE": (1.0, INT8), "CAM1_TYPE": (1.0, INT8),
+                  "MNT1_PITCH_MIN": (-90.0, INT16), "MNT1_PITCH_MAX": (0.0, INT16)})
     else:
         raise ValueError(f"firmware must be 'solo' or '4x', got {firmware!r}")
     return p

@@ -24,6 +24,12 @@ _DEBUG = bool(os.environ.get("SITL_DEBUG"))
 # type masks (yaw / yaw-rate bits removed) that ArduCopter accepts
 MASK_POS, MASK_VEL, MASK_POSVEL, MASK_PVA = 0x1F8, 0x1C7, 0x1C0, 0x000
 YAW_BITS = 0xC00
+YAW_IGNORE = 0x400  # type mask bit: the target's yaw field is not to be used
+
+
+def _target_yaw(m) -> float | None:
+    """The heading (rad) a SET_POSITION_TARGET_* asks for, or None where its mask ignores it."""
+    return None if m.type_mask & YAW_IGNORE else float(m.yaw)
 FORCE_BIT = 0x200
 
 
@@ -227,6 +233,8 @@ class MavlinkProtocol:
                 self._reboot()
         elif cmd == M.MAV_CMD_DO_CHANGE_SPEED:
             self._ack(cmd, M.MAV_RESULT_ACCEPTED)
+        elif (result := self._camera_command(cmd, p)) is not None:  # sitl.camera: the gimbal and the camera
+            self._ack(cmd, result)
         else:
             self._ack(cmd, M.MAV_RESULT_UNSUPPORTED)
 
@@ -294,6 +302,7 @@ class MavlinkProtocol:
         if mode == SMART_RTL:
             mode = RTL
         self.mode = mode
+        self.target_yaw = None  # a new mode starts from the heading the vehicle has
         if mode in (LOITER, BRAKE, POSHOLD):
             # stop where braking ends: target = current position, zero velocity
             self.target_pos = list(self.pos)
@@ -324,7 +333,7 @@ class MavlinkProtocol:
         pos = [m.x, m.y, m.z]
         if off:
             pos = [self.pos[i] + pos[i] for i in range(3)]
-        self._apply_target(kind, pos, [m.vx, m.vy, m.vz])
+        self._apply_target(kind, pos, [m.vx, m.vy, m.vz], yaw=_target_yaw(m))
 
     def _set_target_global(self, m) -> None:
         if self.mode != GUIDED or self.landed and self.takeoff_alt is None:
@@ -336,9 +345,12 @@ class MavlinkProtocol:
             return
         n, e = geo_to_ne(self.home, m.lat_int / 1e7, m.lon_int / 1e7)
         alt = m.alt if m.coordinate_frame != F.MAV_FRAME_GLOBAL_INT else m.alt - self.home.alt
-        self._apply_target(kind, [n, e, -alt], [m.vx, m.vy, m.vz])
+        self._apply_target(kind, [n, e, -alt], [m.vx, m.vy, m.vz], yaw=_target_yaw(m))
 
-    def _apply_target(self, kind: str, pos: list[float], vel: list[float], *, own: bool = False) -> None:
+    def _apply_target(self, kind: str, pos: list[float], vel: list[float], *, own: bool = False,
+                      yaw: float | None = None) -> None:
+        """A GUIDED target (NED m, m/s); ``yaw`` the heading it asks for (rad from north,
+        clockwise), None where its type mask ignores the yaw (the vehicle keeps its heading)."""
         if not own:
             if self.flyaway is not None:
                 return  # the flyaway fault: it follows its wrong setpoint, not the GCS's
@@ -351,6 +363,7 @@ class MavlinkProtocol:
         self.target_vel = [float(v) for v in vel] if kind != "pos" else [0.0, 0.0, 0.0]
         self.target_kind = kind
         self.target_time = self.now()
+        self.target_yaw = yaw
 
     def _ack(self, cmd: int, result: int) -> None:
         self.mav.command_ack_send(cmd, result)

@@ -36,6 +36,13 @@ TELEMETRY_BY_ID = {v: k for k, v in TELEMETRY.items()}
 class Telemetry:
     """Heartbeat and streams (mixin)."""
 
+    def _tilt(self) -> tuple[float, float]:
+        """Roll and pitch (rad) the vehicle leans at to make its last commanded acceleration."""
+        a = getattr(self, "_last_acc", [0.0, 0.0, 0.0])
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        fwd, right = a[0] * c + a[1] * s, -a[0] * s + a[1] * c
+        return math.atan2(right, G), -math.atan2(fwd, G)
+
     def _landed_state(self) -> int:
         if self.landed and self.land_complete:
             return mavlink.MAV_LANDED_STATE_ON_GROUND
@@ -76,11 +83,8 @@ class Telemetry:
                 return
             self.mav.local_position_ned_send(ms, est_p[0], est_p[1], est_p[2], est_v[0], est_v[1], est_v[2])
         elif name == "ATTITUDE":
-            a = getattr(self, "_last_acc", [0.0, 0.0, 0.0])
-            c, s = math.cos(self.yaw), math.sin(self.yaw)
-            fwd, right = a[0] * c + a[1] * s, -a[0] * s + a[1] * c
-            self.mav.attitude_send(ms, math.atan2(right, G), -math.atan2(fwd, G),
-                                   math.atan2(math.sin(self.yaw), math.cos(self.yaw)), 0.0, 0.0, 0.0)
+            roll, pitch = self._tilt()
+            self.mav.attitude_send(ms, roll, pitch, math.atan2(math.sin(self.yaw), math.cos(self.yaw)), 0.0, 0.0, 0.0)
         elif name == "VFR_HUD":
             gs = math.hypot(est_v[0], est_v[1])
             self.mav.vfr_hud_send(gs, gs, int(math.degrees(self.yaw) % 360), 50 if self.armed else 0,

@@ -34,6 +34,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 from .battery import Battery  # noqa: E402
+from .camera import CameraGimbal  # noqa: E402
 from .dataflash import LogStore, gps_week_ms  # noqa: E402
 from .failsafes import Failsafes  # noqa: E402
 from .fence import Fence  # noqa: E402
@@ -76,7 +77,7 @@ class _Writer:
         self.link.send(bytes(buf))
 
 
-class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence, Signing):
+class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, CameraGimbal, Failsafes, Fence, Signing):
     """One simulated ArduCopter.  Call :meth:`step` at the physics rate; it does I/O too."""
 
     def __init__(self, *, sysid: int, home: Home, gcs_addr: tuple[str, int], firmware: str = "4x",
@@ -134,6 +135,8 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence, Si
         self.acc_cmd = [0.0, 0.0, 0.0]   # lagged commanded acceleration
         self.vel_int = [0.0, 0.0, 0.0]   # velocity-controller integrator
         self.yaw = math.radians(self.home.heading)
+        self.gimbal_pitch = self.gimbal_target = 0.0  # deg (sitl.camera)
+        self.images = 0
         self.mode = STABILIZE
         self.armed = False
         self.landed = True
@@ -144,6 +147,7 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence, Si
         self.target_vel = [0.0, 0.0, 0.0]
         self.target_kind = None
         self.target_time = 0.0
+        self.target_yaw: float | None = None  # rad: the heading GUIDED was asked for (None: keep it)
         self.rtl_stage = None
         self._rtl_alt: float | None = None
         self.land_touch_time = None
@@ -333,7 +337,7 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence, Si
         self.truth.write(now, self.pos, self.vel, lat, lon, self.home.alt - self.pos[2],
                          MODE_NAMES.get(self.mode, str(self.mode)), self.armed, self.landed, g.error(),
                          g.fix_type if self.ready else 0, g.h_acc, self.wind_now, self.battery.pct(),
-                         self.stalled_s)
+                         math.degrees(self.yaw), self.stalled_s, self.images, self.gimbal_pitch)
 
     _steps = 0
     _sim_s = 0.0
@@ -351,6 +355,7 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, Failsafes, Fence, Si
         if self.flyaway is not None and self.mode == GUIDED and not self.landed:
             self._apply_target("vel", [0.0, 0.0, 0.0], list(self.flyaway), own=True)
         self._physics(now, dt)
+        self._gimbal_step(dt)
         self._housekeeping(now, dt)
         self._fence_step(now)
         self.link.flush()

@@ -159,7 +159,7 @@ def test_plan_prints_the_coverage_and_writes_every_picture(tmp_path, capsys):
     assert main(["plan", str(MISSIONS / "bridge-alignment.yaml"), "--out", str(tmp_path / "o"), "--no-plots"]) == 0
     out = capsys.readouterr().out
     assert "pictures: 18 planned (UAV1 7, UAV2 4, UAV3 7)" in out
-    assert "note: the pictures are planned, not flown" in out   # nothing in flight points or shoots yet
+    assert "note: in flight each vehicle yaws toward its surface, pitches its gimbal and triggers" in out
     assert "surface 5 (9-12 m, 7 m^2): 100% covered with 4 views per point" in out
     assert "WARNING (coverage): surface '4' is 0% covered, target 80% (80% short; " \
            "reconfiguration.gaps[0].inspect[1]): heights 9.0-12.0 m" in out

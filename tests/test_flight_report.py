@@ -3,12 +3,15 @@ the README's main job flown on the simulated fleet, and on a rehearsal folder.""
 
 from __future__ import annotations
 
+import csv
 import html.parser
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from .gcs_helpers import SIM_FAST
@@ -103,7 +106,65 @@ def judge_the_main_job_on_truth(log: Path, truth_dir: Path, mp) -> None:
     assert abs(st.true_reached_s - st.planned_reached_s) <= 1.0, st
     assert abs(st.true_left_s - st.planned_left_s) <= 1.0, st
     assert st.true_left_s - st.true_reached_s >= st.planned_left_s - st.planned_reached_s - 1.0, st
-    print("main job on truth:", fig.to_dict(), st.to_dict())
+    # every planned picture's heading, on truth: each UAV faced its shot's yaw (the Solo's camera
+    # looks where the vehicle faces) when the mission clock reached the shot, within 10 deg
+    # (the 20 Hz setpoints and a turn at 60 deg/s lag it by a few degrees)
+    from .truth import heading_at, load_truth
+
+    worst = 0.0
+    for k in (1, 2, 3):
+        shots = mp.capture.for_uav(k)
+        tru = load_truth(truth_dir / f"truth-{k}.csv", mp.mission.frame)
+        with open(log / f"telemetry-{k}.csv", newline="") as fh:
+            rows = [(float(r["t"]), float(r["mission_t"])) for r in csv.DictReader(fh) if r["mission_t"]]
+        for shot in shots:
+            at = next(t for t, clock in rows if clock >= shot.t)
+            err = abs((heading_at(tru, at) - shot.yaw_deg + 180.0) % 360.0 - 180.0)
+            worst = max(worst, err)
+            assert err <= 10.0, (k, shot.number, shot.t, shot.yaw_deg, heading_at(tru, at))
+    assert sum(len(mp.capture.for_uav(k)) for k in (1, 2, 3)) >= 10  # pier 1's pictures were planned
+    print("main job on truth:", fig.to_dict(), st.to_dict(), f"worst heading error {worst:.1f} deg")
+    judge_the_pictures_on_truth(log, truth_dir, mp)
+
+
+def judge_the_pictures_on_truth(log: Path, truth_dir: Path, mp) -> None:
+    """Every planned picture taken and confirmed, and each one, at the true pose its camera had
+    when it was taken (the simulator writes a truth row at every picture): standoff within
+    [d_min, d_max], GSD at most gsd_max, the vehicle facing the picture's yaw and the gimbal at
+    its pitch.  Standoff from the site's geometry here; GSD the plan's at its aim point, scaled
+    by how much farther the vehicle truly was."""
+    from .truth import load_truth
+
+    insp, site = mp.mission.inspection, mp.mission.site()
+    with open(log / "photos.csv", newline="") as fh:
+        photos = list(csv.DictReader(fh))
+    planned = sorted((s.uav, s.number) for s in mp.capture.shots)
+    assert sorted((int(p["uav"]), int(p["number"])) for p in photos) == planned  # every one triggered
+    assert all(p["confirmed"] == "1" for p in photos), [p for p in photos if p["confirmed"] != "1"]
+    geo = json.loads((log / "photos.geojson").read_text())
+    assert len(geo["features"]) == len(planned)
+    summary = json.loads((log / "summary.json").read_text())["photos"]
+    assert summary["planned"] == summary["confirmed"] == len(planned) and summary["missing"] == 0, summary
+    worst = {"standoff": (math.inf, -math.inf), "gsd": 0.0, "yaw": 0.0, "pitch": 0.0}
+    for k in (1, 2, 3):
+        shots = mp.capture.for_uav(k)
+        tru = load_truth(truth_dir / f"truth-{k}.csv", mp.mission.frame)
+        taken = np.flatnonzero(np.diff(tru["images"]) > 0) + 1  # the row written at each picture
+        assert tru["images"][-1] == len(shots) and len(taken) == len(shots), (k, tru["images"][-1], len(shots))
+        for shot, row in zip(shots, taken):
+            p = tru["enu"][row]
+            solid = site.solids[mp.mission.obstacle_index(shot.surface)]
+            d = float(solid.surface_distance(p[None, :])[0])
+            gsd = shot.gsd_mm * (shot.range_m + d - shot.standoff_m) / shot.range_m
+            yaw_err = abs((float(tru["yaw_deg"][row]) - shot.yaw_deg + 180.0) % 360.0 - 180.0)
+            pitch_err = abs(float(tru["gimbal_pitch_deg"][row]) - shot.pitch_deg)
+            assert insp.d_min <= d <= insp.d_max, (k, shot.number, d)
+            assert gsd <= insp.gsd_max_mm, (k, shot.number, gsd)
+            assert yaw_err <= 10.0 and pitch_err <= 2.0, (k, shot.number, yaw_err, pitch_err)
+            lo, hi = worst["standoff"]
+            worst.update(standoff=(min(lo, d), max(hi, d)), gsd=max(worst["gsd"], gsd),
+                         yaw=max(worst["yaw"], yaw_err), pitch=max(worst["pitch"], pitch_err))
+    print("pictures on truth:", len(planned), worst)
 
 
 @pytest.mark.slow
@@ -116,6 +177,8 @@ def test_report_of_the_main_job(tmp_path, planned):
                        cwd=ROOT, capture_output=True, text=True, timeout=400)
     assert p.returncode == 0, p.stdout + p.stderr
     judge_the_main_job_on_truth(log, tmp_path / "truth", planned("bridge-rotation"))
+    n = len(planned("bridge-rotation").capture.shots)
+    assert f"pictures of surface 1: {n} confirmed of {n} planned" in p.stdout, p.stdout
     # --download-logs: each vehicle's own log of the flight, after landing, that DFReader reads
     from pymavlink import DFReader
 

@@ -3,6 +3,7 @@ judged on the simulators' ground truth.  benchmarks/abort_returns.py flies every
 
 from __future__ import annotations
 
+import csv
 import json
 from concurrent.futures import ThreadPoolExecutor
 
@@ -31,6 +32,14 @@ def test_ctrl_c_in_the_transition_holds_together_and_returns_in_turn(tmp_path):
     summary = json.loads((tmp_path / "ctrl-c-25" / "log" / "summary.json").read_text())
     assert summary["return_min_separation_m"] >= 2 * m.constraints.r_q
     assert summary["return_proof"]["feasible"]
+    # pier 5's pictures had begun (UAV1's first at 24.3 s): those taken are kept and confirmed,
+    # none is taken after the abort
+    abort_clock = next(e for e in events if e["kind"] == "abort")["clock"]
+    with open(tmp_path / "ctrl-c-25" / "log" / "photos.csv", newline="") as fh:
+        photos = list(csv.DictReader(fh))
+    ph = summary["photos"]
+    assert ph["stopped"] and 0 < len(photos) == ph["triggered"] < ph["planned"], ph
+    assert all(float(p["clock_s"]) <= abort_clock + 1e-6 and p["confirmed"] == "1" for p in photos), photos
 
 
 @pytest.mark.slow

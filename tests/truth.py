@@ -11,8 +11,9 @@ import numpy as np
 
 def load_truth(path: Path, frame) -> dict[str, np.ndarray]:
     """One vehicle's truth CSV -> arrays: t (epoch s), enu (T, 3) mission ENU m, mode, armed, landed,
-    stalled_s (the wall seconds its physics loop had lost so far to a starved process; 0 where the
-    simulator does not say)."""
+    yaw_deg (its true compass heading; NaN where the simulator does not say), images (pictures its
+    camera had taken; a row is written at each) and gimbal_pitch_deg, stalled_s (the wall
+    seconds its physics loop had lost so far to a starved process; 0 where it does not say)."""
     with open(path) as fh:
         rows = list(csv.DictReader(fh))
     t = np.array([float(r["t"]) for r in rows])
@@ -22,6 +23,9 @@ def load_truth(path: Path, frame) -> dict[str, np.ndarray]:
     e, n, _ = frame.to_enu(lat, lon, np.full_like(lat, frame.alt0))
     return {"t": t, "enu": np.stack([e, n, up], axis=1), "mode": np.array([r["mode"] for r in rows]),
             "armed": np.array([float(r["armed"]) for r in rows]), "landed": np.array([float(r["landed"]) for r in rows]),
+            "yaw_deg": np.array([float(r.get("yaw_deg") or "nan") for r in rows]),
+            "images": np.array([int(r.get("images") or 0) for r in rows]),
+            "gimbal_pitch_deg": np.array([float(r.get("gimbal_pitch_deg") or "nan") for r in rows]),
             "stalled_s": np.array([float(r.get("stalled_s") or 0.0) for r in rows])}
 
 
@@ -30,6 +34,12 @@ def sim_stalled_s(truths: list[dict], t_from: float, t_to: float) -> float:
     ``t_to`` (s): a vehicle starved that long flew that much less, and fell behind its setpoints."""
     return max(float(np.interp(t_to, tr["t"], tr["stalled_s"]) - np.interp(t_from, tr["t"], tr["stalled_s"]))
                for tr in truths)
+
+
+def heading_at(truth: dict, t: float) -> float:
+    """The vehicle's true compass heading (deg) at epoch ``t``, interpolated the short way round."""
+    yaw = np.degrees(np.unwrap(np.radians(truth["yaw_deg"])))
+    return float(np.interp(t, truth["t"], yaw)) % 360.0
 
 
 def common_grid(truths: list[dict], dt: float = 0.05, airborne_only: bool = True):

@@ -60,9 +60,9 @@ def _cmd_plan(args) -> int:
             print(f"  surface {s.describe()}")
         for w in cp.warnings:
             print(f"  WARNING (coverage): {w.removeprefix('inspection: ')}")
-        print("  note: the pictures are planned, not flown: formation-gcs does not yet yaw the vehicles toward "
-              "their surfaces, pitch the gimbals or trigger the cameras (a camera left to its own time-lapse "
-              "looks along the formation's heading)")
+        print("  note: in flight each vehicle yaws toward its surface, pitches its gimbal and triggers its camera "
+              "at these pictures on the mission clock (photos.csv in the flight log); the coverage above is the "
+              "plan's, not yet judged on the pictures taken")
     for note in p.problem.notes:
         print(f"  note: {note}")
     if not mp.feasible:

@@ -1,0 +1,232 @@
+"""The cameras in flight: each vehicle's gimbal pitched and its camera triggered at its planned
+pictures (:mod:`planning.capture`) on the mission clock, every picture confirmed by the
+autopilot's CAMERA_FEEDBACK or counted missing, and the photo log.
+
+ArduCopter, every version the fleet flies (3.x, OpenSolo 4.0, 4.7):
+
+* MAV_CMD_DO_MOUNT_CONTROL (205) points the mount: param1 the pitch (deg, up positive), param7
+  the mount mode (2, MAVLINK_TARGETING).  Sent :data:`POINT_LEAD_S` (plan seconds) before a
+  picture whose pitch differs from the last one asked by more than :data:`PITCH_STEP_DEG`.
+* MAV_CMD_DO_DIGICAM_CONTROL (203), param5 = 1, takes a picture through the camera backend (on a
+  Solo, CAM_TRIGG_TYPE 2 turns it into the GoPro's shutter).  The autopilot answers each picture
+  with CAMERA_FEEDBACK (img_idx counting them, its position estimate and attitude then).
+
+A picture is triggered in the setpoint tick whose clock first reaches its planned time, so the
+pictures follow the plan when the clock slows or holds (and the heading the setpoints carry,
+:mod:`planning.headings`, is the picture's then).  Feedback is matched to the vehicle's triggers
+in order; a trigger unanswered for :data:`CONFIRM_S` is missing.  An abort stops the triggering
+and keeps everything taken.  Times are Unix epoch seconds, positions WGS-84 and metres above home.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import csv
+import io
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import aiofiles
+
+from planning.capture import CapturePlan, Shot
+
+from .fleet_link import VehicleLink
+
+DO_MOUNT_CONTROL = 205
+DO_DIGICAM_CONTROL = 203
+MOUNT_MODE_MAVLINK_TARGETING = 2
+POINT_LEAD_S = 1.0     # plan s: the gimbal is pitched this long before a picture that needs a new pitch
+PITCH_STEP_DEG = 0.5   # deg: a smaller change of pitch is not sent
+CONFIRM_S = 2.0        # s: a picture not confirmed by CAMERA_FEEDBACK this long after its trigger is missing
+
+
+@dataclass
+class Photo:
+    """One planned picture in flight: when it was triggered and what the autopilot said of it."""
+
+    shot: Shot
+    sysid: int
+    label: str
+    triggered_t: float                 # epoch s the trigger was sent
+    clock: float                       # mission clock then, s
+    pitch_asked_deg: float | None      # the gimbal pitch last asked of this vehicle
+    confirmed_t: float | None = None   # epoch s its CAMERA_FEEDBACK arrived
+    feedback: dict = field(default_factory=dict)
+
+    @property
+    def confirmed(self) -> bool:
+        return self.confirmed_t is not None
+
+    def row(self) -> dict:
+        fb, s = self.feedback, self.shot
+        return {"triggered_t": f"{self.triggered_t:.3f}", "clock_s": f"{self.clock:.3f}", "vehicle": self.sysid,
+                "uav": s.uav, "number": s.number, "surface": s.surface, "planned_t": f"{s.t:.3f}",
+                "confirmed": int(self.confirmed),
+                "confirmed_t": "" if self.confirmed_t is None else f"{self.confirmed_t:.3f}",
+                "img_idx": fb.get("img_idx", ""),
+                "lat": "" if "lat" not in fb else f"{fb['lat'] / 1e7:.8f}",
+                "lon": "" if "lng" not in fb else f"{fb['lng'] / 1e7:.8f}",
+                "alt_rel_m": "" if "alt_rel" not in fb else f"{fb['alt_rel']:.3f}",
+                "roll_deg": fb.get("roll", ""), "pitch_deg": fb.get("pitch", ""), "yaw_deg": fb.get("yaw", ""),
+                "gimbal_pitch_asked_deg": "" if self.pitch_asked_deg is None else f"{self.pitch_asked_deg:.2f}",
+                "planned_yaw_deg": f"{s.yaw_deg:.2f}", "planned_pitch_deg": f"{s.pitch_deg:.2f}",
+                "planned_standoff_m": f"{s.standoff_m:.3f}", "planned_gsd_mm": f"{s.gsd_mm:.3f}",
+                "planned_incidence_deg": f"{s.incidence_deg:.2f}",
+                "planned_east": f"{s.pos[0]:.3f}", "planned_north": f"{s.pos[1]:.3f}", "planned_up": f"{s.pos[2]:.3f}"}
+
+
+COLUMNS = list(Photo(Shot(1, 1, 0.0, (0.0, 0.0, 0.0), 0.0, 0.0, "", 0, 0.0, 0.0, 0.0, 0.0), 1, "", 0.0, 0.0,
+                     None).row())
+
+
+class CameraRunner:
+    """Points and triggers the cameras of a flight's vehicles from the capture plan.
+
+    ``log(kind, **fields)`` logs an event.  :meth:`on_clock` is called every setpoint tick with
+    the vehicles under control; :meth:`start` opens each vehicle's CAMERA_FEEDBACK listener."""
+
+    def __init__(self, capture: CapturePlan | None, log: Callable[..., None]):
+        self.capture = capture
+        self._log = log
+        shots = list(capture.shots) if capture is not None else []
+        self._by_uav: dict[int, list[Shot]] = {}
+        for s in sorted(shots, key=lambda s: (s.uav, s.t)):
+            self._by_uav.setdefault(s.uav, []).append(s)
+        self._next: dict[int, int] = {u: 0 for u in self._by_uav}
+        self._pitch: dict[int, float] = {}            # sysid -> the pitch last asked
+        self.photos: list[Photo] = []
+        self._pending: dict[int, list[Photo]] = {}   # sysid -> triggered, not yet answered, in order
+        self.unplanned: dict[int, int] = {}           # sysid -> feedback with no trigger of ours waiting
+        self.send_failures = 0
+        self.stopped = False
+        self._tasks: set[asyncio.Task] = set()
+        self._listeners: list[asyncio.Task] = []
+
+    @property
+    def active(self) -> bool:
+        return bool(self._by_uav)
+
+    def start(self, vehicles: list[VehicleLink]) -> None:
+        """Listen for every vehicle's CAMERA_FEEDBACK (from now until :meth:`close`)."""
+        if not self.active or self._listeners:
+            return
+        for v in vehicles:
+            if v.cfg.slot + 1 in self._by_uav:
+                self._listeners.append(asyncio.create_task(self._listen(v), name=f"camera-feedback-{v.sysid}"))
+
+    async def _listen(self, v: VehicleLink) -> None:
+        async with v.receive_direct("CAMERA_FEEDBACK") as queue:
+            while True:
+                fb = await queue.get()
+                self._confirm(v.sysid, fb, time.time())
+
+    def _confirm(self, sysid: int, fb: dict, now: float) -> None:
+        waiting = self._pending.get(sysid, [])
+        while waiting and now - waiting[0].triggered_t > CONFIRM_S:
+            waiting.pop(0)  # too late to be this one's: missing
+        if not waiting:
+            self.unplanned[sysid] = self.unplanned.get(sysid, 0) + 1
+            return
+        photo = waiting.pop(0)
+        photo.confirmed_t, photo.feedback = now, dict(fb)
+
+    def on_clock(self, clock: float, vehicles: list[VehicleLink]) -> None:
+        """Pitch ahead of time and trigger every picture whose planned time the clock reached."""
+        if self.stopped:
+            return
+        for v in vehicles:
+            uav = v.cfg.slot + 1
+            shots = self._by_uav.get(uav)
+            if not shots:
+                continue
+            i = self._next[uav]
+            if i < len(shots):
+                pitch = shots[i].pitch_deg
+                asked = self._pitch.get(v.sysid)
+                if clock >= shots[i].t - POINT_LEAD_S and (asked is None or abs(pitch - asked) > PITCH_STEP_DEG):
+                    self._pitch[v.sysid] = pitch
+                    self._spawn(self._send(v, DO_MOUNT_CONTROL, pitch, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                           float(MOUNT_MODE_MAVLINK_TARGETING)))
+            while i < len(shots) and shots[i].t <= clock:
+                photo = Photo(shots[i], v.sysid, v.state.label, time.time(), clock, self._pitch.get(v.sysid))
+                self.photos.append(photo)
+                self._pending.setdefault(v.sysid, []).append(photo)
+                self._spawn(self._send(v, DO_DIGICAM_CONTROL, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0))
+                i += 1
+            self._next[uav] = i
+
+    def stop(self, why: str) -> None:
+        """No more pictures (an abort): what was taken is kept."""
+        if not self.stopped and self.active:
+            self.stopped = True
+            self._log("camera_stopped", why=why, triggered=len(self.photos))
+
+    async def _send(self, v: VehicleLink, command: int, *params: float) -> None:
+        try:
+            await v.command_long(command, *params)
+        except Exception as e:  # a failed send is a missing picture, never a failed flight
+            self.send_failures += 1
+            self._log("camera_send_failed", sysid=v.sysid, command=command, error=str(e) or type(e).__name__)
+
+    def _spawn(self, coro) -> None:
+        task = asyncio.create_task(coro)
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    async def close(self, wait_s: float = CONFIRM_S) -> None:
+        """Give the last triggers their confirmation time, then stop listening."""
+        deadline = time.monotonic() + wait_s
+        while any(self._pending.values()) and time.monotonic() < deadline:
+            await asyncio.sleep(0.05)
+        for t in [*self._tasks, *self._listeners]:
+            t.cancel()
+        for t in [*self._tasks, *self._listeners]:
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await asyncio.wait_for(t, 1.0)
+        self._listeners = []
+
+    def per_surface(self) -> dict[str, dict]:
+        """surface label -> pictures planned, triggered and confirmed."""
+        out: dict[str, dict] = {}
+        for s in (self.capture.shots if self.capture is not None else []):
+            out.setdefault(s.surface, {"planned": 0, "triggered": 0, "confirmed": 0})["planned"] += 1
+        for p in self.photos:
+            d = out[p.shot.surface]
+            d["triggered"] += 1
+            d["confirmed"] += int(p.confirmed)
+        return out
+
+    def summary(self) -> dict:
+        planned = len(self.capture.shots) if self.capture is not None else 0
+        return {"planned": planned, "triggered": len(self.photos),
+                "confirmed": sum(p.confirmed for p in self.photos),
+                "missing": sum(not p.confirmed for p in self.photos), "stopped": self.stopped,
+                "unplanned_feedback": {str(k): n for k, n in self.unplanned.items()},
+                "send_failures": self.send_failures, "surfaces": self.per_surface()}
+
+    async def write(self, folder: Path) -> None:
+        """``photos.csv`` (a row a triggered picture) and ``photos.geojson`` (a point a confirmed
+        one, where its vehicle said it was) in the flight log."""
+        if not self.active:
+            return
+        buf = io.StringIO()
+        w = csv.DictWriter(buf, fieldnames=COLUMNS, lineterminator="\n")
+        w.writeheader()
+        for p in self.photos:
+            w.writerow(p.row())
+        feats = [{"type": "Feature",
+                  "geometry": {"type": "Point", "coordinates": [p.feedback["lng"] / 1e7, p.feedback["lat"] / 1e7,
+                                                                 round(float(p.feedback["alt_msl"]), 3)]},
+                  "properties": {k: v for k, v in p.row().items() if not k.startswith(("lat", "lon"))}}
+                 for p in self.photos if p.confirmed and "lat" in p.feedback and "lng" in p.feedback]
+        async with aiofiles.open(folder / "photos.csv", "w") as f:
+            await f.write(buf.getvalue())
+        async with aiofiles.open(folder / "photos.geojson", "w") as f:
+            await f.write(json.dumps({"type": "FeatureCollection", "features": feats}, indent=1) + "\n")
+
+
+__all__ = ["CameraRunner", "Photo", "COLUMNS"]

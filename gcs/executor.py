@@ -58,6 +58,8 @@ FLIGHT_RULES = {"link_lost", "mode", "separation", "predicted_separation", "comm
 RETURN_MODES = {"rtl": "RETURN_TO_LAUNCH", "land": "LAND"}
 FACTOR_RATE = 0.6  # rate factor change per second (3 m/s -> 0 in ~1.7 s: within max_accel)
 GATE_LOOKAHEAD_S = 2.0
+YAW_LEAD_S = 0.25  # s: headings are sent this far ahead; ArduCopter 4.7 SITL's heading lagged its target
+                   # by 0.24-0.28 s while photographing (sitl.flight_control.YAW_LAG_S models the same)
 HOLD_REACHED_M = 0.3  # m: a hold moved out from under an overhead counts as reached this close (horizontally)
 ROUTE_STEP_S = 0.5    # plan s between the waypoints of a way out from under an overhead
 ROUTE_REACHED_M = 1.0   # m: a waypoint of the way out counts as passed this close (horizontally)
@@ -383,7 +385,10 @@ class MissionExecutor:
 
             pos, vel = self.traj.sample_at(self.clock)
             vel = vel * self.factor
-            i_yaw = min(max(int(np.searchsorted(self.traj.t, self.clock)), 0), self.traj.t.size - 1)
+            # the heading YAW_LEAD_S of wall time ahead (in plan time at the clock's rate): the firmware's
+            # heading lags its target by about that, so it faces each picture's yaw at the picture
+            i_yaw = min(max(int(np.searchsorted(self.traj.t, self.clock + YAW_LEAD_S * self.factor)), 0),
+                        self.traj.t.size - 1)
             ahead = [(tau, self.traj.sample_at(self.clock + tau * self.factor)[0])
                      for tau in self._taus]
             sends = []

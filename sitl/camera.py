@@ -8,8 +8,8 @@
 * MAV_CMD_DO_DIGICAM_CONTROL (203): param5 = 1 takes a picture (on a Solo, CAM_TRIGG_TYPE 2 is
   the GoPro in its gimbal; on 4.x CAM1_TYPE); the picture is answered by CAMERA_FEEDBACK: its
   number (img_idx, from 1), where the vehicle believed it was (its position estimate, so the
-  GNSS error is in it, as on the aircraft), its attitude, and the time since boot (µs), as
-  AP_Camera_Backend::send_camera_feedback fills them.  With no camera configured the command is
+  GNSS error is in it, as on the aircraft), its attitude, and the GPS time (Unix epoch µs), as
+  AP_Camera_Backend fills them for a camera without a feedback pin.  With no camera configured the command is
   accepted and nothing happens (AP_Camera without a backend): no picture, no feedback.
 
 The truth CSV gets a row at every picture, so a flight's pictures are judged on the vehicle's
@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import os
+import time
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
@@ -77,6 +78,6 @@ class CameraGimbal:
         lat, lon = ne_to_geo(self.home, est[0], est[1])
         alt_rel = -est[2]
         roll, pitch = self._tilt()
-        self.mav.camera_feedback_send(int(now * 1e6), 0, 0, self.images, int(lat * 1e7), int(lon * 1e7),
+        self.mav.camera_feedback_send(int(time.time() * 1e6), 0, 0, self.images, int(lat * 1e7), int(lon * 1e7),
                                       float(self.home.alt + alt_rel), float(alt_rel), math.degrees(roll),
                                       math.degrees(pitch), float(math.degrees(self.yaw) % 360.0), 0.0, 0)

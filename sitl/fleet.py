@@ -459,6 +459,11 @@ class ArduPilotFleet(_Fleet):
                  f"FS_GCS_ENABLE {self.fs[0]}", f"FS_GCS_TIMEOUT {self.fs[1]}"]
         port = self.telemetry_serial
         lines.append(f"SERIAL{port}_PROTOCOL {1 if self.firmware == 'solo' else 2}")
+        # ArduPilot's own simulated gimbal (Tools/autotest/default_params/copter-gimbal.parm: a servo
+        # mount on outputs 5-7) and a servo camera triggered on output 8, so the pictures the GCS
+        # takes are the firmware's, confirmed by its own CAMERA_FEEDBACK
+        lines += ["MNT1_TYPE 1", "SERVO5_FUNCTION 8", "SERVO6_FUNCTION 7", "SERVO7_FUNCTION 6",
+                  "CAM1_TYPE 1", "SERVO8_FUNCTION 10"]
         lines += [f"{name} {value:g}" for name, value in self.sim_params.items()]
         stream = n["stream"] if port == 0 else "MAV2_{}"  # the link's MAVLink channel: 0, or 1 on SERIAL2
         for group, rate in (("POSITION", 10), ("EXTRA1", 10), ("EXTRA2", 4), ("EXT_STAT", 2), ("EXTRA3", 2)):

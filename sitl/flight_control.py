@@ -14,6 +14,8 @@ SHAPE_TAU_S = 0.1  # s: how fast the shaped reference's velocity follows its dem
 REF_P = 0.5         # 1/s: position gain of the reference's square-root controller (PSC_POSXY_P)
 TRACK_P = 1.0       # 1/s: how hard the vehicle tracks the shaped reference
 ACCEL_FF_S = 0.3    # s: the reference acceleration fed forward into the velocity demand
+YAW_LAG_S = 0.25    # s: how far the heading lags its slewed target; ArduCopter 4.7 SITL, photographing
+                    # the alignment's pier (turns of 20-55 deg/s), was 0.24-0.28 s behind (errors 6-15 deg)
 
 
 def sqrt_controller(error: float, p: float, accel: float) -> float:
@@ -133,12 +135,18 @@ class FlightControl:
         acc[1] += drag * self.vel[1] * 0.9
         self._integrate(acc, dt)
         if self.mode == GUIDED:
-            if self.target_yaw is not None and not self.landed:  # slewed at ATC_SLEW_YAW, as the firmware's yaw target
+            if self.target_yaw is not None and not self.landed:
+                # the yaw target slewed at ATC_SLEW_YAW, and the heading following it YAW_LAG_S behind
                 step = math.radians(self.param("ATC_SLEW_YAW") / 100.0) * dt
-                turn = (self.target_yaw - self.yaw + math.pi) % (2 * math.pi) - math.pi
-                self.yaw = (self.yaw + max(-step, min(step, turn))) % (2 * math.pi)
+                ref = self.yaw_ref
+                turn = (self.target_yaw - ref + math.pi) % (2 * math.pi) - math.pi
+                self.yaw_ref = (ref + max(-step, min(step, turn))) % (2 * math.pi)
+                lag = (self.yaw_ref - self.yaw + math.pi) % (2 * math.pi) - math.pi
+                self.yaw = (self.yaw + lag * min(1.0, dt / YAW_LAG_S)) % (2 * math.pi)
+            else:
+                self.yaw_ref = self.yaw
         elif math.hypot(self.vel[0], self.vel[1]) > 0.2:
-            self.yaw = math.atan2(self.vel[1], self.vel[0])
+            self.yaw = self.yaw_ref = math.atan2(self.vel[1], self.vel[0])
 
     def _shaped_reference(self, tpos, tvel, est_p, est_v, vmax: float, dt: float) -> tuple[float, float]:
         """ArduCopter's position controller, horizontally: the target is not tracked directly but

@@ -134,7 +134,7 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, CameraGimbal, Failsa
         self.vel = [0.0, 0.0, 0.0]
         self.acc_cmd = [0.0, 0.0, 0.0]   # lagged commanded acceleration
         self.vel_int = [0.0, 0.0, 0.0]   # velocity-controller integrator
-        self.yaw = math.radians(self.home.heading)
+        self.yaw = self.yaw_ref = math.radians(self.home.heading)  # rad; yaw_ref: the slewed yaw target
         self.gimbal_pitch = self.gimbal_target = 0.0  # deg (sitl.camera)
         self.images = 0
         self.mode = STABILIZE

@@ -65,6 +65,15 @@ def test_alignment_mission_flies_on_real_arducopter_sitl(tmp_path):
     assert {"GUIDED", "RTL"} <= modes, modes
     assert summary["vehicles"] == {"1": "landed, disarmed", "2": "landed, disarmed", "3": "landed, disarmed"}
     check_tlogs(log)  # the real firmware's traffic, both ways, in each vehicle's .tlog
+    # the planned pictures, taken by the firmware's own camera (CAM1_TYPE 1) and each confirmed by
+    # its CAMERA_FEEDBACK; the feedback's heading is the firmware's, toward the picture's surface
+    photos = summary["photos"]
+    assert photos["planned"] >= 10 and photos["confirmed"] == photos["planned"] and photos["missing"] == 0, photos
+    with open(log / "photos.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == photos["planned"] and len({(r["vehicle"], r["img_idx"]) for r in rows}) == len(rows)
+    worst = max(abs((float(r["yaw_deg"]) - float(r["planned_yaw_deg"]) + 180.0) % 360.0 - 180.0) for r in rows)
+    assert worst <= 5.0, worst  # 1.8 deg on 2026-12-23 (0.25 s lead); 15.3 deg without it
 
 
 SHIPPED = ["bridge-alignment", "bridge-rotation", "bridge-shrink", "bridge-two-gaps", "bridge-three-gaps"]

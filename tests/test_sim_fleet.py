@@ -130,14 +130,15 @@ async def test_discovery_health_arm_takeoff_track_hold_rtl_land(tmp_path):
     assert steady.sum() > 60
     assert err.max() < 0.5, f"tracking error {err.max():.2f} m"
     # the commanded heading, on truth: from north (the first setpoint's) to east, slewed at
-    # ATC_SLEW_YAW (60 deg/s): a quarter turn in 1.5 s, then held along the line
+    # ATC_SLEW_YAW (60 deg/s) and followed 0.25 s behind, as the firmware's heading follows its
+    # target: a quarter turn in about 1.5 s, then held along the line
     yaw = np.array([r["yaw_deg"] for r in truth])
     before = float(np.interp(t_start - 0.2, tt, yaw))
     assert min(before, 360.0 - before) < 2.0, before
-    turning = (tt > t_start) & (tt < t_start + 1.6)
+    turning = (tt > t_start + 0.5) & (tt < t_start + 1.5)
     rates = np.diff(yaw[turning]) / np.diff(tt[turning])
     assert 50.0 < np.median(rates[rates > 1.0]) <= 61.0, rates
-    line = (tt > t_start + 2.0) & (tt < t_start + total)
+    line = (tt > t_start + 2.5) & (tt < t_start + total)
     assert np.abs(yaw[line] - 90.0).max() < 1.0, yaw[line]
     # holding after the stream stopped: near the end of the line and not drifting
     hold = (tt > held_at) & (tt < held_at + 2.0)

@@ -11,8 +11,9 @@ ArduCopter, every version the fleet flies (3.x, OpenSolo 4.0, 4.7):
   Solo, CAM_TRIGG_TYPE 2 turns it into the GoPro's shutter).  The autopilot answers each picture
   with CAMERA_FEEDBACK (img_idx counting them, its position estimate and attitude then).
 
-A picture is triggered in the setpoint tick whose clock first reaches its planned time, so the
-pictures follow the plan when the clock slows or holds (and the heading the setpoints carry,
+A picture is triggered in the setpoint tick whose clock first reaches its planned time less
+:data:`TRIGGER_LEAD_S` (in plan time at the clock's rate), so the pictures follow the plan when
+the clock slows or holds (and the heading the setpoints carry,
 :mod:`planning.headings`, is the picture's then).  Feedback is matched to the vehicle's triggers
 in order; a trigger unanswered for :data:`CONFIRM_S` is missing.  An abort stops the triggering
 and keeps everything taken.  Times are Unix epoch seconds, positions WGS-84 and metres above home.
@@ -32,7 +33,8 @@ from typing import Callable
 
 import aiofiles
 
-from planning.capture import CapturePlan, Shot
+from planning.capture import CapturePlan, Shot, achieved_coverage
+from planning.mission import Mission
 
 from .fleet_link import VehicleLink
 
@@ -42,6 +44,10 @@ MOUNT_MODE_MAVLINK_TARGETING = 2
 POINT_LEAD_S = 1.0     # plan s: the gimbal is pitched this long before a picture that needs a new pitch
 PITCH_STEP_DEG = 0.5   # deg: a smaller change of pitch is not sent
 CONFIRM_S = 2.0        # s: a picture not confirmed by CAMERA_FEEDBACK this long after its trigger is missing
+TRIGGER_LEAD_S = 0.05  # s: a picture is triggered this early: half a 20 Hz tick (the nearest tick, not the
+                       # next) and about as much again from a tick's clock to the shutter.  Without it the
+                       # simulated main job's pictures were taken 0.09 s of travel late (0.27 m at 3 m/s)
+                       # and covered pier 1 at 82 % against the plan's 88 %; with it, within a point
 
 
 @dataclass
@@ -87,10 +93,14 @@ class CameraRunner:
     """Points and triggers the cameras of a flight's vehicles from the capture plan.
 
     ``log(kind, **fields)`` logs an event.  :meth:`on_clock` is called every setpoint tick with
-    the vehicles under control; :meth:`start` opens each vehicle's CAMERA_FEEDBACK listener."""
+    the vehicles under control; :meth:`start` opens each vehicle's CAMERA_FEEDBACK listener.
+    With ``mission``, :meth:`summary` also gives each surface's coverage by the confirmed pictures,
+    from where their vehicles said they were and faced (CAMERA_FEEDBACK) and the pitch asked."""
 
-    def __init__(self, capture: CapturePlan | None, log: Callable[..., None]):
+    def __init__(self, capture: CapturePlan | None, log: Callable[..., None], mission: Mission | None = None):
         self.capture = capture
+        self.mission = mission
+        self._coverage: tuple[int, list[float]] | None = None  # (confirmed pictures, coverage) last computed
         self._log = log
         shots = list(capture.shots) if capture is not None else []
         self._by_uav: dict[int, list[Shot]] = {}
@@ -134,8 +144,10 @@ class CameraRunner:
         photo = waiting.pop(0)
         photo.confirmed_t, photo.feedback = now, dict(fb)
 
-    def on_clock(self, clock: float, vehicles: list[VehicleLink]) -> None:
-        """Pitch ahead of time and trigger every picture whose planned time the clock reached."""
+    def on_clock(self, clock: float, vehicles: list[VehicleLink], rate: float = 1.0) -> None:
+        """Pitch ahead of time and trigger every picture whose planned time the clock reached,
+        :data:`TRIGGER_LEAD_S` early (``rate``: the clock's rate factor, plan s per wall s)."""
+        due = clock + TRIGGER_LEAD_S * rate
         if self.stopped:
             return
         for v in vehicles:
@@ -151,7 +163,7 @@ class CameraRunner:
                     self._pitch[v.sysid] = pitch
                     self._spawn(self._send(v, DO_MOUNT_CONTROL, pitch, 0.0, 0.0, 0.0, 0.0, 0.0,
                                            float(MOUNT_MODE_MAVLINK_TARGETING)))
-            while i < len(shots) and shots[i].t <= clock:
+            while i < len(shots) and shots[i].t <= due:
                 photo = Photo(shots[i], v.sysid, v.state.label, time.time(), clock, self._pitch.get(v.sysid))
                 self.photos.append(photo)
                 self._pending.setdefault(v.sysid, []).append(photo)
@@ -189,8 +201,26 @@ class CameraRunner:
                 await asyncio.wait_for(t, 1.0)
         self._listeners = []
 
+    def achieved(self) -> list[float] | None:
+        """Coverage (0..1) of each of the capture plan's surfaces by the confirmed pictures, as
+        their vehicles reported them (None without the mission)."""
+        if self.mission is None or self.capture is None:
+            return None
+        done = [p for p in self.photos if p.confirmed and {"lat", "lng", "alt_rel", "yaw"} <= set(p.feedback)]
+        if self._coverage is None or self._coverage[0] != len(done):
+            pictures: dict[int, list] = {}
+            frame = self.mission.frame
+            for p in done:
+                e, n, _ = frame.to_enu(p.feedback["lat"] / 1e7, p.feedback["lng"] / 1e7)
+                pitch = p.pitch_asked_deg if p.pitch_asked_deg is not None else p.shot.pitch_deg
+                pictures.setdefault(p.shot.target, []).append(
+                    ((float(e), float(n), float(p.feedback["alt_rel"])), float(p.feedback["yaw"]), pitch))
+            self._coverage = (len(done), achieved_coverage(self.mission, self.capture, pictures))
+        return self._coverage[1]
+
     def per_surface(self) -> dict[str, dict]:
-        """surface label -> pictures planned, triggered and confirmed."""
+        """surface label -> pictures planned, triggered and confirmed; coverage planned and, with
+        the mission, achieved by the confirmed pictures."""
         out: dict[str, dict] = {}
         for s in (self.capture.shots if self.capture is not None else []):
             out.setdefault(s.surface, {"planned": 0, "triggered": 0, "confirmed": 0})["planned"] += 1
@@ -198,6 +228,12 @@ class CameraRunner:
             d = out[p.shot.surface]
             d["triggered"] += 1
             d["confirmed"] += int(p.confirmed)
+        achieved = self.achieved()
+        for j, sc in enumerate(self.capture.surfaces if self.capture is not None else []):
+            d = out.setdefault(sc.surface, {"planned": 0, "triggered": 0, "confirmed": 0})
+            d["coverage_planned"] = round(sc.coverage, 4)
+            if achieved is not None:
+                d["coverage_achieved"] = round(achieved[j], 4)
         return out
 
     def summary(self) -> dict:

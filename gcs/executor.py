@@ -162,7 +162,7 @@ class MissionExecutor:
                                 lambda: (self.clock, self.mission_time))
         self.overhead = OverheadFailsafe(self.return_proof.brake_windows, self.x.fs_gcs_enable, self.log.event,
                                          self._overhead_abort)
-        self.camera = CameraRunner(mp.capture, self.log.event)  # the planned pictures (gcs.camera)
+        self.camera = CameraRunner(mp.capture, self.log.event, mp.mission)  # the planned pictures (gcs.camera)
 
     # ------------------------------------------------------------------ lifecycle
     async def __aenter__(self) -> "MissionExecutor":
@@ -380,7 +380,7 @@ class MissionExecutor:
             if self.overhead.active:
                 self.overhead.on_clock(self.clock, self.controlled)
             if self.camera.active:
-                self.camera.on_clock(self.clock, self.controlled)
+                self.camera.on_clock(self.clock, self.controlled, self.factor)
             self._clock_log.append((now, self.clock, self.factor))
 
             pos, vel = self.traj.sample_at(self.clock)

@@ -407,17 +407,15 @@ def capture_plan(traj: Trajectories, m: Mission, site: SiteGeometry | None = Non
                               pitch_deg=pitch, surface=targets[j][2].surface, target=j, standoff_m=float(sd[j, i]),
                               range_m=rng, gsd_mm=insp.camera.gsd_mm(rng) / cos_i,
                               incidence_deg=math.degrees(math.acos(min(1.0, cos_i)))))
-            ok = sees(m, site, bands[j], solids[j], p, yaw, pitch)
-            views[j] += ok
-            seen_by[j].append((n + 1, ok))
             last_t, last_yaw = float(t[i]), yaw
     need = insp.overlap.views
     surfaces = []
     for j, ((where, _gi, tg), band) in enumerate(zip(targets, bands)):
         mine = [s for s in shots if s.target == j]
+        views[j], oks = band_views(m, site, band, solids[j], [(s.pos, s.yaw_deg, s.pitch_deg) for s in mine])
+        seen_by[j] = [(s.uav, ok) for s, ok in zip(mine, oks)]
+        cov, seen = band_coverage(band, views[j], need)
         area = float(band.areas.sum())
-        cov = float(band.areas[views[j] >= need].sum() / area) if area > 0 else 0.0
-        seen = float(band.areas[views[j] >= 1].sum() / area) if area > 0 else 0.0
         surfaces.append(SurfaceCoverage(
             surface=tg.surface, where=where, heights=band.heights, area_m2=area, pictures=len(mine),
             views_needed=need, coverage=cov, seen=seen,
@@ -427,6 +425,44 @@ def capture_plan(traj: Trajectories, m: Mission, site: SiteGeometry | None = Non
             front_overlap_min=_front_overlap_min(seen_by[j]), missing=_missing(band, views[j] >= need),
             views=views[j], band=band))
     return CapturePlan(shots=shots, surfaces=surfaces, target=insp.target_coverage, required=insp.required_coverage)
+
+
+def band_views(m: Mission, site: SiteGeometry, band: Band, solid_index: int,
+               pictures) -> tuple[np.ndarray, list[np.ndarray]]:
+    """How many of ``pictures`` ((position ENU m, yaw deg, pitch deg) each) count each of the
+    band's cells (:func:`sees`), and which cells each one counts.  The plan's coverage and the
+    coverage of the pictures a flight took are both this."""
+    views = np.zeros(band.centres.shape[0], dtype=int)
+    oks = []
+    for pos, yaw, pitch in pictures:
+        ok = sees(m, site, band, solid_index, np.asarray(pos, dtype=float), float(yaw), float(pitch))
+        views += ok
+        oks.append(ok)
+    return views, oks
+
+
+def band_coverage(band: Band, views: np.ndarray, need: int) -> tuple[float, float]:
+    """(covered, seen): the band's area share counted by at least ``need`` pictures, and by one."""
+    area = float(band.areas.sum())
+    if area <= 0:
+        return 0.0, 0.0
+    return float(band.areas[views >= need].sum() / area), float(band.areas[views >= 1].sum() / area)
+
+
+def achieved_coverage(m: Mission, capture: CapturePlan, pictures: dict[int, list],
+                      site: SiteGeometry | None = None) -> list[float]:
+    """The coverage (0..1) of each of ``capture``'s surfaces by the pictures a flight took:
+    ``pictures`` maps a surface's index in ``capture.surfaces`` to (position ENU m, yaw deg, pitch
+    deg) of each picture of it, as the vehicle reported them or as ground truth has them."""
+    site = site or m.site()
+    out = []
+    for j, sc in enumerate(capture.surfaces):
+        if sc.band is None:
+            out.append(0.0)
+            continue
+        views, _ = band_views(m, site, sc.band, m.obstacle_index(sc.surface), pictures.get(j, []))
+        out.append(band_coverage(sc.band, views, sc.views_needed)[0])
+    return out
 
 
 def _front_overlap_min(pictures: list[tuple[int, np.ndarray]]) -> float:
@@ -482,5 +518,5 @@ def _ranges(values, half: float, unit: str, wrap: bool = False) -> str:
     return ", ".join(f"{edge(a - half)}-{edge(b + half)} {unit}" for a, b in runs)
 
 
-__all__ = ["Band", "CapturePlan", "Shot", "SurfaceCoverage", "aim_point", "band_cells", "camera_axes",
-           "capture_plan", "default_heights", "look_at", "sees"]
+__all__ = ["Band", "CapturePlan", "Shot", "SurfaceCoverage", "achieved_coverage", "aim_point", "band_coverage",
+           "band_cells", "band_views", "camera_axes", "capture_plan", "default_heights", "look_at", "sees"]

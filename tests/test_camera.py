@@ -13,7 +13,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from gcs.camera import CONFIRM_S, DO_DIGICAM_CONTROL, DO_MOUNT_CONTROL, POINT_LEAD_S, CameraRunner
+from gcs.camera import CONFIRM_S, DO_DIGICAM_CONTROL, DO_MOUNT_CONTROL, POINT_LEAD_S, TRIGGER_LEAD_S, CameraRunner
 
 
 class Vehicle:
@@ -57,8 +57,8 @@ async def test_pictures_follow_the_clock_and_the_gimbal_goes_first(planned, tmp_
         if shots[n]:
             assert mounts and mounts[0][0] == pytest.approx(shots[n][0].pitch_deg) and mounts[0][6] == 2.0
             assert v.sent[0][0] == DO_MOUNT_CONTROL  # pitched before its first picture
-    for p in cam.photos:
-        assert p.shot.t <= p.clock < p.shot.t + 0.02 + 1e-9  # in the tick that reached it
+    for p in cam.photos:  # in the tick that reached it, TRIGGER_LEAD_S early
+        assert p.shot.t - TRIGGER_LEAD_S <= p.clock < p.shot.t - TRIGGER_LEAD_S + 0.02 + 1e-9
     assert len(cam.photos) == len(mp.capture.shots)
     await cam.close(wait_s=0.0)
 
@@ -69,7 +69,10 @@ async def test_feedback_confirms_in_order_late_ones_are_missing_and_an_abort_sto
     uav = next(n for n in range(3) if len(mp.capture.for_uav(n + 1)) >= 3)
     v = Vehicle(uav)
     s1, s2, s3 = mp.capture.for_uav(uav + 1)[:3]
-    cam.on_clock(s1.t, [v])
+    cam.on_clock(s1.t - 0.75 * TRIGGER_LEAD_S, [v], rate=0.5)  # a clock at half rate leads by half
+    assert not cam.photos
+    cam.on_clock(s1.t - 0.25 * TRIGGER_LEAD_S, [v], rate=0.5)
+    assert len(cam.photos) == 1
     cam.on_clock(s2.t, [v])
     p1, p2 = cam.photos
     cam._confirm(v.sysid, {"img_idx": 1, "lat": -338758000, "lng": 1511913000, "alt_msl": 12.0, "alt_rel": 10.0,

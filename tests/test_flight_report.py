@@ -164,7 +164,25 @@ def judge_the_pictures_on_truth(log: Path, truth_dir: Path, mp) -> None:
             lo, hi = worst["standoff"]
             worst.update(standoff=(min(lo, d), max(hi, d)), gsd=max(worst["gsd"], gsd),
                          yaw=max(worst["yaw"], yaw_err), pitch=max(worst["pitch"], pitch_err))
-    print("pictures on truth:", len(planned), worst)
+    # coverage achieved, within 5 points of the plan's: by the GCS from what the vehicles reported
+    # (CAMERA_FEEDBACK), and here from the true pose of every picture
+    from planning.capture import achieved_coverage
+
+    pictures: dict[int, list] = {}
+    for k in (1, 2, 3):
+        tru = load_truth(truth_dir / f"truth-{k}.csv", mp.mission.frame)
+        taken = np.flatnonzero(np.diff(tru["images"]) > 0) + 1
+        for shot, row in zip(mp.capture.for_uav(k), taken):
+            pictures.setdefault(shot.target, []).append(
+                (tru["enu"][row], float(tru["yaw_deg"][row]), float(tru["gimbal_pitch_deg"][row])))
+    on_truth = achieved_coverage(mp.mission, mp.capture, pictures)
+    for j, sc in enumerate(mp.capture.surfaces):
+        reported = summary["surfaces"][sc.surface]["coverage_achieved"]
+        assert abs(on_truth[j] - sc.coverage) <= 0.05 and abs(reported - sc.coverage) <= 0.05, \
+            (sc.surface, sc.coverage, reported, on_truth[j])
+    print("pictures on truth:", len(planned), worst, "coverage planned/reported/true",
+          [(round(sc.coverage, 3), summary["surfaces"][sc.surface]["coverage_achieved"], round(on_truth[j], 3))
+           for j, sc in enumerate(mp.capture.surfaces)])
 
 
 @pytest.mark.slow
@@ -178,7 +196,8 @@ def test_report_of_the_main_job(tmp_path, planned):
     assert p.returncode == 0, p.stdout + p.stderr
     judge_the_main_job_on_truth(log, tmp_path / "truth", planned("bridge-rotation"))
     n = len(planned("bridge-rotation").capture.shots)
-    assert f"pictures of surface 1: {n} confirmed of {n} planned" in p.stdout, p.stdout
+    assert f"pictures of surface 1: {n} confirmed of {n} planned, " in p.stdout, p.stdout
+    assert "% covered (planned 88%)" in p.stdout, p.stdout
     # --download-logs: each vehicle's own log of the flight, after landing, that DFReader reads
     from pymavlink import DFReader
 

@@ -64,7 +64,9 @@ def _print_result(res, mp, log_dir, out=sys.stdout) -> None:
         print(f"  setpoints {s['setpoint_rate_hz']:.1f} Hz, jitter p99 {s['setpoint_jitter_p99_ms']:.1f} ms")
     photos = s.get("photos") or {}
     for surface, n in (photos.get("surfaces") or {}).items():
-        print(f"  pictures of surface {surface}: {n['confirmed']} confirmed of {n['planned']} planned"
+        cover = (f", {n['coverage_achieved']:.0%} covered (planned {n['coverage_planned']:.0%})"
+                 if "coverage_achieved" in n else "")
+        print(f"  pictures of surface {surface}: {n['confirmed']} confirmed of {n['planned']} planned{cover}"
               + (f" ({n['triggered'] - n['confirmed']} triggered, not confirmed)" if n["triggered"] > n["confirmed"] else "")
               + (f" ({n['planned'] - n['triggered']} not taken: {'the camera stopped' if photos.get('stopped') else 'not reached'})"
                  if n["triggered"] < n["planned"] else ""))

@@ -87,9 +87,13 @@ WARNING_OR_WORSE = {"warning", "error", "critical", "alert", "emergency"}
 PARAM_NAMES = {
     "sysid": ("MAV_SYSID", "SYSID_THISMAV"),
     "gcs_sysid": ("MAV_GCS_SYSID", "SYSID_MYGCS"),
+    # the camera and mount backends: CAM1_/MNT1_ from ArduCopter 4.3-4.4, CAM_TRIGG_TYPE/MNT_TYPE before
+    # (OpenSolo 4.0's Solo gimbal is MNT_TYPE 2, its GoPro CAM_TRIGG_TYPE 2); both names are tried
+    "camera_type": ("CAM1_TYPE", "CAM_TRIGG_TYPE"),
+    "mount_type": ("MNT1_TYPE", "MNT_TYPE"),
 }
 INT_PARAMS = {"sysid", "gcs_sysid", "FS_GCS_ENABLE", "RTL_ALT", "LAND_SPEED", "RTL_SPEED", "FENCE_ENABLE", "FENCE_TYPE",
-              "FENCE_ACTION", "FENCE_TOTAL", "BATT_FS_LOW_ACT", "BATT_FS_CRT_ACT"}
+              "FENCE_ACTION", "FENCE_TOTAL", "BATT_FS_LOW_ACT", "BATT_FS_CRT_ACT", "camera_type", "mount_type"}
 FENCE_S = 20.0     # s a fence upload or download may take (MAVSDK's mission transfer retries on its own)
 DRAIN_S = 3.0      # s a closing link waits for MAVSDK calls under way (its command timeout x retries)
 DESTROY_S = 3.0    # s a closing link waits for Mavsdk.destroy()

@@ -27,6 +27,7 @@ from planning.return_proof import ReturnParams, ReturnProof, choose_return
 from . import fence_point
 from .autopilot import Autopilot
 from .brake_hover import hover_end, stacking
+from .camera import PITCH_STEP_DEG
 from .fleet_link import FleetLink, VehicleLink, mavsdk_error
 from .mission_plan import MissionPlan
 from .tasks import with_timeout
@@ -214,6 +215,39 @@ async def set_signing(v: VehicleLink) -> CheckItem:
                      "may hold another key, be armed, or not keep keys)", v.sysid, label)
 
 
+async def camera_items(v: VehicleLink, mp: MissionPlan) -> list[CheckItem]:
+    """The vehicle's camera, and its gimbal where its pictures need a pitch, when the capture plan
+    has pictures for its slot: refused by name when the firmware has no camera backend configured
+    (it would accept every trigger and take no picture) or no mount for pictures that look down."""
+    shots = mp.capture.for_uav(v.cfg.slot + 1) if mp.capture is not None else []
+    if not shots:
+        return []
+    need = f"the plan has {len(shots)} pictures for it"
+    items = []
+    try:
+        name, kind = await v.get_param("camera_type")
+        ok = kind > 0
+        items.append(CheckItem("camera", ok, f"{name} {kind:g}" + ("" if ok else f": no camera configured, and {need}"),
+                               v.sysid, v.state.label))
+    except RuntimeError:
+        items.append(CheckItem("camera", False, f"no camera parameter readable (CAM1_TYPE, CAM_TRIGG_TYPE), and {need}",
+                               v.sysid, v.state.label))
+    lowest = min(s.pitch_deg for s in shots)
+    pitched = lowest < -PITCH_STEP_DEG
+    try:
+        name, kind = await v.get_param("mount_type")
+        ok = kind > 0 or not pitched
+        why = (f"{name} {kind:g}" if kind > 0 else
+               f"{name} 0: no gimbal" + (f", and its pictures look down to {lowest:.0f} deg" if pitched
+                                         else " (its pictures are all level)"))
+        items.append(CheckItem("gimbal", ok, why, v.sysid, v.state.label))
+    except RuntimeError:
+        items.append(CheckItem("gimbal", not pitched, "no mount parameter readable (MNT1_TYPE, MNT_TYPE)"
+                               + (f", and its pictures look down to {lowest:.0f} deg" if pitched else ""),
+                               v.sysid, v.state.label))
+    return items
+
+
 async def brake_hover_item(v: VehicleLink, mp: MissionPlan, proof: ReturnProof) -> CheckItem:
     """What the vehicle does if the GCS dies in a brake window (:mod:`gcs.brake_hover`): red when
     its own low-battery failsafe would then climb it into the overhead."""
@@ -263,6 +297,7 @@ async def configure_vehicles(link: FleetLink, mp: MissionPlan, proof: ReturnProo
             items.append(await brake_hover_item(v, mp, proof))
         if fence is not None:
             items += await set_fence(v, fence)
+        items += await camera_items(v, mp)
         return items
 
     vehicles = [link.vehicles[s] for s in sorted(link.vehicles)]

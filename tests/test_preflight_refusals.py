@@ -26,6 +26,12 @@ CASES = {
     # ... and so is one that will not take its place in the failsafe departure order
     "FS_GCS_TIMEOUT write refused": (["--sim-refuse-param", "1:FS_GCS_TIMEOUT"], [
         "preflight NO: sim-1 (sysid 1): param FS_GCS_TIMEOUT - is 5, mission needs 21 (the write was not taken"]),
+    # the plan has pictures for every UAV (pier 5, light pole 4): a firmware with no camera backend
+    # would accept each trigger and take nothing
+    "no camera configured": (["--sim-param", "CAM1_TYPE=0"], [
+        "preflight NO: sim-1 (sysid 1): camera - CAM1_TYPE 0: no camera configured, and the plan has 7 pictures for it",
+        "preflight NO: sim-2 (sysid 2): camera - CAM1_TYPE 0: no camera configured, and the plan has 4 pictures for it",
+        "preflight NO: sim-3 (sysid 3): camera - CAM1_TYPE 0: no camera configured, and the plan has 7 pictures for it"]),
     # the plan's proof assumed WPNAV_ACCEL 2.5 m/s^2; vehicles that brake at 0.5 run on into each
     # other on a failsafe return: preflight proves the return again with their own and refuses it
     "return not proven with the vehicles' own braking": (["--sim-param", "WPNAV_ACCEL=50"], [

@@ -107,6 +107,9 @@ class CameraRunner:
         for s in sorted(shots, key=lambda s: (s.uav, s.t)):
             self._by_uav.setdefault(s.uav, []).append(s)
         self._next: dict[int, int] = {u: 0 for u in self._by_uav}
+        self._left: dict[str, int] = {}                # surface -> pictures of it not yet triggered
+        for s in shots:
+            self._left[s.surface] = self._left.get(s.surface, 0) + 1
         self._pitch: dict[int, float] = {}            # sysid -> the pitch last asked
         self.photos: list[Photo] = []
         self._pending: dict[int, list[Photo]] = {}   # sysid -> triggered, not yet answered, in order
@@ -168,8 +171,18 @@ class CameraRunner:
                 self.photos.append(photo)
                 self._pending.setdefault(v.sysid, []).append(photo)
                 self._spawn(self._send(v, DO_DIGICAM_CONTROL, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0))
+                self._left[shots[i].surface] -= 1
+                if not self._left[shots[i].surface]:
+                    self._spawn(self._surface_done(shots[i].surface))
                 i += 1
             self._next[uav] = i
+
+    async def _surface_done(self, surface: str) -> None:
+        """Once the surface's last picture is answered (or given up on): the ``pictures_done`` event."""
+        deadline = time.monotonic() + CONFIRM_S
+        while time.monotonic() < deadline and any(p.shot.surface == surface for w in self._pending.values() for p in w):
+            await asyncio.sleep(0.05)
+        self._log("pictures_done", surface=surface, **self.per_surface()[surface])
 
     def stop(self, why: str) -> None:
         """No more pictures (an abort): what was taken is kept."""

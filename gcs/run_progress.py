@@ -99,6 +99,11 @@ class ProgressPrinter:
         if kind == "transition":
             return (f"{r.get('point')} of the {r.get('shape')} at {r.get('gap')}: {r.get('actual', math.nan):.1f} s "
                     f"(planned {r.get('planned', math.nan):.1f} s)")
+        if kind == "pictures_done":  # a surface's last planned picture triggered and answered (gcs.camera)
+            cover = (f", {r['coverage_achieved']:.0%} covered (planned {r['coverage_planned']:.0%})"
+                     if r.get("coverage_achieved") is not None else "")
+            return (f"pictures of surface {r.get('surface')} done: {r.get('confirmed')} confirmed of "
+                    f"{r.get('planned')} planned{cover}")
         if kind in ("positioning_hold", "positioning_recovered"):
             return ("HOLD: " + str(r.get("reason")) + f" (aborts after {r.get('hold_s')} s)" if kind == "positioning_hold"
                     else f"positioning recovered after {r.get('held_s')} s: flying on")

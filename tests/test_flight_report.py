@@ -145,6 +145,11 @@ def judge_the_pictures_on_truth(log: Path, truth_dir: Path, mp) -> None:
     assert len(geo["features"]) == len(planned)
     summary = json.loads((log / "summary.json").read_text())["photos"]
     assert summary["planned"] == summary["confirmed"] == len(planned) and summary["missing"] == 0, summary
+    # each surface's band was announced done in flight, once, when its last picture was answered
+    events = [json.loads(x) for x in (log / "events.jsonl").read_text().splitlines()]
+    done = [e for e in events if e["kind"] == "pictures_done"]
+    assert sorted(e["surface"] for e in done) == sorted(summary["surfaces"]), done
+    assert all(e["confirmed"] == e["planned"] and e["coverage_achieved"] is not None for e in done), done
     worst = {"standoff": (math.inf, -math.inf), "gsd": 0.0, "yaw": 0.0, "pitch": 0.0}
     for k in (1, 2, 3):
         shots = mp.capture.for_uav(k)

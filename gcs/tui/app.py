@@ -94,7 +94,7 @@ class FormationApp(App):
     #side { width: 96; }
     #fleet { height: 7; border: round $primary; }
     #safety { height: 1fr; border: round $primary; padding: 0 1; }
-    #timeline { height: 6; border: round $primary; padding: 0 1; }
+    #timeline { height: auto; min-height: 6; max-height: 10; border: round $primary; padding: 0 1; }
     #events { height: 9; border: round $primary; }
     #planbar { height: 1; display: none; }
     #planbar.busy { display: block; }

@@ -78,6 +78,7 @@ class ViewModel:
     positioning_hold: bool = False    # the formation holds while positioning recovers
     plan_digest: str = ""             # the plan's digest and where it came from
     rehearsed: str = ""               # whether a rehearsal of that digest was found
+    pictures: list[str] = field(default_factory=list)  # per inspected surface: taken / planned, coverage so far
 
 
 def _base(mp: MissionPlan | None, name: str) -> ViewModel:
@@ -95,6 +96,20 @@ def _base(mp: MissionPlan | None, name: str) -> ViewModel:
     if mp.provenance is not None:
         vm.plan_digest = f"{mp.provenance.short} ({mp.provenance.source})"
     return vm
+
+
+def picture_lines(camera) -> list[str]:
+    """A line per inspected surface: its pictures confirmed and taken of those planned, and the
+    coverage the confirmed ones reach so far against the plan's (gcs.camera.CameraRunner)."""
+    if camera is None or not camera.active or not camera.photos:
+        return []
+    out = []
+    for surface, n in camera.per_surface().items():
+        cover = (f", {n['coverage_achieved']:.0%} covered so far (planned {n['coverage_planned']:.0%})"
+                 if n.get("coverage_achieved") is not None else "")
+        out.append(f"pictures of surface {surface}: {n['confirmed']} confirmed, {n['triggered']} taken of "
+                   f"{n['planned']} planned{cover}" + (" (camera stopped)" if camera.stopped else ""))
+    return out
 
 
 def _pair_figures(positions: list[np.ndarray]) -> tuple[float, float]:
@@ -140,6 +155,7 @@ def build_view(name: str, mp: MissionPlan | None, link=None, executor=None, *, c
         vm.clock, vm.mission_elapsed = executor.clock, executor.mission_time
         vm.paused, vm.rate_factor = executor.paused, executor.factor
         vm.transitions = [TransitionRecord(r.shape, r.gap, dict(r.planned), dict(r.actual)) for r in executor.transitions]
+        vm.pictures = picture_lines(executor.camera)
         if executor.preflight_report is not None:
             vm.preflight = [CheckRow(i.vehicle, i.name, i.ok, i.reason) for i in executor.preflight_report.items]
         vm.abort_reason, vm.outcome = executor.abort_reason, executor.outcome

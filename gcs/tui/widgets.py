@@ -237,6 +237,9 @@ class Timeline(Static):
                 act = tr.actual.get(key)
                 out.append(f"{key} {t:.1f}" + (f"/{act:.1f}" if act is not None else "/-") + " s  ",
                            style=("bold red" if act is not None and abs(act - t) > 1.5 else "green") if act is not None else DIM)
+        for line in vm.pictures:
+            out.append("\n")
+            out.append(line, style="cyan")
         return out
 
 

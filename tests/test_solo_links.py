@@ -28,6 +28,7 @@ from wire.reframe import MAGIC_V1, MAGIC_V2
 
 from .gcs_helpers import assert_only_mavlink1_to_the_vehicles, fly_sim, judge_completed
 from .load import slowdown
+from .test_flight_report import judge_the_pictures_on_truth
 from .truth import common_grid, sim_stalled_s
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -203,6 +204,9 @@ async def test_a_solo_fleet_flies_every_shipped_mission_with_only_mavlink1_on_it
     enabled = [e for e in flight.events_of("preflight_item") if e["name"] == "param FENCE_ENABLE"]
     assert len(enabled) == 3 and all(e["ok"] and e["reason"] == "is 1" for e in enabled), enabled
     assert_only_mavlink1_to_the_vehicles(tmp_path / "log", 3)
+    # every mission's pictures, over MAVLink 1: each triggered and confirmed by CAMERA_FEEDBACK and
+    # judged on the true pose it was taken from, coverage within 5 points of the plan's
+    judge_the_pictures_on_truth(tmp_path / "log", tmp_path / "truth", mp)
     kinds = {e["kind"] for e in flight.events}
     assert {"preflight", "phase", "command", "mission_start", "transition", "complete", "down"} <= kinds
     if name == "bridge-three-gaps":

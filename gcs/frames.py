@@ -88,11 +88,6 @@ def ned_to_enu_vector(v) -> np.ndarray:
     return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
 
 
-def heading_deg_enu(v_enu) -> float:
-    """Compass heading (deg, 0 = north, clockwise) of a horizontal ENU direction."""
-    return math.degrees(math.atan2(float(v_enu[0]), float(v_enu[1]))) % 360.0
-
-
 class GridMap:
     """A smooth map of the plane, ``f(x, y) -> (a, b)``, for one point at a time and fast.
 

@@ -85,6 +85,17 @@ class Photo:
                 "planned_east": f"{s.pos[0]:.3f}", "planned_north": f"{s.pos[1]:.3f}", "planned_up": f"{s.pos[2]:.3f}"}
 
 
+def pictures_from_feedback(mission: Mission, items) -> dict[int, list]:
+    """``items`` of (surface index in the capture plan, latitude deg, longitude deg, metres above
+    home, heading deg, gimbal pitch deg), as the vehicles reported their pictures -> the
+    pictures of each surface as :func:`planning.capture.achieved_coverage` takes them (ENU m)."""
+    out: dict[int, list] = {}
+    for target, lat, lon, alt_rel, yaw, pitch in items:
+        e, n, _ = mission.frame.to_enu(lat, lon)
+        out.setdefault(int(target), []).append(((float(e), float(n), float(alt_rel)), float(yaw), float(pitch)))
+    return out
+
+
 COLUMNS = list(Photo(Shot(1, 1, 0.0, (0.0, 0.0, 0.0), 0.0, 0.0, "", 0, 0.0, 0.0, 0.0, 0.0), 1, "", 0.0, 0.0,
                      None).row())
 
@@ -221,13 +232,10 @@ class CameraRunner:
             return None
         done = [p for p in self.photos if p.confirmed and {"lat", "lng", "alt_rel", "yaw"} <= set(p.feedback)]
         if self._coverage is None or self._coverage[0] != len(done):
-            pictures: dict[int, list] = {}
-            frame = self.mission.frame
-            for p in done:
-                e, n, _ = frame.to_enu(p.feedback["lat"] / 1e7, p.feedback["lng"] / 1e7)
-                pitch = p.pitch_asked_deg if p.pitch_asked_deg is not None else p.shot.pitch_deg
-                pictures.setdefault(p.shot.target, []).append(
-                    ((float(e), float(n), float(p.feedback["alt_rel"])), float(p.feedback["yaw"]), pitch))
+            pictures = pictures_from_feedback(self.mission, [
+                (p.shot.target, p.feedback["lat"] / 1e7, p.feedback["lng"] / 1e7, p.feedback["alt_rel"],
+                 p.feedback["yaw"], p.pitch_asked_deg if p.pitch_asked_deg is not None else p.shot.pitch_deg)
+                for p in done])
             self._coverage = (len(done), achieved_coverage(self.mission, self.capture, pictures))
         return self._coverage[1]
 
@@ -278,4 +286,4 @@ class CameraRunner:
             await f.write(json.dumps({"type": "FeatureCollection", "features": feats}, indent=1) + "\n")
 
 
-__all__ = ["CameraRunner", "Photo", "COLUMNS"]
+__all__ = ["CameraRunner", "Photo", "COLUMNS", "pictures_from_feedback"]

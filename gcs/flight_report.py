@@ -6,6 +6,11 @@ Reads a ``--log`` folder (``events.jsonl``, ``telemetry-<sysid>.csv``, ``summary
 the simulated fleet, the vehicles' truth CSVs the session event names.  The plan is the one the
 flight's digest names: its bundle, or its mission file planned again (used only if that gives the
 same digest).  Times are seconds since the mission clock started (wall time), ENU metres.
+
+With the flight's pictures (``photos.csv``, :mod:`gcs.camera`) and its plan, the report adds each
+inspected surface's coverage: planned, and achieved by the confirmed pictures where their vehicles
+said they were and faced; the bands to fly again where the achieved coverage falls below the
+mission's target; and ``coverage_flown.png``, each band unrolled as planned and as flown.
 """
 
 from __future__ import annotations
@@ -20,9 +25,13 @@ from pathlib import Path
 
 import numpy as np
 
+from planning.capture import band_coverage, band_views, where_short
+
+from .camera import pictures_from_feedback
 from .ground_truth import read_truth
 from .mission_plan import MissionPlan
-from .plots import draw_obstacles, draw_obstacles_3d, finish_plan_view, plt, save_figure, uav_colour
+from .plots import (draw_obstacles, draw_obstacles_3d, finish_plan_view, plt, save_figure, uav_colour,
+                    write_flown_coverage_plot)
 
 
 class ReportError(ValueError):
@@ -231,13 +240,46 @@ def write_figures(log: FlightLog, out: Path) -> list[Path]:
     return files
 
 
+def picture_coverage(log: FlightLog) -> list[dict] | None:
+    """Per surface of the flight's capture plan: pictures planned and confirmed, coverage planned
+    and achieved (0..1), where to fly again ("" when the target is met), and the flown views per
+    cell; None without photos.csv or the plan."""
+    path = log.folder / "photos.csv"
+    if log.plan is None or not path.is_file():
+        return None
+    mp = log.plan
+    cp, m = mp.capture, mp.mission
+    with open(path, newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r.get("confirmed") == "1" and r.get("lat") and r.get("yaw_deg")]
+    shots = {(s.uav, s.number): s for s in cp.shots}
+    items, confirmed = [], {}
+    for r in rows:
+        shot = shots.get((int(r["uav"]), int(r["number"])))
+        if shot is None:
+            continue
+        pitch = float(r["gimbal_pitch_asked_deg"]) if r.get("gimbal_pitch_asked_deg") else shot.pitch_deg
+        items.append((shot.target, float(r["lat"]), float(r["lon"]), float(r["alt_rel_m"]), float(r["yaw_deg"]), pitch))
+        confirmed[shot.target] = confirmed.get(shot.target, 0) + 1
+    pictures = pictures_from_feedback(m, items)
+    site = m.site()
+    out = []
+    for j, sc in enumerate(cp.surfaces):
+        views, _ = band_views(m, site, sc.band, m.obstacle_index(sc.surface), pictures.get(j, []))
+        cov, _seen = band_coverage(sc.band, views, sc.views_needed)
+        again = where_short(sc.band, views >= sc.views_needed) or "all of it" if cov < cp.target - 1e-12 else ""
+        out.append({"surface": sc.surface, "where": sc.where, "pictures_planned": sc.pictures,
+                    "pictures_confirmed": confirmed.get(j, 0), "coverage_planned": round(sc.coverage, 4),
+                    "coverage_achieved": round(cov, 4), "fly_again": again, "views": views})
+    return out
+
+
 def _cell(key: str, value, fmt: str = "{:.4g}") -> str:
     shown = "-" if value is None else fmt.format(value) if isinstance(value, (int, float)) else html.escape(str(value))
     raw = "" if value is None else html.escape(json.dumps(value))
     return f'<td data-key="{html.escape(key)}" data-value="{raw}">{shown}</td>'
 
 
-def write_html(log: FlightLog, figures: list[Path], out: Path) -> Path:
+def write_html(log: FlightLog, figures: list[Path], out: Path, pictures: list[dict] | None = None) -> Path:
     s = log.summary
     rows = [("outcome", s.get("outcome")), ("abort_reason", s.get("abort_reason")), ("abort_rule", s.get("abort_rule")),
             ("abort_latency_ms", s.get("abort_latency_ms")), ("min_separation_m", s.get("min_separation_m")),
@@ -262,6 +304,17 @@ def write_html(log: FlightLog, figures: list[Path], out: Path) -> Path:
                            f"<td>{'-' if dev is None else f'{dev:+.2f}'}</td></tr>")
     vehicles = "\n".join(f"<tr><th>{html.escape(k)}</th>{_cell(f'vehicles.{k}', v)}</tr>"
                          for k, v in (s.get("vehicles") or {}).items())
+    pic_rows = ""
+    for p in pictures or []:
+        key = f"pictures.{p['surface']}"
+        pic_rows += (f"<tr><th>{html.escape(p['surface'])} ({html.escape(p['where'])})</th>"
+                     f"{_cell(key + '.planned', p['pictures_planned'])}{_cell(key + '.confirmed', p['pictures_confirmed'])}"
+                     f"{_cell(key + '.coverage_planned', p['coverage_planned'], '{:.1%}')}"
+                     f"{_cell(key + '.coverage_achieved', p['coverage_achieved'], '{:.1%}')}"
+                     f"{_cell(key + '.fly_again', p['fly_again'] or None)}</tr>")
+    pic_table = ("<h2>Pictures and coverage (achieved: the confirmed pictures, where their vehicles said they were)</h2>"
+                 "<table><tr><th>surface</th><th>planned</th><th>confirmed</th><th>coverage planned</th>"
+                 f"<th>coverage achieved</th><th>fly again</th></tr>{pic_rows}</table>") if pictures else ""
     imgs = "\n".join(f'<figure><img src="{html.escape(p.name)}" alt="{html.escape(p.stem)}">'
                      f"<figcaption>{html.escape(p.stem.replace('_', ' '))}</figcaption></figure>" for p in figures)
     note = f"<p class=note>{html.escape(log.plan_note)}</p>" if log.plan_note else ""
@@ -276,6 +329,7 @@ th,td{{border:1px solid #bbb;padding:3px 8px;text-align:left}}img{{max-width:100
 <h2>t1&ndash;t4, planned and actual (mission clock, s)</h2>
 <table><tr><th>point</th><th>planned</th><th>actual</th><th>deviation</th></tr>{''.join(tr_rows)}</table>
 <h2>Vehicles</h2><table>{vehicles}</table>
+{pic_table}
 <h2>Figures</h2>{imgs}
 </body></html>
 """
@@ -292,7 +346,12 @@ def report_flight(folder: Path, out: Path) -> list[Path]:
     attach_plan(log)
     attach_truth(log)
     figures = write_figures(log, out)
-    return [*figures, write_html(log, figures, out)]
+    pictures = picture_coverage(log)
+    if pictures:
+        flown = write_flown_coverage_plot(log.plan, [p["views"] for p in pictures], out)
+        if flown is not None:
+            figures.append(flown)
+    return [*figures, write_html(log, figures, out, pictures)]
 
 
 def report_rehearsal(folder: Path, out: Path) -> list[Path]:

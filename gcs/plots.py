@@ -129,6 +129,30 @@ def save_figure(fig, path: Path) -> Path:
     return path
 
 
+def write_flown_coverage_plot(mp: MissionPlan, flown_views: list[np.ndarray], out: Path) -> Path | None:
+    """coverage_flown.png: per inspected surface, its band unrolled (the way round against height)
+    as planned and as flown, each cell coloured by the pictures that count it, the covered ones
+    (enough views) ringed; ``flown_views``: the flight's views per cell of each surface."""
+    cp = mp.capture
+    if not cp.surfaces:
+        return None
+    k = len(cp.surfaces)
+    fig, axes = plt.subplots(k, 2, figsize=(11, 3.0 * k), squeeze=False, sharey="row")
+    for j, (row, s) in enumerate(zip(axes, cp.surfaces)):
+        band, need = s.band, s.views_needed
+        for a, views, what in ((row[0], s.views, "planned"), (row[1], flown_views[j], "flown")):
+            cover = float(band.areas[views >= need].sum() / band.areas.sum()) if band.areas.sum() > 0 else 0.0
+            sc = a.scatter(band.along, band.z, c=np.minimum(views, 2 * need), cmap="viridis", vmin=0, vmax=2 * need,
+                           marker="s", s=18)
+            ok = views >= need
+            a.scatter(band.along[ok], band.z[ok], facecolors="none", edgecolors="w", marker="s", s=18, lw=0.4)
+            a.set_title(f"{s.surface} {what}: {cover:.0%} covered", fontsize=9)
+            a.set_xlabel("way round the band (m)")
+        row[0].set_ylabel("height (m)")
+        fig.colorbar(sc, ax=row[1], label=f"pictures (covered: >= {need})")
+    return save_figure(fig, out / "coverage_flown.png")
+
+
 def write_coverage_plot(mp: MissionPlan, out: Path) -> Path | None:
     """coverage.png: per inspected surface, its band unrolled (the way round against height), each
     cell coloured by the pictures that count it, the covered ones (enough views) ringed; beside

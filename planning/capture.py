@@ -422,7 +422,7 @@ def capture_plan(traj: Trajectories, m: Mission, site: SiteGeometry | None = Non
             gsd_median_mm=float(np.median([s.gsd_mm for s in mine])) if mine else math.nan,
             standoff_range_m=((min(s.standoff_m for s in mine), max(s.standoff_m for s in mine)) if mine
                               else (math.nan, math.nan)),
-            front_overlap_min=_front_overlap_min(seen_by[j]), missing=_missing(band, views[j] >= need),
+            front_overlap_min=_front_overlap_min(seen_by[j]), missing=where_short(band, views[j] >= need),
             views=views[j], band=band))
     return CapturePlan(shots=shots, surfaces=surfaces, target=insp.target_coverage, required=insp.required_coverage)
 
@@ -477,7 +477,7 @@ def _front_overlap_min(pictures: list[tuple[int, np.ndarray]]) -> float:
     return out if math.isfinite(out) else 0.0
 
 
-def _missing(band: Band, covered: np.ndarray) -> str:
+def where_short(band: Band, covered: np.ndarray) -> str:
     """Where a band falls short, in words: the heights whose rows, and the bearings whose
     columns, are less than half covered."""
     if covered.all():
@@ -519,4 +519,5 @@ def _ranges(values, half: float, unit: str, wrap: bool = False) -> str:
 
 
 __all__ = ["Band", "CapturePlan", "Shot", "SurfaceCoverage", "achieved_coverage", "aim_point", "band_coverage",
-           "band_cells", "band_views", "camera_axes", "capture_plan", "default_heights", "look_at", "sees"]
+           "band_cells", "band_views", "camera_axes", "capture_plan", "default_heights", "look_at", "sees",
+           "where_short"]

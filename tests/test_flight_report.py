@@ -226,6 +226,36 @@ def test_report_of_the_main_job(tmp_path, planned):
     text = (log / "report" / "report.html").read_text()
     assert "ground truth of the simulated vehicles" in text and "planned paths not drawn" not in text
     assert page.cells["transitions.0.planned.t1"] == pytest.approx(20.0, abs=1.5)  # the paper's timing
+    # the pictures: pier 1's coverage planned and achieved (from photos.csv, as the GCS said in
+    # flight), nothing to fly again above the 80 % target, and the bands as planned and as flown
+    pier = summary["photos"]["surfaces"]["1"]
+    assert page.cells["pictures.1.confirmed"] == page.cells["pictures.1.planned"] == pier["planned"]
+    assert page.cells["pictures.1.coverage_planned"] == pier["coverage_planned"]
+    assert page.cells["pictures.1.coverage_achieved"] == pytest.approx(pier["coverage_achieved"], abs=0.01)
+    assert page.cells["pictures.1.fly_again"] is None
+    assert (log / "report" / "coverage_flown.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "coverage_flown.png" in page.refs
+    # the same log with two thirds of the pictures unconfirmed: short of the target, and the report
+    # says where to fly again
+    import shutil
+
+    thin = tmp_path / "thin-flight"
+    shutil.copytree(log, thin, ignore=shutil.ignore_patterns("report", "onboard"))
+    with open(thin / "photos.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    for r in rows[len(rows) // 3:]:
+        r["confirmed"], r["lat"], r["lon"] = "0", "", ""
+    with open(thin / "photos.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    from gcs.flight_report import picture_coverage, read_log
+
+    thin_log = read_log(thin)
+    thin_log.plan = planned("bridge-rotation")  # the plan report would find by the digest (as above)
+    (short,) = picture_coverage(thin_log)
+    assert short["pictures_confirmed"] == len(rows) // 3 and short["coverage_planned"] == pier["coverage_planned"]
+    assert short["coverage_achieved"] < 0.8 and short["fly_again"].startswith(("heights", "facing")), short
     # a log folder that is not one is one line, exit 2
     bad = subprocess.run([sys.executable, "-m", "gcs.cli", "report", str(tmp_path / "truth")], cwd=ROOT,
                          capture_output=True, text=True, timeout=60)

@@ -91,6 +91,11 @@ async def test_feedback_confirms_in_order_late_ones_are_missing_and_an_abort_sto
     assert len(cam.photos) == 3  # nothing after the abort
     s = cam.summary()
     assert (s["triggered"], s["confirmed"], s["missing"], s["stopped"]) == (3, 2, 1, True)
+    # the TUI timeline's line for the surface (gcs.tui.view): confirmed, taken of planned, stopped
+    from gcs.tui.view import picture_lines
+
+    assert picture_lines(cam) == [f"pictures of surface 1: 2 confirmed, 3 taken of {len(mp.capture.shots)} planned"
+                                  " (camera stopped)"]
     assert s["surfaces"]["1"]["planned"] == len(mp.capture.shots) and s["surfaces"]["1"]["confirmed"] == 2
     await cam.write(tmp_path)
     rows = list(csv.DictReader(open(tmp_path / "photos.csv", newline="")))

@@ -99,11 +99,6 @@ async def test_tui_flies_pauses_and_aborts_from_the_keys(planned, tmp_path):
         await pilot.pause(0.3)
         text = app.query_one(Timeline).render().plain
         assert f"t1 {tr.planned['t1']:.1f}/{tr.actual['t1']:.1f} s" in text
-        # pier 5's first pictures (UAV1's from 24.3 s) appear on the timeline as they are confirmed
-        await until(pilot, lambda: any(ln.startswith("pictures of surface 5: ") and not ln.startswith(
-            "pictures of surface 5: 0 confirmed") for ln in app.last_view.pictures), 15, "a picture of pier 5")
-        await pilot.pause(0.3)
-        assert "pictures of surface 5: " in app.query_one(Timeline).render().plain
         # quit while airborne asks; the abort key works even with that question open, and never asks
         await pilot.press("q")
         await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), 5, "quit confirmation")
@@ -114,7 +109,6 @@ async def test_tui_flies_pauses_and_aborts_from_the_keys(planned, tmp_path):
         await until(pilot, lambda: s.executor.done.is_set(), 60, "landing after the abort")
         await pilot.pause(0.3)
         assert app.last_view.abort_reason and "operator abort" in app.last_view.abort_reason
-        assert app.last_view.pictures and all("(camera stopped)" in ln for ln in app.last_view.pictures)
         await pilot.press("q")  # everything is down: quits without asking
         await until(pilot, lambda: not app.is_running, 15, "quit")
     events = [json.loads(x) for x in (tmp_path / "log" / "events.jsonl").read_text().splitlines()]

@@ -145,7 +145,9 @@ class CorrectionsStats:
         if not self._window:
             return 0.0
         span = max(min(RATE_WINDOW_S, now - (self.first_frame or now)), 1.0)
-        return sum(b for _, b in self._window) / span
+        # a copy first: the NTRIP client's thread appends while the TUI's redraw asks (tuple() copies
+        # under the GIL; iterating the deque itself raised "deque mutated during iteration" in a CI run)
+        return sum(b for _, b in tuple(self._window)) / span
 
     def add(self, frame: Frame, now: float) -> None:
         self.frames += 1

@@ -43,6 +43,7 @@ class FleetVehicle(BaseModel):
     slot: Annotated[int, Field(ge=0)]
     control: str | None = None
     truth_log: str | None = None
+    images: str | None = None  # a simulated vehicle's camera card: the folder its pictures are written to
     mavlink: Literal[1, 2, "auto"] = "auto"
     interface: Annotated[str, Field(min_length=1, max_length=15)] | None = None
     key: Annotated[str, Field(min_length=1)] | None = None  # its signing key file (gcs.signing_keys)

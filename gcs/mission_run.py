@@ -38,21 +38,29 @@ async def simulated_fleet(mp: MissionPlan, *, ready_delay: float = 1.5, firmware
                           truth_dir: Path | None = None, params: list[str] | None = None,
                           wind: WindSpec = CALM, ready_timeout: float = 60.0, gnss: str = "ideal",
                           battery_pct: float = 100.0, rtk_base: bool = False, faults: list[Fault] | None = None,
-                          refuse_params: list[str] | None = None) -> AsyncIterator[tuple[FleetConfig, SimFleet]]:
+                          refuse_params: list[str] | None = None,
+                          images_dir: Path | None = None) -> AsyncIterator[tuple[FleetConfig, SimFleet]]:
     """Simulated vehicles (one process each) at the plan's start slots, in the day's ``wind``, with
     batteries at ``battery_pct`` and receivers of class ``gnss``, and (``rtk_base``) a simulated RTK base at the site's origin whose caster URL the fleet
     config carries as ``rtk``; stopped on exit, whatever happens.  ``faults`` here are only the
     base's own launch-time ones (mission-clock faults go through :func:`schedule_faults`).
-    ``refuse_params``: ``SYSID:NAME`` parameter writes a vehicle denies."""
-    from .fleet_launch import build_specs, start_slot_homes
+    ``refuse_params``: ``SYSID:NAME`` parameter writes a vehicle denies.  ``images_dir``: each
+    vehicle's camera writes its pictures to ``camera-N/`` there (what the scene ``scene.json``
+    there looks like from its true pose; none without it: rendering costs a core a twentieth of a
+    second a picture)."""
+    from .fleet_launch import build_specs, scene_of, start_slot_homes
 
     homes = start_slot_homes(mp.mission, mp=mp)
     if truth_dir is not None:
         truth_dir = truth_dir.resolve()  # the vehicles run in the project's folder, not the caller's
         truth_dir.mkdir(parents=True, exist_ok=True)
-    specs = build_specs(homes, truth_dir=truth_dir)
+    if images_dir is not None:
+        images_dir = images_dir.resolve()
+        images_dir.mkdir(parents=True, exist_ok=True)
+    specs = build_specs(homes, truth_dir=truth_dir, images_dir=images_dir)
+    scene = scene_of(mp.mission).write(images_dir / "scene.json") if images_dir is not None else None
     f = mp.mission.frame
-    fleet = SimFleet(specs, firmware=firmware, ready_delay=ready_delay, seed=seed, params=params, wind=wind,
+    fleet = SimFleet(specs, firmware=firmware, ready_delay=ready_delay, seed=seed, params=params, wind=wind, scene=scene,
                      gnss=gnss, battery_pct=battery_pct, rtk_base_at=(f.lat0, f.lon0, f.alt0) if rtk_base else None, faults=faults,
                      refuse_params=refuse_params)
     fleet.start()

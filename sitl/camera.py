@@ -12,6 +12,13 @@
   AP_Camera_Backend fills them for a camera without a feedback pin.  With no camera configured the command is
   accepted and nothing happens (AP_Camera without a backend): no picture, no feedback.
 
+With a scene (:mod:`sitl.scene`) and an image folder, every picture is also a real file, as the
+GoPro writes it to its card: ``GOPR0001.JPG``, ... the scene rendered from the camera's true pose
+(:mod:`sitl.render`; the vehicle's true position and heading, the gimbal's true pitch), with the
+EXIF a GoPro writes (make, model, focal length, and the capture time by the camera's own clock,
+``camera_clock_offset_s`` ahead of UTC: a GoPro has no GPS, and its clock is whatever it was
+set to).  Rendering and writing run on a thread of their own, off the physics loop.
+
 The truth CSV gets a row at every picture, so a flight's pictures are judged on the vehicle's
 true pose at the moment each was taken (:mod:`sitl.truth_log`: ``images``, ``gimbal_pitch_deg``).
 A mixin of :class:`sitl.vehicle.SimVehicle`; frames NED about home, degrees.
@@ -21,7 +28,11 @@ from __future__ import annotations
 
 import math
 import os
+import queue
+import threading
 import time
+from datetime import datetime, timezone
+from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
@@ -34,11 +45,17 @@ DO_DIGICAM_CONTROL = 203
 
 
 class CameraGimbal:
-    """The camera and gimbal (mixin)."""
+    """The camera and gimbal (mixin).  :meth:`open_card` gives it a scene and a folder to write
+    its pictures to."""
 
     gimbal_pitch = 0.0         # deg, the gimbal's true pitch (0 level, -90 straight down)
     gimbal_target = 0.0        # deg, where it was told to point
     images = 0                 # pictures taken since boot
+    card: "ImageCard | None" = None
+
+    def open_card(self, scene_path: str, folder: str, clock_offset_s: float = 0.0) -> None:
+        from .scene import Scene
+        self.card = ImageCard(Scene.read(scene_path), Path(folder), clock_offset_s)
 
     def _mount_type(self) -> float:
         return self.param("MNT_TYPE") if self.firmware == "solo" else self.param("MNT1_TYPE")
@@ -66,6 +83,11 @@ class CameraGimbal:
             return M.MAV_RESULT_ACCEPTED
         return None
 
+    def true_geodetic(self) -> tuple[float, float, float]:
+        """The vehicle's true (lat, lon deg, alt m AMSL)."""
+        lat, lon = ne_to_geo(self.home, self.pos[0], self.pos[1])
+        return lat, lon, self.home.alt - self.pos[2]
+
     def _gimbal_step(self, dt: float) -> None:
         step = GIMBAL_RATE_DEG_S * dt
         self.gimbal_pitch += max(-step, min(step, self.gimbal_target - self.gimbal_pitch))
@@ -78,6 +100,65 @@ class CameraGimbal:
         lat, lon = ne_to_geo(self.home, est[0], est[1])
         alt_rel = -est[2]
         roll, pitch = self._tilt()
+        if self.card is not None:
+            self.card.take(self.images, self.true_geodetic(), math.degrees(self.yaw) % 360.0, self.gimbal_pitch)
         self.mav.camera_feedback_send(int(time.time() * 1e6), 0, 0, self.images, int(lat * 1e7), int(lon * 1e7),
                                       float(self.home.alt + alt_rel), float(alt_rel), math.degrees(roll),
                                       math.degrees(pitch), float(math.degrees(self.yaw) % 360.0), 0.0, 0)
+
+
+class ImageCard:
+    """The camera's memory card: renders and writes each picture on a thread of its own."""
+
+    def __init__(self, scene, folder: Path, clock_offset_s: float = 0.0):
+        self.scene, self.folder, self.clock_offset_s = scene, folder, clock_offset_s
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.jobs: queue.Queue = queue.Queue()
+        self.written = 0
+        self.thread = threading.Thread(target=self._run, name="image-card", daemon=True)
+        self.thread.start()
+
+    def take(self, number: int, geodetic: tuple[float, float, float], yaw_deg: float, pitch_deg: float) -> None:
+        """Picture ``number`` (from 1), taken now from the true (lat, lon deg, alt m AMSL)."""
+        self.jobs.put((number, time.time(), geodetic, yaw_deg, pitch_deg))
+
+    def _run(self) -> None:
+        import pymap3d
+        from .render import render
+        while True:
+            job = self.jobs.get()
+            if job is None:
+                return
+            number, t, (lat, lon, alt), yaw, pitch = job
+            try:
+                pos = pymap3d.geodetic2enu(lat, lon, alt, *self.scene.origin)
+                write_jpeg(self.folder / f"GOPR{number:04d}.JPG", render(self.scene, pos, yaw, pitch),
+                           t + self.clock_offset_s, self.scene.camera)
+                self.written += 1
+            except Exception as exc:  # a picture that cannot be written is reported, not fatal to the flight
+                print(f"camera: picture {number} not written: {exc}", flush=True)
+
+    def close(self, timeout: float = 5.0) -> None:
+        """Write what is queued (at most ``timeout`` s), then stop."""
+        self.jobs.put(None)
+        self.thread.join(timeout)
+
+
+def write_jpeg(path: Path, image, camera_time: float, camera) -> None:
+    """``image`` (H, W, 3 uint8) as a JPEG with a GoPro's EXIF: no position (it has no GPS), the
+    capture time by its own clock (``camera_time``, epoch s, written as its UTC date and time with
+    milliseconds in SubSecTimeOriginal)."""
+    import piexif
+    from PIL import Image
+    when = datetime.fromtimestamp(camera_time, tz=timezone.utc)
+    stamp = when.strftime("%Y:%m:%d %H:%M:%S").encode()
+    h, w = image.shape[:2]
+    exif = {"0th": {piexif.ImageIFD.Make: b"GoPro", piexif.ImageIFD.Model: b"HERO4 Black (simulated)",
+                    piexif.ImageIFD.Software: b"formation-gcs sitl.render", piexif.ImageIFD.DateTime: stamp},
+            "Exif": {piexif.ExifIFD.DateTimeOriginal: stamp, piexif.ExifIFD.DateTimeDigitized: stamp,
+                     piexif.ExifIFD.SubSecTimeOriginal: f"{when.microsecond // 1000:03d}".encode(),
+                     piexif.ExifIFD.FocalLength: (int(round(camera.focal_mm * 100)), 100),
+                     piexif.ExifIFD.PixelXDimension: w, piexif.ExifIFD.PixelYDimension: h}}
+    tmp = path.with_suffix(".part")
+    Image.fromarray(image).save(tmp, "JPEG", quality=88, exif=piexif.dump(exif))
+    tmp.replace(path)

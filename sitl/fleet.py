@@ -45,6 +45,7 @@ class VehicleSpec:
     control_port: int | None = None
     name: str = ""
     truth_log: str | None = None
+    images: str | None = None      # folder its camera writes its pictures to (with the fleet's scene)
     mav_sysid: int | None = None   # the system id it answers as, when not ``sysid`` (a Solo: 1)
     mavlink: int | None = None     # the MAVLink version its link speaks, when the fleet file should say
 
@@ -199,6 +200,8 @@ class _Fleet:
                 v["control"] = f"127.0.0.1:{s.control_port}"
             if s.truth_log:
                 v["truth_log"] = s.truth_log
+            if s.images and getattr(self, "scene", None):
+                v["images"] = s.images
             vehicles.append(v)
         return {"gcs_sysid": self.gcs_sysid, "vehicles": vehicles}
 
@@ -266,8 +269,9 @@ class SimFleet(_Fleet):
                  battery_pct: float = 100.0,
                  rtk_base_at: tuple[float, float, float] | None = None, vehicle_args: list[str] | None = None,
                  base_args: list[str] | None = None, onboard_logs: Path | None = None,
-                 refuse_params: list[str] | None = None):
+                 refuse_params: list[str] | None = None, scene: str | Path | None = None):
         super().__init__(specs, gcs_sysid)
+        self.scene = scene  # scene.json (sitl.scene): the vehicles with an ``images`` folder write their pictures
         # each vehicle's on-board DataFlash logs: onboard_logs/vehicle-N/ (a temporary folder, gone
         # with the fleet, when not named)
         self._logs_temporary = onboard_logs is None
@@ -304,6 +308,8 @@ class SimFleet(_Fleet):
                "--sky-seed", str(self.seed), "--air-seed", str(self.seed), "--control-port", str(spec.control_port)]
         if spec.truth_log:
             cmd += ["--truth-log", spec.truth_log]
+        if spec.images and self.scene:
+            cmd += ["--scene", str(self.scene), "--images", spec.images]
         cmd += ["--log-dir", str(self.onboard_logs / f"vehicle-{spec.sysid}")]
         for f in self.faults:
             if f.sysid == spec.sysid:

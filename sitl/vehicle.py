@@ -394,6 +394,8 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, CameraGimbal, Failsa
     def close(self) -> None:
         self._log_truth(self.now(), force=True)  # the last state (e.g. the disarm that ended the run)
         self.link.close()
+        if self.card is not None:
+            self.card.close()
         if self.truth:
             self.truth.close()
 
@@ -451,6 +453,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rtcm-log", default=None, help="file: CRC and arrival time of every RTCM frame (benchmarks)")
     ap.add_argument("--control-port", type=int, default=None, help="UDP control socket on 127.0.0.1")
     ap.add_argument("--truth-log", default=None, help="CSV file of the true state at 10 Hz")
+    ap.add_argument("--scene", default=None, help="scene.json of what its camera sees (sitl.scene); with --images")
+    ap.add_argument("--images", default=None, help="folder its camera writes its pictures to (GOPR0001.JPG ...)")
+    ap.add_argument("--camera-clock-offset", type=float, default=0.0,
+                    help="s its camera's clock is ahead of UTC (the EXIF capture times)")
     ap.add_argument("--log-dir", default=None, help="folder of its on-board DataFlash logs (N.BIN, one a boot)")
     ap.add_argument("--inject", action="append", default=[], help="fault spec (T from launch); repeatable")
     ap.add_argument("--param", action="append", default=[], help="NAME=VALUE parameter override; repeatable")
@@ -472,6 +478,8 @@ def main(argv: list[str] | None = None) -> int:
                    wind=wind, air_seed=args.air_seed, battery_pct=args.battery, gnss=args.gnss, sky_seed=args.sky_seed, control_port=args.control_port, truth_log=args.truth_log,
                    faults=[f for f in faults if f.sysid == number], log_dir=args.log_dir,
                    refuse_params=tuple(args.refuse_param), mavlink_version=args.mavlink, vehicle=number)
+    if args.scene and args.images:
+        v.open_card(args.scene, args.images, args.camera_clock_offset)
     if args.rtcm_log:
         v.gnss.arrivals = open(args.rtcm_log, "w", buffering=1)
     for item in args.param:

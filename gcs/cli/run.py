@@ -159,7 +159,8 @@ async def _run(args, mp, faults, conditions, signals_out: dict) -> int:
                                        truth_dir=Path(args.truth_dir) if args.truth_dir else None,
                                        params=list(args.sim_param), gnss=conditions.gnss, wind=conditions.wind,
                                        battery_pct=conditions.battery_pct, rtk_base=args.rtk_base,
-                                       refuse_params=list(args.sim_refuse_param)) as (cfg, fleet):
+                                       refuse_params=list(args.sim_refuse_param),
+                                       images_dir=Path(args.log) if args.log else None) as (cfg, fleet):
                 signals_out["fleet"] = fleet
                 res = await session(cfg)
         else:

@@ -11,7 +11,7 @@ from planning.mission import load_mission
 from sitl.faults import check_base_faults, check_fault_vehicles, parse_fault
 from sitl.fleet import ArduPilotFleet, SimFleet, find_arducopter
 
-from ..fleet_launch import build_specs, start_slot_homes
+from ..fleet_launch import build_specs, scene_of, start_slot_homes
 
 
 def _cmd_sitl(args) -> int:
@@ -35,7 +35,8 @@ def _cmd_sitl(args) -> int:
     check_fault_vehicles(faults, args.count or mp.trajectories.n_uavs)
     check_base_faults(faults, args.rtk_base and not args.ardupilot)
     homes = start_slot_homes(mission, args.count, mp=mp)
-    specs = build_specs(homes, base_port=args.base_port, truth_dir=truth_dir)
+    sim_cards = truth_dir if not args.ardupilot else None  # a simulated fleet's cameras write beside the truth
+    specs = build_specs(homes, base_port=args.base_port, truth_dir=truth_dir, images_dir=sim_cards)
     if args.ardupilot:
         binary = find_arducopter(args.ardupilot)
         if binary is None:
@@ -60,7 +61,8 @@ def _cmd_sitl(args) -> int:
         fleet = SimFleet(specs, firmware=args.firmware, ready_delay=args.ready_delay, faults=faults, seed=args.seed,
                          params=list(args.sim_param), gnss=conditions.gnss, wind=conditions.wind,
                          battery_pct=conditions.battery_pct, refuse_params=refusals,
-                         rtk_base_at=(f.lat0, f.lon0, f.alt0) if args.rtk_base else None)
+                         rtk_base_at=(f.lat0, f.lon0, f.alt0) if args.rtk_base else None,
+                         scene=scene_of(mission).write(sim_cards / "scene.json") if sim_cards is not None else None)
     stop = threading.Event()
 
     def on_signal(*_):

@@ -62,6 +62,8 @@ class Photo:
     pitch_asked_deg: float | None      # the gimbal pitch last asked of this vehicle
     confirmed_t: float | None = None   # epoch s its CAMERA_FEEDBACK arrived
     feedback: dict = field(default_factory=dict)
+    fix_type: int = -1                 # the vehicle's GPS_RAW_INT fix at the trigger (3 3-D, 5 RTK float, 6 fixed)
+    h_acc_m: float = float("nan")      # its reported horizontal accuracy then (m; from the fix over MAVLink 1)
 
     @property
     def confirmed(self) -> bool:
@@ -77,6 +79,8 @@ class Photo:
                 "lat": "" if "lat" not in fb else f"{fb['lat'] / 1e7:.8f}",
                 "lon": "" if "lng" not in fb else f"{fb['lng'] / 1e7:.8f}",
                 "alt_rel_m": "" if "alt_rel" not in fb else f"{fb['alt_rel']:.3f}",
+                "alt_msl_m": "" if "alt_msl" not in fb else f"{fb['alt_msl']:.3f}",
+                "fix_type": self.fix_type, "h_acc_m": "" if self.h_acc_m != self.h_acc_m else f"{self.h_acc_m:.3f}",
                 "roll_deg": fb.get("roll", ""), "pitch_deg": fb.get("pitch", ""), "yaw_deg": fb.get("yaw", ""),
                 "gimbal_pitch_asked_deg": "" if self.pitch_asked_deg is None else f"{self.pitch_asked_deg:.2f}",
                 "planned_yaw_deg": f"{s.yaw_deg:.2f}", "planned_pitch_deg": f"{s.pitch_deg:.2f}",
@@ -178,7 +182,8 @@ class CameraRunner:
                     self._spawn(self._send(v, DO_MOUNT_CONTROL, pitch, 0.0, 0.0, 0.0, 0.0, 0.0,
                                            float(MOUNT_MODE_MAVLINK_TARGETING)))
             while i < len(shots) and shots[i].t <= due:
-                photo = Photo(shots[i], v.sysid, v.state.label, time.time(), clock, self._pitch.get(v.sysid))
+                photo = Photo(shots[i], v.sysid, v.state.label, time.time(), clock, self._pitch.get(v.sysid),
+                              fix_type=v.state.fix_type, h_acc_m=v.state.h_acc)
                 self.photos.append(photo)
                 self._pending.setdefault(v.sysid, []).append(photo)
                 self._spawn(self._send(v, DO_DIGICAM_CONTROL, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0))

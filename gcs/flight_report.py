@@ -10,7 +10,9 @@ same digest).  Times are seconds since the mission clock started (wall time), EN
 With the flight's pictures (``photos.csv``, :mod:`gcs.camera`) and its plan, the report adds each
 inspected surface's coverage: planned, and achieved by the confirmed pictures where their vehicles
 said they were and faced; the bands to fly again where the achieved coverage falls below the
-mission's target; and ``coverage_flown.png``, each band unrolled as planned and as flown.
+mission's target; and ``coverage_flown.png``, each band unrolled as planned and as flown.  With
+the pictures' files (a simulated flight's camera cards, or ``photos tag``'s ``images.csv``), a
+contact sheet a surface (:mod:`gcs.contact_sheet`).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import numpy as np
 from planning.capture import band_coverage, band_views, where_short
 
 from .camera import pictures_from_feedback
+from .contact_sheet import write_contact_sheets
 from .ground_truth import read_truth
 from .mission_plan import MissionPlan
 from .plots import (draw_obstacles, draw_obstacles_3d, finish_plan_view, plt, save_figure, uav_colour,
@@ -279,7 +282,8 @@ def _cell(key: str, value, fmt: str = "{:.4g}") -> str:
     return f'<td data-key="{html.escape(key)}" data-value="{raw}">{shown}</td>'
 
 
-def write_html(log: FlightLog, figures: list[Path], out: Path, pictures: list[dict] | None = None) -> Path:
+def write_html(log: FlightLog, figures: list[Path], out: Path, pictures: list[dict] | None = None,
+               sheets: list[tuple[str, Path, int]] | None = None) -> Path:
     s = log.summary
     rows = [("outcome", s.get("outcome")), ("abort_reason", s.get("abort_reason")), ("abort_rule", s.get("abort_rule")),
             ("abort_latency_ms", s.get("abort_latency_ms")), ("min_separation_m", s.get("min_separation_m")),
@@ -315,6 +319,11 @@ def write_html(log: FlightLog, figures: list[Path], out: Path, pictures: list[di
     pic_table = ("<h2>Pictures and coverage (achieved: the confirmed pictures, where their vehicles said they were)</h2>"
                  "<table><tr><th>surface</th><th>planned</th><th>confirmed</th><th>coverage planned</th>"
                  f"<th>coverage achieved</th><th>fly again</th></tr>{pic_rows}</table>") if pictures else ""
+    sheet_html = "".join(f'<h3 data-key="contact_sheet.{html.escape(surf)}" data-value="{n}">{html.escape(surf)}: '
+                         f'{n} picture(s)</h3><img src="{html.escape(p.name)}" alt="contact sheet {html.escape(surf)}">'
+                         for surf, p, n in sheets or [])
+    if sheet_html:
+        sheet_html = "<h2>Contact sheet (the pictures as the cameras took them)</h2>" + sheet_html
     imgs = "\n".join(f'<figure><img src="{html.escape(p.name)}" alt="{html.escape(p.stem)}">'
                      f"<figcaption>{html.escape(p.stem.replace('_', ' '))}</figcaption></figure>" for p in figures)
     note = f"<p class=note>{html.escape(log.plan_note)}</p>" if log.plan_note else ""
@@ -330,6 +339,7 @@ th,td{{border:1px solid #bbb;padding:3px 8px;text-align:left}}img{{max-width:100
 <table><tr><th>point</th><th>planned</th><th>actual</th><th>deviation</th></tr>{''.join(tr_rows)}</table>
 <h2>Vehicles</h2><table>{vehicles}</table>
 {pic_table}
+{sheet_html}
 <h2>Figures</h2>{imgs}
 </body></html>
 """
@@ -351,7 +361,8 @@ def report_flight(folder: Path, out: Path) -> list[Path]:
         flown = write_flown_coverage_plot(log.plan, [p["views"] for p in pictures], out)
         if flown is not None:
             figures.append(flown)
-    return [*figures, write_html(log, figures, out, pictures)]
+    sheets = write_contact_sheets(folder, out)
+    return [*figures, *(p for _, p, _ in sheets), write_html(log, figures, out, pictures, sheets)]
 
 
 def report_rehearsal(folder: Path, out: Path) -> list[Path]:

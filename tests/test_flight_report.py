@@ -30,7 +30,7 @@ class _Page(html.parser.HTMLParser):
         for key in ("src", "href"):
             if a.get(key):
                 self.refs.append(a[key])
-        if tag == "td" and "data-key" in a:
+        if "data-key" in a:
             self.cells[a["data-key"]] = json.loads(a["data-value"]) if a["data-value"] else None
 
 
@@ -190,6 +190,71 @@ def judge_the_pictures_on_truth(log: Path, truth_dir: Path, mp) -> None:
            for j, sc in enumerate(mp.capture.surfaces)])
 
 
+def check_the_cards(log: Path, tmp_path: Path, page, mp) -> None:
+    """The simulated cameras' cards: a file a confirmed picture, each showing the surface it was
+    aimed at (the renderer's view from the truth pose); the report's contact sheet of them; and
+    ``photos tag`` on copies downloaded as from the aircraft, one camera's clock an hour and a bit
+    out and timed to the second only, one file lost: every other file tagged with the position
+    its vehicle reported (CAMERA_FEEDBACK, as in photos.csv), the lost one named, exit 4."""
+    import shutil
+
+    import piexif
+
+    from gcs.photo_tags import read_gps
+
+    n = len(mp.capture.shots)
+    files = sorted(log.glob("camera-*/GOPR*.JPG"))
+    assert len(files) == n, files
+    assert page.cells["contact_sheet.1"] == n and "contact_sheet_1.jpg" in page.refs
+    assert (log / "report" / "contact_sheet_1.jpg").read_bytes()[:3] == b"\xff\xd8\xff"
+    from PIL import Image
+
+    from sitl.render import sky_fraction
+
+    for f in files:  # each picture shows its pier: mostly not sky, and concrete in its middle
+        with Image.open(f) as im:
+            img = np.asarray(im.convert("RGB"))
+        mid = img[:, img.shape[1] // 2 - 5: img.shape[1] // 2 + 5].reshape(-1, 3).astype(int)
+        grey = (mid.max(axis=1) - mid.min(axis=1) < 30).mean()
+        assert sky_fraction(img) < 0.6 and grey > 0.6, (f, sky_fraction(img), grey)
+    cards = tmp_path / "downloaded"
+    for k in (1, 2, 3):
+        shutil.copytree(log / f"camera-{k}", cards / f"sim-{k}")
+    for f in (cards / "sim-2").glob("*.JPG"):  # its clock 1 h 0 min 7 s ahead, whole seconds
+        exif = piexif.load(str(f))
+        t = exif["Exif"][piexif.ExifIFD.DateTimeOriginal].decode()
+        import datetime as dt
+
+        when = dt.datetime.strptime(t, "%Y:%m:%d %H:%M:%S") + dt.timedelta(hours=1, seconds=7)
+        exif["Exif"][piexif.ExifIFD.DateTimeOriginal] = when.strftime("%Y:%m:%d %H:%M:%S").encode()
+        del exif["Exif"][piexif.ExifIFD.SubSecTimeOriginal]
+        piexif.insert(piexif.dump(exif), str(f))
+    lost = cards / "sim-3" / "GOPR0004.JPG"
+    lost.unlink()
+    r = subprocess.run([sys.executable, "-m", "gcs.cli", "photos", "tag", str(log), str(cards)], cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 4, r.stdout + r.stderr
+    assert "vehicle 3 " in r.stdout and "no file for picture 4 of UAV 3" in r.stdout, r.stdout
+    import re
+
+    (offset,) = re.findall(r"vehicle 2 .*camera clock ([+-][\d.]+) s", r.stdout)
+    assert abs(float(offset) - 3607.0) <= 1.0, r.stdout   # whole seconds: the offset to within one
+    with open(log / "photos.csv", newline="") as fh:
+        rows = {(int(r["vehicle"]), int(r["img_idx"])): r for r in csv.DictReader(fh) if r["img_idx"]}
+    tagged = 0
+    for k in (1, 2, 3):
+        for f in sorted((cards / f"sim-{k}").glob("*.JPG")):
+            row = rows[(k, int(f.stem[4:]))]   # GOPRnnnn: the camera's own count, the feedback's img_idx
+            lat, lon, alt = read_gps(f)
+            assert abs(lat - float(row["lat"])) < 1e-7 and abs(lon - float(row["lon"])) < 1e-7, (f, lat, lon, row)
+            assert alt == pytest.approx(float(row["alt_msl_m"]), abs=0.002)
+            assert json.loads(piexif.load(str(f))["Exif"][piexif.ExifIFD.UserComment][8:])["picture"] == int(row["number"])
+            tagged += 1
+    assert tagged == n - 1
+    with open(log / "images.csv", newline="") as fh:
+        assert len(list(csv.DictReader(fh))) == n - 1
+
+
 @pytest.mark.slow
 def test_report_of_the_main_job(tmp_path, planned):
     log = tmp_path / "rotation-flight"
@@ -235,6 +300,7 @@ def test_report_of_the_main_job(tmp_path, planned):
     assert page.cells["pictures.1.fly_again"] is None
     assert (log / "report" / "coverage_flown.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "coverage_flown.png" in page.refs
+    check_the_cards(log, tmp_path, page, planned("bridge-rotation"))
     # the same log with two thirds of the pictures unconfirmed: short of the target, and the report
     # says where to fly again
     import shutil

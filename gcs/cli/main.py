@@ -1,4 +1,4 @@
-"""``formation-gcs`` command line: plan, sitl, run, tui, rehearse, report, logs, site, keys.
+"""``formation-gcs`` command line: plan, sitl, run, tui, rehearse, report, photos, logs, site, keys.
 
 Exit codes (:mod:`gcs.exit_codes`, listed in the help).
 """
@@ -14,7 +14,7 @@ from sitl.faults import FaultSpecError
 from ..corrections import CorrectionsError
 from ..fleet_link import ConnectionOpenError
 from ..plan_bundle import PlanBundleError
-from . import keys, logs, plan, rehearse, report, run, site, sitl, tui
+from . import keys, logs, photos, plan, rehearse, report, run, site, sitl, tui
 from ..exit_codes import EXIT_BAD_INPUT, EXIT_SIGINT, exit_codes_text
 from .common import BadInput
 
@@ -34,7 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--version", action="version", version=f"formation-gcs {_version()}")
     sub = ap.add_subparsers(dest="command", required=True)
-    for mod in (plan, sitl, run, tui, rehearse, report, logs, site, keys):
+    for mod in (plan, sitl, run, tui, rehearse, report, photos, logs, site, keys):
         mod.register(sub)
     return ap
 

@@ -27,7 +27,7 @@ from planning.return_proof import choose_return  # noqa: E402
 from planning.trajectory import build_trajectories  # noqa: E402
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
-SHIPPED = ["bridge-alignment", "bridge-rotation", "bridge-shrink", "bridge-two-gaps", "bridge-three-gaps"]
+SHIPPED = ["bridge-alignment", "bridge-rotation", "bridge-shrink", "bridge-two-gaps", "bridge-three-gaps", "bridge-deck"]
 
 
 def main() -> None:

@@ -96,21 +96,24 @@ def judge_completed(flight, mp, t_tol: float = 1.5) -> None:
     assert min_separation(pos) >= 2 * m.constraints.r_q
     assert obstacle_intrusions(pos, m.site(), m.constraints.r_q) == []
     # t1..t4 on the mission clock within t_tol of plan, for every transition
-    assert len(flight.summary["transitions"]) == len(mp.trajectories.transitions) >= 1
+    assert len(flight.summary["transitions"]) == len(mp.trajectories.transitions) == len(m.reconfiguration.gaps)
     for tr in flight.summary["transitions"]:
         assert set(tr["actual"]) == {"t1", "t2", "t3", "t4"}
         for k, planned in tr["planned"].items():
             assert abs(tr["actual"][k] - planned) <= t_tol, (tr["shape"], k, planned, tr["actual"][k])
     s = flight.summary
-    # every shipped mission passes under the deck: each vehicle held FS_GCS_ENABLE 7 through the
-    # proof's brake windows and holds the mission's value (RTL) again at the end
+    # a mission that passes under the deck (every shipped one but the deck's own, which stays
+    # beside it): each vehicle held FS_GCS_ENABLE 7 through the proof's brake windows and holds
+    # the mission's value (RTL) again at the end; one that never does swaps nothing
     over = s["overhead_failsafe"]
-    assert over["windows_s"] and len(over["held"]) == len(flight.truth)
-    assert set(over["held"].values()) == {m.execution.fs_gcs_enable}, over
-    assert over["windows_s"] == [[round(a, 2), round(b, 2)] for a, b in flight.executor.return_proof.brake_windows]
+    windows = flight.executor.return_proof.brake_windows
+    assert over["windows_s"] == [[round(a, 2), round(b, 2)] for a, b in windows]
+    assert bool(windows) == (m.name != "bridge-deck"), windows
     for n in range(1, len(flight.truth) + 1):
         held = [e["held"] for e in flight.events_of("gcs_failsafe") if e["sysid"] == n]
-        assert held[:2] == [7, m.execution.fs_gcs_enable], (n, held)
+        assert held[:2] == ([7, m.execution.fs_gcs_enable] if windows else []), (n, held)
+    if windows:
+        assert len(over["held"]) == len(flight.truth) and set(over["held"].values()) == {m.execution.fs_gcs_enable}
     assert s["min_separation_m"] >= 2 * m.constraints.r_q
     assert s["max_pair_distance_m"] <= m.constraints.d_com
     assert s["max_tracking_error_m"] < m.execution.tracking_abort

@@ -119,8 +119,9 @@ def test_the_shipped_plans_pictures_keep_the_standoff_the_interval_and_the_turn_
         assert insp.gimbal_pitch_deg[0] <= s.pitch_deg <= insp.gimbal_pitch_deg[1]
         assert s.gsd_mm <= insp.gsd_max_mm
         gi = next(g for w, g, t in m.inspect_targets() if t.surface == s.surface)
-        a, b = windows[gi]
-        assert a - 1e-9 <= s.t <= b + 1e-9
+        if gi is not None:  # a gap's surface: while the formation passes the gap (top-level ones: anywhere)
+            a, b = windows[gi]
+            assert a - 1e-9 <= s.t <= b + 1e-9
 
 
 def test_the_main_jobs_pictures_cover_the_north_face_of_pier_1(planned):

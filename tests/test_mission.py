@@ -36,7 +36,11 @@ def test_shipped_missions_load(name):
     assert kinds["2"] == "pole" and kinds["4"] == "light_pole" and kinds["9"] == "tree"
     assert kinds["8"] == kinds["10"] == "power_pole"
     assert m.constraints.z_min == 7 and m.constraints.z_max == 15
-    assert m.offsets.tolist() == [[0, 2, 0], [-2, -1, 0], [2, -1, 0]]
+    if name == "bridge-deck":  # two cameras stacked beside the piers, the third out of the way
+        assert m.offsets.tolist() == [[2, -1.5, -1.5], [2, 1.5, 1.5], [-4, 0, 0]] and not m.reconfiguration.gaps
+        assert [t.surface for t in m.inspect] == ["1", "3", "5", "6"]
+    else:
+        assert m.offsets.tolist() == [[0, 2, 0], [-2, -1, 0], [2, -1, 0]]
 
 
 def test_geodetic_enu_round_trip_and_scale():

@@ -167,7 +167,7 @@ def test_three_vehicles_on_system_id_1_are_one_fleet_of_three(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["bridge-alignment", "bridge-rotation", "bridge-shrink", "bridge-two-gaps",
-                                  "bridge-three-gaps"])
+                                  "bridge-three-gaps", "bridge-deck"])
 async def test_a_solo_fleet_flies_every_shipped_mission_with_only_mavlink1_on_its_wire(name, planned, tmp_path):
     """Three simulated Solos (OpenSolo 4: ArduCopter 4.0, the old parameter names, all system id
     1, MAVLink 1, answering MAVLink 2 in MAVLink 2 as ArduPilot does) fly each shipped mission to
@@ -208,7 +208,8 @@ async def test_a_solo_fleet_flies_every_shipped_mission_with_only_mavlink1_on_it
     # judged on the true pose it was taken from, coverage within 5 points of the plan's
     judge_the_pictures_on_truth(tmp_path / "log", tmp_path / "truth", mp)
     kinds = {e["kind"] for e in flight.events}
-    assert {"preflight", "phase", "command", "mission_start", "transition", "complete", "down"} <= kinds
+    assert {"preflight", "phase", "command", "mission_start", "complete", "down"} <= kinds
+    assert ("transition" in kinds) == bool(mp.trajectories.transitions)  # the deck's has none
     if name == "bridge-three-gaps":
         # three gaps, all three shapes, turns and a return west (this is its one complete flight)
         assert [t["gap"] for t in s["transitions"]] == ["4-5", "9-8", "2-1"]

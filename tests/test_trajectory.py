@@ -23,7 +23,7 @@ def test_offsets_follow_the_t1_t4_schedule(planned, name):
     mp = planned(name)
     tr = mp.trajectories
     nominal = mp.mission.offsets
-    assert tr.transitions and len(tr.transitions) == len(mp.mission.reconfiguration.gaps)
+    assert len(tr.transitions) == len(mp.mission.reconfiguration.gaps)  # none on the deck: held all the way
     outside = np.ones(tr.t.size, dtype=bool)
     for x in tr.transitions:
         outside &= (tr.t < x.t1) | (tr.t > x.t4)

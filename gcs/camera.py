@@ -43,6 +43,7 @@ DO_DIGICAM_CONTROL = 203
 MOUNT_MODE_MAVLINK_TARGETING = 2
 POINT_LEAD_S = 1.0     # plan s: the gimbal is pitched this long before a picture that needs a new pitch
 PITCH_STEP_DEG = 0.5   # deg: a smaller change of pitch is not sent
+GIMBAL_FRESH_S = 1.5  # s: a gimbal report older than this at a picture's confirmation is not its pitch
 CONFIRM_S = 2.0        # s: a picture not confirmed by CAMERA_FEEDBACK this long after its trigger is missing
 TRIGGER_LEAD_S = 0.05  # s: a picture is triggered this early: half a 20 Hz tick (the nearest tick, not the
                        # next) and about as much again from a tick's clock to the shutter.  Without it the
@@ -64,6 +65,7 @@ class Photo:
     feedback: dict = field(default_factory=dict)
     fix_type: int = -1                 # the vehicle's GPS_RAW_INT fix at the trigger (3 3-D, 5 RTK float, 6 fixed)
     h_acc_m: float = float("nan")      # its reported horizontal accuracy then (m; from the fix over MAVLink 1)
+    gimbal_reported_deg: float | None = None  # the gimbal's reported pitch at the confirmation (None: no report)
 
     @property
     def confirmed(self) -> bool:
@@ -83,6 +85,7 @@ class Photo:
                 "fix_type": self.fix_type, "h_acc_m": "" if self.h_acc_m != self.h_acc_m else f"{self.h_acc_m:.3f}",
                 "roll_deg": fb.get("roll", ""), "pitch_deg": fb.get("pitch", ""), "yaw_deg": fb.get("yaw", ""),
                 "gimbal_pitch_asked_deg": "" if self.pitch_asked_deg is None else f"{self.pitch_asked_deg:.2f}",
+                "gimbal_pitch_reported_deg": "" if self.gimbal_reported_deg is None else f"{self.gimbal_reported_deg:.2f}",
                 "planned_yaw_deg": f"{s.yaw_deg:.2f}", "planned_pitch_deg": f"{s.pitch_deg:.2f}",
                 "planned_standoff_m": f"{s.standoff_m:.3f}", "planned_gsd_mm": f"{s.gsd_mm:.3f}",
                 "planned_incidence_deg": f"{s.incidence_deg:.2f}",
@@ -150,9 +153,11 @@ class CameraRunner:
         async with v.receive_direct("CAMERA_FEEDBACK") as queue:
             while True:
                 fb = await queue.get()
-                self._confirm(v.sysid, fb, time.time())
+                st = v.state
+                fresh = time.monotonic() - st.last_gimbal <= GIMBAL_FRESH_S
+                self._confirm(v.sysid, fb, time.time(), st.gimbal_pitch_deg if fresh else None)
 
-    def _confirm(self, sysid: int, fb: dict, now: float) -> None:
+    def _confirm(self, sysid: int, fb: dict, now: float, gimbal_deg: float | None = None) -> None:
         waiting = self._pending.get(sysid, [])
         while waiting and now - waiting[0].triggered_t > CONFIRM_S:
             waiting.pop(0)  # too late to be this one's: missing
@@ -160,7 +165,7 @@ class CameraRunner:
             self.unplanned[sysid] = self.unplanned.get(sysid, 0) + 1
             return
         photo = waiting.pop(0)
-        photo.confirmed_t, photo.feedback = now, dict(fb)
+        photo.confirmed_t, photo.feedback, photo.gimbal_reported_deg = now, dict(fb), gimbal_deg
 
     def on_clock(self, clock: float, vehicles: list[VehicleLink], rate: float = 1.0) -> None:
         """Pitch ahead of time and trigger every picture whose planned time the clock reached,
@@ -268,7 +273,14 @@ class CameraRunner:
                 "confirmed": sum(p.confirmed for p in self.photos),
                 "missing": sum(not p.confirmed for p in self.photos), "stopped": self.stopped,
                 "unplanned_feedback": {str(k): n for k, n in self.unplanned.items()},
-                "send_failures": self.send_failures, "surfaces": self.per_surface()}
+                "send_failures": self.send_failures, "surfaces": self.per_surface(), "gimbal": self.gimbal_summary()}
+
+    def gimbal_summary(self) -> dict:
+        """How the gimbals' reported pitch agreed with the pitch asked, over the confirmed pictures
+        with a report: how many had one, and the worst difference (deg; None without any)."""
+        diffs = [abs(p.gimbal_reported_deg - p.pitch_asked_deg) for p in self.photos
+                 if p.gimbal_reported_deg is not None and p.pitch_asked_deg is not None]
+        return {"reported": len(diffs), "worst_error_deg": round(max(diffs), 2) if diffs else None}
 
     async def write(self, folder: Path) -> None:
         """``photos.csv`` (a row a triggered picture) and ``photos.geojson`` (a point a confirmed

@@ -53,6 +53,7 @@ from mavsdk.plugins.mavlink_direct import MavlinkMessage
 from mavsdk.plugins.rtk import RtcmData
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw
+from pymavlink.quaternion import Quaternion
 
 from planning.frames import LocalFrame
 
@@ -99,6 +100,8 @@ DRAIN_S = 3.0      # s a closing link waits for MAVSDK calls under way (its comm
 DESTROY_S = 3.0    # s a closing link waits for Mavsdk.destroy()
 CALL_S = 3.0       # s any MAVSDK call of the link's own may take
 RTCM_SEND_S = 1.0  # s one send_rtcm_data may take (it only queues GPS_RTCM_DATA; a late frame is stale anyway)
+GIMBAL_REPORT_HZ = 2.0  # the gimbal's attitude asked at this rate (MOUNT_STATUS / GIMBAL_DEVICE_ATTITUDE_STATUS)
+
 # GPS_RAW_INT fix_type -> the names MAVSDK's FixType uses (the rest of the GCS keys on them)
 FIX_NAMES = {0: "NO_GPS", 1: "NO_FIX", 2: "FIX_2D", 3: "FIX_3D", 4: "FIX_DGPS", 5: "RTK_FLOAT", 6: "RTK_FIXED"}
 # What a fix type says of a receiver's 1-sigma horizontal accuracy (m) where the vehicle does not
@@ -239,6 +242,9 @@ class VehicleState:
     v_acc: float = math.nan            # m
     ekf_pos_var: float = math.nan      # EKF_STATUS_REPORT pos_horiz_variance (test ratio, 1 = at the gate)
     last_gps: float = -math.inf        # when GPS_RAW_INT last arrived
+    gimbal_pitch_deg: float = math.nan  # the gimbal's reported pitch (deg, up positive): MOUNT_STATUS or
+                                        # GIMBAL_DEVICE_ATTITUDE_STATUS, whichever the firmware sends
+    last_gimbal: float = -math.inf     # when it was last reported (monotonic s)
     fence_breached: bool | None = None  # FENCE_STATUS breach_status (None: no FENCE_STATUS heard)
     fence_breach_count: int = 0        # FENCE_STATUS breach_count since boot
     satellites: int = 0
@@ -422,6 +428,21 @@ class VehicleLink:
             except (ValueError, TypeError):
                 return
 
+        def on_mount_status(msg):  # 3.x and OpenSolo 4.0: pointing_a is the pitch, centidegrees
+            try:
+                s.gimbal_pitch_deg = float(json.loads(msg.fields_json)["pointing_a"]) / 100.0
+                s.last_gimbal = time.monotonic()
+            except (ValueError, TypeError, KeyError):
+                return
+
+        def on_gimbal_attitude(msg):  # 4.3+: the gimbal device's attitude as a quaternion (w, x, y, z)
+            try:
+                q = json.loads(msg.fields_json)["q"]
+                s.gimbal_pitch_deg = math.degrees(Quaternion([float(x) for x in q]).euler[1])
+                s.last_gimbal = time.monotonic()
+            except (ValueError, TypeError, KeyError, IndexError):
+                return
+
         def on_health(h):
             s.health = {"global_position": h.is_global_position_ok, "home_position": h.is_home_position_ok,
                         "local_position": h.is_local_position_ok, "armable": h.is_armable}
@@ -463,6 +484,9 @@ class VehicleLink:
                 ("gps_raw", lambda: self.direct.subscribe_message("GPS_RAW_INT"), on_gps_raw),
                 ("ekf_status", lambda: self.direct.subscribe_message("EKF_STATUS_REPORT"), on_ekf),
                 ("fence_status", lambda: self.direct.subscribe_message("FENCE_STATUS"), on_fence),
+                ("mount_status", lambda: self.direct.subscribe_message("MOUNT_STATUS"), on_mount_status),
+                ("gimbal_attitude", lambda: self.direct.subscribe_message("GIMBAL_DEVICE_ATTITUDE_STATUS"),
+                 on_gimbal_attitude),
                 ("health", t.subscribe_health, on_health),
                 ("home", t.subscribe_home, on_home),
                 ("status_text", t.subscribe_status_text, on_statustext),
@@ -499,14 +523,17 @@ class VehicleLink:
             except (asyncio.TimeoutError, Exception) as exc:  # noqa: PERF203 - per stream, logged
                 ok = False
                 log.info("%s: rate request %s failed: %s", self.state.label, fn.__name__, exc)
-        # EKF_STATUS_REPORT has no MAVSDK stream of its own: MAV_CMD_SET_MESSAGE_INTERVAL, sent as is
-        cmd = {"target_system": self.sysid, "target_component": 1, "command": 511, "confirmation": 0,
-               "param1": 193, "param2": 1e6 / r.gps, "param3": 0, "param4": 0, "param5": 0, "param6": 0, "param7": 0}
-        try:
-            await with_timeout(self.direct.send_message(MavlinkMessage(
-                "COMMAND_LONG", self.fleet.config.gcs_sysid, 190, self.sysid, 1, json.dumps(cmd))), 3.0)
-        except (asyncio.TimeoutError, Exception) as exc:  # noqa: BLE001 - the EKF figure is then just absent
-            log.info("%s: EKF_STATUS_REPORT interval request failed: %s", self.state.label, exc)
+        # EKF_STATUS_REPORT and the gimbal's attitude have no MAVSDK stream of their own:
+        # MAV_CMD_SET_MESSAGE_INTERVAL, sent as is (MOUNT_STATUS for 3.x and OpenSolo 4.0,
+        # GIMBAL_DEVICE_ATTITUDE_STATUS for 4.3+; a firmware without one denies it)
+        for msg_id, hz in ((193, r.gps), (158, GIMBAL_REPORT_HZ), (285, GIMBAL_REPORT_HZ)):
+            cmd = {"target_system": self.sysid, "target_component": 1, "command": 511, "confirmation": 0,
+                   "param1": msg_id, "param2": 1e6 / hz, "param3": 0, "param4": 0, "param5": 0, "param6": 0, "param7": 0}
+            try:
+                await with_timeout(self.direct.send_message(MavlinkMessage(
+                    "COMMAND_LONG", self.fleet.config.gcs_sysid, 190, self.sysid, 1, json.dumps(cmd))), 3.0)
+            except (asyncio.TimeoutError, Exception) as exc:  # noqa: BLE001 - the figure is then just absent
+                log.info("%s: message %d interval request failed: %s", self.state.label, msg_id, exc)
         self.state.rate_requests += 1
         self.fleet.event("rates_requested", sysid=self.sysid, ok=ok)
         return ok

@@ -241,11 +241,52 @@ async def camera_items(v: VehicleLink, mp: MissionPlan) -> list[CheckItem]:
                f"{name} 0: no gimbal" + (f", and its pictures look down to {lowest:.0f} deg" if pitched
                                          else " (its pictures are all level)"))
         items.append(CheckItem("gimbal", ok, why, v.sysid, v.state.label))
+        if kind > 0:
+            items.append(await gimbal_answer_item(v, shots[0].pitch_deg))
     except RuntimeError:
         items.append(CheckItem("gimbal", not pitched, "no mount parameter readable (MNT1_TYPE, MNT_TYPE)"
                                + (f", and its pictures look down to {lowest:.0f} deg" if pitched else ""),
                                v.sysid, v.state.label))
     return items
+
+
+GIMBAL_TEST_PITCH_DEG = -30.0  # deg: preflight points each gimbal here and reads its report back
+GIMBAL_ANSWER_S = 4.0          # s it may take to report the test pitch
+GIMBAL_TOLERANCE_DEG = 3.0     # deg: a reported pitch this close to the asked one is there
+
+
+async def gimbal_answer_item(v: VehicleLink, first_pitch_deg: float) -> CheckItem:
+    """Point the gimbal at :data:`GIMBAL_TEST_PITCH_DEG` (MAV_CMD_DO_MOUNT_CONTROL, as in flight)
+    and read its reported pitch back (MOUNT_STATUS on 3.x / OpenSolo 4.0, GIMBAL_DEVICE_ATTITUDE_STATUS
+    on 4.3+); then point it at its first picture's pitch.  Refused when it reports and does not get
+    there (a stuck or unpowered gimbal); passed with a note when the firmware reports nothing
+    (the pitch cannot be confirmed, in flight either)."""
+    from .camera import DO_MOUNT_CONTROL, MOUNT_MODE_MAVLINK_TARGETING
+
+    st = v.state
+    asked = GIMBAL_TEST_PITCH_DEG
+    try:
+        await with_timeout(v.command_long(DO_MOUNT_CONTROL, asked, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                          float(MOUNT_MODE_MAVLINK_TARGETING)), 3.0)
+        sent = time.monotonic()
+        deadline = sent + GIMBAL_ANSWER_S
+        while time.monotonic() < deadline:
+            if st.last_gimbal > sent and abs(st.gimbal_pitch_deg - asked) <= GIMBAL_TOLERANCE_DEG:
+                break
+            await asyncio.sleep(0.1)
+        await with_timeout(v.command_long(DO_MOUNT_CONTROL, first_pitch_deg, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                          float(MOUNT_MODE_MAVLINK_TARGETING)), 3.0)
+    except Exception as exc:  # noqa: BLE001 - said in the item
+        return CheckItem("gimbal answers", False, f"DO_MOUNT_CONTROL could not be sent ({exc or type(exc).__name__})",
+                         v.sysid, st.label)
+    if st.last_gimbal <= sent:
+        return CheckItem("gimbal answers", True, f"asked {asked:.0f} deg; its pitch is not reported (neither "
+                         "MOUNT_STATUS nor GIMBAL_DEVICE_ATTITUDE_STATUS): pointing cannot be confirmed",
+                         v.sysid, st.label)
+    got = st.gimbal_pitch_deg
+    ok = abs(got - asked) <= GIMBAL_TOLERANCE_DEG
+    return CheckItem("gimbal answers", ok, f"asked {asked:.0f} deg, reports {got:.1f} deg"
+                     + ("" if ok else f" after {GIMBAL_ANSWER_S:.0f} s: it does not point where asked"), v.sysid, st.label)
 
 
 async def brake_hover_item(v: VehicleLink, mp: MissionPlan, proof: ReturnProof) -> CheckItem:

@@ -29,7 +29,8 @@ STREAM_GROUPS = {
 STREAM_GROUPS[0] = tuple(sorted({m for g in STREAM_GROUPS.values() for m in g}))
 TELEMETRY = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in (
     "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "ATTITUDE", "VFR_HUD", "SYS_STATUS", "BATTERY_STATUS",
-    "GPS_RAW_INT", "HOME_POSITION", "GPS_GLOBAL_ORIGIN", "EXTENDED_SYS_STATE", "SYSTEM_TIME", "EKF_STATUS_REPORT")}
+    "GPS_RAW_INT", "HOME_POSITION", "GPS_GLOBAL_ORIGIN", "EXTENDED_SYS_STATE", "SYSTEM_TIME", "EKF_STATUS_REPORT",
+    "MOUNT_STATUS", "GIMBAL_DEVICE_ATTITUDE_STATUS")}
 TELEMETRY_BY_ID = {v: k for k, v in TELEMETRY.items()}
 
 
@@ -66,6 +67,9 @@ class Telemetry:
 
     def _send_telemetry(self, name: str) -> None:
         M = mavlink
+        if name in ("MOUNT_STATUS", "GIMBAL_DEVICE_ATTITUDE_STATUS"):
+            self._gimbal_report(name)  # sitl.camera
+            return
         ms = int(self.now() * 1000) & 0xFFFFFFFF
         est_p, est_v = self.estimate()
         lat, lon = ne_to_geo(self.home, est_p[0], est_p[1])

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import subprocess
 import sys
 
@@ -74,6 +75,14 @@ def test_alignment_mission_flies_on_real_arducopter_sitl(tmp_path):
     assert len(rows) == photos["planned"] and len({(r["vehicle"], r["img_idx"]) for r in rows}) == len(rows)
     worst = max(abs((float(r["yaw_deg"]) - float(r["planned_yaw_deg"]) + 180.0) % 360.0 - 180.0) for r in rows)
     assert worst <= 5.0, worst  # 1.8 deg on 2026-12-23 (0.25 s lead); 15.3 deg without it
+    # the gimbal: preflight pointed each at -30 deg and the firmware reported it there
+    # (GIMBAL_DEVICE_ATTITUDE_STATUS, asked by SET_MESSAGE_INTERVAL); at every picture it
+    # reported the pitch asked
+    for sysid in (1, 2, 3):
+        g = items[(sysid, "gimbal answers")]
+        assert g["ok"] and abs(float(re.search(r"reports (-?[\d.]+) deg", g["reason"])[1]) + 30.0) <= 3.0, g
+    assert photos["gimbal"]["reported"] == photos["confirmed"] and photos["gimbal"]["worst_error_deg"] <= 2.0, photos
+    assert all(r["gimbal_pitch_reported_deg"] != "" for r in rows)
 
 
 SHIPPED = ["bridge-alignment", "bridge-rotation", "bridge-shrink", "bridge-two-gaps", "bridge-three-gaps"]
@@ -153,6 +162,12 @@ def test_solo_shaped_sitl_fleet_all_system_id_1_on_mavlink1_flies_the_alignment_
                for k in links), links
     assert summary["vehicles"] == {"1": "landed, disarmed", "2": "landed, disarmed", "3": "landed, disarmed"}
     assert_only_mavlink1_to_the_vehicles(log, 3)
+    # 4.7 reports its gimbal only in GIMBAL_DEVICE_ATTITUDE_STATUS, whose id (285) MAVLink 1 cannot
+    # carry: preflight says the pointing cannot be confirmed, and passes (the pictures still are)
+    events = [json.loads(x) for x in (log / "events.jsonl").read_text().splitlines()]
+    notes = [e for e in events if e["kind"] == "preflight_item" and e["name"] == "gimbal answers"]
+    assert len(notes) == 3 and all(e["ok"] and "pitch is not reported" in e["reason"] for e in notes), notes
+    assert summary["photos"]["confirmed"] == summary["photos"]["planned"] and summary["photos"]["gimbal"]["reported"] == 0
 
 
 @pytest.mark.slow

@@ -7,6 +7,7 @@ import csv
 import html.parser
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -150,6 +151,14 @@ def judge_the_pictures_on_truth(log: Path, truth_dir: Path, mp) -> None:
     done = [e for e in events if e["kind"] == "pictures_done"]
     assert sorted(e["surface"] for e in done) == sorted(summary["surfaces"]), done
     assert all(e["confirmed"] == e["planned"] and e["coverage_achieved"] is not None for e in done), done
+    # every gimbal answered preflight's test pitch, and reported its pitch at every picture: the
+    # asked one (MOUNT_STATUS on a Solo, GIMBAL_DEVICE_ATTITUDE_STATUS on 4.x)
+    answers = [e for e in events if e["kind"] == "preflight_item" and e["name"] == "gimbal answers"]
+    assert len(answers) == len({s.uav for s in mp.capture.shots}), answers
+    assert all(e["ok"] and abs(float(re.search(r"reports (-?[\d.]+) deg", e["reason"])[1]) + 30.0) <= 3.0
+               for e in answers), answers
+    assert summary["gimbal"]["reported"] == len(planned) and summary["gimbal"]["worst_error_deg"] <= 2.0, summary
+    assert all(p["gimbal_pitch_reported_deg"] != "" for p in photos)
     worst = {"standoff": (math.inf, -math.inf), "gsd": 0.0, "yaw": 0.0, "pitch": 0.0}
     for k in (1, 2, 3):
         shots = mp.capture.for_uav(k)
@@ -235,8 +244,6 @@ def check_the_cards(log: Path, tmp_path: Path, page, mp) -> None:
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 4, r.stdout + r.stderr
     assert "vehicle 3 " in r.stdout and "no file for picture 4 of UAV 3" in r.stdout, r.stdout
-    import re
-
     (offset,) = re.findall(r"vehicle 2 .*camera clock ([+-][\d.]+) s", r.stdout)
     assert abs(float(offset) - 3607.0) <= 1.0, r.stdout   # whole seconds: the offset to within one
     with open(log / "photos.csv", newline="") as fh:

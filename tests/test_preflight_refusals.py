@@ -32,6 +32,12 @@ CASES = {
         "preflight NO: sim-1 (sysid 1): camera - CAM1_TYPE 0: no camera configured, and the plan has 7 pictures for it",
         "preflight NO: sim-2 (sysid 2): camera - CAM1_TYPE 0: no camera configured, and the plan has 4 pictures for it",
         "preflight NO: sim-3 (sysid 3): camera - CAM1_TYPE 0: no camera configured, and the plan has 7 pictures for it"]),
+    # a gimbal that does not go where it is asked (here its pitch range stops it at -10 deg, as
+    # ArduPilot clamps a DO_MOUNT_CONTROL to MNT1_PITCH_MIN): preflight points it at -30 and reads
+    # its reported pitch (GIMBAL_DEVICE_ATTITUDE_STATUS) back
+    "gimbal does not point": (["--sim-param", "MNT1_PITCH_MIN=-10"], [
+        f"preflight NO: sim-{n} (sysid {n}): gimbal answers - asked -30 deg, reports -10.0 deg after 4 s: it does "
+        "not point where asked" for n in (1, 2, 3)]),
     # the plan's proof assumed WPNAV_ACCEL 2.5 m/s^2; vehicles that brake at 0.5 run on into each
     # other on a failsafe return: preflight proves the return again with their own and refuses it
     "return not proven with the vehicles' own braking": (["--sim-param", "WPNAV_ACCEL=50"], [

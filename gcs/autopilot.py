@@ -11,6 +11,11 @@ asks the questions.
 * **Fence**: the mission protocol (fence type, MAVLink 2 only: MISSION_COUNT's ``mission_type``
   is an extension field) from ArduCopter 4.0; FENCE_POINT + FENCE_TOTAL before 4.7 (4.7 compiles
   it out).  Over a MAVLink 1 link only FENCE_POINT can carry a polygon.
+* **Gimbal report frame**: ArduPilot's servo mount (MNT1_TYPE 1) has no feedback and reports
+  the servo angles it demands, relative to the vehicle's body (AP_Mount_Servo::
+  get_attitude_quaternion), in GIMBAL_DEVICE_ATTITUDE_STATUS; a stabilised level camera then
+  reports minus the vehicle's pitch.  Gimbals that measure themselves (the Solo gimbal's
+  MOUNT_STATUS, MAVLink gimbals) report the earth-frame pitch.
 * **Capabilities** (MAV_PROTOCOL_CAPABILITY bits; ArduPilot sets MAVLINK2 per link, from the
   port's protocol): the flight needs SET_POSITION_TARGET_LOCAL_NED (its GUIDED setpoints).
 """
@@ -31,6 +36,13 @@ MISSION_FENCE_FROM = (4, 0)    # ArduCopter takes the fence through the mission 
 FENCE_POINT_FROM = (3, 4)      # ... and through FENCE_POINT + FENCE_TOTAL from 3.4
 FENCE_POINT_UNTIL = (4, 7)     # ... until 4.7, which compiles FENCE_POINT out
 NEW_PARAM_NAMES_FROM = (4, 7)  # MAV_GCS_SYSID & co.
+BODY_FRAME_MOUNTS = {("MNT1_TYPE", 1)}  # (parameter, value): mounts that report their pitch relative to the body
+
+
+def gimbal_reports_body_frame(param: str, mount_type: float) -> bool:
+    """True when a mount of this type reports its pitch relative to the vehicle's body (add the
+    vehicle's pitch for the camera's pitch above the horizon)."""
+    return (param, int(mount_type)) in BODY_FRAME_MOUNTS
 
 
 @dataclass(frozen=True)

@@ -245,6 +245,8 @@ class VehicleState:
     gimbal_pitch_deg: float = math.nan  # the gimbal's reported pitch (deg, up positive): MOUNT_STATUS or
                                         # GIMBAL_DEVICE_ATTITUDE_STATUS, whichever the firmware sends
     last_gimbal: float = -math.inf     # when it was last reported (monotonic s)
+    gimbal_body_frame: bool = False    # its mount reports relative to the body (gcs.autopilot): the
+                                       # vehicle's pitch is added to make gimbal_pitch_deg the horizon's
     fence_breached: bool | None = None  # FENCE_STATUS breach_status (None: no FENCE_STATUS heard)
     fence_breach_count: int = 0        # FENCE_STATUS breach_count since boot
     satellites: int = 0
@@ -438,8 +440,10 @@ class VehicleLink:
         def on_gimbal_attitude(msg):  # 4.3+: the gimbal device's attitude as a quaternion (w, x, y, z)
             try:
                 q = json.loads(msg.fields_json)["q"]
-                s.gimbal_pitch_deg = math.degrees(Quaternion([float(x) for x in q]).euler[1])
-                s.last_gimbal = time.monotonic()
+                pitch = math.degrees(Quaternion([float(x) for x in q]).euler[1])
+                if s.gimbal_body_frame and math.isfinite(s.pitch_deg):
+                    pitch += s.pitch_deg
+                s.gimbal_pitch_deg, s.last_gimbal = pitch, time.monotonic()
             except (ValueError, TypeError, KeyError, IndexError):
                 return
 

@@ -25,6 +25,7 @@ from planning.positioning import fix_label
 from planning.return_proof import ReturnParams, ReturnProof, choose_return
 
 from . import fence_point
+from .autopilot import gimbal_reports_body_frame
 from .autopilot import Autopilot
 from .brake_hover import hover_end, stacking
 from .camera import PITCH_STEP_DEG
@@ -236,6 +237,7 @@ async def camera_items(v: VehicleLink, mp: MissionPlan) -> list[CheckItem]:
     pitched = lowest < -PITCH_STEP_DEG
     try:
         name, kind = await v.get_param("mount_type")
+        v.state.gimbal_body_frame = gimbal_reports_body_frame(name, kind)
         ok = kind > 0 or not pitched
         why = (f"{name} {kind:g}" if kind > 0 else
                f"{name} 0: no gimbal" + (f", and its pictures look down to {lowest:.0f} deg" if pitched

@@ -87,14 +87,18 @@ class CameraGimbal:
         """The gimbal's attitude, as the firmware reports it when asked: MOUNT_STATUS (pitch in
         centidegrees) on OpenSolo 4.0 and 3.x; GIMBAL_DEVICE_ATTITUDE_STATUS (a quaternion, yaw
         in the vehicle's frame) on 4.3 and later, which a MAVLink 1 link cannot carry (its id is
-        above 255).  Nothing without a mount configured, or from the other generation's message."""
+        above 255); from a servo mount (MNT1_TYPE 1) the servo's angle relative to the body, as
+        AP_Mount_Servo reports it.  Nothing without a mount configured, or from the other generation's message."""
         if not self._mount_type():
             return
         M = mavlink
         if name == "MOUNT_STATUS" and self.firmware == "solo":
             self.mav.mount_status_send(0, 0, int(round(self.gimbal_pitch * 100)), 0, 0, M.MAV_MOUNT_MODE_MAVLINK_TARGETING)
         elif name == "GIMBAL_DEVICE_ATTITUDE_STATUS" and self.firmware != "solo" and not self.wire_v1:
-            half = math.radians(self.gimbal_pitch) / 2       # roll 0, yaw 0 (vehicle frame): about y only
+            pitch = self.gimbal_pitch
+            if int(self._mount_type()) == 1:  # a servo mount reports its demand relative to the body
+                pitch -= math.degrees(self._tilt()[1])
+            half = math.radians(pitch) / 2                   # roll 0, yaw 0 (vehicle frame): about y only
             q = [math.cos(half), 0.0, math.sin(half), 0.0]
             flags = M.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME
             nan = float("nan")

@@ -77,11 +77,12 @@ def test_alignment_mission_flies_on_real_arducopter_sitl(tmp_path):
     assert worst <= 5.0, worst  # 1.8 deg on 2026-12-23 (0.25 s lead); 15.3 deg without it
     # the gimbal: preflight pointed each at -30 deg and the firmware reported it there
     # (GIMBAL_DEVICE_ATTITUDE_STATUS, asked by SET_MESSAGE_INTERVAL); at every picture it
-    # reported the pitch asked
+    # reported the pitch asked, within the 3 deg preflight allows (a servo mount reports its angle to
+    # the body, half a second old at worst: the GCS adds the vehicle's pitch then)
     for sysid in (1, 2, 3):
         g = items[(sysid, "gimbal answers")]
         assert g["ok"] and abs(float(re.search(r"reports (-?[\d.]+) deg", g["reason"])[1]) + 30.0) <= 3.0, g
-    assert photos["gimbal"]["reported"] == photos["confirmed"] and photos["gimbal"]["worst_error_deg"] <= 2.0, photos
+    assert photos["gimbal"]["reported"] == photos["confirmed"] and photos["gimbal"]["worst_error_deg"] <= 3.0, photos
     assert all(r["gimbal_pitch_reported_deg"] != "" for r in rows)
 
 

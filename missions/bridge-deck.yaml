@@ -13,7 +13,7 @@ constraints:
   z_max: 15.0
   r_q: 0.5
   d_com: 30.0
-  ground_speed: 1.5
+  ground_speed: 2.0
   max_speed: 5.0
   max_accel: 2.5
 inspection: {d_min: 1.0, d_max: 5.0}

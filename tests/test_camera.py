@@ -14,6 +14,7 @@ from types import SimpleNamespace
 import pytest
 
 from gcs.camera import CONFIRM_S, DO_DIGICAM_CONTROL, DO_MOUNT_CONTROL, POINT_LEAD_S, TRIGGER_LEAD_S, CameraRunner
+from gcs.fleet_link import VehicleState
 
 
 class Vehicle:
@@ -22,7 +23,7 @@ class Vehicle:
     def __init__(self, slot: int):
         self.cfg = SimpleNamespace(slot=slot)
         self.sysid = slot + 1
-        self.state = SimpleNamespace(label=f"sim-{slot + 1}")
+        self.state = VehicleState(sysid=slot + 1, name=f"sim-{slot + 1}", slot=slot, display=f"sim-{slot + 1}")
         self.sent: list[tuple[int, tuple]] = []
 
     async def command_long(self, command: int, *params: float) -> None:

@@ -88,3 +88,31 @@ def test_photos_tag_refuses_what_it_cannot_match(tmp_path):
     (tmp_path / "log").mkdir()
     r = tag(tmp_path / "log", tmp_path / "cards")
     assert r.returncode == 2 and "no photos.csv" in r.stderr, r.stderr
+
+
+def test_sitl_cards_and_truth_go_where_the_caller_said(tmp_path):
+    """``formation-gcs sitl --truth-dir T`` from the caller's own folder, T relative: the truth
+    CSVs, the cameras' cards and the scene are under the caller's T (the vehicles run in the
+    project's folder), and the fleet file names them there for ``run`` and ``report``."""
+    import os
+    import signal
+    import time
+
+    import yaml
+
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    p = subprocess.Popen([sys.executable, "-m", "gcs.cli", "sitl", str(ROOT / "missions" / "bridge-rotation.yaml"),
+                          "--fleet-out", "fleet.yaml", "--truth-dir", "T", "--ready-delay", "1"], cwd=tmp_path,
+                         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 180
+        while not (tmp_path / "fleet.yaml").exists() and time.monotonic() < deadline and p.poll() is None:
+            time.sleep(0.2)
+        listed = yaml.safe_load((tmp_path / "fleet.yaml").read_text())["vehicles"]
+    finally:
+        p.send_signal(signal.SIGTERM)
+        p.wait(30)
+    for n, v in enumerate(listed, 1):
+        assert Path(v["truth_log"]) == tmp_path / "T" / f"truth-{n}.csv" and Path(v["truth_log"]).is_file(), v
+        assert Path(v["images"]) == tmp_path / "T" / f"camera-{n}" and Path(v["images"]).is_dir(), v
+    assert (tmp_path / "T" / "scene.json").is_file() and not (ROOT / "T").exists()

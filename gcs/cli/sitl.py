@@ -30,6 +30,8 @@ def _cmd_sitl(args) -> int:
     if refusals and args.ardupilot:
         raise BadInput("--sim-refuse-param is a simulated vehicle's option; ArduPilot SITL has none")
     truth_dir = writable_dir(args.truth_dir, "--truth-dir")
+    if truth_dir is not None:
+        truth_dir = truth_dir.resolve()  # the vehicles run in the project's folder, not the caller's
     mp = resolve_plan(args, say=lambda text: print(text, flush=True))
     mission = mp.mission
     check_fault_vehicles(faults, args.count or mp.trajectories.n_uavs)

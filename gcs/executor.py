@@ -1083,14 +1083,16 @@ class MissionExecutor:
 
     def _link_summary(self) -> dict:
         """Per vehicle (GCS id): who it is on its own wire (name, system id, URL, interface, MAVLink
-        version configured and heard), its link's health (gcs.link_adapter) and its firmware
-        (AUTOPILOT_VERSION: gcs.autopilot)."""
+        version configured and heard), its link's health (gcs.link_adapter), how late its positions
+        arrived (gcs.sample_clock) and its firmware (AUTOPILOT_VERSION: gcs.autopilot)."""
         health = self.link.link_health()
         out = {}
         for v in self.link.config.vehicles:
-            ap = self.link.states[v.sysid].autopilot
+            st = self.link.states[v.sysid]
+            ap = st.autopilot
             out[str(v.sysid)] = {"name": v.name, "label": v.label, "wire_sysid": v.wire_sysid, "url": v.url,
                                  "interface": v.interface, "mavlink": v.mavlink_version, **health.get(v.name, {}),
+                                 "position_delay": st.sample_clock.delay_summary(),
                                  "autopilot": ap.summary() if ap is not None else None}
         return out
 

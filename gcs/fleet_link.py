@@ -63,6 +63,7 @@ from .call_pool import CallPool
 from .fleet_file import FleetConfig, FleetVehicle
 from .tasks import TaskScope, with_timeout
 from .link_adapter import LinkAdapter
+from .sample_clock import SampleClock
 from .frames import SetpointFrame, VehicleFrame, ned_to_enu_vector
 
 log = logging.getLogger("gcs.link")
@@ -255,9 +256,10 @@ class VehicleState:
     origin: tuple[float, float, float] | None = None  # EKF origin lat, lon, alt AMSL
     discovered: bool = False
     connected: bool = False
-    last_heard: float = -math.inf      # last position/velocity/attitude sample
-    last_position: float = -math.inf
-    last_velocity: float = -math.inf
+    last_heard: float = -math.inf      # when the last position/velocity/attitude sample arrived
+    last_position: float = -math.inf   # when the vehicle took its last position (gcs.sample_clock)
+    last_velocity: float = -math.inf   # and its velocity (the same GLOBAL_POSITION_INT)
+    sample_clock: SampleClock = field(default_factory=SampleClock)  # its boot time on this process's clock
     position_samples: int = 0
     rate_requests: int = 0
     autopilot: Autopilot | None = None  # from AUTOPILOT_VERSION (gcs.autopilot), once heard
@@ -367,23 +369,25 @@ class VehicleLink:
     def stream_specs(self) -> list[tuple[str, Callable[[], Any], Callable[[Any], None]]]:
         t, s = self.telemetry, self.state
 
-        def on_position(p):
-            if math.isnan(p.latitude_deg):
-                return
-            s.lat, s.lon, s.rel_alt, s.abs_alt = p.latitude_deg, p.longitude_deg, p.relative_altitude_m, p.absolute_altitude_m
-            s.enu = self.frames.to_mission(s.lat, s.lon, s.rel_alt)
-            now = time.monotonic()
-            s.last_heard = s.last_position = now
-            s.position_samples += 1
-            self.fleet._notify(self.sysid, now)
+        clock = s.sample_clock
 
-        def on_pv(pv):
-            v = pv.velocity
-            if math.isnan(v.north_m_s):
-                return
-            s.vel_enu = ned_to_enu_vector([v.north_m_s, v.east_m_s, v.down_m_s])
+        def on_position(msg):  # GLOBAL_POSITION_INT: position and velocity, stamped by the vehicle
             now = time.monotonic()
-            s.last_heard = s.last_velocity = now
+            try:
+                g = json.loads(msg.fields_json)
+                boot_ms, lat, lon = g["time_boot_ms"], g["lat"] / 1e7, g["lon"] / 1e7
+                rel, amsl = g["relative_alt"] / 1000.0, g["alt"] / 1000.0
+                vel_ned = [g["vx"] / 100.0, g["vy"] / 100.0, g["vz"] / 100.0]
+            except (ValueError, TypeError, KeyError):
+                return
+            if lat == 0.0 and lon == 0.0:  # no position yet (ArduPilot sends zeros before its origin)
+                return
+            s.lat, s.lon, s.rel_alt, s.abs_alt = lat, lon, rel, amsl
+            s.enu = self.frames.to_mission(s.lat, s.lon, s.rel_alt)
+            s.vel_enu = ned_to_enu_vector(vel_ned)
+            s.last_heard = now
+            s.last_position = s.last_velocity = clock.stamp(boot_ms, now)  # when it was true
+            s.position_samples += 1
             self.fleet._notify(self.sysid, now)
 
         def on_att(a):
@@ -478,8 +482,7 @@ class VehicleLink:
                 mode = int(hb.get("custom_mode", -1))
                 s.mode_name = COPTER_MODES.get(mode, f"MODE_{mode}")
 
-        return [("position", t.subscribe_position, on_position),
-                ("position_velocity_ned", t.subscribe_position_velocity_ned, on_pv),
+        return [("position", lambda: self.direct.subscribe_message("GLOBAL_POSITION_INT"), on_position),
                 ("attitude", t.subscribe_attitude_euler, on_att),
                 ("flight_mode", t.subscribe_flight_mode, on_mode),
                 ("armed", t.subscribe_armed, on_armed),

@@ -83,6 +83,15 @@ async def fly_sim(mp: MissionPlan, tmp_path: Path, *, faults: tuple[str, ...] = 
     return Flight(res, summary, events, truth, ex)
 
 
+def clock_diagnosis(summary: dict) -> str:
+    """Why the mission clock may have fallen behind, from a flight's summary: the stream's stalls,
+    the seconds the clock lost, the worst tracking error and how late the positions arrived."""
+    delays = {k: v.get("position_delay", {}) for k, v in summary.get("links", {}).items()}
+    late = ", ".join(f"UAV{k} p99 {d.get('p99_ms')} max {d.get('max_ms')} ms" for k, d in delays.items())
+    return (f"stream stalled {summary['stalled_s']:.2f} s, clock {summary['behind_plan_s']:.2f} s behind the wall, "
+            f"worst tracking error {summary['max_tracking_error_m']:.2f} m; positions late by {late or 'n/a'}")
+
+
 def judge_completed(flight, mp, t_tol: float = 1.5) -> None:
     """A completed flight on ground truth: every vehicle down and disarmed, separation and
     clearance held, t1..t4 within ``t_tol`` s of plan, the overhead failsafe as proven."""
@@ -100,7 +109,9 @@ def judge_completed(flight, mp, t_tol: float = 1.5) -> None:
     for tr in flight.summary["transitions"]:
         assert set(tr["actual"]) == {"t1", "t2", "t3", "t4"}
         for k, planned in tr["planned"].items():
-            assert abs(tr["actual"][k] - planned) <= t_tol, (tr["shape"], k, planned, tr["actual"][k])
+            assert abs(tr["actual"][k] - planned) <= t_tol, \
+                (f"{tr['shape']} {k}: planned {planned:.2f} s, the clock crossed it at {tr['actual'][k]:.2f} s "
+                 f"(allowed {t_tol:.2f} s); {clock_diagnosis(flight.summary)}")
     s = flight.summary
     # a mission that passes under the deck (every shipped one but the deck's own, which stays
     # beside it): each vehicle held FS_GCS_ENABLE 7 through the proof's brake windows and holds

@@ -292,3 +292,30 @@ def test_predicted_positions_are_numpys_formula_value_for_value():
         assert np.array_equal(np.array(predict_positions(s, p.tolist(), sp, taus.tolist())), want)
         straight = p[None, :] + taus[:, None] * v[None, :]
         assert np.array_equal(np.array(predict_positions(s, p.tolist(), None, taus.tolist())), straight)
+
+
+def test_a_sample_clock_stamps_when_the_vehicle_took_it_whatever_the_delay():
+    """gcs.sample_clock: samples 10 Hz from a vehicle whose clock runs 100 ppm slow, each delayed
+    0-400 ms on the way (one in ten not at all): every stamp lies between the true time and 1 ms
+    after it, never after the arrival; the delays reported are the ones put in; a reboot (boot
+    time back to 0) starts the map again instead of stamping in the past."""
+    from gcs.sample_clock import SampleClock
+
+    rng = np.random.default_rng(7)
+    clock, boot_at = SampleClock(), 1000.0  # the vehicle booted at monotonic 1000 s
+    errors, put_in = [], []
+    for k in range(6000):  # ten minutes
+        true_t = boot_at + 5.0 + 0.1 * k
+        boot_ms = round((true_t - boot_at) * (1 - 1e-4) * 1000)  # its crystal, and whole milliseconds
+        delay = 0.0 if k % 10 == 0 else float(rng.uniform(0.0, 0.4))
+        stamp = clock.stamp(boot_ms, true_t + delay)
+        assert stamp <= true_t + delay
+        errors.append(stamp - true_t)
+        put_in.append(delay)
+    errors = np.asarray(errors[10:])  # after its first undelayed sample
+    assert errors.min() >= -1e-3 and errors.max() <= 1e-3, (errors.min(), errors.max())
+    got = clock.delay_summary()
+    assert got["samples"] == 6000 and got["max_ms"] == pytest.approx(1000 * max(put_in), abs=1.5)
+    # a reboot: boot time back to 0.2 s; the stamp is the arrival, not 10 minutes ago
+    assert clock.stamp(200, 2000.0) == 2000.0
+    assert clock.stamp(300, 2000.1) == pytest.approx(2000.1)

@@ -14,7 +14,7 @@ advances at a *rate factor* in [0, 1]: 1 while every UAV is within ``tracking_to
 setpoint, falling linearly to 0 (hold) at twice the tolerance, rate-limited so the formation
 slows and stops together; the velocity feed-forward is scaled by the same factor.  A pause sets
 the target factor to 0.  Before each transition boundary (t = 0, every t1 and t3) the clock waits
-for the whole formation to be within tolerance.  Once the clock has lost ``lag_timeout`` seconds
+for the whole formation to be within tolerance (``gate_wait`` events: how long, and for whom).  Once the clock has lost ``lag_timeout`` seconds
 against the wall (operator pauses excluded) → abort.
 
 Abort: the stream stops; every vehicle still in GUIDED (or silent) gets a hold setpoint at its
@@ -129,6 +129,8 @@ class MissionExecutor:
         self._aborting = False
         self._lag_s = 0.0
         self.stalled_s = 0.0  # wall seconds the stream loop was held up beyond two ticks: the clock skips them
+        self.gate_waits: list[dict] = []  # each time the clock stood at a transition boundary for the formation
+        self._gate_wait: dict | None = None
         self._scope = TaskScope("executor")
         self._stream_task: asyncio.Task | None = None
         self._yaw = uav_headings(self.traj, mp.capture, mp.mission.inspection.yaw_rate_deg_s)  # (N, T) deg
@@ -367,6 +369,9 @@ class MissionExecutor:
             if gate is not None and err > tol and new_clock >= gate:
                 new_clock = gate - 1e-6
                 self.factor = 0.0
+                self._note_gate_wait(gate, now, errs)
+            elif self._gate_wait is not None and new_clock >= self._gate_wait["gate"]:
+                self._end_gate_wait(now)
             if not held:  # seconds the clock has lost against the wall, pauses and positioning holds excluded
                 self._lag_s += (1.0 - self.factor) * dt
             if self._lag_s > self.x.lag_timeout:
@@ -405,6 +410,26 @@ class MissionExecutor:
             if self.clock >= self.t_end:
                 self._end_task = asyncio.get_running_loop().create_task(self._complete(), name="complete")
                 return
+
+    def _note_gate_wait(self, gate: float, now: float, errs: dict[int, float]) -> None:
+        """The clock stands at transition boundary ``gate`` (plan s) for the formation: keep, per
+        vehicle beyond the tolerance, its worst tracking error (m) while it does."""
+        w = self._gate_wait
+        if w is None or w["gate"] != gate:
+            if w is not None:
+                self._end_gate_wait(now)
+            w = self._gate_wait = {"gate": gate, "since": now, "worst": {}}
+        for sysid, e in errs.items():
+            if e > self.x.tracking_tolerance:
+                w["worst"][sysid] = max(w["worst"].get(sysid, 0.0), e)
+
+    def _end_gate_wait(self, now: float) -> None:
+        """The clock passes the boundary it stood at: log how long (wall s) and for whom."""
+        w, self._gate_wait = self._gate_wait, None
+        rec = {"gate_s": round(w["gate"], 3), "waited_s": round(now - w["since"], 2),
+               "for": {self.link.states[k].label: round(e, 2) for k, e in sorted(w["worst"].items())}}
+        self.gate_waits.append(rec)
+        self.log.event("gate_wait", **rec)
 
     def _advance(self, old: float, new: float, now: float) -> None:
         """Record boundary crossings: mission start, t1..t4 of every transition, plan phases."""
@@ -1125,6 +1150,7 @@ class MissionExecutor:
             "mission_elapsed_s": self.mission_elapsed,
             "behind_plan_s": self._lag_s,
             "stalled_s": round(self.stalled_s, 3),
+            "gate_waits": self.gate_waits,
             "return_min_separation_m": (self.return_min_separation if math.isfinite(self.return_min_separation)
                                         else None),
             "return_guard_actions": self.return_guard_actions,

@@ -89,7 +89,8 @@ def clock_diagnosis(summary: dict) -> str:
     delays = {k: v.get("position_delay", {}) for k, v in summary.get("links", {}).items()}
     late = ", ".join(f"UAV{k} p99 {d.get('p99_ms')} max {d.get('max_ms')} ms" for k, d in delays.items())
     return (f"stream stalled {summary['stalled_s']:.2f} s, clock {summary['behind_plan_s']:.2f} s behind the wall, "
-            f"worst tracking error {summary['max_tracking_error_m']:.2f} m; positions late by {late or 'n/a'}")
+            f"worst tracking error {summary['max_tracking_error_m']:.2f} m; the clock waited at boundaries "
+            f"{summary.get('gate_waits') or 'never'}; positions late by {late or 'n/a'}")
 
 
 def judge_completed(flight, mp, t_tol: float = 1.5) -> None:

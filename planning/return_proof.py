@@ -54,6 +54,7 @@ from .trajectory import Trajectories
 LAND_ALT_LOW = 10.0   # m: ArduCopter's final descent at LAND_SPEED starts here
 AIRBORNE_M = 0.3      # m: a UAV below this is on the ground (pairs are judged while both fly)
 DT = 0.1              # s: time step of the paper flights
+COARSE = 8            # samples: the clearance is measured first at every COARSE-th (:func:`_near_surfaces`)
 MAX_PERMUTE = 5       # slots up to which every height assignment is tried (5! = 120)
 LOST_MARGIN_S = 2.0   # s: the others set off before a lost UAV's own RTL only if they are up this much before it
 RESPONSE_S = 0.1     # s: a vehicle's response before it starts to brake
@@ -591,17 +592,13 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
             end = max(tr.end for tr in tracks.values())
             grid = np.arange(0.0, end + DT, DT)
             flights.append((name, grid, np.stack([tracks[n].sample(grid) for n in range(N)])))  # (N, G, 3)
-        # the surface distances of all the abort point's flights in one call (point by point, so
-        # the same values as one call per flight): true surfaces, so a climb into a deck counts
-        sd_all = site.surface_distance(np.concatenate([f[2] for f in flights], axis=1)) if len(site) else None
-        g0 = 0
-        for name, grid, pos in flights:
+        ups = [pos[:, :, 2] > AIRBORNE_M for _, _, pos in flights]
+        # true surfaces, so a climb into a deck counts; inf where no closest can be
+        near = _near_surfaces(site, flights, ups) if len(site) else None
+        for f, ((name, grid, pos), up) in enumerate(zip(flights, ups)):
             if name == "failsafe" and in_windows(float(t_a), brake):
                 _judge_hover_end(pos[:, -1, :], site, float(t_a), limit, obstacle_limit, hover, stacked)
             tally = single if name.startswith("lost-") else proven
-            up = pos[:, :, 2] > AIRBORNE_M
-            sd = sd_all[:, g0:g0 + grid.size] if sd_all is not None else None  # (N, G, K)
-            g0 += grid.size
             for i, j in itertools.combinations(range(N), 2):
                 both = up[i] & up[j]
                 if not both.any():
@@ -614,12 +611,10 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
                               lambda: f"return: UAV{i + 1} & UAV{j + 1} come {d[g]:.2f} m apart (limit 2*r_Q + "
                                       f"return_margin = {limit:.2f} m) {grid[g]:.1f} s after an abort at t = "
                                       f"{t_a:.1f} s ({_what(name)})")
-            if sd is None:
+            if near is None:
                 continue
             for n in range(N):
-                s = np.where(up[n][:, None], sd[n], np.inf)
-                g, k = np.unravel_index(int(np.argmin(s)), s.shape)
-                val = float(s[g, k])
+                val, g, k = float(near[0][n, f]), int(near[1][n, f]), int(near[2][n, f])
                 if not np.isfinite(val):
                     continue
                 label = site.solids[k].label
@@ -638,6 +633,72 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
                        warnings=single.messages(), hover_end_pair_m=hover.pair[0], hover_end_clearance_m=hover.clear[0],
                        hover_stacked=tuple(sorted(order for _, order in stacked.values())),
                        hover_warnings=hover.messages())
+
+
+def _near_surfaces(site: SiteGeometry, flights: list, ups: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each UAV's closest approach to a surface over each of one abort point's paper flights,
+    where it is up: (distance m, sample, solid), each (N, F) for F flights (inf, 0, 0 where it is
+    never up); the first sample and solid of the smallest, as an argmin over all the samples and
+    solids would give, measured at a fraction of them.
+
+    A surface distance changes by at most the distance moved (it is a true Euclidean distance,
+    :func:`planning.site.solid_distance`), so the closest approach to any solid between two samples
+    measured with closest approaches D_a and D_b, b - a samples apart and at most L metres a
+    sample between them, is at least (D_a + D_b - L (b - a)) / 2.  Every :data:`COARSE`-th sample (and each flight's
+    last) is measured; a stretch between two is measured too when that bound does not exceed
+    the closest approach measured so far on that flight.  One call for each step over all the
+    flights, point by point (:meth:`SiteGeometry.surface_distance`): the values are the ones a
+    call per flight gives."""
+    pos = np.concatenate([f[2] for f in flights], axis=1)  # (N, Gt, 3)
+    up = np.concatenate(ups, axis=1)                          # (N, Gt)
+    N = up.shape[0]
+    F = len(flights)
+    sizes = [f[1].size for f in flights]
+    starts = np.cumsum([0] + sizes[:-1])
+    local = [np.unique(np.r_[np.arange(0, G, COARSE), G - 1]) for G in sizes]
+    coarse = np.concatenate([s0 + c for s0, c in zip(starts, local)])
+    flight_of = np.repeat(np.arange(F), sizes)                # (Gt,)
+    sc = site.surface_distance(pos[:, coarse])                # (N, C, K)
+    dc = sc.min(axis=-1)                                      # (N, C)
+    refine_n, refine_g = [], []
+    c0 = 0
+    for s0, G, c in zip(starts, sizes, local):
+        m = c.size
+        d = dc[:, c0:c0 + m]
+        c0 += m
+        if m < 2:
+            continue
+        moved2 = (np.diff(pos[:, s0:s0 + G], axis=1) ** 2).sum(axis=-1)  # (N, G - 1) squared m a sample
+        step = np.sqrt(np.maximum.reduceat(moved2, c[:-1], axis=1)) + 1e-9  # (N, m - 1) the most, per stretch
+        best = np.where(up[:, s0 + c], d, np.inf).min(axis=1)                # (N,)
+        lower = (d[:, :-1] + d[:, 1:] - step * np.diff(c)[None, :]) / 2.0    # (N, m - 1)
+        need = (lower <= best[:, None] + 1e-9)[:, np.minimum(np.arange(G) // COARSE, m - 2)]  # (N, G)
+        need[:, c] = False
+        need &= up[:, s0:s0 + G]
+        n_, g_ = np.nonzero(need)
+        refine_n.append(n_)
+        refine_g.append(g_ + s0)
+    rn = np.concatenate(refine_n) if refine_n else np.zeros(0, dtype=int)
+    rg = np.concatenate(refine_g) if refine_g else np.zeros(0, dtype=int)
+    sr = site.surface_distance(pos[rn, rg]) if rn.size else np.zeros((0, len(site)))  # (M, K)
+    # every measured sample where its UAV is up: (UAV, sample, its closest solid and distance)
+    cn, cg = np.nonzero(up[:, coarse])
+    rows_n = np.r_[cn, rn]
+    rows_g = np.r_[coarse[cg], rg]
+    rows = np.concatenate([sc[cn, cg], sr]) if rows_n.size else np.zeros((0, len(site)))
+    k = rows.argmin(axis=1) if rows.size else np.zeros(0, dtype=int)
+    v = rows[np.arange(rows_n.size), k]
+    group = rows_n * F + flight_of[rows_g]
+    order = np.lexsort((rows_g, v, group))  # by UAV and flight, then distance, then sample: the first
+    first = order[np.unique(group[order], return_index=True)[1]]
+    val = np.full((N, F), np.inf)
+    g_out = np.zeros((N, F), dtype=int)
+    k_out = np.zeros((N, F), dtype=int)
+    gi = group[first]
+    val.flat[gi] = v[first]
+    g_out.flat[gi] = rows_g[first] - starts[flight_of[rows_g[first]]]
+    k_out.flat[gi] = k[first]
+    return val, g_out, k_out
 
 
 def _judge_hover_end(points: np.ndarray, site: SiteGeometry, t_a: float, limit: float, obstacle_limit: float,

@@ -223,3 +223,55 @@ def test_the_proof_names_the_vehicles_stacked_in_the_brake_hover(planned, name, 
         assert "UAV3 out from under UAV2 sideways first" in msg
     else:
         assert proof.hover_end_pair_m >= proof.pair_limit_m and not proof.hover_warnings
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_closest_approaches_measured_in_part_are_the_argmin_of_all(seed):
+    """planning.return_proof._near_surfaces measures a fraction of the samples (every 8th, and
+    the stretches that might hold the closest): on random sites (cylinders, a prism and two slabs)
+    random walks of random speeds that dip in and out of the air and through solids, and straight
+    lines at a pier and past it, each
+    UAV's closest approach per flight (distance, sample, solid) is exactly the argmin of every
+    sample against every solid, ties included."""
+    from planning.return_proof import AIRBORNE_M, _near_surfaces
+    from planning.site import SiteGeometry, cylinder
+
+    from .random_sites import random_cylinders_and_solids
+
+    rng = np.random.default_rng(seed)
+    obs, _, solids = random_cylinders_and_solids(rng, 1)
+    site = SiteGeometry(tuple(cylinder(str(i), "pier", *o) for i, o in enumerate(obs)) + tuple(solids))
+    flights = []
+    for G in rng.integers(1, 400, 5):
+        step = rng.normal(0, 1, (3, G, 3)) * rng.uniform(0.01, 0.6, (3, G, 1))  # a sample's move, m
+        pos = np.cumsum(step, axis=1) + np.array([rng.uniform(0, 50), rng.uniform(0, 40), rng.uniform(0, 12)])
+        if G > 3:
+            pos[0, G // 3] = pos[0, G // 3 + 1]  # the same point twice: a tie
+        flights.append(("f", np.arange(G) * 0.1, pos))
+    for _ in range(3):  # straight at a pier and on, as a return flies: the distance falls at full rate
+        G = int(rng.integers(50, 300))
+        aim = np.array([*obs[rng.integers(len(obs))][:2], rng.uniform(1, 6)])
+        start = aim + rng.normal(0, 1, (3, 1, 3)) * [[[15.0, 15.0, 2.0]]]
+        t = np.linspace(0.0, 2.0, G)[None, :, None]
+        flights.append(("line", np.arange(G) * 0.1, start + (aim + rng.normal(0, 0.5, 3) - start) * t))
+    ups = [pos[:, :, 2] > AIRBORNE_M for _, _, pos in flights]
+    got = _near_surfaces(site, flights, ups)
+    want = every_sample_closest(site, flights, ups)
+    for a, b in zip(got, want):
+        assert np.array_equal(a, b), (seed, a, b)
+    assert np.isfinite(got[0]).sum() > 10
+
+
+def every_sample_closest(site, flights, ups):
+    """(distance, sample, solid), each (N, F): each UAV's closest approach over each flight where it
+    is up, measured at every sample against every solid, flight by flight (inf, 0, 0: never up)."""
+    N, F = ups[0].shape[0], len(flights)
+    val, g, k = np.full((N, F), np.inf), np.zeros((N, F), dtype=int), np.zeros((N, F), dtype=int)
+    for f, ((_, _, pos), up) in enumerate(zip(flights, ups)):
+        full = site.surface_distance(pos)  # (N, G, K)
+        for n in range(N):
+            s = np.where(up[n][:, None], full[n], np.inf)
+            gg, kk = np.unravel_index(int(np.argmin(s)), s.shape)
+            if np.isfinite(s[gg, kk]):
+                val[n, f], g[n, f], k[n, f] = s[gg, kk], gg, kk
+    return val, g, k

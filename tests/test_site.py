@@ -229,52 +229,31 @@ def test_cylinder_distances_are_the_numpy_formula_bit_for_bit():
 
 def test_the_memoised_return_proof_is_the_plain_one(planned):
     """prove_return samples the plan through a memo (planning.return_proof._Samples) and measures
-    all of an abort point's flights in one call: the same proof, figure for figure, as sampling
-    the plan afresh each time and measuring flight by flight."""
+    the flights' clearances at a fraction of their samples (_near_surfaces): the same proof,
+    figure for figure, as sampling the plan afresh each time and measuring every sample of
+    every flight against every solid."""
     import planning.return_proof as rp
+
+    from .test_return_proof import every_sample_closest
 
     mp = planned("bridge-two-gaps")
     memo = rp.prove_return(mp.trajectories, mp.mission, step_s=2.0)
 
-    class Fresh(rp._Samples):  # no memo: every sample computed again, as before
+    class Fresh(rp._Samples):  # no memo: every sample computed again
         def sample_at(self, t):
             return self.traj.sample_at(t)
 
-    plain_site = mp.mission.site()
+    calls = []
 
-    class OneByOne:  # one surface_distance call per flight, as before
-        def __init__(self, site):
-            self.site, self.calls = site, 0
+    def everything(site, flights, ups):
+        calls.append(len(flights))
+        return every_sample_closest(site, flights, ups)
 
-        def __len__(self):
-            return len(self.site)
-
-        def __getattr__(self, name):
-            return getattr(self.site, name)
-
-        def surface_distance(self, pos):
-            self.calls += 1
-            parts = np.split(pos, np.cumsum(sizes)[:-1], axis=1)
-            return np.concatenate([self.site.surface_distance(p) for p in parts], axis=1)
-
-    # the batched call's flights: recover their grid sizes from the proof's own scenarios
-    sizes = []
-    original = rp._scenarios
-
-    def recording(*a, **k):
-        sizes.clear()
-        for name, tracks in original(*a, **k):
-            sizes.append(np.arange(0.0, max(tr.end for tr in tracks.values()) + rp.DT, rp.DT).size)
-            yield name, tracks
-
-    one = OneByOne(plain_site)
-    m = mp.mission.model_copy()
-    object.__setattr__(m, "site", lambda: one)
-    rp._scenarios, saved_memo = recording, rp._memoised
-    rp._memoised = Fresh
+    saved = rp._near_surfaces, rp._memoised
+    rp._near_surfaces, rp._memoised = everything, Fresh
     try:
-        plain = rp.prove_return(mp.trajectories, m, step_s=2.0)
+        plain = rp.prove_return(mp.trajectories, mp.mission, step_s=2.0)
     finally:
-        rp._scenarios, rp._memoised = original, saved_memo
-    assert one.calls == plain.abort_points > 10
+        rp._near_surfaces, rp._memoised = saved
+    assert len(calls) == plain.abort_points > 10
     assert repr(plain) == repr(memo)

@@ -454,8 +454,10 @@ class PositioningWatch:
 
 async def run_preflight(link: FleetLink, mp: MissionPlan, *, wait_s: float = 30.0,
                         corrections=None) -> PreflightReport:
-    """Configure failsafe parameters, then re-check the live state until all pass or ``wait_s``
-    ends.  ``corrections`` is the RTK corrections feed when the fleet has one."""
+    """Configure failsafe parameters, then re-check the live state until all of it passes or
+    ``wait_s`` ends; a refusal of what is settled once (the return proof, a parameter not taken,
+    the camera, the gimbal) comes as soon as the live state passes, not at the deadline.
+    ``corrections`` is the RTK corrections feed when the fleet has one."""
     watch = PositioningWatch(mp)
 
     async def sample() -> None:  # the accuracy window fills while the rest of preflight runs
@@ -489,7 +491,8 @@ async def _preflight(link: FleetLink, mp: MissionPlan, wait_s: float, correction
         watch.sample(link, now)
         items = check_states(link, mp) + watch.items(link, now, corrections)
         report = PreflightReport(items + proof_items + params, proof)
-        if report.ok or time.monotonic() >= deadline:
+        # the proof and the parameters are settled once: when only they fail, waiting changes nothing
+        if all(i.ok for i in items) or time.monotonic() >= deadline:
             break
         await asyncio.sleep(0.5)
     return report

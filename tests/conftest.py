@@ -1,4 +1,4 @@
-"""Shared fixtures: the shipped missions, planned once per test session."""
+"""Shared fixtures: the shipped missions, planned once per test session (for all its workers)."""
 
 from __future__ import annotations
 
@@ -68,15 +68,35 @@ def mission_path():
 
 
 @pytest.fixture(scope="session")
-def planned():
-    """name -> MissionPlan for the shipped missions (planned lazily, once)."""
+def planned(tmp_path_factory, request):
+    """name -> MissionPlan for the shipped missions, planned once for the whole session: the
+    first worker to need one plans it (under a lock on its file) and leaves it pickled in the
+    session's folder, which every xdist worker shares; the others load it.  Planning is
+    deterministic, so this is the plan each would have made (the planner's own tests plan
+    afresh)."""
+    import fcntl
+    import pickle
+
     from gcs.mission_plan import plan_mission
 
+    base = tmp_path_factory.getbasetemp()
+    in_worker = hasattr(request.config, "workerinput")  # an xdist worker: basetemp is the session's/popen-gwN
+    folder = (base.parent if in_worker else base) / "shipped-plans"  # this session's only
+    folder.mkdir(exist_ok=True)
     cache = {}
 
     def get(name):
         if name not in cache:
-            cache[name] = plan_mission(load_mission(MISSIONS / f"{name}.yaml"))
+            path = folder / f"{name}.pickle"
+            with open(folder / f"{name}.lock", "w") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)
+                if path.exists():
+                    cache[name] = pickle.loads(path.read_bytes())
+                else:
+                    cache[name] = plan_mission(load_mission(MISSIONS / f"{name}.yaml"))
+                    tmp = path.with_suffix(".part")
+                    tmp.write_bytes(pickle.dumps(cache[name]))
+                    tmp.replace(path)
         return cache[name]
 
     return get

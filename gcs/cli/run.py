@@ -233,6 +233,8 @@ def _cmd_run(args) -> int:
     fleet = load_fleet(args.fleet) if args.fleet else None  # bad fleet files are bad input, before anything flies
     if args.download_logs and args.log is None:
         raise BadInput("--download-logs puts the vehicles' logs in the --log folder: give --log DIR")
+    if args.sim:
+        check_base_faults(faults, args.rtk_base)  # a base fault without --rtk-base: said before the planning
     if args.sim and faults and args.plan is None:
         # a fault for a vehicle the mission has not is bad input now, not after the planning and
         # the return proof (seconds); a bundle's vehicles are counted once it is checked, below
@@ -243,7 +245,6 @@ def _cmd_run(args) -> int:
     mp = resolve_plan(args, seed=args.seed, say=lambda text: print(text, file=human, flush=True))
     if args.sim:
         check_fault_vehicles(faults, mp.trajectories.n_uavs)
-        check_base_faults(faults, args.rtk_base)
     if fleet is not None:
         fleet.check_formation(mp.trajectories.n_uavs, str(args.fleet))
     prov = mp.provenance

@@ -67,36 +67,72 @@ def mission_path():
     return lambda name: MISSIONS / f"{name}.yaml"
 
 
+def _session_folder(tmp_path_factory, request, name: str) -> Path:
+    """A folder of this test session's that every xdist worker shares (the basetemp's parent is
+    the session's own folder under a worker, the basetemp itself without xdist)."""
+    base = tmp_path_factory.getbasetemp()
+    in_worker = hasattr(request.config, "workerinput")
+    folder = (base.parent if in_worker else base) / name
+    folder.mkdir(exist_ok=True)
+    return folder
+
+
+def _made_once(folder: Path, key: str, make):
+    """``make()`` for ``key`` once in the session: the first caller runs it under a lock on the
+    key's file; the others wait for it, then find what it left."""
+    import fcntl
+
+    with open(folder / f"{key}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        done = folder / f"{key}.done"
+        if not done.exists():
+            make()
+            done.touch()
+
+
 @pytest.fixture(scope="session")
 def planned(tmp_path_factory, request):
     """name -> MissionPlan for the shipped missions, planned once for the whole session: the
-    first worker to need one plans it (under a lock on its file) and leaves it pickled in the
-    session's folder, which every xdist worker shares; the others load it.  Planning is
-    deterministic, so this is the plan each would have made (the planner's own tests plan
-    afresh)."""
-    import fcntl
+    first worker to need one plans it and leaves it pickled in the session's folder that every
+    worker shares; the others load it.  Planning is deterministic, so this is the plan each
+    would have made (the planner's own tests plan afresh)."""
     import pickle
 
     from gcs.mission_plan import plan_mission
 
-    base = tmp_path_factory.getbasetemp()
-    in_worker = hasattr(request.config, "workerinput")  # an xdist worker: basetemp is the session's/popen-gwN
-    folder = (base.parent if in_worker else base) / "shipped-plans"  # this session's only
-    folder.mkdir(exist_ok=True)
+    folder = _session_folder(tmp_path_factory, request, "shipped-plans")
     cache = {}
 
     def get(name):
         if name not in cache:
             path = folder / f"{name}.pickle"
-            with open(folder / f"{name}.lock", "w") as lock:
-                fcntl.flock(lock, fcntl.LOCK_EX)
-                if path.exists():
-                    cache[name] = pickle.loads(path.read_bytes())
-                else:
-                    cache[name] = plan_mission(load_mission(MISSIONS / f"{name}.yaml"))
-                    tmp = path.with_suffix(".part")
-                    tmp.write_bytes(pickle.dumps(cache[name]))
-                    tmp.replace(path)
+            _made_once(folder, name, lambda: path.write_bytes(pickle.dumps(
+                plan_mission(load_mission(MISSIONS / f"{name}.yaml")))))
+            cache[name] = pickle.loads(path.read_bytes())
         return cache[name]
+
+    return get
+
+
+@pytest.fixture(scope="session")
+def bundle(tmp_path_factory, request):
+    """name -> the plan bundle (``formation-gcs plan --out``, no plots) of a shipped mission,
+    made once for the whole session: for the CLI tests whose subject is the flight, not the
+    planning, so each does not plan the mission again (``run --plan B`` flies exactly that)."""
+    import subprocess
+    import sys
+
+    folder = _session_folder(tmp_path_factory, request, "shipped-bundles")
+
+    def get(name):
+        out = folder / name
+
+        def make():
+            p = subprocess.run([sys.executable, "-m", "gcs.cli", "plan", str(MISSIONS / f"{name}.yaml"), "--out",
+                                str(out), "--no-plots"], cwd=ROOT, capture_output=True, text=True, timeout=300)
+            assert p.returncode == 0, p.stdout + p.stderr
+
+        _made_once(folder, name, make)
+        return out
 
     return get

@@ -109,10 +109,17 @@ def _never_reached(p: subprocess.Popen, t: float) -> dict:
             "exit": p.returncode, "output": out[-4000:]}
 
 
-def ctrl_c(mission_path: str, t: float, out: Path, fast: bool, extra: tuple[str, ...] = ()) -> dict:
+def _flown(mission_path: str, plan: Path | None) -> list[str]:
+    """What ``run`` flies: the mission (planned by the run), or ``plan``, a bundle of it
+    (tests/conftest.py's ``bundle``: planned once for the session)."""
+    return ["--plan", str(plan)] if plan is not None else [mission_path]
+
+
+def ctrl_c(mission_path: str, t: float, out: Path, fast: bool, extra: tuple[str, ...] = (),
+           plan: Path | None = None) -> dict:
     """``formation-gcs run --sim`` (with ``extra`` arguments) interrupted at mission time t."""
     d = out / f"ctrl-c-{t:g}"
-    cmd = [sys.executable, "-m", "gcs.cli", "run", mission_path, "--sim", "--log", str(d / "log"),
+    cmd = [sys.executable, "-m", "gcs.cli", "run", *_flown(mission_path, plan), "--sim", "--log", str(d / "log"),
            "--truth-dir", str(d / "truth"), "--ready-delay", "1", *extra]
     for prm in SIM_FAST if fast else []:
         cmd += ["--sim-param", prm]
@@ -132,7 +139,8 @@ def ctrl_c(mission_path: str, t: float, out: Path, fast: bool, extra: tuple[str,
     return res
 
 
-def killed(mission_path: str, t: float, out: Path, fast: bool, wait_s: float = 240.0) -> dict:
+def killed(mission_path: str, t: float, out: Path, fast: bool, wait_s: float = 240.0,
+           plan: Path | None = None) -> dict:
     d = out / f"killed-{t:g}"
     d.mkdir(parents=True, exist_ok=True)
     fleet_file = d / "fleet.yaml"
@@ -143,8 +151,8 @@ def killed(mission_path: str, t: float, out: Path, fast: bool, wait_s: float = 2
         if not fleet_file.exists():
             return {"error": "the sitl fleet never became ready",
                     "output": sitl.stdout.read() if sitl.poll() is not None else "(still starting)"}
-        run = subprocess.Popen([sys.executable, "-m", "gcs.cli", "run", mission_path, "--fleet", str(fleet_file),
-                                "--log", str(d / "log")], cwd=ROOT, stdout=subprocess.PIPE,
+        run = subprocess.Popen([sys.executable, "-m", "gcs.cli", "run", *_flown(mission_path, plan), "--fleet",
+                                str(fleet_file), "--log", str(d / "log")], cwd=ROOT, stdout=subprocess.PIPE,
                                stderr=subprocess.STDOUT, text=True)
         since = _wait_mission_time(d / "log", run, t)
         if since is None:
@@ -190,7 +198,8 @@ BATTERY_RUNS_LOW = "low-battery:{sysid}@0,pct=24"  # below the simulated low-bat
 
 
 def killed_under_the_deck(mission_path: str, out: Path, *, into_window_s: float = 2.0, hover_s: float = 10.0,
-                          ends: dict[int, str] | None = None, sim_params: tuple[str, ...] = ()) -> dict:
+                          ends: dict[int, str] | None = None, sim_params: tuple[str, ...] = (),
+                          plan: Path | None = None) -> dict:
     """The GCS SIGKILLed ``into_window_s`` into the first brake window its preflight named (the
     ``brake_hover`` events): every vehicle should brake and hover under the deck on its own GCS
     failsafe (FS_GCS_ENABLE 7); ``hover_s`` after the last one braked, each vehicle's hover ends
@@ -215,9 +224,9 @@ def killed_under_the_deck(mission_path: str, out: Path, *, into_window_s: float 
         if not fleet_file.exists():
             return {"error": "the sitl fleet never became ready",
                     "output": sitl.stdout.read() if sitl.poll() is not None else "(still starting)"}
-        run = subprocess.Popen([sys.executable, "-m", "gcs.cli", "run", mission_path, "--fleet", str(fleet_file),
-                                "--log", str(log)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                               text=True)
+        run = subprocess.Popen([sys.executable, "-m", "gcs.cli", "run", *_flown(mission_path, plan), "--fleet",
+                                str(fleet_file), "--log", str(log)], cwd=ROOT, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True)
         failed, said, window, since = _kill_in_brake_window(run, log, into_window_s)
         if failed:
             return failed

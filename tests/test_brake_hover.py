@@ -61,11 +61,11 @@ def test_stacked_vehicles_are_named_with_who_goes_out_first():
 
 
 @pytest.mark.slow
-def test_gcs_killed_under_the_deck_leaves_them_braking_until_their_pilots_land_them(tmp_path):
+def test_gcs_killed_under_the_deck_leaves_them_braking_until_their_pilots_land_them(tmp_path, bundle):
     # vehicles 1 and 2: their pilots switch them to LAND; vehicle 3: nobody acts, and its battery
     # runs low (BATT_FS_LOW_ACT 1 on every vehicle)
     r = killed_under_the_deck(MISSION, tmp_path, into_window_s=2.0, hover_s=10.0, ends={3: BATTERY_RUNS_LOW},
-                              sim_params=("BATT_FS_LOW_ACT=1",))
+                              sim_params=("BATT_FS_LOW_ACT=1",), plan=bundle("bridge-alignment"))
     assert "error" not in r, r.get("error", "") + r.get("output", "")
     # said before take-off, for every vehicle: the window, the hover, the battery failsafe
     said = {e["sysid"]: e for e in r["preflight"] if e["name"] == "GCS lost under the deck"}

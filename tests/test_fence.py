@@ -141,9 +141,9 @@ def test_a_flyaway_ends_on_the_vehicles_own_fence(tmp_path):
         assert _last_param(logs[-1], "FENCE_ENABLE") == 0
 
 
-def test_a_vehicle_that_refuses_the_fence_is_refused_by_name(tmp_path):
+def test_a_vehicle_that_refuses_the_fence_is_refused_by_name(tmp_path, bundle):
     log = tmp_path / "log"
-    p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", "missions/bridge-rotation.yaml", "--sim",
+    p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", "--plan", str(bundle("bridge-rotation")), "--sim",
                         "--log", str(log), "--ready-delay", "1", "--quiet", "--preflight-wait", "10",
                         "--sim-refuse-param", "2:FENCE_ENABLE"],
                        cwd=ROOT, capture_output=True, text=True, timeout=200)

@@ -72,10 +72,10 @@ def test_run_cli_shrink_mission_with_rtl(tmp_path, mission_path):
         assert np.hypot(*(tr["enu"][-1, :2] - tr["enu"][0, :2])) < 1.5, f"UAV{n + 1} did not land at home"
 
 
-def test_killed_run_leaves_readable_logs(tmp_path, mission_path):
+def test_killed_run_leaves_readable_logs(tmp_path, bundle):
     """SIGKILL mid-flight: every logged line is whole, and at most about a second is lost."""
     log = tmp_path / "log"
-    cmd = [sys.executable, "-m", "gcs.cli", "run", str(mission_path("bridge-alignment")), "--sim", "--log", str(log),
+    cmd = [sys.executable, "-m", "gcs.cli", "run", "--plan", str(bundle("bridge-alignment")), "--sim", "--log", str(log),
            "--ready-delay", "1"]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:

@@ -116,9 +116,10 @@ async def test_link_close_waits_for_calls_under_way_then_never_hangs(tmp_path):
         fleet.stop()
 
 
-def _run_cli(tmp_path, *extra, inject=()):
+def _run_cli(tmp_path, plan, *extra, inject=()):
+    """``run --plan`` the alignment's bundle (``plan``: the session's, tests/conftest.py) on the simulated fleet."""
     log = tmp_path / "log"
-    cmd = [sys.executable, "-m", "gcs.cli", "run", os.path.join(ROOT, "missions", "bridge-alignment.yaml"), "--sim",
+    cmd = [sys.executable, "-m", "gcs.cli", "run", "--plan", str(plan), "--sim",
            "--log", str(log), "--truth-dir", str(tmp_path / "truth"), "--ready-delay", "1", *extra]
     for spec in inject:
         cmd += ["--inject", spec]
@@ -160,8 +161,8 @@ def _signal_and_wait(p: subprocess.Popen, sig: int, timeout: float = 30.0) -> tu
 
 
 @pytest.mark.slow
-def test_link_drop_then_ctrl_c_twice_leaves_at_once_and_vehicles_land_on_their_own(tmp_path):
-    p, log = _run_cli(tmp_path, inject=["link-drop:2@10+60"])
+def test_link_drop_then_ctrl_c_twice_leaves_at_once_and_vehicles_land_on_their_own(tmp_path, bundle):
+    p, log = _run_cli(tmp_path, bundle("bridge-alignment"), inject=["link-drop:2@10+60"])
     try:
         start = _wait_event(log, lambda e: e["kind"] == "mission_start", 120)
         assert start is not None, "the mission never started"
@@ -194,8 +195,8 @@ def test_link_drop_then_ctrl_c_twice_leaves_at_once_and_vehicles_land_on_their_o
     assert alive == [], "simulated vehicles still running after landing"
 
 
-def test_signal_before_take_off_leaves_at_once(tmp_path):
-    p, log = _run_cli(tmp_path)
+def test_signal_before_take_off_leaves_at_once(tmp_path, bundle):
+    p, log = _run_cli(tmp_path, bundle("bridge-alignment"))
     try:
         assert _wait_event(log, lambda e: e["kind"] == "phase" and e["phase"] == "preflight", 60)
     finally:
@@ -206,11 +207,11 @@ def test_signal_before_take_off_leaves_at_once(tmp_path):
 
 
 @pytest.mark.slow
-def test_sigterm_once_everyone_is_down_leaves_at_once(tmp_path):
+def test_sigterm_once_everyone_is_down_leaves_at_once(tmp_path, bundle):
     """After landing the run downloads the on-board logs, paced as over a radio without flow
     control (one LOG_DATA a loop, 4.5 kB/s: 7 s for this flight's 33 kB log); a SIGTERM then
     leaves at once with 143, and the log cut short is never left as a whole-looking .BIN."""
-    p, log = _run_cli(tmp_path, "--download-logs", "--sim-param", "SIM_LOG_SENDS=1", inject=["link-drop:2@4+8"])
+    p, log = _run_cli(tmp_path, bundle("bridge-alignment"), "--download-logs", "--sim-param", "SIM_LOG_SENDS=1", inject=["link-drop:2@4+8"])
     try:
         assert _wait_event(log, lambda e: e["kind"] == "down", 240), "the vehicles never came down"
         started = _wait_event(log, lambda e: e["kind"] == "log_download" and "sim-1: downloading" in e["text"], 30)

@@ -21,9 +21,9 @@ MISSION = ROOT / "missions" / "bridge-rotation.yaml"
 
 
 @pytest.mark.slow
-def test_a_vehicle_that_refuses_the_brake_failsafe_aborts_before_the_deck(tmp_path):
+def test_a_vehicle_that_refuses_the_brake_failsafe_aborts_before_the_deck(tmp_path, bundle):
     log, truth_dir = tmp_path / "log", tmp_path / "truth"
-    cmd = [sys.executable, "-m", "gcs.cli", "run", str(MISSION), "--sim", "--log", str(log), "--truth-dir",
+    cmd = [sys.executable, "-m", "gcs.cli", "run", "--plan", str(bundle("bridge-rotation")), "--sim", "--log", str(log), "--truth-dir",
            str(truth_dir), "--ready-delay", "1", "--quiet", "--sim-refuse-param", "2:FS_GCS_ENABLE=7"]
     for prm in SIM_FAST:
         cmd += ["--sim-param", prm]

@@ -78,14 +78,14 @@ FLEET_CASES = {
 
 
 @pytest.mark.parametrize("case", list(FLEET_CASES))
-def test_a_fleet_not_ready_where_it_stands_is_refused_exit_5_by_vehicle(case, tmp_path):
+def test_a_fleet_not_ready_where_it_stands_is_refused_exit_5_by_vehicle(case, tmp_path, bundle):
     fleet_mission, sitl_args, lines = FLEET_CASES[case]
     log, truth, fleet_file = tmp_path / "log", tmp_path / "truth", tmp_path / "fleet.yaml"
     with sitl_cli(fleet_mission, fleet_file, "--truth-dir", str(truth), "--ready-delay", "1", *sitl_args,
                   ready_s=240.0) as sitl:
         assert fleet_file.exists(), sitl.stdout.read() if sitl.poll() is not None else "sitl still starting"
-        p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", "missions/bridge-alignment.yaml", "--fleet",
-                            str(fleet_file), "--log", str(log), "--quiet", "--preflight-wait", "10"],
+        p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", "--plan", str(bundle("bridge-alignment")),
+                            "--fleet", str(fleet_file), "--log", str(log), "--quiet", "--preflight-wait", "10"],
                            cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert p.returncode == 5, p.stdout + p.stderr
     for line in lines:
@@ -109,10 +109,10 @@ def test_a_fleet_not_ready_where_it_stands_is_refused_exit_5_by_vehicle(case, tm
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_preflight_refusal_is_exit_5_one_line_each_and_nothing_armed(case, tmp_path):
+def test_preflight_refusal_is_exit_5_one_line_each_and_nothing_armed(case, tmp_path, bundle):
     extra, lines = CASES[case]
     log, truth = tmp_path / "log", tmp_path / "truth"
-    p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", "missions/bridge-alignment.yaml", "--sim", "--log",
+    p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", "--plan", str(bundle("bridge-alignment")), "--sim", "--log",
                         str(log), "--truth-dir", str(truth), "--ready-delay", "1", "--quiet", "--preflight-wait", "10",
                         *extra], cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert p.returncode == 5, p.stdout + p.stderr

@@ -17,9 +17,9 @@ MISSION = str(ROOT / "missions" / "bridge-alignment.yaml")
 
 
 @pytest.mark.slow
-def test_ctrl_c_in_the_transition_holds_together_and_returns_in_turn(tmp_path):
+def test_ctrl_c_in_the_transition_holds_together_and_returns_in_turn(tmp_path, bundle):
     m = load_mission(MISSION)
-    r = ctrl_c(MISSION, 25.0, tmp_path, fast=True)
+    r = ctrl_c(MISSION, 25.0, tmp_path, fast=True, plan=bundle("bridge-alignment"))
     assert "error" not in r, r
     assert r["exit"] == 4
     assert r["min_separation_m"] >= 2 * m.constraints.r_q, r
@@ -43,14 +43,15 @@ def test_ctrl_c_in_the_transition_holds_together_and_returns_in_turn(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_vehicle_blown_off_its_track_under_the_deck_moves_out_with_the_formation_before_it_climbs(tmp_path):
+def test_a_vehicle_blown_off_its_track_under_the_deck_moves_out_with_the_formation_before_it_climbs(tmp_path, bundle):
     """A gust (9 m/s toward the south, 23.5-26 s) blows UAV 2 some 3 m off its track, toward pier 5,
     while the line passes under the deck; Ctrl-C at 26 s.  Braking where it is would leave UAV 2
     under the deck, and the climb to its RTL height would take it into the deck (as it did before
     this was mended: -0.74 m, and 0.52 m from UAV 3).  The formation instead moves out from under
     together along the plan, UAV 2 first back to its slot, and climbs in the clear."""
     m = load_mission(MISSION)
-    r = ctrl_c(MISSION, 26.0, tmp_path, True, ("--inject", "gust:2@23.5+2.5,mps=9,dir=180"))
+    r = ctrl_c(MISSION, 26.0, tmp_path, True, ("--inject", "gust:2@23.5+2.5,mps=9,dir=180"),
+               plan=bundle("bridge-alignment"))
     assert "error" not in r, r
     assert r["exit"] == 4
     assert r["min_clearance_m"] >= m.constraints.r_q + m.execution.return_margin, r  # the deck included
@@ -69,7 +70,7 @@ def test_a_vehicle_blown_off_its_track_under_the_deck_moves_out_with_the_formati
 
 
 @pytest.mark.slow
-def test_gcs_killed_under_the_deck_vehicles_hover_and_after_it_they_return_one_by_one(tmp_path):
+def test_gcs_killed_under_the_deck_vehicles_hover_and_after_it_they_return_one_by_one(tmp_path, bundle):
     """Two fleets flown at once (real time, mostly waiting), the GCS of each killed:
 
     - at 25 s the formation is under the bridge deck (brake window 22-30 s): each vehicle holds
@@ -80,8 +81,9 @@ def test_gcs_killed_under_the_deck_vehicles_hover_and_after_it_they_return_one_b
     m = load_mission(MISSION)
     with ThreadPoolExecutor(2) as pool:
         # wait_s: every FS_GCS_TIMEOUT (5, 13, 21 s) has passed and the vehicles have braked
-        under = pool.submit(killed, MISSION, 25.0, tmp_path, True, 26.0)
-        after = pool.submit(killed, MISSION, 31.0, tmp_path, True)
+        plan = bundle("bridge-alignment")
+        under = pool.submit(killed, MISSION, 25.0, tmp_path, True, 26.0, plan)
+        after = pool.submit(killed, MISSION, 31.0, tmp_path, True, plan=plan)
         r, q = under.result(), after.result()
     assert "error" not in r, r
     assert r["min_clearance_m"] >= m.constraints.r_q, r   # the deck included: nobody climbed into it

@@ -190,7 +190,7 @@ def test_bad_rtk_input_is_one_line_and_exit_2(tmp_path, mission_path):
         assert len(lines) == 1 and text in lines[0] and "Traceback" not in r.stderr, (extra, r.stderr)
 
 
-def test_rtk_refusals_through_the_cli_are_one_line_exit_2_and_nothing_armed(tmp_path, mission_path, base):
+def test_rtk_refusals_through_the_cli_are_one_line_exit_2_and_nothing_armed(tmp_path, bundle, base):
     """Issue 26, item 4: a caster refusing the credentials (401), one without the mountpoint,
     and nothing listening, each through ``run --sim --rtk``: exit 2, one line naming what is
     wrong, the password never printed, and no vehicle ever armed (ground truth)."""
@@ -201,7 +201,7 @@ def test_rtk_refusals_through_the_cli_are_one_line_exit_2_and_nothing_armed(tmp_
              "nobody": ("ntrip://sim:s3cret-pw@127.0.0.1:9/SIM", "refused")}
     procs = {}
     for name, (url, _) in cases.items():
-        cmd = [sys.executable, "-m", "gcs.cli", "run", str(mission_path("bridge-alignment")), "--sim", "--quiet",
+        cmd = [sys.executable, "-m", "gcs.cli", "run", "--plan", str(bundle("bridge-alignment")), "--sim", "--quiet",
                "--ready-delay", "1", "--rtk", url, "--log", str(tmp_path / name / "log"),
                "--truth-dir", str(tmp_path / name / "truth")]
         procs[name] = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,

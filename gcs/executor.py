@@ -128,13 +128,14 @@ class MissionExecutor:
         self._stop_stream = asyncio.Event()
         self._aborting = False
         self._lag_s = 0.0
-        self.stalled_s = 0.0  # wall seconds the stream loop was held up beyond two ticks: the clock skips them
+        self.stalled_s = 0.0  # wall seconds the stream loop was held up beyond GUID_TIMEOUT: the clock skips them
         self.gate_waits: list[dict] = []  # each time the clock stood at a transition boundary for the formation
         self._gate_wait: dict | None = None
         self._scope = TaskScope("executor")
         self._stream_task: asyncio.Task | None = None
         self._yaw = uav_headings(self.traj, mp.capture, mp.mission.inspection.yaw_rate_deg_s)  # (N, T) deg
         self._sp: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._sp_sent: dict[int, float] = {}  # when each vehicle's last stream setpoint went (monotonic s)
         self._end_task: asyncio.Task | None = None
         self._taus = prediction_taus(self.limits.prediction_horizon)
         self.return_proof: ReturnProof = mp.return_proof  # replaced by preflight's (the vehicles' own speeds)
@@ -322,12 +323,16 @@ class MissionExecutor:
         return False
 
     def _errors(self, now: float, vehicles: list[VehicleLink]) -> dict[int, float]:
+        """Each vehicle's distance (m) from its GUIDED target at ``now``: the last setpoint sent,
+        run on with its velocity since it was sent, as the firmware runs it (GUID_TIMEOUT at most)."""
         errs = {}
+        run_on = self.x.guid_timeout
         for v in vehicles:
             sp = self._sp.get(v.sysid)
             p = extrapolated(v.state, now)
             if sp is not None and p is not None:
-                errs[v.sysid] = math.dist(p.tolist(), sp[0].tolist())
+                target = sp[0] + sp[1] * min(max(now - self._sp_sent.get(v.sysid, now), 0.0), run_on)
+                errs[v.sysid] = math.dist(p.tolist(), target.tolist())
         return errs
 
     async def _stream(self) -> None:
@@ -348,8 +353,11 @@ class MissionExecutor:
                 self.ticks_skipped += int(late / period)
             self.tick_lateness_ms.append(late * 1000.0)
             self.tick_times.append(now)
-            dt = min(now - last, 2 * period)
-            self.stalled_s += now - last - dt  # a starved process: the clock does not jump over the stall
+            # a late tick (a starved process): every vehicle's GUIDED target ran on with the last
+            # velocity sent for up to GUID_TIMEOUT (then stopped), so the clock runs on as far and
+            # the next setpoint is where the targets are, not behind the vehicles
+            dt = min(now - last, max(2 * period, self.x.guid_timeout))
+            self.stalled_s += now - last - dt  # beyond that the targets stood: the clock skips it
             last = now
             k += 1
             if self._stop_stream.is_set():
@@ -401,6 +409,7 @@ class MissionExecutor:
             for v in vehicles:
                 n = v.cfg.slot
                 self._sp[v.sysid] = (pos[n], vel[n])
+                self._sp_sent[v.sysid] = now
                 self.monitor.setpoints[v.sysid] = Setpoint(pos[n], vel[n], [(t, a[n]) for t, a in ahead])
                 sends.append(v.send_setpoint(pos[n], vel[n], float(self._yaw[n, i_yaw]), unless=self._stop_stream))
             results = await asyncio.gather(*sends, return_exceptions=True)

@@ -26,7 +26,7 @@ from gcs.mission_run import FlightSession, fly
 from sitl.fleet import SimFleet
 from wire.reframe import MAGIC_V1, MAGIC_V2
 
-from .gcs_helpers import assert_only_mavlink1_to_the_vehicles, fly_sim, judge_completed
+from .gcs_helpers import assert_only_mavlink1_to_the_vehicles, clock_diagnosis, fly_sim, judge_completed
 from .load import slowdown
 from .test_flight_report import judge_the_pictures_on_truth
 from .truth import common_grid, sim_stalled_s
@@ -165,6 +165,17 @@ def test_three_vehicles_on_system_id_1_are_one_fleet_of_three(tmp_path):
     assert cfg.vehicles[1].label == "solo-2 (sysid 1 at udpin://127.0.0.1:14562)"
 
 
+async def _starve_once(ex) -> None:
+    """Hold the GCS's event loop 0.45 s (a blocking call, as a starved process is), 10 s into
+    the mission clock."""
+    import asyncio
+
+    deadline = time.monotonic() + 120.0
+    while ex.clock < 10.0 and time.monotonic() < deadline:
+        await asyncio.sleep(0.05)
+    time.sleep(0.45)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["bridge-alignment", "bridge-rotation", "bridge-shrink", "bridge-two-gaps",
                                   "bridge-three-gaps", "bridge-deck"])
@@ -174,15 +185,24 @@ async def test_a_solo_fleet_flies_every_shipped_mission_with_only_mavlink1_on_it
     completion with the on-board fence up through FENCE_POINT, judged on ground truth with
     t1..t4 within 0.1 s of plan (scaled by the machine's slowdown); the tlogs show not one
     MAVLink 2 frame crossed a vehicle's wire
-    (so none ever switched to MAVLink 2)."""
+    (so none ever switched to MAVLink 2).  On the alignment the GCS's event loop is also
+    starved once for 0.45 s, inside GUID_TIMEOUT (0.5 s): the vehicles' targets run on with the
+    last velocity, the clock runs on with them, and the flight keeps the same bound."""
     mp = planned(name)
-    flight = await fly_sim(mp, tmp_path, firmware="solo", end_action="land")
+    flight = await fly_sim(mp, tmp_path, firmware="solo", end_action="land",
+                           operator=_starve_once if name == "bridge-alignment" else None)
+    if name == "bridge-alignment":
+        # a clock that ran on by two ticks only would have lost 0.35 s of the 0.45 here
+        assert flight.summary["stalled_s"] < 0.25, clock_diagnosis(flight.summary)
     # 0.1 s on a machine as fast as at the session's start, net of the seconds a starved process
-    # lost: the GCS's (the stream caps a tick's step at two ticks, so it arrives late by the rest
-    # of the stall) and the worst simulated vehicle's during the mission (its physics flew that much
-    # less, it fell behind its setpoints and the clock waited for it at the next gate). Two
-    # fresh-clone CIs on 2026-12-23 saw t1 0.24 and 0.83 s late before the stalls were recorded;
-    # a link that delays or drops setpoints shows here, a loaded machine does not
+    # lost: the GCS's beyond GUID_TIMEOUT (a late tick runs the clock on as far as the vehicles'
+    # targets ran on, GUID_TIMEOUT at most, so it arrives late by the rest of the stall) and the
+    # worst simulated vehicle's during the mission (its physics flew that much less, it fell
+    # behind its setpoints and the clock waited for it at the next gate). Fresh-clone CIs on
+    # 2026-12-23 saw t1 0.24, 0.83 and 2.74 s late, and t4 1.33 s late with GCS stalls of up to
+    # 0.54 s, when a late tick still ran the clock on by two ticks only (the vehicles ahead of
+    # their next setpoint, the clock slowed for them); a link that delays or drops setpoints
+    # shows here, a loaded machine does not
     (start,) = flight.events_of("mission_start")
     (end,) = flight.events_of("complete")
     stalled = flight.summary["stalled_s"] + sim_stalled_s(flight.truth, start["t"], end["t"])

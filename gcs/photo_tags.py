@@ -111,13 +111,14 @@ def session_vehicles(log_dir: Path) -> list[dict]:
     path = Path(log_dir) / "events.jsonl"
     if not path.is_file():
         return []
-    for line in path.read_text().splitlines():
-        try:
-            e = json.loads(line)
-        except json.JSONDecodeError:
-            continue
-        if e.get("kind") == "session":
-            return list(e.get("vehicles", []))
+    with open(path) as fh:  # the session is the log's first event: read no further than it
+        for line in fh:
+            try:
+                e = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if e.get("kind") == "session":
+                return list(e.get("vehicles", []))
     return []
 
 

@@ -150,6 +150,7 @@ class _Fleet:
         self.ready: dict[int, threading.Event] = {s.sysid: threading.Event() for s in specs}
         self.output: dict[int, list[str]] = {s.sysid: [] for s in specs}
         self.detached: set[int] = set()  # vehicles left to land on their own (SimFleet.release)
+        self.scene: str | Path | None = None  # scene.json of the vehicles that render pictures (SimFleet only)
 
     def command(self, spec: VehicleSpec) -> tuple[list[str], str | None]:
         raise NotImplementedError
@@ -200,7 +201,7 @@ class _Fleet:
                 v["control"] = f"127.0.0.1:{s.control_port}"
             if s.truth_log:
                 v["truth_log"] = s.truth_log
-            if s.images and getattr(self, "scene", None):
+            if s.images and self.scene:
                 v["images"] = s.images
             vehicles.append(v)
         return {"gcs_sysid": self.gcs_sysid, "vehicles": vehicles}

@@ -37,7 +37,7 @@ def pytest_collection_modifyitems(config, items):
         size = left // (workers - k)  # the block xdist's WorkStealingScheduling sends worker k
         left -= size
         block = slow[k::workers]
-        block += [next(rest) for _ in range(size - len(block))]
+        block += [t for t in (next(rest, None) for _ in range(size - len(block))) if t is not None]
         ordered += block
     items[:] = ordered + list(rest)
 

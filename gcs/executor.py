@@ -45,6 +45,7 @@ from .camera import CameraRunner
 from .disarm_watch import DisarmWatch
 from .fence_watch import FenceWatch
 from .fleet_link import GUIDED, FleetLink, VehicleLink
+from .guard_stop import GuardStop, brake_end, guard_stop
 from .mission_log import MissionLog
 from .mission_plan import MissionPlan
 from .overhead_failsafe import OverheadFailsafe
@@ -591,7 +592,9 @@ class MissionExecutor:
 
         For a separation abort the two UAVs involved are also split apart: the one with the higher
         RTL height rises ``abort_split`` metres, the other descends as much (not below 2 m) and
-        both step away from each other horizontally by half that (not toward an overhead)."""
+        both step away from each other horizontally by half that (not toward an overhead, and not to
+        nearer a third vehicle's hold than the pair limit: in a line of three the middle one would
+        step into the third)."""
         out: dict[int, np.ndarray] = {}
         a_brake = self.mission.constraints.max_accel
         streaming = self._stream_task is not None and bool(self._clock_log)
@@ -622,8 +625,7 @@ class MissionExecutor:
                 continue
             if p is not None and st.vel_enu is not None:
                 # where braking at max_accel ends, so it stops without overshooting and coming back
-                vh = np.array([*st.vel_enu[:2], 0.0])
-                p = p + vh * float(np.linalg.norm(vh)) / (2.0 * a_brake)
+                p = brake_end(p, np.array([*st.vel_enu[:2], 0.0]), a_brake)
             if p is not None and plan_hold is not None and self._climb_blocked(v.sysid, p):
                 off_track.append(v)
             if p is None and streaming:
@@ -645,6 +647,10 @@ class MissionExecutor:
                 step = np.array([*(side * away * split / 2), 0.0])
                 if self._climb_blocked(s_, out[s_] + step) and not self._climb_blocked(s_, out[s_]):
                     step[:2] = 0.0  # the step aside would put its climb under an overhead: up/down only
+                third = [q for o, q in out.items() if o not in sysids]
+                if third and self._nearest(out[s_] + step, third) < min(self._nearest(out[s_], third),
+                                                                        self.return_proof.pair_limit_m):
+                    step[:2] = 0.0  # the step aside would near a third vehicle's hold (a line of three)
                 for q in [out[s_], *self._routes.get(s_, [])[:-1]]:  # the hold, and the way to it
                     q += step
                     q[2] = q[2] + dz if dz > 0 else max(q[2] + dz, 2.0)
@@ -653,6 +659,11 @@ class MissionExecutor:
         self._holds = out
         # what is sent now: the hold itself, or the first waypoint of the way out from under
         return {s_: (self._routes[s_][0] if s_ in self._routes else q) for s_, q in out.items()}
+
+    @staticmethod
+    def _nearest(p: np.ndarray, others: list[np.ndarray]) -> float:
+        """m: horizontal distance from p to the nearest of ``others`` (ENU m)."""
+        return float(min(np.linalg.norm(np.asarray(q)[:2] - p[:2]) for q in others))
 
     def _plan_way_out(self, targets: list[VehicleLink], off_track: list[VehicleLink], out: dict[int, np.ndarray],
                       t_brake: float, t_hold: float, now: float) -> None:
@@ -929,7 +940,7 @@ class MissionExecutor:
     async def _guard_return(self, action: str) -> None:
         """Through the hold and the return: keep watching every pair of vehicles under GCS control
         and act.  A pair closer than 2 r_Q + separation_abort_margin: the one closing faster stops
-        (a hold setpoint in GUIDED, BRAKE otherwise) until the pair is 1 m clear again for 2 s,
+        (in GUIDED a hold setpoint where :meth:`_guard_stop` says, BRAKE otherwise) until the pair is 1 m clear again for 2 s,
         then goes on in ``action``'s mode (rtl or land) unless it is still in GUIDED."""
         mode = {"rtl": "RTL", "land": "LAND"}[action]
         limit = self.limits.min_separation
@@ -956,12 +967,14 @@ class MissionExecutor:
                 vb = b.state.vel_enu if b.state.vel_enu is not None else np.zeros(3)
                 mover = a if float(va @ u) >= float(-(vb @ u)) else b
                 paused[mover.sysid] = now
+                act = {"guard": "stop", "sysid": mover.sysid, "pair": [a.sysid, b.sysid], "distance_m": round(d, 2)}
                 if mover.state.mode == "GUIDED":
-                    res = (await self._send_holds([mover], {mover.sysid: pos[mover.sysid]}, "guard_hold"))[0]
+                    stop = self._guard_stop(mover, live, pos)
+                    act.update(stop_at=stop.kind, stop_clear_m=round(stop.clear_m, 2))
+                    res = (await self._send_holds([mover], {mover.sysid: stop.point}, "guard_hold"))[0]
                 else:
                     res = await self.link.hold(mover.sysid)
-                act = {"guard": "stop", "sysid": mover.sysid, "pair": [a.sysid, b.sysid], "distance_m": round(d, 2),
-                       "ok": res.ok}
+                act["ok"] = res.ok
                 self.return_guard_actions.append(act)
                 self.log.event("return_guard", **act)
             for s, t0 in list(paused.items()):
@@ -971,6 +984,18 @@ class MissionExecutor:
                         send = (lambda v: v.action.return_to_launch()) if action == "rtl" else (lambda v: v.action.land())
                         await self.link.command(s, f"resume_{action}", send, 3.0)
                     self.log.event("return_guard", guard="resume", sysid=s)
+
+    def _guard_stop(self, mover: VehicleLink, live: list[VehicleLink], pos: dict[int, np.ndarray]) -> GuardStop:
+        """Where the guard holds a GUIDED vehicle that closes on another (:func:`guard_stop`): during
+        an abort's hold it keeps its hold (perhaps split away from its pair) when that rests clear
+        of every other vehicle by the pair limit; otherwise where its braking ends or where it is,
+        whichever rests farther from the others (their positions, brake ends and holds)."""
+        holding = self.phase == "aborting" and mover.sysid not in self._routes
+        target = self._holds.get(mover.sysid) if holding else None
+        others = [(pos[o.sysid], o.state.vel_enu, self._holds.get(o.sysid) if o.state.mode == "GUIDED" else None)
+                  for o in live if o.sysid != mover.sysid]
+        return guard_stop(pos[mover.sysid], mover.state.vel_enu, self.mission.constraints.max_accel, target, others,
+                          max(self.limits.min_separation, self.return_proof.pair_limit_m))
 
     async def _return(self, vehicles: list[VehicleLink], action: str) -> None:
         """Return (climb to the RTL heights, then RTL) or land, watched by the return guard, and

@@ -181,3 +181,35 @@ async def test_rule_fires_alone(planned, tmp_path, case: Case):
         assert tr["landed"][-1] == 1 and tr["armed"][-1] == 0, f"UAV{n + 1} did not end landed and disarmed"
     _, air = common_grid(f.truth)
     assert min_separation(air) >= 2 * mp.mission.constraints.r_q, "two UAVs came within 2 r_Q"
+
+
+async def test_separation_abort_in_a_line_parts_the_pair_clear_of_the_third(planned, tmp_path):
+    """A separation abort between the lead and the middle UAV of a line of three (the alignment
+    mission at t 26-28, spaced 2 m along the track): the pair parts (the middle one, whose RTL is
+    higher, rises ``abort_split``), and neither comes within the pair limit of the third UAV.
+
+    A gusty rehearsal once saw the middle UAV driven into the third (0.53 m): the return guard
+    stopped it where it was as it closed on the lead, so it braked past that point and came back
+    onto the third's hold, and the split's climb was undone."""
+    mp, execution = _prepare(planned(MISSION), CASES[-1])
+    fault = "rogue-setpoint:1@26+4," + course(mp, 1, 2, 26.0, 4.0, 0.55)
+    f = await fly_sim(mp, tmp_path, faults=(fault,), **execution)
+    s = f.summary
+    assert s["abort_rule"] == "separation" and s["abort_vehicles"] == [1, 2], s["abort_reason"]
+    abort = f.events_of("abort")[0]
+    grid, pos = common_grid(f.truth, airborne_only=False)
+    d = lambda a, b: np.linalg.norm(pos[a] - pos[b], axis=1)  # noqa: E731
+    at = lambda x, t: float(np.interp(t, grid, x))  # noqa: E731
+    after = grid >= abort["t"]
+    limit = f.executor.return_proof.pair_limit_m
+    for a, b in ((0, 2), (1, 2)):
+        worst = float(d(a, b)[after].min())
+        assert worst >= limit, f"UAV{a + 1} and UAV3 came {worst:.2f} m apart after the abort (limit {limit:.2f} m)"
+    assert at(d(0, 1), abort["t"] + 2.5) > at(d(0, 1), abort["t"]) + 0.5, "the pair was not split apart"
+    z2 = pos[1, :, 2]
+    split = mp.mission.execution.abort_split
+    assert at(z2, abort["t"] + 2.0) >= at(z2, abort["t"]) + split - 0.5, "the middle UAV's climb apart was undone"
+    for n, tr in enumerate(f.truth):
+        assert tr["landed"][-1] == 1 and tr["armed"][-1] == 0, f"UAV{n + 1} did not end landed and disarmed"
+    _, air = common_grid(f.truth)
+    assert min_separation(air) >= 2 * mp.mission.constraints.r_q

@@ -11,6 +11,7 @@ import pytest
 from gcs.fleet_file import parse_fleet
 from gcs.fleet_link import VehicleState
 from gcs.frames import LATLON_TO_M, GridMap, SetpointFrame, VehicleFrame, geodetic_to_mission, mission_to_vehicle_ned
+from gcs.guard_stop import brake_end, guard_stop
 from gcs.safety import ALL_RULES, SafetyLimits, Setpoint, evaluate
 from planning.frames import LocalFrame
 from planning.mission import MissionError
@@ -343,3 +344,35 @@ def test_a_wait_at_a_boundary_is_logged_with_how_long_and_for_whom():
     MissionExecutor._note_gate_wait(ex, 35.2, 111.0, {1: 0.1, 2: 1.4})  # the next boundary: the last one ends
     assert ex.gate_waits[1] == {"gate_s": 26.3, "waited_s": 1.0, "for": {"sim-1": 1.5}}
     assert ex._gate_wait["gate"] == 35.2
+
+
+def test_guard_stop_keeps_a_split_hold_that_rests_clear():
+    """The middle UAV of a line closes on the lead at 3 m/s; its abort hold (split up and aside)
+    rests 1.7 m from everyone: the guard keeps it rather than stop it where it is."""
+    lead = (np.array([91.2, 67.8, 10.3]), np.array([2.4, 0.0, 0.0]), None)
+    third = (np.array([88.4, 67.5, 10.4]), np.array([3.0, 0.0, 0.0]), np.array([90.2, 67.1, 10.4]))
+    hold = np.array([91.0, 68.55, 11.85])
+    stop = guard_stop(np.array([90.1, 67.9, 10.5]), np.array([3.0, 0.0, 0.0]), 3.0, hold, [lead, third], 1.2)
+    assert stop.kind == "its hold" and np.allclose(stop.point, hold)
+    assert stop.clear_m == pytest.approx(np.linalg.norm(hold - lead[0]))
+    # the same hold nearer the lead than the limit is not kept
+    stop = guard_stop(np.array([90.1, 67.9, 10.5]), np.array([3.0, 0.0, 0.0]), 3.0, lead[0] + [0, 0.5, 0],
+                      [lead, third], 1.2)
+    assert stop.kind != "its hold"
+
+
+def test_guard_stop_does_not_back_into_the_third():
+    """Without a hold to keep: stopping where it is would bring it back 1.5 m onto the third's
+    hold; the brake end rests clearer and wins."""
+    p, v = np.array([90.0, 68.0, 10.0]), np.array([3.0, 0.0, 0.0])
+    assert np.allclose(brake_end(p, v, 3.0), [91.5, 68.0, 10.0])
+    third = (np.array([88.0, 68.0, 10.0]), None, np.array([89.6, 68.0, 10.0]))
+    far_lead = (np.array([96.0, 68.0, 10.0]), np.array([2.0, 0.0, 0.0]), None)
+    stop = guard_stop(p, v, 3.0, None, [far_lead, third], 1.2)
+    assert stop.kind == "brake end" and stop.clear_m == pytest.approx(1.9)
+    # a vehicle ahead that would stop just past the brake end: staying where it is is clearer
+    near_lead = (np.array([91.0, 68.0, 10.0]), np.array([1.0, 0.0, 0.0]), None)
+    stop = guard_stop(p, v, 3.0, None, [near_lead], 1.2)
+    assert stop.kind == "where it is" and stop.clear_m == pytest.approx(1.0)
+    # at rest the two candidates are one point: the brake end is named
+    assert guard_stop(p, None, 3.0, None, [third], 1.2).kind == "brake end"

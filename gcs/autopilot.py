@@ -26,6 +26,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as M
 
+from wire.ardupilot import param_name
+
 CAPABILITY_NAMES = {bit: e.name.removeprefix("MAV_PROTOCOL_CAPABILITY_")
                     for bit, e in M.enums["MAV_PROTOCOL_CAPABILITY"].items() if not e.name.endswith("ENUM_END")}
 VERSION_TYPES = {0: "dev", 64: "alpha", 128: "beta", 192: "rc", 255: "official"}
@@ -36,7 +38,7 @@ MISSION_FENCE_FROM = (4, 0)    # ArduCopter takes the fence through the mission 
 FENCE_POINT_FROM = (3, 4)      # ... and through FENCE_POINT + FENCE_TOTAL from 3.4
 FENCE_POINT_UNTIL = (4, 7)     # ... until 4.7, which compiles FENCE_POINT out
 NEW_PARAM_NAMES_FROM = (4, 7)  # MAV_GCS_SYSID & co.
-BODY_FRAME_MOUNTS = {("MNT1_TYPE", 1)}  # (parameter, value): mounts that report their pitch relative to the body
+BODY_FRAME_MOUNTS = {(param_name("mount_type", "4x"), 1)}  # (parameter, value): mounts that report their pitch relative to the body
 
 
 def gimbal_reports_body_frame(param: str, mount_type: float) -> bool:

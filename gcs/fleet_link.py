@@ -56,6 +56,7 @@ from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw
 from pymavlink.quaternion import Quaternion
 
 from planning.frames import LocalFrame
+from wire.ardupilot import COPTER_MODES, PARAM_NAMES, param_name
 
 from . import fence_point
 from .autopilot import Autopilot
@@ -71,12 +72,9 @@ _mavsdk_log = logging.getLogger("mavsdk")
 
 GUIDED = "OFFBOARD"  # how MAVSDK names ArduCopter's GUIDED mode
 
-# ArduCopter's flight modes by HEARTBEAT custom_mode: what operators and the firmware call them
-# (MAVSDK's own names map several of them onto PX4's: LOITER shows as "HOLD", GUIDED as "OFFBOARD")
-COPTER_MODES = {0: "STABILIZE", 1: "ACRO", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 7: "CIRCLE",
-                9: "LAND", 11: "DRIFT", 13: "SPORT", 14: "FLIP", 15: "AUTOTUNE", 16: "POSHOLD", 17: "BRAKE",
-                18: "THROW", 19: "AVOID_ADSB", 20: "GUIDED_NOGPS", 21: "SMART_RTL", 22: "FLOWHOLD", 23: "FOLLOW",
-                24: "ZIGZAG", 25: "SYSTEMID", 26: "AUTOROTATE", 27: "AUTO_RTL", 28: "TURTLE"}
+# ArduCopter's flight modes by HEARTBEAT custom_mode (wire.ardupilot.COPTER_MODES, pymavlink's table):
+# what operators and the firmware call them (MAVSDK's own names map several of them onto PX4's:
+# LOITER shows as "HOLD", GUIDED as "OFFBOARD")
 MAVSDK_TO_COPTER = {"OFFBOARD": "GUIDED", "HOLD": "LOITER", "RETURN_TO_LAUNCH": "RTL", "MANUAL": "STABILIZE",
                     "ALTCTL": "ALT_HOLD", "POSCTL": "POSHOLD", "MISSION": "AUTO", "FOLLOW_ME": "FOLLOW"}
 MAV_AUTOPILOT_ARDUPILOTMEGA = 3
@@ -85,15 +83,6 @@ SEVERITY_NAMES = {"DEBUG": "debug", "INFO": "info", "NOTICE": "notice", "WARNING
                   "CRITICAL": "critical", "ALERT": "alert", "EMERGENCY": "emergency"}
 WARNING_OR_WORSE = {"warning", "error", "critical", "alert", "emergency"}
 
-# parameter names by generation: (ArduCopter 4.7+, Solo / older ArduCopter)
-PARAM_NAMES = {
-    "sysid": ("MAV_SYSID", "SYSID_THISMAV"),
-    "gcs_sysid": ("MAV_GCS_SYSID", "SYSID_MYGCS"),
-    # the camera and mount backends: CAM1_/MNT1_ from ArduCopter 4.3-4.4, CAM_TRIGG_TYPE/MNT_TYPE before
-    # (OpenSolo 4.0's Solo gimbal is MNT_TYPE 2, its GoPro CAM_TRIGG_TYPE 2); both names are tried
-    "camera_type": ("CAM1_TYPE", "CAM_TRIGG_TYPE"),
-    "mount_type": ("MNT1_TYPE", "MNT_TYPE"),
-}
 INT_PARAMS = {"sysid", "gcs_sysid", "FS_GCS_ENABLE", "RTL_ALT", "LAND_SPEED", "RTL_SPEED", "FENCE_ENABLE", "FENCE_TYPE",
               "FENCE_ACTION", "FENCE_TOTAL", "BATT_FS_LOW_ACT", "BATT_FS_CRT_ACT", "camera_type", "mount_type"}
 FENCE_S = 20.0     # s a fence upload or download may take (MAVSDK's mission transfer retries on its own)
@@ -705,7 +694,7 @@ class VehicleLink:
             return [self._param_names[key]]
         if key not in PARAM_NAMES:
             return [key]
-        new, old = PARAM_NAMES[key]
+        new, old = (param_name(key, g) for g in ("4x", "solo"))
         return [new, old] if await self.detect_generation() == "4x" else [old, new]
 
     async def get_param(self, key: str) -> tuple[str, float]:

@@ -37,6 +37,8 @@ from pathlib import Path
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
+from wire.ardupilot import param_name  # noqa: E402
+
 from .geodesy import ne_to_geo  # noqa: E402
 
 GIMBAL_RATE_DEG_S = 90.0  # deg/s the simulated gimbal pitches at (a brushless gimbal: a fast, smooth slew)
@@ -58,10 +60,10 @@ class CameraGimbal:
         self.card = ImageCard(Scene.read(scene_path), Path(folder), clock_offset_s)
 
     def _mount_type(self) -> float:
-        return self.param("MNT_TYPE") if self.firmware == "solo" else self.param("MNT1_TYPE")
+        return self.param(param_name("mount_type", self.firmware))
 
     def _camera_type(self) -> float:
-        return self.param("CAM_TRIGG_TYPE") if self.firmware == "solo" else self.param("CAM1_TYPE")
+        return self.param(param_name("camera_type", self.firmware))
 
     def _pitch_range(self) -> tuple[float, float]:
         if self.firmware == "solo":

@@ -29,6 +29,8 @@ from pathlib import Path
 
 import yaml
 
+from wire.ardupilot import param_name
+
 from .conditions import Conditions
 from .faults import Fault
 from .wind import CALM, WindSpec
@@ -404,12 +406,6 @@ def send_control(address: str, line: str, timeout: float = 1.0) -> str:
 
 
 # --------------------------------------------------------------------------- real ArduPilot SITL
-PARAM_NAMES = {
-    "4x": {"sysid": "MAV_SYSID", "gcs": "MAV_GCS_SYSID", "stream": "MAV1_{}"},
-    "solo": {"sysid": "SYSID_THISMAV", "gcs": "SYSID_MYGCS", "stream": "SR0_{}"},
-}
-
-
 def find_arducopter(explicit: str | None = None) -> str | None:
     """The arducopter SITL binary: the given path, $ARDUPILOT_SITL, or ``arducopter`` on PATH."""
     for cand in (explicit, os.environ.get("ARDUPILOT_SITL"), shutil.which("arducopter")):
@@ -461,16 +457,16 @@ class ArduPilotFleet(_Fleet):
     def extra_params(self, spec: VehicleSpec) -> str:
         # the binary's own parameter names; --firmware solo makes the link Solo-shaped: every
         # instance system id 1 and its telemetry port MAVLink 1 (SERIAL0_PROTOCOL 1)
-        n = PARAM_NAMES["4x"]
-        lines = [f"{n['sysid']} {spec.mav_sysid or spec.sysid}", f"{n['gcs']} {self.gcs_sysid}",
+        n = {key: param_name(key, "4x") for key in ("sysid", "gcs_sysid", "stream")}
+        lines = [f"{n['sysid']} {spec.mav_sysid or spec.sysid}", f"{n['gcs_sysid']} {self.gcs_sysid}",
                  f"FS_GCS_ENABLE {self.fs[0]}", f"FS_GCS_TIMEOUT {self.fs[1]}"]
         port = self.telemetry_serial
         lines.append(f"SERIAL{port}_PROTOCOL {1 if self.firmware == 'solo' else 2}")
         # ArduPilot's own simulated gimbal (Tools/autotest/default_params/copter-gimbal.parm: a servo
         # mount on outputs 5-7) and a servo camera triggered on output 8, so the pictures the GCS
         # takes are the firmware's, confirmed by its own CAMERA_FEEDBACK
-        lines += ["MNT1_TYPE 1", "SERVO5_FUNCTION 8", "SERVO6_FUNCTION 7", "SERVO7_FUNCTION 6",
-                  "CAM1_TYPE 1", "SERVO8_FUNCTION 10"]
+        lines += [f"{param_name('mount_type', '4x')} 1", "SERVO5_FUNCTION 8", "SERVO6_FUNCTION 7", "SERVO7_FUNCTION 6",
+                  f"{param_name('camera_type', '4x')} 1", "SERVO8_FUNCTION 10"]
         lines += [f"{name} {value:g}" for name, value in self.sim_params.items()]
         stream = n["stream"] if port == 0 else "MAV2_{}"  # the link's MAVLink channel: 0, or 1 on SERIAL2
         for group, rate in (("POSITION", 10), ("EXTRA1", 10), ("EXTRA2", 4), ("EXT_STAT", 2), ("EXTRA3", 2)):

@@ -7,6 +7,8 @@ Values are stored as floats; ``kind`` says whether ArduPilot sends them as INT o
 
 from __future__ import annotations
 
+from wire.ardupilot import param_name
+
 REAL32, INT8, INT16, INT32 = 9, 2, 4, 6
 
 COMMON = {
@@ -51,26 +53,24 @@ STREAMS = ("RAW_SENS", "EXT_STAT", "RC_CHAN", "POSITION", "EXTRA1", "EXTRA2", "E
 def default_params(firmware: str, sysid: int, gcs_sysid: int = 255) -> dict[str, tuple[float, int]]:
     """The parameter table of a fresh vehicle: name -> (value, MAV_PARAM_TYPE)."""
     p = {k: (float(v), t) for k, (v, t) in COMMON.items()}
-    if firmware == "solo":
-        p["SYSID_THISMAV"] = (float(sysid), INT16)
-        p["SYSID_MYGCS"] = (float(gcs_sysid), INT16)
-        for s in STREAMS:
-            p[f"SR0_{s}"] = (0.0, INT16)
-        # the Solo gimbal (MNT_TYPE 2) and the GoPro in it (CAM_TRIGG_TYPE 2), its tilt range in cdeg
-        p.update({"MNT_TYPE": (2.0, INT8), "CAM_TRIGG_TYPE": (2.0, INT8),
-                  "MNT_ANGMIN_TIL": (-9000.0, INT16), "MNT_ANGMAX_TIL": (0.0, INT16)})
-    elif firmware == "4x":
-        p["MAV_SYSID"] = (float(sysid), INT16)
-        p["MAV_GCS_SYSID"] = (float(gcs_sysid), INT16)
-        for s in STREAMS:
-            p[f"MAV1_{s}"] = (0.0, INT16)
-        # a servo gimbal and a camera, as ArduPilot's copter-gimbal.parm and CAM1_TYPE 1 set them up
-        p.update({"MNT1_TYPE": (1.0, INT8), "CAM1_TYPE": (1.0, INT8),
-                  "MNT1_PITCH_MIN": (-90.0, INT16), "MNT1_PITCH_MAX": (0.0, INT16)})
-    else:
+    if firmware not in ("solo", "4x"):
         raise ValueError(f"firmware must be 'solo' or '4x', got {firmware!r}")
+    p[param_name("sysid", firmware)] = (float(sysid), INT16)
+    p[param_name("gcs_sysid", firmware)] = (float(gcs_sysid), INT16)
+    for s in STREAMS:
+        p[param_name("stream", firmware).format(s)] = (0.0, INT16)
+    # solo: the Solo gimbal (MNT_TYPE 2) and the GoPro in it (CAM_TRIGG_TYPE 2), its tilt range in
+    # cdeg; 4x: a servo gimbal and a camera, as ArduPilot's copter-gimbal.parm and CAM1_TYPE 1 set them up
+    backend = 2.0 if firmware == "solo" else 1.0
+    p[param_name("mount_type", firmware)] = (backend, INT8)
+    p[param_name("camera_type", firmware)] = (backend, INT8)
+    if firmware == "solo":
+        p.update({"MNT_ANGMIN_TIL": (-9000.0, INT16), "MNT_ANGMAX_TIL": (0.0, INT16)})
+    else:
+        p.update({"MNT1_PITCH_MIN": (-90.0, INT16), "MNT1_PITCH_MAX": (0.0, INT16)})
     return p
 
 
 def gcs_sysid_param(firmware: str) -> str:
-    return "SYSID_MYGCS" if firmware == "solo" else "MAV_GCS_SYSID"
+    """The name of the GCS's system id parameter on the vehicle (SYSID_MYGCS or MAV_GCS_SYSID)."""
+    return param_name("gcs_sysid", firmware)

@@ -325,3 +325,43 @@ def test_a_port_reserved_by_one_fleet_is_never_drawn_by_another(monkeypatch):
         assert len(ast.literal_eval(_draw_elsewhere(5))) == 5      # all back
     finally:
         f.release_ports(mine)
+
+
+def _string_constants(path) -> set[str]:
+    """The string constants in a module's code (docstrings left out)."""
+    tree = ast.parse(path.read_text())
+    docs = {id(n.body[0].value) for n in ast.walk(tree)
+            if isinstance(n, (ast.Module, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) and n.body
+            and isinstance(n.body[0], ast.Expr) and isinstance(n.body[0].value, ast.Constant)}
+    return {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)
+            and id(n) not in docs}
+
+
+def test_ardupilot_facts_live_once_and_are_pymavlinks():
+    """Flight-mode numbers and the generation-dependent parameter names are written once, in
+    wire/ardupilot.py (the modes are pymavlink's table); the GCS and the simulated vehicle both
+    read them from there."""
+    from pathlib import Path
+
+    from pymavlink import mavutil
+
+    from gcs.fleet_link import COPTER_MODES
+    from sitl.modes import MODE_NAMES
+    from sitl.params import default_params
+    from wire.ardupilot import PARAM_NAMES, param_name
+    assert COPTER_MODES == mavutil.mode_mapping_acm
+    assert all(mavutil.mode_mapping_acm[n] == name for n, name in MODE_NAMES.items())
+    for gen in ("4x", "solo"):
+        params = default_params(gen, 2)
+        for key in ("sysid", "gcs_sysid", "camera_type", "mount_type"):
+            assert param_name(key, gen) in params
+            other = param_name(key, "solo" if gen == "4x" else "4x")
+            assert other not in params, f"{gen} vehicle has the other generation's {other}"
+    root = Path(__file__).resolve().parents[1]
+    names = {n for by_gen in PARAM_NAMES.values() for n in by_gen.values()}
+    for path in [*root.glob("gcs/**/*.py"), *root.glob("sitl/*.py")]:
+        written = {s for s in _string_constants(path) if s.split() and s.split()[0] in names}
+        assert not written, f"{path.relative_to(root)} spells {sorted(written)}: take it from wire.ardupilot"
+        consts = _string_constants(path)
+        assert not {"GUIDED", "LOITER", "BRAKE", "SMART_RTL", "STABILIZE"} <= consts or path.name == "modes.py", (
+            f"{path.relative_to(root)} writes out a mode table")

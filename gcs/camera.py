@@ -29,14 +29,16 @@ import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import aiofiles
 
 from planning.capture import CapturePlan, Shot, achieved_coverage
 from planning.mission import Mission
 
-from .fleet_link import VehicleLink
+if TYPE_CHECKING:  # the link itself (and MAVSDK) only where a flight opens one
+    from .fleet_link import VehicleLink
+
 
 DO_MOUNT_CONTROL = 205
 DO_DIGICAM_CONTROL = 203

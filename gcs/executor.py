@@ -44,7 +44,7 @@ from planning.trajectory import PHASES
 from .camera import CameraRunner
 from .disarm_watch import DisarmWatch
 from .fence_watch import FenceWatch
-from .fleet_link import GUIDED, FleetLink, VehicleLink
+from .fleet_link import FleetLink, VehicleLink
 from .guard_stop import GuardStop, brake_end, guard_stop
 from .mission_log import MissionLog
 from .mission_plan import MissionPlan
@@ -52,6 +52,7 @@ from .overhead_failsafe import OverheadFailsafe
 from .preflight import PreflightReport, run_preflight
 from .safety import SafetyLimits, SafetyMonitor, Setpoint, Violation, extrapolated, prediction_taus
 from .tasks import TaskScope
+from .vehicle_state import GUIDED
 from .touchdown import Touchdown, TouchdownWatch
 
 FLIGHT_RULES = {"link_lost", "mode", "separation", "predicted_separation", "comm_range", "battery", "geofence",

@@ -12,12 +12,15 @@ from __future__ import annotations
 
 import asyncio
 import time
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 from planning.fence import FencePlan
 
-from .fleet_link import FleetLink, VehicleState
+from .vehicle_state import VehicleState
 from .tasks import with_timeout
+
+if TYPE_CHECKING:  # the link itself (and MAVSDK) only where a flight opens one
+    from .fleet_link import FleetLink
 
 MODE_AFTER_S = 3.0  # s after the breach text within which the vehicle's new mode is taken as its action
 

@@ -207,3 +207,8 @@ def load_fleet(path: str | Path, read_keys: bool = True) -> FleetConfig:
     """Read and validate a fleet file; every error is a :class:`MissionError` saying "fleet file"."""
     path = Path(path)
     return parse_fleet(load_yaml_file(path, KIND), str(path), base=path.resolve().parent, read_keys=read_keys)
+
+
+class ConnectionOpenError(ValueError):
+    """A vehicle's connection URL that MAVSDK cannot open (a port in use, a missing serial
+    device); the message names the vehicle and the URL."""

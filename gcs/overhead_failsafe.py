@@ -17,12 +17,14 @@ Each write is a ``gcs_failsafe`` event (vehicle, value asked, value held, plan c
 from __future__ import annotations
 
 import asyncio
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 from planning.return_proof import FS_BRAKE
 
-from .fleet_link import VehicleLink
 from .tasks import with_timeout
+
+if TYPE_CHECKING:  # the link itself (and MAVSDK) only where a flight opens one
+    from .fleet_link import VehicleLink
 
 LEAD_S = 4.0     # plan s: the brake value is written this long before a window opens
 WRITE_S = 5.0    # s: one parameter write or read-back

@@ -36,15 +36,18 @@ import itertools
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Awaitable, Callable
+from typing import TYPE_CHECKING, Awaitable, Callable
 
 import numpy as np
 
 from planning.mission import Mission
 from planning.positioning import PositioningNeed, fix_label, separation_limit
 
-from .fleet_link import GUIDED, FleetLink, VehicleState
+from .vehicle_state import GUIDED, VehicleState
 from .tasks import with_timeout
+
+if TYPE_CHECKING:  # the link itself (and MAVSDK) only where a flight opens one
+    from .fleet_link import FleetLink
 
 ALL_RULES = ("separation", "predicted_separation", "comm_range", "link_lost", "mode", "tracking", "altitude",
              "battery", "geofence", "positioning")

@@ -14,7 +14,7 @@ from types import SimpleNamespace
 import pytest
 
 from gcs.camera import CONFIRM_S, DO_DIGICAM_CONTROL, DO_MOUNT_CONTROL, POINT_LEAD_S, TRIGGER_LEAD_S, CameraRunner
-from gcs.fleet_link import VehicleState
+from gcs.vehicle_state import VehicleState
 
 
 class Vehicle:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from gcs.fleet_file import parse_fleet
-from gcs.fleet_link import VehicleState
+from gcs.vehicle_state import VehicleState
 from gcs.frames import LATLON_TO_M, GridMap, SetpointFrame, VehicleFrame, geodetic_to_mission, mission_to_vehicle_ned
 from gcs.guard_stop import brake_end, guard_stop
 from gcs.safety import ALL_RULES, SafetyLimits, Setpoint, evaluate

@@ -1,5 +1,6 @@
 """The project installs as a wheel (issue 28, item 1): every subpackage ships, and the installed
-copy, not the checkout, runs ``--help``, ``--version`` and ``plan`` from outside the checkout."""
+copy, not the checkout, runs ``--help``, ``--version`` and ``plan`` from outside the checkout;
+``plan`` without loading MAVSDK."""
 
 from __future__ import annotations
 
@@ -54,7 +55,11 @@ def test_the_wheel_ships_every_package_and_runs_from_outside_the_checkout(tmp_pa
     assert cli("--version").stdout.strip() == "formation-gcs 0.1.0"
     helped = cli("--help")
     assert helped.returncode == 0 and "exit codes:" in helped.stdout and "7  a vehicle was left armed" in helped.stdout
-    planned = cli("plan", str(ROOT / "missions" / "bridge-alignment.yaml"), "--out", str(tmp_path / "plan"),
-                  "--no-plots")
+    # planning needs no link: `plan` loads no MAVSDK (issue 28, item 6)
+    planned = subprocess.run([sys.executable, "-c", "import sys; from gcs.cli.main import main; rc = main(sys.argv[1:]); "
+                              "print('MAVSDK loaded' if 'mavsdk' in sys.modules else 'no MAVSDK'); sys.exit(rc)",
+                              "plan", str(ROOT / "missions" / "bridge-alignment.yaml"), "--out", str(tmp_path / "plan"),
+                              "--no-plots"], cwd=away, env=env, capture_output=True, text=True, timeout=300)
     assert planned.returncode == 0, planned.stdout[-1000:] + planned.stderr[-2000:]
+    assert planned.stdout.strip().endswith("no MAVSDK"), planned.stdout[-300:]
     assert (tmp_path / "plan" / "report.json").exists()

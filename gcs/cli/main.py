@@ -12,7 +12,7 @@ from planning.mission import MissionError
 from sitl.faults import FaultSpecError
 
 from ..corrections import CorrectionsError
-from ..fleet_link import ConnectionOpenError
+from ..fleet_file import ConnectionOpenError
 from ..plan_bundle import PlanBundleError
 from . import keys, logs, photos, plan, rehearse, report, run, site, sitl, tui
 from ..exit_codes import EXIT_BAD_INPUT, EXIT_SIGINT, exit_codes_text

@@ -158,13 +158,26 @@ async def link_load(mp: MissionPlan, n: int, seconds: float, firmware: str = "so
             "packets_out": sum(h["packets_out"] for h in health.values())}
 
 
+async def fly_unattended(app):
+    """Connect, preflight, take off and start through the TUI's session without questions (what
+    the keys would do), the UI's heap frozen as on mount; returns the executor."""
+    ex = await app.session.connect()
+    app._freeze_heap()
+    report = await app.session.preflight()
+    if not report.ok:
+        raise RuntimeError("preflight refused: " + "; ".join(str(i) for i in report.failures))
+    await app.session.takeoff()
+    await app.session.start()
+    return ex
+
+
 async def tui_flight(mp: MissionPlan) -> dict:
     from gcs.tui import make_app
 
     async with simulated_fleet(mp, ready_delay=1.0, params=FAST) as (cfg, _):
         app = make_app(mp.mission, fleet=cfg, plan=mp, refresh_hz=10.0)
         async with app.run_test(size=(160, 50)) as pilot:
-            ex = await app.fly_unattended()
+            ex = await fly_unattended(app)
             while not ex.done.is_set():
                 await pilot.pause(0.5)
             summary = ex.summary()

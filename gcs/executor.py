@@ -39,7 +39,6 @@ from planning.fence import fence_for
 from planning.headings import uav_headings
 from planning.return_proof import (COVER_MARGIN_M, LOST_MARGIN_S, ReturnProof, climb_clearance, covered_times,
                                     hold_time, lost_hold, polyline_distance, segment_clearance)
-from planning.trajectory import PHASES
 
 from .camera import CameraRunner
 from .disarm_watch import DisarmWatch
@@ -52,8 +51,8 @@ from .overhead_failsafe import OverheadFailsafe
 from .preflight import PreflightReport, run_preflight
 from .safety import SafetyLimits, SafetyMonitor, Setpoint, Violation, extrapolated, prediction_taus
 from .tasks import TaskScope
-from .vehicle_state import GUIDED
 from .touchdown import Touchdown, TouchdownWatch
+from .vehicle_state import GUIDED
 
 FLIGHT_RULES = {"link_lost", "mode", "separation", "predicted_separation", "comm_range", "battery", "geofence",
                 "positioning"}
@@ -460,7 +459,7 @@ class MissionExecutor:
                     rec.actual[key] = elapsed
                     self.log.event("transition", shape=rec.shape, gap=rec.gap, point=key, planned=t, actual=elapsed)
         i = min(max(int(np.searchsorted(self.traj.t, new)), 0), self.traj.t.size - 1)
-        mp = PHASES[int(self.traj.phase[i])]
+        mp = self.traj.phase_name(i)
         if mp != self.mission_phase:
             self.mission_phase = mp
             self.log.event("mission_phase", phase=mp, clock=new, mission_t=elapsed)

@@ -76,12 +76,6 @@ def geodetic_to_mission(mission: LocalFrame, lat: float, lon: float, up: float) 
     return np.array([float(e), float(n), float(up)])
 
 
-def enu_to_ned_vector(v) -> np.ndarray:
-    """A free vector (velocity, m/s) from ENU to NED axes: (e, n, u) -> (n, e, -u)."""
-    v = np.asarray(v, dtype=float)
-    return np.stack([v[..., 1], v[..., 0], -v[..., 2]], axis=-1)
-
-
 def ned_to_enu_vector(v) -> np.ndarray:
     """A free vector from NED to ENU axes: (n, e, d) -> (e, n, -d)."""
     v = np.asarray(v, dtype=float)

@@ -115,20 +115,6 @@ def plan_runs(runs: int, seed: int, faults: list[str] | str | None, mp: MissionP
     return specs
 
 
-@dataclass
-class RunResult:
-    spec: RunSpec
-    record: dict = field(default_factory=dict)
-
-    @property
-    def failed(self) -> bool:
-        return bool(self.record.get("failures"))
-
-    @property
-    def error(self) -> str | None:
-        return self.record.get("error")
-
-
 def _inject_args(fault: str | None) -> list[str]:
     """One ``--inject`` a spec of ``fault`` (specs joined by ';')."""
     out = []

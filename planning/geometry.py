@@ -17,12 +17,6 @@ def smoothstep5(x: np.ndarray | float) -> np.ndarray:
     return x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
 
 
-def smoothstep5_integral(x: np.ndarray | float) -> np.ndarray:
-    """Integral of :func:`smoothstep5` from 0 to x (x clamped to [0, 1]; equals 0.5 at 1)."""
-    x = np.clip(np.asarray(x, dtype=float), 0.0, 1.0)
-    return x**4 * (2.5 + x * (-3.0 + x))
-
-
 def true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
     """(start, stop) index pairs of the True runs of a 1-D boolean mask (stop exclusive)."""
     if not mask.any():

@@ -103,8 +103,9 @@ class Trajectories:
         """(N, 3) ENU start slot of each UAV: its planned position at mission time 0."""
         return self.pos[:, self.start_index]
 
-    def phase_names(self) -> list[str]:
-        return [PHASES[p] for p in self.phase]
+    def phase_name(self, i: int) -> str:
+        """The name of the phase sample ``i`` is in (one of :data:`PHASES`)."""
+        return PHASES[int(self.phase[i])]
 
     def sample_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities (N, 3) at mission time t, linearly interpolated (ENU)."""

@@ -382,14 +382,3 @@ class FormationApp(App):
     def action_reset_view(self) -> None:
         self._panels[1].reset_view()
 
-    # -- unattended (benchmarks) -----------------------------------------------------------
-    async def fly_unattended(self):
-        """Connect, preflight, take off and start without questions (benchmarks; not on a key)."""
-        ex = await self.session.connect()
-        self._freeze_heap()
-        report = await self.session.preflight()
-        if not report.ok:
-            raise FlightError("preflight refused: " + "; ".join(str(i) for i in report.failures))
-        await self.session.takeoff()
-        await self.session.start()
-        return ex

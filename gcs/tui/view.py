@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from planning.trajectory import PHASES
 
 from ..executor import TransitionRecord
 from ..mission_plan import MissionPlan
@@ -186,7 +185,7 @@ def plan_view(name: str, mp: MissionPlan, t: float | None, *, abort_reason: str 
     vm.connection = "simulated fleet (3 vehicles)"
     vm.clock, vm.mission_elapsed = t, max(t, 0.0)
     i = int(np.clip(np.searchsorted(tr.t, t), 0, tr.t.size - 1))
-    vm.mission_phase = PHASES[int(tr.phase[i])]
+    vm.mission_phase = tr.phase_name(i)
     vm.phase = phase or ("mission" if t >= 0 else "climb")
     vm.rate_factor = 1.0
     for n in range(tr.n_uavs):

@@ -25,15 +25,11 @@ import math
 import numpy as np
 from numba import njit
 
-from . import costs
-
 # The screen's flags, as literals: numba freezes a global's value into the cached machine code
-# and would not see a change made in another file, so a change there stops the import instead.
+# and would not see a change made in another file; planning.costs checks them against its own
+# (NEAR_CYLINDER, NEAR_STRUCTURE) when it first loads this module, and refuses to go on if they differ.
 NEAR_CYLINDER = 1
 NEAR_STRUCTURE = 2
-if (NEAR_CYLINDER, NEAR_STRUCTURE) != (int(costs.NEAR_CYLINDER), int(costs.NEAR_STRUCTURE)):
-    raise ImportError("planning.cost_kernel's screen flags differ from planning.costs' NEAR_CYLINDER, "
-                      "NEAR_STRUCTURE: make them the same")
 
 
 @njit(cache=True, nogil=True, fastmath=False, boundscheck=False)

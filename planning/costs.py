@@ -109,6 +109,17 @@ class Segments:
         return empty(self.scratch, name, shape, dtype)
 
 
+def _kernel():
+    """:func:`planning.cost_kernel.swarm_total`, loaded on first use (numba loads with the first
+    plan, not with planning), once its screen flags are checked against this module's."""
+    from . import cost_kernel
+
+    if (cost_kernel.NEAR_CYLINDER, cost_kernel.NEAR_STRUCTURE) != (int(NEAR_CYLINDER), int(NEAR_STRUCTURE)):
+        raise ImportError("planning.cost_kernel's screen flags differ from planning.costs' NEAR_CYLINDER, "
+                          "NEAR_STRUCTURE: make them the same")
+    return cost_kernel.swarm_total
+
+
 def _writeable(a: np.ndarray) -> np.ndarray:
     """``a`` as a C-contiguous, writeable float64 array (itself if it is one)."""
     a = np.ascontiguousarray(a, dtype=float)
@@ -560,8 +571,7 @@ class CostModel:
         (:meth:`planning.path.PathLayout.sample_path_major`), by the compiled kernel
         (:mod:`planning.cost_kernel`): the same values bit for bit, some times faster.  ``out``:
         an (n,) array to write J into."""
-        from .cost_kernel import swarm_total  # numba loads with the first plan, not with planning
-
+        swarm_total = _kernel()
         p = _writeable(p)
         n = p.shape[1]
         b = np.full(n, np.inf) if bound is None else _writeable(bound)

@@ -20,14 +20,15 @@ the polygon is convex (a rectangle), so the return never leaves it.  Pure functi
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
 from shapely.geometry import Polygon, box
 from shapely.geometry.polygon import orient
 
-from .mission import Mission
-from .return_proof import staggered_heights
+if TYPE_CHECKING:  # the mission's own checks call fence_problems: the model is only read here
+    from .mission import Mission
 
 CLIMB_ROOM_M = 1.0     # m between the highest RTL height and FENCE_ALT_MAX - FENCE_MARGIN
 TYPE_ALT_MAX_POLYGON = 5  # FENCE_TYPE bits: 1 maximum altitude, 4 polygon
@@ -69,6 +70,12 @@ class FencePlan:
         return {"polygon_enu": np.round(self.polygon_enu, 3).tolist(), "polygon_geo": [list(p) for p in self.polygon_geo],
                 "alt_max_m": self.alt_max_m, "margin_m": self.margin_m, "action": self.action,
                 "fence_type": self.fence_type}
+
+
+def staggered_heights(m: Mission, n: int) -> np.ndarray:
+    """The N staggered RTL heights (m above home), lowest first: ``execution.rtl_altitude`` and
+    ``rtl_altitude_step`` more for each next slot."""
+    return m.execution.rtl_altitude + m.execution.rtl_altitude_step * np.arange(n)
 
 
 def highest_return_m(m: Mission) -> float:

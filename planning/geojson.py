@@ -17,9 +17,12 @@ and property.  Pure: the file is read by :mod:`planning.mission`'s loader.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from .mission import Mission, MissionError, MissionProblem
+from .problems import MissionError, MissionProblem
+
+if TYPE_CHECKING:  # the mission's loader calls site_from_geojson: the model is only read here
+    from .mission import Mission
 
 CYLINDER_KINDS = ("pier", "pole", "light_pole", "power_pole", "tree", "other")
 

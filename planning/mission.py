@@ -20,42 +20,17 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from .fence import fence_problems
 from .frames import LocalFrame
+from .geojson import site_from_geojson
 from .inspection import InspectTarget, Inspection, as_targets
+from .problems import MissionError, MissionProblem
 from .site import SiteGeometry, cylinder, polygon_solid
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNeg = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 Label = Annotated[str, Field(min_length=1, max_length=32)]
-
-
-class MissionProblem(BaseModel):
-    """One thing wrong with a mission: where (dotted YAML path), what value, which rule."""
-
-    field: str
-    value: Any = None
-    rule: str
-
-    def __str__(self) -> str:
-        return f"{self.field}: {self.rule}" if self.value is None else f"{self.field}: {self.value!r}: {self.rule}"
-
-
-class MissionError(ValueError):
-    """An input file that cannot be flown as written; ``problems`` lists every reason.
-
-    ``kind`` names what the file is ("mission", "fleet file", ...): one problem is said on one
-    line, several one per line under a header."""
-
-    def __init__(self, source: str, problems: list[MissionProblem], kind: str = "mission"):
-        self.source = source
-        self.problems = problems
-        self.kind = kind
-        if len(problems) == 1:
-            super().__init__(f"{source}: invalid {kind}: {problems[0]}")
-        else:
-            lines = "\n".join(f"  - {p}" for p in problems)
-            super().__init__(f"{source}: invalid {kind} ({len(problems)} problems):\n{lines}")
 
 
 class _Model(BaseModel):
@@ -545,8 +520,6 @@ def _semantic_problems(m: Mission) -> list[MissionProblem]:
 
     p += _inspection_problems(m, labels)
 
-    from .fence import fence_problems  # it builds on this module's Mission
-
     p += [MissionProblem(field=f, value=v, rule=r) for f, v, r in fence_problems(m)]
 
     for gi, g in enumerate(m.reconfiguration.gaps):
@@ -699,8 +672,6 @@ def _merge_site(path: Path, data: dict, site_path: Path | None = None) -> dict:
     named = _site_path(path, site_ref)  # also checks that site: is a path
     site_at = site_path if site_path is not None else named
     if site_at.suffix.lower() in (".geojson", ".json"):
-        from .geojson import site_from_geojson  # it builds on this module's Mission
-
         site = site_from_geojson(load_yaml_file(site_at, "GeoJSON site"), str(site_at))
     else:
         site = load_yaml_file(site_at)

@@ -46,8 +46,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .mission import Mission
+from .fence import staggered_heights
 from .geometry import true_runs
+from .mission import Mission
 from .site import SiteGeometry, solid_distance
 from .trajectory import Trajectories
 
@@ -87,11 +88,6 @@ class ReturnParams:
                  fs_gcs_stagger=x.fs_gcs_stagger, fs_land=x.fs_gcs_enable == 5)
         p.update({k: v for k, v in overrides.items() if v is not None})
         return cls(**p)
-
-
-def staggered_heights(m: Mission, n: int) -> np.ndarray:
-    """The N staggered RTL heights (m above home), lowest first."""
-    return m.execution.rtl_altitude + m.execution.rtl_altitude_step * np.arange(n)
 
 
 def failsafe_delays(heights, base: float, stagger: float) -> np.ndarray:

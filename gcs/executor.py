@@ -148,6 +148,7 @@ class MissionExecutor:
         self._guard_task: asyncio.Task | None = None
         self._holds: dict[int, np.ndarray] = {}
         self._routes: dict[int, list[np.ndarray]] = {}  # sysid -> waypoints out from under an overhead (ENU m)
+        self._hold_sent: dict[int, np.ndarray] = {}  # sysid -> the last hold, route or climb setpoint sent (ENU m)
         self._hold_far = False
         self.staying: set[int] = set()  # held where they are, for the pilot (under a hovering lost vehicle, or an overhead)
         self.site = self.mission.site()
@@ -521,7 +522,9 @@ class MissionExecutor:
         self.abort_latency_ms = (t_sent - t_detect) * 1000.0
         self.log.event("abort", reason=reason, rule=rule, sysids=self.abort_vehicles, clock=round(self.clock, 2),
                        latency_ms=round(self.abort_latency_ms, 1), held=[r.sysid for r in results if r.ok],
-                       left_alone={str(k): m for k, m in self.left_alone.items()})
+                       left_alone={str(k): m for k, m in self.left_alone.items()},
+                       holds={str(s): [round(float(c), 2) for c in q] for s, q in self._holds.items()},
+                       routed=sorted(self._routes))
         self._set_phase("aborting", reason=reason)
         self._start_guard(self.x.abort_action)  # separation is watched through the hold and the return
         if self.x.abort_hold_s > 0:
@@ -535,6 +538,7 @@ class MissionExecutor:
             p = hold_at.get(v.sysid)
             if p is None or v.frame is None:
                 continue
+            self._hold_sent[v.sysid] = np.asarray(p, dtype=float)
             holds.append(self.link.command(v.sysid, name,
                                            lambda vl, p=p: vl.send_setpoint(p, (0.0, 0.0, 0.0), vl.state.yaw_deg
                                                                             if math.isfinite(vl.state.yaw_deg) else 0.0),
@@ -571,7 +575,8 @@ class MissionExecutor:
                 return clock, factor
         return self.clock, self.factor
 
-    def _hold_targets(self, targets: list[VehicleLink], rule: str, sysids: list[int], now: float) -> dict[int, np.ndarray]:
+    def _hold_targets(self, targets: list[VehicleLink], rule: str, sysids: list[int], now: float,
+                      route_far: bool = True) -> dict[int, np.ndarray]:
         """Where each vehicle holds: the formation brakes together, along the plan.
 
         Every UAV that is tracking its setpoint holds its planned position at the plan time where
@@ -592,9 +597,14 @@ class MissionExecutor:
 
         For a separation abort the two UAVs involved are also split apart: the one with the higher
         RTL height rises ``abort_split`` metres, the other descends as much (not below 2 m) and
-        both step away from each other horizontally by half that (not toward an overhead, and not to
-        nearer a third vehicle's hold than the pair limit: in a line of three the middle one would
-        step into the third)."""
+        both step away from each other horizontally by half that (not toward an overhead, not
+        nearer a solid than r_Q + return_margin, and not nearer a third vehicle's hold than the pair
+        limit: in a line of three the middle one would step into the third).
+
+        A hold moved on along the plan (out from under an overhead) is always reached along the
+        plan, every linked UAV through the same plan-time waypoints (:meth:`_plan_way_out`): a
+        single far setpoint would be flown in a straight line at WPNAV_SPEED, off the plan's path
+        (not with ``route_far`` False: a GCS that is going away sends the hold itself)."""
         out: dict[int, np.ndarray] = {}
         a_brake = self.mission.constraints.max_accel
         streaming = self._stream_task is not None and bool(self._clock_log)
@@ -636,7 +646,9 @@ class MissionExecutor:
                 p = self._sp.get(v.sysid, (st.enu, None))[0]
             if p is not None:
                 out[v.sysid] = np.array(p, dtype=float)
-        if off_track:
+        if off_track or (self._hold_far and route_far):
+            # a hold moved on along the plan is reached along the plan, in lockstep, not in a
+            # straight line at WPNAV_SPEED (a gust on the way would have a straight line to itself)
             self._plan_way_out(targets, off_track, out, t_brake, t_hold, now)
         split = self.x.abort_split
         if rule in ("separation", "predicted_separation") and len(sysids) == 2 and split > 0 and all(s in out for s in sysids):
@@ -651,6 +663,9 @@ class MissionExecutor:
                 if third and self._nearest(out[s_] + step, third) < min(self._nearest(out[s_], third),
                                                                         self.return_proof.pair_limit_m):
                     step[:2] = 0.0  # the step aside would near a third vehicle's hold (a line of three)
+                way = [out[s_], *self._routes.get(s_, [])[:-1]]
+                if self._step_nears_a_solid(way, step):
+                    step[:2] = 0.0  # the step aside would take it toward a pier or the deck: up/down only
                 for q in [out[s_], *self._routes.get(s_, [])[:-1]]:  # the hold, and the way to it
                     q += step
                     q[2] = q[2] + dz if dz > 0 else max(q[2] + dz, 2.0)
@@ -659,6 +674,16 @@ class MissionExecutor:
         self._holds = out
         # what is sent now: the hold itself, or the first waypoint of the way out from under
         return {s_: (self._routes[s_][0] if s_ in self._routes else q) for s_, q in out.items()}
+
+    def _step_nears_a_solid(self, way: list[np.ndarray], step: np.ndarray) -> bool:
+        """True if shifting every point of ``way`` (a hold, or a way out and its hold; ENU m) by
+        ``step`` brings it closer to a solid than r_Q + return_margin, and closer than unshifted."""
+        if not len(self.site) or not way:
+            return False
+        pts = np.asarray(way, dtype=float)
+        before = float(self.site.nearest_clearance(pts)[0].min())
+        after = float(self.site.nearest_clearance(pts + step)[0].min())
+        return after < min(before, self.return_proof.obstacle_limit_m)
 
     @staticmethod
     def _nearest(p: np.ndarray, others: list[np.ndarray]) -> float:
@@ -729,7 +754,8 @@ class MissionExecutor:
         self.stop_formation_control()
         vehicles = [v for v in self.controlled if v.state.armed and v.state.mode == "GUIDED"]
         if streaming:
-            holds = self._hold_targets(vehicles, "operator", [], now)
+            # the GCS will not be there to step a way out: a hold moved on along the plan is sent whole
+            holds = self._hold_targets(vehicles, "operator", [], now, route_far=False)
         else:
             holds = {v.sysid: extrapolated(v.state, now) for v in vehicles if v.state.enu is not None}
         await self._send_holds(vehicles, holds)
@@ -987,12 +1013,12 @@ class MissionExecutor:
 
     def _guard_stop(self, mover: VehicleLink, live: list[VehicleLink], pos: dict[int, np.ndarray]) -> GuardStop:
         """Where the guard holds a GUIDED vehicle that closes on another (:func:`guard_stop`): during
-        an abort's hold it keeps its hold (perhaps split away from its pair) when that rests clear
-        of every other vehicle by the pair limit; otherwise where its braking ends or where it is,
-        whichever rests farther from the others (their positions, brake ends and holds)."""
-        holding = self.phase == "aborting" and mover.sysid not in self._routes
-        target = self._holds.get(mover.sysid) if holding else None
-        others = [(pos[o.sysid], o.state.vel_enu, self._holds.get(o.sysid) if o.state.mode == "GUIDED" else None)
+        an abort's hold it keeps its hold, or the first waypoint of its way out along the plan
+        (perhaps split away from its pair), when that rests clear of every other vehicle by the
+        pair limit; otherwise where its braking ends or where it is, whichever rests farther from
+        the others (their positions, brake ends and the setpoints they were last sent)."""
+        target = self._hold_sent.get(mover.sysid) if self.phase == "aborting" else None
+        others = [(pos[o.sysid], o.state.vel_enu, self._hold_sent.get(o.sysid) if o.state.mode == "GUIDED" else None)
                   for o in live if o.sysid != mover.sysid]
         return guard_stop(pos[mover.sysid], mover.state.vel_enu, self.mission.constraints.max_accel, target, others,
                           max(self.limits.min_separation, self.return_proof.pair_limit_m))

@@ -70,6 +70,27 @@ def test_a_vehicle_blown_off_its_track_under_the_deck_moves_out_with_the_formati
 
 
 @pytest.mark.slow
+def test_an_abort_in_a_gust_under_the_deck_moves_out_along_the_plan(tmp_path, bundle):
+    """The same gust, Ctrl-C at 24.5 s while it blows UAV 2 toward pier 5 and UAV 2 is still
+    near its setpoint: the hold lies ahead along the plan, out from under the deck, and the
+    formation goes there through the plan's own waypoints, in lockstep.  Sent there as one far
+    setpoint, each vehicle would fly a straight line at WPNAV_SPEED, and the gust would have UAV
+    2's straight line to itself (with a vehicle as slow to turn as the firmware: into pier 5)."""
+    m = load_mission(MISSION)
+    r = ctrl_c(MISSION, 24.5, tmp_path, True, ("--inject", "gust:2@23.5+2.5,mps=9,dir=180"),
+               plan=bundle("bridge-alignment"))
+    assert "error" not in r, r
+    assert r["min_clearance_m"] >= m.constraints.r_q + m.execution.return_margin, r
+    assert r["min_separation_m"] >= 2 * m.constraints.r_q, r
+    assert r["all_down"] and r["worst_home_m"] < 2.0, r
+    events = [json.loads(x) for x in (tmp_path / "ctrl-c-24.5" / "log" / "events.jsonl").read_text().splitlines()]
+    [abort] = [e for e in events if e["kind"] == "abort"]
+    assert abort["routed"] == [1, 2, 3], abort
+    steps = [e for e in events if e["kind"] == "command" and e["command"] == "route_setpoint"]
+    assert {e["sysid"] for e in steps} == {1, 2, 3}
+
+
+@pytest.mark.slow
 def test_gcs_killed_under_the_deck_vehicles_hover_and_after_it_they_return_one_by_one(tmp_path, bundle):
     """Two fleets flown at once (real time, mostly waiting), the GCS of each killed:
 

@@ -48,9 +48,11 @@ async def test_link_drop_aborts_others_hold_then_rtl_all_land(planned, tmp_path)
     assert min_separation(pos) >= 1.0
 
 
-async def test_pilot_mode_change_aborts_and_leaves_that_vehicle_to_its_pilot(planned, tmp_path):
+@pytest.mark.parametrize("mode", ["LOITER", "BRAKE"])
+async def test_pilot_mode_change_aborts_and_leaves_that_vehicle_to_its_pilot(planned, tmp_path, mode):
+    """A pilot takes vehicle 3: to LOITER, or to BRAKE (a Solo controller's Pause button)."""
     mp = planned("bridge-alignment")
-    f = await fly_sim(mp, tmp_path, faults=("mode-change:3@3",), abort_action="land")
+    f = await fly_sim(mp, tmp_path, faults=(f"mode-change:3@3,mode={mode}",), abort_action="land")
     assert f.result.outcome == "aborted"
     s = f.summary
     assert s["abort_rule"] == "mode" and s["abort_vehicles"] == [3]

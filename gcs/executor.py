@@ -966,8 +966,9 @@ class MissionExecutor:
     async def _guard_return(self, action: str) -> None:
         """Through the hold and the return: keep watching every pair of vehicles under GCS control
         and act.  A pair closer than 2 r_Q + separation_abort_margin: the one closing faster stops
-        (in GUIDED a hold setpoint where :meth:`_guard_stop` says, BRAKE otherwise) until the pair is 1 m clear again for 2 s,
-        then goes on in ``action``'s mode (rtl or land) unless it is still in GUIDED."""
+        (in GUIDED a hold setpoint where :meth:`_guard_stop` says, BRAKE otherwise) until the pair
+        is 1 m clear again for 2 s, then goes on in ``action``'s mode (rtl or land) unless it is
+        still in GUIDED."""
         mode = {"rtl": "RTL", "land": "LAND"}[action]
         limit = self.limits.min_separation
         paused: dict[int, float] = {}

@@ -52,7 +52,6 @@ from mavsdk.plugins.mavlink_direct import MavlinkMessage
 from mavsdk.plugins.rtk import RtcmData
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw
-from pymavlink.quaternion import Quaternion
 
 from planning.frames import LocalFrame
 from wire.ardupilot import COPTER_MODES, PARAM_NAMES, param_name
@@ -63,6 +62,7 @@ from .call_pool import CallPool
 from .fleet_file import ConnectionOpenError, FleetConfig, FleetVehicle
 from .tasks import TaskScope, with_timeout
 from .link_adapter import LinkAdapter
+from . import telemetry_decode as decode
 from .frames import SetpointFrame, VehicleFrame, ned_to_enu_vector
 from .vehicle_state import CommandResult, VehicleState
 
@@ -84,13 +84,6 @@ CALL_S = 3.0       # s any MAVSDK call of the link's own may take
 RTCM_SEND_S = 1.0  # s one send_rtcm_data may take (it only queues GPS_RTCM_DATA; a late frame is stale anyway)
 GIMBAL_REPORT_HZ = 2.0  # the gimbal's attitude asked at this rate (MOUNT_STATUS / GIMBAL_DEVICE_ATTITUDE_STATUS)
 
-# GPS_RAW_INT fix_type -> the names MAVSDK's FixType uses (the rest of the GCS keys on them)
-FIX_NAMES = {0: "NO_GPS", 1: "NO_FIX", 2: "FIX_2D", 3: "FIX_3D", 4: "FIX_DGPS", 5: "RTK_FLOAT", 6: "RTK_FIXED"}
-# What a fix type says of a receiver's 1-sigma horizontal accuracy (m) where the vehicle does not
-# report h_acc (GPS_RAW_INT over MAVLink 1 has no h_acc; 0 means "unknown"): the upper end of each
-# class (RTK fixed 2-5 cm, RTK float 0.2-0.5 m, a standalone u-blox wanders 1-1.5 m; DGPS/SBAS
-# between), so a judgement from the fix is never kinder than a measurement would be
-ASSUMED_H_ACC = {6: 0.05, 5: 0.5, 4: 1.0, 3: 1.5}
 SETPOINT_S = 0.5   # s a setpoint send may take (a UDP send: no answer is awaited)
 _LEFT_ALIVE: list = []  # (Mavsdk, its CallPool) not destroyed because a call was still blocked in them
 
@@ -200,6 +193,16 @@ class TelemetryRates:
     home: float = 1.0  # HOME_POSITION streamed: a request made before the EKF had a home is not retried
 
 
+def _decoded(msg, decoder: Callable[..., Any], *args) -> Any:
+    """``decoder`` (:mod:`gcs.telemetry_decode`) of a mavlink_direct message's fields, or None
+    when its JSON does not parse."""
+    try:
+        fields = json.loads(msg.fields_json)
+    except (ValueError, TypeError):
+        return None
+    return decoder(fields, *args) if isinstance(fields, dict) else None
+
+
 # --------------------------------------------------------------------------- one vehicle
 class VehicleLink:
     """One vehicle: its MAVSDK plugins, latest state and commands (mission ENU in, vehicle NED out)."""
@@ -254,20 +257,14 @@ class VehicleLink:
 
         def on_position(msg):  # GLOBAL_POSITION_INT: position and velocity, stamped by the vehicle
             now = time.monotonic()
-            try:
-                g = json.loads(msg.fields_json)
-                boot_ms, lat, lon = g["time_boot_ms"], g["lat"] / 1e7, g["lon"] / 1e7
-                rel, amsl = g["relative_alt"] / 1000.0, g["alt"] / 1000.0
-                vel_ned = [g["vx"] / 100.0, g["vy"] / 100.0, g["vz"] / 100.0]
-            except (ValueError, TypeError, KeyError):
+            p = _decoded(msg, decode.global_position)
+            if p is None:
                 return
-            if lat == 0.0 and lon == 0.0:  # no position yet (ArduPilot sends zeros before its origin)
-                return
-            s.lat, s.lon, s.rel_alt, s.abs_alt = lat, lon, rel, amsl
+            s.lat, s.lon, s.rel_alt, s.abs_alt = p.lat, p.lon, p.rel_alt, p.abs_alt
             s.enu = self.frames.to_mission(s.lat, s.lon, s.rel_alt)
-            s.vel_enu = ned_to_enu_vector(vel_ned)
+            s.vel_enu = ned_to_enu_vector(list(p.vel_ned))
             s.last_heard = now
-            s.last_position = s.last_velocity = clock.stamp(boot_ms, now)  # when it was true
+            s.last_position = s.last_velocity = clock.stamp(p.boot_ms, now)  # when it was true
             s.position_samples += 1
             self.fleet._notify(self.sysid, now)
 
@@ -289,48 +286,32 @@ class VehicleLink:
             s.battery_pct, s.voltage_v = float(b.remaining_percent), float(b.voltage_v)
 
         def on_gps_raw(msg):
-            try:
-                g = json.loads(msg.fields_json)
-            except ValueError:
+            g = _decoded(msg, decode.gps_raw)
+            if g is None:
                 return
-            s.fix_type = int(g.get("fix_type", 0))
-            s.gps_fix = FIX_NAMES.get(s.fix_type, f"FIX_{s.fix_type}")
-            s.satellites = int(g.get("satellites_visible", 0))
-            h, v = g.get("h_acc"), g.get("v_acc")
-            s.h_acc_assumed = h in (None, 0)  # 0: not reported (and absent over MAVLink 1)
-            s.h_acc = ASSUMED_H_ACC.get(s.fix_type, math.nan) if s.h_acc_assumed else float(h) / 1000.0
-            s.v_acc = float(v) / 1000.0 if v not in (None, 0) else math.nan
+            s.fix_type, s.gps_fix, s.satellites = g.fix_type, g.fix_name, g.satellites
+            s.h_acc, s.h_acc_assumed, s.v_acc = g.h_acc, g.h_acc_assumed, g.v_acc
             s.last_gps = time.monotonic()
 
         def on_ekf(msg):
-            try:
-                s.ekf_pos_var = float(json.loads(msg.fields_json).get("pos_horiz_variance", math.nan))
-            except (ValueError, TypeError):
-                return
+            var = _decoded(msg, decode.ekf_position_variance)
+            if var is not None:
+                s.ekf_pos_var = var
 
         def on_fence(msg):
-            try:
-                f = json.loads(msg.fields_json)
-                s.fence_breached, s.fence_breach_count = bool(f.get("breach_status")), int(f.get("breach_count", 0))
-            except (ValueError, TypeError):
-                return
+            fs = _decoded(msg, decode.fence_status)
+            if fs is not None:
+                s.fence_breached, s.fence_breach_count = fs
 
-        def on_mount_status(msg):  # 3.x and OpenSolo 4.0: pointing_a is the pitch, centidegrees
-            try:
-                s.gimbal_pitch_deg = float(json.loads(msg.fields_json)["pointing_a"]) / 100.0
-                s.last_gimbal = time.monotonic()
-            except (ValueError, TypeError, KeyError):
-                return
-
-        def on_gimbal_attitude(msg):  # 4.3+: the gimbal device's attitude as a quaternion (w, x, y, z)
-            try:
-                q = json.loads(msg.fields_json)["q"]
-                pitch = math.degrees(Quaternion([float(x) for x in q]).euler[1])
-                if s.gimbal_body_frame and math.isfinite(s.pitch_deg):
-                    pitch += s.pitch_deg
+        def on_mount_status(msg):  # 3.x and OpenSolo 4.0
+            pitch = _decoded(msg, decode.mount_pitch_deg)
+            if pitch is not None:
                 s.gimbal_pitch_deg, s.last_gimbal = pitch, time.monotonic()
-            except (ValueError, TypeError, KeyError, IndexError):
-                return
+
+        def on_gimbal_attitude(msg):  # 4.3+
+            pitch = _decoded(msg, decode.gimbal_pitch_deg, s.pitch_deg if s.gimbal_body_frame else None)
+            if pitch is not None:
+                s.gimbal_pitch_deg, s.last_gimbal = pitch, time.monotonic()
 
         def on_health(h):
             s.health = {"global_position": h.is_global_position_ok, "home_position": h.is_home_position_ok,

@@ -53,7 +53,7 @@ class VehicleState:
     gps_fix: str = "UNKNOWN"           # MAVSDK's FixType name (FIX_3D, FIX_DGPS, RTK_FLOAT, RTK_FIXED, ...)
     fix_type: int = -1                 # GPS_RAW_INT fix_type: 3 3-D, 4 DGPS, 5 RTK float, 6 RTK fixed
     h_acc: float = math.nan            # GPS_RAW_INT h_acc, m (the receiver's 1-sigma horizontal accuracy)
-    h_acc_assumed: bool = False        # h_acc not reported (MAVLink 1): judged from the fix (gcs.fleet_link.ASSUMED_H_ACC)
+    h_acc_assumed: bool = False        # h_acc not reported (MAVLink 1): judged from the fix (gcs.telemetry_decode.ASSUMED_H_ACC)
     v_acc: float = math.nan            # m
     ekf_pos_var: float = math.nan      # EKF_STATUS_REPORT pos_horiz_variance (test ratio, 1 = at the gate)
     last_gps: float = -math.inf        # when GPS_RAW_INT last arrived

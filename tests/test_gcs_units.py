@@ -376,3 +376,40 @@ def test_guard_stop_does_not_back_into_the_third():
     assert stop.kind == "where it is" and stop.clear_m == pytest.approx(1.0)
     # at rest the two candidates are one point: the brake end is named
     assert guard_stop(p, None, 3.0, None, [third], 1.2).kind == "brake end"
+
+
+def _wire_fields(dialect, name: str, *args) -> dict:
+    """A message as it crosses the wire (packed and parsed again by pymavlink), as a field dict."""
+    mav = dialect.MAVLink(None, srcSystem=1, srcComponent=1)
+    msg = getattr(mav, f"{name.lower()}_encode")(*args)
+    parsed = dialect.MAVLink(None).parse_char(msg.pack(mav))
+    return {k: v for k, v in parsed.to_dict().items() if k != "mavpackettype"}
+
+
+def test_telemetry_decoders_read_what_crosses_the_wire():
+    """The link's decoders on real MAVLink frames (pymavlink's, both versions): units, the zero
+    position before an origin, MAVLink 1's GPS_RAW_INT without h_acc, the gimbal's quaternion."""
+    from pymavlink.dialects.v10 import ardupilotmega as v1
+    from pymavlink.dialects.v20 import ardupilotmega as v2
+
+    from gcs import telemetry_decode as d
+    p = d.global_position(_wire_fields(v2, "GLOBAL_POSITION_INT", 123456, 473977420, 85455940, 512300, 10500,
+                                       150, -250, 30, 9000))
+    assert p == d.Position(123456, 47.397742, 8.545594, 10.5, 512.3, (1.5, -2.5, 0.3))
+    assert d.global_position(_wire_fields(v2, "GLOBAL_POSITION_INT", 1, 0, 0, 0, 0, 0, 0, 0, 0)) is None
+    assert d.global_position({"lat": 1}) is None
+    raw = (0, 6, 473977420, 85455940, 500000, 65535, 65535, 0, 0, 17)  # RTK fixed, 17 satellites
+    g1 = d.gps_raw(_wire_fields(v1, "GPS_RAW_INT", *raw))  # MAVLink 1: no h_acc on the wire
+    assert (g1.fix_name, g1.satellites, g1.h_acc, g1.h_acc_assumed) == ("RTK_FIXED", 17, 0.05, True)
+    g2 = d.gps_raw(_wire_fields(v2, "GPS_RAW_INT", *raw, 0, 31, 45, 0, 0, 0))  # h_acc 31 mm, v_acc 45 mm
+    assert (g2.h_acc, g2.h_acc_assumed, g2.v_acc) == (pytest.approx(0.031), False, pytest.approx(0.045))
+    g3 = d.gps_raw(_wire_fields(v2, "GPS_RAW_INT", 0, 3, 1, 1, 0, 65535, 65535, 0, 0, 9, 0, 0, 0, 0, 0, 0))
+    assert (g3.fix_name, g3.h_acc, g3.h_acc_assumed, math.isnan(g3.v_acc)) == ("FIX_3D", 1.5, True, True)
+    assert d.fence_status(_wire_fields(v2, "FENCE_STATUS", 1, 3, 2, 0)) == (True, 3)
+    assert d.mount_pitch_deg(_wire_fields(v1, "MOUNT_STATUS", 1, 1, -4500, 0, 0)) == -45.0
+    down = [math.cos(math.radians(-30) / 2), 0.0, math.sin(math.radians(-30) / 2), 0.0]  # 30 deg down
+    att = _wire_fields(v2, "GIMBAL_DEVICE_ATTITUDE_STATUS", 1, 1, 0, 0, down, 0, 0, 0, 0)
+    assert d.gimbal_pitch_deg(att) == pytest.approx(-30.0, abs=1e-4)
+    assert d.gimbal_pitch_deg(att, body_pitch_deg=5.0) == pytest.approx(-25.0, abs=1e-4)
+    assert d.gimbal_pitch_deg(att, body_pitch_deg=math.nan) == pytest.approx(-30.0, abs=1e-4)
+    assert d.ekf_position_variance({"pos_horiz_variance": 0.25}) == 0.25

@@ -663,10 +663,10 @@ class MissionExecutor:
                 if third and self._nearest(out[s_] + step, third) < min(self._nearest(out[s_], third),
                                                                         self.return_proof.pair_limit_m):
                     step[:2] = 0.0  # the step aside would near a third vehicle's hold (a line of three)
-                way = [out[s_], *self._routes.get(s_, [])[:-1]]
+                way = [out[s_], *self._routes.get(s_, [])[:-1]]  # the hold, and the way to it
                 if self._step_nears_a_solid(way, step):
                     step[:2] = 0.0  # the step aside would take it toward a pier or the deck: up/down only
-                for q in [out[s_], *self._routes.get(s_, [])[:-1]]:  # the hold, and the way to it
+                for q in way:
                     q += step
                     q[2] = q[2] + dz if dz > 0 else max(q[2] + dz, 2.0)
                 if s_ in self._routes:

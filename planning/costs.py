@@ -109,15 +109,21 @@ class Segments:
         return empty(self.scratch, name, shape, dtype)
 
 
+_SWARM_TOTAL = None  # planning.cost_kernel.swarm_total, once loaded
+
+
 def _kernel():
     """:func:`planning.cost_kernel.swarm_total`, loaded on first use (numba loads with the first
     plan, not with planning), once its screen flags are checked against this module's."""
-    from . import cost_kernel
+    global _SWARM_TOTAL
+    if _SWARM_TOTAL is None:
+        from . import cost_kernel
 
-    if (cost_kernel.NEAR_CYLINDER, cost_kernel.NEAR_STRUCTURE) != (int(NEAR_CYLINDER), int(NEAR_STRUCTURE)):
-        raise ImportError("planning.cost_kernel's screen flags differ from planning.costs' NEAR_CYLINDER, "
-                          "NEAR_STRUCTURE: make them the same")
-    return cost_kernel.swarm_total
+        if (cost_kernel.NEAR_CYLINDER, cost_kernel.NEAR_STRUCTURE) != (int(NEAR_CYLINDER), int(NEAR_STRUCTURE)):
+            raise ImportError("planning.cost_kernel's screen flags differ from planning.costs' NEAR_CYLINDER, "
+                              "NEAR_STRUCTURE: make them the same")
+        _SWARM_TOTAL = cost_kernel.swarm_total
+    return _SWARM_TOTAL
 
 
 def _writeable(a: np.ndarray) -> np.ndarray:

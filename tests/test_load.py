@@ -8,8 +8,10 @@ from . import load
 
 
 def test_a_machine_beyond_the_cap_fails_as_too_loaded_to_judge(monkeypatch):
-    # a reference a tenth of today's workload: the machine looks 10x slower than at the start
-    monkeypatch.setenv(load.REF_ENV, repr(load._work_s() / 10.0))
+    # a reference a hundredth of the fastest of three runs today: the machine looks 100x slower
+    # than at the start, far beyond the cap however the load comes and goes (a tenth of a single
+    # run missed the cap on a loaded CI on 2026-12-24: that one run had caught a load spike)
+    monkeypatch.setenv(load.REF_ENV, repr(min(load._work_s() for _ in range(3)) / 100.0))
     with pytest.raises(pytest.fail.Exception, match="machine too loaded to judge: .*x slower"):
         load.slowdown()
 

@@ -131,6 +131,7 @@ def _truth_crossing(case: Case, mp, grid, pos, limit: float) -> float | None:
     return float(grid[np.argmax(bad)]) if bad.any() else None
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", CASES, ids=[c.rule for c in CASES])
 async def test_rule_fires_alone(planned, tmp_path, case: Case):
     mp, execution = _prepare(planned(MISSION), case)
@@ -183,6 +184,7 @@ async def test_rule_fires_alone(planned, tmp_path, case: Case):
     assert min_separation(air) >= 2 * mp.mission.constraints.r_q, "two UAVs came within 2 r_Q"
 
 
+@pytest.mark.slow
 async def test_separation_abort_in_a_line_parts_the_pair_clear_of_the_third(planned, tmp_path):
     """A separation abort between the lead and the middle UAV of a line of three (the alignment
     mission at t 26-28, spaced 2 m along the track): the pair parts (the middle one, whose RTL is

@@ -48,6 +48,7 @@ async def test_link_drop_aborts_others_hold_then_rtl_all_land(planned, tmp_path)
     assert min_separation(pos) >= 1.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["LOITER", "BRAKE"])
 async def test_pilot_mode_change_aborts_and_leaves_that_vehicle_to_its_pilot(planned, tmp_path, mode):
     """A pilot takes vehicle 3: to LOITER, or to BRAKE (a Solo controller's Pause button)."""
@@ -63,6 +64,7 @@ async def test_pilot_mode_change_aborts_and_leaves_that_vehicle_to_its_pilot(pla
     assert "LAND" not in set(f.truth[2]["mode"]), "the GCS must not take the vehicle back from its pilot"
 
 
+@pytest.mark.slow
 async def test_gust_toward_each_other_aborts_before_separation_is_lost(planned, tmp_path):
     mp = planned("bridge-alignment")
     # the formation flies east: UAV2 is on the north side, UAV3 on the south side
@@ -77,6 +79,7 @@ async def test_gust_toward_each_other_aborts_before_separation_is_lost(planned, 
     assert min_separation(pos) >= 2 * mp.mission.constraints.r_q, "the gust brought two UAVs within 2 r_Q"
 
 
+@pytest.mark.slow
 async def test_pause_resume_keeps_the_formation_together(planned, tmp_path):
     mp = planned("bridge-alignment")
     record = {}
@@ -116,6 +119,7 @@ async def test_pause_resume_keeps_the_formation_together(planned, tmp_path):
     assert f.events_of("pause") and f.events_of("resume")
 
 
+@pytest.mark.slow
 async def test_formation_that_cannot_keep_up_slows_the_clock_then_aborts(planned, tmp_path):
     """Vehicles whose tilt limit (ANGLE_MAX 3 deg) cannot give the plan's acceleration fall behind:
     the mission clock slows so they stay near their setpoints, and once it has lost lag_timeout
@@ -136,6 +140,7 @@ async def test_formation_that_cannot_keep_up_slows_the_clock_then_aborts(planned
     assert s["max_tracking_error_m"] < mp.mission.execution.tracking_abort
 
 
+@pytest.mark.slow
 async def test_motor_failure_is_reported_as_a_crash_with_the_firmware_messages(planned, tmp_path):
     mp = planned("bridge-alignment")
     # the others land where they hold (abort_action land): the report, not the way home, is judged here

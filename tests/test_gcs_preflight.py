@@ -7,6 +7,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from gcs.fleet_file import parse_fleet
 from gcs.fleet_launch import build_specs, start_slot_homes
 from gcs.mission_run import FlightSession, fly
@@ -60,6 +62,7 @@ def test_run_cli_bad_inputs_exit_2(tmp_path, mission_path):
     assert p.returncode == 2 and "Traceback" not in p.stderr
 
 
+@pytest.mark.slow
 def test_bad_inputs_are_one_line_exit_2_before_anything_starts(tmp_path, mission_path):
     """Binary mission/fleet files, unwritable --log/--truth-dir, faults for absent vehicles, a
     two vehicles on one URL, ``mavlink: 3``, an interface this machine lacks: exit 2, one line

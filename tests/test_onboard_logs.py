@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 import yaml
 from pymavlink import DFReader
 
@@ -53,6 +54,7 @@ def test_a_dataflash_log_reads_back_with_dfreader(tmp_path):
     assert abs(gps[-1]._timestamp - (now + 2.9)) < 1.0  # the GPS week/ms put the log on UTC
 
 
+@pytest.mark.slow
 def test_logs_download_from_the_simulated_fleet_over_a_lossy_link(tmp_path):
     fleet_file = tmp_path / "fleet.yaml"
     out = tmp_path / "logs"

@@ -11,6 +11,8 @@ import sys
 import zipfile
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -27,6 +29,7 @@ def _tracked_copy(dest: Path) -> Path:
     return dest
 
 
+@pytest.mark.slow
 def test_the_wheel_ships_every_package_and_runs_from_outside_the_checkout(tmp_path):
     src = _tracked_copy(tmp_path / "src")
     built = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path / "dist"),

@@ -77,6 +77,7 @@ FLEET_CASES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", list(FLEET_CASES))
 def test_a_fleet_not_ready_where_it_stands_is_refused_exit_5_by_vehicle(case, tmp_path, bundle):
     fleet_mission, sitl_args, lines = FLEET_CASES[case]

@@ -242,6 +242,7 @@ def test_a_failed_run_leads_the_report_with_its_replay_command(tmp_path):
     assert 'href="run-001/report.html"' in (out / "report" / "index.html").read_text()
 
 
+@pytest.mark.slow
 def test_bad_rehearsal_input_is_one_line_exit_2(tmp_path):
     for args, says in ((["--runs", 0], "--runs 0: at least 1"),
                        (["--runs", 2, "--parallel", 0], "--parallel 0: at least 1"),

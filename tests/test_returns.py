@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import csv
 import json
-from concurrent.futures import ThreadPoolExecutor
 
 import pytest
 
@@ -91,26 +90,13 @@ def test_an_abort_in_a_gust_under_the_deck_moves_out_along_the_plan(tmp_path, bu
 
 
 @pytest.mark.slow
-def test_gcs_killed_under_the_deck_vehicles_hover_and_after_it_they_return_one_by_one(tmp_path, bundle):
-    """Two fleets flown at once (real time, mostly waiting), the GCS of each killed:
-
-    - at 25 s the formation is under the bridge deck (brake window 22-30 s): each vehicle holds
-      FS_GCS_ENABLE 7, so its failsafe brakes and hovers where its run-on stopped it, for the
-      pilot, rather than climbing into the deck on its RTL;
-    - at 31 s (out from under the deck, the window closed, the line still restoring) they hold
-      FS_GCS_ENABLE 1 again and return home one by one on their own RTL."""
+def test_gcs_killed_just_out_from_under_the_deck_they_return_home_one_by_one(tmp_path, bundle):
+    """The GCS killed at 31 s (out from under the deck, its brake window 22-30 s closed, the line
+    still restoring): the vehicles hold FS_GCS_ENABLE 1 again and return home one by one on their
+    own RTL, apart and clear of the deck.  A kill inside the window (they brake and hover for
+    their pilots, nobody climbs into the deck) is ``tests/test_brake_hover.py``'s flight."""
     m = load_mission(MISSION)
-    with ThreadPoolExecutor(2) as pool:
-        # wait_s: every FS_GCS_TIMEOUT (5, 13, 21 s) has passed and the vehicles have braked
-        plan = bundle("bridge-alignment")
-        under = pool.submit(killed, MISSION, 25.0, tmp_path, True, 26.0, plan)
-        after = pool.submit(killed, MISSION, 31.0, tmp_path, True, plan=plan)
-        r, q = under.result(), after.result()
-    assert "error" not in r, r
-    assert r["min_clearance_m"] >= m.constraints.r_q, r   # the deck included: nobody climbed into it
-    assert r["min_separation_m"] >= 2 * m.constraints.r_q, r
-    assert r["max_rise_m"] < 1.0 and r["max_drift_m"] < 8.0, r   # braked and hovering, not returning
-    assert not r["all_down"], r
+    q = killed(MISSION, 31.0, tmp_path, True, plan=bundle("bridge-alignment"))
     assert "error" not in q, q
     assert q["min_separation_m"] >= 2 * m.constraints.r_q, q
     assert q["min_clearance_m"] >= m.constraints.r_q, q

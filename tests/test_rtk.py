@@ -176,6 +176,7 @@ async def test_corrections_reach_rtk_fixed_through_mavsdk_and_loss_falls_back(tm
                     pass
 
 
+@pytest.mark.slow
 def test_bad_rtk_input_is_one_line_and_exit_2(tmp_path, mission_path):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     cmd = [sys.executable, "-m", "gcs.cli", "run", str(mission_path("bridge-alignment")), "--sim"]
@@ -345,6 +346,7 @@ def test_sitl_rtk_base_prints_its_caster_and_writes_it_into_the_fleet_file(tmp_p
     assert f"rtk base: NTRIP caster {d['rtk']}" in p.stdout.read()
 
 
+@pytest.mark.slow
 def test_corrections_that_stop_before_take_off_are_refused_by_age(tmp_path, mission_path):
     """Issue 26, item 3: a base station that sends three epochs and then goes silent, its TCP
     connection still open (a radio link or a base that hung): ``run --sim --gnss rtk --rtk

@@ -54,6 +54,7 @@ def _keys_new(fleet_file: Path, *extra: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=60, cwd=ROOT)
 
 
+@pytest.mark.slow
 def test_keys_new_makes_owner_only_keys_and_the_fleet_file_refuses_bad_ones(tmp_path):
     fleet_file = tmp_path / "fleet.yaml"
     fleet_file.write_text(yaml.safe_dump({"vehicles": [

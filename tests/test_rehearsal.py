@@ -193,7 +193,7 @@ def test_rehearsal_figures_agree_with_ground_truth(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["bridge-rotation", "bridge-two-gaps", "bridge-three-gaps"])
+@pytest.mark.parametrize("name", ["bridge-rotation", "bridge-two-gaps", "bridge-three-gaps", "bridge-deck"])
 def test_every_shipped_mission_is_safe_in_the_advertised_wind(name, tmp_path):
     """The README's wind, west 5 m/s gusting 8, on each shipped mission (the alignment flies it
     twice above, the shrink ``test_gcs_missions.py``'s ``run --sim`` in the same wind, with its

@@ -33,12 +33,15 @@ def test_ctrl_c_in_the_transition_holds_together_and_returns_in_turn(tmp_path, b
     assert summary["return_proof"]["feasible"]
     # pier 5's pictures had begun (UAV1's first at 24.3 s): those taken are kept and confirmed,
     # none is taken after the abort
-    abort_clock = next(e for e in events if e["kind"] == "abort")["clock"]
+    # (the abort event's clock is rounded to 0.01 s, photos.csv's to 0.001 s: a picture triggered in
+    # the tick before the abort, at clock 25.051, was logged beside an abort "at 25.05")
+    abort = next(e for e in events if e["kind"] == "abort")
     with open(tmp_path / "ctrl-c-25" / "log" / "photos.csv", newline="") as fh:
         photos = list(csv.DictReader(fh))
     ph = summary["photos"]
     assert ph["stopped"] and 0 < len(photos) == ph["triggered"] < ph["planned"], ph
-    assert all(float(p["clock_s"]) <= abort_clock + 1e-6 and p["confirmed"] == "1" for p in photos), photos
+    assert all(float(p["triggered_t"]) <= abort["t"] and float(p["clock_s"]) <= abort["clock"] + 0.005
+               and p["confirmed"] == "1" for p in photos), (abort["t"], abort["clock"], photos)
 
 
 @pytest.mark.slow

@@ -40,6 +40,8 @@ from typing import Callable
 import numpy as np
 import pytest
 
+from planning.return_proof import ReturnParams, stop_distance
+
 from .gcs_helpers import fly_sim
 from .truth import common_grid, min_separation
 
@@ -167,11 +169,18 @@ async def test_rule_fires_alone(planned, tmp_path, case: Case):
         hold_s = mp.mission.execution.abort_hold_s
         assert land_t[0] >= abort["t"] + hold_s - 0.2, f"UAV{n + 1} landed without holding"
         if n + 1 not in case.rogue and n + 1 not in split:
-            # it stopped near where it was (flying on at 3 m/s it would have gone 6 m); the hold
-            # may lie a little ahead along the plan, out from under the deck
+            # it stopped near where it was: the hold lies where the fastest UAV's braking along
+            # the plan ends, so no vehicle goes on farther than that braking from the plan's
+            # speed (the return proof's stop_distance: 2.85 m from 3 m/s, where ArduCopter 4.7
+            # SITL brakes in 2.8 m) and its tracking error at the abort (0.5 m).  Flying on at
+            # 3 m/s it would have gone 6 m.  (A fixed 2.5 m asked the simulated vehicle to brake
+            # harder than the firmware does.)
             here = lambda t: tr["enu"][np.searchsorted(tr["t"], t), :2]  # noqa: E731
             moved = float(np.linalg.norm(here(land_t[0]) - here(abort["t"])))
-            assert moved < 2.5, f"UAV{n + 1} went on {moved:.1f} m after the abort instead of holding"
+            v_plan = float(np.linalg.norm(mp.trajectories.sample_at(abort["clock"])[1][:, :2], axis=-1).max())
+            reach = stop_distance(v_plan, ReturnParams.from_mission(mp.mission)) + 0.5
+            assert moved < reach, (f"UAV{n + 1} went on {moved:.1f} m after the abort instead of holding "
+                                   f"(braking from the plan's {v_plan:.1f} m/s: {reach:.2f} m)")
     if split:
         a, b = (v - 1 for v in split)
         d = np.linalg.norm(pos[a] - pos[b], axis=1)

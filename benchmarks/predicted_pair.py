@@ -6,7 +6,7 @@ reconstructed offline from the flight's telemetry CSVs and the plan.
 ``LOG``: a flight's log folder (``telemetry-N.csv``: ENU m positions, velocities and the
 setpoint each was compared with); ``MISSION``: the shipped mission's name (planned afresh,
 deterministically); ``T_FROM``/``T_TO``: mission clock s.  Each UAV is predicted as the monitor
-predicts it (:func:`gcs.safety.predict_positions`): its planned positions ``prediction_horizon``
+predicts it, with the monitor's own :func:`gcs.safety.predict_positions`: its planned positions ``prediction_horizon``
 /4, /2, 3/4 and 1 ahead, plus its present error and error rate run on linearly.  The clock's rate
 is taken as 1 (the monitor scales the setpoint's velocity by it), so where the clock slowed this
 is an estimate.  Printed: the closest predicted pair, when, and both UAVs' error (m) and error
@@ -27,6 +27,8 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 
 from gcs.mission_plan import plan_mission  # noqa: E402
+from gcs.safety import Setpoint, predict_positions, prediction_taus  # noqa: E402
+from gcs.vehicle_state import VehicleState  # noqa: E402
 from planning.mission import load_mission  # noqa: E402
 
 COLUMNS = ("t", "mission_t", "east", "north", "up", "v_east", "v_north", "v_up", "sp_east", "sp_north", "sp_up")
@@ -48,7 +50,7 @@ def main() -> int:
     a = ap.parse_args()
     mp = plan_mission(load_mission(ROOT / "missions" / f"{a.mission}.yaml"))
     traj, n_uav = mp.trajectories, mp.trajectories.n_uavs
-    taus = [mp.mission.execution.prediction_horizon * k / 4 for k in (1, 2, 3, 4)]
+    taus = prediction_taus(mp.mission.execution.prediction_horizon).tolist()
     tel = [_telemetry(a.log / f"telemetry-{n}.csv") for n in range(1, n_uav + 1)]
     grid = np.arange(max(x[0, 0] for x in tel), min(x[-1, 0] for x in tel), 0.05)  # epoch s
     cols = [np.stack([np.interp(grid, x[:, 0], x[:, k]) for k in range(len(COLUMNS))], axis=1) for x in tel]
@@ -60,9 +62,13 @@ def main() -> int:
         ahead = [traj.sample_at(c + tau)[0] for tau in taus]
         err = [cols[n][g, 2:5] - cols[n][g, 8:11] for n in range(n_uav)]
         rate = [cols[n][g, 5:8] - vel[n] for n in range(n_uav)]
+        pred = []
+        for n in range(n_uav):
+            state = VehicleState(n + 1, f"UAV{n + 1}", n, vel_enu=cols[n][g, 5:8])
+            sp = Setpoint(cols[n][g, 8:11], vel[n], [(t, a[n]) for t, a in zip(taus, ahead)])
+            pred.append(np.array(predict_positions(state, cols[n][g, 2:5].tolist(), sp, taus)))
         for i, j in itertools.combinations(range(n_uav), 2):
-            d = min(float(np.linalg.norm((ahead[k][i] + err[i] + tau * rate[i]) - (ahead[k][j] + err[j] + tau * rate[j])))
-                    for k, tau in enumerate(taus))
+            d = float(np.linalg.norm(pred[i] - pred[j], axis=1).min())
             if best is None or d < best[0]:
                 best = (d, c, i, j, err[i], rate[i], err[j], rate[j])
     if best is None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import pytest
 
 from . import load
@@ -16,11 +18,21 @@ def test_a_machine_beyond_the_cap_fails_as_too_loaded_to_judge(monkeypatch):
         load.slowdown()
 
 
-def test_the_factor_is_the_workload_now_over_the_reference(monkeypatch):
-    # the fastest of three runs now, as record_reference takes it: a single run as the reference
-    # caught a load spike on a busy CI (twice the median timed next: the factor came out 1.0)
-    now = min(load._work_s() for _ in range(3))
-    monkeypatch.setenv(load.REF_ENV, repr(now / 2.0))
-    assert 1.2 < load.measured_slowdown() < 6.0  # about 2: the same workload, timed again
-    monkeypatch.setenv(load.REF_ENV, repr(now * 100.0))
+def test_the_workload_spends_its_time_sleeping_and_adding():
+    # at least its _TICKS sleeps of 1 ms: a workload that skipped its waits would time nothing
+    assert load._work_s() >= load._TICKS * 0.001
+
+
+def test_the_factor_is_the_median_workload_now_over_the_reference(monkeypatch):
+    # the arithmetic on given timings: two real timings taken moments apart on a loaded CI
+    # differed by 4.6x (2026-12-24), so the formula is checked on timings the test chooses
+    timings = itertools.cycle([0.9, 0.3, 0.6])  # median 0.6 s
+    monkeypatch.setattr(load, "_work_s", lambda: next(timings))
+    monkeypatch.setenv(load.REF_ENV, repr(0.2))
+    assert load.measured_slowdown() == pytest.approx(3.0)  # the median, not the first or the worst
+    assert load.slowdown() == pytest.approx(3.0)           # within the cap: returned as measured
+    monkeypatch.setenv(load.REF_ENV, repr(0.09))
+    with pytest.raises(pytest.fail.Exception, match="6.7x slower"):
+        load.slowdown()                                    # beyond it: too loaded to judge
+    monkeypatch.setenv(load.REF_ENV, repr(60.0))
     assert load.slowdown() == 1.0  # never below 1: a faster machine does not tighten a bound

@@ -52,11 +52,11 @@ from .preflight import PreflightReport, run_preflight
 from .safety import SafetyLimits, SafetyMonitor, Setpoint, Violation, extrapolated, prediction_taus
 from .tasks import TaskScope
 from .touchdown import Touchdown, TouchdownWatch
-from .vehicle_state import GUIDED
+from .vehicle_state import GUIDED, UNKNOWN_MODE
 
 FLIGHT_RULES = {"link_lost", "mode", "separation", "predicted_separation", "comm_range", "battery", "geofence",
                 "positioning"}
-RETURN_MODES = {"rtl": "RETURN_TO_LAUNCH", "land": "LAND"}
+RETURN_MODES = {"rtl": "RTL", "land": "LAND"}  # ArduCopter's modes of the two ways down
 FACTOR_RATE = 0.6  # rate factor change per second (3 m/s -> 0 in ~1.7 s: within max_accel)
 GATE_LOOKAHEAD_S = 2.0
 YAW_LEAD_S = 0.25  # s: headings are sent this far ahead; ArduCopter 4.7 SITL's heading lagged its target
@@ -513,7 +513,7 @@ class MissionExecutor:
         for v in self.controlled:
             st = v.state
             silent = st.link_age(now) > self.limits.link_timeout
-            if st.flight_mode in (GUIDED, "UNKNOWN") or silent or self.phase == "takeoff":
+            if st.mode in (GUIDED, UNKNOWN_MODE) or silent or self.phase == "takeoff":
                 targets.append(v)
             elif st.armed:
                 self.left_alone[v.sysid] = st.mode
@@ -752,7 +752,7 @@ class MissionExecutor:
         now = time.monotonic()
         streaming = self.phase in ("climb", "mission")
         self.stop_formation_control()
-        vehicles = [v for v in self.controlled if v.state.armed and v.state.mode == "GUIDED"]
+        vehicles = [v for v in self.controlled if v.state.armed and v.state.mode == GUIDED]
         if streaming:
             # the GCS will not be there to step a way out: a hold moved on along the plan is sent whole
             holds = self._hold_targets(vehicles, "operator", [], now, route_far=False)
@@ -809,7 +809,7 @@ class MissionExecutor:
         climbers: dict[int, np.ndarray] = {}
         for v in vehicles:
             st = v.state
-            if st.link_age(now) > self.limits.link_timeout or st.mode != "GUIDED" or v.frame is None:
+            if st.link_age(now) > self.limits.link_timeout or st.mode != GUIDED or v.frame is None:
                 continue
             p = self._holds.get(v.sysid)
             p = np.array(p if p is not None else (extrapolated(st, now) if st.enu is not None else st.enu), dtype=float)
@@ -857,7 +857,7 @@ class MissionExecutor:
         while time.monotonic() < deadline:
             t = time.monotonic()
             up = [s for s, c in climbers.items() if self.link.states[s].rel_alt >= c[2] - 0.5
-                  or self.link.states[s].mode != "GUIDED" or self._runaway(s, c)]
+                  or self.link.states[s].mode != GUIDED or self._runaway(s, c)]
             if len(up) == len(climbers):
                 waiting = [s for s, (start, climbed) in lost.items()
                            if not t < start - LOST_MARGIN_S and t < climbed
@@ -881,7 +881,7 @@ class MissionExecutor:
                                                      for v in blocked}, "climb_paused")
             await asyncio.sleep(0.1)
         for v in vehicles:  # still below an overhead's reach at the end: no RTL climbs it into one
-            if v.sysid in climbers and v.state.mode == "GUIDED" and self._climb_blocked(v.sysid, v.state.enu):
+            if v.sysid in climbers and v.state.mode == GUIDED and self._climb_blocked(v.sysid, v.state.enu):
                 self._stay_under_overhead(v, v.state.enu, "its climb never cleared the overhead")
         self.log.event("return_start", waited_s=round(time.monotonic() - now, 1),
                        heights={str(s): round(self.link.states[s].rel_alt, 1) for s in heights})
@@ -923,7 +923,7 @@ class MissionExecutor:
         step = 0  # the formation's common waypoint on its way out from under an overhead
         while time.monotonic() < deadline:
             now = time.monotonic()
-            live = [s for s in self._routes if s in by_id and self.link.states[s].mode == "GUIDED"
+            live = [s for s in self._routes if s in by_id and self.link.states[s].mode == GUIDED
                     and self.link.states[s].link_age(now) <= self.limits.link_timeout
                     and self.link.states[s].enu is not None]
             last = min((len(self._routes[s]) for s in live), default=1) - 1
@@ -934,7 +934,7 @@ class MissionExecutor:
                 await self._send_holds([by_id[s] for s in live], {s: self._routes[s][step] for s in live},
                                        "route_setpoint")
             if not [s for s in far if self.link.states[s].link_age(now) <= self.limits.link_timeout
-                    and self.link.states[s].mode == "GUIDED" and away(s) > HOLD_REACHED_M]:
+                    and self.link.states[s].mode == GUIDED and away(s) > HOLD_REACHED_M]:
                 break
             await asyncio.sleep(0.1)
         self.log.event("hold_reached", waited_s=round(time.monotonic() - start, 1),
@@ -969,7 +969,7 @@ class MissionExecutor:
         (in GUIDED a hold setpoint where :meth:`_guard_stop` says, BRAKE otherwise) until the pair
         is 1 m clear again for 2 s, then goes on in ``action``'s mode (rtl or land) unless it is
         still in GUIDED."""
-        mode = {"rtl": "RTL", "land": "LAND"}[action]
+        mode = RETURN_MODES[action]
         limit = self.limits.min_separation
         paused: dict[int, float] = {}
         self._guard_paused = paused
@@ -995,7 +995,7 @@ class MissionExecutor:
                 mover = a if float(va @ u) >= float(-(vb @ u)) else b
                 paused[mover.sysid] = now
                 act = {"guard": "stop", "sysid": mover.sysid, "pair": [a.sysid, b.sysid], "distance_m": round(d, 2)}
-                if mover.state.mode == "GUIDED":
+                if mover.state.mode == GUIDED:
                     stop = self._guard_stop(mover, live, pos)
                     act.update(stop_at=stop.kind, stop_clear_m=round(stop.clear_m, 2))
                     res = (await self._send_holds([mover], {mover.sysid: stop.point}, "guard_hold"))[0]
@@ -1007,7 +1007,7 @@ class MissionExecutor:
             for s, t0 in list(paused.items()):
                 if now - t0 > 2.0 and close_to.get(s, math.inf) > limit + 1.0:
                     del paused[s]
-                    if self.link.states[s].mode not in ("GUIDED", mode):
+                    if self.link.states[s].mode not in (GUIDED, mode):
                         send = (lambda v: v.action.return_to_launch()) if action == "rtl" else (lambda v: v.action.land())
                         await self.link.command(s, f"resume_{action}", send, 3.0)
                     self.log.event("return_guard", guard="resume", sysid=s)
@@ -1019,7 +1019,7 @@ class MissionExecutor:
         pair limit; otherwise where its braking ends or where it is, whichever rests farther from
         the others (their positions, brake ends and the setpoints they were last sent)."""
         target = self._hold_sent.get(mover.sysid) if self.phase == "aborting" else None
-        others = [(pos[o.sysid], o.state.vel_enu, self._hold_sent.get(o.sysid) if o.state.mode == "GUIDED" else None)
+        others = [(pos[o.sysid], o.state.vel_enu, self._hold_sent.get(o.sysid) if o.state.mode == GUIDED else None)
                   for o in live if o.sysid != mover.sysid]
         return guard_stop(pos[mover.sysid], mover.state.vel_enu, self.mission.constraints.max_accel, target, others,
                           max(self.limits.min_separation, self.return_proof.pair_limit_m))
@@ -1053,7 +1053,7 @@ class MissionExecutor:
                 break
             if time.monotonic() - last_try > 3.0:
                 last_try = time.monotonic()
-                retry = [s for s in pending if self.link.states[s].flight_mode not in (want, "RETURN_TO_LAUNCH", "LAND")
+                retry = [s for s in pending if self.link.states[s].mode not in (want, *RETURN_MODES.values())
                          and self.link.states[s].link_age() < self.limits.link_timeout and s not in self._guard_paused]
                 if retry:
                     await self.link.for_all(action, send, sysids=retry, timeout=3.0)

@@ -272,10 +272,6 @@ class VehicleLink:
             s.roll_deg, s.pitch_deg, s.yaw_deg = a.roll_deg, a.pitch_deg, a.yaw_deg
             s.last_heard = time.monotonic()
 
-        def on_mode(m):
-            s.flight_mode = m.name
-            self.fleet._notify(self.sysid, time.monotonic())
-
         def on_armed(a):
             s.armed = bool(a)
 
@@ -342,11 +338,13 @@ class VehicleLink:
                 return
             if hb.get("autopilot") == MAV_AUTOPILOT_ARDUPILOTMEGA:
                 mode = int(hb.get("custom_mode", -1))
-                s.mode_name = COPTER_MODES.get(mode, f"MODE_{mode}")
+                name = COPTER_MODES.get(mode, f"MODE_{mode}")
+                if name != s.mode:
+                    s.mode = name
+                    self.fleet._notify(self.sysid, time.monotonic())  # the mode rule looks at once
 
         return [("position", lambda: self.direct.subscribe_message("GLOBAL_POSITION_INT"), on_position),
                 ("attitude", t.subscribe_attitude_euler, on_att),
-                ("flight_mode", t.subscribe_flight_mode, on_mode),
                 ("armed", t.subscribe_armed, on_armed),
                 ("landed_state", t.subscribe_landed_state, on_landed),
                 ("battery", t.subscribe_battery, on_battery),

@@ -43,7 +43,7 @@ import numpy as np
 from planning.mission import Mission
 from planning.positioning import PositioningNeed, fix_label, separation_limit
 
-from .vehicle_state import GUIDED, VehicleState
+from .vehicle_state import GUIDED, UNKNOWN_MODE, VehicleState
 from .tasks import with_timeout
 
 if TYPE_CHECKING:  # the link itself (and MAVSDK) only where a flight opens one
@@ -184,7 +184,7 @@ def evaluate(states: list[VehicleState], limits: SafetyLimits, rules: set[str], 
             out.append(Violation("link_lost", (s.sysid,), f"{s.label}: no telemetry for "
                                  f"{age:.1f} s (limit {limits.link_timeout:.1f} s): link lost",
                                  age, limits.link_timeout, s.last_heard + limits.link_timeout))
-        if "mode" in rules and s.flight_mode != GUIDED and s.flight_mode != "UNKNOWN":
+        if "mode" in rules and s.mode not in (GUIDED, UNKNOWN_MODE):
             out.append(Violation("mode", (s.sysid,), f"{s.label}: left GUIDED, now {s.mode} "
                                  "(a pilot or the vehicle's failsafe took over)", 0.0, 0.0, now))
         if "battery" in rules and s.battery_pct < limits.battery_critical:

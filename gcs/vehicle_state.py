@@ -17,13 +17,13 @@ import numpy as np
 from .autopilot import Autopilot
 from .sample_clock import SampleClock
 
-GUIDED = "OFFBOARD"  # how MAVSDK names ArduCopter's GUIDED mode
-
-# ArduCopter's flight modes by HEARTBEAT custom_mode (wire.ardupilot.COPTER_MODES, pymavlink's table):
-# what operators and the firmware call them (MAVSDK's own names map several of them onto PX4's:
-# LOITER shows as "HOLD", GUIDED as "OFFBOARD")
-MAVSDK_TO_COPTER = {"OFFBOARD": "GUIDED", "HOLD": "LOITER", "RETURN_TO_LAUNCH": "RTL", "MANUAL": "STABILIZE",
-                    "ALTCTL": "ALT_HOLD", "POSCTL": "POSHOLD", "MISSION": "AUTO", "FOLLOW_ME": "FOLLOW"}
+# The GCS's one vocabulary of flight modes is ArduCopter's own, as the autopilot's HEARTBEAT
+# custom_mode names them through pymavlink's table (wire.ardupilot.COPTER_MODES): what operators,
+# the firmware and its logs call them.  MAVSDK's telemetry flight_mode is not used: its fifteen
+# names are PX4's (GUIDED shows as "OFFBOARD", LOITER as "HOLD"), a mode it has no name for is
+# "UNKNOWN", and a rule that skipped UNKNOWN let a pilot's switch to such a mode pass.
+GUIDED = "GUIDED"
+UNKNOWN_MODE = "UNKNOWN"  # no autopilot HEARTBEAT decoded yet
 
 
 @dataclass
@@ -43,8 +43,8 @@ class VehicleState:
     roll_deg: float = math.nan
     pitch_deg: float = math.nan
     yaw_deg: float = math.nan
-    flight_mode: str = "UNKNOWN"       # MAVSDK's name (the GCS's logic keys on it)
-    mode_name: str = "UNKNOWN"         # ArduCopter's own name, from HEARTBEAT custom_mode (shown, logged)
+    mode: str = UNKNOWN_MODE           # ArduCopter's name, from the autopilot's HEARTBEAT custom_mode
+                                       # ("MODE_<n>" for a number pymavlink's table does not know)
     armed: bool | None = None
     landed: str = "UNKNOWN"
     battery_pct: float = math.nan
@@ -81,13 +81,6 @@ class VehicleState:
     def link_age(self, now: float | None = None) -> float:
         """Seconds since the last telemetry sample (inf if none yet)."""
         return (time.monotonic() if now is None else now) - self.last_heard
-
-    @property
-    def mode(self) -> str:
-        """The flight mode as ArduCopter names it (MAVSDK's name until a HEARTBEAT has said)."""
-        if self.mode_name != "UNKNOWN":
-            return self.mode_name
-        return MAVSDK_TO_COPTER.get(self.flight_mode, self.flight_mode)
 
     @property
     def ground_speed(self) -> float:

@@ -31,7 +31,7 @@ async def test_rates_requested_again_after_a_reboot(tmp_path):
         async with FleetLink(cfg, LocalFrame(-33.8758, 151.1915, 20.0)) as link:
             st = link.states[1]
             assert await _wait(lambda: st.position_samples > 10, 10), "no telemetry after connecting"
-            assert st.rate_requests == 1 and st.flight_mode == "STABILIZED" and st.battery_pct > 50
+            assert st.rate_requests == 1 and st.mode == "STABILIZE" and st.battery_pct > 50
             # the default simulated receiver reports what ArduPilot SITL's GPS does: RTK fixed, cm-level
             assert st.gps_fix == "RTK_FIXED" and st.fix_type == 6 and st.h_acc < 0.1 and st.home is not None
             assert await _wait(lambda: st.ekf_pos_var < 0.5, 5), f"no EKF_STATUS_REPORT ({st.ekf_pos_var})"

@@ -27,7 +27,7 @@ async def test_preflight_refuses_missing_vehicle_by_name_and_ignores_unknown_sys
         cfg = parse_fleet(d)
         async with FlightSession(mp, cfg, tmp_path / "log") as ex:
             res = await fly(ex, preflight_wait=4.0)
-            states = {s: (st.armed, st.flight_mode) for s, st in ex.link.states.items()}
+            states = {s: (st.armed, st.mode) for s, st in ex.link.states.items()}
     assert res.outcome == "refused" and res.exit_code == 5
     report = ex.preflight_report
     bad = [str(i) for i in report.failures]

@@ -16,6 +16,7 @@ from gcs.safety import ALL_RULES, SafetyLimits, Setpoint, evaluate
 from planning.frames import LocalFrame
 from planning.mission import MissionError
 from sitl.vehicle import LATLON_TO_M as SIM_LATLON_TO_M
+from wire.ardupilot import COPTER_MODES
 
 SITE = LocalFrame(-33.8760, 151.1900, 20.0)
 
@@ -101,13 +102,13 @@ def test_home_altitude_differs_from_ekf_origin():
     assert ned[2] == pytest.approx(-11.5)
 
 
-def _state(sysid, enu, vel=(0.0, 0.0, 0.0), mode="OFFBOARD", age=0.0, battery=90.0, now=None, h_acc=0.0):
+def _state(sysid, enu, vel=(0.0, 0.0, 0.0), mode="GUIDED", age=0.0, battery=90.0, now=None, h_acc=0.0):
     now = time.monotonic() if now is None else now
     s = VehicleState(sysid=sysid, name=f"v{sysid}", slot=sysid - 1)
     s.h_acc, s.fix_type, s.last_gps = h_acc, 6, now  # exact positions unless a test says otherwise
     s.enu, s.vel_enu = np.array(enu, dtype=float), np.array(vel, dtype=float)
     s.last_heard = s.last_position = now - age
-    s.flight_mode, s.battery_pct = mode, battery
+    s.mode, s.battery_pct = mode, battery
     return s
 
 
@@ -130,7 +131,7 @@ def test_safety_rules_each_fire_with_the_vehicle_named():
         "separation": [_state(1, (10, 10, 10), now=now), _state(2, (11, 10, 10), now=now)],
         "comm_range": [_state(1, (10, 10, 10), now=now), _state(2, (45, 10, 10), now=now)],
         "link_lost": [_state(1, (10, 10, 10), now=now), _state(2, (14, 10, 10), age=1.6, now=now)],
-        "mode": [_state(1, (10, 10, 10), now=now), _state(2, (14, 10, 10), mode="HOLD", now=now)],
+        "mode": [_state(1, (10, 10, 10), now=now), _state(2, (14, 10, 10), mode="LOITER", now=now)],
         "altitude": [_state(1, (10, 10, 10), now=now), _state(2, (14, 10, 17.2), now=now)],
         "battery": [_state(1, (10, 10, 10), now=now), _state(2, (14, 10, 10), battery=12, now=now)],
         "geofence": [_state(1, (10, 10, 10), now=now), _state(2, (-2, 10, 10), now=now)],
@@ -145,6 +146,19 @@ def test_safety_rules_each_fire_with_the_vehicle_named():
     # tracking needs a setpoint
     rules, v, fig = _rules(ok, now, {1: Setpoint(np.array([10, 13.5, 10.0]), np.zeros(3))})
     assert rules == ["tracking"] and fig["max_tracking_error"] == pytest.approx(3.5)
+
+
+def test_the_mode_rule_fires_on_every_mode_but_guided():
+    # ArduCopter's own names, as the autopilot's HEARTBEAT gives them: MAVSDK's flight_mode said
+    # "UNKNOWN" for SPORT, FLOWHOLD, ZIGZAG and others, and a rule keyed on it let them pass
+    now = time.monotonic()
+    for mode in [*COPTER_MODES.values(), "MODE_99"]:
+        rules, v, _ = _rules([_state(1, (10, 10, 10), now=now), _state(2, (14, 10, 10), mode=mode, now=now)], now)
+        assert rules == ([] if mode == "GUIDED" else ["mode"]), mode
+        if mode != "GUIDED":
+            assert f"v2 (sysid 2): left GUIDED, now {mode} " in v[0].message
+    # before the first HEARTBEAT there is no mode to judge
+    assert _rules([_state(1, (10, 10, 10), now=now), _state(2, (14, 10, 10), mode="UNKNOWN", now=now)], now)[0] == []
 
 
 def test_predicted_separation_follows_the_plan_not_straight_lines():

@@ -189,7 +189,7 @@ def plan_view(name: str, mp: MissionPlan, t: float | None, *, abort_reason: str 
     vm.phase = phase or ("mission" if t >= 0 else "climb")
     vm.rate_factor = 1.0
     for n in range(tr.n_uavs):
-        vm.vehicles.append(VehicleRow(sysid=n + 1, name=f"sim-{n + 1}", link_age=0.1, mode="OFFBOARD", armed=True,
+        vm.vehicles.append(VehicleRow(sysid=n + 1, name=f"sim-{n + 1}", link_age=0.1, mode="GUIDED", armed=True,
                                       gps_fix="RTK_FIXED", satellites=18, h_acc=0.03, rtk_age=0.4,
                                       battery_pct=92.0 - n, altitude=float(pos[n, 2]),
                                       ground_speed=float(np.hypot(*vel[n, :2])), tracking_error=0.2 + 0.05 * n,
@@ -204,6 +204,6 @@ def plan_view(name: str, mp: MissionPlan, t: float | None, *, abort_reason: str 
     if abort_reason:
         vm.abort_reason, vm.outcome, vm.phase, vm.rate_factor = abort_reason, "aborted", phase or "aborting", 0.0
         for row in vm.vehicles:
-            row.mode, row.ground_speed, row.tracking_error = "RETURN_TO_LAUNCH", 0.4, math.nan
+            row.mode, row.ground_speed, row.tracking_error = "RTL", 0.4, math.nan
         vm.vehicles[1].link_age = 2.3  # the vehicle whose link was lost
     return vm

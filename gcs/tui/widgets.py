@@ -38,8 +38,10 @@ class FleetPanel(DataTable):
             age = v.link_age
             link_style = GREEN if age < 0.5 else AMBER if age < 1.5 else RED
             link = Text("none" if not math.isfinite(age) else f"{age:.1f} s", style=link_style)
-            mode_style = GREEN if v.mode == "OFFBOARD" else AMBER if v.mode in ("HOLD", "RETURN_TO_LAUNCH", "LAND") else ""
-            mode = {"OFFBOARD": "GUIDED", "RETURN_TO_LAUNCH": "RTL", "STABILIZED": "STAB"}.get(v.mode, v.mode)
+            # ArduCopter's names (gcs.vehicle_state): GUIDED is the GCS flying it; the ways of holding
+            # or coming down are amber; anything else is a pilot's or the firmware's own mode
+            mode_style = GREEN if v.mode == "GUIDED" else AMBER if v.mode in ("LOITER", "BRAKE", "RTL", "SMART_RTL", "LAND") else ""
+            mode = {"STABILIZE": "STAB", "SMART_RTL": "SRTL"}.get(v.mode, v.mode)
             armed = Text("ARM" if v.armed else "safe" if v.armed is False else "?", style=RED if v.armed else "")
             fix_ok = v.gps_fix in ("FIX_3D", "FIX_DGPS", "RTK_FLOAT", "RTK_FIXED")
             short = {"FIX_3D": "3D", "FIX_DGPS": "DGPS", "RTK_FLOAT": "FLOAT", "RTK_FIXED": "FIXED"}.get(v.gps_fix, v.gps_fix)

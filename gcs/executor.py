@@ -26,7 +26,6 @@ in preflight, or LAND).  A vehicle that left GUIDED by itself (pilot, failsafe) 
 from __future__ import annotations
 
 import asyncio
-import collections
 import itertools
 import math
 import time
@@ -45,6 +44,7 @@ from .disarm_watch import DisarmWatch
 from .fence_watch import FenceWatch
 from .fleet_link import FleetLink, VehicleLink
 from .guard_stop import GuardStop, brake_end, guard_stop
+from .mission_clock import GateWait, MissionClock
 from .mission_log import MissionLog
 from .mission_plan import MissionPlan
 from .overhead_failsafe import OverheadFailsafe
@@ -57,8 +57,6 @@ from .vehicle_state import GUIDED, UNKNOWN_MODE
 FLIGHT_RULES = {"link_lost", "mode", "separation", "predicted_separation", "comm_range", "battery", "geofence",
                 "positioning"}
 RETURN_MODES = {"rtl": "RTL", "land": "LAND"}  # ArduCopter's modes of the two ways down
-FACTOR_RATE = 0.6  # rate factor change per second (3 m/s -> 0 in ~1.7 s: within max_accel)
-GATE_LOOKAHEAD_S = 2.0
 YAW_LEAD_S = 0.25  # s: headings are sent this far ahead; ArduCopter 4.7 SITL's heading lagged its target
                    # by 0.24-0.28 s while photographing (sitl.flight_control.YAW_LAG_S models the same)
 HOLD_REACHED_M = 0.3  # m: a hold moved out from under an overhead counts as reached this close (horizontally)
@@ -102,8 +100,6 @@ class MissionExecutor:
         self.worst_h_acc: dict[int, float] = {}
         self.phase = "idle"
         self.mission_phase = "takeoff"
-        self.clock = float(self.traj.t[0])
-        self.factor = 0.0
         self.paused = False
         self.tracking_error = 0.0
         self.tracking_errors: dict[int, float] = {}
@@ -117,7 +113,10 @@ class MissionExecutor:
         self.abort_latency_ms: float | None = None
         self.preflight_report: PreflightReport | None = None
         self.transitions = [TransitionRecord(tr.shape.kind, "-".join(tr.labels), tr.times) for tr in self.traj.transitions]
-        self.gates = sorted({0.0} | {t for tr in self.traj.transitions for t in (tr.t1, tr.t3)})
+        self.mclock = MissionClock(start=float(self.traj.t[0]), end=self.t_end,
+                                   gates=sorted({0.0} | {t for tr in self.traj.transitions for t in (tr.t1, tr.t3)}),
+                                   tolerance=self.x.tracking_tolerance, lag_timeout=self.x.lag_timeout,
+                                   guid_timeout=self.x.guid_timeout, period=1.0 / self.rate_hz)
         self.left_alone: dict[int, str] = {}
         self.vehicle_results: dict[int, str] = {}
         self.listeners: list[Callable[[str], None]] = []  # called with the new phase
@@ -128,10 +127,7 @@ class MissionExecutor:
         self.ticks_skipped = 0
         self._stop_stream = asyncio.Event()
         self._aborting = False
-        self._lag_s = 0.0
-        self.stalled_s = 0.0  # wall seconds the stream loop was held up beyond GUID_TIMEOUT: the clock skips them
         self.gate_waits: list[dict] = []  # each time the clock stood at a transition boundary for the formation
-        self._gate_wait: dict | None = None
         self._scope = TaskScope("executor")
         self._stream_task: asyncio.Task | None = None
         self._yaw = uav_headings(self.traj, mp.capture, mp.mission.inspection.yaw_rate_deg_s)  # (N, T) deg
@@ -140,7 +136,6 @@ class MissionExecutor:
         self._end_task: asyncio.Task | None = None
         self._taus = prediction_taus(self.limits.prediction_horizon)
         self.return_proof: ReturnProof = mp.return_proof  # replaced by preflight's (the vehicles' own speeds)
-        self._clock_log: collections.deque = collections.deque(maxlen=400)  # (monotonic, clock, factor) per tick
         self.lost_at: dict[int, float] = {}  # sysid -> monotonic time it was last heard, for vehicles lost at abort
         self.return_min_separation = math.inf
         self.return_guard_actions: list[dict] = []
@@ -182,6 +177,21 @@ class MissionExecutor:
         if self.log.dir is not None:
             await self.camera.write(self.log.dir)  # photos.csv, photos.geojson
         await self._scope.close()
+
+    @property
+    def clock(self) -> float:
+        """The mission clock (plan s): :class:`gcs.mission_clock.MissionClock`."""
+        return self.mclock.clock
+
+    @property
+    def factor(self) -> float:
+        """The clock's rate factor in [0, 1]."""
+        return self.mclock.factor
+
+    @property
+    def stalled_s(self) -> float:
+        """Wall seconds the stream loop was held up beyond GUID_TIMEOUT: the clock skipped them."""
+        return self.mclock.stalled_s
 
     def _overhead_abort(self, reason: str, sysids: list[int]) -> None:
         self._scope.spawn(self.abort(reason, sysids, "overhead_failsafe"), "overhead-abort")
@@ -274,7 +284,7 @@ class MissionExecutor:
             return
         # GUIDED with a position target at the take-off height, straight under each start slot
         t_c0 = self._climb_start(alt)
-        self.clock = t_c0
+        self.mclock.clock = t_c0
         pos, _ = self.traj.sample_at(t_c0)
         res = await self.link.for_all("offboard_start", lambda v: v.enter_guided(pos[v.cfg.slot], self.yaw_at(t_c0, v.cfg.slot)),
                                       timeout=5.0)
@@ -341,8 +351,8 @@ class MissionExecutor:
         period = 1.0 / self.rate_hz
         t0 = time.monotonic()
         k = 0
-        last = t0
-        tol = self.x.tracking_tolerance
+        clock = self.mclock
+        clock.begin(t0)
         while not self._stop_stream.is_set():
             target_t = t0 + k * period
             delay = target_t - time.monotonic()
@@ -355,48 +365,28 @@ class MissionExecutor:
                 self.ticks_skipped += int(late / period)
             self.tick_lateness_ms.append(late * 1000.0)
             self.tick_times.append(now)
-            # a late tick (a starved process): every vehicle's GUIDED target ran on with the last
-            # velocity sent for up to GUID_TIMEOUT (then stopped), so the clock runs on as far and
-            # the next setpoint is where the targets are, not behind the vehicles
-            dt = min(now - last, max(2 * period, self.x.guid_timeout))
-            self.stalled_s += now - last - dt  # beyond that the targets stood: the clock skips it
-            last = now
             k += 1
             if self._stop_stream.is_set():
                 break
 
             errs = self._errors(now, self.controlled)
             self.tracking_errors = errs
-            err = max(errs.values(), default=0.0)
-            self.tracking_error = err
+            self.tracking_error = max(errs.values(), default=0.0)
             held = self.paused or self.monitor.positioning_hold  # positioning lost: stand still, wait
-            target = 0.0 if held else float(np.clip(1.0 - (err - tol) / tol, 0.0, 1.0))
-            gate = next((g for g in self.gates if self.clock < g <= self.clock + GATE_LOOKAHEAD_S), None)
-            if gate is not None and err > tol:
-                target = 0.0
-            self.factor += float(np.clip(target - self.factor, -FACTOR_RATE * dt, FACTOR_RATE * dt))
-            new_clock = min(self.clock + self.factor * dt, self.t_end)
-            if gate is not None and err > tol and new_clock >= gate:
-                new_clock = gate - 1e-6
-                self.factor = 0.0
-                self._note_gate_wait(gate, now, errs)
-            elif self._gate_wait is not None and new_clock >= self._gate_wait["gate"]:
-                self._end_gate_wait(now)
-            if not held:  # seconds the clock has lost against the wall, pauses and positioning holds excluded
-                self._lag_s += (1.0 - self.factor) * dt
-            if self._lag_s > self.x.lag_timeout:
+            step = clock.tick(now, errs, held)
+            if step.ended is not None:
+                self._log_gate_wait(step.ended)
+            if step.lagging:
                 worst = max(errs, key=errs.get)
                 await self.abort(f"{self.link.states[worst].label}: {errs[worst]:.1f} m behind its setpoint; the "
-                                 f"formation is {self._lag_s:.1f} s behind the plan (lag timeout "
+                                 f"formation is {clock.lag_s:.1f} s behind the plan (lag timeout "
                                  f"{self.x.lag_timeout:.0f} s)", [worst], "lag")
                 return
-            self._advance(self.clock, new_clock, now)
-            self.clock = new_clock
+            self._advance(step.old, step.new, now)
             if self.overhead.active:
                 self.overhead.on_clock(self.clock, self.controlled)
             if self.camera.active:
                 self.camera.on_clock(self.clock, self.controlled, self.factor)
-            self._clock_log.append((now, self.clock, self.factor))
 
             pos, vel = self.traj.sample_at(self.clock)
             vel = vel * self.factor
@@ -418,27 +408,14 @@ class MissionExecutor:
             for v, r in zip(vehicles, results):
                 if isinstance(r, Exception):
                     self.log.event("setpoint_error", sysid=v.sysid, error=str(r) or type(r).__name__)
-            if self.clock >= self.t_end:
+            if clock.done:
                 self._end_task = asyncio.get_running_loop().create_task(self._complete(), name="complete")
                 return
 
-    def _note_gate_wait(self, gate: float, now: float, errs: dict[int, float]) -> None:
-        """The clock stands at transition boundary ``gate`` (plan s) for the formation: keep, per
-        vehicle beyond the tolerance, its worst tracking error (m) while it does."""
-        w = self._gate_wait
-        if w is None or w["gate"] != gate:
-            if w is not None:
-                self._end_gate_wait(now)
-            w = self._gate_wait = {"gate": gate, "since": now, "worst": {}}
-        for sysid, e in errs.items():
-            if e > self.x.tracking_tolerance:
-                w["worst"][sysid] = max(w["worst"].get(sysid, 0.0), e)
-
-    def _end_gate_wait(self, now: float) -> None:
-        """The clock passes the boundary it stood at: log how long (wall s) and for whom."""
-        w, self._gate_wait = self._gate_wait, None
-        rec = {"gate_s": round(w["gate"], 3), "waited_s": round(now - w["since"], 2),
-               "for": {self.link.states[k].label: round(e, 2) for k, e in sorted(w["worst"].items())}}
+    def _log_gate_wait(self, w: GateWait) -> None:
+        """The clock passed a boundary it stood at: log how long (wall s) and for whom."""
+        rec = {"gate_s": round(w.gate, 3), "waited_s": round((w.until or w.since) - w.since, 2),
+               "for": {self.link.states[k].label: round(e, 2) for k, e in sorted(w.worst.items())}}
         self.gate_waits.append(rec)
         self.log.event("gate_wait", **rec)
 
@@ -568,13 +545,6 @@ class MissionExecutor:
         height = self.return_proof.heights[self.slot_of[sysid]]
         return float(climb_clearance(self._over, np.asarray(p, dtype=float), height)) < self.climb_gate_m()
 
-    def _clock_when(self, t: float) -> tuple[float, float]:
-        """(plan clock, rate factor) of the stream at monotonic time t (the nearest tick before)."""
-        for when, clock, factor in reversed(self._clock_log):
-            if when <= t:
-                return clock, factor
-        return self.clock, self.factor
-
     def _hold_targets(self, targets: list[VehicleLink], rule: str, sysids: list[int], now: float,
                       route_far: bool = True) -> dict[int, np.ndarray]:
         """Where each vehicle holds: the formation brakes together, along the plan.
@@ -607,11 +577,11 @@ class MissionExecutor:
         (not with ``route_far`` False: a GCS that is going away sends the hold itself)."""
         out: dict[int, np.ndarray] = {}
         a_brake = self.mission.constraints.max_accel
-        streaming = self._stream_task is not None and bool(self._clock_log)
+        streaming = self._stream_task is not None and self.mclock.ticked
         not_before = None
         for v in targets:
             if v.state.link_age(now) > self.limits.link_timeout:
-                clock_heard, factor = self._clock_when(v.state.last_heard)
+                clock_heard, factor = self.mclock.clock_at(v.state.last_heard)
                 t_lost = clock_heard + self.x.guid_timeout * factor
                 not_before = t_lost if not_before is None else min(not_before, t_lost)
         self._cover_margin_m = self._cover_margin()
@@ -640,7 +610,7 @@ class MissionExecutor:
                 off_track.append(v)
             if p is None and streaming:
                 self.lost_at[v.sysid] = st.last_heard
-                clock_heard, factor = self._clock_when(st.last_heard)
+                clock_heard, factor = self.mclock.clock_at(st.last_heard)
                 p = lost_hold(self.traj, clock_heard, self.x.guid_timeout * factor, v.cfg.slot)
             if p is None:
                 p = self._sp.get(v.sysid, (st.enu, None))[0]
@@ -1209,7 +1179,7 @@ class MissionExecutor:
             "setpoint_ticks_skipped": self.ticks_skipped,
             "mission_clock_s": self.clock,
             "mission_elapsed_s": self.mission_elapsed,
-            "behind_plan_s": self._lag_s,
+            "behind_plan_s": self.mclock.lag_s,
             "stalled_s": round(self.stalled_s, 3),
             "gate_waits": self.gate_waits,
             "return_min_separation_m": (self.return_min_separation if math.isfinite(self.return_min_separation)

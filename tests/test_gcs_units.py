@@ -336,30 +336,6 @@ def test_a_sample_clock_stamps_when_the_vehicle_took_it_whatever_the_delay():
     assert clock.stamp(300, 2000.1) == pytest.approx(2000.1)
 
 
-def test_a_wait_at_a_boundary_is_logged_with_how_long_and_for_whom():
-    """gcs.executor: while the clock stands at a transition boundary it keeps each vehicle beyond
-    the tolerance at its worst error; passing the boundary logs one gate_wait with the wall
-    seconds it stood; a new boundary closes the old one."""
-    from types import SimpleNamespace
-
-    from gcs.executor import MissionExecutor
-
-    events = []
-    ex = SimpleNamespace(x=SimpleNamespace(tracking_tolerance=1.0), gate_waits=[], _gate_wait=None,
-                         link=SimpleNamespace(states={1: SimpleNamespace(label="sim-1"), 2: SimpleNamespace(label="sim-2")}),
-                         log=SimpleNamespace(event=lambda kind, **f: events.append((kind, f))))
-    ex._end_gate_wait = lambda now: MissionExecutor._end_gate_wait(ex, now)
-    for now, errs in ((100.0, {1: 0.4, 2: 1.3}), (100.05, {1: 1.1, 2: 1.8}), (100.1, {1: 0.2, 2: 1.2})):
-        MissionExecutor._note_gate_wait(ex, 20.0, now, errs)
-    MissionExecutor._end_gate_wait(ex, 101.5)
-    assert ex.gate_waits == [{"gate_s": 20.0, "waited_s": 1.5, "for": {"sim-1": 1.1, "sim-2": 1.8}}]
-    assert events == [("gate_wait", ex.gate_waits[0])] and ex._gate_wait is None
-    MissionExecutor._note_gate_wait(ex, 26.3, 110.0, {1: 1.5, 2: 0.1})
-    MissionExecutor._note_gate_wait(ex, 35.2, 111.0, {1: 0.1, 2: 1.4})  # the next boundary: the last one ends
-    assert ex.gate_waits[1] == {"gate_s": 26.3, "waited_s": 1.0, "for": {"sim-1": 1.5}}
-    assert ex._gate_wait["gate"] == 35.2
-
-
 def test_guard_stop_keeps_a_split_hold_that_rests_clear():
     """The middle UAV of a line closes on the lead at 3 m/s; its abort hold (split up and aside)
     rests 1.7 m from everyone: the guard keeps it rather than stop it where it is."""

@@ -31,7 +31,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gcs.mission_plan import plan_mission  # noqa: E402
+from gcs.plan.mission_plan import plan_mission  # noqa: E402
 from planning.mission import load_mission  # noqa: E402
 from tests.return_flights import ctrl_c, killed  # noqa: E402
 

@@ -5,7 +5,7 @@
 1. Flies the mission end to end and prints the setpoint rate, p50/p99 tick lateness (jitter) of
    the 20 Hz stream to three vehicles and the GCS process's CPU use while streaming (the
    simulated vehicles are separate processes and not counted), first with MAVSDK straight on
-   the vehicles' ports (the baseline), then through the link adapter (:mod:`gcs.link_adapter`)
+   the vehicles' ports (the baseline), then through the link adapter (:mod:`gcs.link.link_adapter`)
    writing tlogs, then three Solo-shaped vehicles (all system id 1, MAVLink 1: every frame
    re-framed), then the same signed: each with its CPU as a ratio of the baseline's, measured in
    one run.  Targets: 20 Hz held, p99 lateness at most 5 ms, at most 15 % of one core for three
@@ -37,8 +37,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from gcs.mission_plan import MissionPlan, plan_mission  # noqa: E402
-from gcs.mission_run import FlightSession, fly, schedule_faults, simulated_fleet  # noqa: E402
+from gcs.plan.mission_plan import MissionPlan, plan_mission  # noqa: E402
+from gcs.runs.mission_run import FlightSession, fly
+from gcs.sim.fleet import schedule_faults, simulated_fleet  # noqa: E402
 from planning.mission import load_mission  # noqa: E402
 from sitl.faults import parse_fault  # noqa: E402
 
@@ -92,7 +93,7 @@ async def flight(mp: MissionPlan, faults=(), tmp: Path | None = None, tlog: bool
                  firmware: str = "4x", signed: bool = False) -> dict:
     async with simulated_fleet(mp, ready_delay=1.0, params=FAST, firmware=firmware) as (cfg, _):
         if signed:
-            for v in cfg.vehicles:  # as a fleet file's key: would give it (gcs.signing_keys)
+            for v in cfg.vehicles:  # as a fleet file's key: would give it (gcs.link.signing_keys)
                 v._key = os.urandom(32)
         async with FlightSession(mp, cfg, tmp, tlog=tlog, adapter=adapter) as ex:
             schedule_faults(ex, cfg, [parse_fault(f) for f in faults])
@@ -120,9 +121,9 @@ async def link_load(mp: MissionPlan, n: int, seconds: float, firmware: str = "so
     flight's rates and a 20 Hz setpoint to each (where it stands: it is on the ground and not in
     GUIDED, so it ignores it, as the GCS's cost is the same); the GCS process's CPU (% of one
     core) and the stream's tick lateness over ``seconds``."""
-    from gcs.fleet_file import parse_fleet
-    from gcs.fleet_launch import build_specs, start_slot_homes
-    from gcs.fleet_link import FleetLink
+    from gcs.link.fleet_file import parse_fleet
+    from gcs.sim.fleet_launch import build_specs, start_slot_homes
+    from gcs.link.fleet_link import FleetLink
     from sitl.fleet import SimFleet
 
     fleet = SimFleet(build_specs(start_slot_homes(mp.mission, n, mp=mp)), firmware=firmware, ready_delay=1.0)

@@ -6,7 +6,7 @@ reconstructed offline from the flight's telemetry CSVs and the plan.
 ``LOG``: a flight's log folder (``telemetry-N.csv``: ENU m positions, velocities and the
 setpoint each was compared with); ``MISSION``: the shipped mission's name (planned afresh,
 deterministically); ``T_FROM``/``T_TO``: mission clock s.  Each UAV is predicted as the monitor
-predicts it, with the monitor's own :func:`gcs.safety.predict_positions`: its planned positions ``prediction_horizon``
+predicts it, with the monitor's own :func:`gcs.flight.safety.predict_positions`: its planned positions ``prediction_horizon``
 /4, /2, 3/4 and 1 ahead, plus its present error and error rate run on linearly.  The clock's rate
 is taken as 1 (the monitor scales the setpoint's velocity by it), so where the clock slowed this
 is an estimate.  Printed: the closest predicted pair, when, and both UAVs' error (m) and error
@@ -26,9 +26,9 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from gcs.mission_plan import plan_mission  # noqa: E402
-from gcs.safety import Setpoint, predict_positions, prediction_taus  # noqa: E402
-from gcs.vehicle_state import VehicleState  # noqa: E402
+from gcs.plan.mission_plan import plan_mission  # noqa: E402
+from gcs.flight.safety import Setpoint, predict_positions, prediction_taus  # noqa: E402
+from gcs.link.vehicle_state import VehicleState  # noqa: E402
 from planning.mission import load_mission  # noqa: E402
 
 COLUMNS = ("t", "mission_t", "east", "north", "up", "v_east", "v_north", "v_up", "sp_east", "sp_north", "sp_up")

@@ -18,7 +18,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from gcs.mission_plan import plan_mission  # noqa: E402
+from gcs.plan.mission_plan import plan_mission  # noqa: E402
 from planning.mission import load_mission  # noqa: E402
 from planning.return_proof import ReturnParams, choose_return, prove_return  # noqa: E402
 

@@ -27,9 +27,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from gcs.corrections import CorrectionsFeed, parse_source  # noqa: E402
-from gcs.fleet_file import parse_fleet  # noqa: E402
-from gcs.fleet_link import FleetLink  # noqa: E402
+from gcs.rtk.corrections import CorrectionsFeed, parse_source  # noqa: E402
+from gcs.link.fleet_file import parse_fleet  # noqa: E402
+from gcs.link.fleet_link import FleetLink  # noqa: E402
 from planning.frames import LocalFrame  # noqa: E402
 from sitl.fleet import SimFleet, VehicleSpec, free_udp_ports  # noqa: E402
 

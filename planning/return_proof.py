@@ -19,12 +19,12 @@ Inside a brake window (FS_GCS_ENABLE 7, :func:`brake_windows`) the failsafe ends
 the overhead, for the pilots.  If nobody takes them, each vehicle's low-battery failsafe ends it,
 one vehicle at a time in the order their batteries run low; the proof models that end as LAND
 (BATT_FS_LOW_ACT 1: an RTL would climb into the overhead, refused before take-off by
-:mod:`gcs.brake_hover`): straight down from the hover point.  A straight descent keeps its
+:mod:`gcs.flight.brake_hover`): straight down from the hover point.  A straight descent keeps its
 horizontal distance to every other vehicle, hovering, landing or landed, so the hover's end is
 safe for a pair only if their hover points are ``2 r_Q + return_margin`` apart horizontally, and
 for each UAV only if the column below its hover point clears the solids that stand under it by
 ``r_Q + return_margin`` (:func:`hover_end_check`).  What breaks there is a warning, not a
-refusal: it is reached only after the minutes of hover :mod:`gcs.brake_hover` states, with a
+refusal: it is reached only after the minutes of hover :mod:`gcs.flight.brake_hover` states, with a
 pilot standing by each vehicle; it names the pair, so the pilots know which vehicles to take out
 from under the others first.
 

@@ -1,7 +1,7 @@
 """What the simulated cameras can see: the site's solids and the camera, as a small JSON file.
 
 The GCS writes it beside a simulated fleet's truth logs (``scene.json``, from the mission: see
-``gcs.fleet_launch.write_scene``) and every simulated vehicle reads it, so :mod:`sitl` needs
+``gcs.sim.fleet_launch.write_scene``) and every simulated vehicle reads it, so :mod:`sitl` needs
 nothing of :mod:`planning` or :mod:`gcs` to render a picture (:mod:`sitl.render`).
 
 Frame: ENU metres about the site's origin (``origin``: lat, lon deg, alt m AMSL).  A cylinder

@@ -98,7 +98,7 @@ def planned(tmp_path_factory, request):
     would have made (the planner's own tests plan afresh)."""
     import pickle
 
-    from gcs.mission_plan import plan_mission
+    from gcs.plan.mission_plan import plan_mission
 
     folder = _session_folder(tmp_path_factory, request, "shipped-plans")
     cache = {}

@@ -12,8 +12,9 @@ import yaml
 
 from pymavlink import mavutil
 
-from gcs.mission_plan import MissionPlan
-from gcs.mission_run import FlightSession, fly, schedule_faults, simulated_fleet
+from gcs.plan.mission_plan import MissionPlan
+from gcs.runs.mission_run import FlightSession, fly
+from gcs.sim.fleet import schedule_faults, simulated_fleet
 from sitl.faults import parse_fault
 from wire.reframe import MAGIC_V1
 

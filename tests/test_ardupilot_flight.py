@@ -239,10 +239,10 @@ async def test_real_arducopter_takes_the_key_and_then_refuses_unsigned_commands(
 
     import yaml
 
-    from gcs.fleet_file import load_fleet
-    from gcs.fleet_launch import build_specs, start_slot_homes
-    from gcs.mission_run import FlightSession
-    from gcs.preflight import run_preflight
+    from gcs.link.fleet_file import load_fleet
+    from gcs.sim.fleet_launch import build_specs, start_slot_homes
+    from gcs.runs.mission_run import FlightSession
+    from gcs.flight.preflight import run_preflight
     from pymavlink.dialects.v20 import ardupilotmega as M
     from sitl.fleet import ArduPilotFleet, find_arducopter
 

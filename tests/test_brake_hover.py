@@ -12,7 +12,7 @@ import math
 
 import pytest
 
-from gcs.brake_hover import hover_end, stacking
+from gcs.flight.brake_hover import hover_end, stacking
 
 from .return_flights import BATTERY_RUNS_LOW, ROOT, killed_under_the_deck, killed_under_the_deck_on_sitl
 

@@ -1,4 +1,4 @@
-"""The cameras in flight (gcs.camera): pictures triggered when the mission clock reaches them, the
+"""The cameras in flight (gcs.flight.camera): pictures triggered when the mission clock reaches them, the
 gimbal pitched ahead of them, every CAMERA_FEEDBACK matched to its trigger in order, a late or
 absent one counted missing, nothing after an abort, and the photo log.  The vehicles are
 stand-ins that record the COMMAND_LONGs the runner sends; the flights that take the pictures
@@ -13,8 +13,8 @@ from types import SimpleNamespace
 
 import pytest
 
-from gcs.camera import CONFIRM_S, DO_DIGICAM_CONTROL, DO_MOUNT_CONTROL, POINT_LEAD_S, TRIGGER_LEAD_S, CameraRunner
-from gcs.vehicle_state import VehicleState
+from gcs.flight.camera import CONFIRM_S, DO_DIGICAM_CONTROL, DO_MOUNT_CONTROL, POINT_LEAD_S, TRIGGER_LEAD_S, CameraRunner
+from gcs.link.vehicle_state import VehicleState
 
 
 class Vehicle:

@@ -184,7 +184,7 @@ def test_a_top_level_surface_is_photographed_along_the_path(tmp_path, planned):
     """Power pole 10 is in no gap of the rotation mission, whose path passes it after the gap: a
     top-level ``inspect:`` makes the UAVs that pass within the standoff band photograph it, and
     takes nothing from the gap's surface."""
-    from gcs.mission_plan import plan_mission
+    from gcs.plan.mission_plan import plan_mission
 
     m = load_mission(_variant(tmp_path, lambda d: d.update(inspect=[{"surface": "10", "heights": [8, 14]}])))
     cp = plan_mission(m).capture
@@ -225,7 +225,7 @@ def test_bad_inspection_input_is_one_line_and_exit_2(tmp_path, capsys, change, l
 def test_the_coverage_figure_is_drawn_for_every_surface(planned, tmp_path):
     import matplotlib.image as mpimg
 
-    from gcs.plots import write_coverage_plot
+    from gcs.plan.plots import write_coverage_plot
 
     mp = planned("bridge-alignment")
     path = write_coverage_plot(mp, tmp_path)

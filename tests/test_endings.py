@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from gcs.cli.run import _print_result
-from gcs.disarm_watch import RETRY_S, SETTLE_S, TRIES, DisarmWatch
+from gcs.flight.disarm_watch import RETRY_S, SETTLE_S, TRIES, DisarmWatch
 from gcs.exit_codes import EXIT_LEFT_ARMED
 from gcs.tui import make_app, plan_view
 from gcs.tui.view import build_view

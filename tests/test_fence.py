@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from pymavlink import DFReader
 
-from gcs.mission_plan import plan_mission
+from gcs.plan.mission_plan import plan_mission
 from planning.fence import default_alt_max, fence_for, inside_distance
 from planning.mission import MissionError, load_mission
 

@@ -91,7 +91,7 @@ def judge_the_main_job_on_truth(log: Path, truth_dir: Path, mp) -> None:
     true clearance at least r_Q + the return margin; the shape (every vehicle within 0.5 m of its
     offset from the centroid in the held rotation) reached and left within 1.0 s of when the
     plan itself reaches and leaves it by the same measure, and held for all but 1.0 s of it."""
-    from gcs.ground_truth import read_truth, shape_times, truth_figures
+    from gcs.records.ground_truth import read_truth, shape_times, truth_figures
 
     events = [json.loads(x) for x in (log / "events.jsonl").read_text().splitlines()]
     start = next(e["t"] for e in events if e["kind"] == "mission_start")
@@ -209,7 +209,7 @@ def check_the_cards(log: Path, tmp_path: Path, page, mp) -> None:
 
     import piexif
 
-    from gcs.photo_tags import read_gps
+    from gcs.records.photo_tags import read_gps
 
     n = len(mp.capture.shots)
     files = sorted(log.glob("camera-*/GOPR*.JPG"))
@@ -322,7 +322,7 @@ def test_report_of_the_main_job(tmp_path, planned):
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    from gcs.flight_report import picture_coverage, read_log
+    from gcs.records.flight_report import picture_coverage, read_log
 
     thin_log = read_log(thin)
     thin_log.plan = planned("bridge-rotation")  # the plan report would find by the digest (as above)

@@ -6,8 +6,8 @@ import time
 
 import numpy as np
 
-from gcs.fleet_file import parse_fleet
-from gcs.fleet_link import FleetLink
+from gcs.link.fleet_file import parse_fleet
+from gcs.link.fleet_link import FleetLink
 from planning.frames import LocalFrame
 
 from .sim_helpers import make_fleet
@@ -53,9 +53,9 @@ async def test_rates_requested_again_after_a_reboot(tmp_path):
 
 async def test_positions_are_stamped_when_the_vehicle_took_them_not_when_they_arrived(tmp_path):
     """Vehicle 2's link holds everything back 300 ms for 4 s (the latency fault): its positions
-    arrive 0.3 s old and are stamped so (gcs.sample_clock), vehicle 1's stay within a few ms; the
+    arrive 0.3 s old and are stamped so (gcs.link.sample_clock), vehicle 1's stay within a few ms; the
     summary's figures say it.  The GCS then carries each position forward from when it was true
-    (gcs.safety.extrapolated), so a slow link does not read as a vehicle behind its setpoint."""
+    (gcs.flight.safety.extrapolated), so a slow link does not read as a vehicle behind its setpoint."""
     import asyncio
 
     fleet = make_fleet(2, tmp_path)

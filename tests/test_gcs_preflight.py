@@ -9,9 +9,9 @@ import time
 
 import pytest
 
-from gcs.fleet_file import parse_fleet
-from gcs.fleet_launch import build_specs, start_slot_homes
-from gcs.mission_run import FlightSession, fly
+from gcs.link.fleet_file import parse_fleet
+from gcs.sim.fleet_launch import build_specs, start_slot_homes
+from gcs.runs.mission_run import FlightSession, fly
 from sitl.fleet import SimFleet
 
 

@@ -15,9 +15,9 @@ import time
 import numpy as np
 import pytest
 
-from gcs.call_pool import CallPool
-from gcs.fleet_file import parse_fleet
-from gcs.fleet_link import FleetLink, reap_left_alive
+from gcs.link.call_pool import CallPool
+from gcs.link.fleet_file import parse_fleet
+from gcs.link.fleet_link import FleetLink, reap_left_alive
 from planning.frames import LocalFrame
 
 from .gcs_helpers import SIM_FAST
@@ -58,7 +58,7 @@ def test_blocked_call_does_not_hold_up_the_exit(tmp_path):
     script.write_text(textwrap.dedent(f"""
         import asyncio, sys, threading
         sys.path.insert(0, {ROOT!r})
-        from gcs.call_pool import CallPool
+        from gcs.link.call_pool import CallPool
 
         async def main():
             asyncio.get_running_loop().set_default_executor(CallPool(name="t"))

@@ -8,11 +8,11 @@ import time
 import numpy as np
 import pytest
 
-from gcs.fleet_file import parse_fleet
-from gcs.vehicle_state import VehicleState
-from gcs.frames import LATLON_TO_M, GridMap, SetpointFrame, VehicleFrame, geodetic_to_mission, mission_to_vehicle_ned
-from gcs.guard_stop import brake_end, guard_stop
-from gcs.safety import ALL_RULES, SafetyLimits, Setpoint, evaluate
+from gcs.link.fleet_file import parse_fleet
+from gcs.link.vehicle_state import VehicleState
+from gcs.link.frames import LATLON_TO_M, GridMap, SetpointFrame, VehicleFrame, geodetic_to_mission, mission_to_vehicle_ned
+from gcs.flight.guard_stop import brake_end, guard_stop
+from gcs.flight.safety import ALL_RULES, SafetyLimits, Setpoint, evaluate
 from planning.frames import LocalFrame
 from planning.mission import MissionError
 from sitl.vehicle import LATLON_TO_M as SIM_LATLON_TO_M
@@ -223,7 +223,7 @@ def test_separation_keeps_the_reported_uncertainty_and_positioning_holds_then_ab
     fix breaks the positioning rule, which the monitor first turns into a hold."""
     import dataclasses
 
-    from gcs.safety import SafetyMonitor
+    from gcs.flight.safety import SafetyMonitor
 
     now = time.monotonic()
     fixed = [_state(1, (10, 10, 10), now=now, h_acc=0.025), _state(2, (11.8, 10, 10), now=now, h_acc=0.025)]
@@ -253,7 +253,7 @@ def test_separation_keeps_the_reported_uncertainty_and_positioning_holds_then_ab
 
 
 def test_mavsdk_lines_name_the_vehicle_they_concern():
-    from gcs.fleet_link import _url_port, mavsdk_line_vehicle, mavsdk_log_vehicle
+    from gcs.link.fleet_link import _url_port, mavsdk_line_vehicle, mavsdk_log_vehicle
 
     assert _url_port("udpin://127.0.0.1:43238") == 43238 and _url_port("serial:///dev/ttyUSB0:57600") == 57600
     mavsdk_log_vehicle(43238, 2, "sim-2 (sysid 2)")
@@ -266,7 +266,7 @@ def test_mavsdk_lines_name_the_vehicle_they_concern():
 def _touch(heights, vz, dt=0.1, land_speed=2.0):
     """Feed a touchdown watch one vehicle's descent (heights in m, one sample every dt s; the last
     sample on the ground) and return the touchdown."""
-    from gcs.touchdown import TouchdownWatch
+    from gcs.flight.touchdown import TouchdownWatch
 
     w = TouchdownWatch()
     w.land_speed_mps[1] = land_speed
@@ -294,7 +294,7 @@ def test_predicted_positions_are_numpys_formula_value_for_value():
     """The monitor predicts with Python floats (numpy's per-call cost on 3-vectors was most of its
     time): each value is what ``ahead + (p - sp) + tau * (v - v_sp)`` gives in numpy, bit for bit
     (elementwise IEEE operations in the same order), with a plan and without."""
-    from gcs.safety import predict_positions, prediction_taus
+    from gcs.flight.safety import predict_positions, prediction_taus
 
     rng = np.random.default_rng(7)
     taus = prediction_taus(1.3)
@@ -310,11 +310,11 @@ def test_predicted_positions_are_numpys_formula_value_for_value():
 
 
 def test_a_sample_clock_stamps_when_the_vehicle_took_it_whatever_the_delay():
-    """gcs.sample_clock: samples 10 Hz from a vehicle whose clock runs 100 ppm slow, each delayed
+    """gcs.link.sample_clock: samples 10 Hz from a vehicle whose clock runs 100 ppm slow, each delayed
     0-400 ms on the way (one in ten not at all): every stamp lies between the true time and 1 ms
     after it, never after the arrival; the delays reported are the ones put in; a reboot (boot
     time back to 0) starts the map again instead of stamping in the past."""
-    from gcs.sample_clock import SampleClock
+    from gcs.link.sample_clock import SampleClock
 
     rng = np.random.default_rng(7)
     clock, boot_at = SampleClock(), 1000.0  # the vehicle booted at monotonic 1000 s
@@ -382,7 +382,7 @@ def test_telemetry_decoders_read_what_crosses_the_wire():
     from pymavlink.dialects.v10 import ardupilotmega as v1
     from pymavlink.dialects.v20 import ardupilotmega as v2
 
-    from gcs import telemetry_decode as d
+    from gcs.link import telemetry_decode as d
     p = d.global_position(_wire_fields(v2, "GLOBAL_POSITION_INT", 123456, 473977420, 85455940, 512300, 10500,
                                        150, -250, 30, 9000))
     assert p == d.Position(123456, 47.397742, 8.545594, 10.5, 512.3, (1.5, -2.5, 0.3))

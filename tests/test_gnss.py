@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from pyrtcm import RTCMReader
 
-from gcs.rtcm_frames import RtcmFramer
+from gcs.rtk.rtcm_frames import RtcmFramer
 from planning.positioning import positioning_need, separation_limit
 from sitl.gnss import (FIX_AFTER_S, FIXED_HOLD_S, FLOAT_HOLD_S, GnssReceiver, RtcmReassembly, RTK_FIXED, RTK_FLOAT,
                        FIX_3D)
@@ -148,7 +148,7 @@ def test_each_shipped_mission_states_what_positioning_it_needs(planned, name, fi
 def test_planning_for_standalone_gps_refuses_clearly(mission_path):
     """expected_h_acc 1.2 m (a Solo's u-blox): the formation would need 7 m spacing, which the
     one-UAV gap cannot give: a clear refusal, never a plan its positions cannot hold."""
-    from gcs.mission_plan import plan_mission
+    from gcs.plan.mission_plan import plan_mission
     from planning.mission import MissionError, load_mission
 
     m = load_mission(mission_path("bridge-rotation"))

@@ -5,7 +5,10 @@ TYPE_CHECKING:`` (annotations only, never run).
 * ``planning`` imports nothing of ``gcs``, ``sitl`` or ``wire``, nor asyncio, MAVSDK, Textual or
   aiofiles; and its modules import each other without a cycle.
 * ``sitl`` imports nothing of ``gcs``; ``wire`` nothing of ``gcs``, ``sitl`` or ``planning``.
-* Only ``gcs/fleet_link.py`` imports ``mavsdk`` (the link).
+* Only ``gcs/link/fleet_link.py`` imports ``mavsdk`` (the link).
+* Inside ``gcs``, the rooms: only the sim room (``gcs/sim``) imports ``sitl``; only the TUI
+  imports Textual; the link room imports none of the rooms that fly, run, record or show a
+  flight; the flight room none of those that run or show one (runs, rehearsal, sim, cli, tui).
 """
 
 from __future__ import annotations
@@ -84,10 +87,33 @@ def test_a_layer_imports_nothing_above_it(package, forbidden):
     assert _violations(package, forbidden) == []
 
 
+ROOMS_ABOVE_LINK = ("flight", "runs", "records", "rehearsal", "plan", "sim", "cli", "tui")
+ROOMS_ABOVE_FLIGHT = ("runs", "rehearsal", "sim", "cli", "tui")
+
+
+def _room_violations(room: str, forbidden: tuple[str, ...]) -> list[str]:
+    return [v for v in _violations("gcs", tuple(f"gcs.{r}" for r in forbidden)) if v.startswith(f"gcs.{room}.")]
+
+
+def test_the_rooms_of_the_gcs_import_only_downward():
+    assert _room_violations("link", ROOMS_ABOVE_LINK) == []
+    assert _room_violations("flight", ROOMS_ABOVE_FLIGHT) == []
+    outside_sim = [v for v in _violations("gcs", ("sitl",)) if not v.startswith("gcs.sim.")]
+    assert outside_sim == [], "only gcs/sim may import the simulator"
+    outside_tui = [v for v in _violations("gcs", ("textual",)) if not v.startswith("gcs.tui.")]
+    assert outside_tui == []
+
+
+def test_every_module_of_the_gcs_lives_in_a_room():
+    # beside the rooms, only what every room shares: the exit codes and the task scope
+    loose = sorted(n for n in _modules("gcs") if n.count(".") == 1 and not (ROOT / Path(*n.split("."))).is_dir())
+    assert loose == ["gcs.exit_codes", "gcs.tasks"]
+
+
 def test_only_the_fleet_link_imports_mavsdk():
     users = sorted(name for pkg in PACKAGES for name, path in _modules(pkg).items()
                    if any(i == "mavsdk" or i.startswith("mavsdk.") for i in imports_of(path)))
-    assert users == ["gcs.fleet_link"]
+    assert users == ["gcs.link.fleet_link"]
 
 
 def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:

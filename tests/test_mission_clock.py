@@ -1,11 +1,11 @@
-"""The mission clock (gcs/mission_clock.py) stepped by hand: no asyncio, no vehicles.  Wall times
+"""The mission clock (gcs/flight/mission_clock.py) stepped by hand: no asyncio, no vehicles.  Wall times
 are monotonic seconds chosen by the test, plan times seconds of the plan."""
 
 from __future__ import annotations
 
 import pytest
 
-from gcs.mission_clock import FACTOR_RATE, MissionClock
+from gcs.flight.mission_clock import FACTOR_RATE, MissionClock
 
 PERIOD = 0.05  # 20 Hz
 

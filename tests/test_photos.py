@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.fleet_launch import scene_of
-from gcs.photo_match import match_times
+from gcs.sim.fleet_launch import scene_of
+from gcs.records.photo_match import match_times
 from planning.mission import load_mission
 from sitl.render import GROUND, SKY, render, render_seen, sky_fraction
 

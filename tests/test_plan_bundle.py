@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.plan_bundle import PlanBundleError, inputs_digest, load_bundle, plan_file, project_version, read_bundle
+from gcs.plan.plan_bundle import PlanBundleError, inputs_digest, load_bundle, plan_file, project_version, read_bundle
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -176,7 +176,7 @@ def test_a_bundle_from_another_planner_is_refused(bundle_copy):
         arrays = {k: z[k] for k in z.files}
     arrays["pos"] = arrays["pos"] + 0.01  # what a different planner version would have produced
     np.savez(out / "trajectories.npz", **arrays)
-    from gcs.plan_bundle import sha256_file
+    from gcs.plan.plan_bundle import sha256_file
 
     data["files"]["trajectories.npz"] = sha256_file(out / "trajectories.npz")
     (out / "bundle.json").write_text(json.dumps(data))

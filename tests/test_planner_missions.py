@@ -30,7 +30,7 @@ def test_planned_path_is_safe_in_band_and_through_each_iwp(planned, name):
 
 
 def test_same_seed_same_plan_other_seed_other_search(planned):
-    from gcs.mission_plan import plan_mission
+    from gcs.plan.mission_plan import plan_mission
 
     m = planned("bridge-shrink").mission
     a, b = plan_mission(m, seed=7), plan_mission(m, seed=7)

@@ -1,5 +1,5 @@
 """A seed plans the same mission on any processor: the office machine that approves a plan and
-the field laptop that checks its bundle again (gcs.plan_bundle, to SAME_TRAJECTORY_M) must agree.
+the field laptop that checks its bundle again (gcs.plan.plan_bundle, to SAME_TRAJECTORY_M) must agree.
 
 OpenBLAS picks its matrix kernels for the processor it runs on, and different kernels round
 differently (the sample-major and path-major products once differed by 1.4e-14 m on an AMD EPYC
@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs.plan_bundle import SAME_TRAJECTORY_M
+from gcs.plan.plan_bundle import SAME_TRAJECTORY_M
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs.corrections import CorrectionsFeed, parse_source
+from gcs.rtk.corrections import CorrectionsFeed, parse_source
 from planning.frames import LocalFrame
 from sitl.fleet import send_control
 
@@ -126,8 +126,8 @@ async def test_corrupted_frames_are_dropped_and_counted():
 
 async def test_corrections_reach_rtk_fixed_through_mavsdk_and_loss_falls_back(tmp_path, base):
     """The real chain: NTRIP client -> MAVSDK RTK plugin -> GPS_RTCM_DATA -> the simulated receiver."""
-    from gcs.fleet_file import parse_fleet
-    from gcs.fleet_link import FleetLink
+    from gcs.link.fleet_file import parse_fleet
+    from gcs.link.fleet_link import FleetLink
 
     fleet = make_fleet(2, tmp_path, gnss="rtk")
     with fleet:

@@ -17,10 +17,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from gcs.fleet_file import load_fleet
-from gcs.fleet_launch import build_specs, start_slot_homes
-from gcs.mission_run import FlightSession
-from gcs.preflight import run_preflight
+from gcs.link.fleet_file import load_fleet
+from gcs.sim.fleet_launch import build_specs, start_slot_homes
+from gcs.runs.mission_run import FlightSession
+from gcs.flight.preflight import run_preflight
 from sitl.fleet import SimFleet
 
 ROOT = Path(__file__).resolve().parents[1]

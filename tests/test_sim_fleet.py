@@ -272,7 +272,7 @@ def test_ardupilot_sitl_launch(tmp_path, mission_path):
     binary = find_arducopter()
     if binary is None:
         pytest.skip("no ArduPilot SITL: put arducopter on PATH or set ARDUPILOT_SITL to run this test")
-    from gcs.fleet_launch import build_specs, start_slot_homes
+    from gcs.sim.fleet_launch import build_specs, start_slot_homes
     from planning.mission import load_mission
     from sitl.fleet import ArduPilotFleet
     specs = build_specs(start_slot_homes(load_mission(mission_path("bridge-alignment"))))
@@ -345,7 +345,7 @@ def test_ardupilot_facts_live_once_and_are_pymavlinks():
 
     from pymavlink import mavutil
 
-    from gcs.fleet_link import COPTER_MODES
+    from gcs.link.fleet_link import COPTER_MODES
     from sitl.modes import MODE_NAMES
     from sitl.params import default_params
     from wire.ardupilot import PARAM_NAMES, param_name

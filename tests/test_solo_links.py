@@ -1,6 +1,6 @@
 """Three Solos as they come (issue 25): every vehicle system id 1, MAVLink 1 on its link.
 
-The link adapter (gcs.link_adapter) on its own over UDP loopback, the fleet file's refusals
+The link adapter (gcs.link.link_adapter) on its own over UDP loopback, the fleet file's refusals
 through the CLI, and a whole flight of a Solo-shaped simulated fleet judged on ground truth with
 its wire captured (the tlogs hold what crossed each vehicle's link)."""
 
@@ -19,10 +19,10 @@ import yaml
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as v2
 
-from gcs.fleet_file import parse_fleet
-from gcs.fleet_launch import build_specs, start_slot_homes
-from gcs.link_adapter import LinkAdapter
-from gcs.mission_run import FlightSession, fly
+from gcs.link.fleet_file import parse_fleet
+from gcs.sim.fleet_launch import build_specs, start_slot_homes
+from gcs.link.link_adapter import LinkAdapter
+from gcs.runs.mission_run import FlightSession, fly
 from sitl.fleet import SimFleet
 from wire.reframe import MAGIC_V1, MAGIC_V2
 
@@ -156,7 +156,7 @@ def test_bad_fleet_files_are_one_line_and_exit_2_before_anything_starts(tmp_path
 
 
 def test_three_vehicles_on_system_id_1_are_one_fleet_of_three(tmp_path):
-    from gcs.fleet_file import load_fleet
+    from gcs.link.fleet_file import load_fleet
 
     cfg = load_fleet(_fleet_file(tmp_path))
     assert [v.wire_sysid for v in cfg.vehicles] == [1, 1, 1]
@@ -273,8 +273,8 @@ def test_the_firmware_decides_how_the_fence_goes_up_and_which_parameter_names_it
     """From AUTOPILOT_VERSION's fields: the stock Solo's 3.3 has no polygon fence, OpenSolo's 4.0
     takes FENCE_POINT over MAVLink 1 and the mission protocol over MAVLink 2, 4.7 only the
     mission protocol; the old parameter names until 4.7; a missing capability is named."""
-    from gcs.autopilot import Autopilot
-    from gcs.fence_point import fence_points
+    from gcs.link.autopilot import Autopilot
+    from gcs.link.fence_point import fence_points
 
     def ap(major, minor, patch=0, caps=0b1_1111_1111):
         return Autopilot.from_message({"flight_sw_version": (major << 24) | (minor << 16) | (patch << 8) | 255,

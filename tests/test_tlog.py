@@ -11,7 +11,7 @@ import time
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from gcs.link_adapter import LinkAdapter
+from gcs.link.link_adapter import LinkAdapter
 
 
 def _packet(sysid: int, seq: int) -> bytes:

@@ -163,8 +163,8 @@ async def test_tui_shows_the_bundles_digest_and_whether_it_was_rehearsed(tmp_pat
     rehearsal of that digest found under DIR (or that there is none)."""
     from pathlib import Path
 
-    from gcs.plan_bundle import load_bundle, plan_file, write_bundle
-    from gcs.plan_output import write_outputs
+    from gcs.plan.plan_bundle import load_bundle, plan_file, write_bundle
+    from gcs.plan.plan_output import write_outputs
 
     root = Path(__file__).resolve().parents[1]
     mp = plan_file(root / "missions" / "bridge-rotation.yaml")

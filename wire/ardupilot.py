@@ -16,6 +16,8 @@ from pymavlink import mavutil
 COPTER_MODES: dict[int, str] = dict(mavutil.mode_mapping_acm)
 # the same, name -> custom_mode
 MODE_NUMBERS: dict[str, int] = {name: number for number, name in COPTER_MODES.items()}
+# the modes in which ArduCopter holds its place or comes down by itself, no stick needed
+HOLD_OR_RETURN_MODES = frozenset({"LOITER", "BRAKE", "RTL", "SMART_RTL", "LAND"})
 
 GENERATIONS = ("4x", "solo")
 # a logical key -> its name under each generation ("stream": a stream-rate group of the link's

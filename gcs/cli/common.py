@@ -61,7 +61,7 @@ def add_refusal_argument(p: argparse.ArgumentParser) -> None:
 
 def refusals_from(args) -> list[str]:
     """--sim-refuse-param, checked (BadInput); it needs the simulated fleet."""
-    from sitl.fleet import parse_refusals
+    from ..sim.simulator import parse_refusals
 
     items = list(getattr(args, "sim_refuse_param", []) or [])
     if items and not getattr(args, "sim", True):
@@ -75,7 +75,7 @@ def refusals_from(args) -> list[str]:
 
 def add_positioning_arguments(p: argparse.ArgumentParser, flying: bool) -> None:
     """GNSS receivers of the simulated fleet, its simulated RTK base, and (flying) the RTK source."""
-    from sitl.gnss import GNSS_CLASSES
+    from ..sim.simulator import GNSS_CLASSES
 
     p.add_argument("--gnss", choices=GNSS_CLASSES, default="ideal",
                    help="(simulated fleet) receiver class: ideal (default; what ArduPilot SITL reports), "
@@ -110,9 +110,9 @@ def check_plan_arguments(args, seed_option: str | None = None) -> None:
 
 
 def resolve_plan(args, *, seed: int | None = None, say=print):
-    """The plan the command flies (a :class:`gcs.mission_plan.MissionPlan` with its provenance):
+    """The plan the command flies (a :class:`gcs.plan.mission_plan.MissionPlan` with its provenance):
     the bundle of --plan (checked; PlanBundleError is bad input), or the mission file planned now."""
-    from ..plan_bundle import load_bundle, plan_file
+    from ..plan.plan_bundle import load_bundle, plan_file
 
     if args.plan is not None:
         mp = load_bundle(args.plan, replan=args.replan)
@@ -148,7 +148,7 @@ def add_conditions_arguments(p: argparse.ArgumentParser) -> None:
 
 def conditions_from(args):
     """The :class:`sitl.conditions.Conditions` the arguments give (BadInput if they cannot be)."""
-    from sitl.conditions import Conditions, ConditionsError
+    from ..sim.simulator import Conditions, ConditionsError
 
     try:
         return Conditions.parse(args.wind, args.gnss, args.battery)
@@ -158,7 +158,7 @@ def conditions_from(args):
 
 def check_sim_only(args, conditions) -> None:
     """The simulated fleet's own options need --sim (BadInput)."""
-    from sitl.conditions import Conditions
+    from ..sim.simulator import Conditions
 
     if not args.sim and (args.rtk_base or conditions != Conditions()):
         raise BadInput("--rtk-base, --gnss, --wind and --battery set up the simulated fleet: they need --sim")

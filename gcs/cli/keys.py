@@ -1,5 +1,5 @@
 """``formation-gcs keys new --fleet F [--replace]``: a MAVLink 2 signing key per vehicle of a
-fleet file, each in a file only its owner may read (:mod:`gcs.signing_keys`).  The key is
+fleet file, each in a file only its owner may read (:mod:`gcs.link.signing_keys`).  The key is
 written where the vehicle's ``key:`` says, else to ``keys/<name>.key`` beside the fleet file
 (then the line to add is printed: the fleet file is not rewritten).  Keys are never printed,
 only their fingerprints.  Exit 0, or 2 on bad input (a key already there without --replace)."""
@@ -12,8 +12,8 @@ from .common import EXIT_OK, BadInput
 
 
 def _cmd_keys_new(args) -> int:
-    from ..fleet_file import load_fleet
-    from ..signing_keys import KeyFileError, default_key_path, fingerprint, new_key_file
+    from ..link.fleet_file import load_fleet
+    from ..link.signing_keys import KeyFileError, default_key_path, fingerprint, new_key_file
 
     path = Path(args.fleet)
     cfg = load_fleet(path, read_keys=False)  # the keys named need not exist yet

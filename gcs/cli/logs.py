@@ -12,8 +12,8 @@ from .common import EXIT_ABORTED, EXIT_OK, writable_dir
 
 
 async def _download(args, fleet) -> int:
-    from ..fleet_link import FleetLink
-    from ..log_download import download_fleet_logs
+    from ..link.fleet_link import FleetLink
+    from ..link.log_download import download_fleet_logs
 
     bar = None
     tasks: dict[tuple[str, int], object] = {}
@@ -59,8 +59,8 @@ async def _download(args, fleet) -> int:
 
 
 def _cmd_logs(args) -> int:
-    from ..fleet_file import load_fleet
-    from ..fleet_link import exit_now_if_left_alive
+    from ..link.fleet_file import load_fleet
+    from ..link.fleet_link import exit_now_if_left_alive
 
     fleet = load_fleet(args.fleet)
     writable_dir(args.out, "--out")

@@ -9,11 +9,11 @@ import argparse
 import sys
 
 from planning.mission import MissionError
-from sitl.faults import FaultSpecError
+from ..sim.simulator import FaultSpecError
 
-from ..corrections import CorrectionsError
-from ..fleet_file import ConnectionOpenError
-from ..plan_bundle import PlanBundleError
+from ..rtk.corrections import CorrectionsError
+from ..link.fleet_file import ConnectionOpenError
+from ..plan.plan_bundle import PlanBundleError
 from . import keys, logs, photos, plan, rehearse, report, run, site, sitl, tui
 from ..exit_codes import EXIT_BAD_INPUT, EXIT_SIGINT, exit_codes_text
 from .common import BadInput

@@ -1,6 +1,6 @@
 """``formation-gcs photos tag LOGDIR CARDS [--vehicle V]``: the pictures downloaded from the
 cameras matched to the flight's photo log by capture time, and each matched file's position and
-attitude written into its EXIF (:mod:`gcs.photo_tags`).  Exit 0 when every confirmed picture of
+attitude written into its EXIF (:mod:`gcs.records.photo_tags`).  Exit 0 when every confirmed picture of
 the log found its file, 4 when some did not (named), 2 on bad input."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from .common import EXIT_ABORTED, EXIT_OK, BadInput
 
 
 def _cmd_tag(args) -> int:
-    from ..photo_tags import PhotoTagError, tag_log
+    from ..records.photo_tags import PhotoTagError, tag_log
 
     if not Path(args.logdir).is_dir():
         raise BadInput(f"photos tag {args.logdir}: no such folder")

@@ -10,8 +10,8 @@ from .common import EXIT_INFEASIBLE, EXIT_OK, print_refusal, writable_dir
 
 
 def _cmd_plan(args) -> int:
-    from ..plan_bundle import plan_file, write_bundle
-    from ..plan_output import write_outputs
+    from ..plan.plan_bundle import plan_file, write_bundle
+    from ..plan.plan_output import write_outputs
 
     load_mission(args.mission)  # bad input before the output folder is touched
     writable_dir(args.out, "--out")

@@ -17,7 +17,7 @@ from .common import (EXIT_INFEASIBLE, EXIT_OK, BadInput, add_conditions_argument
 
 
 def _faults(args, n_uavs: int) -> list[str] | str | None:
-    from sitl.faults import check_base_faults, check_fault_vehicles, parse_fault
+    from ..sim.simulator import check_base_faults, check_fault_vehicles, parse_fault
 
     specs = args.faults or []
     if not specs:
@@ -35,8 +35,8 @@ def _faults(args, n_uavs: int) -> list[str] | str | None:
 def _plan(args, out: Path):
     """The plan every run flies and the bundle folder it is in (written under OUT/plan from a
     mission file, so the runs and their replay commands name one bundle)."""
-    from ..plan_bundle import load_bundle, plan_file, write_bundle
-    from ..plan_output import write_outputs
+    from ..plan.plan_bundle import load_bundle, plan_file, write_bundle
+    from ..plan.plan_output import write_outputs
 
     if args.plan is not None:
         if args.replan:
@@ -118,9 +118,9 @@ def _print_report(report: dict, out: Path) -> None:
 
 
 def _cmd_rehearse(args) -> int:
-    from ..fleet_link import exit_now_if_left_alive
+    from ..link.fleet_link import exit_now_if_left_alive
     from ..exit_codes import EXIT_REHEARSAL_FAILED, EXIT_SIGINT
-    from ..rehearsal import max_parallel, plan_runs, rehearse, write_report
+    from ..rehearsal.campaign import max_parallel, plan_runs, rehearse, write_report
 
     check_plan_arguments(args)
     if args.runs < 1:
@@ -159,7 +159,7 @@ def _cmd_rehearse(args) -> int:
     report = write_report(out, mp, bundle, records, conditions, faults=faults, seed=args.seed, parallel=parallel,
                           wall_s=time.monotonic() - t0)
     if not args.no_plots:
-        from ..rehearsal_plots import write_rehearsal_plots
+        from ..rehearsal.plots import write_rehearsal_plots
 
         for p in write_rehearsal_plots(mp, report, out):
             print(f"  figure {p}")

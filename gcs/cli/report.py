@@ -9,7 +9,7 @@ from .common import EXIT_OK, BadInput, writable_dir
 
 
 def _cmd_report(args) -> int:
-    from ..flight_report import ReportError, report_flight, report_rehearsal
+    from ..records.flight_report import ReportError, report_flight, report_rehearsal
 
     folder = Path(args.logdir)
     if not folder.is_dir():

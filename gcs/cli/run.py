@@ -23,9 +23,9 @@ import signal
 import sys
 from pathlib import Path
 
-from sitl.faults import check_base_faults, check_fault_vehicles, parse_fault
+from ..sim.simulator import check_base_faults, check_fault_vehicles, parse_fault
 
-from ..fleet_file import load_fleet
+from ..link.fleet_file import load_fleet
 
 
 def _print_result(res, mp, log_dir, out=sys.stdout) -> None:
@@ -126,8 +126,9 @@ class _Signals:
 
 async def _run(args, mp, faults, conditions, signals_out: dict) -> int:
     human = sys.stderr if args.json else sys.stdout
-    from ..mission_run import FlightSession, fly, schedule_faults, simulated_fleet
-    from ..run_progress import JsonLines, ProgressPrinter, emit_json
+    from ..runs.mission_run import FlightSession, fly
+    from ..sim.fleet import schedule_faults, simulated_fleet
+    from ..runs.run_progress import JsonLines, ProgressPrinter, emit_json
 
     log_dir = Path(args.log) if args.log else None
     sig = _Signals(asyncio.get_running_loop(), asyncio.current_task())
@@ -175,7 +176,7 @@ async def _run(args, mp, faults, conditions, signals_out: dict) -> int:
 
 async def _download_onboard_logs(ex, log_dir, out) -> None:
     """After landing: each vehicle's newest on-board log into LOG/onboard/<vehicle>/."""
-    from ..log_download import download_fleet_logs
+    from ..link.log_download import download_fleet_logs
 
     folder = (log_dir or Path(".")) / "onboard"
 
@@ -213,8 +214,8 @@ def _left_at_once(signals_out: dict) -> int:
 
 
 def _cmd_run(args) -> int:
-    from ..corrections import parse_source
-    from ..fleet_link import exit_now_if_left_alive
+    from ..rtk.corrections import parse_source
+    from ..link.fleet_link import exit_now_if_left_alive
     from .common import (EXIT_INFEASIBLE, BadInput, check_plan_arguments, check_sim_only, conditions_from,
                          print_refusal, refusals_from, resolve_plan, writable_dir)
 
@@ -252,7 +253,7 @@ def _cmd_run(args) -> int:
           f"{mp.trajectories.duration_s:.0f} s, {len(mp.trajectories.transitions)} transition(s), "
           f"plan digest {prov.short}", file=human, flush=True)
     if args.json:
-        from ..run_progress import emit_json
+        from ..runs.run_progress import emit_json
 
         emit_json({"kind": "planned", "mission": mp.mission.name, "feasible": mp.feasible,
                    "duration_s": mp.trajectories.duration_s, "plan_digest": prov.digest, "plan_source": prov.source,

@@ -8,14 +8,14 @@ import threading
 from pathlib import Path
 
 from planning.mission import load_mission
-from sitl.faults import check_base_faults, check_fault_vehicles, parse_fault
-from sitl.fleet import ArduPilotFleet, SimFleet, find_arducopter
+from ..sim.simulator import check_base_faults, check_fault_vehicles, parse_fault
+from ..sim.simulator import ArduPilotFleet, SimFleet, find_arducopter
 
-from ..fleet_launch import build_specs, scene_of, start_slot_homes
+from ..sim.fleet_launch import build_specs, scene_of, start_slot_homes
 
 
 def _cmd_sitl(args) -> int:
-    from sitl.conditions import ConditionsError
+    from ..sim.simulator import ConditionsError
 
     from .common import (EXIT_BAD_INPUT, EXIT_OK, BadInput, check_plan_arguments, conditions_from, refusals_from, resolve_plan,
                          writable_dir)

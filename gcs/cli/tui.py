@@ -8,7 +8,7 @@ from pathlib import Path
 def _cmd_tui(args) -> int:
     from planning.mission import load_mission
 
-    from ..fleet_file import load_fleet
+    from ..link.fleet_file import load_fleet
     from ..tui import make_app
     from .common import check_plan_arguments, check_sim_only, conditions_from, refusals_from, resolve_plan, writable_dir
 
@@ -27,7 +27,7 @@ def _cmd_tui(args) -> int:
     fleet = load_fleet(args.fleet) if args.fleet else None  # a bad fleet file is bad input (exit 2)
     writable_dir(args.log, "--log")
     if args.rtk:
-        from ..corrections import parse_source
+        from ..rtk.corrections import parse_source
 
         parse_source(args.rtk)  # a malformed --rtk is bad input (exit 2), before the UI opens
     app = make_app(args.mission, fleet=fleet, sim=args.sim, log_dir=Path(args.log) if args.log else None,

@@ -6,9 +6,9 @@ from pathlib import Path
 
 from planning.mission import Mission, MissionError, load_mission
 
-from ..fleet_file import FleetConfig
-from ..mission_plan import MissionPlan
-from ..operator_session import OperatorSession
+from ..link.fleet_file import FleetConfig
+from ..plan.mission_plan import MissionPlan
+from ..runs.operator_session import OperatorSession
 from .app import FormationApp
 from .view import ViewModel, plan_view
 

@@ -1,6 +1,6 @@
 """The field terminal UI: plan, connect, preflight, take off, start, watch, pause, abort, RTL, land.
 
-Everything it does goes through :class:`gcs.operator_session.OperatorSession` (the same flight
+Everything it does goes through :class:`gcs.runs.operator_session.OperatorSession` (the same flight
 session, executor and safety monitor as the headless runner); slow steps run in workers and the
 panels are redrawn from a :class:`ViewModel` at most ``refresh_hz`` (≤ 10) times a second, so
 the setpoint stream and the safety monitor are never starved.  Abort is a priority binding: it
@@ -22,9 +22,9 @@ from textual.widgets import Footer, Header, Label, ProgressBar, Static
 
 from planning.mission import MissionError
 
-from ..executor import FlightError
-from ..fleet_link import WARNING_OR_WORSE
-from ..operator_session import OperatorSession
+from ..flight.executor import FlightError
+from ..link.fleet_link import WARNING_OR_WORSE
+from ..runs.operator_session import OperatorSession
 from .view import ViewModel, build_view
 from .widgets import EventLog, FleetPanel, MapView, SafetyPanel, Timeline
 

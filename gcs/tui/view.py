@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
-from ..executor import TransitionRecord
-from ..mission_plan import MissionPlan
+from ..flight.executor import TransitionRecord
+from ..plan.mission_plan import MissionPlan
 
 
 @dataclass
@@ -99,7 +99,7 @@ def _base(mp: MissionPlan | None, name: str) -> ViewModel:
 
 def picture_lines(camera) -> list[str]:
     """A line per inspected surface: its pictures confirmed and taken of those planned, and the
-    coverage the confirmed ones reach so far against the plan's (gcs.camera.CameraRunner)."""
+    coverage the confirmed ones reach so far against the plan's (gcs.flight.camera.CameraRunner)."""
     if camera is None or not camera.active or not camera.photos:
         return []
     out = []

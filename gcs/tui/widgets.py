@@ -9,7 +9,10 @@ import numpy as np
 from rich.text import Text
 from textual.widgets import DataTable, RichLog, Static
 
-from ..mission_plan import MissionPlan
+from wire.ardupilot import HOLD_OR_RETURN_MODES
+
+from ..link.vehicle_state import GUIDED
+from ..plan.mission_plan import MissionPlan
 from .canvas import BrailleCanvas
 from .view import ViewModel
 
@@ -38,9 +41,9 @@ class FleetPanel(DataTable):
             age = v.link_age
             link_style = GREEN if age < 0.5 else AMBER if age < 1.5 else RED
             link = Text("none" if not math.isfinite(age) else f"{age:.1f} s", style=link_style)
-            # ArduCopter's names (gcs.vehicle_state): GUIDED is the GCS flying it; the ways of holding
+            # ArduCopter's names (gcs.link.vehicle_state): GUIDED is the GCS flying it; the ways of holding
             # or coming down are amber; anything else is a pilot's or the firmware's own mode
-            mode_style = GREEN if v.mode == "GUIDED" else AMBER if v.mode in ("LOITER", "BRAKE", "RTL", "SMART_RTL", "LAND") else ""
+            mode_style = GREEN if v.mode == GUIDED else AMBER if v.mode in HOLD_OR_RETURN_MODES else ""
             mode = {"STABILIZE": "STAB", "SMART_RTL": "SRTL"}.get(v.mode, v.mode)
             armed = Text("ARM" if v.armed else "safe" if v.armed is False else "?", style=RED if v.armed else "")
             fix_ok = v.gps_fix in ("FIX_3D", "FIX_DGPS", "RTK_FLOAT", "RTK_FIXED")

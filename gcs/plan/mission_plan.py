@@ -1,0 +1,59 @@
+"""Plan a whole mission: centroid path, per-UAV trajectories and their check, in one value.
+
+This is the single entry point the CLI, the headless runner and the TUI share, so all three fly
+exactly what ``formation-gcs plan`` writes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from planning.capture import CapturePlan, capture_plan
+from planning.constraints import CheckReport, check_trajectories
+from planning.mission import Mission
+from planning.planner import CentroidPlan, plan_path
+from planning.positioning import PositioningNeed, positioning_need
+from planning.return_proof import ReturnProof, choose_return
+from planning.trajectory import Trajectories, build_trajectories
+
+
+@dataclass
+class MissionPlan:
+    """A mission planned and checked: what preflight and the executor consume."""
+
+    mission: Mission
+    plan: CentroidPlan
+    trajectories: Trajectories
+    check: CheckReport
+    return_proof: ReturnProof  # the return from every point of the plan, with the mission's assumptions
+    capture: CapturePlan       # every UAV's pictures and what they cover of each inspected surface
+    provenance: Any = None  # gcs.plan.plan_bundle.Provenance: where the plan came from and its inputs' digest
+
+    @property
+    def positioning(self) -> PositioningNeed:
+        """The positioning every vehicle needs to fly this plan (stated or derived)."""
+        m = self.mission
+        p = m.execution.positioning
+        return positioning_need(self.check.min_separation_m,
+                                2 * m.constraints.r_q + m.execution.separation_abort_margin, p.sigma,
+                                required_fix=p.required_fix, max_h_acc=p.max_h_acc)
+
+    @property
+    def feasible(self) -> bool:
+        return self.plan.feasible and self.check.feasible and self.return_proof.feasible and self.capture.feasible
+
+    @property
+    def reasons(self) -> list[str]:
+        return (list(self.plan.reasons) + [v.message for v in self.check.violations]
+                + list(self.return_proof.violations) + self.capture.violations)
+
+
+def plan_mission(mission: Mission, *, seed: int | None = None, callback=None) -> MissionPlan:
+    """Plan (θ-PSO), build trajectories, check them, prove their return and plan the pictures.
+    Raises MissionError on bad input."""
+    plan = plan_path(mission, seed=seed, callback=callback)
+    traj = build_trajectories(plan)
+    check = check_trajectories(traj, mission)
+    return MissionPlan(mission=mission, plan=plan, trajectories=traj, check=check,
+                       return_proof=choose_return(traj, mission), capture=capture_plan(traj, mission))

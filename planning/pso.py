@@ -118,6 +118,46 @@ def _ring(n: int, radius: int) -> np.ndarray:
     return idx
 
 
+Move = Callable[[int, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int], tuple[np.ndarray, np.ndarray]]
+
+
+def run_swarm(cost: CostFn, decode: Callable[[np.ndarray], np.ndarray], pos: np.ndarray, vel: np.ndarray,
+              move: Move, *, iterations: int, bounded: bool = False,
+              callback: Callable[[PSOState], bool | None] | None = None) -> tuple[PSOResult, np.ndarray]:
+    """The loop every swarm here shares (theta-PSO, the Cartesian PSO, SPSO), as scipy.optimize's
+    solvers share their front: evaluate the swarm, keep each particle's personal best, the
+    history and the callback; the optimiser's own part is ``move``.
+
+    ``pos`` (n, d) are the particles in the optimiser's own coordinates (angles, or the box
+    itself), ``vel`` their increments; ``decode(pos)`` gives the points of the box to evaluate
+    (one or many).  ``move(k, pos, vel, pbest_pos, pbest_cost, g)`` is iteration k's update (k
+    from 1; ``g`` the index of the swarm's best so far) and returns the new ``(pos, vel)``.
+    ``bounded`` and ``callback`` as in :func:`theta_pso`.  Returns the result (its ``x`` decoded)
+    and the best particle in the optimiser's coordinates."""
+    n = pos.shape[0]
+    c = _evaluate(cost, decode(pos))
+    pbest_pos, pbest_cost = pos.copy(), c.copy()
+    g = int(np.argmin(pbest_cost))
+    history = [pbest_cost[g]]
+    nfev, stopped, it = n, False, 0
+    for it in range(1, iterations + 1):
+        pos, vel = move(it, pos, vel, pbest_pos, pbest_cost, g)
+        c = _evaluate(cost, decode(pos), pbest_cost if bounded else None)
+        nfev += n
+        better = c < pbest_cost
+        pbest_pos[better] = pos[better]
+        pbest_cost[better] = c[better]
+        g = int(np.argmin(pbest_cost))
+        history.append(pbest_cost[g])
+        if callback is not None and callback(PSOState(it, np.array(decode(pbest_pos[g])), float(pbest_cost[g]), nfev)):
+            stopped = True
+            break
+    best = pbest_pos[g].copy()
+    return PSOResult(x=np.array(decode(best)), cost=float(pbest_cost[g]), history=np.asarray(history), nit=it,
+                     nfev=nfev, stopped_by_callback=stopped,
+                     message="stopped by callback" if stopped else "maximum number of iterations reached"), best
+
+
 def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: int = 150,
               rng: np.random.Generator, w: float = 0.6, c1: float = 2.0, c2: float = 1.5,
               w_end: float | None = 0.1, dtheta_max: float = HALF_PI, neighbourhood_growth: float | None = None,
@@ -169,14 +209,8 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
     # against the walls, where sin is flat: the arcsine density)
     theta = np.arcsin(rng.uniform(-1.0, 1.0, size=(n, d)))
     dtheta = rng.uniform(-HALF_PI, HALF_PI, size=(n, d))
-    x = angle_to_position(theta, lower, upper)
-    c = _evaluate(cost, x)
-    pbest_theta, pbest_cost = theta.copy(), c.copy()
-    g = int(np.argmin(pbest_cost))
-    history = [pbest_cost[g]]
-    nfev, stopped = n, False
-    it = 0
-    for it in range(1, iters + 1):
+
+    def move(it, theta, dtheta, pbest_theta, pbest_cost, g):
         r1, r2 = rng.random((2, n, d))  # the same numbers as two draws of (n, d) in turn
         social = pbest_theta[neighbourhood_best(pbest_cost, ring_radius(it, n, iters, neighbourhood_growth))]
         # dtheta = w dtheta + c1 r1 (lambda_i - theta) + c2 r2 (lambda_g - theta), in place
@@ -193,22 +227,10 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
         theta = theta + dtheta
         np.maximum(theta, -HALF_PI, out=theta)
         np.minimum(theta, HALF_PI, out=theta)
-        x = angle_to_position(theta, lower, upper)
-        c = _evaluate(cost, x, pbest_cost if bounded else None)
-        nfev += n
-        better = c < pbest_cost
-        pbest_theta[better] = theta[better]
-        pbest_cost[better] = c[better]
-        g = int(np.argmin(pbest_cost))
-        history.append(pbest_cost[g])
-        if callback is not None and callback(PSOState(it, angle_to_position(pbest_theta[g], lower, upper),
-                                                      float(pbest_cost[g]), nfev)):
-            stopped = True
-            break
-    best_x = angle_to_position(pbest_theta[g], lower, upper)
-    return PSOResult(x=best_x, cost=float(pbest_cost[g]), history=np.asarray(history), nit=it, nfev=nfev,
-                     stopped_by_callback=stopped,
-                     message="stopped by callback" if stopped else "maximum number of iterations reached")
+        return theta, dtheta
+
+    return run_swarm(cost, lambda t: angle_to_position(t, lower, upper), theta, dtheta, move, iterations=iters,
+                     bounded=bounded, callback=callback)[0]
 
 
 def cartesian_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: int = 150,
@@ -228,12 +250,8 @@ def cartesian_pso(cost: CostFn, lower, upper, *, particles: int = 100, iteration
     vmax = vmax_fraction * span
     x = rng.uniform(lower, upper, size=(n, d))
     v = rng.uniform(-vmax, vmax, size=(n, d))
-    c = _evaluate(cost, x)
-    pbest_x, pbest_cost = x.copy(), c.copy()
-    g = int(np.argmin(pbest_cost))
-    history = [pbest_cost[g]]
-    nfev, stopped, it = n, False, 0
-    for it in range(1, iters + 1):
+
+    def move(it, x, v, pbest_x, pbest_cost, g):
         r1 = rng.random((n, d))
         r2 = rng.random((n, d))
         v = w * v + c1 * r1 * (pbest_x - x) + c2 * r2 * (pbest_x[g] - x)
@@ -242,16 +260,6 @@ def cartesian_pso(cost: CostFn, lower, upper, *, particles: int = 100, iteration
         hit = (x < lower) | (x > upper)
         v[hit] = 0.0
         np.clip(x, lower, upper, out=x)
-        c = _evaluate(cost, x, pbest_cost if bounded else None)
-        nfev += n
-        better = c < pbest_cost
-        pbest_x[better] = x[better]
-        pbest_cost[better] = c[better]
-        g = int(np.argmin(pbest_cost))
-        history.append(pbest_cost[g])
-        if callback is not None and callback(PSOState(it, pbest_x[g].copy(), float(pbest_cost[g]), nfev)):
-            stopped = True
-            break
-    return PSOResult(x=pbest_x[g].copy(), cost=float(pbest_cost[g]), history=np.asarray(history), nit=it,
-                     nfev=nfev, stopped_by_callback=stopped,
-                     message="stopped by callback" if stopped else "maximum number of iterations reached")
+        return x, v
+
+    return run_swarm(cost, lambda x: x, x, v, move, iterations=iters, bounded=bounded, callback=callback)[0]

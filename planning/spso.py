@@ -24,7 +24,7 @@ from typing import Callable
 import numpy as np
 
 from .path import PathLayout
-from .pso import PSOResult, _evaluate
+from .pso import PSOResult, run_swarm
 
 ANGLE_RANGE = np.pi / 4
 VEL_FRACTION = 0.5
@@ -96,28 +96,19 @@ def spso(cost_of_nodes: Callable[..., np.ndarray], encoding: SphericalEncoding, 
     vmax = VEL_FRACTION * (hi - lo)
     x = rng.uniform(lo, hi, size=(n, d))
     v = np.zeros((n, d))
+    damp = [W0]  # the inertia weight, damped after every iteration
 
-    def cost(y, bound=None):
-        return _evaluate(lambda z, *b: cost_of_nodes(encoding.nodes(z), *b), y, bound)
-
-    c = cost(x)
-    pbest, pcost = x.copy(), c.copy()
-    g = int(np.argmin(pcost))
-    history, nfev, w = [pcost[g]], n, W0
-    for _ in range(int(iterations)):
+    def move(it, x, v, pbest, pcost, g):
+        w = damp[0]
         v = w * v + C1 * rng.random((n, d)) * (pbest - x) + C2 * rng.random((n, d)) * (pbest[g] - x)
         np.clip(v, -vmax, vmax, out=v)
         x = x + v
         out = (x < lo) | (x > hi)
         v[out] = -v[out]
         np.clip(x, lo, hi, out=x)
-        c = cost(x, pcost if bounded else None)
-        nfev += n
-        better = c < pcost
-        pbest[better], pcost[better] = x[better], c[better]
-        g = int(np.argmin(pcost))
-        history.append(pcost[g])
-        w *= W_DAMP
-    res = PSOResult(x=pbest[g].copy(), cost=float(pcost[g]), history=np.asarray(history), nit=int(iterations),
-                    nfev=nfev, message="maximum number of iterations reached")
-    return res, encoding.nodes(pbest[g])[0]
+        damp[0] = w * W_DAMP
+        return x, v
+
+    res, best = run_swarm(lambda z, *b: cost_of_nodes(encoding.nodes(z), *b), lambda y: y, x, v, move,
+                          iterations=int(iterations), bounded=bounded)
+    return res, encoding.nodes(best)[0]

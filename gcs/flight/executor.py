@@ -9,24 +9,21 @@ vertical climb to the start slots, t < 0) → ``mission`` (t ≥ 0, the mission 
 goes ``aborting`` → ``landed``/``aborted``.
 
 The stream: every tick (``execution.setpoint_rate_hz``, default 20 Hz) all UAVs get their
-position + velocity setpoint from :meth:`Trajectories.sample_at` in the same tick.  The clock
-advances at a *rate factor* in [0, 1]: 1 while every UAV is within ``tracking_tolerance`` of its
-setpoint, falling linearly to 0 (hold) at twice the tolerance, rate-limited so the formation
-slows and stops together; the velocity feed-forward is scaled by the same factor.  A pause sets
-the target factor to 0.  Before each transition boundary (t = 0, every t1 and t3) the clock waits
-for the whole formation to be within tolerance (``gate_wait`` events: how long, and for whom).  Once the clock has lost ``lag_timeout`` seconds
-against the wall (operator pauses excluded) → abort.
+position + velocity setpoint from :meth:`Trajectories.sample_at` in the same tick, at the plan
+time of the mission clock (:mod:`gcs.flight.mission_clock`: rate factor, gates before every
+transition boundary, lag); the velocity feed-forward is scaled by the clock's rate factor.
 
-Abort: the stream stops; every vehicle still in GUIDED (or silent) gets a hold setpoint at its
-present position at once (no mode change, no ACK to wait for: the latency is one UDP send),
-then after ``abort_hold_s`` the mission's abort action (RTL at the per-slot staggered RTL_ALT set
-in preflight, or LAND).  A vehicle that left GUIDED by itself (pilot, failsafe) is left to it.
+Abort: the stream stops; every vehicle still in GUIDED (or silent) gets a hold setpoint at once
+(no mode change, no ACK to wait for: the latency is one UDP send) where
+:mod:`gcs.flight.abort_holds` says, then after ``abort_hold_s`` the mission's abort action (RTL
+at the per-slot staggered RTL_ALT set in preflight, or LAND), watched by the return guard
+(:mod:`gcs.flight.return_guard`); how each vehicle ended is :mod:`gcs.flight.endings`'.  A
+vehicle that left GUIDED by itself (pilot, failsafe) is left to it.
 """
 
 from __future__ import annotations
 
 import asyncio
-import itertools
 import math
 import time
 from dataclasses import dataclass, field
@@ -36,33 +33,30 @@ import numpy as np
 
 from planning.fence import fence_for
 from planning.headings import uav_headings
-from planning.return_proof import (COVER_MARGIN_M, LOST_MARGIN_S, ReturnProof, climb_clearance, covered_times,
-                                    hold_time, lost_hold, polyline_distance, segment_clearance)
+from planning.return_proof import LOST_MARGIN_S, ReturnProof, climb_clearance
 
-from .camera import CameraRunner
-from .disarm_watch import DisarmWatch
-from .fence_watch import FenceWatch
 from ..link.fleet_link import FleetLink, VehicleLink
-from .guard_stop import GuardStop, brake_end, guard_stop
-from .mission_clock import GateWait, MissionClock
-from ..records.mission_log import MissionLog
+from ..link.vehicle_state import GUIDED, RETURN_MODES, UNKNOWN_MODE, CommandResult
 from ..plan.mission_plan import MissionPlan
+from ..records.mission_log import MissionLog
+from ..tasks import TaskScope
+from .abort_holds import AbortHolds, StreamNow
+from .camera import CameraRunner
+from .endings import Endings
+from .fence_watch import FenceWatch
+from .mission_clock import GateWait, MissionClock
 from .overhead_failsafe import OverheadFailsafe
 from .preflight import PreflightReport, run_preflight
+from .return_guard import ReturnGuard, down_command
 from .safety import SafetyLimits, SafetyMonitor, Setpoint, Violation, extrapolated, prediction_taus
-from ..tasks import TaskScope
-from .touchdown import Touchdown, TouchdownWatch
-from ..link.vehicle_state import GUIDED, UNKNOWN_MODE
+from .touchdown import Touchdown
 
 FLIGHT_RULES = {"link_lost", "mode", "separation", "predicted_separation", "comm_range", "battery", "geofence",
                 "positioning"}
-RETURN_MODES = {"rtl": "RTL", "land": "LAND"}  # ArduCopter's modes of the two ways down
 YAW_LEAD_S = 0.25  # s: headings are sent this far ahead; ArduCopter 4.7 SITL's heading lagged its target
                    # by 0.24-0.28 s while photographing (sitl.flight_control.YAW_LAG_S models the same)
 HOLD_REACHED_M = 0.3  # m: a hold moved out from under an overhead counts as reached this close (horizontally)
-ROUTE_STEP_S = 0.5    # plan s between the waypoints of a way out from under an overhead
 ROUTE_REACHED_M = 1.0   # m: a waypoint of the way out counts as passed this close (horizontally)
-ROUTE_SLACK_M = 0.05    # m: a way out may start this much closer to a solid than where the vehicle already is
 
 
 @dataclass
@@ -118,7 +112,6 @@ class MissionExecutor:
                                    tolerance=self.x.tracking_tolerance, lag_timeout=self.x.lag_timeout,
                                    guid_timeout=self.x.guid_timeout, period=1.0 / self.rate_hz)
         self.left_alone: dict[int, str] = {}
-        self.vehicle_results: dict[int, str] = {}
         self.listeners: list[Callable[[str], None]] = []  # called with the new phase
         self.mission_start_listeners: list[Callable[[], None]] = []
         self.done = asyncio.Event()
@@ -136,28 +129,21 @@ class MissionExecutor:
         self._end_task: asyncio.Task | None = None
         self._taus = prediction_taus(self.limits.prediction_horizon)
         self.return_proof: ReturnProof = mp.return_proof  # replaced by preflight's (the vehicles' own speeds)
-        self.lost_at: dict[int, float] = {}  # sysid -> monotonic time it was last heard, for vehicles lost at abort
-        self.return_min_separation = math.inf
-        self.return_guard_actions: list[dict] = []
-        self._guard_paused: dict[int, float] = {}
         self._guard_task: asyncio.Task | None = None
-        self._holds: dict[int, np.ndarray] = {}
-        self._routes: dict[int, list[np.ndarray]] = {}  # sysid -> waypoints out from under an overhead (ENU m)
         self._hold_sent: dict[int, np.ndarray] = {}  # sysid -> the last hold, route or climb setpoint sent (ENU m)
-        self._hold_far = False
         self.staying: set[int] = set()  # held where they are, for the pilot (under a hovering lost vehicle, or an overhead)
+        self.guard = ReturnGuard(link, self.limits, log, max_accel=self.mission.constraints.max_accel,
+                                 send_hold=self._send_guard_hold, hold_sent=self._hold_sent, left_alone=self.left_alone,
+                                 pair_limit=lambda: self.return_proof.pair_limit_m,
+                                 holding=lambda: self.phase == "aborting")
         self.site = self.mission.site()
         self._over = [s for s in self.site.solids if s.overhead]
-        self._cover_margin_m = COVER_MARGIN_M  # m: set at the abort from the tracking errors flown (see _cover_margin)
+        self.abort_holds = AbortHolds(self.traj, self.site, lambda: self.return_proof, self.limits, self.x,
+                                      self.mission.constraints.max_accel, self.slot_of, link.states, log)
         self.runaways: set[int] = set()  # vehicles that did not follow their return-climb setpoints
-        self.touchdowns = TouchdownWatch()
-        self.disarms = DisarmWatch()
-        # sysid -> why: vehicles the run ends with armed (or not confirmed disarmed) that the GCS
-        # brought down or held; ``left_armed_with_pilot``: those left to a pilot or failsafe
-        self.left_armed: dict[int, str] = {}
-        self.left_armed_with_pilot: dict[int, str] = {}
+        self.endings = Endings()  # touchdowns, disarms, each vehicle's ending (gcs.flight.endings)
         self._side_tasks: set[asyncio.Task] = set()
-        link.statustext_listeners.append(lambda st, _sev, text: self.touchdowns.statustext(st.sysid, text))
+        link.statustext_listeners.append(lambda st, _sev, text: self.endings.touchdowns.statustext(st.sysid, text))
         self.fence = FenceWatch(link, fence_for(self.mission), self.x.fence.at_end, self.log.event,
                                 lambda: (self.clock, self.mission_time))
         self.overhead = OverheadFailsafe(self.return_proof.brake_windows, self.x.fs_gcs_enable, self.log.event,
@@ -219,7 +205,7 @@ class MissionExecutor:
     @property
     def armed_at_end(self) -> dict[int, str]:
         """sysid -> why, for every vehicle the flight ended with armed: the GCS's and its pilots'."""
-        return {**self.left_armed, **self.left_armed_with_pilot}
+        return self.endings.armed_at_end
 
     @property
     def controlled(self) -> list[VehicleLink]:
@@ -460,9 +446,9 @@ class MissionExecutor:
         if action == "hold":
             self._set_phase("holding")
             for v in self.controlled:
-                self.left_armed[v.sysid] = (f"holding in {v.state.mode} at {v.state.rel_alt:.1f} m (end_action hold): "
+                self.endings.left_armed[v.sysid] = (f"holding in {v.state.mode} at {v.state.rel_alt:.1f} m (end_action hold): "
                                             "still armed and in the air")
-            self.log.event("left_armed", vehicles={str(k): w for k, w in self.left_armed.items()})
+            self.log.event("left_armed", vehicles={str(k): w for k, w in self.endings.left_armed.items()})
             self.done.set()
             return
         await self._return(self.controlled, action)
@@ -500,8 +486,8 @@ class MissionExecutor:
         self.log.event("abort", reason=reason, rule=rule, sysids=self.abort_vehicles, clock=round(self.clock, 2),
                        latency_ms=round(self.abort_latency_ms, 1), held=[r.sysid for r in results if r.ok],
                        left_alone={str(k): m for k, m in self.left_alone.items()},
-                       holds={str(s): [round(float(c), 2) for c in q] for s, q in self._holds.items()},
-                       routed=sorted(self._routes))
+                       holds={str(s): [round(float(c), 2) for c in q] for s, q in self.abort_holds.holds.items()},
+                       routed=sorted(self.abort_holds.routes))
         self._set_phase("aborting", reason=reason)
         self._start_guard(self.x.abort_action)  # separation is watched through the hold and the return
         if self.x.abort_hold_s > 0:
@@ -522,198 +508,13 @@ class MissionExecutor:
                                            timeout=0.5))
         return await asyncio.gather(*holds)
 
-    def _cover_margin(self) -> float:
-        """m beyond r_Q + return_margin by which an abort's climb keeps clear of an overhead: the
-        proof's COVER_MARGIN_M, or the largest tracking error flown so far if that is more (the
-        day's wind moves the vehicles about their setpoints by as much while they hold and climb),
-        at most ``tracking_abort``."""
-        seen = self.monitor.max_tracking_error
-        seen = seen if math.isfinite(seen) else 0.0
-        return max(COVER_MARGIN_M, min(seen, self.x.tracking_abort))
-
-    def climb_gate_m(self) -> float:
-        """m: a vehicle climbs to its RTL height only while its straight climb from where it is
-        clears every overhead by this much (r_Q + return_margin + half the cover margin: the
-        other half is left for its drift in the climb)."""
-        return self.return_proof.obstacle_limit_m + self._cover_margin_m / 2.0
-
-    def _climb_blocked(self, sysid: int, p: np.ndarray | None) -> bool:
-        """True if the straight climb from p (ENU m) to the vehicle's RTL height comes closer to an
-        overhead than :meth:`climb_gate_m` (False on a site without overheads)."""
-        if not self._over or p is None:
-            return False
-        height = self.return_proof.heights[self.slot_of[sysid]]
-        return float(climb_clearance(self._over, np.asarray(p, dtype=float), height)) < self.climb_gate_m()
-
     def _hold_targets(self, targets: list[VehicleLink], rule: str, sysids: list[int], now: float,
                       route_far: bool = True) -> dict[int, np.ndarray]:
-        """Where each vehicle holds: the formation brakes together, along the plan.
-
-        Every UAV that is tracking its setpoint holds its planned position at the plan time where
-        the vehicles' own braking along the plan ends (:func:`planning.return_proof.hold_time`), so
-        the hold keeps the plan's own separations; when a UAV's link is lost, not before the plan
-        time its last setpoint carries it to (it runs on for GUID_TIMEOUT: the others stop level
-        with it).  A UAV far from its setpoint, or before the stream started, stops where its own
-        braking ends; a silent one is expected at its last setpoint run on for GUID_TIMEOUT.
-
-        Under an overhead (a bridge deck) no climb may start beneath it: the hold moves on along
-        the plan to where every UAV's climb clears the overheads by r_Q + return_margin plus
-        :meth:`_cover_margin` (the day's tracking errors).  When a UAV far from its setpoint would
-        stop where its climb meets an overhead, the whole formation moves out together instead:
-        every linked UAV gets the same plan-time waypoints along its own track, from the brake
-        point to the hold (:meth:`_reach_holds` steps them in lockstep), the off-track one first
-        back to its slot, if that way clears every solid; otherwise it holds where it stops, for
-        the pilot, and the others still move out.
-
-        For a separation abort the two UAVs involved are also split apart: the one with the higher
-        RTL height rises ``abort_split`` metres, the other descends as much (not below 2 m) and
-        both step away from each other horizontally by half that (not toward an overhead, not
-        nearer a solid than r_Q + return_margin, and not nearer a third vehicle's hold than the pair
-        limit: in a line of three the middle one would step into the third).
-
-        A hold moved on along the plan (out from under an overhead) is always reached along the
-        plan, every linked UAV through the same plan-time waypoints (:meth:`_plan_way_out`): a
-        single far setpoint would be flown in a straight line at WPNAV_SPEED, off the plan's path
-        (not with ``route_far`` False: a GCS that is going away sends the hold itself)."""
-        out: dict[int, np.ndarray] = {}
-        a_brake = self.mission.constraints.max_accel
-        streaming = self._stream_task is not None and self.mclock.ticked
-        not_before = None
-        for v in targets:
-            if v.state.link_age(now) > self.limits.link_timeout:
-                clock_heard, factor = self.mclock.clock_at(v.state.last_heard)
-                t_lost = clock_heard + self.x.guid_timeout * factor
-                not_before = t_lost if not_before is None else min(not_before, t_lost)
-        self._cover_margin_m = self._cover_margin()
-        covered = self.return_proof.covered
-        if self._over and streaming and self._cover_margin_m > COVER_MARGIN_M:
-            covered = covered_times(self.traj, self.site, np.asarray(self.return_proof.heights),
-                                    self.return_proof.obstacle_limit_m + self._cover_margin_m)
-        t_hold = hold_time(self.traj, self.clock, self.return_proof.params, not_before, covered) if streaming else None
-        t_brake = hold_time(self.traj, self.clock, self.return_proof.params, not_before) if streaming else None
-        # a hold moved on along the plan, out from under an overhead: the climb waits until it is reached
-        self._hold_far = t_hold is not None and t_hold > t_brake + 1e-6
-        plan_hold = self.traj.sample_at(t_hold)[0] if t_hold is not None else None
-        off_track: list[VehicleLink] = []  # linked, far from their setpoints, braking to below an overhead
-        for v in targets:
-            st = v.state
-            fresh = st.link_age(now) <= self.limits.link_timeout
-            p = extrapolated(st, now) if fresh else None
-            err = self.tracking_errors.get(v.sysid, math.inf)
-            if p is not None and plan_hold is not None and err <= 2 * self.x.tracking_tolerance:
-                out[v.sysid] = np.array(plan_hold[v.cfg.slot], dtype=float)
-                continue
-            if p is not None and st.vel_enu is not None:
-                # where braking at max_accel ends, so it stops without overshooting and coming back
-                p = brake_end(p, np.array([*st.vel_enu[:2], 0.0]), a_brake)
-            if p is not None and plan_hold is not None and self._climb_blocked(v.sysid, p):
-                off_track.append(v)
-            if p is None and streaming:
-                self.lost_at[v.sysid] = st.last_heard
-                clock_heard, factor = self.mclock.clock_at(st.last_heard)
-                p = lost_hold(self.traj, clock_heard, self.x.guid_timeout * factor, v.cfg.slot)
-            if p is None:
-                p = self._sp.get(v.sysid, (st.enu, None))[0]
-            if p is not None:
-                out[v.sysid] = np.array(p, dtype=float)
-        if off_track or (self._hold_far and route_far):
-            # a hold moved on along the plan is reached along the plan, in lockstep, not in a
-            # straight line at WPNAV_SPEED (a gust on the way would have a straight line to itself)
-            self._plan_way_out(targets, off_track, out, t_brake, t_hold, now)
-        split = self.x.abort_split
-        if rule in ("separation", "predicted_separation") and len(sysids) == 2 and split > 0 and all(s in out for s in sysids):
-            lo, hi = sorted(sysids, key=lambda s: self.return_proof.heights[self.slot_of[s]])
-            away = out[hi][:2] - out[lo][:2]
-            away = away / max(float(np.linalg.norm(away)), 1e-6)
-            for s_, dz, side in ((hi, split, 1.0), (lo, -split, -1.0)):
-                step = np.array([*(side * away * split / 2), 0.0])
-                if self._climb_blocked(s_, out[s_] + step) and not self._climb_blocked(s_, out[s_]):
-                    step[:2] = 0.0  # the step aside would put its climb under an overhead: up/down only
-                third = [q for o, q in out.items() if o not in sysids]
-                if third and self._nearest(out[s_] + step, third) < min(self._nearest(out[s_], third),
-                                                                        self.return_proof.pair_limit_m):
-                    step[:2] = 0.0  # the step aside would near a third vehicle's hold (a line of three)
-                way = [out[s_], *self._routes.get(s_, [])[:-1]]  # the hold, and the way to it
-                if self._step_nears_a_solid(way, step):
-                    step[:2] = 0.0  # the step aside would take it toward a pier or the deck: up/down only
-                for q in way:
-                    q += step
-                    q[2] = q[2] + dz if dz > 0 else max(q[2] + dz, 2.0)
-                if s_ in self._routes:
-                    self._routes[s_][-1] = out[s_]
-        self._holds = out
-        # what is sent now: the hold itself, or the first waypoint of the way out from under
-        return {s_: (self._routes[s_][0] if s_ in self._routes else q) for s_, q in out.items()}
-
-    def _step_nears_a_solid(self, way: list[np.ndarray], step: np.ndarray) -> bool:
-        """True if shifting every point of ``way`` (a hold, or a way out and its hold; ENU m) by
-        ``step`` brings it closer to a solid than r_Q + return_margin, and closer than unshifted."""
-        if not len(self.site) or not way:
-            return False
-        pts = np.asarray(way, dtype=float)
-        before = float(self.site.nearest_clearance(pts)[0].min())
-        after = float(self.site.nearest_clearance(pts + step)[0].min())
-        return after < min(before, self.return_proof.obstacle_limit_m)
-
-    @staticmethod
-    def _nearest(p: np.ndarray, others: list[np.ndarray]) -> float:
-        """m: horizontal distance from p to the nearest of ``others`` (ENU m)."""
-        return float(min(np.linalg.norm(np.asarray(q)[:2] - p[:2]) for q in others))
-
-    def _plan_way_out(self, targets: list[VehicleLink], off_track: list[VehicleLink], out: dict[int, np.ndarray],
-                      t_brake: float, t_hold: float, now: float) -> None:
-        """The formation moves out from under an overhead together: waypoints every ROUTE_STEP_S of
-        plan time from ``t_brake`` to ``t_hold`` along each linked UAV's own track (the same plan
-        times for all, so the plan's separations hold at every step), into ``self._routes`` and
-        ``out`` (the holds).  An off-track UAV whose way back to its slot, or along its track,
-        would pass closer to a solid than r_Q + return_margin (or than it already is, if it was
-        blown closer) keeps its braking hold, for the pilot."""
-        ts = [*np.arange(t_brake, t_hold, ROUTE_STEP_S), t_hold]
-        track = np.stack([self.traj.sample_at(float(t))[0] for t in ts], axis=1)  # (N, W, 3)
-        for v in targets:
-            st = v.state
-            if st.link_age(now) > self.limits.link_timeout or st.enu is None:
-                continue
-            route = [np.array(q, dtype=float) for q in track[v.cfg.slot]]
-            if v in off_track:
-                here = extrapolated(st, now)
-                legs = np.vstack([here, *route])
-                path = min(segment_clearance(self.site, a, b) for a, b in zip(legs[:-1], legs[1:]))
-                need = min(self.return_proof.obstacle_limit_m,
-                           float(self.site.nearest_clearance(here)[0]) - ROUTE_SLACK_M)
-                ok = path >= need and not self._climb_blocked(v.sysid, route[-1])
-                err = self.tracking_errors.get(v.sysid, math.inf)
-                self.log.event("hold_out_from_under", sysid=v.sysid, ok=ok,
-                               tracking_error_m=round(err, 2) if math.isfinite(err) else None,
-                               brake_point=[round(float(c), 2) for c in out[v.sysid]],
-                               rejoin=[round(float(c), 2) for c in route[0]],
-                               hold=[round(float(c), 2) for c in route[-1]], waypoints=len(route),
-                               path_clearance_m=round(path, 2),
-                               why=(f"{st.label} is off its setpoint and would stop where its climb meets an "
-                                    "overhead: " + ("the formation moves out together along the plan, it back to "
-                                                    f"its slot first, {path:.2f} m clear of every solid" if ok else
-                                                    f"its way back to its slot and along the plan comes {path:.2f} m "
-                                                    "from a solid; it holds where it stops, for the pilot")))
-                if not ok:
-                    continue
-            self._routes[v.sysid] = route
-            out[v.sysid] = route[-1]
-        held = {s: q for s, q in out.items() if s not in self._routes}  # they stay: the others must pass clear
-        label = {v.sysid: v.state.label for v in targets}
-        ways = {s: np.vstack([self.link.states[s].enu, *r]) for s, r in self._routes.items()}
-        near = [(s, h) for s, w in ways.items() for h, q in held.items()
-                if polyline_distance(w, q) < self.return_proof.pair_limit_m]
-        if near:
-            self.log.event("hold_out_from_under", ok=False, sysids=sorted(self._routes),
-                           why="the formation's way out along the plan passes within "
-                               f"{self.return_proof.pair_limit_m:.2f} m of a vehicle that stays ("
-                               + ", ".join(f"{label.get(a, a)} near {label.get(b, b)}" for a, b in near)
-                               + "): every vehicle holds where it brakes, for the pilot")
-            for s in list(self._routes):
-                out[s] = np.array(track[self.slot_of[s], 0], dtype=float)
-            self._routes.clear()
-        if self._routes:
-            self._hold_far = True
+        """Where each vehicle holds (:meth:`gcs.flight.abort_holds.AbortHolds.plan`), from what the
+        stream says now; returns what to send now (a hold, or the first waypoint of its way out)."""
+        stream = StreamNow(self._stream_task is not None and self.mclock.ticked, self.clock, self.mclock.clock_at,
+                           self.tracking_errors, self._sp, self.monitor.max_tracking_error)
+        return self.abort_holds.plan(targets, rule, sysids, now, stream=stream, route_far=route_far)
 
     async def hand_over_to_failsafe(self, reason: str) -> None:
         """The GCS is going away with vehicles in the air: the formation brakes together along the
@@ -730,7 +531,7 @@ class MissionExecutor:
             holds = {v.sysid: extrapolated(v.state, now) for v in vehicles if v.state.enu is not None}
         await self._send_holds(vehicles, holds)
         if self.overhead.active:  # those holding out from under the overheads: their own RTL may take them home
-            await self.overhead.restore([v for v in vehicles if not self._climb_blocked(v.sysid, holds.get(v.sysid))],
+            await self.overhead.restore([v for v in vehicles if not self.abort_holds.climb_blocked(v.sysid, holds.get(v.sysid))],
                                         self.clock, "handover")
         proof = self.return_proof
         self.log.event("handover", reason=reason, held=[v.sysid for v in vehicles],
@@ -773,7 +574,7 @@ class MissionExecutor:
         proof = self.return_proof
         heights = {v.sysid: proof.heights[v.cfg.slot] for v in vehicles}
         now = time.monotonic()
-        if self._hold_far:
+        if self.abort_holds.far:
             await self._reach_holds(vehicles)
             now = time.monotonic()
         climbers: dict[int, np.ndarray] = {}
@@ -781,10 +582,10 @@ class MissionExecutor:
             st = v.state
             if st.link_age(now) > self.limits.link_timeout or st.mode != GUIDED or v.frame is None:
                 continue
-            p = self._holds.get(v.sysid)
+            p = self.abort_holds.holds.get(v.sysid)
             p = np.array(p if p is not None else (extrapolated(st, now) if st.enu is not None else st.enu), dtype=float)
             if p is not None and np.all(np.isfinite(p)) and p[2] < heights[v.sysid] - 0.3:
-                if self._climb_blocked(v.sysid, p):  # its hold is below an overhead: it stays, for the pilot
+                if self.abort_holds.climb_blocked(v.sysid, p):  # its hold is below an overhead: it stays, for the pilot
                     self._stay_under_overhead(v, p, "its hold is below an overhead")
                     continue
                 climbers[v.sysid] = np.array([p[0], p[1], heights[v.sysid]])
@@ -795,13 +596,13 @@ class MissionExecutor:
         lost = {}
         climb_after = {s: now for s in climbers}
         clear = 2 * self.mission.constraints.r_q + self.x.return_margin
-        for s, heard in self.lost_at.items():
+        for s, heard in self.abort_holds.lost_at.items():
             slot = self.slot_of[s]
             start = heard + proof.fs_gcs_timeouts[slot]
-            p_lost = self._holds.get(s, np.zeros(3))
+            p_lost = self.abort_holds.holds.get(s, np.zeros(3))
             if self.overhead.brakes(s):  # it will brake and hover where it stopped (FS_GCS_ENABLE 7)
                 for c in list(climbers):  # never climb into it; nobody waits for it
-                    p = self._holds.get(c)
+                    p = self.abort_holds.holds.get(c)
                     if p is not None and np.linalg.norm(p[:2] - p_lost[:2]) < clear and p[2] < p_lost[2]:
                         del climbers[c]
                         self.staying.add(c)
@@ -810,7 +611,7 @@ class MissionExecutor:
             climbed = start + max(0.0, proof.heights[slot] - p_lost[2]) / proof.params.climb
             lost[s] = (start, climbed)
             for c in climbers:  # never climb into a lost vehicle above: wait until it has climbed and gone
-                p = self._holds.get(c)
+                p = self.abort_holds.holds.get(c)
                 if p is not None and np.linalg.norm(p[:2] - p_lost[:2]) < clear and p[2] < p_lost[2]:
                     climb_after[c] = max(climb_after[c], climbed + clear / proof.params.speed)
         self.log.event("return_climb", heights={str(s): h for s, h in heights.items()},
@@ -836,11 +637,11 @@ class MissionExecutor:
                     break
             if t - last_send > 1.0:
                 last_send = t
-                todo = [v for v in vehicles if v.sysid in climbers and v.sysid not in self._guard_paused
+                todo = [v for v in vehicles if v.sysid in climbers and v.sysid not in self.guard.paused
                         and v.sysid not in up and t >= climb_after[v.sysid]]
                 # a climb goes on only while the vehicle's own column, from where it is, clears the
                 # overheads; blown toward one, it stops climbing and is pulled back over its hold
-                blocked = [v for v in todo if self._climb_blocked(v.sysid, v.state.enu)]
+                blocked = [v for v in todo if self.abort_holds.climb_blocked(v.sysid, v.state.enu)]
                 go = [v for v in todo if v not in blocked]
                 if self.overhead.active and [v for v in go if v.sysid not in climbing]:
                     self.overhead.restore_soon([v for v in go if v.sysid not in climbing], self.clock, "return climb")
@@ -851,7 +652,7 @@ class MissionExecutor:
                                                      for v in blocked}, "climb_paused")
             await asyncio.sleep(0.1)
         for v in vehicles:  # still below an overhead's reach at the end: no RTL climbs it into one
-            if v.sysid in climbers and v.state.mode == GUIDED and self._climb_blocked(v.sysid, v.state.enu):
+            if v.sysid in climbers and v.state.mode == GUIDED and self.abort_holds.climb_blocked(v.sysid, v.state.enu):
                 self._stay_under_overhead(v, v.state.enu, "its climb never cleared the overhead")
         self.log.event("return_start", waited_s=round(time.monotonic() - now, 1),
                        heights={str(s): round(self.link.states[s].rel_alt, 1) for s in heights})
@@ -868,16 +669,16 @@ class MissionExecutor:
                                     f"(its climb would pass {clear:.2f} m from it)")
         self.log.event("climb_blocked", sysid=v.sysid, vehicle=v.state.label, overhead=over.label,
                        at=[round(float(c), 2) for c in p], clearance_m=round(clear, 2),
-                       gate_m=round(self.climb_gate_m(), 2),
+                       gate_m=round(self.abort_holds.climb_gate_m(), 2),
                        reason=f"{v.state.label}: {why} ({over.label!r}: its climb to "
                               f"{self.return_proof.heights[v.cfg.slot]:.0f} m would pass {clear:.2f} m from it, "
-                              f"limit {self.climb_gate_m():.2f} m); it holds in GUIDED for the pilot, no RTL")
+                              f"limit {self.abort_holds.climb_gate_m():.2f} m); it holds in GUIDED for the pilot, no RTL")
 
     async def _reach_holds(self, vehicles: list[VehicleLink]) -> None:
         """Wait until every linked GUIDED vehicle is within HOLD_REACHED_M (horizontally) of its hold,
         which the abort moved on along the plan to where no climb meets an overhead; at most the
         time the plan takes there at half the ground speed, plus 10 s."""
-        far = {v.sysid: self._holds[v.sysid] for v in vehicles if v.sysid in self._holds}
+        far = {v.sysid: self.abort_holds.holds[v.sysid] for v in vehicles if v.sysid in self.abort_holds.holds}
 
         def away(s: int) -> float:  # horizontal distance to its hold (m); 0 without a position
             enu = self.link.states[s].enu
@@ -886,22 +687,22 @@ class MissionExecutor:
         start = time.monotonic()
         dist = {s: away(s) for s in far}
         length = {s: sum(float(np.linalg.norm(b[:2] - a[:2])) for a, b in zip(r[:-1], r[1:])) + dist[s]
-                  for s, r in self._routes.items() if s in far}
+                  for s, r in self.abort_holds.routes.items() if s in far}
         deadline = start + 2.0 * max([*dist.values(), *length.values(), 0.0]) / self.mission.constraints.ground_speed \
             + 10.0
         by_id = {v.sysid: v for v in vehicles}
         step = 0  # the formation's common waypoint on its way out from under an overhead
         while time.monotonic() < deadline:
             now = time.monotonic()
-            live = [s for s in self._routes if s in by_id and self.link.states[s].mode == GUIDED
+            live = [s for s in self.abort_holds.routes if s in by_id and self.link.states[s].mode == GUIDED
                     and self.link.states[s].link_age(now) <= self.limits.link_timeout
                     and self.link.states[s].enu is not None]
-            last = min((len(self._routes[s]) for s in live), default=1) - 1
+            last = min((len(self.abort_holds.routes[s]) for s in live), default=1) - 1
             if live and step < last and all(
-                    float(np.linalg.norm(self.link.states[s].enu[:2] - self._routes[s][step][:2])) <= ROUTE_REACHED_M
+                    float(np.linalg.norm(self.link.states[s].enu[:2] - self.abort_holds.routes[s][step][:2])) <= ROUTE_REACHED_M
                     for s in live):  # every one has passed this waypoint: all on to the next, together
                 step += 1
-                await self._send_holds([by_id[s] for s in live], {s: self._routes[s][step] for s in live},
+                await self._send_holds([by_id[s] for s in live], {s: self.abort_holds.routes[s][step] for s in live},
                                        "route_setpoint")
             if not [s for s in far if self.link.states[s].link_age(now) <= self.limits.link_timeout
                     and self.link.states[s].mode == GUIDED and away(s) > HOLD_REACHED_M]:
@@ -931,68 +732,10 @@ class MissionExecutor:
     def _start_guard(self, action: str) -> None:
         """Start the return guard (once): it runs until the return has ended."""
         if self._guard_task is None or self._guard_task.done():
-            self._guard_task = self._scope.spawn(self._guard_return(action), "return-guard")
+            self._guard_task = self._scope.spawn(self.guard.run(action), "return-guard")
 
-    async def _guard_return(self, action: str) -> None:
-        """Through the hold and the return: keep watching every pair of vehicles under GCS control
-        and act.  A pair closer than 2 r_Q + separation_abort_margin: the one closing faster stops
-        (in GUIDED a hold setpoint where :meth:`_guard_stop` says, BRAKE otherwise) until the pair
-        is 1 m clear again for 2 s, then goes on in ``action``'s mode (rtl or land) unless it is
-        still in GUIDED."""
-        mode = RETURN_MODES[action]
-        limit = self.limits.min_separation
-        paused: dict[int, float] = {}
-        self._guard_paused = paused
-        while True:
-            await asyncio.sleep(0.1)
-            now = time.monotonic()
-            live = [v for v in self.link.vehicles.values() if v.sysid not in self.left_alone and v.state.armed
-                    and v.state.link_age(now) <= self.limits.link_timeout and v.state.enu is not None
-                    and v.state.rel_alt > 0.5]
-            pos = {v.sysid: extrapolated(v.state, now) for v in live}
-            close_to: dict[int, float] = {}
-            for a, b in itertools.combinations(live, 2):
-                rel = pos[b.sysid] - pos[a.sysid]
-                d = float(np.linalg.norm(rel))
-                self.return_min_separation = min(self.return_min_separation, d)
-                close_to[a.sysid] = min(close_to.get(a.sysid, math.inf), d)
-                close_to[b.sysid] = min(close_to.get(b.sysid, math.inf), d)
-                if d >= limit or a.sysid in paused or b.sysid in paused:
-                    continue
-                u = rel / max(d, 1e-6)
-                va = a.state.vel_enu if a.state.vel_enu is not None else np.zeros(3)
-                vb = b.state.vel_enu if b.state.vel_enu is not None else np.zeros(3)
-                mover = a if float(va @ u) >= float(-(vb @ u)) else b
-                paused[mover.sysid] = now
-                act = {"guard": "stop", "sysid": mover.sysid, "pair": [a.sysid, b.sysid], "distance_m": round(d, 2)}
-                if mover.state.mode == GUIDED:
-                    stop = self._guard_stop(mover, live, pos)
-                    act.update(stop_at=stop.kind, stop_clear_m=round(stop.clear_m, 2))
-                    res = (await self._send_holds([mover], {mover.sysid: stop.point}, "guard_hold"))[0]
-                else:
-                    res = await self.link.hold(mover.sysid)
-                act["ok"] = res.ok
-                self.return_guard_actions.append(act)
-                self.log.event("return_guard", **act)
-            for s, t0 in list(paused.items()):
-                if now - t0 > 2.0 and close_to.get(s, math.inf) > limit + 1.0:
-                    del paused[s]
-                    if self.link.states[s].mode not in (GUIDED, mode):
-                        send = (lambda v: v.action.return_to_launch()) if action == "rtl" else (lambda v: v.action.land())
-                        await self.link.command(s, f"resume_{action}", send, 3.0)
-                    self.log.event("return_guard", guard="resume", sysid=s)
-
-    def _guard_stop(self, mover: VehicleLink, live: list[VehicleLink], pos: dict[int, np.ndarray]) -> GuardStop:
-        """Where the guard holds a GUIDED vehicle that closes on another (:func:`guard_stop`): during
-        an abort's hold it keeps its hold, or the first waypoint of its way out along the plan
-        (perhaps split away from its pair), when that rests clear of every other vehicle by the
-        pair limit; otherwise where its braking ends or where it is, whichever rests farther from
-        the others (their positions, brake ends and the setpoints they were last sent)."""
-        target = self._hold_sent.get(mover.sysid) if self.phase == "aborting" else None
-        others = [(pos[o.sysid], o.state.vel_enu, self._hold_sent.get(o.sysid) if o.state.mode == GUIDED else None)
-                  for o in live if o.sysid != mover.sysid]
-        return guard_stop(pos[mover.sysid], mover.state.vel_enu, self.mission.constraints.max_accel, target, others,
-                          max(self.limits.min_separation, self.return_proof.pair_limit_m))
+    async def _send_guard_hold(self, v: VehicleLink, point: np.ndarray) -> CommandResult:
+        return (await self._send_holds([v], {v.sysid: point}, "guard_hold"))[0]
 
     async def _return(self, vehicles: list[VehicleLink], action: str) -> None:
         """Return (climb to the RTL heights, then RTL) or land, watched by the return guard, and
@@ -1009,86 +752,50 @@ class MissionExecutor:
         self._set_phase("returning" if action == "rtl" else "landing")
         if action == "rtl":
             await self._climb_to_return_heights(vehicles)
-        send = (lambda v: v.action.return_to_launch()) if action == "rtl" else (lambda v: v.action.land())
+        send = down_command(action)
         ids = [v.sysid for v in vehicles if v.sysid not in self.staying]
-        await self.link.for_all(action, send, sysids=[s for s in ids if s not in self._guard_paused],
+        await self.link.for_all(action, send, sysids=[s for s in ids if s not in self.guard.paused],
                                 timeout=3.0)
         deadline = time.monotonic() + self.x.landed_timeout
         last_try = time.monotonic()
         while time.monotonic() < deadline:
             await self._disarm_the_landed(ids)
-            given_up = set(self.disarms.given_up())
-            pending = [s for s in ids if self.link.states[s].armed is not False and s not in given_up]
+            pending = self.endings.still_armed(self.link.states, ids)
             if not pending:
                 break
             if time.monotonic() - last_try > 3.0:
                 last_try = time.monotonic()
                 retry = [s for s in pending if self.link.states[s].mode not in (want, *RETURN_MODES.values())
-                         and self.link.states[s].link_age() < self.limits.link_timeout and s not in self._guard_paused]
+                         and self.link.states[s].link_age() < self.limits.link_timeout and s not in self.guard.paused]
                 if retry:
                     await self.link.for_all(action, send, sysids=retry, timeout=3.0)
             await asyncio.sleep(0.25)
-        self._judge_endings(ids)
+        end = self.endings
+        end.judge(self.link.states, ids, self.left_alone, self.fence.describe)
         await self.fence.finish(ids)
-        self.log.event("down", vehicles={str(k): v for k, v in self.vehicle_results.items()})
-        if self.left_armed or self.left_armed_with_pilot:
-            self.log.event("left_armed", vehicles={str(k): w for k, w in self.left_armed.items()},
-                           with_pilot={str(k): w for k, w in self.left_armed_with_pilot.items()})
+        self.log.event("down", vehicles={str(k): v for k, v in end.results.items()})
+        if end.left_armed or end.left_armed_with_pilot:
+            self.log.event("left_armed", vehicles={str(k): w for k, w in end.left_armed.items()},
+                           with_pilot={str(k): w for k, w in end.left_armed_with_pilot.items()})
         self._set_phase("landed" if all(self.link.states[s].armed is False for s in ids) else "aborted")
         self.done.set()
 
     async def _disarm_the_landed(self, ids: list[int]) -> None:
         """Disarm (never forced) each vehicle landed, still and armed for DisarmWatch's settle
         time; record what it answered."""
-        now = time.monotonic()
-        for s in ids:
-            st = self.link.states[s]
-            self.disarms.sample(s, now=now, landed=self.touchdowns.landed(s), armed=st.armed, vel_enu=st.vel_enu)
-        due = self.disarms.due(now)
+        due = self.endings.disarms_due(self.link.states, ids, time.monotonic())
         if not due:
             return
         res = await self.link.for_all("disarm", lambda v: v.action.disarm(), sysids=due, timeout=3.0)
         for s, r in res.items():
-            self.disarms.attempted(s, time.monotonic(), r.ok, r.error)
+            attempt = self.endings.disarm_answered(s, time.monotonic(), r.ok, r.error)
             self.log.event("disarm", sysid=s, vehicle=self.link.states[s].label, ok=r.ok, error=r.error,
-                           attempt=self.disarms.attempts(s))
-
-    def _judge_endings(self, ids: list[int]) -> None:
-        """Each vehicle's ending in words (``vehicle_results``), and the ones left armed."""
-        crashed = self.touchdowns.crashed()
-        for s in ids:
-            st = self.link.states[s]
-            did = self.disarms.describe(s)
-            if st.armed is False:
-                text = crashed[s].describe() if s in crashed else (
-                    "landed, " + did if self.disarms.disarmed_by_gcs(s) else "landed, disarmed")
-            else:
-                where = f"{st.mode}, armed {st.armed}, {st.rel_alt:.1f} m"
-                if s in crashed:
-                    text = f"{crashed[s].describe()}; STILL ARMED ({where})"
-                elif self.touchdowns.landed(s):
-                    text = f"ARMED ON THE GROUND ({where}): {did or 'it did not disarm'}"
-                else:
-                    text = f"NOT confirmed down: {where}"
-                self.left_armed[s] = text
-            self.vehicle_results[s] = text
-        for s, mode in self.left_alone.items():
-            st = self.link.states[s]
-            text = (crashed[s].describe() if s in crashed else f"left to its pilot/failsafe in {mode}")
-            if st.armed is not False:
-                self.left_armed_with_pilot[s] = f"{text}; still armed ({st.mode}, {st.rel_alt:.1f} m)"
-                text = self.left_armed_with_pilot[s]
-            self.vehicle_results[s] = text
-        for s in self.vehicle_results:
-            self.vehicle_results[s] += self.fence.describe(s)
+                           attempt=attempt)
 
     # ------------------------------------------------------------------ logs and summary
     def _watch_touchdown(self, st, now: float, mt: float | None) -> None:
         """Judge a touchdown (landing or crash); a crash in flight aborts the mission."""
-        if math.isfinite(st.land_speed_mps):
-            self.touchdowns.land_speed_mps[st.sysid] = st.land_speed_mps
-        td = self.touchdowns.sample(st.sysid, st.label, now=now, enu=st.enu, vel_enu=st.vel_enu, armed=st.armed,
-                                    landed=st.landed, mission_t=mt)
+        td = self.endings.touchdown(st, now, mt)
         if td is None:
             return
         self.log.event("crash" if td.crashed else "touchdown", **td.to_dict())
@@ -1135,7 +842,7 @@ class MissionExecutor:
 
     @property
     def crashes(self) -> dict[int, Touchdown]:
-        return self.touchdowns.crashed()
+        return self.endings.crashes
 
     def _link_summary(self) -> dict:
         """Per vehicle (GCS id): who it is on its own wire (name, system id, URL, interface, MAVLink
@@ -1182,13 +889,13 @@ class MissionExecutor:
             "behind_plan_s": self.mclock.lag_s,
             "stalled_s": round(self.stalled_s, 3),
             "gate_waits": self.gate_waits,
-            "return_min_separation_m": (self.return_min_separation if math.isfinite(self.return_min_separation)
+            "return_min_separation_m": (self.guard.min_separation if math.isfinite(self.guard.min_separation)
                                         else None),
-            "return_guard_actions": self.return_guard_actions,
+            "return_guard_actions": self.guard.actions,
             "return_proof": self.return_proof.to_dict(),
-            "vehicles": {str(s): r for s, r in self.vehicle_results.items()},
-            "left_armed": {str(s): r for s, r in self.left_armed.items()},
-            "left_armed_with_pilot": {str(s): r for s, r in self.left_armed_with_pilot.items()},
+            "vehicles": {str(s): r for s, r in self.endings.results.items()},
+            "left_armed": {str(s): r for s, r in self.endings.left_armed.items()},
+            "left_armed_with_pilot": {str(s): r for s, r in self.endings.left_armed_with_pilot.items()},
             "positioning": {
                 "need": self.positioning_need.to_dict(),
                 "vehicles": {str(s): {"fix_types_seen": sorted(self.fixes_seen.get(s, ())),

@@ -24,6 +24,7 @@ from .sample_clock import SampleClock
 # "UNKNOWN", and a rule that skipped UNKNOWN let a pilot's switch to such a mode pass.
 GUIDED = "GUIDED"
 UNKNOWN_MODE = "UNKNOWN"  # no autopilot HEARTBEAT decoded yet
+RETURN_MODES = {"rtl": "RTL", "land": "LAND"}  # a return action -> ArduCopter's mode of that way down
 
 
 @dataclass

@@ -178,8 +178,11 @@ def judge_the_pictures_on_truth(log: Path, truth_dir: Path, mp) -> None:
             lo, hi = worst["standoff"]
             worst.update(standoff=(min(lo, d), max(hi, d)), gsd=max(worst["gsd"], gsd),
                          yaw=max(worst["yaw"], yaw_err), pitch=max(worst["pitch"], pitch_err))
-    # coverage achieved, within 5 points of the plan's: by the GCS from what the vehicles reported
-    # (CAMERA_FEEDBACK), and here from the true pose of every picture
+    # coverage achieved on the true pose of every picture: no more than 5 points below the plan's,
+    # and the GCS's own figure (from what the vehicles reported, CAMERA_FEEDBACK) within 5 points
+    # of it.  Above the plan is no defect: a Solo's pictures fall 35-100 ms late, and a picture
+    # moved along its track may cover part of what the plan left uncovered (three gaps over a
+    # Solo link: planned 0.854, true 0.908, reported 0.862 on surface 9, 2026-12-24)
     from planning.capture import achieved_coverage
 
     pictures: dict[int, list] = {}
@@ -192,7 +195,7 @@ def judge_the_pictures_on_truth(log: Path, truth_dir: Path, mp) -> None:
     on_truth = achieved_coverage(mp.mission, mp.capture, pictures)
     for j, sc in enumerate(mp.capture.surfaces):
         reported = summary["surfaces"][sc.surface]["coverage_achieved"]
-        assert abs(on_truth[j] - sc.coverage) <= 0.05 and abs(reported - sc.coverage) <= 0.05, \
+        assert on_truth[j] >= sc.coverage - 0.05 and abs(reported - on_truth[j]) <= 0.05, \
             (sc.surface, sc.coverage, reported, on_truth[j])
     print("pictures on truth:", len(planned), worst, "coverage planned/reported/true",
           [(round(sc.coverage, 3), summary["surfaces"][sc.surface]["coverage_achieved"], round(on_truth[j], 3))

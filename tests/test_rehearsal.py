@@ -251,6 +251,7 @@ def test_bad_rehearsal_input_is_one_line_exit_2(tmp_path):
                        (["--runs", 2, "--wind", "5@west"], "--wind '5@west'")):
         p = _cli("rehearse", ALIGNMENT, "--out", tmp_path / "R", "--no-plots", *args)
         assert p.returncode == 2 and says in p.stderr and "Traceback" not in p.stderr, (args, p.stderr)
+        assert not (tmp_path / "R" / "plan").exists(), args  # refused before anything was planned
     p = _cli("rehearse", ALIGNMENT, "--out", tmp_path / "R", "--runs", 2, "--parallel", 99, "--battery", "0")
     assert p.returncode == 2
     assert "warning: --parallel 99 is more than this machine flies in real time" in p.stderr  # warned and capped

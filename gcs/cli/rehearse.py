@@ -136,6 +136,12 @@ def _cmd_rehearse(args) -> int:
     parallel = min(parallel, args.runs)
     conditions = conditions_from(args)
     out = writable_dir(args.out, "--out")
+    if args.plan is None and args.faults:
+        # bad --faults are bad input now, not after the planning and the return proof (seconds),
+        # as run says them; a bundle's vehicles are counted once it is checked, below
+        from planning.mission import load_mission
+
+        _faults(args, load_mission(args.mission).offsets.shape[0])
     mp, bundle = _plan(args, out)
     if not mp.feasible:
         print_refusal(mp, "; nothing to rehearse", limit=20)

@@ -43,6 +43,7 @@ import pytest
 from planning.return_proof import ReturnParams, stop_distance
 
 from .gcs_helpers import fly_sim
+from .load import slowdown
 from .truth import common_grid, min_separation
 
 MISSION = "bridge-alignment"
@@ -143,7 +144,9 @@ async def test_rule_fires_alone(planned, tmp_path, case: Case):
     assert f.result.outcome == "aborted" and f.result.exit_code == 4, s["abort_reason"]
     assert s["abort_rule"] == case.rule, f"{fault}: {s['abort_rule']} fired ({s['abort_reason']}), not {case.rule}"
     assert s["abort_vehicles"] == case.vehicles, s["abort_reason"]
-    assert s["abort_latency_ms"] < 200
+    # from the sample that broke the rule to every hold sent; scaled as the suite's few wall-time
+    # bounds are (tests/load.py): 56 ms alone, 253 ms once on a fresh-clone CI at five workers
+    assert s["abort_latency_ms"] < 200 * slowdown(), s["abort_latency_ms"]
     [safety] = f.events_of("safety")
     assert safety["rule"] == case.rule
     abort = f.events_of("abort")[0]

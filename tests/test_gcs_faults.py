@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from .gcs_helpers import fly_sim
+from .load import slowdown
 from .truth import common_grid, min_separation
 
 
@@ -28,7 +29,9 @@ async def test_link_drop_aborts_others_hold_then_rtl_all_land(planned, tmp_path)
     abort = f.events_of("abort")[0]
     start = f.events_of("mission_start")[0]["t"]
     assert abort["t"] - (start + 4.0) <= 2.0, "abort more than 2 s after the link dropped"
-    assert s["abort_latency_ms"] < 200
+    # from the sample that broke the rule to every hold sent; scaled as the suite's few wall-time
+    # bounds are (tests/load.py): 56 ms alone, 253 ms once on a fresh-clone CI at five workers
+    assert s["abort_latency_ms"] < 200 * slowdown(), s["abort_latency_ms"]
     # the other two hold (GUIDED, nearly still), climb straight up to their RTL heights, and only
     # then go home (RTL); then everyone lands
     heights = s["return_proof"]["rtl_heights_m"]

@@ -137,7 +137,6 @@ class MissionExecutor:
                                  pair_limit=lambda: self.return_proof.pair_limit_m,
                                  holding=lambda: self.phase == "aborting")
         self.site = self.mission.site()
-        self._over = [s for s in self.site.solids if s.overhead]
         self.abort_holds = AbortHolds(self.traj, self.site, lambda: self.return_proof, self.limits, self.x,
                                       self.mission.constraints.max_accel, self.slot_of, link.states, log)
         self.runaways: set[int] = set()  # vehicles that did not follow their return-climb setpoints
@@ -400,7 +399,7 @@ class MissionExecutor:
 
     def _log_gate_wait(self, w: GateWait) -> None:
         """The clock passed a boundary it stood at: log how long (wall s) and for whom."""
-        rec = {"gate_s": round(w.gate, 3), "waited_s": round((w.until or w.since) - w.since, 2),
+        rec = {"gate_s": round(w.gate, 3), "waited_s": round(w.waited_s, 2),
                "for": {self.link.states[k].label: round(e, 2) for k, e in sorted(w.worst.items())}}
         self.gate_waits.append(rec)
         self.log.event("gate_wait", **rec)
@@ -661,7 +660,7 @@ class MissionExecutor:
         """The vehicle holds in GUIDED where it is, for the pilot, and gets no RTL: its straight
         climb from p (ENU m) would come within :meth:`climb_gate_m` of an overhead solid."""
         clear, over = min(((float(climb_clearance([s], p, self.return_proof.heights[v.cfg.slot])), s)
-                           for s in self._over), key=lambda c: c[0])
+                           for s in self.abort_holds.overheads), key=lambda c: c[0])
         self.staying.add(v.sysid)
         if self.overhead.active:  # a lost GCS now must leave it braking and hovering, not climbing on its RTL
             self.overhead.brake_soon([v], self.clock, "held below an overhead")

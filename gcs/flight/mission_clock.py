@@ -39,6 +39,11 @@ class GateWait:
     worst: dict[int, float] = field(default_factory=dict)
     until: float | None = None  # when the clock passed it (monotonic s)
 
+    @property
+    def waited_s(self) -> float:
+        """Wall seconds it stood there (so far, while it still does: 0)."""
+        return 0.0 if self.until is None else self.until - self.since
+
 
 @dataclass(frozen=True)
 class Tick:

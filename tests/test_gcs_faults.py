@@ -100,7 +100,7 @@ async def test_pause_resume_keeps_the_formation_together(planned, tmp_path):
         assert ex.resume()
         while ex.clock < record["clock_at_resume"] + 5.0:
             await asyncio.sleep(0.05)
-        record["factor_after"] = ex.factor
+        record["factor_after"] = ex.mclock.factor
         await ex.land()
 
     f = await fly_sim(mp, tmp_path, operator=operator)

@@ -44,6 +44,12 @@ class GateWait:
         """Wall seconds it stood there (so far, while it still does: 0)."""
         return 0.0 if self.until is None else self.until - self.since
 
+    def to_dict(self, labels: dict[int, str]) -> dict:
+        """As the log's ``gate_wait`` event and the summary's ``gate_waits`` hold it: the boundary
+        (plan s), the wait (wall s), and each vehicle it waited for (by ``labels[sysid]``) at its worst (m)."""
+        return {"gate_s": round(self.gate, 3), "waited_s": round(self.waited_s, 2),
+                "for": {labels[k]: round(e, 2) for k, e in sorted(self.worst.items())}}
+
 
 @dataclass(frozen=True)
 class Tick:

@@ -121,7 +121,7 @@ class OperatorSession:
     def left_armed(self) -> dict[int, str]:
         """sysid -> why, for every vehicle the flight ended with armed (its pilot's ones too)."""
         ex = self.executor
-        return dict(self.ended_armed) if ex is None else ex.armed_at_end
+        return dict(self.ended_armed) if ex is None else ex.endings.armed_at_end
 
     async def connect(self) -> MissionExecutor:
         if self.executor is not None:
@@ -214,7 +214,7 @@ class OperatorSession:
     async def _close(self) -> None:
         ex = self.executor
         if ex is not None:
-            self.ended_armed = ex.armed_at_end
+            self.ended_armed = ex.endings.armed_at_end
             for s, st in ex.link.states.items():  # quitting in the air leaves them armed too: the TUI exits 7
                 if st.armed and s not in self.ended_armed:
                     self.ended_armed[s] = f"{st.label}: armed in {st.mode} when the operator quit (its own failsafe takes it)"

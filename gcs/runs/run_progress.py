@@ -59,8 +59,8 @@ class ProgressPrinter:
         if ex.corrections is not None:
             age = ex.corrections.stats.age()
             rtk = f", RTK {age:.1f} s old" if math.isfinite(age) else ", RTK none yet"
-        return (f"clock {ex.clock:5.1f}/{ex.t_end:.0f} s{' (held)' if ex.factor < 0.05 else ''}, "
-                f"min separation {sep:.2f} m, tracking {ex.tracking_error:.2f} m{rtk}{self.links()}")
+        return (f"clock {ex.clock:5.1f}/{ex.t_end:.0f} s{' (held)' if ex.mclock.factor < 0.05 else ''}, "
+                f"min separation {sep:.2f} m, tracking {ex.stream.tracking_error:.2f} m{rtk}{self.links()}")
 
     def links(self) -> str:
         """The worst link: its round trip and the packets it lost (empty without an adapter)."""

@@ -128,7 +128,7 @@ def build_view(name: str, mp: MissionPlan | None, link=None, executor=None, *, c
     now = time.monotonic()
     feed = getattr(executor, "corrections", None)
     if link is not None:
-        errs = executor.tracking_errors if executor is not None else {}
+        errs = executor.stream.tracking_errors if executor is not None else {}
         rtk_age = feed.stats.age(now) if feed is not None else math.nan
         health = link.link_health()
         configured = {v.sysid: v for v in link.config.vehicles}
@@ -152,13 +152,13 @@ def build_view(name: str, mp: MissionPlan | None, link=None, executor=None, *, c
     if executor is not None:
         vm.phase, vm.mission_phase = executor.phase, executor.mission_phase
         vm.clock, vm.mission_elapsed = executor.clock, executor.mission_time
-        vm.paused, vm.rate_factor = executor.paused, executor.factor
+        vm.paused, vm.rate_factor = executor.paused, executor.mclock.factor
         vm.transitions = [TransitionRecord(r.shape, r.gap, dict(r.planned), dict(r.actual)) for r in executor.transitions]
         vm.pictures = picture_lines(executor.camera)
         if executor.preflight_report is not None:
             vm.preflight = [CheckRow(i.vehicle, i.name, i.ok, i.reason) for i in executor.preflight_report.items]
         vm.abort_reason, vm.outcome = executor.abort_reason, executor.outcome
-        for s, why in executor.armed_at_end.items():
+        for s, why in executor.endings.armed_at_end.items():
             st = link.states.get(s) if link is not None else None
             now_ = "; now DISARMED" if st is not None and st.armed is False else ""
             vm.left_armed.append(f"{st.label if st is not None else s}: {why}{now_}")

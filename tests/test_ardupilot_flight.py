@@ -271,7 +271,7 @@ async def test_real_arducopter_takes_the_key_and_then_refuses_unsigned_commands(
             assert [health[v["name"]]["signing"] for v in d["vehicles"]] == ["signed both ways", "signed both ways",
                                                                               None], health
             mav = M.MAVLink(None, srcSystem=cfg.gcs_sysid, srcComponent=190)
-            for leg in ex.link._relay.legs:
+            for leg in ex.link.relay.legs:
                 arm = mav.command_long_encode(leg.wire_sysid, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 21196,
                                               0, 0, 0, 0, 0).pack(mav)
                 for _ in range(3):

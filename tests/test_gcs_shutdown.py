@@ -17,7 +17,8 @@ import pytest
 
 from gcs.link.call_pool import CallPool
 from gcs.link.fleet_file import parse_fleet
-from gcs.link.fleet_link import FleetLink, reap_left_alive
+from gcs.link.fleet_link import FleetLink
+from gcs.link.mavsdk_runtime import reap_left_alive
 from planning.frames import LocalFrame
 
 from .gcs_helpers import SIM_FAST

@@ -253,7 +253,7 @@ def test_separation_keeps_the_reported_uncertainty_and_positioning_holds_then_ab
 
 
 def test_mavsdk_lines_name_the_vehicle_they_concern():
-    from gcs.link.fleet_link import _url_port, mavsdk_line_vehicle, mavsdk_log_vehicle
+    from gcs.link.mavsdk_runtime import mavsdk_line_vehicle, mavsdk_log_vehicle, url_port as _url_port
 
     assert _url_port("udpin://127.0.0.1:43238") == 43238 and _url_port("serial:///dev/ttyUSB0:57600") == 57600
     mavsdk_log_vehicle(43238, 2, "sim-2 (sysid 2)")
@@ -403,3 +403,44 @@ def test_telemetry_decoders_read_what_crosses_the_wire():
     assert d.gimbal_pitch_deg(att, body_pitch_deg=5.0) == pytest.approx(-25.0, abs=1e-4)
     assert d.gimbal_pitch_deg(att, body_pitch_deg=math.nan) == pytest.approx(-30.0, abs=1e-4)
     assert d.ekf_position_variance({"pos_horiz_variance": 0.25}) == 0.25
+
+
+def test_telemetry_streams_put_each_sample_into_the_state():
+    """The link's per-stream functions (gcs.link.telemetry_streams) on real frames: a position in
+    the mission's ENU frame stamped by the vehicle's clock, MAVLink 1's GPS_RAW_INT, the mode from
+    the autopilot's heartbeat only (not a camera's, not a GCS's), an unknown mode number by name."""
+    from pymavlink.dialects.v10 import ardupilotmega as v1
+    from pymavlink.dialects.v20 import ardupilotmega as v2
+
+    from gcs.link import telemetry_decode as d
+    from gcs.link import telemetry_streams as ts
+    from gcs.link.frames import SetpointFrame
+    from gcs.link.vehicle_state import UNKNOWN_MODE, VehicleState
+    from planning.frames import LocalFrame
+
+    frame = LocalFrame(47.0, 8.0, 500.0)
+    s = VehicleState(1, "solo-a", 0)
+    # 11.1 m north of the frame's origin (1e-4 deg of latitude), 10 m up, 1 m/s east
+    pos = d.global_position(_wire_fields(v1, "GLOBAL_POSITION_INT", 5000, 470001000, 80000000, 510000, 10000,
+                                         0, 100, 0, 0))
+    assert ts.apply_position(s, pos, SetpointFrame(frame, None), now=100.0)
+    assert s.enu == pytest.approx([0.0, 11.12, 10.0], abs=0.02) and s.vel_enu == pytest.approx([1.0, 0.0, 0.0])
+    assert (s.last_heard, s.position_samples) == (100.0, 1) and s.last_position <= 100.0
+    assert not ts.apply_position(s, None, SetpointFrame(frame, None), now=101.0) and s.last_heard == 100.0
+
+    ts.apply_gps(s, d.gps_raw(_wire_fields(v1, "GPS_RAW_INT", 0, 5, 1, 1, 0, 65535, 65535, 0, 0, 14)), now=102.0)
+    assert (s.fix_type, s.gps_fix, s.h_acc, s.h_acc_assumed, s.last_gps) == (5, "RTK_FLOAT", 0.5, True, 102.0)
+
+    guided = _wire_fields(v1, "HEARTBEAT", v1.MAV_TYPE_QUADROTOR, v1.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 4, 4)
+    assert s.mode == UNKNOWN_MODE
+    assert not ts.apply_heartbeat(s, 154, guided) and s.mode == UNKNOWN_MODE  # the gimbal's component
+    assert ts.apply_heartbeat(s, 1, guided) and s.mode == "GUIDED"
+    assert not ts.apply_heartbeat(s, 1, guided)  # no change, no wake-up
+    gcs_beat = _wire_fields(v2, "HEARTBEAT", v2.MAV_TYPE_GCS, v2.MAV_AUTOPILOT_INVALID, 0, 0, 4)
+    assert not ts.apply_heartbeat(s, 1, gcs_beat) and s.mode == "GUIDED"
+    assert ts.apply_heartbeat(s, 1, {**guided, "custom_mode": 99}) and s.mode == "MODE_99"
+    assert not ts.apply_heartbeat(s, 1, {"autopilot": 3}) and s.mode == "MODE_99"  # unreadable: ignored
+
+    ts.apply_gimbal_pitch(s, d.mount_pitch_deg(_wire_fields(v1, "MOUNT_STATUS", 1, 1, -9000, 0, 0)), now=103.0)
+    assert (s.gimbal_pitch_deg, s.last_gimbal) == (-90.0, 103.0)
+    assert ts.severity_of("WARNING") == "warning" and ts.severity_of("WARNING") in ts.WARNING_OR_WORSE

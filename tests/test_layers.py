@@ -5,7 +5,8 @@ TYPE_CHECKING:`` (annotations only, never run).
 * ``planning`` imports nothing of ``gcs``, ``sitl`` or ``wire``, nor asyncio, MAVSDK, Textual or
   aiofiles; and its modules import each other without a cycle.
 * ``sitl`` imports nothing of ``gcs``; ``wire`` nothing of ``gcs``, ``sitl`` or ``planning``.
-* Only ``gcs/link/fleet_link.py`` imports ``mavsdk`` (the link).
+* Only the link room imports ``mavsdk``, and there only the fleet (``fleet_link``), one vehicle
+  (``vehicle_link``) and MAVSDK's process-wide side (``mavsdk_runtime``).
 * Inside ``gcs``, the rooms: only the sim room (``gcs/sim``) imports ``sitl``; only the TUI
   imports Textual; the link room imports none of the rooms that fly, run, record or show a
   flight; the flight room none of those that run or show one (runs, rehearsal, sim, cli, tui).
@@ -110,10 +111,10 @@ def test_every_module_of_the_gcs_lives_in_a_room():
     assert loose == ["gcs.exit_codes", "gcs.tasks"]
 
 
-def test_only_the_fleet_link_imports_mavsdk():
+def test_only_the_link_imports_mavsdk():
     users = sorted(name for pkg in PACKAGES for name, path in _modules(pkg).items()
                    if any(i == "mavsdk" or i.startswith("mavsdk.") for i in imports_of(path)))
-    assert users == ["gcs.link.fleet_link"]
+    assert users == ["gcs.link.fleet_link", "gcs.link.mavsdk_runtime", "gcs.link.vehicle_link"]
 
 
 def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:

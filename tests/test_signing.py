@@ -128,7 +128,7 @@ async def test_a_strangers_unsigned_commands_move_only_the_unsigned_vehicle(plan
             assert report.ok, [str(i) for i in report.failures]
             before = {n: _state(fleet, n) for n in (1, 2, 3)}
             assert [before[n]["signing"] for n in (1, 2, 3)] == ["1", "1", "0"]
-            legs = {leg.name: leg for leg in ex.link._relay.legs}
+            legs = {leg.name: leg for leg in ex.link.relay.legs}
             targets = [f"{legs[f'sim-{n}'].vehicle_addr[0]}:{legs[f'sim-{n}'].vehicle_addr[1]}/{n}" for n in (1, 2, 3)]
             gcs_port = int(cfg.by_slot()[0].url.rsplit(":", 1)[1])
             p = subprocess.run([sys.executable, "-c", STRANGER, str(gcs_port), *targets], capture_output=True,

@@ -345,7 +345,7 @@ def test_ardupilot_facts_live_once_and_are_pymavlinks():
 
     from pymavlink import mavutil
 
-    from gcs.link.fleet_link import COPTER_MODES
+    from wire.ardupilot import COPTER_MODES
     from sitl.modes import MODE_NAMES
     from sitl.params import default_params
     from wire.ardupilot import PARAM_NAMES, param_name

@@ -60,7 +60,7 @@ async def _download(args, fleet) -> int:
 
 def _cmd_logs(args) -> int:
     from ..link.fleet_file import load_fleet
-    from ..link.fleet_link import exit_now_if_left_alive
+    from ..link.mavsdk_runtime import exit_now_if_left_alive
 
     fleet = load_fleet(args.fleet)
     writable_dir(args.out, "--out")

@@ -118,7 +118,7 @@ def _print_report(report: dict, out: Path) -> None:
 
 
 def _cmd_rehearse(args) -> int:
-    from ..link.fleet_link import exit_now_if_left_alive
+    from ..link.mavsdk_runtime import exit_now_if_left_alive
     from ..exit_codes import EXIT_REHEARSAL_FAILED, EXIT_SIGINT
     from ..rehearsal.campaign import max_parallel, plan_runs, rehearse, write_report
 

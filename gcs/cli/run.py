@@ -215,7 +215,7 @@ def _left_at_once(signals_out: dict) -> int:
 
 def _cmd_run(args) -> int:
     from ..rtk.corrections import parse_source
-    from ..link.fleet_link import exit_now_if_left_alive
+    from ..link.mavsdk_runtime import exit_now_if_left_alive
     from .common import (EXIT_INFEASIBLE, BadInput, check_plan_arguments, check_sim_only, conditions_from,
                          print_refusal, refusals_from, resolve_plan, writable_dir)
 

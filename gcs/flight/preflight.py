@@ -29,7 +29,8 @@ from ..link.autopilot import gimbal_reports_body_frame
 from ..link.autopilot import Autopilot
 from .brake_hover import hover_end, stacking
 from .camera import PITCH_STEP_DEG
-from ..link.fleet_link import FleetLink, VehicleLink, mavsdk_error
+from ..link.fleet_link import FleetLink, VehicleLink
+from ..link.mavsdk_runtime import mavsdk_error
 from ..plan.mission_plan import MissionPlan
 from ..tasks import with_timeout
 

@@ -66,7 +66,7 @@ class FleetVehicle(BaseModel):
     @field_validator("interface")
     @classmethod
     def _interface_exists(cls, name):
-        from .link_adapter import interface_exists
+        from .adapter_leg import interface_exists
 
         if name is not None and not interface_exists(name):
             raise ValueError(f"no network interface {name!r} on this machine")

@@ -52,15 +52,16 @@ import socket
 import struct
 import threading
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 from pymavlink.dialects.v20 import ardupilotmega as _v2
 
 from wire.frames import Frame, split, to_v1, to_v2
-from wire.reframe import Framer, new_parser
+from wire.reframe import new_parser
 from wire.signing import ACCEPT_UNSIGNED, accepts, signing_timestamp
+
+from .adapter_leg import Leg, parse_udp
 
 log = logging.getLogger("gcs.link")
 
@@ -84,105 +85,6 @@ def _decode(f: Frame):
         return None
 
 
-@dataclass
-class _Leg:
-    """One adapted vehicle connection."""
-
-    name: str
-    url: str
-    link_sysid: int                      # the vehicle's id toward MAVSDK (fleet-unique)
-    wire_sysid: int                      # its own id on its wire
-    mavlink: str                         # "1", "2" or "auto"
-    vehicle_sock: socket.socket          # towards the vehicle (bound to the fleet file's port for udpin)
-    gcs_sock: socket.socket              # towards MAVSDK on the loopback
-    vehicle_addr: tuple | None           # where the vehicle is (udpout: given; udpin: learned)
-    learn: bool                          # udpin: the vehicle is wherever it last sent from
-    out: object | None                   # the open .tlog file, or None
-    path: Path | None
-    mavsdk_addr: tuple | None = None     # MAVSDK's socket, learned from its first datagram
-    parsers: dict = field(default_factory=dict)
-    framer: Framer = field(default_factory=Framer)
-    heard_version: int | None = None     # the MAVLink version of the vehicle's frames
-    packets: int = 0                     # both ways, as logged
-    packets_in: int = 0
-    packets_out: int = 0
-    bad: int = 0
-    lost_in: int = 0                     # sequence gaps in the vehicle's frames
-    last_seq: dict = field(default_factory=dict)  # (system, component) -> last sequence number
-    dropped: dict = field(default_factory=dict)   # message name -> count (could not go to the vehicle)
-    foreign: dict = field(default_factory=dict)   # system id -> frames from another system on this link
-    key: bytes | None = None                     # its signing key (never logged)
-    gcs_sysid: int = 255
-    sign_out: object | None = None               # pymavlink MAVLinkSigning of what goes to the vehicle
-    vehicle_signs: bool = False                  # its frames came signed with the key: the link is strict
-    unsigned: int = 0                            # packets dropped: unsigned or wrongly signed
-    unsigned_from: set = field(default_factory=set)  # source addresses already named in the events
-    timesync_sent: dict = field(default_factory=dict)  # ts1 (ns) -> monotonic s it was sent
-    rtts: list = field(default_factory=list)     # s, the latest RTT_KEEP round trips
-    radio: dict | None = None                    # the last RADIO_STATUS heard on the link
-    addr_heard: float = -1e9                     # monotonic s the vehicle's own frames last came from vehicle_addr
-    impostors: dict = field(default_factory=dict)  # "host:port" -> frames claiming the vehicle's id from elsewhere
-
-    @property
-    def speaks_v1(self) -> bool:
-        """Whether only MAVLink 1 may go to this vehicle (said, or heard under ``auto``; before
-        anything is heard under ``auto``, MAVLink 1, which every MAVLink vehicle reads)."""
-        return self.mavlink == "1" or (self.mavlink == "auto" and self.heard_version != 2)
-
-    @property
-    def passthrough(self) -> bool:
-        """Whether frames cross unchanged (nothing to re-address or re-frame)."""
-        return self.link_sysid == self.wire_sysid and not self.speaks_v1 and not self.signs
-
-    def signing(self):
-        """The signing state for the next frames to the vehicle, its timestamp brought up to now
-        (a vehicle refuses a new stream more than a minute behind its own clock; ArduPilot's runs
-        a minute ahead of the key's initial timestamp), or None when nothing is signed."""
-        if not self.signs:
-            return None
-        self.sign_out.timestamp = max(self.sign_out.timestamp, signing_timestamp())
-        return self.sign_out
-
-    @property
-    def signs(self) -> bool:
-        """Whether what goes to the vehicle is signed (a key, and a MAVLink 2 link)."""
-        return self.key is not None and not self.speaks_v1
-
-    def signing_state(self) -> str | None:
-        if self.key is None:
-            return None
-        if self.speaks_v1:
-            return "unsigned: MAVLink 1 cannot sign"
-        return "signed both ways" if self.vehicle_signs else "signing to it; it does not sign yet"
-
-    def health(self) -> dict:
-        rtts = sorted(self.rtts)
-        seen = self.packets_in + self.lost_in
-        return {"packets_in": self.packets_in, "packets_out": self.packets_out, "lost_in": self.lost_in,
-                "lost_in_pct": round(100.0 * self.lost_in / seen, 2) if seen else None,
-                "bad": self.bad, "dropped": dict(self.dropped), "foreign": dict(self.foreign),
-                "mavlink_heard": self.heard_version, "signing": self.signing_state(), "unsigned_dropped": self.unsigned,
-                "rtt_ms": round(self.rtts[-1] * 1000, 1) if self.rtts else None,
-                "rtt_p50_ms": round(rtts[len(rtts) // 2] * 1000, 1) if rtts else None,
-                "rtt_samples": len(rtts), "radio": self.radio, "impostors": dict(self.impostors)}
-
-
-def parse_udp(url: str) -> tuple[str, str, int] | None:
-    """('udpin'|'udpout', host, port) of a UDP MAVSDK URL, None for other kinds."""
-    kind, sep, rest = url.partition("://")
-    if not sep or kind not in ("udpin", "udpout", "udp"):
-        return None
-    host, _, port = rest.rpartition(":")
-    if not port.isdigit():
-        return None
-    return ("udpin" if kind == "udp" else kind), (host or "0.0.0.0"), int(port)
-
-
-def interface_exists(name: str) -> bool:
-    """Whether this machine has a network interface of that name."""
-    return name in {n for _i, n in socket.if_nameindex()}
-
-
 class LinkAdapter:
     """Adapts (and logs) the UDP vehicle connections of one flight; ``start()`` after ``add()``ing
     every vehicle, ``stop()`` at the end (closes the files; never blocks more than a second).
@@ -192,7 +94,7 @@ class LinkAdapter:
     def __init__(self, folder: Path | None, on_event: Callable[[str, dict], None] | None = None):
         self.folder = Path(folder) if folder is not None else None
         self.on_event = on_event
-        self.legs: list[_Leg] = []
+        self.legs: list[Leg] = []
         self._sel = selectors.DefaultSelector()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -230,7 +132,7 @@ class LinkAdapter:
             self.folder.mkdir(parents=True, exist_ok=True)
             path = self.folder / f"vehicle-{sysid}.tlog"
             out = open(path, "wb", buffering=1 << 16)
-        leg = _Leg(name, url, sysid, sysid if wire_sysid is None else wire_sysid, mavlink, vs, gs, vehicle_addr,
+        leg = Leg(name, url, sysid, sysid if wire_sysid is None else wire_sysid, mavlink, vs, gs, vehicle_addr,
                    kind == "udpin", out, path)
         leg.parsers["in"] = new_parser()  # its signing state checks the vehicle's signatures
         if key is not None:
@@ -312,7 +214,7 @@ class LinkAdapter:
                     if leg.out is not None:
                         leg.out.flush()
 
-    def _pump(self, leg: _Leg, direction: str, sock: socket.socket) -> None:
+    def _pump(self, leg: Leg, direction: str, sock: socket.socket) -> None:
         while True:
             try:
                 data, addr = sock.recvfrom(MAX_DATAGRAM)
@@ -325,7 +227,7 @@ class LinkAdapter:
                 self._to_vehicle(leg, data)
 
     # -- the round trip ------------------------------------------------------------------------
-    def _timesync(self, leg: _Leg, now: float) -> None:
+    def _timesync(self, leg: Leg, now: float) -> None:
         """Send the vehicle a TIMESYNC request (tc1 0, ts1 a unique stamp) as the GCS, framed and
         signed as everything to it; its answer (tc1 set, the same ts1) gives the round trip."""
         if leg.vehicle_addr is None or leg.heard_version is None:
@@ -343,7 +245,7 @@ class LinkAdapter:
             leg.packets_out += 1
             self._log(leg, [buf])
 
-    def _own_answer(self, leg: _Leg, f: Frame) -> bool:
+    def _own_answer(self, leg: Leg, f: Frame) -> bool:
         """Whether frame ``f`` answers the adapter's own probe (then it is taken, not passed on)."""
         if f.msgid != TIMESYNC_ID or not leg.timesync_sent:
             return False
@@ -355,7 +257,7 @@ class LinkAdapter:
         return True
 
     # -- vehicle -> MAVSDK ----------------------------------------------------------------------
-    def _from_vehicle(self, leg: _Leg, data: bytes, addr: tuple) -> None:
+    def _from_vehicle(self, leg: Leg, data: bytes, addr: tuple) -> None:
         frames = self._frames_in(leg, data, addr)
         self._log(leg, [f.buf for f in frames])
         for f in frames:
@@ -387,7 +289,7 @@ class LinkAdapter:
         if out:
             leg.gcs_sock.sendto(out, leg.mavsdk_addr)
 
-    def _frames_in(self, leg: _Leg, data: bytes, addr: tuple) -> list[Frame]:
+    def _frames_in(self, leg: Leg, data: bytes, addr: tuple) -> list[Frame]:
         """The good frames of a datagram from the vehicle's side, counted (packets, sequence
         gaps, bad).  On a signed link pymavlink's parser checks the signatures: unsigned or
         wrongly signed frames are dropped once the vehicle signs, counted, and their source named."""
@@ -418,7 +320,7 @@ class LinkAdapter:
             leg.last_seq[comp] = f.seq
         return frames
 
-    def _learn(self, leg: _Leg, addr: tuple, n: int) -> bool:
+    def _learn(self, leg: Leg, addr: tuple, n: int) -> bool:
         """udpin: the vehicle is where its own frames come from.  Once heard at one address, frames
         with its id from another are not its own while that address is alive (a stranger
         spoofing it, or another fleet's vehicle): dropped, counted and named once
@@ -440,7 +342,7 @@ class LinkAdapter:
                         vehicle_at=f"{leg.vehicle_addr[0]}:{leg.vehicle_addr[1]}")
         return False
 
-    def _foreign(self, leg: _Leg, frames: list[Frame], addr: tuple) -> None:
+    def _foreign(self, leg: Leg, frames: list[Frame], addr: tuple) -> None:
         """Frames from another system on a vehicle's link never reach MAVSDK: there they could
         pass for another vehicle of the fleet (stock Solos all answer as 1).  Counted per system
         id; the first of each named in the events (``unknown_system``)."""
@@ -454,7 +356,7 @@ class LinkAdapter:
                             expected=leg.wire_sysid)
 
     # -- MAVSDK -> vehicle ----------------------------------------------------------------------
-    def _to_vehicle(self, leg: _Leg, data: bytes) -> None:
+    def _to_vehicle(self, leg: Leg, data: bytes) -> None:
         if leg.vehicle_addr is None:
             return
         if leg.signs:  # pymavlink signs: it packs from the decoded message
@@ -477,7 +379,7 @@ class LinkAdapter:
             out.append(buf)
         self._send(leg, out)
 
-    def _to_signed_vehicle(self, leg: _Leg, data: bytes) -> None:
+    def _to_signed_vehicle(self, leg: Leg, data: bytes) -> None:
         frames, bad = split(data)
         leg.bad += bad
         target = (leg.link_sysid, leg.wire_sysid)
@@ -491,7 +393,7 @@ class LinkAdapter:
             out.append(buf)
         self._send(leg, out)
 
-    def _not_sent(self, leg: _Leg, f: Frame) -> None:
+    def _not_sent(self, leg: Leg, f: Frame) -> None:
         """A frame from MAVSDK the vehicle's link cannot carry: dropped, counted, named once."""
         m = _decode(f)
         name = m.get_type() if m is not None else f"message id {f.msgid}"
@@ -503,7 +405,7 @@ class LinkAdapter:
             log.info("%s: not sent (MAVLink 1 link): %s", leg.name, reason)
             self._event("link_dropped", vehicle=leg.name, url=leg.url, message=name, reason=reason)
 
-    def _send(self, leg: _Leg, frames: list[bytes]) -> None:
+    def _send(self, leg: Leg, frames: list[bytes]) -> None:
         if frames:
             leg.vehicle_sock.sendto(b"".join(frames), leg.vehicle_addr)
             leg.packets_out += len(frames)
@@ -511,7 +413,7 @@ class LinkAdapter:
 
     # -- the tlog ---------------------------------------------------------------------------------
     @staticmethod
-    def _log(leg: _Leg, frames: list[bytes]) -> None:
+    def _log(leg: Leg, frames: list[bytes]) -> None:
         if leg.out is None or not frames:
             return
         stamp = struct.pack(">Q", int(time.time() * 1e6))

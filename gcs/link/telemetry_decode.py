@@ -14,7 +14,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from pymavlink.dialects.v20.ardupilotmega import MAV_AUTOPILOT_ARDUPILOTMEGA
 from pymavlink.quaternion import Quaternion
+
+from wire.ardupilot import COPTER_MODES
 
 # GPS_RAW_INT fix_type -> the names MAVSDK's FixType uses (the rest of the GCS keys on them)
 FIX_NAMES = {0: "NO_GPS", 1: "NO_FIX", 2: "FIX_2D", 3: "FIX_3D", 4: "FIX_DGPS", 5: "RTK_FLOAT", 6: "RTK_FIXED"}
@@ -108,3 +111,16 @@ def gimbal_pitch_deg(f: Fields, body_pitch_deg: float | None = None) -> float | 
     if body_pitch_deg is not None and math.isfinite(body_pitch_deg):
         pitch += body_pitch_deg
     return pitch
+
+
+def heartbeat_mode(f: Fields) -> str | None:
+    """An ArduPilot autopilot's HEARTBEAT: its ArduCopter mode name from ``custom_mode`` through
+    pymavlink's table (``MODE_<n>`` for a number the table lacks); None for a heartbeat that is
+    not ArduPilot's (a GCS's, a camera's) or has no usable ``custom_mode``."""
+    if f.get("autopilot") != MAV_AUTOPILOT_ARDUPILOTMEGA:
+        return None
+    try:
+        mode = int(f["custom_mode"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return COPTER_MODES.get(mode, f"MODE_{mode}")

@@ -23,7 +23,7 @@ from textual.widgets import Footer, Header, Label, ProgressBar, Static
 from planning.mission import MissionError
 
 from ..flight.executor import FlightError
-from ..link.fleet_link import WARNING_OR_WORSE
+from ..link.telemetry_streams import WARNING_OR_WORSE
 from ..runs.operator_session import OperatorSession
 from .view import ViewModel, build_view
 from .widgets import EventLog, FleetPanel, MapView, SafetyPanel, Timeline

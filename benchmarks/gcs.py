@@ -162,8 +162,10 @@ async def link_load(mp: MissionPlan, n: int, seconds: float, firmware: str = "so
 async def fly_unattended(app):
     """Connect, preflight, take off and start through the TUI's session without questions (what
     the keys would do), the UI's heap frozen as on mount; returns the executor."""
+    from gcs.tui.app import freeze_heap
+
     ex = await app.session.connect()
-    app._freeze_heap()
+    freeze_heap()
     report = await app.session.preflight()
     if not report.ok:
         raise RuntimeError("preflight refused: " + "; ".join(str(i) for i in report.failures))

@@ -86,6 +86,17 @@ class _UILogHandler(logging.Handler):
                                                   "src": record.name, "msg": record.getMessage()})
 
 
+def freeze_heap() -> None:
+    """Collect once, then move everything alive to the permanent generation.
+
+    A full (generation 2) collection of the UI's heap takes 100+ ms and stops every thread,
+    the flight's included; afterwards full collections only walk objects made since."""
+    gc.collect()
+    gc.freeze()
+    g0, g1, _ = gc.get_threshold()
+    gc.set_threshold(g0, g1, 200)  # and full collections 20x rarer than by default
+
+
 class FormationApp(App):
     TITLE = "formation-gcs"
     CSS = """
@@ -185,7 +196,7 @@ class FormationApp(App):
         elif self.frozen_view is None and self.session.mp is None:
             self.action_plan()
         self.redraw()
-        self._freeze_heap()
+        freeze_heap()
         if self.frozen_view is None:
             self.set_interval(1.0 / self.refresh_hz, self.redraw)
 
@@ -204,17 +215,6 @@ class FormationApp(App):
         return build_view(s.mission.name if s.mission else "-", s.mp, ex.link if ex else None, ex,
                           connection=s.connection, planning=s.planning, plan_progress=s.plan_progress,
                           rehearsed=s.rehearsed)
-
-    @staticmethod
-    def _freeze_heap() -> None:
-        """Collect once, then move everything alive to the permanent generation.
-
-        A full (generation 2) collection of the UI's heap takes 100+ ms and stops every thread,
-        the flight's included; afterwards full collections only walk objects made since."""
-        gc.collect()
-        gc.freeze()
-        g0, g1, _ = gc.get_threshold()
-        gc.set_threshold(g0, g1, 200)  # and full collections 20x rarer than by default
 
     def redraw(self) -> None:
         if not self._panels:
@@ -302,7 +302,7 @@ class FormationApp(App):
     async def action_connect(self) -> None:
         self.note("connecting...")
         ex = await self._step("connect", self.session.connect())
-        self._freeze_heap()  # the fleet link, MAVSDK and the plan live for the whole flight
+        freeze_heap()  # the fleet link, MAVSDK and the plan live for the whole flight
         if ex is not None:
             missing = [s.label for s in ex.link.states.values() if not s.discovered]
             self.note("connected" + (f"; not heard: {', '.join(missing)}" if missing else ""))

@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw  # noqa: E402
 
-from tests.sim_helpers import connect, make_fleet, wait_for  # noqa: E402
+from tests.sim_helpers import connect, make_fleet  # noqa: E402
 
 TICK = os.sysconf("SC_CLK_TCK")
 

@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -94,7 +95,7 @@ def test_cli_plan_exits_3_when_the_trajectories_break_a_rule(tmp_path, mission_p
     assert rep["feasible"] is False and rep["violations"]
 
 
-def _variant(tmp_path, mission_path, name: str, change) -> "Path":
+def _variant(tmp_path, mission_path, name: str, change) -> Path:
     import shutil
 
     import yaml

@@ -18,7 +18,6 @@ from pathlib import Path
 
 import numpy as np
 
-from planning.geometry import surface_distance
 from planning.mission import Mission
 
 AIRBORNE_M = 0.3

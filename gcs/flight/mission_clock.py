@@ -1,6 +1,6 @@
 """The mission clock: the plan time the formation is flown at, synchronous and free of I/O.
 
-The setpoint stream (:mod:`gcs.flight.executor`) calls :meth:`MissionClock.tick` once a tick with the
+The executor's stream loop (:mod:`gcs.flight.executor`) calls :meth:`MissionClock.tick` once a tick with the
 wall time (monotonic s) and each vehicle's tracking error (m), and sends the setpoints of the plan
 time it returns; a test steps it with numbers of its own, no asyncio, no vehicles.
 

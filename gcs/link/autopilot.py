@@ -2,7 +2,7 @@
 
 One place holds the firmware quirks (as skybrush-server's ``Autopilot`` classes): which
 parameter names the firmware uses, how its fence goes up, and which capabilities the flight
-needs.  Plain data, no I/O: :class:`gcs.link.fleet_link.VehicleLink` reads the message, preflight
+needs.  Plain data, no I/O: :func:`gcs.link.telemetry_streams.apply_autopilot` reads the message, preflight
 asks the questions.
 
 * **Parameter names**: ArduCopter 4.7 renamed SYSID_MYGCS / SYSID_THISMAV / SRn_* to

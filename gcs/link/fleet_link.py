@@ -120,7 +120,7 @@ class FleetLink:
         self._pool = CallPool(max_workers=16 + 8 * len(self.states), name="mavsdk")
         loop.set_default_executor(self._pool)
         self._mavsdk = Mavsdk(Configuration.create_manual(self.config.gcs_sysid, 190, True))
-        urls = self.relayed_urls() if self.adapter else {}
+        urls = self._relayed_urls() if self.adapter else {}
         for v in self.config.vehicles:
             url = urls.get(v.sysid, v.url)
             mavsdk_log_vehicle(url_port(url), v.sysid, v.label)

@@ -49,6 +49,7 @@ import numpy as np
 from .fence import staggered_heights
 from .geometry import true_runs
 from .mission import Mission
+from .return_policy import climb_not_before, waits_for_lost
 from .site import SiteGeometry, solid_distance
 from .trajectory import Trajectories
 
@@ -57,7 +58,6 @@ AIRBORNE_M = 0.3      # m: a UAV below this is on the ground (pairs are judged w
 DT = 0.1              # s: time step of the paper flights
 COARSE = 8            # samples: the clearance is measured first at every COARSE-th (:func:`_near_surfaces`)
 MAX_PERMUTE = 5       # slots up to which every height assignment is tried (5! = 120)
-LOST_MARGIN_S = 2.0   # s: the others set off before a lost UAV's own RTL only if they are up this much before it
 RESPONSE_S = 0.1     # s: a vehicle's response before it starts to brake
 LOST_LIFT_EXTRA_M = 0.3  # m: the others part from a lost UAV by the pair bar plus this, vertically
 
@@ -402,21 +402,20 @@ def _commanded(traj, t_a, rp, heights, homes, uavs, lead=None, hold_until=None, 
     staying = set()
     for n, tr in tracks.items():
         start = held
-        if lost is not None:
-            p_lost, _, climbed = lost
-            if np.linalg.norm(tr.here[:2] - p_lost[:2]) < clear_m and tr.here[2] < p_lost[2]:
-                if not np.isfinite(climbed):
-                    staying.add(n)  # under a hovering lost UAV: never climb into it
-                    continue
-                start = max(start, climbed + clear_m / rp.speed)  # never climb into a lost UAV above
+        if lost is not None:  # never climb into a lost UAV above: after it has climbed and gone, or never
+            after = climb_not_before(tr.here, lost[0], lost[2], clear_m, rp.speed)
+            if after == math.inf:
+                staying.add(n)  # under a hovering lost UAV: it stays where it holds, for the pilot
+                continue
+            start = max(start, after)
         tr.wait_until(start)
         x, y, z = tr.here
         if z < heights[n]:
             tr.move((x, y, heights[n]), rp.climb)
     going = {n: tr for n, tr in tracks.items() if n not in staying}
     start_home = max((t.end for t in going.values()), default=0.0)  # nobody sets off before everyone is up
-    if lost is not None and np.isfinite(lost[2]) and start_home > lost[1] - LOST_MARGIN_S:
-        start_home = max(start_home, lost[2])
+    if lost is not None and waits_for_lost(start_home, lost[1], lost[2]):
+        start_home = lost[2]
     for n, tr in going.items():
         tr.wait_until(start_home)
         tr.rtl(heights[n], homes[n], rp, climbed=True)

@@ -21,7 +21,8 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 from planning.mission import Constraints, Execution
-from planning.return_proof import LOST_MARGIN_S, ReturnProof, climb_clearance
+from planning.return_policy import climb_not_before, waits_for_lost
+from planning.return_proof import ReturnProof, climb_clearance
 
 from ..link.vehicle_state import GUIDED, RETURN_MODES, CommandResult
 from ..tasks import TaskScope
@@ -180,19 +181,19 @@ class ReturnFlight:
             start = heard + proof.fs_gcs_timeouts[slot]
             p_lost = holds.holds.get(s, np.zeros(3))
             if self.overhead.brakes(s):  # it will brake and hover where it stopped (FS_GCS_ENABLE 7)
-                for c in list(climbers):  # never climb into it; nobody waits for it
-                    p = holds.holds.get(c)
-                    if p is not None and np.linalg.norm(p[:2] - p_lost[:2]) < clear and p[2] < p_lost[2]:
-                        del climbers[c]
-                        self.staying.add(c)
-                        self.left_alone[c] = f"GUIDED, holding under {states[s].label} (lost, hovering)"
-                continue
-            climbed = start + max(0.0, proof.heights[slot] - p_lost[2]) / proof.params.climb
-            lost[s] = (start, climbed)
-            for c in climbers:  # never climb into a lost vehicle above: wait until it has climbed and gone
+                climbed = math.inf  # nobody waits for it
+            else:
+                climbed = start + max(0.0, proof.heights[slot] - p_lost[2]) / proof.params.climb
+                lost[s] = (start, climbed)
+            for c in list(climbers):  # never climb into a lost vehicle above (planning.return_policy)
                 p = holds.holds.get(c)
-                if p is not None and np.linalg.norm(p[:2] - p_lost[:2]) < clear and p[2] < p_lost[2]:
-                    climb_after[c] = max(climb_after[c], climbed + clear / proof.params.speed)
+                after = -math.inf if p is None else climb_not_before(p, p_lost, climbed, clear, proof.params.speed)
+                if after == math.inf:  # under one that hovers: it stays, for the pilot
+                    del climbers[c]
+                    self.staying.add(c)
+                    self.left_alone[c] = f"GUIDED, holding under {states[s].label} (lost, hovering)"
+                else:
+                    climb_after[c] = max(climb_after[c], after)
         self.log.event("return_climb", heights={str(s): h for s, h in heights.items()},
                        climbing=sorted(climbers), lost={str(s): [round(a - now, 1), round(b - now, 1)]
                                                         for s, (a, b) in lost.items()})
@@ -209,8 +210,7 @@ class ReturnFlight:
             up = [s for s, c in climbers.items() if states[s].rel_alt >= c[2] - 0.5
                   or states[s].mode != GUIDED or self.runaway(s, c)]
             if len(up) == len(climbers):
-                waiting = [s for s, (start, climbed) in lost.items()
-                           if not t < start - LOST_MARGIN_S and t < climbed
+                waiting = [s for s, (start, climbed) in lost.items() if waits_for_lost(t, start, climbed)
                            and not states[s].rel_alt >= proof.heights[self.slot_of[s]] - 0.5]
                 if not waiting:
                     break

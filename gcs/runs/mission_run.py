@@ -9,16 +9,14 @@ the sim room (:mod:`gcs.sim.fleet`).
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import AsyncIterator
 
 from ..rtk.corrections import CorrectionsError, CorrectionsFeed, parse_source
 from ..flight.executor import MissionExecutor
 from ..exit_codes import EXIT_ABORTED, EXIT_LEFT_ARMED, EXIT_OK, EXIT_PREFLIGHT
-from ..link.fleet_file import FleetConfig, parse_fleet
+from ..link.fleet_file import FleetConfig
 from ..link.fleet_link import DRAIN_S, FleetLink
 from ..records.mission_log import MissionLog
 from ..plan.mission_plan import MissionPlan

@@ -32,7 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gcs.plan.mission_plan import plan_mission  # noqa: E402
-from planning.mission import load_mission  # noqa: E402
+from planning.mission_files import load_mission  # noqa: E402
 from tests.return_flights import ctrl_c, killed  # noqa: E402
 
 EDGE_S = 0.5  # s: a kill this close to a brake window's edge may end either way

@@ -90,7 +90,7 @@ async def fly(speed: float, guid_timeout: float) -> dict:
 
 
 def main() -> int:
-    from planning.mission import load_mission
+    from planning.mission_files import load_mission
     from planning.return_proof import ReturnParams, stop_distance
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)

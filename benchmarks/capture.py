@@ -21,7 +21,7 @@ from pathlib import Path  # noqa: E402
 
 from planning.capture import capture_plan  # noqa: E402
 from planning.constraints import check_trajectories  # noqa: E402
-from planning.mission import load_mission  # noqa: E402
+from planning.mission_files import load_mission  # noqa: E402
 from planning.planner import plan_path  # noqa: E402
 from planning.return_proof import choose_return  # noqa: E402
 from planning.trajectory import build_trajectories  # noqa: E402

@@ -40,7 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from gcs.plan.mission_plan import MissionPlan, plan_mission  # noqa: E402
 from gcs.runs.mission_run import FlightSession, fly
 from gcs.sim.fleet import schedule_faults, simulated_fleet  # noqa: E402
-from planning.mission import load_mission  # noqa: E402
+from planning.mission_files import load_mission  # noqa: E402
 from sitl.faults import parse_fault  # noqa: E402
 
 FAST = ["LAND_SPEED=200", "WPNAV_SPEED_UP=300", "WPNAV_SPEED_DN=300"]

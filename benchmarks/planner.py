@@ -29,7 +29,7 @@ import numpy as np  # noqa: E402
 from scipy.optimize import differential_evolution  # noqa: E402
 
 from planning.constraints import check_trajectories  # noqa: E402
-from planning.mission import load_mission  # noqa: E402
+from planning.mission_files import load_mission  # noqa: E402
 from planning.planner import build_problem, plan_path  # noqa: E402
 from planning.spso import SphericalEncoding, spso  # noqa: E402
 from planning.trajectory import build_trajectories  # noqa: E402

@@ -29,7 +29,7 @@ import numpy as np  # noqa: E402
 from gcs.plan.mission_plan import plan_mission  # noqa: E402
 from gcs.flight.safety import Setpoint, predict_positions, prediction_taus  # noqa: E402
 from gcs.link.vehicle_state import VehicleState  # noqa: E402
-from planning.mission import load_mission  # noqa: E402
+from planning.mission_files import load_mission  # noqa: E402
 
 COLUMNS = ("t", "mission_t", "east", "north", "up", "v_east", "v_north", "v_up", "sp_east", "sp_north", "sp_up")
 

@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from gcs.plan.mission_plan import plan_mission  # noqa: E402
-from planning.mission import load_mission  # noqa: E402
+from planning.mission_files import load_mission  # noqa: E402
 from planning.return_proof import ReturnParams, choose_return, prove_return  # noqa: E402
 
 MISSIONS = ("bridge-alignment", "bridge-rotation", "bridge-shrink", "bridge-two-gaps", "bridge-three-gaps")

@@ -23,7 +23,7 @@ import itertools  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from planning.mission import load_mission  # noqa: E402
+from planning.mission_files import load_mission  # noqa: E402
 from planning.planner import build_problem  # noqa: E402
 from planning.pso import theta_pso  # noqa: E402
 from planner import MISSIONS  # noqa: E402  (benchmarks/planner.py: the same missions)

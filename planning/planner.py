@@ -20,7 +20,8 @@ from shapely.geometry import LineString
 from .costs import CostModel, CylinderClearance, Segments, SiteScreen, StructureClearance, TurnLimits, total_cost
 from .formation import ShapeError, design_shape
 from .iwp import GapGeometry, find_iwps, gap_geometry
-from .mission import Mission, MissionError, MissionProblem
+from .mission import Mission
+from .problems import MissionError, MissionProblem
 from .path import PathLayout, build_layout
 from .pso import PSOResult, PSOState, cartesian_pso, theta_pso
 from .scratch import Scratch

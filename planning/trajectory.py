@@ -25,7 +25,8 @@ import numpy as np
 from .formation import Shape
 from .frames import LocalFrame
 from .geometry import formation_to_enu, heading_frame, smoothstep5
-from .mission import Mission, MissionError, MissionProblem
+from .mission import Mission
+from .problems import MissionError, MissionProblem
 from .planner import CentroidPlan
 from .time_law import time_law
 

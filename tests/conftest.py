@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planning.mission import load_mission
+from planning.mission_files import load_mission
 
 ROOT = Path(__file__).resolve().parents[1]
 MISSIONS = ROOT / "missions"

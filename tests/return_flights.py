@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planning.mission import load_mission
+from planning.mission_files import load_mission
 
 from .gcs_helpers import SIM_FAST
 from .sitl_cli import sitl_cli

@@ -116,7 +116,7 @@ def test_every_shipped_mission_completes_and_ends_disarmed_on_real_sitl_in_wind(
         with open(log / f"telemetry-{sysid}.csv") as fh:
             last = [r for r in csv.DictReader(fh) if r["armed"] in ("True", "False")][-1]
         assert last["armed"] == "False" and last["landed"] == "ON_GROUND", (sysid, last)
-    from planning.mission import load_mission
+    from planning.mission_files import load_mission
 
     assert summary["min_separation_m"] >= 2 * load_mission(mission).constraints.r_q
 

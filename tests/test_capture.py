@@ -15,7 +15,7 @@ import yaml
 from gcs.cli import main
 from planning.capture import band_cells, capture_plan, sees
 from planning.inspection import Camera, InspectTarget, Overlap
-from planning.mission import load_mission
+from planning.mission_files import load_mission
 from planning.site import SiteGeometry, cylinder
 
 from .conftest import MISSIONS, SHIPPED

@@ -11,7 +11,7 @@ import shapely
 from shapely.geometry import Polygon
 
 from planning.costs import CostModel, CylinderClearance, Segments, SiteScreen, StructureClearance, TurnLimits
-from planning.mission import load_mission
+from planning.mission_files import load_mission
 from planning.planner import build_problem
 from planning.site import Solid
 

@@ -173,7 +173,7 @@ def test_the_swarms_segments_come_straight_from_the_decision_vectors(name):
     from pathlib import Path
 
     from planning.costs import Segments
-    from planning.mission import load_mission
+    from planning.mission_files import load_mission
     from planning.planner import build_problem
 
     pr = build_problem(load_mission(Path(__file__).resolve().parents[1] / "missions" / f"{name}.yaml"))
@@ -191,7 +191,7 @@ def test_the_swarms_segments_come_straight_from_the_decision_vectors(name):
 def _shipped(name):
     from pathlib import Path
 
-    from planning.mission import load_mission
+    from planning.mission_files import load_mission
     from planning.planner import build_problem
 
     return build_problem(load_mission(Path(__file__).resolve().parents[1] / "missions" / f"{name}.yaml"))

@@ -17,7 +17,8 @@ from pymavlink import DFReader
 
 from gcs.plan.mission_plan import plan_mission
 from planning.fence import default_alt_max, fence_for, inside_distance
-from planning.mission import MissionError, load_mission
+from planning.mission_files import load_mission
+from planning.problems import MissionError
 
 from .gcs_helpers import SIM_FAST, mission_copy
 from .test_flight_report import check_report

@@ -61,7 +61,7 @@ def test_run_cli_shrink_mission_with_rtl(tmp_path, mission_path):
     for sysid in (1, 2, 3):
         rows = (log / f"telemetry-{sysid}.csv").read_text().splitlines()
         assert rows[0].startswith("t,mission_t,east,north,up") and len(rows) > 300
-    from planning.mission import load_mission
+    from planning.mission_files import load_mission
     m = load_mission(mission_path("bridge-shrink"))
     truth = [load_truth(tmp_path / "truth" / f"truth-{n}.csv", m.frame) for n in (1, 2, 3)]
     _, pos = common_grid(truth)

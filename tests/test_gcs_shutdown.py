@@ -179,7 +179,7 @@ def test_link_drop_then_ctrl_c_twice_leaves_at_once_and_vehicles_land_on_their_o
     assert "Traceback" not in out
     assert "fly on and land on their own GCS failsafe" in out, out
     # the simulated vehicles outlived the GCS and came down on their own failsafe (ground truth)
-    from planning.mission import load_mission
+    from planning.mission_files import load_mission
     m = load_mission(os.path.join(ROOT, "missions", "bridge-alignment.yaml"))
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:

@@ -14,7 +14,7 @@ from gcs.link.frames import LATLON_TO_M, GridMap, SetpointFrame, VehicleFrame, g
 from gcs.flight.guard_stop import brake_end, guard_stop
 from gcs.flight.safety import ALL_RULES, SafetyLimits, Setpoint, evaluate
 from planning.frames import LocalFrame
-from planning.mission import MissionError
+from planning.problems import MissionError
 from sitl.vehicle import LATLON_TO_M as SIM_LATLON_TO_M
 from wire.ardupilot import COPTER_MODES
 
@@ -202,7 +202,7 @@ def test_fleet_file_errors_name_the_field():
 
 
 def test_mission_execution_rules(planned):
-    from planning.mission import parse_mission
+    from planning.mission_checks import parse_mission
     import yaml
     from pathlib import Path
     root = Path(__file__).resolve().parents[1] / "missions"

@@ -149,7 +149,8 @@ def test_planning_for_standalone_gps_refuses_clearly(mission_path):
     """expected_h_acc 1.2 m (a Solo's u-blox): the formation would need 7 m spacing, which the
     one-UAV gap cannot give: a clear refusal, never a plan its positions cannot hold."""
     from gcs.plan.mission_plan import plan_mission
-    from planning.mission import MissionError, load_mission
+    from planning.mission_files import load_mission
+    from planning.problems import MissionError
 
     m = load_mission(mission_path("bridge-rotation"))
     x = m.execution.model_copy(update={"positioning": m.execution.positioning.model_copy(

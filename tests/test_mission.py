@@ -7,7 +7,9 @@ import yaml
 
 from gcs.cli import main
 from planning.frames import LocalFrame
-from planning.mission import MissionError, load_mission, parse_mission
+from planning.mission_checks import parse_mission
+from planning.mission_files import load_mission
+from planning.problems import MissionError
 
 from .conftest import MISSIONS, SHIPPED
 

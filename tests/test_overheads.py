@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from planning.mission import load_mission
+from planning.mission_files import load_mission
 
 from .gcs_helpers import SIM_FAST
 from .truth import common_grid, load_truth, min_separation, obstacle_intrusions

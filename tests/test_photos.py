@@ -15,7 +15,7 @@ import pytest
 
 from gcs.sim.fleet_launch import scene_of
 from gcs.records.photo_match import match_times
-from planning.mission import load_mission
+from planning.mission_files import load_mission
 from sitl.render import GROUND, SKY, render, render_seen, sky_fraction
 
 ROOT = Path(__file__).resolve().parents[1]

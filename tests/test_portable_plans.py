@@ -31,7 +31,7 @@ PLAN_AND_DUMP = r"""
 import sys
 import numpy as np
 from threadpoolctl import threadpool_info
-from planning.mission import load_mission
+from planning.mission_files import load_mission
 from planning.planner import build_problem, plan_path
 from planning.trajectory import build_trajectories
 from planning.capture import capture_plan

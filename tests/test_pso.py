@@ -158,7 +158,7 @@ def test_cost_with_wrong_shape_is_an_error():
 def test_spso_baseline_decodes_onto_the_layout_and_is_reproducible():
     from pathlib import Path
 
-    from planning.mission import load_mission
+    from planning.mission_files import load_mission
     from planning.planner import build_problem
     from planning.spso import SphericalEncoding, spso
 

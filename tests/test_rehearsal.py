@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planning.mission import load_mission
+from planning.mission_files import load_mission
 from sitl.wind import DEFAULT_TURB_FRACTION, SCALE_LENGTH_M
 
 from .gcs_helpers import SIM_FAST, mission_copy

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from planning.frames import LocalFrame
-from planning.mission import Obstacle, load_mission
+from planning.mission import Obstacle
+from planning.mission_files import load_mission
 from planning.return_proof import (ReturnParams, brake_point, choose_return, climb_clearance, failsafe_delays,
                                    hover_end_check,
                                    hold_time, lost_hold, polyline_distance, prove_return, segment_clearance,

@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from planning.mission import load_mission
+from planning.mission_files import load_mission
 
 from .return_flights import ROOT, ctrl_c, killed
 

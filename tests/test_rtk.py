@@ -355,7 +355,7 @@ def test_corrections_that_stop_before_take_off_are_refused_by_age(tmp_path, miss
     import socket
     import threading
 
-    from planning.mission import load_mission
+    from planning.mission_files import load_mission
     from sitl.rtk_base import RtcmSource
 
     m = load_mission(mission_path("bridge-alignment"))

@@ -273,7 +273,7 @@ def test_ardupilot_sitl_launch(tmp_path, mission_path):
     if binary is None:
         pytest.skip("no ArduPilot SITL: put arducopter on PATH or set ARDUPILOT_SITL to run this test")
     from gcs.sim.fleet_launch import build_specs, start_slot_homes
-    from planning.mission import load_mission
+    from planning.mission_files import load_mission
     from sitl.fleet import ArduPilotFleet
     specs = build_specs(start_slot_homes(load_mission(mission_path("bridge-alignment"))))
     fleet = ArduPilotFleet(specs, binary=binary)

@@ -10,7 +10,9 @@ import yaml
 from planning.constraints import check_trajectories
 from planning.costs import StructureClearance, obstacle_violation
 from planning.geojson import site_from_geojson, site_to_geojson
-from planning.mission import MissionError, load_mission, parse_mission
+from planning.mission_checks import parse_mission
+from planning.mission_files import load_mission
+from planning.problems import MissionError
 from planning.planner import plan_path
 from planning.return_proof import choose_return, prove_return
 from planning.site import polygon_solid

@@ -94,7 +94,7 @@ def _slid_together(k: int):
     spline nearly stops and kinks between them."""
     from pathlib import Path
 
-    from planning.mission import load_mission
+    from planning.mission_files import load_mission
     from planning.planner import build_problem, finish_plan, plan_path
 
     m = load_mission(Path(__file__).resolve().parents[1] / "missions" / "bridge-shrink.yaml")

@@ -8,7 +8,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from planning.mission import MissionError
+from planning.problems import MissionError
 from ..sim.simulator import FaultSpecError
 
 from ..rtk.corrections import CorrectionsError

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from planning.mission import load_mission
+from planning.mission_files import load_mission
 
 from .common import EXIT_INFEASIBLE, EXIT_OK, print_refusal, writable_dir
 

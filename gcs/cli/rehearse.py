@@ -139,7 +139,7 @@ def _cmd_rehearse(args) -> int:
     if args.plan is None and args.faults:
         # bad --faults are bad input now, not after the planning and the return proof (seconds),
         # as run says them; a bundle's vehicles are counted once it is checked, below
-        from planning.mission import load_mission
+        from planning.mission_files import load_mission
 
         _faults(args, load_mission(args.mission).offsets.shape[0])
     mp, bundle = _plan(args, out)

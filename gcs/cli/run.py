@@ -239,7 +239,7 @@ def _cmd_run(args) -> int:
     if args.sim and faults and args.plan is None:
         # a fault for a vehicle the mission has not is bad input now, not after the planning and
         # the return proof (seconds); a bundle's vehicles are counted once it is checked, below
-        from planning.mission import load_mission
+        from planning.mission_files import load_mission
 
         check_fault_vehicles(faults, load_mission(args.mission).offsets.shape[0])
     human = sys.stderr if args.json else sys.stdout  # --json: stdout carries only JSON lines

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from planning.geojson import site_to_geojson
-from planning.mission import load_mission
+from planning.mission_files import load_mission
 
 from .common import EXIT_OK, BadInput
 

@@ -7,7 +7,7 @@ import sys
 import threading
 from pathlib import Path
 
-from planning.mission import load_mission
+from planning.mission_files import load_mission
 from ..sim.simulator import check_base_faults, check_fault_vehicles, parse_fault
 from ..sim.simulator import ArduPilotFleet, SimFleet, find_arducopter
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 
 def _cmd_tui(args) -> int:
-    from planning.mission import load_mission
+    from planning.mission_files import load_mission
 
     from ..link.fleet_file import load_fleet
     from ..tui import make_app

@@ -29,7 +29,8 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator, model_validator
 
-from planning.mission import MissionError, MissionProblem, load_yaml_file
+from planning.mission_files import load_yaml_file
+from planning.problems import MissionError, MissionProblem
 
 KIND = "fleet file"
 

@@ -32,7 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from planning.mission import Mission, load_mission, site_file
+from planning.mission import Mission
+from planning.mission_files import load_mission, site_file
 
 from .mission_plan import MissionPlan, plan_mission
 

@@ -15,7 +15,8 @@ import logging
 from pathlib import Path
 from typing import Callable
 
-from planning.mission import Mission, load_mission
+from planning.mission import Mission
+from planning.mission_files import load_mission
 from ..sim.simulator import Conditions
 
 from ..flight.executor import FlightError, MissionExecutor

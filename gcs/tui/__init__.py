@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from planning.mission import Mission, MissionError, load_mission
+from planning.mission import Mission
+from planning.mission_files import load_mission
+from planning.problems import MissionError
 
 from ..link.fleet_file import FleetConfig
 from ..plan.mission_plan import MissionPlan

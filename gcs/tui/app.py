@@ -20,7 +20,7 @@ from textual.containers import Horizontal, Vertical
 from textual.screen import ModalScreen
 from textual.widgets import Footer, Header, Label, ProgressBar, Static
 
-from planning.mission import MissionError
+from planning.problems import MissionError
 
 from ..flight.executor import FlightError
 from ..link.telemetry_streams import WARNING_OR_WORSE

@@ -354,7 +354,7 @@ class MavlinkProtocol:
         if not own:
             if self.flyaway is not None:
                 return  # the flyaway fault: it follows its wrong setpoint, not the GCS's
-            if kind != "vel" and not self.fence_allows(pos):
+            if kind != "vel" and not self.fence.allows(pos, self.fence_params()):
                 return  # ArduCopter's GUIDED refuses a destination outside the fence
         if kind == "vel":
             self.target_pos = None

@@ -101,10 +101,10 @@ class Telemetry:
                        | S.MAV_SYS_STATUS_SENSOR_YAW_POSITION | S.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
                        | S.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | S.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
                        | S.MAV_SYS_STATUS_AHRS | S.MAV_SYS_STATUS_SENSOR_BATTERY | S.MAV_SYS_STATUS_PREARM_CHECK)
-            if self.fence_enabled():
+            if self.fence_params().enabled:
                 present |= S.MAV_SYS_STATUS_GEOFENCE
             health = present
-            if self.fence_breaches:
+            if self.fence.breaches:
                 health &= ~S.MAV_SYS_STATUS_GEOFENCE
             if not self.ready:
                 health &= ~(S.MAV_SYS_STATUS_SENSOR_GPS | S.MAV_SYS_STATUS_AHRS | S.MAV_SYS_STATUS_PREARM_CHECK)

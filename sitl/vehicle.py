@@ -9,7 +9,8 @@ RTCM corrections; scheduled and on-demand faults.
 
 This module holds the vehicle's state, its faults and its main loop; each concern has a module:
 :mod:`.protocol` (what it does with MAVLink it receives), :mod:`.telemetry` (what it sends),
-:mod:`.flight_control` (modes, position controller, physics), :mod:`.failsafes`, :mod:`.gnss`
+:mod:`.flight_control` (modes, position controller, physics), :mod:`.failsafes`, :mod:`.fence`
+(AC_Fence: a part that decides from position, parameters and time), :mod:`.gnss`
 (the receiver), :mod:`.wind`, :mod:`.battery`, :mod:`.link` (the radio and its faults),
 :mod:`.truth_log`, :mod:`.params`, :mod:`.modes`, :mod:`.geodesy`.
 
@@ -37,7 +38,7 @@ from .battery import Battery  # noqa: E402
 from .camera import CameraGimbal  # noqa: E402
 from .dataflash import LogStore, gps_week_ms  # noqa: E402
 from .failsafes import Failsafes  # noqa: E402
-from .fence import Fence  # noqa: E402
+from .fence import FenceProtocol  # noqa: E402
 from .faults import Fault, FaultSpecError, parse_fault  # noqa: E402
 from .flight_control import FlightControl  # noqa: E402
 from .geodesy import LATLON_TO_M, Home, ne_to_geo  # noqa: E402,F401  (LATLON_TO_M: tests compare frames)
@@ -77,7 +78,7 @@ class _Writer:
         self.link.send(bytes(buf))
 
 
-class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, CameraGimbal, Failsafes, Fence, Signing):
+class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, CameraGimbal, Failsafes, FenceProtocol, Signing):
     """One simulated ArduCopter.  Call :meth:`step` at the physics rate; it does I/O too."""
 
     def __init__(self, *, sysid: int, home: Home, gcs_addr: tuple[str, int], firmware: str = "4x",

@@ -13,7 +13,7 @@ from mavsdk.asyncio.plugins.geofence import GeofenceAsync
 from mavsdk.plugins.geofence import FenceType, GeofenceData, Point, Polygon
 from mavsdk.plugins.offboard import PositionNedYaw
 
-from sitl.fence import distance_outside, inside
+from sitl.fence import GIVE_UP_M, TYPE_ALT_MAX, TYPE_POLYGON, Fence, FenceParams, distance_outside, inside
 from sitl.geodesy import Home, geo_to_ne, ne_to_geo
 
 from .sim_helpers import HOME, connect, make_fleet, read_truth, wait_for
@@ -26,6 +26,33 @@ def test_point_in_polygon_and_distance():
     sq = [(-1.0, -1.0), (-1.0, 1.0), (1.0, 1.0), (1.0, -1.0)]
     assert inside(sq, 0, 0) and not inside(sq, 0, 1.5)
     assert distance_outside(sq, 0, 0) == 0.0 and abs(distance_outside(sq, 0, 3.0) - 2.0) < 1e-9
+
+
+def test_the_fence_decides_from_position_parameters_and_time_alone():
+    """AC_Fence as a part with explicit inputs: a new breach is counted once and stamped, carries
+    FENCE_ACTION's action (LAND farther than GIVE_UP_M out, whatever the action), clears when
+    back inside; GUIDED destinations outside are refused only while the fence is enabled."""
+    f = Fence()
+    f.poly = [(-10.0, -10.0), (-10.0, 10.0), (10.0, 10.0), (10.0, -10.0)]  # north/east m about home
+    rtl = FenceParams(enabled=True, types=TYPE_ALT_MAX | TYPE_POLYGON, alt_max=30.0, action=1)
+    assert f.judge(1.0, [0.0, 0.0, -5.0], rtl).new == ()
+    b = f.judge(2.0, [12.0, 0.0, -5.0], rtl)
+    assert (b.new, b.action, f.breach_count, f.breach_time) == (("Polygon",), "RTL", 1, 2000)
+    assert f.judge(2.04, [13.0, 0.0, -5.0], rtl).new == () and f.breach_count == 1  # still out: not new
+    b = f.judge(3.0, [13.0, 0.0, -31.0], rtl)
+    assert (b.new, b.action, f.breach_count) == (("Max Alt",), "RTL", 2)
+    assert f.judge(4.0, [0.0, 0.0, -5.0], rtl).cleared and f.breaches == 0
+    far = f.judge(5.0, [10.0 + GIVE_UP_M + 1.0, 0.0, -5.0], rtl)
+    assert (far.new, far.action) == (("Polygon",), "LAND")
+    f.judge(6.0, [0.0, 0.0, -5.0], rtl)
+    report = FenceParams(enabled=True, types=TYPE_POLYGON, alt_max=30.0, action=0)
+    assert f.judge(7.0, [12.0, 0.0, -5.0], report).action is None
+    assert f.due(10.0) and not f.due(10.02) and f.due(10.05)  # checked at 25 Hz
+    assert f.allows([0.0, 0.0, -5.0], rtl) and not f.allows([12.0, 0.0, -5.0], rtl)
+    assert not f.allows([0.0, 0.0, -31.0], rtl)
+    assert f.allows([12.0, 0.0, -31.0], FenceParams(enabled=False, types=7, alt_max=30.0, action=1))
+    f.reboot()
+    assert (f.breaches, f.breach_count, len(f.poly)) == (0, 0, 4)  # the polygon outlives a reboot
 
 
 @pytest.mark.slow

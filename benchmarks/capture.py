@@ -24,7 +24,7 @@ from planning.constraints import check_trajectories  # noqa: E402
 from planning.mission_files import load_mission  # noqa: E402
 from planning.planner import plan_path  # noqa: E402
 from planning.return_proof import choose_return  # noqa: E402
-from planning.trajectory import build_trajectories  # noqa: E402
+from planning.trajectory_build import build_trajectories  # noqa: E402
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
 SHIPPED = ["bridge-alignment", "bridge-rotation", "bridge-shrink", "bridge-two-gaps", "bridge-three-gaps", "bridge-deck"]

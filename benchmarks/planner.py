@@ -32,7 +32,7 @@ from planning.constraints import check_trajectories  # noqa: E402
 from planning.mission_files import load_mission  # noqa: E402
 from planning.planner import build_problem, plan_path  # noqa: E402
 from planning.spso import SphericalEncoding, spso  # noqa: E402
-from planning.trajectory import build_trajectories  # noqa: E402
+from planning.trajectory_build import build_trajectories  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 # the shipped missions, and the benchmark's own harder ones (many obstacles, several gaps, turns)

@@ -33,7 +33,7 @@ import numpy as np
 from threadpoolctl import threadpool_info
 from planning.mission_files import load_mission
 from planning.planner import build_problem, plan_path
-from planning.trajectory import build_trajectories
+from planning.trajectory_build import build_trajectories
 from planning.capture import capture_plan
 
 mission = load_mission(sys.argv[1])

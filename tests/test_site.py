@@ -16,7 +16,7 @@ from planning.problems import MissionError
 from planning.planner import plan_path
 from planning.return_proof import choose_return, prove_return
 from planning.site import polygon_solid
-from planning.trajectory import build_trajectories
+from planning.trajectory_build import build_trajectories
 
 from .conftest import MISSIONS
 

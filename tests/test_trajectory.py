@@ -113,7 +113,7 @@ def test_waypoints_slid_together_are_flown_within_the_limits(k):
     """A kink narrower than the time law's grid: the formation heads along the chord and the law
     slows where a UAV would still exceed a limit, so the checker passes the flight."""
     from planning.constraints import check_trajectories
-    from planning.trajectory import build_trajectories
+    from planning.trajectory_build import build_trajectories
 
     m, plan = _slid_together(k)
     tr = build_trajectories(plan)

@@ -15,7 +15,8 @@ from planning.mission import Mission
 from planning.planner import CentroidPlan, plan_path
 from planning.positioning import PositioningNeed, positioning_need
 from planning.return_proof import ReturnProof, choose_return
-from planning.trajectory import Trajectories, build_trajectories
+from planning.trajectory import Trajectories
+from planning.trajectory_build import build_trajectories
 
 
 @dataclass

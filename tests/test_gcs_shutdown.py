@@ -97,7 +97,7 @@ async def test_link_close_waits_for_calls_under_way_then_never_hangs(tmp_path):
             assert await link.wait_telemetry(15) == []
             fleet.control(1, "inject link-drop:1@0+3")
             await asyncio.sleep(0.3)
-            task = asyncio.ensure_future(link.rtl(1))
+            task = asyncio.ensure_future(link.command(1, "return_to_launch", lambda v: v.action.return_to_launch(), 3.0))
             await asyncio.sleep(0.3)
             pool = link._pool
             assert any("return_to_launch" in c.name for c in pool.running())

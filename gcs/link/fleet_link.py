@@ -301,6 +301,11 @@ class FleetLink:
         results = await asyncio.gather(*(self.command(s, name, fn, timeout) for s in ids))
         return dict(zip(ids, results))
 
+    async def hold(self, sysid: int) -> CommandResult:
+        """Stop a vehicle where it is in a mode of its own (MAVSDK's hold: ArduCopter's BRAKE or
+        LOITER), as the return guard stops a vehicle in RTL or LAND that closes on another."""
+        return await self.command(sysid, "hold", lambda v: v.action.hold(), 3.0)
+
     # -- on-board logs (MAVSDK's log-files plugin: LOG_REQUEST_LIST / LOG_REQUEST_DATA) --------
     def _log_files(self, sysid: int) -> LogFilesAsync:
         vl = self.vehicles[sysid]

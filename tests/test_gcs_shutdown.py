@@ -86,6 +86,7 @@ async def test_link_close_waits_for_calls_under_way_then_never_hangs(tmp_path):
     before MAVSDK is destroyed; with a shorter wait it leaves the call behind and still returns."""
     fleet = make_fleet(1, tmp_path)
     fleet.start()
+    link = None
     try:
         assert await asyncio.to_thread(fleet.wait_ready, 20) == []
         cfg = parse_fleet(fleet.fleet_dict())
@@ -114,6 +115,9 @@ async def test_link_close_waits_for_calls_under_way_then_never_hangs(tmp_path):
         # the call left behind ends on MAVSDK's own timeout; then the instance can go
         assert reap_left_alive(5.0) == 0  # (not on the pool it drains)
     finally:
+        if link is not None and link.vehicles:  # failed midway: no live MAVSDK or adapter may outlive the test
+            await link.close(drain_s=0.5)
+            reap_left_alive(5.0)
         fleet.stop()
 
 

@@ -144,6 +144,7 @@ class MissionExecutor:
         return self
 
     async def __aexit__(self, *exc) -> None:
+        self.recorder.record(time.monotonic())  # a last row each: the state the flight ended in, not 0.1 s before
         await self.overhead.close()
         await self.camera.close()
         if self.log.dir is not None:

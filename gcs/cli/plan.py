@@ -67,9 +67,29 @@ def _cmd_plan(args) -> int:
         print(f"  note: {note}")
     if not mp.feasible:
         print_refusal(mp)
+        if mp.plan.feasible and mp.check.feasible and not mp.return_proof.feasible and not args.no_suggest:
+            _suggest(mp, args)
     print(f"  plan digest {mp.provenance.digest} (fly this plan with: --plan {args.out})")
     print(f"  wrote {len(files)} files to {args.out}")
     return EXIT_OK if mp.feasible else EXIT_INFEASIBLE
+
+
+def _suggest(mp, args) -> None:
+    """The smallest single change that gives a provable plan (planning.suggest), on stderr with the refusal."""
+    import sys
+
+    from planning.suggest import suggest_change
+
+    from ..plan.mission_plan import plan_mission
+
+    def judge(variant):
+        planned = plan_mission(variant, seed=args.seed)
+        return [] if planned.feasible else planned.reasons or ["infeasible"]
+
+    print(f"  searching for the smallest change that gives a provable plan (at most {args.suggest_s:g} s; "
+          "--no-suggest skips it) ...", file=sys.stderr, flush=True)
+    found = suggest_change(mp.mission, judge, budget_s=args.suggest_s)
+    print(f"  to make it provable: {found.describe()}", file=sys.stderr)
 
 
 def register(sub) -> None:
@@ -78,4 +98,8 @@ def register(sub) -> None:
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--seed", type=int, default=None, help="override the mission's planner.seed")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    p.add_argument("--no-suggest", action="store_true",
+                   help="when the return proof refuses the plan, do not search for the change that would pass")
+    p.add_argument("--suggest-s", type=float, default=180.0, metavar="S",
+                   help="at most this many seconds searching for that change (default 180)")
     p.set_defaults(func=_cmd_plan)

@@ -1,10 +1,12 @@
-"""Which plans the return proof accepts, on a set of missions of the shipped site, and for each
-refused one the change `formation-gcs plan` suggests (planning/suggest.py) -- issue 29's set.
+"""Which plans the return proof accepts, on a set of missions of the shipped site: as the planner
+gives them, and with the repair (planning/repair.py: slower where the return binds); for each one
+still refused, the change `formation-gcs plan` suggests (planning/suggest.py) -- issue 29's set.
 
 Each case is a shipped mission (one to three gaps) with every gap's approach and departure
 distance and the ground speed set; it is planned whole (θ-PSO, checks, return proof, pictures)
-with the mission's seed.  Printed per case: feasible, provable, planning time, and the suggested
-change with the time its search took.  Run:
+with the mission's seed.  Printed per case: planned, the proof before and after the repair, the
+planning time (repair included), the worst pair, what the repair did, and the suggested change
+with the time its search took.  Run:
 
     python benchmarks/provable.py [--budget 120] [--only NAME]
 """
@@ -25,7 +27,9 @@ sys.path.insert(0, str(ROOT))
 
 from gcs.plan.mission_plan import plan_mission  # noqa: E402
 from planning.mission_files import load_mission  # noqa: E402
+from planning.return_proof import choose_return  # noqa: E402
 from planning.suggest import suggest_change  # noqa: E402
+from planning.trajectory_build import build_trajectories  # noqa: E402
 
 # (name, shipped mission, approach m, departure m, ground speed m/s, goal or None)
 CASES = [
@@ -66,7 +70,7 @@ def main() -> int:
     args = ap.parse_args()
     folder = Path(tempfile.mkdtemp(prefix="provable-"))
     shutil.copy(ROOT / "missions" / "light-rail-bridge.site.yaml", folder)
-    rows, provable, feasible_plans = [], 0, 0
+    rows = []
     cases = [c for c in CASES if args.only is None or args.only in c[0]]
     for name, shipped, a, d, v, goal in cases:
         m = load_mission(case_mission(folder, shipped, a, d, v, goal))
@@ -74,24 +78,27 @@ def main() -> int:
         mp = plan_mission(m)
         took = time.monotonic() - t0
         planned = mp.plan.feasible and mp.check.feasible
-        ok = mp.feasible
-        provable += ok
-        feasible_plans += planned
+        # without the repair: the plan's own trajectories, proven as they are (what the planner gave before it)
+        before = choose_return(build_trajectories(mp.plan), m).feasible if mp.repair.rounds else mp.return_proof.feasible
         change = ""
         if planned and not mp.return_proof.feasible:
             found = suggest_change(m, lambda x: [] if (p := plan_mission(x)).feasible else p.reasons or ["infeasible"],
                                    budget_s=args.budget)
-            change = (f"{found.change} ({found.elapsed_s:.0f} s, {len(found.tried) + 1} tried)" if found.change
-                      else found.describe())
+            change = (f"suggested {found.change} ({found.elapsed_s:.0f} s, {len(found.tried) + 1} tried)"
+                      if found.change else found.describe())
         elif not planned:
             change = "(the planner or the trajectory checks refuse it: " + (mp.reasons[0][:70] if mp.reasons else "?") + ")"
-        rows.append((name, planned, mp.return_proof.feasible, ok, took, mp.return_proof.worst_pair_m, change))
-        print(f"{name:34s} planned {'yes' if planned else 'NO ':3s}  proof {'pass' if mp.return_proof.feasible else 'FAIL'}"
-              f"  all {'yes' if ok else 'NO '}  {took:5.1f} s  worst pair {mp.return_proof.worst_pair_m:4.2f} m  {change}",
-              flush=True)
-    print(f"\nprovable plans: {provable} of {len(rows)} (planned with every trajectory constraint met: "
-          f"{feasible_plans}); refused ones with a change found: "
-          f"{sum(1 for r in rows if r[1] and not r[2] and ' -> ' in r[6])} of {sum(1 for r in rows if r[1] and not r[2])}")
+        elif mp.repair.rounds:
+            change = f"repaired: {mp.repair.describe()}"
+        rows.append((name, planned, before, mp.feasible, change))
+        print(f"{name:32s} planned {'yes' if planned else 'NO ':3s}  proof before {'pass' if before else 'FAIL'}"
+              f"  now {'pass' if mp.return_proof.feasible else 'FAIL'}  all {'yes' if mp.feasible else 'NO '}"
+              f"  {took:5.1f} s  worst pair {mp.return_proof.worst_pair_m:4.2f} m  {change}", flush=True)
+    refused = [r for r in rows if r[1] and not r[3]]
+    print(f"\nprovable plans: {sum(r[2] and r[1] for r in rows)} of {len(rows)} as the planner gave them, "
+          f"{sum(r[3] for r in rows)} of {len(rows)} with the repair (planned with every trajectory constraint met: "
+          f"{sum(r[1] for r in rows)}); still refused with a change found: "
+          f"{sum(1 for r in refused if r[4].startswith('suggested'))} of {len(refused)}")
     shutil.rmtree(folder, ignore_errors=True)
     return 0
 

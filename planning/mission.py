@@ -235,6 +235,8 @@ class PlannerParams(_Model):
     sample_spacing: Annotated[float, Field(gt=0.05, le=10, allow_inf_nan=False)] = 1.0
     lateral_range: Positive = Field(40.0, description="max sideways excursion of a waypoint")
     seed: Annotated[int, Field(ge=0)] = 1
+    repair_return: bool = Field(True, description="a plan the return proof refuses is flown slower where its "
+                                "return binds, and proven again (planning.repair); false: refused as planned")
 
 
 class TrajectoryParams(_Model):

@@ -498,6 +498,7 @@ class ReturnProof:
     brake_windows: tuple[tuple[float, float], ...] = ()  # plan times (s) the vehicles hold FS_GCS_ENABLE 7
     violations: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    violation_times: tuple[float, ...] = ()  # plan times (s) of the aborts the violations are at their worst
     # the hover's end in a brake window, on a low-battery LAND (:func:`hover_end_check`)
     hover_end_pair_m: float = math.inf        # smallest horizontal distance between two hover points (m)
     hover_end_clearance_m: float = math.inf   # smallest clearance of a descent from the hover (m)
@@ -537,22 +538,26 @@ class _Tally:
     def __init__(self):
         self.pair = (np.inf, {})
         self.clear = (np.inf, {})
-        self.found: dict[tuple, tuple[float, str]] = {}
+        self.found: dict[tuple, tuple[float, str, float]] = {}  # key -> (distance, message, abort time)
 
     def pair_at(self, d: float, info: dict, limit: float, key: tuple, message) -> None:
         if d < self.pair[0]:
             self.pair = (d, info)
         if d < limit - 1e-6 and (key not in self.found or d < self.found[key][0]):
-            self.found[key] = (d, message())
+            self.found[key] = (d, message(), info["t_abort"])
 
     def clear_at(self, d: float, info: dict, limit: float, key: tuple, message) -> None:
         if d < self.clear[0]:
             self.clear = (d, info)
         if d < limit - 1e-6 and (key not in self.found or d < self.found[key][0]):
-            self.found[key] = (d, message())
+            self.found[key] = (d, message(), info["t_abort"])
 
     def messages(self) -> list[str]:
-        return [msg for _, msg in sorted(self.found.values())]
+        return [msg for _, msg, _ in sorted(self.found.values())]
+
+    def abort_times(self) -> tuple[float, ...]:
+        """The plan times (s) of the aborts at which what broke is at its worst, each once, in order."""
+        return tuple(sorted({t for _, _, t in self.found.values()}))
 
 
 def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnParams | None = None,
@@ -625,7 +630,7 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
                        worst_pair=proven.pair[1], worst_clearance_m=proven.clear[0], worst_clearance=proven.clear[1],
                        single_link_worst_pair_m=single.pair[0], single_link_worst_clearance_m=single.clear[0],
                        abort_points=int(aborts.size), params=rp, covered=covered, brake_windows=brake, violations=proven.messages(),
-                       warnings=single.messages(), hover_end_pair_m=hover.pair[0], hover_end_clearance_m=hover.clear[0],
+                       warnings=single.messages(), violation_times=proven.abort_times(), hover_end_pair_m=hover.pair[0], hover_end_clearance_m=hover.clear[0],
                        hover_stacked=tuple(sorted(order for _, order in stacked.values())),
                        hover_warnings=hover.messages())
 

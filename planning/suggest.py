@@ -119,7 +119,11 @@ def suggest_change(m: Mission, judge: Callable[[Mission], list[str]], *, budget_
         except MissionError as exc:
             tried.append((change, "; ".join(str(p) for p in exc.problems[:2])))
             continue
-        reasons = judge(variant)
+        try:
+            reasons = judge(variant)
+        except MissionError as exc:  # the variant cannot be planned (a waypoint outside the workspace, ...)
+            tried.append((change, "; ".join(str(p) for p in exc.problems[:2])))
+            continue
         if not reasons:
             return Suggestion(change, tried, clock() - t0)
         tried.append((change, reasons[0]))

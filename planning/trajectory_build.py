@@ -38,12 +38,15 @@ SLOW_PASSES = 10      # at most this many slow-downs (each halves ṡ² there)
 
 
 def build_trajectories(plan: CentroidPlan, *, rate_hz: float | None = None,
-                       offsets: np.ndarray | None = None) -> Trajectories:
+                       offsets: np.ndarray | None = None,
+                       slow_stretches: tuple[tuple[float, float, float], ...] = ()) -> Trajectories:
     """Turn a centroid plan into timed per-UAV trajectories.
 
     ``offsets`` overrides the mission's nominal formation (used to scale to more UAVs; the
-    plan's shapes are then re-derived by the caller).  Raises :class:`MissionError` when two
-    gaps' reconfiguration windows overlap.
+    plan's shapes are then re-derived by the caller).  ``slow_stretches``: (from, to, factor) stretches of
+    the centroid's path (arc length, m) flown at most ``factor`` (in (0, 1]) of the speed the law
+    would give there (:mod:`planning.repair` slows where the return proof binds).  Raises
+    :class:`MissionError` when two gaps' reconfiguration windows overlap.
     """
     problem = plan.problem
     m: Mission = problem.mission
@@ -126,6 +129,10 @@ def build_trajectories(plan: CentroidPlan, *, rate_hz: float | None = None,
     # and wherever some UAV exceeds LIMIT_SHARE of a limit the law is slowed there (x = ṡ² halved
     # within SLOW_REACH_M) and rebuilt, up to SLOW_PASSES times.
     slow = np.ones(s_g.size)
+    for a, b, factor in slow_stretches:
+        if not 0.0 < factor <= 1.0:
+            raise ValueError(f"a slow stretch's factor must be in (0, 1], not {factor}")
+        slow[(s_g >= a) & (s_g <= b)] *= factor ** 2  # the law caps x = ṡ²
     reach = max(1, int(round(SLOW_REACH_M / (s_g[1] - s_g[0]))))
     for attempt in range(SLOW_PASSES + 1):
         law = time_law(s_g, d1, d2, v_nom=c.ground_speed, a_nom=c.ramp_accel,

@@ -180,7 +180,7 @@ def test_plan_refuses_a_mission_whose_return_cannot_be_made_safe(tmp_path, missi
     bad = tmp_path / "wide-margin.yaml"
     bad.write_text(text + "\nexecution: {return_margin: 2.5}\n")
     p = subprocess.run([sys.executable, "-m", "gcs.cli", "plan", str(bad), "--out", str(tmp_path / "out"),
-                        "--no-plots"], capture_output=True, text=True, timeout=120)
+                        "--no-plots", "--no-suggest"], capture_output=True, text=True, timeout=120)
     assert p.returncode == 3, p.stdout + p.stderr
     assert "REFUSED" in p.stderr and "Traceback" not in p.stderr
     lines = [x for x in p.stderr.splitlines() if x.strip().startswith("- return:")]

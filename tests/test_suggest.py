@@ -18,9 +18,10 @@ from planning.suggest import Change, candidates, suggest_change, with_change
 from .conftest import MISSIONS
 
 
-def _refused_three_gaps(folder):
+def _refused_three_gaps(folder, repair: bool = True):
     """The issue's mission: the shipped three gaps with approach and departure 10 m everywhere and
-    the goal at (13, 10): it plans with every trajectory constraint met, and the proof refuses it."""
+    the goal at (13, 10): it plans with every trajectory constraint met, and the proof refuses it
+    as planned (``repair`` False: planner.repair_return off, so that stays the answer)."""
     folder.mkdir(parents=True, exist_ok=True)
     shutil.copy(MISSIONS / "light-rail-bridge.site.yaml", folder)
     data = yaml.safe_load((MISSIONS / "bridge-three-gaps.yaml").read_text())
@@ -30,7 +31,9 @@ def _refused_three_gaps(folder):
     for g in rc["gaps"]:
         g.pop("approach_distance", None)
         g.pop("departure_distance", None)
-    path = folder / "three-gaps-10.yaml"
+    if not repair:
+        data.setdefault("planner", {})["repair_return"] = False
+    path = folder / ("three-gaps-10.yaml" if repair else "three-gaps-10-as-planned.yaml")
     path.write_text(yaml.safe_dump(data, sort_keys=False))
     return path
 
@@ -70,7 +73,7 @@ def test_the_changes_tried_go_smallest_first_and_keep_the_missions_rules(tmp_pat
 
 
 def test_a_refused_plan_comes_with_a_change_that_plans_and_proves(tmp_path):
-    mission = _refused_three_gaps(tmp_path / "M")
+    mission = _refused_three_gaps(tmp_path / "M", repair=False)
     p = subprocess.run([sys.executable, "-m", "gcs.cli", "plan", str(mission), "--out", str(tmp_path / "P"),
                         "--no-plots"], capture_output=True, text=True, timeout=600)
     assert p.returncode == 3, p.stdout + p.stderr

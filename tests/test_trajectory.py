@@ -124,7 +124,7 @@ def test_waypoints_slid_together_are_flown_within_the_limits(k):
 
 
 def test_without_the_chord_heading_and_slow_down_such_a_kink_breaks_max_accel(monkeypatch):
-    import planning.trajectory as T
+    import planning.trajectory_build as T
     from planning.constraints import check_trajectories
 
     m, plan = _slid_together(0)

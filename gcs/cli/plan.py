@@ -42,6 +42,8 @@ def _cmd_plan(args) -> int:
           f"{rp.pair_limit_m:.2f} m), worst obstacle clearance {rp.worst_clearance_m:.2f} m "
           f"(UAV{clear['uav']}, {clear['obstacle']!r}; limit {rp.obstacle_limit_m:.2f} m)" if pair and clear else
           f"  return proven from {rp.abort_points} abort points")
+    if mp.repair.rounds:
+        print(f"  return repair: {mp.repair.describe()} (planning.repair)")
     for w in rp.warnings[:5]:
         print(f"  WARNING (one vehicle's link lost): {w}")
     if rp.brake_windows:

@@ -6,7 +6,7 @@ exactly what ``formation-gcs plan`` writes.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from planning.capture import CapturePlan, capture_plan
@@ -14,6 +14,7 @@ from planning.constraints import CheckReport, check_trajectories
 from planning.mission import Mission
 from planning.planner import CentroidPlan, plan_path
 from planning.positioning import PositioningNeed, positioning_need
+from planning.repair import Repair, repair_return
 from planning.return_proof import ReturnProof, choose_return
 from planning.trajectory import Trajectories
 from planning.trajectory_build import build_trajectories
@@ -29,6 +30,7 @@ class MissionPlan:
     check: CheckReport
     return_proof: ReturnProof  # the return from every point of the plan, with the mission's assumptions
     capture: CapturePlan       # every UAV's pictures and what they cover of each inspected surface
+    repair: Repair = field(default_factory=Repair)  # where it is flown slower so that its return is provable
     provenance: Any = None  # gcs.plan.plan_bundle.Provenance: where the plan came from and its inputs' digest
 
     @property
@@ -51,10 +53,14 @@ class MissionPlan:
 
 
 def plan_mission(mission: Mission, *, seed: int | None = None, callback=None) -> MissionPlan:
-    """Plan (θ-PSO), build trajectories, check them, prove their return and plan the pictures.
+    """Plan (θ-PSO), build trajectories, prove their return (flying slower where it binds, when
+    that makes it provable: :mod:`planning.repair`), check them and plan the pictures.
     Raises MissionError on bad input."""
     plan = plan_path(mission, seed=seed, callback=callback)
     traj = build_trajectories(plan)
+    proof, repair = choose_return(traj, mission), Repair()
+    if mission.planner.repair_return:
+        traj, proof, repair = repair_return(plan, mission, traj, proof)
     check = check_trajectories(traj, mission)
-    return MissionPlan(mission=mission, plan=plan, trajectories=traj, check=check,
-                       return_proof=choose_return(traj, mission), capture=capture_plan(traj, mission))
+    return MissionPlan(mission=mission, plan=plan, trajectories=traj, check=check, return_proof=proof,
+                       capture=capture_plan(traj, mission), repair=repair)

@@ -86,8 +86,7 @@ def repair_return(plan: CentroidPlan, m: Mission, traj: Trajectories, proof: Ret
     if proof.feasible or not plan.feasible or not proof.violation_times:
         return traj, proof, Repair()
     rep = Repair()
-    base = traj
-    stretches = binding_stretches(base, proof.violation_times)
+    stretches = binding_stretches(traj, proof.violation_times)
     for factor in FACTORS:
         slowed = tuple((a, b, factor) for a, b in stretches)
         t2 = build_trajectories(plan, slow_stretches=slowed)
@@ -97,8 +96,8 @@ def repair_return(plan: CentroidPlan, m: Mission, traj: Trajectories, proof: Ret
             rep.stretches, rep.passed = slowed, True
             return t2, p2, rep
         # where the slowed plan binds anew, it is slowed too (mapped back onto the unslowed path)
-        stretches = binding_stretches(base, tuple(sorted(set(proof.violation_times) | set(
-            float(t) for t in _same_place(t2, base, p2.violation_times)))))
+        stretches = binding_stretches(traj, tuple(sorted(set(proof.violation_times) | set(
+            float(t) for t in _same_place(t2, traj, p2.violation_times)))))
     return traj, proof, rep
 
 

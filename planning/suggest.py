@@ -114,14 +114,9 @@ def suggest_change(m: Mission, judge: Callable[[Mission], list[str]], *, budget_
     for change in cands:
         if clock() - t0 > budget_s:
             return Suggestion(None, tried, clock() - t0, exhausted=False)
-        try:
-            variant = with_change(m, change)
+        try:  # a change that breaks a mission rule, or a variant that cannot be planned, is one more failed try
+            reasons = judge(with_change(m, change))
         except MissionError as exc:
-            tried.append((change, "; ".join(str(p) for p in exc.problems[:2])))
-            continue
-        try:
-            reasons = judge(variant)
-        except MissionError as exc:  # the variant cannot be planned (a waypoint outside the workspace, ...)
             tried.append((change, "; ".join(str(p) for p in exc.problems[:2])))
             continue
         if not reasons:

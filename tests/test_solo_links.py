@@ -56,9 +56,9 @@ def test_the_adapter_gives_a_sysid_1_mavlink1_vehicle_its_fleet_id_and_speaks_it
     adapter = LinkAdapter(tmp_path, on_event=lambda kind, f: events.append((kind, f)))
     url = adapter.add("solo-3", 3, f"udpout://127.0.0.1:{vehicle.getsockname()[1]}", wire_sysid=1, mavlink="1")
     adapter.start()
-    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    gcs.bind(("127.0.0.1", 0))
-    to_adapter = ("127.0.0.1", int(url.rsplit(":", 1)[1]))
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # plays MAVSDK: udpin on the port the adapter gave it
+    gcs.bind(("127.0.0.1", int(url.rsplit(":", 1)[1])))
+    to_adapter = adapter.legs[0].gcs_sock.getsockname()
     solo = v2.MAVLink(None, srcSystem=1, srcComponent=1)
     mavsdk = v2.MAVLink(None, srcSystem=245, srcComponent=190)
     try:
@@ -112,9 +112,9 @@ def test_auto_follows_what_the_vehicle_sends(tmp_path):
     adapter = LinkAdapter(None)
     url = adapter.add("v", 2, f"udpout://127.0.0.1:{vehicle.getsockname()[1]}", mavlink="auto")
     adapter.start()
-    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    gcs.bind(("127.0.0.1", 0))
-    to_adapter = ("127.0.0.1", int(url.rsplit(":", 1)[1]))
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # plays MAVSDK: udpin on the port the adapter gave it
+    gcs.bind(("127.0.0.1", int(url.rsplit(":", 1)[1])))
+    to_adapter = adapter.legs[0].gcs_sock.getsockname()
     mavsdk = v2.MAVLink(None, srcSystem=245, srcComponent=190)
     veh = v2.MAVLink(None, srcSystem=2, srcComponent=1)
     try:
@@ -314,10 +314,11 @@ def test_a_second_sender_claiming_the_vehicles_id_does_not_take_its_link(tmp_pat
     url = adapter.add("solo-1", 1, f"udpin://127.0.0.1:{port}", mavlink="2")
     adapter.start()
     real, impostor, gcs = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(3))
-    for s in (real, impostor, gcs):
+    for s in (real, impostor):
         s.bind(("127.0.0.1", 0))
+    gcs.bind(("127.0.0.1", int(url.rsplit(":", 1)[1])))  # plays MAVSDK: udpin on the port the adapter gave it
     impostor_at = f"127.0.0.1:{impostor.getsockname()[1]}"
-    to_adapter = ("127.0.0.1", int(url.rsplit(":", 1)[1]))
+    to_adapter = adapter.legs[0].gcs_sock.getsockname()
     mav, mavsdk = v2.MAVLink(None, srcSystem=1, srcComponent=1), v2.MAVLink(None, srcSystem=245, srcComponent=190)
     try:
         gcs.sendto(mavsdk.heartbeat_encode(6, 8, 0, 0, 4).pack(mavsdk), to_adapter)  # MAVSDK is heard first

@@ -8,6 +8,8 @@ from __future__ import annotations
 import socket
 import time
 
+import pytest
+
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -30,13 +32,19 @@ def test_relay_forwards_both_ways_and_logs_every_packet(tmp_path):
     vehicle.bind(("127.0.0.1", 0))
     relay = LinkAdapter(tmp_path)
     url = relay.add("v", 7, f"udpout://127.0.0.1:{vehicle.getsockname()[1]}")
-    assert url is not None and url.startswith("udpout://127.0.0.1:")
+    assert url is not None and url.startswith("udpin://127.0.0.1:")  # MAVSDK listens; the adapter knows its port
     assert relay.add("serial", 8, "serial:///dev/ttyUSB0:57600") is None
     relay.start()
-    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    gcs.bind(("127.0.0.1", 0))
-    relay_port = int(url.rsplit(":", 1)[1])
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # plays MAVSDK, on the port the adapter gave it
+    gcs.bind(("127.0.0.1", int(url.rsplit(":", 1)[1])))
+    relay_port = relay.legs[0].gcs_sock.getsockname()[1]
+    stray = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # another program sending to the adapter's MAVSDK side
     try:
+        stray.sendto(_packet(255, 99), ("127.0.0.1", relay_port))
+        vehicle.settimeout(0.3)
+        with pytest.raises(socket.timeout):
+            vehicle.recvfrom(65535)  # never passed on to the vehicle
+        vehicle.settimeout(None)
         sent_out = [_packet(255, i) for i in range(5)]
         sent_in = [_packet(7, i) for i in range(5)]
         got_out, got_in = [], []
@@ -53,7 +61,9 @@ def test_relay_forwards_both_ways_and_logs_every_packet(tmp_path):
         files = relay.stop()
         gcs.close()
         vehicle.close()
+        stray.close()
     assert got_out == sent_out and got_in == sent_in  # byte for byte, both ways
+    assert sum(files["v"]["stray_gcs"].values()) == 1  # counted, by its address
     assert files["v"]["packets"] == 12 and files["v"]["bad"] == 0
     conn = mavutil.mavlink_connection(str(tmp_path / "vehicle-7.tlog"))
     msgs = []

@@ -31,7 +31,7 @@ class Leg:
     learn: bool                          # udpin: the vehicle is wherever it last sent from
     out: object | None                   # the open .tlog file, or None
     path: Path | None
-    mavsdk_addr: tuple | None = None     # MAVSDK's socket, learned from its first datagram
+    mavsdk_addr: tuple | None = None     # MAVSDK's socket: its udpin port on the loopback (the only sender taken)
     parsers: dict = field(default_factory=dict)
     framer: Framer = field(default_factory=Framer)
     heard_version: int | None = None     # the MAVLink version of the vehicle's frames
@@ -54,6 +54,7 @@ class Leg:
     radio: dict | None = None                    # the last RADIO_STATUS heard on the link
     addr_heard: float = -1e9                     # monotonic s the vehicle's own frames last came from vehicle_addr
     impostors: dict = field(default_factory=dict)  # "host:port" -> frames claiming the vehicle's id from elsewhere
+    stray_gcs: dict = field(default_factory=dict)  # "host:port" -> datagrams on the MAVSDK side not from MAVSDK
 
     @property
     def speaks_v1(self) -> bool:
@@ -96,7 +97,8 @@ class Leg:
                 "mavlink_heard": self.heard_version, "signing": self.signing_state(), "unsigned_dropped": self.unsigned,
                 "rtt_ms": round(self.rtts[-1] * 1000, 1) if self.rtts else None,
                 "rtt_p50_ms": round(rtts[len(rtts) // 2] * 1000, 1) if rtts else None,
-                "rtt_samples": len(rtts), "radio": self.radio, "impostors": dict(self.impostors)}
+                "rtt_samples": len(rtts), "radio": self.radio, "impostors": dict(self.impostors),
+                "stray_gcs": dict(self.stray_gcs)}
 
 
 def parse_udp(url: str) -> tuple[str, str, int] | None:

@@ -85,6 +85,13 @@ def _decode(f: Frame):
         return None
 
 
+def _free_loopback_port() -> int:
+    """A UDP port on 127.0.0.1 free now: MAVSDK's own (udpin), so the adapter knows its one sender."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
 class LinkAdapter:
     """Adapts (and logs) the UDP vehicle connections of one flight; ``start()`` after ``add()``ing
     every vehicle, ``stop()`` at the end (closes the files; never blocks more than a second).
@@ -123,6 +130,7 @@ class LinkAdapter:
                 vs.bind(("0.0.0.0", 0))
                 vehicle_addr = (socket.gethostbyname(host), port)
             gs.bind(("127.0.0.1", 0))
+            mavsdk_port = _free_loopback_port()
         except OSError:
             vs.close()
             gs.close()
@@ -133,7 +141,7 @@ class LinkAdapter:
             path = self.folder / f"vehicle-{sysid}.tlog"
             out = open(path, "wb", buffering=1 << 16)
         leg = Leg(name, url, sysid, sysid if wire_sysid is None else wire_sysid, mavlink, vs, gs, vehicle_addr,
-                   kind == "udpin", out, path)
+                   kind == "udpin", out, path, mavsdk_addr=("127.0.0.1", mavsdk_port))
         leg.parsers["in"] = new_parser()  # its signing state checks the vehicle's signatures
         if key is not None:
             leg.key, leg.gcs_sysid = key, gcs_sysid
@@ -150,7 +158,7 @@ class LinkAdapter:
         self._sel.register(vs, selectors.EVENT_READ, (leg, "in"))
         self._sel.register(gs, selectors.EVENT_READ, (leg, "out"))
         self.legs.append(leg)
-        return f"udpout://127.0.0.1:{gs.getsockname()[1]}"
+        return f"udpin://127.0.0.1:{mavsdk_port}"
 
     def start(self) -> None:
         if self.legs and self._thread is None:
@@ -222,8 +230,12 @@ class LinkAdapter:
                 return
             if direction == "in":
                 self._from_vehicle(leg, data, addr)
+            elif addr != leg.mavsdk_addr:  # another program on this machine: never passed to the vehicle
+                key = f"{addr[0]}:{addr[1]}"
+                if key not in leg.stray_gcs:
+                    self._event("link_stray_gcs", vehicle=leg.name, source=key)
+                leg.stray_gcs[key] = leg.stray_gcs.get(key, 0) + 1
             else:
-                leg.mavsdk_addr = addr
                 self._to_vehicle(leg, data)
 
     # -- the round trip ------------------------------------------------------------------------

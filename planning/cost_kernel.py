@@ -25,6 +25,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .turn_angle import turn_angle
+
 # The screen's flags, as literals: numba freezes a global's value into the cached machine code
 # and would not see a change made in another file; planning.costs checks them against its own
 # (NEAR_CYLINDER, NEAR_STRUCTURE) when it first loads this module, and refuses to go on if they differ.
@@ -173,7 +175,7 @@ def swarm_total(p, bound, weights, z_band, iwps, turn, cyl, safe_radius, near, s
                     ds = (h[l] + h[l + 1]) * 0.5
                     if k_star > 0.0 and dot > 0.0 and not (abs(cross) > h[l] * h[l + 1] * ds * c_bound):
                         continue
-                    kappa = abs(math.atan2(cross, dot)) / max(ds, 1e-9)
+                    kappa = turn_angle(cross, dot) / max(ds, 1e-9)
                     q = math.sqrt(kappa) * c_sqrt
                     q = max(q, kappa * c_lin + c_off)
                     q = max(q, 1.0)

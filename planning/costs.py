@@ -21,6 +21,7 @@ import numpy as np
 from .geometry import cylinder_distance
 from .scratch import Scratch, empty
 from .site import Solid
+from .turn_angle import turn_angles
 
 
 @dataclass(frozen=True)
@@ -487,7 +488,7 @@ def turn_cost(paths: np.ndarray | None, limits: TurnLimits | None, seg: Segments
     if i.size == 0:
         return np.zeros(n)
     d = ds[j, i]
-    kappa = np.abs(np.arctan2(cross[j, i], dot[j, i]))
+    kappa = turn_angles(cross[j, i], dot[j, i])  # |atan2|, one answer on any processor
     kappa /= np.maximum(d, 1e-9)
     # q = V / v(κ) = max(1, V sqrt(κ / a_turn), V (1 + κ r_F) / v_out)
     q = np.sqrt(kappa)

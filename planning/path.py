@@ -10,7 +10,8 @@ D_j -> A_{j+1}, D_M -> goal) in proportion to leg length, at evenly spaced stati
 leg.  The decision vector holds, for each free node, its sideways offset from the leg (m,
 positive to the left) and its altitude (m), then one altitude per gap (A, IWP and D share it).
 
-The path is the natural cubic spline through all nodes with knots at the nominal chord lengths.
+The path is the natural cubic spline through all nodes with knots at the nominal chord lengths
+(:mod:`planning.spline_basis`).
 Because the knots are fixed, a sampled path is a fixed linear map of the nodes, and the nodes an
 affine map of the decision vector: the swarm is decoded with two small products per component
 (:meth:`PathLayout.sample`, :meth:`PathLayout.sample_major`), computed in one fixed order
@@ -30,6 +31,7 @@ from scipy.interpolate import make_interp_spline
 from .geometry import smoothstep5
 from .sampling_kernel import affine_path_major, affine_sample_major
 from .scratch import Scratch, empty
+from .spline_basis import natural_cubic_basis
 
 ALONG_SHARE = 0.45  # a free waypoint slides along its leg at most this share of the spacing either way
 # Two neighbours then stay at least 0.1 of their nominal spacing apart, so they cannot swap.  So
@@ -159,8 +161,7 @@ class PathLayout:
     def spline(self, x: np.ndarray):
         """The centroid path for one decision vector as a scipy BSpline of the chord parameter."""
         nodes = self.decode(x)[0]
-        return make_interp_spline(self.knots, nodes, k=min(3, len(self.knots) - 1),
-                                  bc_type="natural" if len(self.knots) > 3 else None)
+        return make_interp_spline(self.knots, nodes, k=3, bc_type="natural")  # :attr:`basis`'s spline
 
 
 def _allocate(counts_total: int, lengths: list[float]) -> list[int]:
@@ -269,9 +270,7 @@ def build_layout(*, start: np.ndarray, goal: np.ndarray, gaps: list[dict], waypo
 
     n_samples = max(int(np.ceil(knots[-1] / sample_spacing)), 4)
     u = np.union1d(np.linspace(0.0, knots[-1], n_samples + 1), knots)
-    spl = make_interp_spline(knots, np.eye(n_nodes), k=min(3, n_nodes - 1),
-                             bc_type="natural" if n_nodes > 3 else None)
-    basis = spl(u)
+    basis = natural_cubic_basis(knots, u)  # elementwise, not LAPACK: the same on any processor
 
     blend = np.zeros((len(gap_plans), u.size))
     for j, gp in enumerate(gap_plans):

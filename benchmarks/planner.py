@@ -89,8 +89,13 @@ def main() -> None:
         theta = float(np.median([r[0] for r in rows["theta-PSO"]]))
         best_name, best = min(((k, float(np.median([r[0] for r in v]))) for k, v in rows.items() if k != "theta-PSO"),
                               key=lambda kv: kv[1])
-        print(f"{'':18s} theta-PSO median {theta:.3f} vs best baseline {best_name} {best:.3f}: "
-              + ("no worse" if theta <= best + 1e-9 else f"WORSE by {theta - best:.3f}"))
+        print(f"{'':18s} theta-PSO median {theta:.4f} vs best baseline {best_name} {best:.4f}: "
+              + ("no worse" if theta <= best else f"WORSE by {theta - best:.4f}")
+              + ("" if path.parent.name == "missions" else " (benchmark mission, not shipped)"))
+        if len(m.reconfiguration.gaps) == 1:
+            t = float(np.median([r[1] for r in rows["theta-PSO"]]))
+            print(f"{'':18s} one gap: theta-PSO median planning time {t:.3f} s (target <= 0.05 s): "
+                  + ("met" if t <= 0.05 else "NOT met"))
 
 
 if __name__ == "__main__":

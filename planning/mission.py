@@ -229,6 +229,8 @@ class PlannerParams(_Model):
     neighbourhood_growth: Annotated[float, Field(gt=0, le=1, allow_inf_nan=False)] | None = Field(
         0.85, description="share of the iterations over which each particle's social attractor grows from its "
         "ring neighbours' best to the swarm's (null: the paper's global best throughout)")
+    centre_particle: bool = Field(True, description="one particle of θ-PSO's first swarm starts on the straight "
+                                  "path (every waypoint on its leg, each altitude mid-band); false: all random")
     beta: tuple[NonNeg, NonNeg, NonNeg] = (1.0, 1.0e5, 100.0)
     beta_r: NonNeg = 1.0
     beta_t: NonNeg = Field(1.0, description="weight of J_T, the metres the turns cost in time (0: the paper's J)")

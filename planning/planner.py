@@ -301,6 +301,15 @@ def build_problem(m: Mission) -> PlanningProblem:
 OPTIMISERS = {"theta": theta_pso, "cartesian": cartesian_pso}
 
 
+def optimiser_settings(p, optimiser: str) -> dict:
+    """The keyword arguments the mission's planner section (``p``) gives ``optimiser``: θ-PSO's
+    weights, step bound, neighbourhood and centre particle; the Cartesian PSO takes its defaults."""
+    if optimiser != "theta":
+        return {}
+    return {"w": p.w, "c1": p.c1, "c2": p.c2, "w_end": p.w_end, "dtheta_max": p.dtheta_max,
+            "neighbourhood_growth": p.neighbourhood_growth, "centre_start": p.centre_particle}
+
+
 def plan_path(m: Mission, *, seed: int | None = None, rng: np.random.Generator | None = None,
               optimiser: str = "theta", callback: Callable[[PSOState], bool | None] | None = None,
               problem: PlanningProblem | None = None) -> CentroidPlan:
@@ -316,8 +325,7 @@ def plan_path(m: Mission, *, seed: int | None = None, rng: np.random.Generator |
     if rng is None:
         rng = np.random.default_rng(m.planner.seed if seed is None else seed)
     p = m.planner
-    kwargs = {"w": p.w, "c1": p.c1, "c2": p.c2, "w_end": p.w_end, "dtheta_max": p.dtheta_max,
-              "neighbourhood_growth": p.neighbourhood_growth} if optimiser == "theta" else {}
+    kwargs = optimiser_settings(p, optimiser)
     cost = problem.swarm_cost()
     t0 = time.perf_counter()
     res = OPTIMISERS[optimiser](cost, problem.lower, problem.upper, particles=p.particles,

@@ -161,7 +161,7 @@ def run_swarm(cost: CostFn, decode: Callable[[np.ndarray], np.ndarray], pos: np.
 def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: int = 150,
               rng: np.random.Generator, w: float = 0.6, c1: float = 2.0, c2: float = 1.5,
               w_end: float | None = 0.1, dtheta_max: float = HALF_PI, neighbourhood_growth: float | None = None,
-              bounded: bool = False, callback: Callable[[PSOState], bool | None] | None = None) -> PSOResult:
+              centre_start: bool = False, bounded: bool = False, callback: Callable[[PSOState], bool | None] | None = None) -> PSOResult:
     """Minimise ``cost`` over the box [lower, upper] with the angle-encoded PSO (Eq. 1).
 
     Each particle is a phase-angle vector theta in [-pi/2, pi/2]^d with increment Delta theta in
@@ -186,6 +186,10 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
     the ring covers the swarm, parts of it explore other basins instead of all following the
     first good one.  The result is always the swarm's best.
 
+    ``centre_start``: particle 0 starts at theta = 0, the centre of the box (for a path layout,
+    every leg straight: :func:`planning.path.build_layout`), instead of its random draw; the
+    numbers drawn are the same, so every other particle starts where it would have.
+
     ``bounded``: after the first swarm, call ``cost(x, bound)`` with ``bound`` the particles'
     personal-best costs (n,).  The run only asks whether a particle beat its personal best, so
     the cost may return, for a particle that did not, any value >= its bound instead of its cost
@@ -209,6 +213,8 @@ def theta_pso(cost: CostFn, lower, upper, *, particles: int = 100, iterations: i
     # against the walls, where sin is flat: the arcsine density)
     theta = np.arcsin(rng.uniform(-1.0, 1.0, size=(n, d)))
     dtheta = rng.uniform(-HALF_PI, HALF_PI, size=(n, d))
+    if centre_start:
+        theta[0] = 0.0
 
     def move(it, theta, dtheta, pbest_theta, pbest_cost, g):
         r1, r2 = rng.random((2, n, d))  # the same numbers as two draws of (n, d) in turn

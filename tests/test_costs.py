@@ -250,12 +250,11 @@ def test_the_bounded_cost_does_not_change_the_run(optimiser):
     """The planner's bounded evaluation (the optimiser passes its personal bests; CostModel.total
     stops where J cannot beat them) gives the same run as the full J: the same plan, bit for bit,
     and the same best-cost history."""
+    from planning.planner import optimiser_settings
     from planning.pso import cartesian_pso, theta_pso
 
     pr = _shipped("bridge-shrink")
-    p = pr.mission.planner
-    kwargs = {"w": p.w, "c1": p.c1, "c2": p.c2, "w_end": p.w_end, "dtheta_max": p.dtheta_max,
-              "neighbourhood_growth": p.neighbourhood_growth} if optimiser == "theta" else {}
+    kwargs = optimiser_settings(pr.mission.planner, optimiser)
     opt = theta_pso if optimiser == "theta" else cartesian_pso
     runs = [opt(cost, pr.lower, pr.upper, particles=40, iterations=40, rng=np.random.default_rng(11),
                 bounded=bounded, **kwargs)

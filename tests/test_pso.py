@@ -180,3 +180,40 @@ def test_spso_baseline_decodes_onto_the_layout_and_is_reproducible():
     # the same run whether or not the cost may stop at the personal bests
     assert a.cost == b.cost and np.array_equal(na, nb) and np.array_equal(a.history, b.history) and a.nfev == 20 * 11
     assert np.all(np.diff(a.history) <= 0) and a.cost == pytest.approx(pr.cost_of_nodes(na[None])[0])
+
+
+def test_centre_start_puts_particle_zero_at_the_centre_and_leaves_the_rest():
+    """``centre_start``: the first swarm's particle 0 is the box's centre (theta = 0), every other
+    particle is the random draw it would have been (the same numbers drawn)."""
+    lo, hi, n = np.array([-4.0, 0.0, 10.0]), np.array([2.0, 1.0, 30.0]), 6
+    firsts = {}
+    for centre in (False, True):
+        seen = []
+
+        def recording(x, seen=seen):
+            seen.append(x.copy())
+            return sphere(x)
+
+        theta_pso(recording, lo, hi, particles=n, iterations=1, rng=np.random.default_rng(5), centre_start=centre)
+        firsts[centre] = seen[0]
+    assert np.array_equal(firsts[True][0], (lo + hi) / 2)
+    assert not np.allclose(firsts[False][0], (lo + hi) / 2)
+    assert np.array_equal(firsts[True][1:], firsts[False][1:])
+
+
+def test_the_mission_planner_starts_one_particle_on_the_straight_path():
+    """A shipped mission's θ-PSO (``planner.centre_particle``, on by default) evaluates the straight
+    path first: the along-deck mission, a straight line between start and goal with nothing in
+    the way, has it as its optimum, J = its length exactly."""
+    from planning.mission_files import load_mission
+    from planning.planner import plan_path
+
+    from .conftest import MISSIONS
+
+    m = load_mission(MISSIONS / "bridge-deck.yaml")
+    straight = float(np.linalg.norm(np.subtract(
+        [m.goal.east, m.goal.north, m.goal.up], [m.start.east, m.start.north, m.start.up])))
+    plan = plan_path(m, seed=3)
+    assert plan.cost == pytest.approx(straight, abs=1e-9)
+    off = plan_path(m.model_copy(update={"planner": m.planner.model_copy(update={"centre_particle": False})}), seed=3)
+    assert off.cost > straight + 1e-6  # all random: the swarm only comes near it

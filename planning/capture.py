@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .geometry import compass_deg
 from .inspection import InspectTarget
 from .mission import Mission
 from .site import SiteGeometry, Solid
@@ -239,7 +240,7 @@ def band_cells(solid: Solid, heights: tuple[float, float], target: InspectTarget
 
 def _bearings(normals: np.ndarray) -> np.ndarray:
     """Compass bearing (deg) each horizontal normal faces, by scalar libm (the same on every CPU)."""
-    return np.array([math.degrees(math.atan2(float(x), float(y))) % 360.0 for x, y in normals[:, :2]])
+    return np.array([compass_deg(math.degrees(math.atan2(float(x), float(y)))) for x, y in normals[:, :2]])
 
 
 def _signed_area(ring: np.ndarray) -> float:
@@ -283,7 +284,7 @@ def camera_axes(yaw_deg: float, pitch_deg: float) -> tuple[np.ndarray, np.ndarra
 def look_at(cam: np.ndarray, point: np.ndarray, pitch_range: tuple[float, float]) -> tuple[float, float]:
     """Yaw (compass deg) and pitch (deg, clipped to the gimbal's range) from ``cam`` to ``point``."""
     d = point - cam
-    yaw = math.degrees(math.atan2(d[0], d[1])) % 360.0
+    yaw = compass_deg(math.degrees(math.atan2(d[0], d[1])))
     pitch = math.degrees(math.atan2(d[2], math.hypot(d[0], d[1])))
     return yaw, min(max(pitch, pitch_range[0]), pitch_range[1])
 

@@ -78,3 +78,11 @@ def formation_to_enu(offsets_f: np.ndarray, fwd: np.ndarray, right: np.ndarray) 
     e = x * right[..., None, 0] + y * fwd[..., None, 0]
     n = x * right[..., None, 1] + y * fwd[..., None, 1]
     return np.stack([e, n, offsets_f[..., 2]], axis=-1)
+
+
+def compass_deg(d):
+    """An angle (deg) on [0, 360), array or float: ``d % 360`` alone gives 360.0 for a tiny
+    negative d (-1e-15 + 360 rounds to 360), e.g. a path due north whose direction is a rounding
+    step west of it."""
+    h = np.mod(d, 360.0)
+    return np.where(h >= 360.0, 0.0, h) if np.ndim(h) else (0.0 if h >= 360.0 else float(h))

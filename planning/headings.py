@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from .capture import CapturePlan
+from .geometry import compass_deg
 from .trajectory import Trajectories
 
 
@@ -35,7 +36,7 @@ def travel_headings(traj: Trajectories) -> np.ndarray:
     yaw = np.zeros(traj.t.size)
     if not moving.any():
         return yaw
-    raw = np.degrees(np.arctan2(v[:, 0], v[:, 1])) % 360.0
+    raw = compass_deg(np.degrees(np.arctan2(v[:, 0], v[:, 1])))
     idx = np.where(moving, np.arange(traj.t.size), 0)
     np.maximum.accumulate(idx, out=idx)  # the last moving sample at or before each time
     idx[: int(np.argmax(moving))] = int(np.argmax(moving))
@@ -48,7 +49,7 @@ def _rate_limited(t: np.ndarray, want: np.ndarray, rate: float, start: float) ->
     cur = start
     for i in range(t.size):
         step = rate * (t[i] - t[i - 1]) if i else 0.0
-        cur = (cur + float(np.clip(_wrap(want[i] - cur), -step, step))) % 360.0
+        cur = compass_deg(cur + float(np.clip(_wrap(want[i] - cur), -step, step)))
         out[i] = cur
     return out
 
@@ -81,9 +82,9 @@ def uav_headings(traj: Trajectories, capture: CapturePlan | None, yaw_rate_deg_s
             before = (t >= ts[0] - lead) & (t < ts[0])
             inside = (t >= ts[0]) & (t <= ts[-1])
             after = (t > ts[-1]) & (t <= ts[-1] + lead)
-            want[before] = ys[0] % 360.0
-            want[inside] = np.interp(t[inside], ts, ys) % 360.0
-            want[after] = ys[-1] % 360.0
+            want[before] = compass_deg(ys[0])
+            want[inside] = compass_deg(np.interp(t[inside], ts, ys))
+            want[after] = compass_deg(ys[-1])
         out[n] = _rate_limited(t, want, yaw_rate_deg_s, want[0])
     return out
 

@@ -70,3 +70,13 @@ def test_a_uav_turns_toward_its_first_picture_before_it_and_back_after_its_last(
 def test_a_yaw_rate_must_be_positive(planned):
     with pytest.raises(ValueError, match="yaw_rate_deg_s must be positive, got 0"):
         uav_headings(planned("bridge-rotation").trajectories, None, 0.0)
+
+
+def test_compass_degrees_never_reach_360():
+    """-1e-15 % 360 is 360.0 in floating point: a path due north a rounding step west of it (the
+    along-deck mission's straight line) must still head 0 deg, not 360."""
+    from planning.geometry import compass_deg
+
+    assert compass_deg(-1e-15) == 0.0 and compass_deg(720.0) == 0.0 and compass_deg(-90.0) == 270.0
+    got = compass_deg(np.array([-1e-15, 359.5, -10.0, 360.0]))
+    assert got.tolist() == [0.0, 359.5, 350.0, 0.0]

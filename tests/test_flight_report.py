@@ -277,7 +277,9 @@ def test_report_of_the_main_job(tmp_path, planned):
     judge_the_main_job_on_truth(log, tmp_path / "truth", planned("bridge-rotation"))
     n = len(planned("bridge-rotation").capture.shots)
     assert f"pictures of surface 1: {n} confirmed of {n} planned, " in p.stdout, p.stdout
-    assert "% covered (planned 88%)" in p.stdout, p.stdout
+    planned_cover = next(c.coverage for c in planned("bridge-rotation").capture.surfaces if c.surface == "1")
+    assert 0.8 < planned_cover < 0.95  # pier 1's face: all but its lowest and highest band
+    assert f"% covered (planned {planned_cover:.0%})" in p.stdout, p.stdout
     # --download-logs: each vehicle's own log of the flight, after landing, that DFReader reads
     from pymavlink import DFReader
 

@@ -49,7 +49,7 @@ import numpy as np
 from .fence import staggered_heights
 from .geometry import true_runs
 from .mission import Mission
-from .return_policy import climb_not_before, waits_for_lost
+from .return_policy import LOST_LIFT_EXTRA_M, ROUTE_STEP_S, climb_not_before, lost_offsets, waits_for_lost
 from .site import SiteGeometry, solid_distance
 from .trajectory import Trajectories
 
@@ -59,7 +59,6 @@ DT = 0.1              # s: time step of the paper flights
 COARSE = 8            # samples: the clearance is measured first at every COARSE-th (:func:`_near_surfaces`)
 MAX_PERMUTE = 5       # slots up to which every height assignment is tried (5! = 120)
 RESPONSE_S = 0.1     # s: a vehicle's response before it starts to brake
-LOST_LIFT_EXTRA_M = 0.3  # m: the others part from a lost UAV by the pair bar plus this, vertically
 
 
 @dataclass(frozen=True)
@@ -295,6 +294,11 @@ class _Track:
         self.t.append(max(t, self.end))
         self.p.append(np.asarray(p, dtype=float))
 
+    def extend(self, ts: np.ndarray, ps: np.ndarray) -> None:
+        """Many :meth:`at` at once: times ``ts`` (K,), positions ``ps`` (K, 3)."""
+        self.t.extend(np.maximum.accumulate(np.maximum(np.asarray(ts, dtype=float), self.end)).tolist())
+        self.p.extend(np.asarray(ps, dtype=float))
+
     def move(self, p, speed: float) -> None:
         p = np.asarray(p, dtype=float)
         d = float(np.linalg.norm(p - self.here))
@@ -355,31 +359,25 @@ def _brake_tracks(traj: Trajectories, t_a: float, rp: ReturnParams, uavs, lead: 
         d = dz.get(n, 0.0)
         return d * min(1.0, max(0.0, wall) * rp.climb / abs(d)) if d else 0.0
 
-    walls = [stop_s * (1.0 - np.sqrt(max(0.0, 1.0 - s / tau_b))) for s in np.linspace(0.0, tau_b, 6)[1:]] \
-        if tau_b > 1e-6 else []
-    for s, wall in zip(np.linspace(0.0, tau_b, 6)[1:], walls):  # s(τ) = τ_b (1 - (1 - τ/τ_s)^2)
-        p, _ = traj.sample_at(t_a + s)
+    # five steps for a brake; a hold moved on along the plan (out from under an overhead) is
+    # flown through the plan's own points every ROUTE_STEP_S, as the flight's waypoints are, not
+    # cut across in five straight lines
+    if tau_b > 1e-6:
+        steps = np.linspace(0.0, tau_b, max(5, math.ceil(tau_b / ROUTE_STEP_S)) + 1)[1:]
+        walls = stop_s * (1.0 - np.sqrt(np.maximum(0.0, 1.0 - steps / tau_b)))  # s(τ) = τ_b (1 - (1 - τ/τ_s)^2)
+        plan = np.stack([traj.sample_at(t_a + s)[0] for s in steps])  # (K, N, 3)
         for n, tr in tracks.items():
-            tr.at(t0 + wall, p[n] + np.array([0.0, 0.0, lift(n, wall)]))
+            points = plan[:, n, :].copy()
+            d = dz.get(n, 0.0)
+            if d:
+                points[:, 2] += d * np.minimum(1.0, np.maximum(0.0, walls) * rp.climb / abs(d))
+            tr.extend(t0 + walls, points)
     for n, tr in tracks.items():
         d = dz.get(n, 0.0)
         done = abs(d) / rp.climb if d else 0.0
         if t0 + done > tr.end:
             tr.at(t0 + done, tr.here + np.array([0.0, 0.0, d - lift(n, tr.end - t0)]))
     return tracks
-
-
-def lost_offsets(z_now: dict[int, float], z_lost: float, clear_m: float, floor_m: float = 2.0) -> dict[int, float]:
-    """Height changes (m) that part the others from a lost UAV while it runs on and stops: those
-    level with it or above rise ``clear_m``, those below it sink as much (not below ``floor_m``),
-    so the lost one's run-on and overshoot pass above or below everyone."""
-    out = {}
-    for n, z in z_now.items():
-        if z >= z_lost - 1e-6:
-            out[n] = clear_m
-        else:
-            out[n] = -min(clear_m, max(0.0, z - floor_m))
-    return out
 
 
 def _commanded(traj, t_a, rp, heights, homes, uavs, lead=None, hold_until=None, lost=None,

@@ -32,14 +32,22 @@ async def test_link_drop_aborts_others_hold_then_rtl_all_land(planned, tmp_path)
     # from the sample that broke the rule to every hold sent; scaled as the suite's few wall-time
     # bounds are (tests/load.py): 56 ms alone, 253 ms once on a fresh-clone CI at five workers
     assert s["abort_latency_ms"] < 200 * slowdown(), s["abort_latency_ms"]
-    # the other two hold (GUIDED, nearly still), climb straight up to their RTL heights, and only
-    # then go home (RTL); then everyone lands
+    # the other two part from the lost one vertically as they brake (level or above: up, below:
+    # down, by the pair limit + 0.3 m, as the return proof flies it), hold (GUIDED, nearly still),
+    # climb straight up to their RTL heights, and only then go home (RTL); then everyone lands
+    part = f.events_of("part_from_lost")
+    assert len(part) == 1 and part[0]["lost"] == 2 and set(part[0]["dz_m"]) == {"1", "3"}, part
     heights = s["return_proof"]["rtl_heights_m"]
     for n in (0, 2):
         tr = f.truth[n]
         rtl = tr["t"][tr["mode"] == "RTL"]
         assert rtl.size and rtl[0] >= abort["t"] + 1.5, f"UAV{n + 1} went home without holding first"
-        assert _speed(tr, abort["t"] + 1.3, abort["t"] + 2.0) < 0.5, f"UAV{n + 1} did not hold"
+        dz = part[0]["dz_m"][str(n + 1)]
+        assert abs(dz) >= 1.4, dz
+        z = lambda t: float(np.interp(t, tr["t"], tr["enu"][:, 2]))  # noqa: E731
+        assert abs(z(abort["t"] + 2.0) - z(abort["t"]) - dz) < 0.4, (
+            f"UAV{n + 1} moved {z(abort['t'] + 2.0) - z(abort['t']):+.2f} m vertically, not {dz:+.2f} m")
+        assert _speed(tr, abort["t"] + 1.3, abort["t"] + 2.0, horizontal=True) < 0.5, f"UAV{n + 1} did not hold"
         assert _speed(tr, abort["t"] + 2.5, rtl[0], horizontal=True) < 0.5, f"UAV{n + 1} did not climb straight up"
         up = tr["enu"][tr["t"] >= rtl[0]][0, 2]
         assert up >= heights[n] - 0.7, f"UAV{n + 1} set off home at {up:.1f} m, below its RTL height {heights[n]} m"

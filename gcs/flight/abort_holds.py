@@ -20,6 +20,7 @@ import numpy as np
 
 from planning.return_proof import (COVER_MARGIN_M, ReturnProof, climb_clearance, covered_times, hold_time, lost_hold,
                                     polyline_distance, segment_clearance)
+from planning.return_policy import LOST_LIFT_EXTRA_M, ROUTE_STEP_S, lost_offsets
 
 from .guard_stop import brake_end
 from .safety import SafetyLimits, extrapolated
@@ -33,7 +34,6 @@ if TYPE_CHECKING:
     from ..link.vehicle_state import VehicleState
     from ..records.mission_log import MissionLog
 
-ROUTE_STEP_S = 0.5    # plan s between the waypoints of a way out from under an overhead
 ROUTE_SLACK_M = 0.05  # m: a way out may start this much closer to a solid than where the vehicle already is
 
 
@@ -163,6 +163,7 @@ class AbortHolds:
             # a hold moved on along the plan is reached along the plan, in lockstep, not in a
             # straight line at WPNAV_SPEED (a gust on the way would have a straight line to itself)
             self._plan_way_out(targets, off_track, out, t_brake, t_hold, now, stream)
+        self._part_from_lost(targets, out, stream.clock)
         split = self.x.abort_split
         if rule in ("separation", "predicted_separation") and len(sysids) == 2 and split > 0 and all(s in out for s in sysids):
             lo, hi = sorted(sysids, key=lambda s: self.proof().heights[self.slot_of[s]])
@@ -187,6 +188,31 @@ class AbortHolds:
         self.holds = out
         # what is sent now: the hold itself, or the first waypoint of the way out from under
         return {s_: (self.routes[s_][0] if s_ in self.routes else q) for s_, q in out.items()}
+
+    def _part_from_lost(self, targets: list["VehicleLink"], out: dict[int, np.ndarray], clock: float) -> None:
+        """One vehicle lost at the abort: every other one's hold, and its way out from under an
+        overhead, rises or sinks by the pair limit plus LOST_LIFT_EXTRA_M (those level with the
+        lost one or above rise, those below sink, not below 2 m), as the return proof flies it
+        (:func:`planning.return_policy.lost_offsets`): the lost one runs on with its last setpoint
+        and overshoots where it stops, and passes above or below them.  With two or more lost,
+        nothing (the proof has no rule for that either).  Who is level, above or below is decided
+        on the plan (its heights at the stream's ``clock``, s), as the proof decides it, not on
+        the measured heights: two UAVs planned level must not sink or rise by a few centimetres
+        of tracking error."""
+        lost = [s for s in self.lost_at if s in out]
+        if len(lost) != 1:
+            return
+        planned = self.traj.sample_at(clock)[0]
+        z_now = {v.sysid: float(planned[v.cfg.slot][2]) for v in targets
+                 if v.sysid in out and v.sysid not in self.lost_at}
+        dz = lost_offsets(z_now, float(out[lost[0]][2]), self.proof().pair_limit_m + LOST_LIFT_EXTRA_M)
+        for s, d in dz.items():
+            for q in [out[s], *self.routes.get(s, [])[:-1]]:  # the hold (a route's last point), the way to it
+                q[2] += d
+        if dz:
+            self.log.event("part_from_lost", lost=lost[0], dz_m={str(s): round(d, 2) for s, d in dz.items()},
+                           why=f"{self.states[lost[0]].label}'s link is lost: it runs on with its last setpoint; "
+                               "the others rise above or sink below it while they brake")
 
     def _step_nears_a_solid(self, way: list[np.ndarray], step: np.ndarray) -> bool:
         """True if shifting every point of ``way`` (a hold, or a way out and its hold; ENU m) by

@@ -67,9 +67,9 @@ class ReturnGuard:
         while True:
             await asyncio.sleep(CHECK_S)
             now = time.monotonic()
-            live = [v for v in self.link.vehicles.values() if v.sysid not in self.left_alone and v.state.armed
-                    and v.state.link_age(now) <= self.limits.link_timeout and v.state.enu is not None
-                    and v.state.rel_alt > 0.5]
+            live = sorted((v for v in self.link.vehicles.values() if v.sysid not in self.left_alone and v.state.armed
+                           and v.state.link_age(now) <= self.limits.link_timeout and v.state.enu is not None
+                           and v.state.rel_alt > 0.5), key=lambda v: v.sysid)  # pairs named in sysid order
             pos = {v.sysid: extrapolated(v.state, now) for v in live}
             close_to: dict[int, float] = {}
             for a, b in itertools.combinations(live, 2):

@@ -168,6 +168,24 @@ def test_shipped_missions_have_a_proven_return(planned, name):
         assert key in d
 
 
+def test_the_shipped_alignment_line_is_proven_for_one_lost_link_and_was_not_at_the_defaults(planned):
+    """Issue 29, item 3: with its line 2.4 m apart and GUID_TIMEOUT 1.5 s the alignment's return
+    with any one vehicle's link lost clears the pair bar (no warning); with the defaults (1.8 m,
+    0.5 s) the follower came within 0.22 m of a lost leader on paper, before the GCS could know."""
+    from gcs.plan.mission_plan import plan_mission
+    from planning.mission_checks import parse_mission
+
+    mp = planned("bridge-alignment")
+    rp = mp.return_proof
+    assert mp.mission.constraints.separation_margin == 2.0 and mp.mission.execution.guid_timeout == 1.5
+    assert not rp.warnings and rp.single_link_worst_pair_m >= rp.pair_limit_m, rp.warnings
+    data = mp.mission.model_dump(mode="json")
+    data["constraints"]["separation_margin"], data["execution"]["guid_timeout"] = 1.0, 0.5
+    old = plan_mission(parse_mission(data, source="alignment at the defaults")).return_proof
+    assert old.feasible and old.single_link_worst_pair_m < 0.5 * old.pair_limit_m
+    assert any("UAV1 & UAV2" in w and "UAV1's link is lost" in w for w in old.warnings), old.warnings
+
+
 def test_plan_refuses_a_mission_whose_return_cannot_be_made_safe(tmp_path, mission_path):
     """A return margin wider than the formation's spacing: no assignment of heights can keep the
     pairs apart on the way home; plan exits 3 naming the pair, the abort time and the scenario."""

@@ -250,7 +250,9 @@ def test_the_issue_flights_on_ground_truth(tmp_path, mission_path, planned):
 
     refusal = out["standalone"]
     assert "positioning - measured 3-D, h_acc up to 1.20 m" in refusal and "sim-1 (sysid 1)" in refusal
-    assert "the plan needs RTK fixed or better and h_acc <= 0.14 m" in refusal
+    need = mp.positioning  # the alignment line, 2.4 m apart: RTK fixed
+    assert need.required_fix == "rtk_fixed"
+    assert f"the plan needs RTK fixed or better and h_acc <= {need.max_h_acc:.2f} m" in refusal
     s = json.loads((tmp_path / "standalone" / "log" / "summary.json").read_text())
     assert s["outcome"] == "refused"
     assert all(not (tmp_path / "standalone" / "truth" / f"truth-{i}.csv").exists()

@@ -168,22 +168,24 @@ def test_shipped_missions_have_a_proven_return(planned, name):
         assert key in d
 
 
-def test_the_shipped_alignment_line_is_proven_for_one_lost_link_and_was_not_at_the_defaults(planned):
-    """Issue 29, item 3: with its line 2.4 m apart and GUID_TIMEOUT 1.5 s the alignment's return
-    with any one vehicle's link lost clears the pair bar (no warning); with the defaults (1.8 m,
-    0.5 s) the follower came within 0.22 m of a lost leader on paper, before the GCS could know."""
+def test_a_wider_line_and_a_longer_guid_timeout_prove_the_alignment_for_one_lost_link(planned):
+    """Issue 29, item 3: the shipped alignment (a 1.8 m line, GUID_TIMEOUT 0.5 s) is warned: a
+    follower comes within 0.22 m of a lost leader on paper, before the GCS can know.  With the line
+    2.4 m apart (separation_margin 2.0) and GUID_TIMEOUT 1.5 s the return with any one vehicle's
+    link lost clears the pair bar, and every return stays proven (README: why it is not shipped so)."""
     from gcs.plan.mission_plan import plan_mission
     from planning.mission_checks import parse_mission
 
     mp = planned("bridge-alignment")
     rp = mp.return_proof
-    assert mp.mission.constraints.separation_margin == 2.0 and mp.mission.execution.guid_timeout == 1.5
-    assert not rp.warnings and rp.single_link_worst_pair_m >= rp.pair_limit_m, rp.warnings
+    assert rp.feasible and rp.single_link_worst_pair_m < 0.5 * rp.pair_limit_m
+    assert any("UAV1 & UAV2" in w and "UAV1's link is lost" in w for w in rp.warnings), rp.warnings
     data = mp.mission.model_dump(mode="json")
-    data["constraints"]["separation_margin"], data["execution"]["guid_timeout"] = 1.0, 0.5
-    old = plan_mission(parse_mission(data, source="alignment at the defaults")).return_proof
-    assert old.feasible and old.single_link_worst_pair_m < 0.5 * old.pair_limit_m
-    assert any("UAV1 & UAV2" in w and "UAV1's link is lost" in w for w in old.warnings), old.warnings
+    data["constraints"]["separation_margin"], data["execution"]["guid_timeout"] = 2.0, 1.5
+    wide = plan_mission(parse_mission(data, source="alignment, 2.4 m line, GUID_TIMEOUT 1.5 s"))
+    assert wide.feasible and wide.repair.describe() == "no repair needed"
+    assert not wide.return_proof.warnings
+    assert wide.return_proof.single_link_worst_pair_m >= wide.return_proof.pair_limit_m
 
 
 def test_plan_refuses_a_mission_whose_return_cannot_be_made_safe(tmp_path, mission_path):

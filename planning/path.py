@@ -236,7 +236,6 @@ def build_layout(*, start: np.ndarray, goal: np.ndarray, gaps: list[dict], waypo
                 nodes_xy.append(base)
                 kinds.append("free")
     nodes_xy = np.array(nodes_xy)
-    n_nodes = len(nodes_xy)
 
     # nominal altitude: linear from start to goal along the chain
     chord = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(nodes_xy, axis=0), axis=1))])

@@ -169,7 +169,7 @@ def _truths(truth_dir: Path, mission, n: int = 3) -> list[dict]:
     for _ in range(20):
         try:
             return [load_truth(truth_dir / f"truth-{k}.csv", mission.frame) for k in range(1, n + 1)]
-        except (ValueError, KeyError, FileNotFoundError):
+        except (ValueError, KeyError, TypeError, FileNotFoundError):  # TypeError: a short last line's None fields
             time.sleep(0.2)
     return [load_truth(truth_dir / f"truth-{k}.csv", mission.frame) for k in range(1, n + 1)]
 

@@ -355,9 +355,10 @@ def _brake_tracks(traj: Trajectories, t_a: float, rp: ReturnParams, uavs, lead: 
         tracks = {n: _Track(pos_a[n]) for n in uavs}
     dz = dz or {}
 
-    def lift(n: int, wall: float) -> float:
+    def lift(n: int, wall):
+        """m risen (or sunk) by wall time ``wall`` (s, one or many) at the climb speed."""
         d = dz.get(n, 0.0)
-        return d * min(1.0, max(0.0, wall) * rp.climb / abs(d)) if d else 0.0
+        return d * np.minimum(1.0, np.maximum(0.0, wall) * rp.climb / abs(d)) if d else 0.0
 
     # five steps for a brake; a hold moved on along the plan (out from under an overhead) is
     # flown through the plan's own points every ROUTE_STEP_S, as the flight's waypoints are, not
@@ -368,9 +369,7 @@ def _brake_tracks(traj: Trajectories, t_a: float, rp: ReturnParams, uavs, lead: 
         plan = np.stack([traj.sample_at(t_a + s)[0] for s in steps])  # (K, N, 3)
         for n, tr in tracks.items():
             points = plan[:, n, :].copy()
-            d = dz.get(n, 0.0)
-            if d:
-                points[:, 2] += d * np.minimum(1.0, np.maximum(0.0, walls) * rp.climb / abs(d))
+            points[:, 2] += lift(n, walls)
             tr.extend(t0 + walls, points)
     for n, tr in tracks.items():
         d = dz.get(n, 0.0)

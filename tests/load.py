@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import os
 import statistics
+import threading
 import time
+from typing import Callable, TypeVar
 
 import pytest
 
@@ -30,6 +32,7 @@ REF_ENV = "FORMATION_TESTS_CPU_REF_S"   # the reference workload time (s), inher
 MAX_SLOWDOWN = 6.0                       # a scaled bound beyond this proves nothing: the test fails
 _TICKS = 100                             # rounds of sleep + burst: about 0.15 s on an idle machine
 _BURST = 5_000                           # additions a round (about 0.3 ms on an idle core)
+T = TypeVar("T")
 
 
 def _work_s() -> float:
@@ -61,7 +64,40 @@ def measured_slowdown(samples: int = 3) -> float:
 def slowdown(samples: int = 3) -> float:
     """:func:`measured_slowdown`, for scaling a wall-time bound; fails the calling test when the
     machine is more than :data:`MAX_SLOWDOWN` times slower than at the session's start."""
-    x = measured_slowdown(samples)
+    return _capped(measured_slowdown(samples))
+
+
+def slowdown_while(fn: Callable[[], T]) -> tuple[T, float]:
+    """``fn()``'s result and this machine's slowdown *while it ran*: the workload runs over and
+    over in a thread beside ``fn`` (which waits on a child process, so the two hardly compete for
+    the interpreter), and the factor is the median of the runs that finished in that window
+    (:func:`slowdown` afterwards if none did).  Load on a shared CI machine comes in spikes: two
+    timings moments apart differed by 4.6x (2026-12-24), so a factor measured after a timed wait
+    can miss the spike the wait sat in.  Capped as :func:`slowdown` is."""
+    ref = float(os.environ[REF_ENV]) if REF_ENV in os.environ else record_reference()
+    samples: list[float] = []
+    done = threading.Event()
+
+    def sample() -> None:
+        while not done.is_set():
+            t = _work_s()
+            if not done.is_set():
+                samples.append(t)
+
+    th = threading.Thread(target=sample, name="slowdown", daemon=True)
+    th.start()
+    try:
+        out = fn()
+    finally:
+        done.set()
+        th.join(timeout=5.0)
+    if not samples:
+        return out, slowdown()
+    return out, _capped(max(1.0, statistics.median(samples) / ref))
+
+
+def _capped(x: float) -> float:
+    """``x``, or the calling test failed as "too loaded to judge" beyond :data:`MAX_SLOWDOWN`."""
     if x > MAX_SLOWDOWN:
         pytest.fail(f"machine too loaded to judge: {x:.1f}x slower than at the session's start "
                     f"(a bound scaled beyond {MAX_SLOWDOWN:.0f}x proves nothing)", pytrace=False)

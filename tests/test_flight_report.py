@@ -117,9 +117,11 @@ def judge_the_main_job_on_truth(log: Path, truth_dir: Path, mp) -> None:
         shots = mp.capture.for_uav(k)
         tru = load_truth(truth_dir / f"truth-{k}.csv", mp.mission.frame)
         with open(log / f"telemetry-{k}.csv", newline="") as fh:
-            rows = [(float(r["t"]), float(r["mission_t"])) for r in csv.DictReader(fh) if r["mission_t"]]
+            rows = np.array([(float(r["t"]), float(r["mission_t"])) for r in csv.DictReader(fh) if r["mission_t"]])
         for shot in shots:
-            at = next(t for t, clock in rows if clock >= shot.t)
+            # the epoch the clock read the shot's time, between the 10 Hz rows that bracket it (the
+            # first row past it is up to 0.1 s late: 5 deg of a 55 deg/s turn)
+            at = float(np.interp(shot.t, rows[:, 1], rows[:, 0]))
             err = abs((heading_at(tru, at) - shot.yaw_deg + 180.0) % 360.0 - 180.0)
             worst = max(worst, err)
             assert err <= 10.0, (k, shot.number, shot.t, shot.yaw_deg, heading_at(tru, at))

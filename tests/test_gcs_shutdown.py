@@ -22,7 +22,7 @@ from gcs.link.mavsdk_runtime import reap_left_alive
 from planning.frames import LocalFrame
 
 from .gcs_helpers import SIM_FAST
-from .load import slowdown
+from .load import slowdown_while
 from .sim_helpers import HOME, make_fleet
 from .truth import load_truth
 
@@ -149,17 +149,22 @@ def _wait_event(log, pred, timeout):
     return None
 
 
-def _signal_and_wait(p: subprocess.Popen, sig: int, timeout: float = 30.0) -> tuple[str, float]:
-    """Send ``sig``, wait for the process to end: (its output, seconds it took to end).  Bounds
-    on those seconds are idle-machine seconds times :func:`tests.load.slowdown`: on an idle
-    machine the exit before take-off takes 0.8 s, on a loaded CI machine 3.4 s.  A wait on a
-    MAVSDK call or on the link's drain adds DRAIN_S (3 s) of sleep: an idle run still catches it,
-    a hang (the reason these tests exist) fails on any machine."""
-    try:
+def _signal_and_wait(p: subprocess.Popen, sig: int, timeout: float = 30.0) -> tuple[str, float, float]:
+    """Send ``sig``, wait for the process to end: (its output, seconds it took to end, the
+    machine's slowdown while it did: :func:`tests.load.slowdown_while`).  Bounds on those seconds
+    are idle-machine seconds times that slowdown: on an idle machine the exit before take-off
+    takes 0.8 s, on a loaded CI machine 3.4 s.  A wait on a MAVSDK call or on the link's drain
+    adds DRAIN_S (3 s) of sleep: an idle run still catches it, a hang (the reason these tests
+    exist) fails on any machine."""
+    def wait() -> tuple[str, float]:
         p.send_signal(sig)
         t0 = time.monotonic()
         out, _ = p.communicate(timeout=timeout)
         return out, time.monotonic() - t0
+
+    try:
+        (out, took), slow = slowdown_while(wait)
+        return out, took, slow
     finally:
         if p.poll() is None:
             p.kill()
@@ -176,8 +181,7 @@ def test_link_drop_then_ctrl_c_twice_leaves_at_once_and_vehicles_land_on_their_o
         p.send_signal(signal.SIGINT)
         time.sleep(1.0)
     finally:
-        out, took = _signal_and_wait(p, signal.SIGINT)
-    slow = slowdown()
+        out, took, slow = _signal_and_wait(p, signal.SIGINT)
     assert took < 2.0 * slow, f"left {took:.1f} s after the second Ctrl-C (machine {slow:.1f}x slower)\n{out}"
     assert p.returncode == 130, out
     assert "Traceback" not in out
@@ -205,8 +209,7 @@ def test_signal_before_take_off_leaves_at_once(tmp_path, bundle):
     try:
         assert _wait_event(log, lambda e: e["kind"] == "phase" and e["phase"] == "preflight", 60)
     finally:
-        out, took = _signal_and_wait(p, signal.SIGTERM)
-    slow = slowdown()
+        out, took, slow = _signal_and_wait(p, signal.SIGTERM)
     assert took < 3.0 * slow and p.returncode == 143, f"{took:.1f} s (machine {slow:.1f}x slower)\n{out}"
     assert "nothing was airborne" in out and "Traceback" not in out
 
@@ -223,8 +226,7 @@ def test_sigterm_once_everyone_is_down_leaves_at_once(tmp_path, bundle):
         assert started, "the log download never started"
         time.sleep(1.0)  # 33 kB at 4.5 kB/s: 7 s to go
     finally:
-        out, took = _signal_and_wait(p, signal.SIGTERM)
-    slow = slowdown()
+        out, took, slow = _signal_and_wait(p, signal.SIGTERM)
     assert took < 2.0 * slow, f"{took:.1f} s after SIGTERM (machine {slow:.1f}x slower)\n{out}"
     assert p.returncode == 143, out
     assert "left at once: nothing was airborne" in out, out

@@ -36,3 +36,28 @@ def test_the_factor_is_the_median_workload_now_over_the_reference(monkeypatch):
         load.slowdown()                                    # beyond it: too loaded to judge
     monkeypatch.setenv(load.REF_ENV, repr(60.0))
     assert load.slowdown() == 1.0  # never below 1: a faster machine does not tighten a bound
+
+
+def test_the_factor_while_a_wait_runs_is_measured_in_that_window(monkeypatch):
+    # the workload times 0.4 s each (as a spike would make it) while the wait lasts; afterwards
+    # it would time 0.2 s: the factor is the window's 4x, not the 2x after it
+    import time as _time
+    monkeypatch.setenv(load.REF_ENV, repr(0.1))
+    during = {"on": True}
+
+    def work() -> float:
+        _time.sleep(0.01)
+        return 0.4 if during["on"] else 0.2
+
+    monkeypatch.setattr(load, "_work_s", work)
+
+    def wait() -> str:
+        _time.sleep(0.2)
+        during["on"] = False
+        return "done"
+
+    out, x = load.slowdown_while(wait)
+    assert out == "done" and x == pytest.approx(4.0)
+    # a wait too short for one run of the workload: the factor measured afterwards
+    out, x = load.slowdown_while(lambda: "quick")
+    assert out == "quick" and x == pytest.approx(2.0)

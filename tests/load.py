@@ -29,9 +29,11 @@ from typing import Callable, TypeVar
 import pytest
 
 REF_ENV = "FORMATION_TESTS_CPU_REF_S"   # the reference workload time (s), inherited by the workers
+BURST_REF_ENV = "FORMATION_TESTS_BURST_REF_S"  # the reference CPU burst time (s), likewise
 MAX_SLOWDOWN = 6.0                       # a scaled bound beyond this proves nothing: the test fails
 _TICKS = 100                             # rounds of sleep + burst: about 0.15 s on an idle machine
 _BURST = 5_000                           # additions a round (about 0.3 ms on an idle core)
+_CPU_BURST = 100_000                     # additions of one CPU burst (about 5 ms on an idle core)
 T = TypeVar("T")
 
 
@@ -47,9 +49,11 @@ def _work_s() -> float:
 
 
 def record_reference() -> float:
-    """Measure the workload on the (still idle) machine and export it for the workers: s."""
+    """Measure the workload and the CPU burst on the (still idle) machine and export both for
+    the workers: the workload's s."""
     ref = min(_work_s() for _ in range(3))
     os.environ[REF_ENV] = repr(ref)
+    os.environ[BURST_REF_ENV] = repr(min(_burst_s() for _ in range(5)))
     return ref
 
 
@@ -67,20 +71,35 @@ def slowdown(samples: int = 3) -> float:
     return _capped(measured_slowdown(samples))
 
 
+def _burst_s() -> float:
+    """Seconds one CPU burst (:data:`_CPU_BURST` additions, no sleep) takes now."""
+    t0 = time.perf_counter()
+    s = 0
+    for i in range(_CPU_BURST):
+        s += i
+    return time.perf_counter() - t0
+
+
 def slowdown_while(fn: Callable[[], T]) -> tuple[T, float]:
-    """``fn()``'s result and this machine's slowdown *while it ran*: the workload runs over and
-    over in a thread beside ``fn`` (which waits on a child process, so the two hardly compete for
-    the interpreter), and the factor is the median of the runs that finished in that window
-    (:func:`slowdown` afterwards if none did).  Load on a shared CI machine comes in spikes: two
-    timings moments apart differed by 4.6x (2026-12-24), so a factor measured after a timed wait
-    can miss the spike the wait sat in.  Capped as :func:`slowdown` is."""
-    ref = float(os.environ[REF_ENV]) if REF_ENV in os.environ else record_reference()
+    """``fn()``'s result and how much slower a CPU burst runs *while it ran* than at the session's
+    start: bursts (:func:`_burst_s`, 5 ms apart) run in a thread beside ``fn`` (which waits on a
+    child process, so the two hardly compete for the interpreter); the factor is the median of
+    the bursts that finished in that window (1 if none did).
+
+    For the exits of ``tests/test_gcs_shutdown.py``: a process ending is interpreter teardown,
+    CPU through and through, so on a loaded CI it slows as the CPU share does (an exit of 0.5 s
+    idle took 3.5 s there), far more than :func:`slowdown`'s sleep-and-add workload says (1.5x);
+    and load comes in spikes (two timings moments apart differed by 4.6x, 2026-12-24), which a
+    factor measured after the wait misses.  Not capped: a bound it scales proves "no hang" on a
+    machine that loaded, and the tests that use it check the waits themselves from the GCS's own
+    account (the ``link_closed`` event)."""
+    ref = float(os.environ[BURST_REF_ENV]) if BURST_REF_ENV in os.environ else record_reference()
     samples: list[float] = []
     done = threading.Event()
 
     def sample() -> None:
-        while not done.is_set():
-            t = _work_s()
+        while not done.wait(0.005):
+            t = _burst_s()
             if not done.is_set():
                 samples.append(t)
 
@@ -91,9 +110,7 @@ def slowdown_while(fn: Callable[[], T]) -> tuple[T, float]:
     finally:
         done.set()
         th.join(timeout=5.0)
-    if not samples:
-        return out, slowdown()
-    return out, _capped(max(1.0, statistics.median(samples) / ref))
+    return out, max(1.0, statistics.median(samples) / ref) if samples else 1.0
 
 
 def _capped(x: float) -> float:

@@ -17,14 +17,17 @@ import pytest
 
 from gcs.link.call_pool import CallPool
 from gcs.link.fleet_file import parse_fleet
-from gcs.link.fleet_link import FleetLink
+from gcs.link.fleet_link import DESTROY_S, FleetLink
 from gcs.link.mavsdk_runtime import reap_left_alive
+from gcs.runs.mission_run import LEAVE_DRAIN_S
 from planning.frames import LocalFrame
 
 from .gcs_helpers import SIM_FAST
 from .load import slowdown_while
 from .sim_helpers import HOME, make_fleet
 from .truth import load_truth
+
+IDLE_EXIT_S = 1.0  # s: the longest of these exits on an idle machine, rounded up (0.93 s, 2026-12-24)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -150,12 +153,8 @@ def _wait_event(log, pred, timeout):
 
 
 def _signal_and_wait(p: subprocess.Popen, sig: int, timeout: float = 30.0) -> tuple[str, float, float]:
-    """Send ``sig``, wait for the process to end: (its output, seconds it took to end, the
-    machine's slowdown while it did: :func:`tests.load.slowdown_while`).  Bounds on those seconds
-    are idle-machine seconds times that slowdown: on an idle machine the exit before take-off
-    takes 0.8 s, on a loaded CI machine 3.4 s.  A wait on a MAVSDK call or on the link's drain
-    adds DRAIN_S (3 s) of sleep: an idle run still catches it, a hang (the reason these tests
-    exist) fails on any machine."""
+    """Send ``sig``, wait for the process to end: (its output, seconds it took to end, how much
+    slower the CPU ran while it did: :func:`tests.load.slowdown_while`)."""
     def wait() -> tuple[str, float]:
         p.send_signal(sig)
         t0 = time.monotonic()
@@ -170,6 +169,23 @@ def _signal_and_wait(p: subprocess.Popen, sig: int, timeout: float = 30.0) -> tu
             p.kill()
 
 
+def _left_at_once(log, out: str, took: float, slow: float) -> None:
+    """The GCS left at once: its link's close gave MAVSDK calls under way the leaving drain
+    (LEAVE_DRAIN_S, not DRAIN_S: its own ``link_closed`` event), and the whole exit took no
+    longer than what that close waited plus 3x the exit's idle time (0.5-0.9 s on 2026-12-24),
+    scaled by how much slower the CPU ran meanwhile (an exit is interpreter teardown: 0.5 s
+    idle, 3.5 s on a loaded CI).  A hang, the reason these tests exist, fails on any machine;
+    a wait for a call's whole timeout fails on an idle one."""
+    closed = _wait_event(log, lambda e: e["kind"] == "link_closed", 5)
+    assert closed is not None, f"the link never said it closed\n{out}"
+    assert closed["drain_limit_s"] == LEAVE_DRAIN_S and closed["drain_s"] <= LEAVE_DRAIN_S + 0.5, closed
+    assert closed["destroy_s"] < DESTROY_S, closed  # MAVSDK destroyed, not left to time out
+    allowed = closed["drain_s"] + closed["destroy_s"] + 3.0 * IDLE_EXIT_S * slow
+    assert took < allowed, (f"left {took:.1f} s after the signal (allowed {allowed:.1f} s: the close's "
+                            f"{closed['drain_s']:.1f} + {closed['destroy_s']:.1f} s and the CPU {slow:.1f}x "
+                            f"slower)\n{out}")
+
+
 @pytest.mark.slow
 def test_link_drop_then_ctrl_c_twice_leaves_at_once_and_vehicles_land_on_their_own(tmp_path, bundle):
     p, log = _run_cli(tmp_path, bundle("bridge-alignment"), inject=["link-drop:2@10+60"])
@@ -182,7 +198,7 @@ def test_link_drop_then_ctrl_c_twice_leaves_at_once_and_vehicles_land_on_their_o
         time.sleep(1.0)
     finally:
         out, took, slow = _signal_and_wait(p, signal.SIGINT)
-    assert took < 2.0 * slow, f"left {took:.1f} s after the second Ctrl-C (machine {slow:.1f}x slower)\n{out}"
+    _left_at_once(log, out, took, slow)
     assert p.returncode == 130, out
     assert "Traceback" not in out
     assert "fly on and land on their own GCS failsafe" in out, out
@@ -210,7 +226,8 @@ def test_signal_before_take_off_leaves_at_once(tmp_path, bundle):
         assert _wait_event(log, lambda e: e["kind"] == "phase" and e["phase"] == "preflight", 60)
     finally:
         out, took, slow = _signal_and_wait(p, signal.SIGTERM)
-    assert took < 3.0 * slow and p.returncode == 143, f"{took:.1f} s (machine {slow:.1f}x slower)\n{out}"
+    _left_at_once(log, out, took, slow)
+    assert p.returncode == 143, out
     assert "nothing was airborne" in out and "Traceback" not in out
 
 
@@ -227,7 +244,7 @@ def test_sigterm_once_everyone_is_down_leaves_at_once(tmp_path, bundle):
         time.sleep(1.0)  # 33 kB at 4.5 kB/s: 7 s to go
     finally:
         out, took, slow = _signal_and_wait(p, signal.SIGTERM)
-    assert took < 2.0 * slow, f"{took:.1f} s after SIGTERM (machine {slow:.1f}x slower)\n{out}"
+    _left_at_once(log, out, took, slow)
     assert p.returncode == 143, out
     assert "left at once: nothing was airborne" in out, out
     assert "Traceback" not in out and "aborting" not in out.split("ABORTED")[-1]

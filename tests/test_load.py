@@ -39,25 +39,30 @@ def test_the_factor_is_the_median_workload_now_over_the_reference(monkeypatch):
 
 
 def test_the_factor_while_a_wait_runs_is_measured_in_that_window(monkeypatch):
-    # the workload times 0.4 s each (as a spike would make it) while the wait lasts; afterwards
-    # it would time 0.2 s: the factor is the window's 4x, not the 2x after it
+    # a burst times 0.04 s (as a spike would make it) while the wait lasts, 0.02 s after it:
+    # the factor is the window's 4x against the 0.01 s reference, not the 2x after it
     import time as _time
-    monkeypatch.setenv(load.REF_ENV, repr(0.1))
+    monkeypatch.setenv(load.BURST_REF_ENV, repr(0.01))
     during = {"on": True}
 
-    def work() -> float:
+    def burst() -> float:
         _time.sleep(0.01)
-        return 0.4 if during["on"] else 0.2
+        return 0.04 if during["on"] else 0.02
 
-    monkeypatch.setattr(load, "_work_s", work)
+    monkeypatch.setattr(load, "_burst_s", burst)
 
     def wait() -> str:
-        _time.sleep(0.2)
+        _time.sleep(0.3)
         during["on"] = False
         return "done"
 
     out, x = load.slowdown_while(wait)
     assert out == "done" and x == pytest.approx(4.0)
-    # a wait too short for one run of the workload: the factor measured afterwards
+    # not capped: a window six times slower and more is measured as it is
+    during["on"] = True
+    monkeypatch.setenv(load.BURST_REF_ENV, repr(0.004))
+    out, x = load.slowdown_while(wait)
+    assert x == pytest.approx(10.0)
+    # a wait too short for one burst: 1 (nothing measured, nothing scaled)
     out, x = load.slowdown_while(lambda: "quick")
-    assert out == "quick" and x == pytest.approx(2.0)
+    assert out == "quick" and x == 1.0

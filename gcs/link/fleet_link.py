@@ -190,7 +190,9 @@ class FleetLink:
         finally:
             mavsdk, self._mavsdk = self._mavsdk, None
             if mavsdk is not None:
+                t0 = time.monotonic()
                 left = await self._drain(drain_s)
+                drained = time.monotonic()
                 if left:
                     self.blocked_calls = [str(c) for c in left]
                     log.warning("MAVSDK calls still blocked %.1f s after the link closed (left behind, "
@@ -199,6 +201,9 @@ class FleetLink:
                     LEFT_ALIVE.append((mavsdk, self._pool))
                 else:
                     await self._destroy(mavsdk)
+                # how long the close waited, and on what (a test of "leaves at once" reads it)
+                self.event("link_closed", drain_s=round(drained - t0, 3), drain_limit_s=drain_s,
+                           destroy_s=round(time.monotonic() - drained, 3), blocked_calls=len(left))
             self._close_relay()
 
     async def _drain(self, timeout: float) -> list:

@@ -80,9 +80,10 @@ def _burst_s() -> float:
     return time.perf_counter() - t0
 
 
-def slowdown_while(fn: Callable[[], T]) -> tuple[T, float]:
+def slowdown_while(fn: Callable[[], T], every_s: float = 0.005) -> tuple[T, float]:
     """``fn()``'s result and how much slower a CPU burst runs *while it ran* than at the session's
-    start: bursts (:func:`_burst_s`, 5 ms apart) run in a thread beside ``fn`` (which waits on a
+    start: bursts (:func:`_burst_s`, ``every_s`` apart: a long window wants them sparse, not to
+    load the machine it measures) run in a thread beside ``fn`` (which waits on a
     child process, so the two hardly compete for the interpreter); the factor is the median of
     the bursts that finished in that window (1 if none did).
 
@@ -98,7 +99,7 @@ def slowdown_while(fn: Callable[[], T]) -> tuple[T, float]:
     done = threading.Event()
 
     def sample() -> None:
-        while not done.wait(0.005):
+        while not done.wait(every_s):
             t = _burst_s()
             if not done.is_set():
                 samples.append(t)

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from .gcs_helpers import SIM_FAST
-from .load import slowdown
+from .load import slowdown_while
 from .truth import common_grid, load_truth, min_separation, obstacle_intrusions
 
 
@@ -30,7 +30,7 @@ def test_run_cli_shrink_mission_with_rtl(tmp_path, mission_path):
     cmd = [sys.executable, "-m", "gcs.cli", "run", str(mission_path("bridge-shrink")), "--sim", "--log", str(log),
            "--truth-dir", str(tmp_path / "truth"), "--ready-delay", "1", "--wind", "5@270,gust=8"
            ] + [a for p in SIM_FAST for a in ("--sim-param", p)]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=400)
+    p, slow = slowdown_while(lambda: subprocess.run(cmd, capture_output=True, text=True, timeout=400), every_s=0.1)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "COMPLETED" in p.stdout and "transition shrink" in p.stdout
     # it says what it is doing while it flies, in order, before the final report
@@ -46,14 +46,14 @@ def test_run_cli_shrink_mission_with_rtl(tmp_path, mission_path):
         assert key in s
     assert s["outcome"] == "completed" and s["abort_reason"] is None
     # the stream keeps its schedule: the rate is 20 Hz, whole ticks are skipped rarely, and 99 % of
-    # ticks come before the next was due (times the machine's slowdown), far inside GUID_TIMEOUT:
+    # ticks come before the next was due (times how much slower the CPU ran over the flight: a
+    # tick's lateness is its wake-up's wait for a core), far inside GUID_TIMEOUT:
     # a late tick runs the clock on as far as the vehicles' targets ran on, so lateness within
     # GUID_TIMEOUT costs the flight nothing, and the tick order is what is left to keep (loaded
     # fresh-clone CIs measured 13, 28 and 47 ms).  How small the jitter is on an idle machine is a
     # benchmark figure (benchmarks/gcs.py: about 2 ms), not a test's
     assert abs(s["setpoint_rate_hz"] - 20.0) < 0.4, s["setpoint_rate_hz"]
     assert s["setpoint_ticks_skipped"] <= 0.02 * s["setpoint_ticks"], s
-    slow = slowdown()
     assert s["setpoint_jitter_p99_ms"] < 1000.0 / 20.0 * slow, f"{s['setpoint_jitter_p99_ms']} ms, {slow:.1f}x"
     events = [json.loads(x) for x in (log / "events.jsonl").read_text().splitlines()]
     assert [e["point"] for e in events if e["kind"] == "transition"] == ["t1", "t2", "t3", "t4"]

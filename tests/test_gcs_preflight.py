@@ -87,6 +87,7 @@ def test_bad_inputs_are_one_line_exit_2_before_anything_starts(tmp_path, mission
         (["run", m, "--sim", "--truth-dir", str(a_file / "t")], ["--truth-dir", "cannot be written"]),
         (["run", m, "--sim", "--inject", "link-drop:9@3+4"], ["no vehicle 9"]),
         (["sitl", m, "--inject", "gps-loss:4@3+4"], ["no vehicle 4"]),
+        (["tui", m, "--sim", "--inject", "gps-loss:4@3+4"], ["no vehicle 4"]),  # a rehearsal's replay in the UI
         (["run", m, "--fleet", str(dup)], ["invalid fleet file", "two vehicles on the same url udpin://0.0.0.0:14551"]),
         (["run", m, "--fleet", str(v3)], ["invalid fleet file", "vehicles.0.mavlink: 3"]),
         (["run", m, "--fleet", str(no_if)], ["invalid fleet file", "vehicles.0.interface", "no network interface"]),

@@ -10,6 +10,7 @@ import json
 import os
 import pty
 import select
+import shlex
 import signal
 import subprocess
 import sys
@@ -19,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gcs.cli.main import build_parser
 from planning.mission_files import load_mission
 from sitl.wind import DEFAULT_TURB_FRACTION, SCALE_LENGTH_M
 
@@ -187,6 +189,19 @@ def test_rehearsal_figures_agree_with_ground_truth(tmp_path):
     assert tot["true_min_separation_m"]["p50"] == pytest.approx(float(np.median(seps)), abs=0.01)
     assert tot["true_min_separation_m"]["min"] == pytest.approx(min(seps), abs=0.01)
     assert tot["limits"]["two_r_q_m"] == 2 * m.constraints.r_q
+    # the campaign's figures: the failure bound (none failed: 1 - 0.05^(1/2)) and the worst runs,
+    # each with the commands that fly it again, headless and in the UI
+    assert tot["failures"] == 0 and tot["failure_rate_upper_95"] == pytest.approx(1 - 0.05 ** 0.5, abs=5e-5)  # 4 places
+    (closest, other) = tot["worst_by_separation"]
+    assert closest["min_separation_m"] == pytest.approx(min(seps), abs=0.01) and {closest["run"], other["run"]} == {1, 2}
+    worst = next(r for r in runs if r["run"] == closest["run"])
+    assert closest["replay"] == worst["replay"]
+    assert closest["replay_tui"].startswith(f"formation-gcs tui --plan {out / 'plan'} --sim --sim-seed {worst['seed']}")
+    assert "--wind 5@270,gust=8" in closest["replay_tui"]
+    args = build_parser().parse_args(shlex.split(closest["replay_tui"])[1:])  # the UI takes it as given
+    assert args.sim_seed == worst["seed"] and args.plan == out / "plan" and args.wind == "5@270,gust=8"
+    assert tot["worst_by_clearance"][0]["min_clearance_m"] == min(r["truth"]["min_clearance_m"] for r in runs)
+    assert "at 95 % confidence below 77.64 %" in p.stdout and f"closest pair: run {closest['run']}" in p.stdout
     for fig in ("separation.png", "aborts.png"):
         assert (out / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert f"report {out / 'rehearsal.json'}" in p.stdout
@@ -228,6 +243,8 @@ def test_a_failed_run_leads_the_report_with_its_replay_command(tmp_path):
     assert report["failures"] and report["failures"][0]["run"] == 1
     assert any("vehicle 2 crashed" in w for w in report["failures"][0]["why"])
     assert "--inject motor-failure:2@5" in report["failures"][0]["replay"]
+    assert report["totals"]["failure_rate"] == 1.0 and report["totals"]["failure_rate_upper_95"] == 1.0
+    assert "--inject motor-failure:2@5" in report["runs"][0]["replay_tui"]
     lines = p.stdout.splitlines()
     at = next(i for i, ln in enumerate(lines) if ln.startswith("rehearsal of "))
     assert lines[at - 2].startswith("FAILED run 1: vehicle 2 crashed")  # the report leads with the failure

@@ -187,3 +187,32 @@ async def test_tui_shows_the_bundles_digest_and_whether_it_was_rehearsed(tmp_pat
         await pilot.press("p")
         await until(pilot, lambda: "rehearsed: ok: 5/6 completed" in app.query_one(SafetyPanel).render().plain, 90,
                     "the rehearsal found")
+
+
+async def test_the_ui_takes_a_rehearsal_runs_seed_and_faults(planned, tmp_path):
+    """A rehearsal's ``replay_tui`` gives the UI the run's ``--sim-seed`` and ``--inject``: the
+    session starts its simulated fleet with them and sends each fault to its vehicle's control
+    socket when the mission clock starts (as ``run`` does)."""
+    import asyncio
+
+    from gcs.runs.operator_session import OperatorSession
+    from gcs.sim.simulator import parse_fault
+
+    log = tmp_path / "log"
+    s = OperatorSession(None, plan=planned("bridge-rotation"), sim=True, log_dir=log, sim_params=list(SIM_FAST),
+                        sim_seed=7, faults=[parse_fault("gps-loss:2@30+1")], ready_delay=1.0)
+    try:
+        ex = await s.connect()
+        starts = [cb for cb in ex.mission_start_listeners if "schedule_faults" in cb.__qualname__]
+        assert len(starts) == 1  # scheduled once, for the mission clock's start
+
+        async def clock_starts() -> None:
+            starts[0]()
+            await asyncio.sleep(1.0)
+
+        await s._on_flight(clock_starts())
+    finally:
+        await s.close()
+    events = [json.loads(x) for x in (log / "events.jsonl").read_text().splitlines()]
+    (inj,) = [e for e in events if e["kind"] == "fault_injected"]
+    assert inj["spec"] == "gps-loss:2@30+1" and inj["reply"].startswith("ok"), inj

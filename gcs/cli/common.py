@@ -52,6 +52,14 @@ def add_flight_arguments(p: argparse.ArgumentParser) -> None:
     add_conditions_arguments(p)
 
 
+def add_sim_run_arguments(p: argparse.ArgumentParser) -> None:
+    """``--inject`` and ``--sim-seed``: the simulated fleet's faults and noise seed, as ``run``
+    and ``tui`` take them (a rehearsal's replay commands give both)."""
+    p.add_argument("--inject", action="append", default=[], metavar="SPEC",
+                   help="(--sim) fault KIND:SYSID@T[+DURATION][,key=value…], T on the mission clock; repeatable")
+    p.add_argument("--sim-seed", type=int, default=0, help="(--sim) wind/GPS noise seed")
+
+
 def add_refusal_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sim-refuse-param", action="append", default=[], metavar="SYSID:NAME[=VALUE]",
                    help="(simulated fleet) vehicle SYSID denies every write of parameter NAME (or only writes of "

@@ -101,6 +101,9 @@ def _print_report(report: dict, out: Path) -> None:
     print(f"  completed {tot['completed']}, aborted {tot['aborted']}"
           + (f" ({', '.join(f'{k} {v}' for k, v in tot['abort_rules'].items())})" if tot["abort_rules"] else "")
           + f", refused {tot['refused']}, crashed {tot['crashed']}, errors {tot['errors']}; FAILED {tot['failures']}")
+    if tot.get("failure_rate_upper_95") is not None:
+        print(f"  failure rate {tot['failures']}/{tot['runs']} = {100 * tot['failure_rate']:.1f} %; at 95 % confidence "
+              f"below {100 * tot['failure_rate_upper_95']:.2f} % (one-sided Clopper-Pearson)")
     for key, label in (("true_min_separation_m", "true min separation"), ("true_min_clearance_m", "true min clearance"),
                        ("true_max_tracking_error_m", "true max tracking error")):
         p = tot.get(key)
@@ -114,6 +117,13 @@ def _print_report(report: dict, out: Path) -> None:
     if tot["not_real_time_runs"]:
         print(f"  WARNING: runs {tot['not_real_time_runs']} streamed setpoints below 18 Hz (the machine was too "
               "busy: lower --parallel)")
+    for key, label, fig in (("worst_by_separation", "closest pair", "min_separation_m"),
+                            ("worst_by_clearance", "closest to a surface", "min_clearance_m")):
+        for w in (tot.get(key) or [])[:1]:  # the worst; rehearsal.json lists the next ones too
+            print(f"  {label}: run {w['run']} {w[fig]:.2f} m ({w['outcome']}"
+                  + (f", {w['abort_rule']}" if w.get("abort_rule") else "") + ")")
+            print(f"    replay: {w['replay']}")
+            print(f"    in the UI: {w['replay_tui']}")
     print(f"  report {out / 'rehearsal.json'}")
 
 

@@ -272,16 +272,14 @@ def _cmd_run(args) -> int:
 
 
 def register(sub) -> None:
-    from .common import add_flight_arguments
+    from .common import add_flight_arguments, add_sim_run_arguments
 
     p = sub.add_parser("run", help="fly a mission headless (simulated fleet or a fleet file)")
     add_flight_arguments(p)
-    p.add_argument("--inject", action="append", default=[], metavar="SPEC",
-                   help="(--sim) fault KIND:SYSID@T[+DURATION][,key=value…], T on the mission clock; repeatable")
+    add_sim_run_arguments(p)
     p.add_argument("--seed", type=int, default=None, help="override the mission's planner.seed (not with --plan)")
     p.add_argument("--firmware", choices=("4x", "solo"), default="4x", help="(--sim) the vehicles' firmware: 4x (ArduCopter 4.7) or solo (3DR Solos on OpenSolo 4, ArduCopter 4.0: all system id 1, MAVLink 1, the old parameter names, the fence by FENCE_POINT)")
     p.add_argument("--ready-delay", type=float, default=2.0, help="(--sim) simulated GPS/EKF warm-up, s")
-    p.add_argument("--sim-seed", type=int, default=0, help="(--sim) wind/GPS noise seed")
     p.add_argument("--truth-dir", default=None, help="(--sim) folder for each vehicle's ground-truth CSV")
     p.add_argument("--download-logs", action="store_true",
                    help="after landing, download each vehicle's newest on-board log into LOG/onboard/")

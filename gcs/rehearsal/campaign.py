@@ -91,10 +91,16 @@ class RunSpec:
         return args + _inject_args(self.fault)
 
     def replay(self, bundle: Path, conditions: Conditions, rtk_base: bool) -> str:
-        """The command that flies this run again, alone."""
+        """The command that flies this run again, alone, headless and in real time."""
         return shlex.join(["formation-gcs", *self.run_args(bundle, conditions, rtk_base),
                            "--log", str(self.folder / "replay" / "log"),
                            "--truth-dir", str(self.folder / "replay" / "truth")])
+
+    def replay_tui(self, bundle: Path, conditions: Conditions, rtk_base: bool) -> str:
+        """The command that flies this run again in the field UI: the same plan, seed, conditions
+        and faults (the operator connects, runs preflight and flies it from the keys)."""
+        return shlex.join(["formation-gcs", "tui", *self.run_args(bundle, conditions, rtk_base)[1:],
+                           "--log", str(self.folder / "replay-tui" / "log")])
 
 
 def plan_runs(runs: int, seed: int, faults: list[str] | str | None, mp: MissionPlan, out: Path,
@@ -187,7 +193,8 @@ def judge_run(spec: RunSpec, result: dict, mp: MissionPlan, bundle: Path, condit
     m = mp.mission
     r_q = m.constraints.r_q
     rec: dict = {"run": spec.index, "seed": spec.seed, "conditions": conditions.to_dict(), "fault": spec.fault,
-                 "replay": spec.replay(bundle, conditions, rtk_base), "folder": str(spec.folder)}
+                 "replay": spec.replay(bundle, conditions, rtk_base),
+                 "replay_tui": spec.replay_tui(bundle, conditions, rtk_base), "folder": str(spec.folder)}
     if "error" in result:
         rec.update(outcome="error", error=result["error"], failures=[])
         return rec
@@ -257,6 +264,35 @@ def _percentiles(values: list[float]) -> dict | None:
             "p95": float(np.percentile(v, 95)), "max": float(v.max())}
 
 
+CONFIDENCE = 0.95  # of the failure rate's upper bound
+WORST_RUNS = 3     # runs listed as the worst by true separation and by true clearance
+
+
+def failure_bound(failures: int, runs: int, confidence: float = CONFIDENCE) -> float | None:
+    """The one-sided Clopper-Pearson upper bound on the failure rate: the rate p at which
+    ``failures`` or fewer of ``runs`` would come with probability 1 - ``confidence`` (the beta
+    distribution's quantile; with no failure 1 - (1 - confidence)^(1/runs), about 3/runs: "the
+    rule of three").  None without runs."""
+    if runs <= 0:
+        return None
+    if not 0 <= failures <= runs:
+        raise ValueError(f"failures must be within 0..runs ({runs}), not {failures}")
+    if failures == runs:
+        return 1.0
+    from scipy.stats import beta
+
+    return float(beta.ppf(confidence, failures + 1, runs - failures))
+
+
+def worst_runs(records: list[dict], key: str, n: int = WORST_RUNS) -> list[dict]:
+    """The ``n`` runs with the smallest true ``key`` (``min_separation_m`` or ``min_clearance_m``),
+    worst first, each with its figure and the commands that replay it (headless, in the UI)."""
+    have = [r for r in records if (r.get("truth") or {}).get(key) is not None]
+    have.sort(key=lambda r: (r["truth"][key], r["run"]))
+    return [{"run": r["run"], key: r["truth"][key], "outcome": r.get("outcome"), "abort_rule": r.get("abort_rule"),
+             "replay": r["replay"], "replay_tui": r.get("replay_tui")} for r in have[:n]]
+
+
 def totals(records: list[dict], mp: MissionPlan) -> dict:
     """Completion and abort rates with reasons, failures, and percentiles over the runs."""
     n = len(records)
@@ -279,7 +315,9 @@ def totals(records: list[dict], mp: MissionPlan) -> dict:
         "refused": outcomes.get("refused", 0),
         "crashed": outcomes.get("crashed", 0),
         "errors": outcomes.get("error", 0),
-        "failures": sum(1 for r in records if r.get("failures")),
+        "failures": (failed := sum(1 for r in records if r.get("failures") or r.get("error"))),
+        "failure_rate": failed / n if n else None,
+        "failure_rate_upper_95": failure_bound(failed, n),
         "completion_rate": outcomes.get("completed", 0) / n if n else 0.0,
         "abort_rate": outcomes.get("aborted", 0) / n if n else 0.0,
         "abort_rules": reasons,
@@ -292,6 +330,8 @@ def totals(records: list[dict], mp: MissionPlan) -> dict:
                    "planned_min_separation_m": mp.check.min_separation_m,
                    "strike_clearance_m": m.constraints.r_q},
         "not_real_time_runs": slow,
+        "worst_by_separation": worst_runs(records, "min_separation_m"),
+        "worst_by_clearance": worst_runs(records, "min_clearance_m"),
     }
 
 

@@ -26,7 +26,7 @@ from ..plan.mission_plan import MissionPlan, plan_mission
 from ..plan.plan_bundle import load_bundle, plan_file
 from ..rehearsal.index import rehearsal_status
 from .mission_run import FlightSession
-from ..sim.fleet import simulated_fleet
+from ..sim.fleet import schedule_faults, simulated_fleet
 
 log = logging.getLogger("gcs.operator")
 
@@ -36,7 +36,8 @@ class OperatorSession:
                  sim: bool = False, log_dir: Path | None = None, sim_params: list[str] | None = None,
                  plan: MissionPlan | None = None, preflight_wait: float = 30.0, ready_delay: float = 1.5,
                  positioning: dict | None = None, bundle: Path | None = None, replan: bool = False,
-                 conditions: Conditions | None = None, rehearsals: Path | None = None):
+                 conditions: Conditions | None = None, rehearsals: Path | None = None, sim_seed: int = 0,
+                 faults: list | None = None):
         self.mission_path = mission_path
         self.bundle, self.replan = bundle, replan  # fly this plan bundle (checked each time it is loaded)
         # the simulated fleet's wind, GNSS class, battery
@@ -46,6 +47,8 @@ class OperatorSession:
         self.mission = mission or (plan.mission if plan else None)
         self.fleet, self.sim, self.log_dir = fleet, sim, log_dir
         self.sim_params = sim_params or []
+        # the simulated fleet's noise seed, and its faults on the mission clock (sitl.faults.Fault)
+        self.sim_seed, self.faults = sim_seed, list(faults or [])
         self.mp = plan
         if plan is not None:
             self._note_rehearsals()
@@ -138,7 +141,7 @@ class OperatorSession:
             if self.sim:
                 self.connection = "starting simulated fleet..."
                 fleet, _ = await stack.enter_async_context(
-                    simulated_fleet(self.mp, ready_delay=self.ready_delay, params=self.sim_params,
+                    simulated_fleet(self.mp, ready_delay=self.ready_delay, params=self.sim_params, seed=self.sim_seed,
                                     gnss=self.conditions.gnss, wind=self.conditions.wind,
                                     battery_pct=self.conditions.battery_pct,
                                     rtk_base=bool(self.positioning.get("rtk_base")),
@@ -147,6 +150,8 @@ class OperatorSession:
                 raise FlightError("no fleet: give --sim or --fleet FILE")
             session = FlightSession(self.mp, fleet, self.log_dir, rtk=self.positioning.get("rtk"))
             ex = await stack.enter_async_context(session)
+            if self.sim:
+                schedule_faults(ex, fleet, self.faults)
         except BaseException:
             await stack.aclose()
             self.connection = "not connected"

@@ -20,18 +20,20 @@ CASES = {
         "preflight NO: sim-1 (sysid 1): battery - 29 %, mission needs 40 %",
         "preflight NO: sim-2 (sysid 2): battery - 29 %, mission needs 40 %",
         "preflight NO: sim-3 (sysid 3): battery - 29 %, mission needs 40 %"]),
-    # the staggered RTL heights are the return proof's: a vehicle that will not take its own is refused
-    "RTL_ALT write refused": (["--sim-refuse-param", "2:RTL_ALT"], [
-        "preflight NO: sim-2 (sysid 2): param RTL_ALT - is 1500, mission needs 2300 (the write was not taken"]),
+    # the staggered RTL heights are the return proof's: a vehicle that will not take its own is
+    # refused (these three cases read what the mission needs from the plan flown: sim-N, slot N-1)
+    "RTL_ALT write refused": (["--sim-refuse-param", "2:RTL_ALT"], lambda mp: [
+        f"preflight NO: sim-2 (sysid 2): param RTL_ALT - is 1500, mission needs {mp.return_proof.heights[1] * 100:g} "
+        "(the write was not taken"]),
     # ... and so is one that will not take its place in the failsafe departure order
-    "FS_GCS_TIMEOUT write refused": (["--sim-refuse-param", "1:FS_GCS_TIMEOUT"], [
-        "preflight NO: sim-1 (sysid 1): param FS_GCS_TIMEOUT - is 5, mission needs 21 (the write was not taken"]),
+    "FS_GCS_TIMEOUT write refused": (["--sim-refuse-param", "1:FS_GCS_TIMEOUT"], lambda mp: [
+        f"preflight NO: sim-1 (sysid 1): param FS_GCS_TIMEOUT - is 5, mission needs "
+        f"{mp.return_proof.fs_gcs_timeouts[0]:g} (the write was not taken"]),
     # the plan has pictures for every UAV (pier 5, light pole 4): a firmware with no camera backend
     # would accept each trigger and take nothing
-    "no camera configured": (["--sim-param", "CAM1_TYPE=0"], [
-        "preflight NO: sim-1 (sysid 1): camera - CAM1_TYPE 0: no camera configured, and the plan has 7 pictures for it",
-        "preflight NO: sim-2 (sysid 2): camera - CAM1_TYPE 0: no camera configured, and the plan has 4 pictures for it",
-        "preflight NO: sim-3 (sysid 3): camera - CAM1_TYPE 0: no camera configured, and the plan has 7 pictures for it"]),
+    "no camera configured": (["--sim-param", "CAM1_TYPE=0"], lambda mp: [
+        f"preflight NO: sim-{n} (sysid {n}): camera - CAM1_TYPE 0: no camera configured, and the plan has "
+        f"{len(mp.capture.for_uav(n))} pictures for it" for n in (1, 2, 3)]),
     # a gimbal that does not go where it is asked (here its pitch range stops it at -10 deg, as
     # ArduPilot clamps a DO_MOUNT_CONTROL to MNT1_PITCH_MIN): preflight points it at -30 and reads
     # its reported pitch (GIMBAL_DEVICE_ATTITUDE_STATUS) back
@@ -112,6 +114,11 @@ def test_a_fleet_not_ready_where_it_stands_is_refused_exit_5_by_vehicle(case, tm
 @pytest.mark.parametrize("case", list(CASES))
 def test_preflight_refusal_is_exit_5_one_line_each_and_nothing_armed(case, tmp_path, bundle):
     extra, lines = CASES[case]
+    if callable(lines):
+        from gcs.plan.plan_bundle import load_bundle
+
+        lines = lines(load_bundle(bundle("bridge-alignment")))
+        assert all(" 0 pictures" not in x for x in lines), lines  # every UAV has pictures to take
     log, truth = tmp_path / "log", tmp_path / "truth"
     p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", "--plan", str(bundle("bridge-alignment")), "--sim", "--log",
                         str(log), "--truth-dir", str(truth), "--ready-delay", "1", "--quiet", "--preflight-wait", "10",

@@ -31,7 +31,7 @@ import pytest
 REF_ENV = "FORMATION_TESTS_CPU_REF_S"   # the reference workload time (s), inherited by the workers
 BURST_REF_ENV = "FORMATION_TESTS_BURST_REF_S"  # the reference CPU burst time (s), likewise
 MAX_SLOWDOWN = 6.0                       # a scaled bound beyond this proves nothing: the test fails
-MAX_CPU_SLOWDOWN = 8.0                   # the same for the CPU burst's factor (:func:`slowdown_while`)
+MAX_CPU_SLOWDOWN = 12.0                  # the same for the CPU burst's factor (:func:`slowdown_while`)
 _TICKS = 100                             # rounds of sleep + burst: about 0.15 s on an idle machine
 _BURST = 5_000                           # additions a round (about 0.3 ms on an idle core)
 _CPU_BURST = 100_000                     # additions of one CPU burst (about 5 ms on an idle core)
@@ -92,9 +92,11 @@ def slowdown_while(fn: Callable[[], T], every_s: float = 0.005) -> tuple[T, floa
     CPU through and through, so on a loaded CI it slows as the CPU share does (an exit of 0.5 s
     idle took 3.5 s there), far more than :func:`slowdown`'s sleep-and-add workload says (1.5x);
     and load comes in spikes (two timings moments apart differed by 4.6x, 2026-12-24), which a
-    factor measured after the wait misses.  Capped at :data:`MAX_CPU_SLOWDOWN`: beyond it the
-    exits' scaled bound (3 x 1 s x 8 = 24 s, plus the close's waits) would reach their 30 s hang
-    timeout and prove nothing, so the calling test fails as "machine too loaded to judge"."""
+    factor measured after the wait misses.  On a loaded fresh-clone CI (five workers, load average
+    4, 2026-12-24) the burst ran 3.6-7.4x slower than idle while the workload said 1.8-2.5x.
+    Capped at :data:`MAX_CPU_SLOWDOWN`: beyond it the exits' scaled bound (2 x 1 s x 12 = 24 s,
+    plus the close's waits) would near their 60 s hang timeout and prove little more than it, so
+    the calling test fails as "machine too loaded to judge"."""
     ref = float(os.environ[BURST_REF_ENV]) if BURST_REF_ENV in os.environ else record_reference()
     samples: list[float] = []
     done = threading.Event()

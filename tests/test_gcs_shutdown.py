@@ -152,7 +152,7 @@ def _wait_event(log, pred, timeout):
     return None
 
 
-def _signal_and_wait(p: subprocess.Popen, sig: int, timeout: float = 30.0) -> tuple[str, float, float]:
+def _signal_and_wait(p: subprocess.Popen, sig: int, timeout: float = 60.0) -> tuple[str, float, float]:
     """Send ``sig``, wait for the process to end: (its output, seconds it took to end, how much
     slower the CPU ran while it did: :func:`tests.load.slowdown_while`)."""
     def wait() -> tuple[str, float]:
@@ -172,7 +172,7 @@ def _signal_and_wait(p: subprocess.Popen, sig: int, timeout: float = 30.0) -> tu
 def _left_at_once(log, out: str, took: float, slow: float) -> None:
     """The GCS left at once: its link's close gave MAVSDK calls under way the leaving drain
     (LEAVE_DRAIN_S, not DRAIN_S: its own ``link_closed`` event), and the whole exit took no
-    longer than what that close waited plus 3x the exit's idle time (0.5-0.9 s on 2026-12-24),
+    longer than what that close waited plus twice the exit's idle time (0.5-0.9 s on 2026-12-24),
     scaled by how much slower the CPU ran meanwhile (an exit is interpreter teardown: 0.5 s
     idle, 3.5 s on a loaded CI).  A hang, the reason these tests exist, fails on any machine;
     a wait for a call's whole timeout fails on an idle one."""
@@ -180,7 +180,7 @@ def _left_at_once(log, out: str, took: float, slow: float) -> None:
     assert closed is not None, f"the link never said it closed\n{out}"
     assert closed["drain_limit_s"] == LEAVE_DRAIN_S and closed["drain_s"] <= LEAVE_DRAIN_S + 0.5, closed
     assert closed["destroy_s"] < DESTROY_S, closed  # MAVSDK destroyed, not left to time out
-    allowed = closed["drain_s"] + closed["destroy_s"] + 3.0 * IDLE_EXIT_S * slow
+    allowed = closed["drain_s"] + closed["destroy_s"] + 2.0 * IDLE_EXIT_S * slow
     assert took < allowed, (f"left {took:.1f} s after the signal (allowed {allowed:.1f} s: the close's "
                             f"{closed['drain_s']:.1f} + {closed['destroy_s']:.1f} s and the CPU {slow:.1f}x "
                             f"slower)\n{out}")

@@ -58,15 +58,15 @@ def test_the_factor_while_a_wait_runs_is_measured_in_that_window(monkeypatch):
 
     out, x = load.slowdown_while(wait)
     assert out == "done" and x == pytest.approx(4.0)
-    # within its own cap (8x) a window slower than the workload's cap (6x) is measured as it is
+    # within its own cap (12x) a window slower than the workload's cap (6x) is measured as it is
     during["on"] = True
     monkeypatch.setenv(load.BURST_REF_ENV, repr(0.0057))
     out, x = load.slowdown_while(wait)
     assert x == pytest.approx(0.04 / 0.0057)
     # beyond it: too loaded to judge
     during["on"] = True
-    monkeypatch.setenv(load.BURST_REF_ENV, repr(0.004))
-    with pytest.raises(pytest.fail.Exception, match="10.0x slower .* beyond 8x"):
+    monkeypatch.setenv(load.BURST_REF_ENV, repr(0.0025))
+    with pytest.raises(pytest.fail.Exception, match="16.0x slower .* beyond 12x"):
         load.slowdown_while(wait)
     # a wait too short for one burst: 1 (nothing measured, nothing scaled)
     out, x = load.slowdown_while(lambda: "quick")

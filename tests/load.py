@@ -97,7 +97,9 @@ def slowdown_while(fn: Callable[[], T], every_s: float = 0.005) -> tuple[T, floa
     Capped at :data:`MAX_CPU_SLOWDOWN`: beyond it the exits' scaled bound (2 x 1 s x 12 = 24 s,
     plus the close's waits) would near their 60 s hang timeout and prove little more than it, so
     the calling test fails as "machine too loaded to judge"."""
-    ref = float(os.environ[BURST_REF_ENV]) if BURST_REF_ENV in os.environ else record_reference()
+    if BURST_REF_ENV not in os.environ:
+        record_reference()
+    ref = float(os.environ[BURST_REF_ENV])
     samples: list[float] = []
     done = threading.Event()
 

@@ -14,6 +14,7 @@ changes, so no vehicle outlives its launcher.  Nothing here imports the GCS.
 
 from __future__ import annotations
 
+import logging
 import os
 import random
 import shutil
@@ -34,6 +35,8 @@ from wire.ardupilot import param_name
 from .conditions import Conditions
 from .faults import Fault
 from .wind import CALM, WindSpec
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -223,10 +226,12 @@ class _Fleet:
                 except ProcessLookupError:
                     pass
         deadline = time.monotonic() + timeout
-        for p in procs.values():
+        for key, p in procs.items():
             try:
                 p.wait(max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
+                log.warning("simulated %s did not end on SIGTERM within %.1f s: killed",
+                            "RTK base" if key == BASE_KEY else f"vehicle {key}", timeout)
                 try:
                     os.killpg(p.pid, signal.SIGKILL)
                 except ProcessLookupError:

@@ -28,6 +28,11 @@ from .sim_helpers import HOME, make_fleet
 from .truth import load_truth
 
 IDLE_EXIT_S = 1.0  # s: the longest of these exits on an idle machine, rounded up (0.93 s, 2026-12-24)
+# s: how long a loaded CI (five workers and their flights on two cores) has held a process off the
+# CPU outright: 2.2 s on 5d24f42 (no telemetry logged from any vehicle).  A CPU burst beside the
+# wait does not see it (on 2026-12-24, four busy loops beside this test measured 1.0x: a thread
+# that sleeps between bursts is run first when it wakes), so it is allowed as a constant.
+STARVED_S = 3.0
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -171,19 +176,22 @@ def _signal_and_wait(p: subprocess.Popen, sig: int, timeout: float = 60.0) -> tu
 
 def _left_at_once(log, out: str, took: float, slow: float) -> None:
     """The GCS left at once: its link's close gave MAVSDK calls under way the leaving drain
-    (LEAVE_DRAIN_S, not DRAIN_S: its own ``link_closed`` event), and the whole exit took no
-    longer than what that close waited plus twice the exit's idle time (0.5-0.9 s on 2026-12-24),
-    scaled by how much slower the CPU ran meanwhile (an exit is interpreter teardown: 0.5 s
-    idle, 3.5 s on a loaded CI).  A hang, the reason these tests exist, fails on any machine;
-    a wait for a call's whole timeout fails on an idle one."""
+    (LEAVE_DRAIN_S, not DRAIN_S: its own ``link_closed`` event), every simulated process ended on
+    its SIGTERM (none killed: ``sitl.fleet``'s warning), and the whole exit took no longer than
+    what that close waited, plus twice the exit's idle time (0.5-0.9 s on 2026-12-24) scaled by
+    how much slower the CPU ran meanwhile (an exit is interpreter teardown: 0.5 s idle, 3.5 s on
+    a loaded CI), plus the longest a loaded CI has starved a process (STARVED_S).  A hang, the
+    reason these tests exist, fails on any machine; a wait for a call's whole timeout fails in
+    the close's own account."""
     closed = _wait_event(log, lambda e: e["kind"] == "link_closed", 5)
     assert closed is not None, f"the link never said it closed\n{out}"
     assert closed["drain_limit_s"] == LEAVE_DRAIN_S and closed["drain_s"] <= LEAVE_DRAIN_S + 0.5, closed
     assert closed["destroy_s"] < DESTROY_S, closed  # MAVSDK destroyed, not left to time out
-    allowed = closed["drain_s"] + closed["destroy_s"] + 2.0 * IDLE_EXIT_S * slow
+    assert "did not end on SIGTERM" not in out, out
+    allowed = closed["drain_s"] + closed["destroy_s"] + 2.0 * IDLE_EXIT_S * slow + STARVED_S
     assert took < allowed, (f"left {took:.1f} s after the signal (allowed {allowed:.1f} s: the close's "
-                            f"{closed['drain_s']:.1f} + {closed['destroy_s']:.1f} s and the CPU {slow:.1f}x "
-                            f"slower)\n{out}")
+                            f"{closed['drain_s']:.1f} + {closed['destroy_s']:.1f} s, the CPU {slow:.1f}x "
+                            f"slower and {STARVED_S:.0f} s starved)\n{out}")
 
 
 @pytest.mark.slow

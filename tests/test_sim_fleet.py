@@ -267,6 +267,25 @@ def test_launcher_leaves_no_orphans_when_killed(tmp_path, mission_path):
         assert not alive, f"orphaned vehicles: {alive}"
 
 
+def test_a_vehicle_that_ignores_sigterm_is_killed_and_named(tmp_path, caplog):
+    """``stop`` never waits on a simulated process for ever: one that outlives its SIGTERM is
+    killed after the timeout, and the warning names it (the shutdown tests require its absence)."""
+    fleet = make_fleet(2, tmp_path)
+    stubborn = "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); print('up', flush=True); time.sleep(60)"
+    for sysid in (1, 2):
+        code = stubborn if sysid == 2 else "import time; time.sleep(60)"
+        fleet.procs[sysid] = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True,
+                                              start_new_session=True)
+    assert fleet.procs[2].stdout.readline() == "up\n"  # its SIGTERM is ignored from here on
+    t0 = time.monotonic()
+    with caplog.at_level("WARNING", logger="sitl.fleet"):
+        fleet.stop(timeout=0.5)
+    assert time.monotonic() - t0 < 10.0
+    assert fleet.procs[1].returncode == -signal.SIGTERM and fleet.procs[2].returncode == -signal.SIGKILL
+    assert [r.getMessage() for r in caplog.records] == [
+        "simulated vehicle 2 did not end on SIGTERM within 0.5 s: killed"]
+
+
 def test_ardupilot_sitl_launch(tmp_path, mission_path):
     from sitl.fleet import find_arducopter
     binary = find_arducopter()

@@ -56,25 +56,34 @@ async def test_tui_flies_pauses_and_aborts_from_the_keys(planned, tmp_path):
     # tracking_abort 6 m, not 3, for the same reason: CI on 2294a4a starved the machine for 1.5 s
     # mid-leg (no telemetry logged, setpoint sends timed out), and sim-3, still flying its last
     # target, was 3.6 m from the GCS's stale setpoint when it woke: a tracking abort before t1.
-    # The tracking rule is not this test's subject. Nor is the predicted separation
-    # (test_flight_rules flies it): CI on e3143e4, four workers, saw it abort this flight between t1
-    # and the abort key, "1.19 m apart in 1.0 s (limit 1.31 m; now 1.85 m)", as the starved
-    # formation's clock slowed at the gate into the 1.7 m line of the alignment
-    mp = with_execution(planned("bridge-alignment"), abort_action="land", link_timeout=4.0, tracking_abort=6.0,
+    # The tracking rule is not this test's subject. Nor is separation (test_flight_rules flies it):
+    # CI on e3143e4 saw the predicted separation abort the alignment between t1 and the abort key
+    # ("1.19 m apart in 1.0 s", as the starved formation's clock slowed at the gate into its 1.7 m
+    # line), and CI on 30fc9b4, with the prediction off, the separation rule itself ("sim-1 and
+    # sim-2 are 0.88 m apart", a starved GCS's stale setpoints letting the column close up). So the
+    # keys fly the rotation: 3.6 m between any two at its closest, against the alignment's 1.8 m.
+    mp = with_execution(planned("bridge-rotation"), abort_action="land", link_timeout=4.0, tracking_abort=6.0,
                         prediction_horizon=0.0)
-    # the alignment needs RTK fixed: RTK receivers and the simulated base, as `tui --sim --gnss rtk --rtk-base`
+    # RTK receivers and the simulated base, as `tui --sim --gnss rtk --rtk-base`: the fleet panel's
+    # fix column and the safety panel's corrections line
     app = make_app(plan=mp, sim=True, sim_params=SIM_FAST, log_dir=tmp_path / "log", preflight_wait=25,
                    positioning={"gnss": "rtk", "rtk_base": True})
     async with app.run_test(size=SIZE) as pilot:
         s = app.session
         await connect_preflight(pilot, app)
         assert app.last_view.preflight and all(c.ok for c in app.last_view.preflight), app.last_view.preflight
+        # the rotation flies on float too (preflight may pass before the fix): the panel shows it come
+        # to fixed (sitl.gnss: FLOAT_AFTER_S + FIX_AFTER_S of corrections)
+
+        def fleet_text() -> str:
+            return "".join(str(c) for row in app.query_one(FleetPanel).rows for c in app.query_one(FleetPanel).get_row(row))
+
+        await until(pilot, lambda: fleet_text().count("FIXED") == 3, 30, "RTK fixed on the fleet panel")
+        assert "FLOAT" not in fleet_text(), fleet_text()
         await pilot.pause(0.3)
-        fleet_text = "".join(str(c) for row in app.query_one(FleetPanel).rows
-                             for c in app.query_one(FleetPanel).get_row(row))
-        assert fleet_text.count("FIXED") == 3, fleet_text
         safety = app.query_one(SafetyPanel).render().plain
-        assert "RTK ntrip://sim:***@127.0.0.1:" in safety and "base 42" in safety and "RTK fixed" in safety
+        assert "RTK ntrip://sim:***@127.0.0.1:" in safety and "base 42" in safety, safety
+        assert "positioning needed: RTK float or better" in safety, safety  # the rotation's 3.61 m asks no more
         # take-off asks first; "n" leaves everything on the ground
         await pilot.press("t")
         await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), 5, "take-off confirmation")

@@ -140,8 +140,19 @@ def judge_the_pictures_on_truth(log: Path, truth_dir: Path, mp) -> None:
     when it was taken (the simulator writes a truth row at every picture): standoff within
     [d_min, d_max], GSD at most gsd_max, the vehicle facing the picture's yaw and the gimbal at
     its pitch.  Standoff from the site's geometry here; GSD the plan's at its aim point, scaled
-    by how much farther the vehicle truly was."""
-    from .truth import load_truth
+    by how much farther the vehicle truly was.
+
+    The heading within 10 degrees, and beyond that only by what a measured lateness makes of the
+    plan's own turn: the plan turns a UAV through its pictures at up to the yaw rate (55 deg/s in
+    the three gaps), so a shot taken late by d s faces rate x d further on.  The lateness is
+    measured, per picture: the clock past the picture's trigger time when it was triggered (a
+    starved GCS ticks late), and the longer of the command's delivery beyond the Solo's shutter
+    latency (0.1 s) and the seconds the vehicle's physics lost in the second before (a starved
+    vehicle lags its heading).  CI on 7dd4d81 (a loaded machine) saw 14.3 degrees at 56 deg/s."""
+    from gcs.flight.camera import TRIGGER_LEAD_S
+    from planning.headings import uav_headings
+
+    from .truth import load_truth, sim_stalled_s
 
     insp, site = mp.mission.inspection, mp.mission.site()
     with open(log / "photos.csv", newline="") as fh:
@@ -166,7 +177,11 @@ def judge_the_pictures_on_truth(log: Path, truth_dir: Path, mp) -> None:
                for e in answers), answers
     assert summary["gimbal"]["reported"] == len(planned) and summary["gimbal"]["worst_error_deg"] <= 2.0, summary
     assert all(p["gimbal_pitch_reported_deg"] != "" for p in photos)
-    worst = {"standoff": (math.inf, -math.inf), "gsd": 0.0, "yaw": 0.0, "pitch": 0.0}
+    worst = {"standoff": (math.inf, -math.inf), "gsd": 0.0, "yaw": 0.0, "pitch": 0.0, "yaw_allowed": 10.0}
+    traj = mp.trajectories
+    headings = np.degrees(np.unwrap(np.radians(uav_headings(traj, mp.capture, insp.yaw_rate_deg_s)), axis=1))
+    turn_rate = np.abs(np.gradient(headings, traj.t, axis=1))  # (N, T) deg per plan s
+    photo_of = {(int(p["uav"]), int(p["number"])): p for p in photos}
     for k in (1, 2, 3):
         shots = mp.capture.for_uav(k)
         tru = load_truth(truth_dir / f"truth-{k}.csv", mp.mission.frame)
@@ -181,10 +196,18 @@ def judge_the_pictures_on_truth(log: Path, truth_dir: Path, mp) -> None:
             pitch_err = abs(float(tru["gimbal_pitch_deg"][row]) - shot.pitch_deg)
             assert insp.d_min <= d <= insp.d_max, (k, shot.number, d)
             assert gsd <= insp.gsd_max_mm, (k, shot.number, gsd)
-            assert yaw_err <= 10.0 and pitch_err <= 2.0, (k, shot.number, yaw_err, pitch_err)
+            ph = photo_of[(k, shot.number)]
+            clock_late = max(0.0, float(ph["clock_s"]) - (shot.t - TRIGGER_LEAD_S) - 0.05)  # beyond a 20 Hz tick
+            taken_t, triggered_t = float(tru["t"][row]), float(ph["triggered_t"])
+            late = clock_late + max(taken_t - triggered_t - 0.1, sim_stalled_s([tru], triggered_t - 1.0, taken_t), 0.0)
+            i = int(np.searchsorted(traj.t, shot.t))
+            rate = float(turn_rate[k - 1, max(0, i - 2):i + 3].max())  # the plan's turn around the shot
+            yaw_allowed = 10.0 + rate * late
+            assert yaw_err <= yaw_allowed and pitch_err <= 2.0, (k, shot.number, yaw_err, yaw_allowed, pitch_err)
             lo, hi = worst["standoff"]
             worst.update(standoff=(min(lo, d), max(hi, d)), gsd=max(worst["gsd"], gsd),
-                         yaw=max(worst["yaw"], yaw_err), pitch=max(worst["pitch"], pitch_err))
+                         yaw=max(worst["yaw"], yaw_err), pitch=max(worst["pitch"], pitch_err),
+                         yaw_allowed=max(worst["yaw_allowed"], yaw_allowed))
     # coverage achieved on the true pose of every picture: no more than 5 points below the plan's,
     # and the GCS's own figure (from what the vehicles reported, CAMERA_FEEDBACK) within 5 points
     # of it.  Above the plan is no defect: a Solo's pictures fall 35-100 ms late, and a picture

@@ -26,7 +26,6 @@ import contextlib
 import csv
 import io
 import json
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
@@ -35,6 +34,8 @@ import aiofiles
 
 from planning.capture import CapturePlan, Shot, achieved_coverage
 from planning.mission import Mission
+
+from . import flight_time
 
 if TYPE_CHECKING:  # the link itself (and MAVSDK) only where a flight opens one
     from ..link.fleet_link import VehicleLink
@@ -156,8 +157,8 @@ class CameraRunner:
             while True:
                 fb = await queue.get()
                 st = v.state
-                fresh = time.monotonic() - st.last_gimbal <= GIMBAL_FRESH_S
-                self._confirm(v.sysid, fb, time.time(), st.gimbal_pitch_deg if fresh else None)
+                fresh = flight_time.now() - st.last_gimbal <= GIMBAL_FRESH_S
+                self._confirm(v.sysid, fb, flight_time.epoch(), st.gimbal_pitch_deg if fresh else None)
 
     def _confirm(self, sysid: int, fb: dict, now: float, gimbal_deg: float | None = None) -> None:
         waiting = self._pending.get(sysid, [])
@@ -189,7 +190,7 @@ class CameraRunner:
                     self._spawn(self._send(v, DO_MOUNT_CONTROL, pitch, 0.0, 0.0, 0.0, 0.0, 0.0,
                                            float(MOUNT_MODE_MAVLINK_TARGETING)))
             while i < len(shots) and shots[i].t <= due:
-                photo = Photo(shots[i], v.sysid, v.state.label, time.time(), clock, self._pitch.get(v.sysid),
+                photo = Photo(shots[i], v.sysid, v.state.label, flight_time.epoch(), clock, self._pitch.get(v.sysid),
                               fix_type=v.state.fix_type, h_acc_m=v.state.h_acc)
                 self.photos.append(photo)
                 self._pending.setdefault(v.sysid, []).append(photo)
@@ -202,8 +203,8 @@ class CameraRunner:
 
     async def _surface_done(self, surface: str) -> None:
         """Once the surface's last picture is answered (or given up on): the ``pictures_done`` event."""
-        deadline = time.monotonic() + CONFIRM_S
-        while time.monotonic() < deadline and any(p.shot.surface == surface for w in self._pending.values() for p in w):
+        deadline = flight_time.now() + CONFIRM_S
+        while flight_time.now() < deadline and any(p.shot.surface == surface for w in self._pending.values() for p in w):
             await asyncio.sleep(0.05)
         self._log("pictures_done", surface=surface, **self.per_surface()[surface])
 
@@ -227,8 +228,8 @@ class CameraRunner:
 
     async def close(self, wait_s: float = CONFIRM_S) -> None:
         """Give the last triggers their confirmation time, then stop listening."""
-        deadline = time.monotonic() + wait_s
-        while any(self._pending.values()) and time.monotonic() < deadline:
+        deadline = flight_time.now() + wait_s
+        while any(self._pending.values()) and flight_time.now() < deadline:
             await asyncio.sleep(0.05)
         for t in [*self._tasks, *self._listeners]:
             t.cancel()

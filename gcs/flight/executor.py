@@ -24,7 +24,6 @@ vehicle that left GUIDED by itself (pilot, failsafe) is left to it.
 from __future__ import annotations
 
 import asyncio
-import time
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -39,6 +38,7 @@ from ..link.vehicle_state import GUIDED, UNKNOWN_MODE
 from ..plan.mission_plan import MissionPlan
 from ..records.mission_log import MissionLog
 from ..tasks import TaskScope
+from . import flight_time
 from .abort_holds import AbortHolds
 from .camera import CameraRunner
 from .endings import Endings
@@ -48,7 +48,13 @@ from .mission_clock import MissionClock
 from .overhead_failsafe import OverheadFailsafe
 from .preflight import PreflightReport, run_preflight
 from .return_flight import ReturnFlight
-from .safety import SafetyLimits, SafetyMonitor, Violation, extrapolated, prediction_taus
+from .safety import (
+    SafetyLimits,
+    SafetyMonitor,
+    Violation,
+    extrapolated,
+    prediction_taus,
+)
 from .setpoint_stream import SetpointStream, climb_start
 from .telemetry_recorder import TelemetryRecorder
 
@@ -144,7 +150,7 @@ class MissionExecutor:
         return self
 
     async def __aexit__(self, *exc) -> None:
-        self.recorder.record(time.monotonic())  # a last row each: the state the flight ended in, not 0.1 s before
+        self.recorder.record(flight_time.now())  # a last row each: the state the flight ended in, not 0.1 s before
         await self.overhead.close()
         await self.camera.close()
         if self.log.dir is not None:
@@ -166,7 +172,7 @@ class MissionExecutor:
     @property
     def mission_time(self) -> float | None:
         """Seconds since the mission clock started (wall time), None before."""
-        return None if self.mission_t0 is None else time.monotonic() - self.mission_t0
+        return None if self.mission_t0 is None else flight_time.now() - self.mission_t0
 
     @property
     def airborne(self) -> bool:
@@ -221,8 +227,8 @@ class MissionExecutor:
         if bad:
             await self.abort("take-off refused: " + "; ".join(str(r) for r in bad), [r.sysid for r in bad], "command")
             return
-        deadline = time.monotonic() + 10.0 + 3.0 * alt
-        while time.monotonic() < deadline and not self._aborting:
+        deadline = flight_time.now() + 10.0 + 3.0 * alt
+        while flight_time.now() < deadline and not self._aborting:
             low = [s for s in self.link.states.values() if not (s.rel_alt >= alt - 0.3)]
             if not low:
                 break
@@ -276,7 +282,7 @@ class MissionExecutor:
 
     async def _stream(self) -> None:
         stream, clock = self.stream, self.mclock
-        t0 = time.monotonic()
+        t0 = flight_time.now()
         clock.begin(t0)
         stream.begin(t0)
         while (now := await stream.next_tick()) is not None:
@@ -334,7 +340,7 @@ class MissionExecutor:
         self.monitor.setpoints = {}
         self.monitor.recording = False
         if self.mission_t0 is not None and self.mission_elapsed is None:
-            self.mission_elapsed = time.monotonic() - self.mission_t0
+            self.mission_elapsed = flight_time.now() - self.mission_t0
 
     async def _complete(self) -> None:
         self.stop_formation_control()
@@ -365,12 +371,12 @@ class MissionExecutor:
                 self.log.event("abort_ignored", reason=reason, phase=self.phase)
             return
         self._aborting = True
-        t_detect = sample_time if sample_time is not None else time.monotonic()
+        t_detect = sample_time if sample_time is not None else flight_time.now()
         self.stop_formation_control()
         self.camera.stop(f"abort ({rule})")
         self.outcome, self.abort_reason, self.abort_rule = "aborted", reason, rule
         self.abort_vehicles = list(sysids or [])
-        now = time.monotonic()
+        now = flight_time.now()
         targets: list[VehicleLink] = []
         for v in self.controlled:
             st = v.state
@@ -380,7 +386,7 @@ class MissionExecutor:
             elif st.armed:
                 self.left_alone[v.sysid] = st.mode
         results = await self.home.send_holds(targets, self._hold_targets(targets, rule, sysids or [], now))
-        t_sent = time.monotonic()
+        t_sent = flight_time.now()
         self.abort_latency_ms = (t_sent - t_detect) * 1000.0
         self.log.event("abort", reason=reason, rule=rule, sysids=self.abort_vehicles, clock=round(self.clock, 2),
                        latency_ms=round(self.abort_latency_ms, 1), held=[r.sysid for r in results if r.ok],
@@ -404,7 +410,7 @@ class MissionExecutor:
         """The GCS is going away with vehicles in the air: the formation brakes together along the
         plan and holds there, and each vehicle's own GCS failsafe then takes it home at its proven
         height and time (RTL_ALT and FS_GCS_TIMEOUT as the return proof set them)."""
-        now = time.monotonic()
+        now = flight_time.now()
         streaming = self.phase in ("climb", "mission")
         self.stop_formation_control()
         vehicles = [v for v in self.controlled if v.state.armed and v.state.mode == GUIDED]
@@ -436,7 +442,7 @@ class MissionExecutor:
             return
         self._aborting = True
         was_streaming = self.phase in ("climb", "mission")
-        now = time.monotonic()
+        now = flight_time.now()
         self.stop_formation_control()
         if self.outcome is None:
             self.outcome, self.abort_rule = "aborted", "operator"

@@ -11,13 +11,13 @@ in the summary and in the vehicle's result line.
 from __future__ import annotations
 
 import asyncio
-import time
 from typing import TYPE_CHECKING, Callable
 
 from planning.fence import FencePlan
 
 from ..link.vehicle_state import VehicleState
 from ..tasks import with_timeout
+from . import flight_time
 
 if TYPE_CHECKING:  # the link itself (and MAVSDK) only where a flight opens one
     from ..link.fleet_link import FleetLink
@@ -43,7 +43,7 @@ class FenceWatch:
             return
         clock, mt = self._clock()
         rec = {"sysid": st.sysid, "vehicle": st.label, "text": text, "cleared": "cleared" in low,
-               "clock": round(clock, 2), "mission_t": None if mt is None else round(mt, 2), "time": time.time(),
+               "clock": round(clock, 2), "mission_t": None if mt is None else round(mt, 2), "time": flight_time.epoch(),
                "mode_before": st.mode, "enu": None if st.enu is None else [round(float(x), 2) for x in st.enu]}
         self.breaches.append(rec)
         self._log("fence_breach", **rec)
@@ -57,8 +57,8 @@ class FenceWatch:
 
     async def _mode_after(self, st: VehicleState, rec: dict) -> None:
         """The mode the vehicle is in once its fence action has had MODE_AFTER_S to show."""
-        deadline = time.monotonic() + MODE_AFTER_S
-        while time.monotonic() < deadline and st.mode == rec["mode_before"]:
+        deadline = flight_time.now() + MODE_AFTER_S
+        while flight_time.now() < deadline and st.mode == rec["mode_before"]:
             await asyncio.sleep(0.1)
         rec["mode_after"] = st.mode
         self._log("fence_action", sysid=rec["sysid"], vehicle=rec["vehicle"], mode=st.mode, text=rec["text"])

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,14 +24,14 @@ from planning.positioning import fix_label
 from planning.return_proof import ReturnParams, ReturnProof, choose_return
 
 from ..link import fence_point
-from ..link.autopilot import gimbal_reports_body_frame
-from ..link.autopilot import Autopilot
-from .brake_hover import hover_end, stacking
-from .camera import PITCH_STEP_DEG
+from ..link.autopilot import Autopilot, gimbal_reports_body_frame
 from ..link.fleet_link import FleetLink, VehicleLink
 from ..link.mavsdk_runtime import mavsdk_error
 from ..plan.mission_plan import MissionPlan
 from ..tasks import with_timeout
+from . import flight_time
+from .brake_hover import hover_end, stacking
+from .camera import PITCH_STEP_DEG
 
 GOOD_FIX = {"FIX_3D", "FIX_DGPS", "RTK_FLOAT", "RTK_FIXED"}
 
@@ -271,9 +270,9 @@ async def gimbal_answer_item(v: VehicleLink, first_pitch_deg: float) -> CheckIte
     try:
         await with_timeout(v.command_long(DO_MOUNT_CONTROL, asked, 0.0, 0.0, 0.0, 0.0, 0.0,
                                           float(MOUNT_MODE_MAVLINK_TARGETING)), 3.0)
-        sent = time.monotonic()
+        sent = flight_time.now()
         deadline = sent + GIMBAL_ANSWER_S
-        while time.monotonic() < deadline:
+        while flight_time.now() < deadline:
             if st.last_gimbal > sent and abs(st.gimbal_pitch_deg - asked) <= GIMBAL_TOLERANCE_DEG:
                 break
             await asyncio.sleep(0.1)
@@ -356,7 +355,7 @@ def check_states(link: FleetLink, mp: MissionPlan) -> list[CheckItem]:
                        "" if mp.feasible else "; ".join(mp.reasons[:5]) + (" ..." if len(mp.reasons) > 5 else ""))]
     slots = mp.trajectories.start_slots()
     need = battery_need_pct(mp)
-    now = time.monotonic()
+    now = flight_time.now()
     for st in link.by_slot():
         lab = st.label
 
@@ -463,7 +462,7 @@ async def run_preflight(link: FleetLink, mp: MissionPlan, *, wait_s: float = 30.
 
     async def sample() -> None:  # the accuracy window fills while the rest of preflight runs
         while True:
-            watch.sample(link, time.monotonic())
+            watch.sample(link, flight_time.now())
             await asyncio.sleep(0.25)
 
     sampler = asyncio.get_running_loop().create_task(sample(), name="positioning-sampler")
@@ -476,10 +475,10 @@ async def run_preflight(link: FleetLink, mp: MissionPlan, *, wait_s: float = 30.
 async def _preflight(link: FleetLink, mp: MissionPlan, wait_s: float, corrections, watch) -> PreflightReport:
     await link.wait_discovered(min(wait_s, 10.0))
     await link.wait_telemetry(min(wait_s, 5.0))
-    deadline = time.monotonic() + wait_s
+    deadline = flight_time.now() + wait_s
     for sysid in sorted(link.vehicles):
         vl = link.vehicles[sysid]
-        while vl.frame is None and time.monotonic() < deadline:
+        while vl.frame is None and flight_time.now() < deadline:
             if await vl.resolve_frame() is None:
                 await asyncio.sleep(0.5)
     proof, proof_items = await prove_fleet_return(link, mp) if link.vehicles else (mp.return_proof, [])
@@ -488,12 +487,12 @@ async def _preflight(link: FleetLink, mp: MissionPlan, wait_s: float, correction
         for vl in link.vehicles.values():
             if vl.frame is None:
                 await vl.resolve_frame()
-        now = time.monotonic()
+        now = flight_time.now()
         watch.sample(link, now)
         items = check_states(link, mp) + watch.items(link, now, corrections)
         report = PreflightReport(items + proof_items + params, proof)
         # the proof and the parameters are settled once: when only they fail, waiting changes nothing
-        if all(i.ok for i in items) or time.monotonic() >= deadline:
+        if all(i.ok for i in items) or flight_time.now() >= deadline:
             break
         await asyncio.sleep(0.5)
     return report

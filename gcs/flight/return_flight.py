@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import time
 from typing import TYPE_CHECKING, Callable
 
 import numpy as np
@@ -26,6 +25,7 @@ from planning.return_proof import ReturnProof, climb_clearance
 
 from ..link.vehicle_state import GUIDED, RETURN_MODES, CommandResult
 from ..tasks import TaskScope
+from . import flight_time
 from .abort_holds import AbortHolds
 from .endings import Endings
 from .fence_watch import FenceWatch
@@ -108,15 +108,15 @@ class ReturnFlight:
         ids = [v.sysid for v in vehicles if v.sysid not in self.staying]
         states = self.link.states
         await self.link.for_all(action, send, sysids=[s for s in ids if s not in self.guard.paused], timeout=3.0)
-        deadline = time.monotonic() + self.x.landed_timeout
-        last_try = time.monotonic()
-        while time.monotonic() < deadline:
+        deadline = flight_time.now() + self.x.landed_timeout
+        last_try = flight_time.now()
+        while flight_time.now() < deadline:
             await self._disarm_the_landed(ids)
             pending = self.endings.still_armed(states, ids)
             if not pending:
                 break
-            if time.monotonic() - last_try > 3.0:
-                last_try = time.monotonic()
+            if flight_time.now() - last_try > 3.0:
+                last_try = flight_time.now()
                 retry = [s for s in pending if states[s].mode not in (want, *RETURN_MODES.values())
                          and states[s].link_age() < self.limits.link_timeout and s not in self.guard.paused]
                 if retry:
@@ -135,12 +135,12 @@ class ReturnFlight:
     async def _disarm_the_landed(self, ids: list[int]) -> None:
         """Disarm (never forced) each vehicle landed, still and armed for DisarmWatch's settle
         time; record what it answered."""
-        due = self.endings.disarms_due(self.link.states, ids, time.monotonic())
+        due = self.endings.disarms_due(self.link.states, ids, flight_time.now())
         if not due:
             return
         res = await self.link.for_all("disarm", lambda v: v.action.disarm(), sysids=due, timeout=3.0)
         for s, r in res.items():
-            attempt = self.endings.disarm_answered(s, time.monotonic(), r.ok, r.error)
+            attempt = self.endings.disarm_answered(s, flight_time.now(), r.ok, r.error)
             self.log.event("disarm", sysid=s, vehicle=self.link.states[s].label, ok=r.ok, error=r.error,
                            attempt=attempt)
 
@@ -153,10 +153,10 @@ class ReturnFlight:
         proof = self._proof()
         states, holds = self.link.states, self.holds
         heights = {v.sysid: proof.heights[v.cfg.slot] for v in vehicles}
-        now = time.monotonic()
+        now = flight_time.now()
         if holds.far:
             await self.reach_holds(vehicles)
-            now = time.monotonic()
+            now = flight_time.now()
         climbers: dict[int, np.ndarray] = {}
         for v in vehicles:
             st = v.state
@@ -205,8 +205,8 @@ class ReturnFlight:
         deadline = now + need + 15.0
         last_send = -math.inf
         climbing: set[int] = set()  # passed the climb gate at least once (their failsafe is RTL again)
-        while time.monotonic() < deadline:
-            t = time.monotonic()
+        while flight_time.now() < deadline:
+            t = flight_time.now()
             up = [s for s, c in climbers.items() if states[s].rel_alt >= c[2] - 0.5
                   or states[s].mode != GUIDED or self.runaway(s, c)]
             if len(up) == len(climbers):
@@ -233,7 +233,7 @@ class ReturnFlight:
         for v in vehicles:  # still below an overhead's reach at the end: no RTL climbs it into one
             if v.sysid in climbers and v.state.mode == GUIDED and holds.climb_blocked(v.sysid, v.state.enu):
                 self.stay_under_overhead(v, v.state.enu, "its climb never cleared the overhead")
-        self.log.event("return_start", waited_s=round(time.monotonic() - now, 1),
+        self.log.event("return_start", waited_s=round(flight_time.now() - now, 1),
                        heights={str(s): round(states[s].rel_alt, 1) for s in heights})
 
     def stay_under_overhead(self, v: "VehicleLink", p: np.ndarray, why: str) -> None:
@@ -265,15 +265,15 @@ class ReturnFlight:
             enu = states[s].enu
             return 0.0 if enu is None else float(np.linalg.norm(enu[:2] - far[s][:2]))
 
-        start = time.monotonic()
+        start = flight_time.now()
         dist = {s: away(s) for s in far}
         length = {s: sum(float(np.linalg.norm(b[:2] - a[:2])) for a, b in zip(r[:-1], r[1:])) + dist[s]
                   for s, r in routes.items() if s in far}
         deadline = start + 2.0 * max([*dist.values(), *length.values(), 0.0]) / self.constraints.ground_speed + 10.0
         by_id = {v.sysid: v for v in vehicles}
         step = 0  # the formation's common waypoint on its way out from under an overhead
-        while time.monotonic() < deadline:
-            now = time.monotonic()
+        while flight_time.now() < deadline:
+            now = flight_time.now()
             live = [s for s in routes if s in by_id and states[s].mode == GUIDED
                     and states[s].link_age(now) <= self.limits.link_timeout and states[s].enu is not None]
             last = min((len(routes[s]) for s in live), default=1) - 1
@@ -286,7 +286,7 @@ class ReturnFlight:
                     and states[s].mode == GUIDED and away(s) > HOLD_REACHED_M]:
                 break
             await asyncio.sleep(0.1)
-        self.log.event("hold_reached", waited_s=round(time.monotonic() - start, 1),
+        self.log.event("hold_reached", waited_s=round(flight_time.now() - start, 1),
                        distance_m={str(s): round(d, 1) for s, d in dist.items()},
                        missing=[s for s in far if away(s) > HOLD_REACHED_M])
 

@@ -13,12 +13,12 @@ from __future__ import annotations
 import asyncio
 import itertools
 import math
-import time
 from typing import TYPE_CHECKING, Awaitable, Callable, Mapping
 
 import numpy as np
 
 from ..link.vehicle_state import GUIDED, RETURN_MODES, CommandResult
+from . import flight_time
 from .guard_stop import GuardStop, guard_stop
 from .safety import SafetyLimits, extrapolated
 
@@ -66,7 +66,7 @@ class ReturnGuard:
         paused = self.paused = {}
         while True:
             await asyncio.sleep(CHECK_S)
-            now = time.monotonic()
+            now = flight_time.now()
             live = sorted((v for v in self.link.vehicles.values() if v.sysid not in self.left_alone and v.state.armed
                            and v.state.link_age(now) <= self.limits.link_timeout and v.state.enu is not None
                            and v.state.rel_alt > 0.5), key=lambda v: v.sysid)  # pairs named in sysid order

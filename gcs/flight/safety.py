@@ -34,7 +34,6 @@ import asyncio
 import functools
 import itertools
 import math
-import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Awaitable, Callable
 
@@ -45,6 +44,7 @@ from planning.positioning import PositioningNeed, fix_label, separation_limit
 
 from ..link.vehicle_state import GUIDED, UNKNOWN_MODE, VehicleState
 from ..tasks import with_timeout
+from . import flight_time
 
 if TYPE_CHECKING:  # the link itself (and MAVSDK) only where a flight opens one
     from ..link.fleet_link import FleetLink
@@ -104,7 +104,7 @@ class Violation:
     value: float
     limit: float
     sample_time: float  # monotonic time of the telemetry that showed it (or when a timeout ran out)
-    detected: float = field(default_factory=time.monotonic)
+    detected: float = field(default_factory=flight_time.now)
 
     def to_dict(self) -> dict:
         return {"rule": self.rule, "sysids": list(self.sysids), "message": self.message,
@@ -306,13 +306,13 @@ class SafetyMonitor:
         """Sleep until the next update, or until the next link could time out (at most 50 ms)."""
         if "link_lost" not in self.rules:
             return 0.05
-        now = time.monotonic()
+        now = flight_time.now()
         due = [s.last_heard + self.limits.link_timeout - now for s in self.link.states.values()
                if math.isfinite(s.last_heard) and (self.sysids is None or s.sysid in self.sysids)]
         return float(min([0.05, *[max(d + 0.001, 0.001) for d in due]]))
 
     def check_now(self) -> list[Violation]:
-        now = time.monotonic()
+        now = flight_time.now()
         states = [s for s in self.link.states.values() if self.sysids is None or s.sysid in self.sysids]
         age = self.corrections_age() if self.corrections_age is not None else None
         violations, fig = evaluate(states, self.limits, self.rules, now, self.setpoints, age)

@@ -1,6 +1,6 @@
 """The setpoint stream's schedule and what it sent.
 
-Every tick (``1 / rate_hz`` s of wall time, ``time.monotonic``) each GCS-controlled UAV gets its
+Every tick (``1 / rate_hz`` s on the flight clock, :mod:`gcs.flight.flight_time`) each GCS-controlled UAV gets its
 position + velocity setpoint (ENU m, m/s) from :meth:`Trajectories.sample_at` at the plan time of
 the mission clock, with the velocity feed-forward scaled by the clock's rate factor, and a heading
 ``YAW_LEAD_S`` of wall time ahead.  A tick that is late by whole periods is skipped, and the
@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import asyncio
 import math
-import time
 from typing import Callable
 
 import numpy as np
@@ -23,6 +22,7 @@ import numpy as np
 from planning.trajectory import Trajectories
 
 from ..link.fleet_link import VehicleLink
+from . import flight_time
 from .abort_holds import StreamNow
 from .mission_clock import MissionClock
 from .safety import Setpoint, extrapolated
@@ -63,10 +63,10 @@ class SetpointStream:
         if self.stop.is_set():
             return None
         target_t = self._t0 + self._k * self.period
-        delay = target_t - time.monotonic()
+        delay = target_t - flight_time.now()
         if delay > 0:
             await asyncio.sleep(delay)
-        now = time.monotonic()
+        now = flight_time.now()
         late = now - target_t
         if late > self.period:  # fell behind by whole ticks: skip them, keep the schedule
             self._k = int((now - self._t0) / self.period)

@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import asyncio
 import math
-import time
 from typing import TYPE_CHECKING, Awaitable, Callable
 
 import numpy as np
 
+from . import flight_time
 from .endings import Endings
 from .setpoint_stream import SetpointStream
 
@@ -64,7 +64,7 @@ class TelemetryRecorder:
             v = st.vel_enu if st.vel_enu is not None else np.full(3, np.nan)
             sp = self.stream.sp.get(st.sysid, (np.full(3, np.nan), None))[0]
             self.log.telemetry(st.sysid, {
-                "t": round(time.time(), 3), "mission_t": "" if mt is None else f"{mt:.3f}",
+                "t": round(flight_time.epoch(), 3), "mission_t": "" if mt is None else f"{mt:.3f}",
                 "east": p[0], "north": p[1], "up": p[2], "v_east": v[0], "v_north": v[1], "v_up": v[2],
                 "sp_east": sp[0], "sp_north": sp[1], "sp_up": sp[2],
                 "tracking_error": self.stream.tracking_errors.get(st.sysid, math.nan), "mode": st.mode,
@@ -76,5 +76,5 @@ class TelemetryRecorder:
 
     async def run(self) -> None:
         while True:
-            self.record(time.monotonic())
+            self.record(flight_time.now())
             await asyncio.sleep(PERIOD_S)

@@ -16,8 +16,9 @@ import asyncio
 import json
 import math
 import sys
-import time
 from typing import TextIO
+
+from ..flight import flight_time
 
 STATUS_EVERY_S = 10.0
 WARN = {"warning", "error", "critical", "alert", "emergency"}
@@ -26,7 +27,7 @@ WARN = {"warning", "error", "critical", "alert", "emergency"}
 class ProgressPrinter:
     def __init__(self, ex, out: TextIO = sys.stdout, live: bool | None = None):
         self.ex, self.out = ex, out
-        self.t0 = time.monotonic()
+        self.t0 = flight_time.now()
         self._task: asyncio.Task | None = None
         self._live = None
         if live if live is not None else _isatty(out):
@@ -42,7 +43,7 @@ class ProgressPrinter:
 
     def _stamp(self) -> str:
         mt = self.ex.mission_time
-        return f"[{time.monotonic() - self.t0:6.1f} s" + (f" | t {mt:5.1f}]" if mt is not None else "        ]")
+        return f"[{flight_time.now() - self.t0:6.1f} s" + (f" | t {mt:5.1f}]" if mt is not None else "        ]")
 
     def say(self, text: str) -> None:
         if self._live is not None:
@@ -79,7 +80,7 @@ class ProgressPrinter:
     def status_text(self) -> str:
         """The live status line: phase, then (in flight) :meth:`figures`."""
         ex = self.ex
-        head = f"[{time.monotonic() - self.t0:6.1f} s] {getattr(ex, 'phase', '?')}"
+        head = f"[{flight_time.now() - self.t0:6.1f} s] {getattr(ex, 'phase', '?')}"
         return head if ex.mission_time is None else f"{head} | {self.figures()}"
 
     def line(self, kind: str, r: dict) -> str | None:

@@ -35,6 +35,9 @@ def test_the_flight_code_reads_no_clock_but_the_loops():
             elif (isinstance(node, ast.Attribute) and node.attr in MACHINE_CLOCKS
                   and isinstance(node.value, ast.Name) and node.value.id == "time"):
                 found.append(f"{path.relative_to(ROOT)}:{node.lineno}: time.{node.attr}")
+            elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute) and node.func.attr == "link_age"
+                  and not node.args):  # VehicleState.link_age() with no time reads the machine's clock
+                found.append(f"{path.relative_to(ROOT)}:{node.lineno}: link_age() without the flight clock's now")
     assert not found, "the flight code reads the machine's clock, not flight_time's:\n" + "\n".join(found)
 
 

@@ -118,7 +118,7 @@ class ReturnFlight:
             if flight_time.now() - last_try > 3.0:
                 last_try = flight_time.now()
                 retry = [s for s in pending if states[s].mode not in (want, *RETURN_MODES.values())
-                         and states[s].link_age() < self.limits.link_timeout and s not in self.guard.paused]
+                         and states[s].link_age(last_try) < self.limits.link_timeout and s not in self.guard.paused]
                 if retry:
                     await self.link.for_all(action, send, sysids=retry, timeout=3.0)
             await asyncio.sleep(0.25)

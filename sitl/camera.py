@@ -30,7 +30,6 @@ import math
 import os
 import queue
 import threading
-import time
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -125,8 +124,9 @@ class CameraGimbal:
         alt_rel = -est[2]
         roll, pitch = self._tilt()
         if self.card is not None:
-            self.card.take(self.images, self.true_geodetic(), math.degrees(self.yaw) % 360.0, self.gimbal_pitch)
-        self.mav.camera_feedback_send(int(time.time() * 1e6), 0, 0, self.images, int(lat * 1e7), int(lon * 1e7),
+            self.card.take(self.images, self.true_geodetic(), math.degrees(self.yaw) % 360.0, self.gimbal_pitch,
+                           self.epoch())
+        self.mav.camera_feedback_send(int(self.epoch() * 1e6), 0, 0, self.images, int(lat * 1e7), int(lon * 1e7),
                                       float(self.home.alt + alt_rel), float(alt_rel), math.degrees(roll),
                                       math.degrees(pitch), float(math.degrees(self.yaw) % 360.0), 0.0, 0)
 
@@ -142,9 +142,11 @@ class ImageCard:
         self.thread = threading.Thread(target=self._run, name="image-card", daemon=True)
         self.thread.start()
 
-    def take(self, number: int, geodetic: tuple[float, float, float], yaw_deg: float, pitch_deg: float) -> None:
-        """Picture ``number`` (from 1), taken now from the true (lat, lon deg, alt m AMSL)."""
-        self.jobs.put((number, time.time(), geodetic, yaw_deg, pitch_deg))
+    def take(self, number: int, geodetic: tuple[float, float, float], yaw_deg: float, pitch_deg: float,
+             epoch: float) -> None:
+        """Picture ``number`` (from 1), taken at Unix time ``epoch`` (s) from the true (lat, lon deg,
+        alt m AMSL)."""
+        self.jobs.put((number, epoch, geodetic, yaw_deg, pitch_deg))
 
     def _run(self) -> None:
         import pymap3d

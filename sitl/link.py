@@ -1,11 +1,14 @@
 """The simulated vehicle's MAVLink radio: one UDP socket to the GCS, with the link faults
 (link down, packet loss, added latency) applied both ways, and an optional UDP control socket
-on 127.0.0.1 for the launcher and tests.  Pure transport: no MAVLink meaning here."""
+on 127.0.0.1 for the launcher and tests; or, for a vehicle stepped in the GCS's own process on
+simulated time, :class:`MemoryLink`: the same faults over two queues of datagrams.  Pure
+transport: no MAVLink meaning here."""
 
 from __future__ import annotations
 
 import random
 import socket
+from collections import deque
 from typing import Callable, Iterator
 
 
@@ -104,3 +107,39 @@ class Link:
         self.sock.close()
         if self.ctrl:
             self.ctrl.close()
+
+
+class MemoryLink(Link):
+    """The radio of a vehicle in the same process as its GCS: datagrams in two queues, with the
+    same faults as the UDP link (applied on the vehicle's time), no socket and no control port.
+    The GCS side puts what it sends with :meth:`deliver` and takes what the vehicle sent from
+    ``outbox`` (one datagram a pymavlink frame or several, as over UDP)."""
+
+    def __init__(self, rng: random.Random, now: Callable[[], float] = lambda: 0.0):
+        self.gcs_addr, self.rng, self.now = ("memory", 0), rng, now
+        self.sock = self.ctrl = None
+        self.inbox: deque[bytes] = deque()
+        self.outbox: deque[bytes] = deque()
+        self.reset()
+
+    def deliver(self, data: bytes) -> None:
+        """A datagram from the GCS, for the vehicle's next step."""
+        self.inbox.append(bytes(data))
+
+    def _sendto(self, buf: bytes) -> None:
+        self.outbox.append(bytes(buf))
+
+    def received(self) -> Iterator[bytes]:
+        while self.inbox:
+            data = self.inbox.popleft()
+            if self._passes():
+                yield data
+
+    def serve_control(self, handle: Callable[[str], str]) -> None:
+        return None
+
+    def sockets(self) -> list[socket.socket]:
+        return []
+
+    def close(self) -> None:
+        self.inbox.clear()

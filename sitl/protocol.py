@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import sys
-import time
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
@@ -101,7 +100,7 @@ class MavlinkProtocol:
                 self.gnss.feed_rtcm(buf)
         elif t == "TIMESYNC":
             if m.tc1 == 0:
-                self.mav.timesync_send(int(time.monotonic() * 1e9), m.ts1)
+                self.mav.timesync_send(int(self.clock() * 1e9), m.ts1)
         elif t in ("LOG_REQUEST_LIST", "LOG_REQUEST_DATA", "LOG_REQUEST_END", "LOG_ERASE"):
             self._log_protocol(t, m)
         elif t == "REQUEST_DATA_STREAM":

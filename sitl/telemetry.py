@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import math
 import os
-import time
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
@@ -159,7 +158,7 @@ class Telemetry:
                 pos_var = 1.5
             self.mav.ekf_status_report_send(flags, 0.1, pos_var, pos_var, 0.05, 0.0)
         elif name == "SYSTEM_TIME":
-            self.mav.system_time_send(int(time.time() * 1e6), ms)
+            self.mav.system_time_send(int(self.epoch() * 1e6), ms)
 
     def _stream(self, now: float) -> None:
         if now - self.last_hb >= 1.0:

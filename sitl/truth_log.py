@@ -27,10 +27,12 @@ class TruthLog:
 
     def write(self, now: float, pos, vel, lat: float, lon: float, alt: float, mode: str, armed: bool,
               landed: bool, err, fix_type: int, h_acc: float, wind=(0.0, 0.0), battery_pct: float = 100.0,
-              yaw_deg: float = 0.0, stalled_s: float = 0.0, images: int = 0, gimbal_pitch_deg: float = 0.0) -> None:
+              yaw_deg: float = 0.0, stalled_s: float = 0.0, images: int = 0, gimbal_pitch_deg: float = 0.0,
+              epoch: float | None = None) -> None:
+        """One row at vehicle time ``now`` (s since boot); ``epoch``: its Unix time (s; the machine's if None)."""
         self.last = now
         p, v = pos, vel
-        self.f.write(f"{time.time():.3f},{p[0]:.3f},{p[1]:.3f},{p[2]:.3f},{v[0]:.3f},{v[1]:.3f},{v[2]:.3f},"
+        self.f.write(f"{time.time() if epoch is None else epoch:.3f},{p[0]:.3f},{p[1]:.3f},{p[2]:.3f},{v[0]:.3f},{v[1]:.3f},{v[2]:.3f},"
                      f"{lat:.8f},{lon:.8f},{alt:.3f},{mode},{int(armed)},{int(landed)},"
                      f"{err[0]:.3f},{err[1]:.3f},{err[2]:.3f},{fix_type},{h_acc:.3f},"
                      f"{wind[0]:.3f},{wind[1]:.3f},{battery_pct:.2f},{yaw_deg % 360.0:.2f},{stalled_s:.3f},{images},{gimbal_pitch_deg:.2f}\n")

@@ -30,6 +30,7 @@ import select
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
@@ -86,7 +87,12 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, CameraGimbal, Failsa
                  air_seed: int = 0, battery_pct: float = 100.0, gnss: str = "ideal", sky_seed: int = 0, control_port: int | None = None,
                  truth_log: str | None = None, faults: list[Fault] | None = None, speedup: float = 1.0,
                  log_dir: str | None = None, refuse_params: tuple[str, ...] = (), mavlink_version: int | None = None,
-                 vehicle: int | None = None):
+                 vehicle: int | None = None, clock: Callable[[], float] | None = None,
+                 epoch: Callable[[], float] | None = None, link: Link | None = None):
+        # ``clock`` (monotonic s) and ``epoch`` (Unix s): the time it runs on, the machine's unless
+        # given (a vehicle stepped in the GCS's process on simulated time); ``link``: its radio,
+        # a UDP socket to ``gcs_addr`` unless given (sitl.link.MemoryLink: in the process)
+        self._clock_fn, self._epoch_fn = clock, epoch
         self.sysid, self.home, self.firmware = sysid, home, firmware
         self.vehicle = sysid if vehicle is None else vehicle  # its number in the fleet (messages, faults)
         # the MAVLink version it sends: a Solo's link is MAVLink 1 (its controller and gimbal read
@@ -103,7 +109,8 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, CameraGimbal, Failsa
         self.wind_now = (0.0, 0.0)
         self.gnss_class, self.sky_seed = gnss, sky_seed
         self.speedup = speedup
-        self.link = Link(gcs_addr, self.rng, self.now, control_port)
+        self.link = link if link is not None else Link(gcs_addr, self.rng, self.now, control_port)
+        self.link.now = self.now
         self.mav = mavlink.MAVLink(_Writer(self.link, self), srcSystem=sysid, srcComponent=1)
         self.mav.robust_parsing = True
         self.in_mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=1)
@@ -117,7 +124,12 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, CameraGimbal, Failsa
 
     # ---------------------------------------------------------------- time and state
     def clock(self) -> float:
-        return time.monotonic() * self.speedup
+        """Monotonic seconds of the vehicle's time: the given clock, or the machine's x ``speedup``."""
+        return self._clock_fn() if self._clock_fn is not None else time.monotonic() * self.speedup
+
+    def epoch(self) -> float:
+        """Unix time (s) on the vehicle's time: the given epoch, or the machine's."""
+        return self._epoch_fn() if self._epoch_fn is not None else time.time()
 
     @property
     def land_complete(self) -> bool:
@@ -164,9 +176,9 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, CameraGimbal, Failsa
         self.batt_warned = set()
         self.link.reset()
         self.gps_lost_until = 0.0
-        self.wind = Wind(self.wind_spec, self.air_seed)
+        self.wind = Wind(self.wind_spec, self.air_seed, wall=self.epoch)
         if not hasattr(self, "gnss"):  # a reboot keeps the receiver (and its corrections state)
-            self.gnss = GnssReceiver(self.gnss_class, self.rng, self.sky_seed)
+            self.gnss = GnssReceiver(self.gnss_class, self.rng, self.sky_seed, wall=self.epoch)
             self.rtcm_in = RtcmReassembly()
         self.ready_announced = False
         self.detached_at: float | None = None  # set by the control command ``detach``
@@ -219,7 +231,7 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, CameraGimbal, Failsa
             est, _ = self.estimate()
             lat, lon = ne_to_geo(self.home, est[0], est[1])
             g = self.gnss
-            wk, ms = gps_week_ms(time.time())
+            wk, ms = gps_week_ms(self.epoch())
             alt = self.home.alt - est[2]
             log.write("GPS", us, g.fix_type if self.ready and not self.gps_lost else 0, ms, wk, 14,
                       int(round(lat * 1e7)), int(round(lon * 1e7)), alt, g.h_acc)
@@ -338,7 +350,7 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, CameraGimbal, Failsa
         self.truth.write(now, self.pos, self.vel, lat, lon, self.home.alt - self.pos[2],
                          MODE_NAMES.get(self.mode, str(self.mode)), self.armed, self.landed, g.error(),
                          g.fix_type if self.ready else 0, g.h_acc, self.wind_now, self.battery.pct(),
-                         math.degrees(self.yaw), self.stalled_s, self.images, self.gimbal_pitch)
+                         math.degrees(self.yaw), self.stalled_s, self.images, self.gimbal_pitch, epoch=self.epoch())
 
     _steps = 0
     _sim_s = 0.0

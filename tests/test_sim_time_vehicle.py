@@ -1,0 +1,94 @@
+"""A simulated vehicle stepped in this process on simulated time (issue 30, item 1): the same
+:class:`sitl.vehicle.SimVehicle` the fleet runs as a process, on a clock the caller gives it,
+its radio two queues (:class:`sitl.link.MemoryLink`), commanded in MAVLink built by pymavlink.
+Nothing waits on the machine's clock, so a flight's seconds cost only their CPU."""
+
+from __future__ import annotations
+
+import random
+import time
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from sitl.geodesy import Home
+from sitl.link import MemoryLink
+from sitl.modes import GUIDED
+from sitl.vehicle import SimVehicle
+from sitl.wind import parse_wind
+
+from .sim_helpers import HOME
+
+RATE_HZ = 50.0
+EPOCH0 = 1_790_000_000.0  # s: the Unix time of the simulated clock's 0
+
+
+class SimClock:
+    """Seconds of simulated time, advanced by the caller."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def now(self) -> float:
+        return self.t
+
+    def epoch(self) -> float:
+        return EPOCH0 + self.t
+
+
+def _fly(seed: int, seconds: float, wind: str | None = None, gnss: str = "ideal") -> tuple[SimVehicle, list, float]:
+    """Take one vehicle off to 5 m in GUIDED on simulated time; (the vehicle, every message it
+    sent, the wall seconds the ``seconds`` of simulated time took)."""
+    clock = SimClock()
+    radio = MemoryLink(random.Random(seed))
+    v = SimVehicle(sysid=1, home=Home(*HOME[:3], 0.0), gcs_addr=("memory", 0), ready_delay=1.0, seed=seed,
+                   clock=clock.now, epoch=clock.epoch, link=radio, gnss=gnss,
+                   **({"wind": parse_wind(wind), "air_seed": seed} if wind else {}))
+    gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    parse = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    heard: list = []
+
+    def send(msg) -> None:
+        radio.deliver(msg.pack(gcs))
+
+    send(gcs.command_long_encode(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 33, 100_000, 0, 0, 0, 0, 0))
+    steps = int(seconds * RATE_HZ)
+    wall0 = time.perf_counter()
+    for k in range(steps):
+        if k % int(RATE_HZ) == 0:
+            send(gcs.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+        if k == int(3 * RATE_HZ):  # ready after its 1 s warm-up: GUIDED, arm, take off
+            send(gcs.set_mode_encode(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED))
+            send(gcs.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+        if k == int(4 * RATE_HZ):
+            send(gcs.command_long_encode(1, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 5.0))
+        clock.t += 1.0 / RATE_HZ
+        v.step(1.0 / RATE_HZ)
+        while radio.outbox:
+            heard += parse.parse_buffer(radio.outbox.popleft()) or []
+    return v, heard, time.perf_counter() - wall0
+
+
+def test_a_vehicle_takes_off_on_simulated_time_in_this_process():
+    v, heard, wall = _fly(seed=3, seconds=20.0)
+    acks = {(m.command, m.result) for m in heard if m.get_type() == "COMMAND_ACK"}
+    assert (mavlink.MAV_CMD_COMPONENT_ARM_DISARM, mavlink.MAV_RESULT_ACCEPTED) in acks, acks
+    assert (mavlink.MAV_CMD_NAV_TAKEOFF, mavlink.MAV_RESULT_ACCEPTED) in acks, acks
+    assert v.armed and v.mode == GUIDED and not v.landed
+    assert abs(-v.pos[2] - 5.0) < 0.3, v.pos  # truth: NED, 5 m up
+    pos = [m for m in heard if m.get_type() == "GLOBAL_POSITION_INT"]
+    # 10 Hz as asked, on simulated time: about 200 in 20 s, however long they took to compute
+    assert 190 <= len(pos) <= 202, len(pos)
+    assert abs(pos[-1].relative_alt / 1000.0 - 5.0) < 0.5 and pos[-1].time_boot_ms >= 19_900, pos[-1]
+    hb = [m for m in heard if m.get_type() == "HEARTBEAT"]
+    assert hb[-1].custom_mode == GUIDED and hb[-1].base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    print(f"20 s of simulated flight in {wall:.2f} s of wall time ({20.0 / wall:.0f}x real time)")
+
+
+def test_the_same_seed_flies_the_same_on_simulated_time():
+    """Gusts and the GNSS's wander are functions of the vehicle's time: the same seed, the same
+    flight, message for message (the shared sky and air are the epoch's, simulated here)."""
+    a, heard_a, _ = _fly(seed=5, seconds=8.0, wind="5@270,gust=8", gnss="standalone")
+    time.sleep(0.3)  # the machine's clock moves on between the two: nothing may follow it
+    b, heard_b, _ = _fly(seed=5, seconds=8.0, wind="5@270,gust=8", gnss="standalone")
+    assert a.pos == b.pos and a.vel == b.vel
+    assert [m.get_msgbuf() for m in heard_a] == [m.get_msgbuf() for m in heard_b]

@@ -5,13 +5,12 @@ Nothing waits on the machine's clock, so a flight's seconds cost only their CPU.
 
 from __future__ import annotations
 
-import random
 import time
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.geodesy import Home
-from sitl.link import MemoryLink
+from sitl.in_process import EPOCH0, InProcessVehicle, SimTime
 from sitl.modes import GUIDED
 from sitl.vehicle import SimVehicle
 from sitl.wind import parse_wind
@@ -19,53 +18,32 @@ from sitl.wind import parse_wind
 from .sim_helpers import HOME
 
 RATE_HZ = 50.0
-EPOCH0 = 1_790_000_000.0  # s: the Unix time of the simulated clock's 0
-
-
-class SimClock:
-    """Seconds of simulated time, advanced by the caller."""
-
-    def __init__(self) -> None:
-        self.t = 0.0
-
-    def now(self) -> float:
-        return self.t
-
-    def epoch(self) -> float:
-        return EPOCH0 + self.t
 
 
 def _fly(seed: int, seconds: float, wind: str | None = None, gnss: str = "ideal") -> tuple[SimVehicle, list, float]:
     """Take one vehicle off to 5 m in GUIDED on simulated time; (the vehicle, every message it
     sent, the wall seconds the ``seconds`` of simulated time took)."""
-    clock = SimClock()
-    radio = MemoryLink(random.Random(seed))
-    v = SimVehicle(sysid=1, home=Home(*HOME[:3], 0.0), gcs_addr=("memory", 0), ready_delay=1.0, seed=seed,
-                   clock=clock.now, epoch=clock.epoch, link=radio, gnss=gnss,
-                   **({"wind": parse_wind(wind), "air_seed": seed} if wind else {}))
+    clock = SimTime()
+    iv = InProcessVehicle(1, Home(*HOME[:3], 0.0), clock, seed=seed, ready_delay=1.0, gnss=gnss,
+                          **({"wind": parse_wind(wind), "air_seed": seed} if wind else {}))
     gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
-    parse = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
     heard: list = []
-
-    def send(msg) -> None:
-        radio.deliver(msg.pack(gcs))
-
-    send(gcs.command_long_encode(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 33, 100_000, 0, 0, 0, 0, 0))
+    iv.send(gcs.command_long_encode(1, 1, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 33, 100_000, 0, 0, 0, 0, 0), gcs)
     steps = int(seconds * RATE_HZ)
     wall0 = time.perf_counter()
     for k in range(steps):
         if k % int(RATE_HZ) == 0:
-            send(gcs.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0))
+            iv.send(gcs.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0), gcs)
         if k == int(3 * RATE_HZ):  # ready after its 1 s warm-up: GUIDED, arm, take off
-            send(gcs.set_mode_encode(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED))
-            send(gcs.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+            iv.send(gcs.set_mode_encode(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED), gcs)
+            iv.send(gcs.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0), gcs)
         if k == int(4 * RATE_HZ):
-            send(gcs.command_long_encode(1, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 5.0))
-        clock.t += 1.0 / RATE_HZ
-        v.step(1.0 / RATE_HZ)
-        while radio.outbox:
-            heard += parse.parse_buffer(radio.outbox.popleft()) or []
-    return v, heard, time.perf_counter() - wall0
+            iv.send(gcs.command_long_encode(1, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 5.0), gcs)
+        clock.advance(1.0 / RATE_HZ)
+        heard += iv.step(1.0 / RATE_HZ)
+    wall = time.perf_counter() - wall0
+    assert abs(clock.epoch() - (EPOCH0 + seconds)) < 1e-6
+    return iv.vehicle, heard, wall
 
 
 def test_a_vehicle_takes_off_on_simulated_time_in_this_process():

@@ -1,0 +1,68 @@
+"""Simulated vehicles stepped in the caller's process on simulated time (issue 30): the same
+:class:`sitl.vehicle.SimVehicle` the fleet launcher runs as a process, its clock a
+:class:`SimTime` the caller advances, its radio a :class:`sitl.link.MemoryLink`.  What it is told
+and what it says is MAVLink, as over UDP: the caller packs messages with its own pymavlink
+``MAVLink`` object and gets back the vehicle's, parsed.
+
+Nothing here waits on the machine's clock, so a simulated second costs only its CPU.  Units:
+seconds; the vehicle's own frames as in :mod:`sitl.vehicle` (NED about home, m).
+"""
+
+from __future__ import annotations
+
+import random
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from .geodesy import Home
+from .link import MemoryLink
+from .vehicle import SimVehicle
+
+EPOCH0 = 1_790_000_000.0  # s: the Unix time of simulated time 0, unless the caller chooses one
+
+
+class SimTime:
+    """Seconds of simulated time (monotonic from 0) and the Unix time they stand for."""
+
+    def __init__(self, epoch0: float = EPOCH0):
+        self.t, self.epoch0 = 0.0, float(epoch0)
+
+    def now(self) -> float:
+        return self.t
+
+    def epoch(self) -> float:
+        return self.epoch0 + self.t
+
+    def advance(self, dt: float) -> None:
+        if dt < 0:
+            raise ValueError(f"simulated time runs forward only, not by {dt} s")
+        self.t += dt
+
+
+class InProcessVehicle:
+    """One :class:`SimVehicle` on ``time`` with a radio of queues; ``vehicle_kw`` as SimVehicle takes
+    them (wind, gnss, faults, firmware ...)."""
+
+    def __init__(self, sysid: int, home: Home, time: SimTime, *, seed: int = 0, **vehicle_kw):
+        self.time = time
+        self.radio = MemoryLink(random.Random(seed))
+        self.vehicle = SimVehicle(sysid=sysid, home=home, gcs_addr=("memory", 0), seed=seed, clock=time.now,
+                                  epoch=time.epoch, link=self.radio, **vehicle_kw)
+        self._parser = mavlink.MAVLink(None)
+        self._parser.robust_parsing = True
+
+    def send(self, msg: mavlink.MAVLink_message, packer: mavlink.MAVLink) -> None:
+        """``msg`` packed by the caller's ``packer`` (its system and component ids, its sequence)."""
+        self.radio.deliver(msg.pack(packer))
+
+    def step(self, dt: float) -> list[mavlink.MAVLink_message]:
+        """Step the vehicle by ``dt`` s of its time (the caller has advanced :class:`SimTime`);
+        every message it sent meanwhile."""
+        self.vehicle.step(dt)
+        out: list[mavlink.MAVLink_message] = []
+        while self.radio.outbox:
+            out += self._parser.parse_buffer(self.radio.outbox.popleft()) or []
+        return out
+
+    def close(self) -> None:
+        self.vehicle.close()

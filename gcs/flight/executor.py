@@ -48,13 +48,7 @@ from .mission_clock import MissionClock
 from .overhead_failsafe import OverheadFailsafe
 from .preflight import PreflightReport, run_preflight
 from .return_flight import ReturnFlight
-from .safety import (
-    SafetyLimits,
-    SafetyMonitor,
-    Violation,
-    extrapolated,
-    prediction_taus,
-)
+from .safety import SafetyLimits, SafetyMonitor, Violation, extrapolated, prediction_taus
 from .setpoint_stream import SetpointStream, climb_start
 from .telemetry_recorder import TelemetryRecorder
 

@@ -25,8 +25,7 @@ sys.path.insert(0, str(ROOT))
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
 from sitl.geodesy import Home  # noqa: E402
-from sitl.in_process import InProcessVehicle, SimTime  # noqa: E402
-from sitl.modes import GUIDED  # noqa: E402
+from sitl.in_process import InProcessVehicle, SimTime, ground_station_step  # noqa: E402
 from sitl.wind import parse_wind  # noqa: E402
 
 HOME = (-33.8758, 151.1915, 20.0)
@@ -58,13 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         t = k * dt
         for n, iv in enumerate(fleet):
             sysid = iv.vehicle.sysid
-            if k % int(args.rate) == 0:
-                iv.send(gcs.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0), gcs)
-            if k == int(3 * args.rate):
-                iv.send(gcs.set_mode_encode(sysid, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED), gcs)
-                iv.send(gcs.command_long_encode(sysid, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0), gcs)
-            if k == int(4 * args.rate):
-                iv.send(gcs.command_long_encode(sysid, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 5.0), gcs)
+            ground_station_step(iv, gcs, t, dt)
             if t >= 12.0 and k % per_setpoint == 0:  # the circle, NED about each vehicle's home
                 a = 0.2 * (t - 12.0) + 2 * math.pi * n / len(fleet)
                 iv.send(gcs.set_position_target_local_ned_encode(

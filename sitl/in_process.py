@@ -10,12 +10,14 @@ seconds; the vehicle's own frames as in :mod:`sitl.vehicle` (NED about home, m).
 
 from __future__ import annotations
 
+import math
 import random
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from .geodesy import Home
 from .link import MemoryLink
+from .modes import GUIDED
 from .vehicle import SimVehicle
 
 EPOCH0 = 1_790_000_000.0  # s: the Unix time of simulated time 0, unless the caller chooses one
@@ -66,3 +68,27 @@ class InProcessVehicle:
 
     def close(self) -> None:
         self.vehicle.close()
+
+
+ARM_AT_S, TAKE_OFF_AT_S = 3.0, 4.0  # s of simulated time: after a 1-2 s warm-up (ready_delay)
+
+
+def ground_station_step(iv: InProcessVehicle, packer: mavlink.MAVLink, t: float, dt: float,
+                        take_off_m: float = 5.0) -> None:
+    """What a minimal GCS sends in the step from ``t`` to ``t + dt`` (s): its HEARTBEAT once a
+    second, GUIDED and arm at :data:`ARM_AT_S`, NAV_TAKEOFF to ``take_off_m`` at
+    :data:`TAKE_OFF_AT_S`.  For the tests and benchmarks that fly a vehicle with no GCS."""
+    sysid = iv.vehicle.sysid
+
+    def crossed(at: float) -> bool:  # ``at`` falls in this step (to a nanosecond of float error)
+        return t - 1e-9 <= at < t + dt - 1e-9
+
+    if crossed(float(math.ceil(t - 1e-9))):  # a whole second
+        iv.send(packer.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0), packer)
+    if crossed(ARM_AT_S):
+        iv.send(packer.set_mode_encode(sysid, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED), packer)
+        iv.send(packer.command_long_encode(sysid, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0),
+                packer)
+    if crossed(TAKE_OFF_AT_S):
+        iv.send(packer.command_long_encode(sysid, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, take_off_m),
+                packer)

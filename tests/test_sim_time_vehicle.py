@@ -10,7 +10,7 @@ import time
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from sitl.geodesy import Home
-from sitl.in_process import EPOCH0, InProcessVehicle, SimTime
+from sitl.in_process import EPOCH0, InProcessVehicle, SimTime, ground_station_step
 from sitl.modes import GUIDED
 from sitl.vehicle import SimVehicle
 from sitl.wind import parse_wind
@@ -32,13 +32,7 @@ def _fly(seed: int, seconds: float, wind: str | None = None, gnss: str = "ideal"
     steps = int(seconds * RATE_HZ)
     wall0 = time.perf_counter()
     for k in range(steps):
-        if k % int(RATE_HZ) == 0:
-            iv.send(gcs.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0), gcs)
-        if k == int(3 * RATE_HZ):  # ready after its 1 s warm-up: GUIDED, arm, take off
-            iv.send(gcs.set_mode_encode(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, GUIDED), gcs)
-            iv.send(gcs.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0), gcs)
-        if k == int(4 * RATE_HZ):
-            iv.send(gcs.command_long_encode(1, 1, mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 5.0), gcs)
+        ground_station_step(iv, gcs, k / RATE_HZ, 1.0 / RATE_HZ)
         clock.advance(1.0 / RATE_HZ)
         heard += iv.step(1.0 / RATE_HZ)
     wall = time.perf_counter() - wall0

@@ -2,13 +2,15 @@
 
 ``async with TaskScope("name") as scope: scope.spawn(coro, "task")`` — the tasks run under one
 TaskGroup (an exception in one cancels the rest and is re-raised by :meth:`close`), and leaving
-the block cancels them all.
+the block cancels them all.  :func:`with_timeout` bounds any awaitable; :func:`loop_now` is the
+running loop's clock (the link's times).
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import time
 from typing import Coroutine
 
 log = logging.getLogger("gcs.tasks")
@@ -81,4 +83,13 @@ class _Stop(Exception):
     """Raised inside the group to cancel its tasks on close."""
 
 
-__all__ = ["TaskScope", "with_timeout"]
+def loop_now() -> float:
+    """The running loop's time (s): ``time.monotonic()`` on a standard loop, simulated time on a
+    simulated one (:mod:`gcs.flight.flight_time`); the machine's monotonic clock outside a loop."""
+    try:
+        return asyncio.get_running_loop().time()
+    except RuntimeError:
+        return time.monotonic()
+
+
+__all__ = ["TaskScope", "with_timeout", "loop_now"]

@@ -14,15 +14,14 @@ longitudes are float32 degrees on this path, so a vertex comes back rounded to t
 from __future__ import annotations
 
 import asyncio
-import time
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..tasks import with_timeout
+from ..tasks import loop_now, with_timeout
 
 if TYPE_CHECKING:
-    from .fleet_link import VehicleLink
+    from .vehicle_core import VehicleCore as VehicleLink
 
 FETCH_S = 1.0      # s one FENCE_FETCH_POINT waits for its FENCE_POINT before it is asked again
 TRIES = 3          # asks per point
@@ -86,8 +85,8 @@ async def clear(v: "VehicleLink") -> None:
 async def _fetch(v: "VehicleLink", queue: asyncio.Queue, idx: int, total: int) -> tuple[float, float]:
     for _ in range(TRIES):
         await v.send_direct("FENCE_FETCH_POINT", {"idx": idx})
-        deadline = time.monotonic() + FETCH_S
-        while (left := deadline - time.monotonic()) > 0:
+        deadline = loop_now() + FETCH_S
+        while (left := deadline - loop_now()) > 0:
             try:
                 f = await asyncio.wait_for(queue.get(), left)
             except asyncio.TimeoutError:

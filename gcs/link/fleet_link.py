@@ -29,7 +29,7 @@ import logging
 import threading
 import time
 from pathlib import Path
-from typing import Any, Awaitable, Callable
+from typing import Callable
 
 from mavsdk.asyncio import Configuration, Mavsdk
 from mavsdk.asyncio.exceptions import MavsdkConnectionError
@@ -43,9 +43,9 @@ from .call_pool import CallPool
 from .fleet_file import ConnectionOpenError, FleetConfig, FleetVehicle
 from .link_adapter import LinkAdapter
 from .mavsdk_runtime import LEFT_ALIVE, mavsdk_error, mavsdk_log_vehicle, route_mavsdk_log, url_port
-from .telemetry_streams import WARNING_OR_WORSE, TelemetryRates, consume, keep_rates, stream_specs
+from .fleet_core import FleetCore
+from .telemetry_streams import TelemetryRates, consume, keep_rates, stream_specs
 from .vehicle_link import VehicleLink
-from .vehicle_state import CommandResult, VehicleState
 
 log = logging.getLogger("gcs.link")
 
@@ -57,7 +57,7 @@ RTCM_SEND_S = 1.0  # s one send_rtcm_data may take (it only queues GPS_RTCM_DATA
 __all__ = ["FleetLink", "VehicleLink", "TelemetryRates"]
 
 
-class FleetLink:
+class FleetLink(FleetCore):
     """All vehicles of a fleet file behind one ``Mavsdk``.  Use as ``async with FleetLink(...)``."""
 
     def __init__(self, config: FleetConfig, mission_frame: LocalFrame, *, rates: TelemetryRates = TelemetryRates(),
@@ -69,46 +69,23 @@ class FleetLink:
                 v.mavlink_version == "1" or v.signing_key is not None for v in config.vehicles)):
             raise ValueError("only a fleet of distinct system ids on MAVLink 2, unsigned and without tlogs can be "
                              "flown without the link adapter")
+        memory = [v for v in config.vehicles if v.url.startswith("memory://")]
+        if memory:
+            raise ConnectionOpenError(f"{memory[0].label}: {memory[0].url} is a vehicle in the GCS's own process "
+                                      "(run --sim --fast); MAVSDK cannot reach it")
+        super().__init__(config, mission_frame, rates=rates, on_event=on_event)
         self.adapter = adapter
-        self.config = config
         self.tlog_dir = tlog_dir  # a .tlog per UDP vehicle connection goes here (gcs.link.link_adapter)
         self.relay: LinkAdapter | None = None
-        self.tlogs: dict[str, dict] = {}  # vehicle name -> path and packet counts, once closed
-        self.mission_frame = mission_frame
-        self.rates = rates
-        self.on_event = on_event
-        self.states: dict[int, VehicleState] = {v.sysid: VehicleState(v.sysid, v.name, v.slot, v.label)
-                                                for v in config.vehicles}
         self.vehicles: dict[int, VehicleLink] = {}
-        self.updated = asyncio.Event()  # set on every position / mode sample (the safety monitor waits on it)
-        self.statustext_listeners: list[Callable[[VehicleState, str, str], None]] = []
-        self.last_update = 0.0
         self._ignored: set[int] = set()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._mavsdk: Mavsdk | None = None
         self._scope = TaskScope("fleet-link")
         self._pool: CallPool | None = None
-        self.blocked_calls: list[str] = []  # MAVSDK calls still blocked when the link closed
 
-    # -- events ------------------------------------------------------------------------------
-    def event(self, kind: str, **fields) -> None:
-        if self.on_event is not None:
-            self.on_event(kind, fields)
-
-    def statustext(self, state: VehicleState, severity: str, text: str) -> None:
-        """A vehicle's STATUSTEXT: logged as an event with its severity, then to every listener."""
-        self.event("statustext", sysid=state.sysid, severity=severity, text=text)
-        log.log(logging.WARNING if severity in WARNING_OR_WORSE else logging.INFO, "%s: %s", state.label, text)
-        for cb in list(self.statustext_listeners):
-            cb(state, severity, text)
-
-    def notify(self, sysid: int, now: float) -> None:
-        """A position or mode sample came: the safety monitor looks now."""
-        self.last_update = now
-        self.updated.set()
-
-    def by_slot(self) -> list[VehicleState]:
-        return sorted(self.states.values(), key=lambda s: s.slot)
+    def error_text(self, exc: BaseException) -> str:
+        return mavsdk_error(exc)
 
     # -- lifecycle ---------------------------------------------------------------------------
     async def __aenter__(self) -> "FleetLink":
@@ -164,11 +141,6 @@ class FleetLink:
         if loop is not None and not loop.is_closed():
             with contextlib.suppress(RuntimeError):
                 loop.call_soon_threadsafe(lambda: self.event(kind, **fields))
-
-    def link_health(self) -> dict[str, dict]:
-        """Per vehicle name: packets each way, packets lost (sequence gaps in what it sent),
-        unparsable frames, messages dropped for its MAVLink 1 link, the MAVLink version heard."""
-        return self.relay.health() if self.relay is not None else {}
 
     def _close_relay(self) -> None:
         if self.relay is not None:
@@ -257,59 +229,6 @@ class FleetLink:
             self._scope.spawn(consume(vl.state.label, name, sub, apply), f"{cfg.sysid}-{name}")
         self._scope.spawn(keep_rates(vl, self.rates), f"{cfg.sysid}-rates")
         self.event("discovered", sysid=cfg.sysid, name=cfg.name)
-
-    async def wait_discovered(self, timeout: float) -> list[int]:
-        """Wait for every configured vehicle; returns the sysids still missing."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and len(self.vehicles) < len(self.states):
-            await asyncio.sleep(0.1)
-        return sorted(set(self.states) - set(self.vehicles))
-
-    async def wait_telemetry(self, timeout: float) -> list[int]:
-        """Wait until every discovered vehicle streams positions; returns the sysids that do not."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            silent = [s for s, st in self.states.items() if st.link_age() > 1.0]
-            if not silent:
-                return []
-            await asyncio.sleep(0.1)
-        return [s for s, st in self.states.items() if st.link_age() > 1.0]
-
-    # -- commands ----------------------------------------------------------------------------
-    async def command(self, sysid: int, name: str, fn: Callable[[VehicleLink], Awaitable[Any]],
-                      timeout: float = 5.0) -> CommandResult:
-        """Run ``fn(vehicle)`` with a timeout; never raises (the result says what happened)."""
-        st = self.states[sysid]
-        t0 = time.monotonic()
-        vl = self.vehicles.get(sysid)
-        if vl is None:
-            res = CommandResult(sysid, st.name, name, False, "vehicle not connected", vehicle=st.label)
-        else:
-            try:
-                value = await with_timeout(fn(vl), timeout)
-                res = CommandResult(sysid, st.name, name, True, value=value, vehicle=st.label)
-            except asyncio.TimeoutError:
-                res = CommandResult(sysid, st.name, name, False, f"no answer within {timeout:.1f} s", vehicle=st.label)
-            except asyncio.CancelledError:
-                raise
-            except Exception as exc:  # MAVSDK ActionError/OffboardError/ParamError: reported per vehicle
-                res = CommandResult(sysid, st.name, name, False, mavsdk_error(exc), vehicle=st.label)
-        res.elapsed_s = time.monotonic() - t0
-        self.event("command", sysid=sysid, command=name, ok=res.ok, error=res.error,
-                   elapsed_ms=round(res.elapsed_s * 1000, 1))
-        return res
-
-    async def for_all(self, name: str, fn: Callable[[VehicleLink], Awaitable[Any]], *, sysids=None,
-                      timeout: float = 5.0) -> dict[int, CommandResult]:
-        """The same command to several vehicles at once: one result each, none waits for another."""
-        ids = list(self.states) if sysids is None else list(sysids)
-        results = await asyncio.gather(*(self.command(s, name, fn, timeout) for s in ids))
-        return dict(zip(ids, results))
-
-    async def hold(self, sysid: int) -> CommandResult:
-        """Stop a vehicle where it is in a mode of its own (MAVSDK's hold: ArduCopter's BRAKE or
-        LOITER), as the return guard stops a vehicle in RTL or LAND that closes on another."""
-        return await self.command(sysid, "hold", lambda v: v.action.hold(), 3.0)
 
     # -- on-board logs (MAVSDK's log-files plugin: LOG_REQUEST_LIST / LOG_REQUEST_DATA) --------
     def _log_files(self, sysid: int) -> LogFilesAsync:

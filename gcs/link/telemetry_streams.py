@@ -23,7 +23,7 @@ import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Callable
 
-from ..tasks import with_timeout
+from ..tasks import loop_now, with_timeout
 from . import telemetry_decode as decode
 from .autopilot import Autopilot
 from .frames import SetpointFrame, ned_to_enu_vector
@@ -265,7 +265,7 @@ async def keep_rates(vl: "VehicleLink", rates: TelemetryRates) -> None:
             log.info("%s: is_connected failed (%s)", vl.state.label, exc)
             connected = False
         vl.state.connected = connected
-        now = time.monotonic()
+        now = loop_now()
         silent = now - vl.state.last_heard > SILENT_S
         if connected and ((not was_connected) or silent) and now - last_request > REQUEST_EVERY_S:
             last_request = now

@@ -42,10 +42,11 @@ class SimTime:
 
 
 class InProcessVehicle:
-    """One :class:`SimVehicle` on ``time`` with a radio of queues; ``vehicle_kw`` as SimVehicle takes
-    them (wind, gnss, faults, firmware ...)."""
+    """One :class:`SimVehicle` on ``time`` (a :class:`SimTime`, or anything with its ``now()`` and
+    ``epoch()``: the GCS's simulated loop) with a radio of queues; ``vehicle_kw`` as SimVehicle
+    takes them (wind, gnss, faults, firmware ...)."""
 
-    def __init__(self, sysid: int, home: Home, time: SimTime, *, seed: int = 0, **vehicle_kw):
+    def __init__(self, sysid: int, home: Home, time, *, seed: int = 0, **vehicle_kw):
         self.time = time
         self.radio = MemoryLink(random.Random(seed))
         self.vehicle = SimVehicle(sysid=sysid, home=home, gcs_addr=("memory", 0), seed=seed, clock=time.now,
@@ -57,13 +58,19 @@ class InProcessVehicle:
         """``msg`` packed by the caller's ``packer`` (its system and component ids, its sequence)."""
         self.radio.deliver(msg.pack(packer))
 
-    def step(self, dt: float) -> list[mavlink.MAVLink_message]:
-        """Step the vehicle by ``dt`` s of its time (the caller has advanced :class:`SimTime`);
-        every message it sent meanwhile."""
+    def step_datagrams(self, dt: float) -> list[bytes]:
+        """Step the vehicle by ``dt`` s of its time (its clock has moved on); every datagram it
+        sent meanwhile, as UDP would carry them."""
         self.vehicle.step(dt)
+        out = list(self.radio.outbox)
+        self.radio.outbox.clear()
+        return out
+
+    def step(self, dt: float) -> list[mavlink.MAVLink_message]:
+        """:meth:`step_datagrams`, parsed."""
         out: list[mavlink.MAVLink_message] = []
-        while self.radio.outbox:
-            out += self._parser.parse_buffer(self.radio.outbox.popleft()) or []
+        for data in self.step_datagrams(dt):
+            out += self._parser.parse_buffer(data) or []
         return out
 
     def close(self) -> None:

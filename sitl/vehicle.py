@@ -288,12 +288,16 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, CameraGimbal, Failsa
                 f = parse_fault(line[7:])
             except FaultSpecError as exc:
                 return f"error {exc}"
-            self.pending_faults.append(Fault(f.kind, f.sysid, self.now() + f.at_s, f.duration_s, f.params))
-            self.pending_faults.sort(key=lambda x: x.at_s)
+            self.inject(f)
             return f"ok {f.to_spec()}"
         return f"error unknown control command {line!r}"
 
     # ---------------------------------------------------------------- faults
+    def inject(self, f: Fault) -> None:
+        """Schedule fault ``f`` at its T counted from now (the control socket's ``inject``)."""
+        self.pending_faults.append(Fault(f.kind, f.sysid, self.now() + f.at_s, f.duration_s, f.params))
+        self.pending_faults.sort(key=lambda x: x.at_s)
+
     def _apply_due_faults(self) -> None:
         now = self.now()
         while self.pending_faults and self.pending_faults[0].at_s <= now:

@@ -7,7 +7,8 @@ flies (a line per phase and transition, a live status line on a terminal; ``--qu
 report; ``--json``: one JSON event per line on stdout).  Exit 0 completed (every vehicle landed
 and disarmed), 4 aborted (the reason printed), 5 preflight refused, 2 bad input, 7 a vehicle left
 armed (whatever the outcome: named first in the report), 130/143 left at once on a second
-SIGINT/SIGTERM (:mod:`gcs.exit_codes`).
+SIGINT/SIGTERM (:mod:`gcs.exit_codes`).  ``--sim --fast`` flies the same logic on simulated
+time with the simulated fleet in this process (:mod:`gcs.sim.in_process_fleet`).
 A signal in flight aborts (hold, then the mission's abort action) and waits for the vehicles to
 come down; a second one leaves at once (each vehicle's own GCS failsafe then brings it home; with
 ``--sim`` the simulated vehicles fly on until they have landed).  When nothing is airborne a
@@ -134,14 +135,15 @@ async def _run(args, mp, faults, conditions, signals_out: dict) -> int:
     sig = _Signals(asyncio.get_running_loop(), asyncio.current_task())
     signals_out["signals"] = sig
 
-    async def session(fleet_cfg):
-        fs = FlightSession(mp, fleet_cfg, log_dir, rtk=args.rtk, tlog=not args.no_tlog)
+    async def session(fleet_cfg, in_process=None):
+        fs = FlightSession(mp, fleet_cfg, log_dir, rtk=args.rtk, tlog=not args.no_tlog,
+                           link_factory=in_process.make_link if in_process is not None else None)
         lines = JsonLines(fs.log) if args.json else None  # every event, from the session's first to its last
         try:
             async with fs as ex:
                 sig.ex = ex
                 progress = ProgressPrinter(ex) if not (args.quiet or args.json) else None
-                schedule_faults(ex, fleet_cfg, faults)
+                schedule_faults(ex, fleet_cfg, faults, in_process)
                 try:
                     res = await fly(ex, preflight_wait=args.preflight_wait)
                 finally:
@@ -155,7 +157,17 @@ async def _run(args, mp, faults, conditions, signals_out: dict) -> int:
                 lines.close()
 
     try:
-        if args.sim:
+        if args.fast:
+            from ..sim.in_process_fleet import in_process_fleet
+
+            async with in_process_fleet(mp, ready_delay=args.ready_delay, firmware=args.firmware, seed=args.sim_seed,
+                                        truth_dir=Path(args.truth_dir) if args.truth_dir else None,
+                                        params=list(args.sim_param), gnss=conditions.gnss, wind=conditions.wind,
+                                        battery_pct=conditions.battery_pct, refuse_params=list(args.sim_refuse_param),
+                                        images_dir=Path(args.log) if args.log else None) as (cfg, fleet):
+                signals_out["fleet"] = fleet
+                res = await session(cfg, fleet)
+        elif args.sim:
             async with simulated_fleet(mp, ready_delay=args.ready_delay, firmware=args.firmware, seed=args.sim_seed,
                                        truth_dir=Path(args.truth_dir) if args.truth_dir else None,
                                        params=list(args.sim_param), gnss=conditions.gnss, wind=conditions.wind,
@@ -213,6 +225,19 @@ def _left_at_once(signals_out: dict) -> int:
     return EXIT_SIGTERM if sig is not None and sig.left_on == signal.SIGTERM else EXIT_SIGINT
 
 
+def _run_loop(main, fast: bool):
+    """``asyncio.run(main)``, or (``fast``) the same on a loop whose time is simulated
+    (:func:`gcs.flight.flight_time.simulated_loop`, Unix time now at its 0)."""
+    if not fast:
+        return asyncio.run(main)
+    import time
+
+    from ..flight.flight_time import simulated_loop
+
+    with asyncio.Runner(loop_factory=lambda: simulated_loop(time.time())) as runner:
+        return runner.run(main)
+
+
 def _cmd_run(args) -> int:
     from ..rtk.corrections import parse_source
     from ..link.mavsdk_runtime import exit_now_if_left_alive
@@ -234,6 +259,11 @@ def _cmd_run(args) -> int:
     fleet = load_fleet(args.fleet) if args.fleet else None  # bad fleet files are bad input, before anything flies
     if args.download_logs and args.log is None:
         raise BadInput("--download-logs puts the vehicles' logs in the --log folder: give --log DIR")
+    if args.fast and not args.sim:
+        raise BadInput("--fast flies the simulated fleet in this process on simulated time: it needs --sim")
+    if args.fast and (args.rtk_base or args.rtk or args.download_logs):
+        raise BadInput("--fast has no simulated RTK base, corrections source or on-board log download (they are "
+                       "the real-time run's): drop --fast, or drop --rtk-base/--rtk/--download-logs")
     if args.sim:
         check_base_faults(faults, args.rtk_base)  # a base fault without --rtk-base: said before the planning
     if args.sim and faults and args.plan is None:
@@ -264,7 +294,7 @@ def _cmd_run(args) -> int:
         return EXIT_INFEASIBLE
     signals_out: dict = {}
     try:
-        code = asyncio.run(_run(args, mp, faults, conditions, signals_out))
+        code = _run_loop(_run(args, mp, faults, conditions, signals_out), args.fast)
     except asyncio.CancelledError:
         code = _left_at_once(signals_out)
     exit_now_if_left_alive(code)
@@ -279,6 +309,9 @@ def register(sub) -> None:
     add_sim_run_arguments(p)
     p.add_argument("--seed", type=int, default=None, help="override the mission's planner.seed (not with --plan)")
     p.add_argument("--firmware", choices=("4x", "solo"), default="4x", help="(--sim) the vehicles' firmware: 4x (ArduCopter 4.7) or solo (3DR Solos on OpenSolo 4, ArduCopter 4.0: all system id 1, MAVLink 1, the old parameter names, the fence by FENCE_POINT)")
+    p.add_argument("--fast", action="store_true",
+                   help="(--sim) fly the simulated fleet in this process on simulated time, as fast as the CPU "
+                        "allows: the same GCS logic, reached through pymavlink instead of MAVSDK and UDP (no tlogs)")
     p.add_argument("--ready-delay", type=float, default=2.0, help="(--sim) simulated GPS/EKF warm-up, s")
     p.add_argument("--truth-dir", default=None, help="(--sim) folder for each vehicle's ground-truth CSV")
     p.add_argument("--download-logs", action="store_true",

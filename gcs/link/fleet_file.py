@@ -19,7 +19,9 @@ injection socket.  ``rtk`` (optional) is the RTK corrections source sent to ever
 (:mod:`gcs.rtk.corrections`: ``ntrip://USER:PASS@HOST:PORT/MOUNT``, ``tcp:``, ``serial:``, ``file:``);
 ``rtk_control`` the fault socket of a simulated base station.  ``key`` (optional, relative to
 the fleet file) is the vehicle's MAVLink 2 signing key file (:mod:`gcs.link.signing_keys`; made by
-``formation-gcs keys new``): preflight installs it and the link is signed from then on.  Errors are :class:`planning.mission.MissionError` values naming the field.
+``formation-gcs keys new``): preflight installs it and the link is signed from then on.
+``memory://N`` is a simulated vehicle stepped in the GCS's own process on simulated time
+(``run --sim --fast``: :mod:`gcs.sim.in_process_fleet`); only that run's link reaches it.  Errors are :class:`planning.mission.MissionError` values naming the field.
 """
 
 from __future__ import annotations
@@ -40,7 +42,7 @@ class FleetVehicle(BaseModel):
 
     name: Annotated[str, Field(min_length=1, max_length=32)]
     sysid: Annotated[int, Field(ge=1, le=254)]
-    url: Annotated[str, Field(pattern=r"^(udpin|udpout|udp|tcpin|tcpout|tcp|serial)://")]
+    url: Annotated[str, Field(pattern=r"^(udpin|udpout|udp|tcpin|tcpout|tcp|serial|memory)://")]
     slot: Annotated[int, Field(ge=0)]
     control: str | None = None
     truth_log: str | None = None

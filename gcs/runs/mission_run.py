@@ -29,17 +29,22 @@ LEAVE_DRAIN_S = 0.3  # s the link waits for MAVSDK calls under way when the oper
 class FlightSession:
     """Logs + fleet link + executor for one mission, as one ``async with``.  With a ``log_dir``
     and ``tlog``, every UDP vehicle connection is relayed and logged to ``vehicle-<sysid>.tlog``
-    there (:mod:`gcs.link.link_adapter`)."""
+    there (:mod:`gcs.link.link_adapter`).  ``link_factory(fleet, mission_frame, on_event)``:
+    the fleet link to use instead of MAVSDK's (the in-process fleet's, on simulated time)."""
 
     def __init__(self, mp: MissionPlan, fleet: FleetConfig, log_dir: Path | None, *, rate_hz: float | None = None,
-                 rtk: str | None = None, tlog: bool = True, adapter: bool = True):
+                 rtk: str | None = None, tlog: bool = True, adapter: bool = True, link_factory=None):
         fleet.check_formation(mp.trajectories.n_uavs)
         self.mp, self.fleet = mp, fleet
         rtk = rtk or fleet.rtk
         self.rtk_source = parse_source(rtk) if rtk else None  # CorrectionsError (bad input) before anything opens
         self.log = MissionLog(log_dir, [v.sysid for v in fleet.vehicles])
-        self.link = FleetLink(fleet, mp.mission.frame, on_event=lambda kind, f: self.log.event(kind, **f),
-                              tlog_dir=Path(log_dir) if log_dir is not None and tlog else None, adapter=adapter)
+        on_event = lambda kind, f: self.log.event(kind, **f)  # noqa: E731
+        if link_factory is not None:  # another link to the fleet (the in-process one: gcs.sim.in_process_fleet)
+            self.link = link_factory(fleet, mp.mission.frame, on_event)
+        else:
+            self.link = FleetLink(fleet, mp.mission.frame, on_event=on_event,
+                                  tlog_dir=Path(log_dir) if log_dir is not None and tlog else None, adapter=adapter)
         self.executor: MissionExecutor | None = None
         self.rate_hz = rate_hz
 

@@ -64,27 +64,40 @@ async def simulated_fleet(mp: MissionPlan, *, ready_delay: float = 1.5, firmware
 
 
 
-def schedule_faults(ex: MissionExecutor, fleet: FleetConfig, faults: list[Fault]) -> None:
-    """Send each fault to its vehicle's control socket when the mission clock starts (T on that clock)."""
+def schedule_faults(ex: MissionExecutor, fleet: FleetConfig, faults: list[Fault], in_process=None) -> None:
+    """Send each fault to its vehicle when the mission clock starts (T on that clock): to its
+    control socket, or straight to it in an in-process fleet (``in_process``:
+    :class:`gcs.sim.in_process_fleet.InProcessFleet`)."""
     if not faults:
         return
-    addr = {v.sysid: v.control for v in fleet.vehicles}
-    addr[BASE] = fleet.rtk_control
-    for f in faults:
-        if not addr.get(f.sysid):
-            raise ValueError(f"fault {f.to_spec()}: " + ("no simulated RTK base (--rtk-base)" if f.sysid == BASE else
-                                                        f"vehicle {f.sysid} has no control socket (simulated vehicles only)"))
+    if in_process is not None:
+        for f in faults:
+            if f.sysid == BASE or f.sysid not in in_process.vehicles:
+                raise ValueError(f"fault {f.to_spec()}: " + ("no simulated RTK base in the in-process fleet"
+                                                            if f.sysid == BASE else f"no vehicle {f.sysid}"))
+
+        async def send(f: Fault) -> str:
+            return await in_process.control(f.sysid, f"inject {f.to_spec()}")
+    else:
+        addr = {v.sysid: v.control for v in fleet.vehicles}
+        addr[BASE] = fleet.rtk_control
+        for f in faults:
+            if not addr.get(f.sysid):
+                raise ValueError(f"fault {f.to_spec()}: " + ("no simulated RTK base (--rtk-base)" if f.sysid == BASE else
+                                                            f"vehicle {f.sysid} has no control socket (simulated vehicles only)"))
+
+        async def send(f: Fault) -> str:
+            try:
+                return await asyncio.to_thread(send_control, addr[f.sysid], f"inject {f.to_spec()}")
+            except OSError as exc:
+                return f"error: {exc}"
 
     tasks: list[asyncio.Task] = []  # kept referenced until done
 
     def on_start() -> None:
         async def send_all():
             for f in faults:
-                try:
-                    reply = await asyncio.to_thread(send_control, addr[f.sysid], f"inject {f.to_spec()}")
-                except OSError as exc:
-                    reply = f"error: {exc}"
-                ex.log.event("fault_injected", spec=f.to_spec(), reply=reply)
+                ex.log.event("fault_injected", spec=f.to_spec(), reply=await send(f))
         tasks.append(asyncio.get_running_loop().create_task(send_all(), name="faults"))
 
     ex.mission_start_listeners.append(on_start)

@@ -92,9 +92,14 @@ class SkyError:
         self.terms = [[(2 * math.pi / r.uniform(lo, hi), r.uniform(0, 2 * math.pi)) for _ in range(self.N)]
                       for _axis in range(3)]
         self.amp = math.sqrt(2.0 / self.N)
+        self._last: tuple[float, list[float]] | None = None  # (t, error): read several times a step
 
     def at(self, t: float) -> list[float]:
-        return [self.amp * sum(math.sin(w * t + ph) for w, ph in axis) for axis in self.terms]
+        if self._last is not None and self._last[0] == t:
+            return list(self._last[1])
+        value = [self.amp * sum(math.sin(w * t + ph) for w, ph in axis) for axis in self.terms]
+        self._last = (t, value)
+        return list(value)
 
 
 class GnssReceiver:
@@ -119,6 +124,12 @@ class GnssReceiver:
         self.bytes_in = 0
         self.now = 0.0
         self.arrivals = None  # file: one "CRC,monotonic s" line per valid frame (latency benchmark)
+
+    def restart_own_error(self, rng: random.Random) -> None:
+        """The receiver's own error (multipath, noise) drawn afresh from ``rng``, which it then
+        steps on (the vehicle's first arming: :meth:`sitl.vehicle.SimVehicle.start_air`)."""
+        self.rng = rng
+        self.own = [rng.gauss(0, 1) for _ in range(3)]
 
     # ------------------------------------------------------------------ corrections
     def feed_rtcm(self, buf: bytes) -> None:

@@ -283,6 +283,7 @@ class MavlinkProtocol:
                 return M.MAV_RESULT_FAILED
         self.armed = True
         self.armed_idle_since = self.now()
+        self.start_air()
         self.statustext("Arming motors")
         return M.MAV_RESULT_ACCEPTED
 

@@ -102,6 +102,11 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, CameraGimbal, Failsa
         self.v2_heard = 0  # MAVLink 2 frames received while speaking MAVLink 1 (then: switched)
         self.refused_params = set(refuse_params)  # writes the firmware denies ("Param write denied")
         self.rng = random.Random(seed)
+        self.seed = seed
+        # the air's and the sky's time: wall time until the vehicle first arms, then the time since
+        # (:meth:`air_time`), so that a seed's gusts, turbulence and GNSS error meet the flight at
+        # the same moments in every run of it, fast or real time, whenever it was launched
+        self.air_anchor: float | None = None
         self.params = default_params(firmware, sysid, gcs_sysid)
         self.ready_delay = ready_delay
         self.wind_spec, self.air_seed = wind, air_seed  # the day's wind; the fleet's shared air
@@ -136,6 +141,21 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, CameraGimbal, Failsa
         """ArduCopter's ``ap.land_complete``: on the ground and its land detector agrees (the
         ``land-unsettled`` fault keeps it from agreeing)."""
         return self.landed and self.land_detector != "land-unsettled"
+
+    def air_time(self) -> float:
+        """Unix s until the first arming, then s since it: the time the fleet's shared air
+        (:class:`sitl.wind.Wind`) and sky (:class:`sitl.gnss.SkyError`) are functions of."""
+        return self.epoch() - (self.air_anchor or 0.0)
+
+    def start_air(self) -> None:
+        """At the first arming: the air's and sky's time starts at 0, and the receiver's own error
+        starts afresh from the vehicle's seed, so that what the flight meets depends on the seed
+        and the time since arming, not on when the run began or how long its preflight took.
+        Every vehicle of a fleet arms within a few milliseconds of the others (one command to
+        all), so they keep sharing their air."""
+        if self.air_anchor is None:
+            self.air_anchor = self.epoch()
+            self.gnss.restart_own_error(random.Random(f"own-{self.seed}"))
 
     def now(self) -> float:
         """Seconds since this process booted the simulated firmware."""
@@ -176,9 +196,9 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, CameraGimbal, Failsa
         self.batt_warned = set()
         self.link.reset()
         self.gps_lost_until = 0.0
-        self.wind = Wind(self.wind_spec, self.air_seed, wall=self.epoch)
+        self.wind = Wind(self.wind_spec, self.air_seed, wall=self.air_time)
         if not hasattr(self, "gnss"):  # a reboot keeps the receiver (and its corrections state)
-            self.gnss = GnssReceiver(self.gnss_class, self.rng, self.sky_seed, wall=self.epoch)
+            self.gnss = GnssReceiver(self.gnss_class, self.rng, self.sky_seed, wall=self.air_time)
             self.rtcm_in = RtcmReassembly()
         self.ready_announced = False
         self.detached_at: float | None = None  # set by the control command ``detach``

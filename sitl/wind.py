@@ -19,9 +19,11 @@ process (mean interval :data:`GUST_INTERVAL_S`), each lasting 2-6 s, peaking at 
 ``G - SPEED`` on top of the mean, from the mean wind's direction +/- 15 deg; where two overlap
 the stronger one blows, so no gust exceeds ``G`` (turbulence comes on top).
 
-The turbulence and the gusts are functions of wall time and the *air seed* only, so every
+The turbulence and the gusts are functions of the air's time and the *air seed* only, so every
 vehicle process of a fleet (same seed) flies in the same air: the fleet's spacing (2-4 m) is far
-below the turbulence scale length.  A fault gust (:meth:`Wind.add_gust`) is one vehicle's own.
+below the turbulence scale length.  The air's time is the vehicle's
+(:meth:`sitl.vehicle.SimVehicle.air_time`): wall time until it first arms, the time since then
+after, so a seed's gusts meet every run of it at the same moments of its flight.  A fault gust (:meth:`Wind.add_gust`) is one vehicle's own.
 """
 
 from __future__ import annotations
@@ -133,12 +135,29 @@ class Air:
             self.tones.append([(2 * math.pi * f * r.uniform(0.97, 1.03), a * norm, r.uniform(0, 2 * math.pi))
                                for f, a in zip(freqs, amps)])
         self._gusts: dict[int, list[tuple[float, float, float, float]]] = {}
+        self._last: tuple[float, tuple[float, float]] | None = None  # (t, turbulence): vehicles in one process share it
+
+    @classmethod
+    def shared(cls, spec: WindSpec, air_seed: int) -> "Air":
+        """The one :class:`Air` of this spec and seed in the process: vehicles stepped in one
+        process (sitl.in_process) compute it once a step, not once each."""
+        key = (spec, air_seed)
+        air = _AIRS.get(key)
+        if air is None:
+            if len(_AIRS) > 16:
+                _AIRS.clear()
+            air = _AIRS[key] = cls(spec, air_seed)
+        return air
 
     def turbulence(self, t: float) -> tuple[float, float]:
         """(north, east) m/s at wall time ``t``."""
         if not self.tones:
             return 0.0, 0.0
-        return tuple(sum(a * math.sin(w * t + ph) for w, a, ph in axis) for axis in self.tones)
+        if self._last is not None and self._last[0] == t:
+            return self._last[1]
+        value = tuple(sum(a * math.sin(w * t + ph) for w, a, ph in axis) for axis in self.tones)
+        self._last = (t, value)
+        return value
 
     def gusts_in(self, bucket: int) -> list[tuple[float, float, float, float]]:
         """(start wall s, duration s, peak m/s, toward deg) of the gusts starting in that minute."""
@@ -171,12 +190,15 @@ class Air:
         return best * math.cos(d), best * math.sin(d)
 
 
+_AIRS: dict[tuple[WindSpec, int], Air] = {}
+
+
 class Wind:
     """One vehicle's wind: the shared :class:`Air` plus its own fault gusts."""
 
     def __init__(self, spec: WindSpec, air_seed: int = 0, wall=time.time):
         self.spec, self.wall = spec, wall
-        self.air = Air(spec, air_seed)
+        self.air = Air.shared(spec, air_seed)
         self.fault_gust: tuple[float, float, float] | None = None  # (vn, ve, until s)
 
     def add_gust(self, mps: float, toward_deg: float, until: float) -> None:

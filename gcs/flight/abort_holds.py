@@ -30,7 +30,7 @@ if TYPE_CHECKING:
     from planning.site import SiteGeometry
     from planning.trajectory import Trajectories
 
-    from ..link.fleet_link import VehicleLink
+    from ..link.vehicle_core import VehicleCore
     from ..link.vehicle_state import VehicleState
     from ..records.mission_log import MissionLog
 
@@ -88,7 +88,7 @@ class AbortHolds:
         height = self.proof().heights[self.slot_of[sysid]]
         return float(climb_clearance(self.overheads, np.asarray(p, dtype=float), height)) < self.climb_gate_m()
 
-    def plan(self, targets: list["VehicleLink"], rule: str, sysids: list[int], now: float, *, stream: StreamNow,
+    def plan(self, targets: list["VehicleCore"], rule: str, sysids: list[int], now: float, *, stream: StreamNow,
              route_far: bool = True) -> dict[int, np.ndarray]:
         """Where each vehicle holds: the formation brakes together, along the plan.
 
@@ -137,7 +137,7 @@ class AbortHolds:
         # a hold moved on along the plan, out from under an overhead: the climb waits until it is reached
         self.far = t_hold is not None and t_hold > t_brake + 1e-6
         plan_hold = self.traj.sample_at(t_hold)[0] if t_hold is not None else None
-        off_track: list[VehicleLink] = []  # linked, far from their setpoints, braking to below an overhead
+        off_track: list[VehicleCore] = []  # linked, far from their setpoints, braking to below an overhead
         for v in targets:
             st = v.state
             fresh = st.link_age(now) <= self.limits.link_timeout
@@ -189,7 +189,7 @@ class AbortHolds:
         # what is sent now: the hold itself, or the first waypoint of the way out from under
         return {s_: (self.routes[s_][0] if s_ in self.routes else q) for s_, q in out.items()}
 
-    def _part_from_lost(self, targets: list["VehicleLink"], out: dict[int, np.ndarray], clock: float) -> None:
+    def _part_from_lost(self, targets: list["VehicleCore"], out: dict[int, np.ndarray], clock: float) -> None:
         """One vehicle lost at the abort: every other one's hold, and its way out from under an
         overhead, rises or sinks by the pair limit plus LOST_LIFT_EXTRA_M (those level with the
         lost one or above rise, those below sink, not below 2 m), as the return proof flies it
@@ -229,7 +229,7 @@ class AbortHolds:
         """m: horizontal distance from p to the nearest of ``others`` (ENU m)."""
         return float(min(np.linalg.norm(np.asarray(q)[:2] - p[:2]) for q in others))
 
-    def _plan_way_out(self, targets: list["VehicleLink"], off_track: list["VehicleLink"], out: dict[int, np.ndarray],
+    def _plan_way_out(self, targets: list["VehicleCore"], off_track: list["VehicleCore"], out: dict[int, np.ndarray],
                       t_brake: float, t_hold: float, now: float, stream: StreamNow) -> None:
         """The formation moves out from under an overhead together: waypoints every ROUTE_STEP_S of
         plan time from ``t_brake`` to ``t_hold`` along each linked UAV's own track (the same plan

@@ -38,7 +38,7 @@ from planning.mission import Mission
 from . import flight_time
 
 if TYPE_CHECKING:  # the link itself (and MAVSDK) only where a flight opens one
-    from ..link.fleet_link import VehicleLink
+    from ..link.vehicle_core import VehicleCore
 
 
 DO_MOUNT_CONTROL = 205
@@ -144,7 +144,7 @@ class CameraRunner:
     def active(self) -> bool:
         return bool(self._by_uav)
 
-    def start(self, vehicles: list[VehicleLink]) -> None:
+    def start(self, vehicles: list[VehicleCore]) -> None:
         """Listen for every vehicle's CAMERA_FEEDBACK (from now until :meth:`close`)."""
         if not self.active or self._listeners:
             return
@@ -152,7 +152,7 @@ class CameraRunner:
             if v.cfg.slot + 1 in self._by_uav:
                 self._listeners.append(asyncio.create_task(self._listen(v), name=f"camera-feedback-{v.sysid}"))
 
-    async def _listen(self, v: VehicleLink) -> None:
+    async def _listen(self, v: VehicleCore) -> None:
         async with v.receive_direct("CAMERA_FEEDBACK") as queue:
             while True:
                 fb = await queue.get()
@@ -170,7 +170,7 @@ class CameraRunner:
         photo = waiting.pop(0)
         photo.confirmed_t, photo.feedback, photo.gimbal_reported_deg = now, dict(fb), gimbal_deg
 
-    def on_clock(self, clock: float, vehicles: list[VehicleLink], rate: float = 1.0) -> None:
+    def on_clock(self, clock: float, vehicles: list[VehicleCore], rate: float = 1.0) -> None:
         """Pitch ahead of time and trigger every picture whose planned time the clock reached,
         :data:`TRIGGER_LEAD_S` early (``rate``: the clock's rate factor, plan s per wall s)."""
         due = clock + TRIGGER_LEAD_S * rate
@@ -214,7 +214,7 @@ class CameraRunner:
             self.stopped = True
             self._log("camera_stopped", why=why, triggered=len(self.photos))
 
-    async def _send(self, v: VehicleLink, command: int, *params: float) -> None:
+    async def _send(self, v: VehicleCore, command: int, *params: float) -> None:
         try:
             await v.command_long(command, *params)
         except Exception as e:  # a failed send is a missing picture, never a failed flight

@@ -33,7 +33,8 @@ from planning.fence import fence_for
 from planning.headings import uav_headings
 from planning.return_proof import ReturnProof
 
-from ..link.fleet_link import FleetLink, VehicleLink
+from ..link.fleet_core import FleetCore
+from ..link.vehicle_core import VehicleCore
 from ..link.vehicle_state import GUIDED, UNKNOWN_MODE
 from ..plan.mission_plan import MissionPlan
 from ..records.mission_log import MissionLog
@@ -73,9 +74,9 @@ class FlightError(RuntimeError):
 
 
 class MissionExecutor:
-    """Flies one :class:`MissionPlan` with the vehicles of a :class:`FleetLink`."""
+    """Flies one :class:`MissionPlan` with the vehicles of a :class:`FleetCore`."""
 
-    def __init__(self, mp: MissionPlan, link: FleetLink, log: MissionLog, *, rate_hz: float | None = None):
+    def __init__(self, mp: MissionPlan, link: FleetCore, log: MissionLog, *, rate_hz: float | None = None):
         self.mp, self.link, self.log = mp, link, log
         self.mission = mp.mission
         self.x = mp.mission.execution
@@ -177,7 +178,7 @@ class MissionExecutor:
         return any(st.armed or st.in_air for st in self.link.states.values())
 
     @property
-    def controlled(self) -> list[VehicleLink]:
+    def controlled(self) -> list[VehicleCore]:
         return [self.link.vehicles[s] for s in sorted(self.link.vehicles) if s not in self.left_alone]
 
     # ------------------------------------------------------------------ preflight
@@ -371,7 +372,7 @@ class MissionExecutor:
         self.outcome, self.abort_reason, self.abort_rule = "aborted", reason, rule
         self.abort_vehicles = list(sysids or [])
         now = flight_time.now()
-        targets: list[VehicleLink] = []
+        targets: list[VehicleCore] = []
         for v in self.controlled:
             st = v.state
             silent = st.link_age(now) > self.limits.link_timeout
@@ -393,7 +394,7 @@ class MissionExecutor:
             await asyncio.sleep(self.x.abort_hold_s)
         await self.home.run(targets, self.x.abort_action)
 
-    def _hold_targets(self, targets: list[VehicleLink], rule: str, sysids: list[int], now: float,
+    def _hold_targets(self, targets: list[VehicleCore], rule: str, sysids: list[int], now: float,
                       route_far: bool = True) -> dict[int, np.ndarray]:
         """Where each vehicle holds (:meth:`gcs.flight.abort_holds.AbortHolds.plan`), from what the
         stream says now; returns what to send now (a hold, or the first waypoint of its way out)."""

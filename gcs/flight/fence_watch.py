@@ -20,7 +20,7 @@ from ..tasks import with_timeout
 from . import flight_time
 
 if TYPE_CHECKING:  # the link itself (and MAVSDK) only where a flight opens one
-    from ..link.fleet_link import FleetLink
+    from ..link.fleet_core import FleetCore
 
 MODE_AFTER_S = 3.0  # s after the breach text within which the vehicle's new mode is taken as its action
 
@@ -29,7 +29,7 @@ class FenceWatch:
     """Listens to the fleet's STATUSTEXT for fence breaches; ``log(kind, **fields)`` logs an
     event; ``clock()`` gives (mission clock, mission time or None)."""
 
-    def __init__(self, link: FleetLink, fence: FencePlan | None, at_end: str, log: Callable[..., None],
+    def __init__(self, link: FleetCore, fence: FencePlan | None, at_end: str, log: Callable[..., None],
                  clock: Callable[[], tuple[float, float | None]]):
         self.link, self.fence, self.end_setting, self._log, self._clock = link, fence, at_end, log, clock
         self.breaches: list[dict] = []

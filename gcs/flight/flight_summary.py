@@ -8,11 +8,11 @@ import math
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from ..link.fleet_link import FleetLink
+    from ..link.fleet_core import FleetCore
     from .executor import MissionExecutor
 
 
-def link_summary(link: "FleetLink") -> dict:
+def link_summary(link: "FleetCore") -> dict:
     """Per vehicle (GCS id): who it is on its own wire (name, system id, URL, interface, MAVLink
     version configured and heard), its link's health (gcs.link.link_adapter), how late its positions
     arrived (gcs.link.sample_clock) and its firmware (AUTOPILOT_VERSION: gcs.link.autopilot)."""

@@ -47,6 +47,10 @@ def simulated_loop(epoch_at_zero: float) -> asyncio.AbstractEventLoop:
     its time back: what runs on it must be in the process (the simulated fleet stepped on it)."""
     import looptime
 
-    loop = looptime.new_event_loop(start=0.0)
+    # no no-op cycles before a jump: looptime's default (42 loop passes each time the clock
+    # jumps, for chains of awaits it fears would miss their turn) was 40 % of a fast flight's
+    # CPU (412 000 passes for 48 000 callbacks: benchmarks/fast_flight.py, 18x -> 23x real
+    # time); a jump comes only when nothing at all is ready, as a real loop's sleep does
+    loop = looptime.new_event_loop(start=0.0, noop_cycles=0)
     loop.epoch_offset = float(epoch_at_zero)
     return loop

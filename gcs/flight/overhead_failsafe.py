@@ -24,7 +24,7 @@ from planning.return_proof import FS_BRAKE
 from ..tasks import with_timeout
 
 if TYPE_CHECKING:  # the link itself (and MAVSDK) only where a flight opens one
-    from ..link.fleet_link import VehicleLink
+    from ..link.vehicle_core import VehicleCore
 
 LEAD_S = 4.0     # plan s: the brake value is written this long before a window opens
 WRITE_S = 5.0    # s: one parameter write or read-back
@@ -57,7 +57,7 @@ class OverheadFailsafe:
         """True if the vehicle was last read holding the brake value."""
         return self.held.get(sysid) == FS_BRAKE
 
-    def on_clock(self, clock: float, vehicles: list[VehicleLink]) -> None:
+    def on_clock(self, clock: float, vehicles: list[VehicleCore]) -> None:
         """Called every setpoint tick with the plan clock (s): starts the writes, checks them."""
         for i, (a, b) in enumerate(self.windows):
             stage = self._stage[i]
@@ -76,27 +76,27 @@ class OverheadFailsafe:
                 self._stage[i] = 3
                 self._spawn(self.write(vehicles, self.normal, clock, "brake window closed"))
 
-    async def restore(self, vehicles: list[VehicleLink], clock: float, why: str) -> None:
+    async def restore(self, vehicles: list[VehicleCore], clock: float, why: str) -> None:
         """The mission's value back on every vehicle still holding the brake value."""
         todo = [v for v in vehicles if self.held.get(v.sysid) not in (None, self.normal)]
         if todo:
             await self.write(todo, self.normal, clock, why)
 
-    def restore_soon(self, vehicles: list[VehicleLink], clock: float, why: str) -> None:
+    def restore_soon(self, vehicles: list[VehicleCore], clock: float, why: str) -> None:
         """:meth:`restore` in the background (a return does not wait for the writes)."""
         self._spawn(self.restore(vehicles, clock, why))
 
-    def brake_soon(self, vehicles: list[VehicleLink], clock: float, why: str) -> None:
+    def brake_soon(self, vehicles: list[VehicleCore], clock: float, why: str) -> None:
         """FS_GCS_ENABLE 7 (brake) in the background on every vehicle not known to hold it."""
         todo = [v for v in vehicles if not self.brakes(v.sysid)]
         if todo:
             self._spawn(self.write(todo, FS_BRAKE, clock, why))
 
-    async def write(self, vehicles: list[VehicleLink], value: int, clock: float, why: str) -> None:
+    async def write(self, vehicles: list[VehicleCore], value: int, clock: float, why: str) -> None:
         """Write FS_GCS_ENABLE = value to every vehicle at once and read each back."""
         await asyncio.gather(*(self._write_one(v, value, clock, why) for v in vehicles))
 
-    async def _write_one(self, v: VehicleLink, value: int, clock: float, why: str) -> None:
+    async def _write_one(self, v: VehicleCore, value: int, clock: float, why: str) -> None:
         error = ""
         try:
             await with_timeout(v.set_param("FS_GCS_ENABLE", value), WRITE_S)

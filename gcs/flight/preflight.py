@@ -25,8 +25,8 @@ from planning.return_proof import ReturnParams, ReturnProof, choose_return
 
 from ..link import fence_point
 from ..link.autopilot import Autopilot, gimbal_reports_body_frame
-from ..link.fleet_link import FleetLink, VehicleLink
-from ..link.mavsdk_runtime import mavsdk_error
+from ..link.fleet_core import FleetCore
+from ..link.vehicle_core import VehicleCore
 from ..plan.mission_plan import MissionPlan
 from ..tasks import with_timeout
 from . import flight_time
@@ -74,7 +74,7 @@ RETURN_PARAMS = {"WPNAV_SPEED_UP": ("climb", 0.01), "WPNAV_SPEED_DN": ("descent"
                  "WPNAV_ACCEL": ("brake_accel", 0.01), "PSC_JERK_XY": ("brake_jerk", 1.0)}
 
 
-async def prove_fleet_return(link: FleetLink, mp: MissionPlan) -> tuple[ReturnProof, list[CheckItem]]:
+async def prove_fleet_return(link: FleetCore, mp: MissionPlan) -> tuple[ReturnProof, list[CheckItem]]:
     """Prove the return with the vehicles' own climb/descent/land speeds (the slowest of the fleet)
     and batteries, choosing which slot returns at which height and when (RTL_ALT, FS_GCS_TIMEOUT).
 
@@ -82,7 +82,7 @@ async def prove_fleet_return(link: FleetLink, mp: MissionPlan) -> tuple[ReturnPr
     items: list[CheckItem] = []
     found: dict[str, list[float]] = {f: [] for f, _ in RETURN_PARAMS.values()}
 
-    async def read(v: VehicleLink) -> None:
+    async def read(v: VehicleCore) -> None:
         for key, (field_name, scale) in RETURN_PARAMS.items():
             try:
                 _, value = await with_timeout(v.get_param(key), 5.0)
@@ -99,7 +99,7 @@ async def prove_fleet_return(link: FleetLink, mp: MissionPlan) -> tuple[ReturnPr
     speeds = {f: min(vals) for f, vals in found.items() if vals}
     params = ReturnParams.from_mission(mp.mission, **speeds)
     battery = {st.slot: st.battery_pct for st in link.states.values() if math.isfinite(st.battery_pct)}
-    proof = await asyncio.to_thread(choose_return, mp.trajectories, mp.mission, params, battery)
+    proof = await _proven(mp, params, battery)
     pair = proof.worst_pair
     figures = (f"worst pair {proof.worst_pair_m:.2f} m (limit {proof.pair_limit_m:.2f} m), worst obstacle clearance "
                f"{proof.worst_clearance_m:.2f} m (limit {proof.obstacle_limit_m:.2f} m) over {proof.abort_points} "
@@ -115,6 +115,25 @@ async def prove_fleet_return(link: FleetLink, mp: MissionPlan) -> tuple[ReturnPr
         items.append(CheckItem("return with one link lost", True,
                                f"WARNING, {len(proof.warnings)} risk(s): " + "; ".join(proof.warnings[:2])))
     return proof, items
+
+
+_PROOFS: list[tuple[object, tuple, ReturnProof]] = []  # (trajectories, inputs, proof): the last few proven
+PROOFS_KEPT = 4
+
+
+async def _proven(mp: MissionPlan, params: ReturnParams, battery: dict[int, float]) -> ReturnProof:
+    """:func:`planning.return_proof.choose_return` for these inputs, computed aside (a thread), or
+    the same proof again when this process proved exactly these inputs before: it is a pure
+    function of them, and a campaign's runs of one plan on one fleet ask it the same question
+    (1.3 s of a fast flight's 5 s)."""
+    inputs = (mp.mission.model_dump_json(), params, tuple(sorted(battery.items())))
+    for traj, key, proof in _PROOFS:
+        if traj is mp.trajectories and key == inputs:
+            return proof
+    proof = await asyncio.to_thread(choose_return, mp.trajectories, mp.mission, params, battery)
+    _PROOFS.insert(0, (mp.trajectories, inputs, proof))
+    del _PROOFS[PROOFS_KEPT:]
+    return proof
 
 
 def battery_need_pct(mp: MissionPlan) -> float:
@@ -141,7 +160,7 @@ def fence_matches(want, got: list[list[tuple[float, float]]], tol_deg: float = F
     return ""
 
 
-async def _set_verified(v: VehicleLink, key: str, value: float, required: bool) -> CheckItem:
+async def _set_verified(v: VehicleCore, key: str, value: float, required: bool) -> CheckItem:
     """Set one parameter if it differs, read it back; a named item either way."""
     label = v.state.label
     try:
@@ -164,7 +183,7 @@ async def _set_verified(v: VehicleLink, key: str, value: float, required: bool) 
         return CheckItem(f"param {key}", False, f"cannot set/read: {why}", v.sysid, label)
 
 
-async def set_fence(v: VehicleLink, fence: FencePlan) -> list[CheckItem]:
+async def set_fence(v: VehicleCore, fence: FencePlan) -> list[CheckItem]:
     """Upload the inclusion polygon the way the vehicle's firmware and link take it (the mission
     protocol, or FENCE_POINT: :meth:`gcs.link.autopilot.Autopilot.fence_protocol`), read it back, then
     set FENCE_* (FENCE_ENABLE last) and read them back.  A polygon the vehicle does not hold
@@ -183,7 +202,7 @@ async def set_fence(v: VehicleLink, fence: FencePlan) -> list[CheckItem]:
             await v.upload_fence(fence.polygon_geo)
             why = fence_matches(want, await v.download_fence(), tol)
         except Exception as exc:  # noqa: BLE001 - MAVSDK GeofenceError / timeout: a named refusal
-            why = f"not accepted ({how}): {mavsdk_error(exc)}"
+            why = f"not accepted ({how}): {v.fleet.error_text(exc)}"
     items = [CheckItem("fence polygon", not why, why or f"{len(fence.polygon_geo)} vertices uploaded and read back "
                        f"by {how} ({fence.margin_m:g} m inside the workspace)", v.sysid, label)]
     for key, value in fence.params():
@@ -198,7 +217,7 @@ async def set_fence(v: VehicleLink, fence: FencePlan) -> list[CheckItem]:
     return items
 
 
-async def set_signing(v: VehicleLink) -> CheckItem:
+async def set_signing(v: VehicleCore) -> CheckItem:
     """Install the vehicle's signing key (gcs.link.link_adapter) before anything else is set, so every
     later write and command goes signed; amber on a MAVLink 1 link, which cannot sign."""
     from ..link.signing_keys import fingerprint
@@ -216,7 +235,7 @@ async def set_signing(v: VehicleLink) -> CheckItem:
                      "may hold another key, be armed, or not keep keys)", v.sysid, label)
 
 
-async def camera_items(v: VehicleLink, mp: MissionPlan) -> list[CheckItem]:
+async def camera_items(v: VehicleCore, mp: MissionPlan) -> list[CheckItem]:
     """The vehicle's camera, and its gimbal where its pictures need a pitch, when the capture plan
     has pictures for its slot: refused by name when the firmware has no camera backend configured
     (it would accept every trigger and take no picture) or no mount for pictures that look down."""
@@ -257,7 +276,7 @@ GIMBAL_ANSWER_S = 4.0          # s it may take to report the test pitch
 GIMBAL_TOLERANCE_DEG = 3.0     # deg: a reported pitch this close to the asked one is there
 
 
-async def gimbal_answer_item(v: VehicleLink, first_pitch_deg: float) -> CheckItem:
+async def gimbal_answer_item(v: VehicleCore, first_pitch_deg: float) -> CheckItem:
     """Point the gimbal at :data:`GIMBAL_TEST_PITCH_DEG` (MAV_CMD_DO_MOUNT_CONTROL, as in flight)
     and read its reported pitch back (MOUNT_STATUS on 3.x / OpenSolo 4.0, GIMBAL_DEVICE_ATTITUDE_STATUS
     on 4.3+); then point it at its first picture's pitch.  Refused when it reports and does not get
@@ -291,7 +310,7 @@ async def gimbal_answer_item(v: VehicleLink, first_pitch_deg: float) -> CheckIte
                      + ("" if ok else f" after {GIMBAL_ANSWER_S:.0f} s: it does not point where asked"), v.sysid, st.label)
 
 
-async def brake_hover_item(v: VehicleLink, mp: MissionPlan, proof: ReturnProof) -> CheckItem:
+async def brake_hover_item(v: VehicleCore, mp: MissionPlan, proof: ReturnProof) -> CheckItem:
     """What the vehicle does if the GCS dies in a brake window (:mod:`gcs.flight.brake_hover`): red when
     its own low-battery failsafe would then climb it into the overhead."""
     actions = []
@@ -312,7 +331,7 @@ async def brake_hover_item(v: VehicleLink, mp: MissionPlan, proof: ReturnProof) 
     return CheckItem("GCS lost under the deck", not end.refused, end.describe(), v.sysid, v.state.label)
 
 
-async def configure_vehicles(link: FleetLink, mp: MissionPlan, proof: ReturnProof | None = None) -> list[CheckItem]:
+async def configure_vehicles(link: FleetCore, mp: MissionPlan, proof: ReturnProof | None = None) -> list[CheckItem]:
     """Set and verify each vehicle's GCS id, failsafe and return parameters (all vehicles at once):
     RTL_ALT and FS_GCS_TIMEOUT per slot as the return proof chose them; then its fence, when the
     mission sets one (:func:`set_fence`)."""
@@ -321,7 +340,7 @@ async def configure_vehicles(link: FleetLink, mp: MissionPlan, proof: ReturnProo
     proof = proof or mp.return_proof
     fence = fence_for(mp.mission)
 
-    async def one(v: VehicleLink) -> list[CheckItem]:
+    async def one(v: VehicleCore) -> list[CheckItem]:
         slot = v.cfg.slot
         ap = await v.read_autopilot()
         lacks = ap.missing()
@@ -348,7 +367,7 @@ async def configure_vehicles(link: FleetLink, mp: MissionPlan, proof: ReturnProo
     return [i for r in results for i in r]
 
 
-def check_states(link: FleetLink, mp: MissionPlan) -> list[CheckItem]:
+def check_states(link: FleetCore, mp: MissionPlan) -> list[CheckItem]:
     """Judge the live state of every vehicle and the plan; no I/O."""
     x = mp.mission.execution
     items = [CheckItem("plan feasible", mp.feasible,
@@ -398,14 +417,14 @@ class PositioningWatch:
         self.sample_s, self.max_ekf, self.max_age = p.sample_s, p.max_ekf_variance, p.max_corrections_age
         self.samples: dict[int, list[tuple[float, int, float, float, bool]]] = {}
 
-    def sample(self, link: FleetLink, now: float) -> None:
+    def sample(self, link: FleetCore, now: float) -> None:
         for st in link.states.values():
             if now - st.last_gps <= 1.5:
                 buf = self.samples.setdefault(st.sysid, [])
                 buf.append((now, st.fix_type, st.h_acc, st.ekf_pos_var, st.h_acc_assumed))
                 del buf[: max(0, len(buf) - 400)]
 
-    def items(self, link: FleetLink, now: float, corrections=None) -> list[CheckItem]:
+    def items(self, link: FleetCore, now: float, corrections=None) -> list[CheckItem]:
         need = self.need
         out = []
         rows: list[bool] = []
@@ -452,7 +471,7 @@ class PositioningWatch:
         return out
 
 
-async def run_preflight(link: FleetLink, mp: MissionPlan, *, wait_s: float = 30.0,
+async def run_preflight(link: FleetCore, mp: MissionPlan, *, wait_s: float = 30.0,
                         corrections=None) -> PreflightReport:
     """Configure failsafe parameters, then re-check the live state until all of it passes or
     ``wait_s`` ends; a refusal of what is settled once (the return proof, a parameter not taken,
@@ -472,7 +491,7 @@ async def run_preflight(link: FleetLink, mp: MissionPlan, *, wait_s: float = 30.
         sampler.cancel()
 
 
-async def _preflight(link: FleetLink, mp: MissionPlan, wait_s: float, corrections, watch) -> PreflightReport:
+async def _preflight(link: FleetCore, mp: MissionPlan, wait_s: float, corrections, watch) -> PreflightReport:
     await link.wait_discovered(min(wait_s, 10.0))
     await link.wait_telemetry(min(wait_s, 5.0))
     deadline = flight_time.now() + wait_s

@@ -34,7 +34,8 @@ from .return_guard import ReturnGuard, down_command
 from .safety import SafetyLimits, extrapolated
 
 if TYPE_CHECKING:
-    from ..link.fleet_link import FleetLink, VehicleLink
+    from ..link.fleet_core import FleetCore
+    from ..link.vehicle_core import VehicleCore
     from ..records.mission_log import MissionLog
 
 HOLD_REACHED_M = 0.3  # m: a hold moved out from under an overhead counts as reached this close (horizontally)
@@ -48,7 +49,7 @@ class ReturnFlight:
     or its own failsafe; it adds those it holds for the pilot), and the phase (read, and set as the
     return goes on); ``done`` is set when the return has ended."""
 
-    def __init__(self, link: "FleetLink", limits: SafetyLimits, log: "MissionLog", x: Execution,
+    def __init__(self, link: "FleetCore", limits: SafetyLimits, log: "MissionLog", x: Execution,
                  constraints: Constraints, *, holds: AbortHolds, overhead: OverheadFailsafe, fence: FenceWatch,
                  endings: Endings, left_alone: dict[int, str], proof: Callable[[], ReturnProof],
                  clock: Callable[[], float], phase: Callable[[], str], set_phase: Callable[[str], None],
@@ -66,7 +67,7 @@ class ReturnFlight:
                                  pair_limit=lambda: proof().pair_limit_m, holding=lambda: phase() == "aborting")
         self._guard_task: asyncio.Task | None = None
 
-    async def send_holds(self, targets: list["VehicleLink"], hold_at: dict[int, np.ndarray],
+    async def send_holds(self, targets: list["VehicleCore"], hold_at: dict[int, np.ndarray],
                          name: str = "hold_setpoint") -> list[CommandResult]:
         """A position setpoint (zero velocity) to each vehicle at once; one result each."""
         holds = []
@@ -81,7 +82,7 @@ class ReturnFlight:
                                            timeout=0.5))
         return await asyncio.gather(*holds)
 
-    async def _send_guard_hold(self, v: "VehicleLink", point: np.ndarray) -> CommandResult:
+    async def _send_guard_hold(self, v: "VehicleCore", point: np.ndarray) -> CommandResult:
         return (await self.send_holds([v], {v.sysid: point}, "guard_hold"))[0]
 
     def start_guard(self, action: str) -> None:
@@ -89,7 +90,7 @@ class ReturnFlight:
         if self._guard_task is None or self._guard_task.done():
             self._guard_task = self._scope.spawn(self.guard.run(action), "return-guard")
 
-    async def run(self, vehicles: list["VehicleLink"], action: str) -> None:
+    async def run(self, vehicles: list["VehicleCore"], action: str) -> None:
         """Return (climb to the RTL heights, then RTL) or land, watched by the return guard, and
         keep at it until every vehicle is down and disarmed."""
         self.start_guard(action)
@@ -99,7 +100,7 @@ class ReturnFlight:
             if self._guard_task is not None:
                 self._guard_task.cancel()
 
-    async def _return_and_wait(self, vehicles: list["VehicleLink"], action: str) -> None:
+    async def _return_and_wait(self, vehicles: list["VehicleCore"], action: str) -> None:
         want = RETURN_MODES[action]
         self._set_phase("returning" if action == "rtl" else "landing")
         if action == "rtl":
@@ -144,7 +145,7 @@ class ReturnFlight:
             self.log.event("disarm", sysid=s, vehicle=self.link.states[s].label, ok=r.ok, error=r.error,
                            attempt=attempt)
 
-    async def climb_to_return_heights(self, vehicles: list["VehicleLink"]) -> None:
+    async def climb_to_return_heights(self, vehicles: list["VehicleCore"]) -> None:
         """Before anyone sets off home: every GUIDED vehicle climbs straight up to its RTL height
         (as the return proof chose them), and the return starts only when all are up.  A vehicle
         whose link is lost follows its own failsafe schedule (FS_GCS_TIMEOUT, then its RTL climb):
@@ -236,7 +237,7 @@ class ReturnFlight:
         self.log.event("return_start", waited_s=round(flight_time.now() - now, 1),
                        heights={str(s): round(states[s].rel_alt, 1) for s in heights})
 
-    def stay_under_overhead(self, v: "VehicleLink", p: np.ndarray, why: str) -> None:
+    def stay_under_overhead(self, v: "VehicleCore", p: np.ndarray, why: str) -> None:
         """The vehicle holds in GUIDED where it is, for the pilot, and gets no RTL: its straight
         climb from p (ENU m) would come within :meth:`AbortHolds.climb_gate_m` of an overhead solid."""
         proof = self._proof()
@@ -254,7 +255,7 @@ class ReturnFlight:
                               f"{proof.heights[v.cfg.slot]:.0f} m would pass {clear:.2f} m from it, "
                               f"limit {self.holds.climb_gate_m():.2f} m); it holds in GUIDED for the pilot, no RTL")
 
-    async def reach_holds(self, vehicles: list["VehicleLink"]) -> None:
+    async def reach_holds(self, vehicles: list["VehicleCore"]) -> None:
         """Wait until every linked GUIDED vehicle is within HOLD_REACHED_M (horizontally) of its hold,
         which the abort moved on along the plan to where no climb meets an overhead; at most the
         time the plan takes there at half the ground speed, plus 10 s."""

@@ -23,7 +23,8 @@ from .guard_stop import GuardStop, guard_stop
 from .safety import SafetyLimits, extrapolated
 
 if TYPE_CHECKING:
-    from ..link.fleet_link import FleetLink, VehicleLink
+    from ..link.fleet_core import FleetCore
+    from ..link.vehicle_core import VehicleCore
     from ..records.mission_log import MissionLog
 
 CHECK_S = 0.1        # s between looks at every pair
@@ -31,7 +32,7 @@ RESUME_AFTER_S = 2.0  # s a stopped vehicle waits, once its pair is clear, befor
 RESUME_CLEAR_M = 1.0  # m beyond the limit the pair must be to count as clear
 
 
-def down_command(action: str) -> Callable[["VehicleLink"], Awaitable[None]]:
+def down_command(action: str) -> Callable[["VehicleCore"], Awaitable[None]]:
     """The MAVSDK call that sends a vehicle down the way ``action`` says: ``rtl`` or ``land``."""
     if action not in RETURN_MODES:
         raise ValueError(f"return action {action!r}: rtl or land")
@@ -47,8 +48,8 @@ class ReturnGuard:
     ``pair_limit()``: the return proof's pair limit now; ``holding()``: True during an abort's hold
     (a stopped vehicle may keep its hold when that rests clear)."""
 
-    def __init__(self, link: "FleetLink", limits: SafetyLimits, log: "MissionLog", *, max_accel: float,
-                 send_hold: Callable[["VehicleLink", np.ndarray], Awaitable[CommandResult]],
+    def __init__(self, link: "FleetCore", limits: SafetyLimits, log: "MissionLog", *, max_accel: float,
+                 send_hold: Callable[["VehicleCore", np.ndarray], Awaitable[CommandResult]],
                  hold_sent: Mapping[int, np.ndarray], left_alone: Mapping[int, str],
                  pair_limit: Callable[[], float], holding: Callable[[], bool]):
         self.link, self.limits, self.log = link, limits, log
@@ -102,7 +103,7 @@ class ReturnGuard:
                         await self.link.command(s, f"resume_{action}", down_command(action), 3.0)
                     self.log.event("return_guard", guard="resume", sysid=s)
 
-    def stop_for(self, mover: "VehicleLink", live: list["VehicleLink"], pos: dict[int, np.ndarray]) -> GuardStop:
+    def stop_for(self, mover: "VehicleCore", live: list["VehicleCore"], pos: dict[int, np.ndarray]) -> GuardStop:
         """Where the guard holds a GUIDED vehicle that closes on another (:func:`guard_stop`): during
         an abort's hold it keeps its hold, or the first waypoint of its way out along the plan
         (perhaps split away from its pair), when that rests clear of every other vehicle by the

@@ -47,7 +47,7 @@ from ..tasks import with_timeout
 from . import flight_time
 
 if TYPE_CHECKING:  # the link itself (and MAVSDK) only where a flight opens one
-    from ..link.fleet_link import FleetLink
+    from ..link.fleet_core import FleetCore
 
 ALL_RULES = ("separation", "predicted_separation", "comm_range", "link_lost", "mode", "tracking", "altitude",
              "battery", "geofence", "positioning")
@@ -271,7 +271,7 @@ class SafetyMonitor:
     ``rules`` is the set of rules in force (the executor widens it as the flight progresses);
     ``setpoints`` the executor's current targets.  Figures are accumulated while ``recording``."""
 
-    def __init__(self, link: FleetLink, limits: SafetyLimits,
+    def __init__(self, link: FleetCore, limits: SafetyLimits,
                  on_violation: Callable[[Violation], Awaitable[None]]):
         self.link = link
         self.limits = limits

@@ -21,7 +21,7 @@ import numpy as np
 
 from planning.trajectory import Trajectories
 
-from ..link.fleet_link import VehicleLink
+from ..link.vehicle_core import VehicleCore
 from . import flight_time
 from .abort_holds import StreamNow
 from .mission_clock import MissionClock
@@ -76,7 +76,7 @@ class SetpointStream:
         self._k += 1
         return None if self.stop.is_set() else now
 
-    def measure(self, now: float, vehicles: list[VehicleLink]) -> dict[int, float]:
+    def measure(self, now: float, vehicles: list[VehicleCore]) -> dict[int, float]:
         """Each vehicle's distance (m) from its GUIDED target at ``now``: the last setpoint sent,
         run on with its velocity since it was sent, as the firmware runs it (GUID_TIMEOUT at most).
         Kept as ``tracking_errors`` and their largest, ``tracking_error``."""
@@ -91,7 +91,7 @@ class SetpointStream:
         self.tracking_error = max(errs.values(), default=0.0)
         return errs
 
-    async def send(self, vehicles: list[VehicleLink], clock: float, factor: float, now: float,
+    async def send(self, vehicles: list[VehicleCore], clock: float, factor: float, now: float,
                    setpoints: dict[int, Setpoint], on_error: Callable[[int, str], None]) -> None:
         """One tick's setpoints to ``vehicles`` at plan time ``clock`` (s) and rate ``factor``, all at
         once; each also goes into ``setpoints`` (the safety monitor's) with its look-ahead."""

@@ -16,7 +16,7 @@ from .endings import Endings
 from .setpoint_stream import SetpointStream
 
 if TYPE_CHECKING:
-    from ..link.fleet_link import FleetLink
+    from ..link.fleet_core import FleetCore
     from ..records.mission_log import MissionLog
     from ..rtk.corrections import CorrectionsFeed
 
@@ -29,7 +29,7 @@ class TelemetryRecorder:
     ``in_flight()`` says whether a crash now must abort (the mission is flying and no abort is under
     way); ``abort(reason, sysids, rule)`` is the executor's."""
 
-    def __init__(self, link: "FleetLink", log: "MissionLog", endings: Endings, stream: SetpointStream, *,
+    def __init__(self, link: "FleetCore", log: "MissionLog", endings: Endings, stream: SetpointStream, *,
                  mission_time: Callable[[], float | None], corrections: Callable[[], "CorrectionsFeed | None"],
                  in_flight: Callable[[], bool], abort: Callable[[str, list[int], str], Awaitable[None]]):
         self.link, self.log, self.endings, self.stream = link, log, endings, stream

@@ -20,6 +20,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import time
 from pathlib import Path
 from typing import AsyncIterator
 
@@ -43,13 +44,13 @@ GCS_SYSID = 255
 
 
 class _LoopTime:
-    """The running loop's time as the vehicles' clock: monotonic s and Unix s."""
+    """A loop's time as the vehicles' clock: monotonic s (``now``, the loop's own ``time``) and
+    Unix s (``epoch``, :func:`gcs.flight.flight_time.epoch` of that loop)."""
 
-    def now(self) -> float:
-        return flight_time.now()
-
-    def epoch(self) -> float:
-        return flight_time.epoch()
+    def __init__(self, loop: asyncio.AbstractEventLoop):
+        self.now = loop.time
+        offset = getattr(loop, "epoch_offset", None)
+        self.epoch = (lambda: offset + loop.time()) if offset is not None else time.time
 
 
 class InProcessFleet:
@@ -135,7 +136,7 @@ async def in_process_fleet(mp: MissionPlan, *, ready_delay: float = 1.5, firmwar
         scene = scene_of(mp.mission).write(images_dir / "scene.json")
     refusals = parse_refusals(refuse_params or [])
     overrides = [p.partition("=") for p in params or []]
-    clock = _LoopTime()
+    clock = _LoopTime(asyncio.get_running_loop())
     vehicles, entries = [], []
     solo = firmware == "solo"
     for i, (lat, lon, alt, hdg) in enumerate(homes):

@@ -1,0 +1,76 @@
+"""One flight on simulated time, start to end, as a plain function (issue 30): the simulated fleet
+in this process (:mod:`gcs.sim.in_process_fleet`), the GCS's own session and flight
+(:class:`gcs.runs.mission_run.FlightSession`, :func:`gcs.runs.mission_run.fly`) on a new loop
+whose time is simulated (:func:`gcs.flight.flight_time.simulated_loop`).  What ``run --sim
+--fast`` flies, for callers that are not the CLI: rehearsal workers, benchmarks, tests.
+
+Blocking: it runs its own loop to the end (call it from a thread or a process of its own when a
+loop is already running).  Times: ``sim_s`` simulated seconds flown, ``wall_s`` and ``cpu_s`` of
+this process's machine.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Awaitable, Callable
+
+from ..flight.flight_time import simulated_loop
+from ..plan.mission_plan import MissionPlan
+from ..sim.fleet import schedule_faults
+from ..sim.simulator import Conditions, Fault
+from ..sim.in_process_fleet import in_process_fleet
+from .mission_run import FlightResult, FlightSession, fly
+
+
+@dataclass
+class FastFlight:
+    """A flight's result (outcome, exit code, summary) and what it cost."""
+
+    result: FlightResult
+    sim_s: float   # simulated seconds from the fleet's boot to the end (landed, or left)
+    wall_s: float
+    cpu_s: float
+    executor: object = None
+
+    @property
+    def speedup(self) -> float:
+        return self.sim_s / self.wall_s if self.wall_s > 0 else float("inf")
+
+
+def fly_fast(mp: MissionPlan, *, log_dir: Path | None = None, truth_dir: Path | None = None,
+             conditions: Conditions = Conditions(), seed: int = 0, firmware: str = "4x",
+             params: list[str] | None = None, faults: list[Fault] | None = None,
+             refuse_params: list[str] | None = None, ready_delay: float = 1.5, preflight_wait: float = 30.0,
+             images: bool = False, epoch: float | None = None,
+             operator: Callable[[object], Awaitable[None]] | None = None) -> FastFlight:
+    """Fly ``mp`` on simulated time with the in-process simulated fleet in ``conditions``; logs to
+    ``log_dir`` (and the cameras' pictures there, with ``images``), truth CSVs to ``truth_dir``.
+    ``epoch``: the Unix time of simulated 0 (now by default).  ``operator(executor)``: a coroutine
+    run beside the flight (pauses, aborts: the operator's keys)."""
+
+    async def main() -> tuple[FlightResult, object]:
+        async with in_process_fleet(mp, ready_delay=ready_delay, firmware=firmware, seed=seed, truth_dir=truth_dir,
+                                    params=list(params or []), wind=conditions.wind, gnss=conditions.gnss,
+                                    battery_pct=conditions.battery_pct, refuse_params=list(refuse_params or []),
+                                    images_dir=log_dir if images else None) as (cfg, fleet):
+            async with FlightSession(mp, cfg, log_dir, link_factory=fleet.make_link) as ex:
+                schedule_faults(ex, cfg, list(faults or []), fleet)
+                op = asyncio.get_running_loop().create_task(operator(ex)) if operator is not None else None
+                try:
+                    return await fly(ex, preflight_wait=preflight_wait), ex
+                finally:
+                    if op is not None and not op.done():
+                        op.cancel()
+
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    loop = simulated_loop(time.time() if epoch is None else epoch)
+    try:
+        with asyncio.Runner(loop_factory=lambda: loop) as runner:
+            result, ex = runner.run(main())
+            sim_s = loop.time()
+    finally:
+        loop.close()
+    return FastFlight(result, sim_s, time.perf_counter() - wall0, time.process_time() - cpu0, ex)

@@ -148,14 +148,22 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, CameraGimbal, Failsa
         return self.epoch() - (self.air_anchor or 0.0)
 
     def start_air(self) -> None:
-        """At the first arming: the air's and sky's time starts at 0, and the receiver's own error
-        starts afresh from the vehicle's seed, so that what the flight meets depends on the seed
-        and the time since arming, not on when the run began or how long its preflight took.
+        """At the first arming: the air's and sky's time starts at 0, the receiver's own error
+        starts afresh from the vehicle's seed and the telemetry streams from their beat, so that
+        what the flight meets depends on the seed and the time since arming, not on when the run
+        began or how long its preflight took.
         Every vehicle of a fleet arms within a few milliseconds of the others (one command to
         all), so they keep sharing their air."""
         if self.air_anchor is None:
             self.air_anchor = self.epoch()
             self.gnss.restart_own_error(random.Random(f"own-{self.seed}"))
+            # its telemetry streams and heartbeat start their beat again from now: which report a
+            # GCS hears first after a fault (a GPS report or the mode change) is then the same in
+            # every run of the seed, not a race decided by when the streams were asked for
+            now = self.now()
+            self.last_hb = now
+            for mid in self.next_send:
+                self.next_send[mid] = now
 
     def now(self) -> float:
         """Seconds since this process booted the simulated firmware."""

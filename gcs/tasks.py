@@ -92,4 +92,15 @@ def loop_now() -> float:
         return time.monotonic()
 
 
-__all__ = ["TaskScope", "with_timeout", "loop_now"]
+def loop_epoch() -> float:
+    """Unix time (s) on the running loop's clock: ``time.time()`` on a standard loop, the
+    simulated loop's ``epoch_offset`` plus its time on a simulated one (and outside a loop)."""
+    try:
+        loop = asyncio.get_running_loop()
+    except RuntimeError:
+        return time.time()
+    offset = getattr(loop, "epoch_offset", None)
+    return time.time() if offset is None else offset + loop.time()
+
+
+__all__ = ["TaskScope", "with_timeout", "loop_now", "loop_epoch"]

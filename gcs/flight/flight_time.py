@@ -18,6 +18,8 @@ from __future__ import annotations
 import asyncio
 import time
 
+from ..tasks import loop_epoch
+
 
 def _loop() -> asyncio.AbstractEventLoop | None:
     try:
@@ -34,9 +36,7 @@ def now() -> float:
 
 def epoch() -> float:
     """Unix time (s) on the running loop's clock (``time.time()`` but on a simulated loop)."""
-    loop = _loop()
-    offset = getattr(loop, "epoch_offset", None) if loop is not None else None
-    return time.time() if offset is None else offset + loop.time()
+    return loop_epoch()
 
 
 def simulated_loop(epoch_at_zero: float) -> asyncio.AbstractEventLoop:

@@ -14,6 +14,8 @@ ArduCopter, as the MAVSDK link's tlogs show it:
 * commands as COMMAND_LONG, each awaiting its COMMAND_ACK (three tries, as MAVSDK's command
   sender); modes by MAV_CMD_DO_SET_MODE: take-off is GUIDED then MAV_CMD_NAV_TAKEOFF to the
   take-off altitude, hold is LOITER, the return RTL, the landing MAV_CMD_NAV_LAND;
+* setpoints as SET_POSITION_TARGET_LOCAL_NED, the last one repeated at 20 Hz from the GUIDED
+  start until the vehicle leaves GUIDED (MAVSDK's offboard);
 * parameters by PARAM_REQUEST_READ and PARAM_SET, answered by PARAM_VALUE (a write counts once
   the vehicle echoes the value written; a denied write is echoed with the old value and times out,
   as in MAVSDK);
@@ -63,6 +65,7 @@ MISSION_TRY_S = 0.5        # s a mission-protocol step waits for its answer befo
 MISSION_TRIES = 5
 CONNECTED_S = 3.0          # s without the autopilot's HEARTBEAT after which the vehicle is not connected
 RTCM_FRAGMENT = 180        # bytes of one GPS_RTCM_DATA
+OFFBOARD_REPEAT_S = 0.05   # s between MAVSDK offboard's repeats of the last setpoint (20 Hz)
 LANDED_NAMES = {0: "UNKNOWN", 1: "ON_GROUND", 2: "IN_AIR", 3: "TAKING_OFF", 4: "LANDING"}
 SEVERITIES = ("emergency", "alert", "critical", "error", "warning", "notice", "info", "debug")
 FENCE = mavlink.MAV_MISSION_TYPE_FENCE
@@ -159,6 +162,8 @@ class PymavlinkVehicleLink(VehicleCore):
         self._mission_lock = asyncio.Lock()
         self._ekf_flags = 0
         self._prearm_ok = False
+        self._target: mavlink.MAVLink_message | None = None  # the last setpoint (MAVSDK's offboard repeats it)
+        self._offboard: asyncio.Task | None = None
 
     # -- the wire ----------------------------------------------------------------------------
     def send(self, msg: mavlink.MAVLink_message) -> None:
@@ -177,6 +182,8 @@ class PymavlinkVehicleLink(VehicleCore):
                 s.armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             if apply_heartbeat(s, comp, f):
                 self.fleet.notify(self.sysid, now)  # the mode rule looks at once
+            if comp == AUTOPILOT and s.mode != "GUIDED" and self._offboard is not None:
+                self._stop_offboard()  # as MAVSDK's offboard: out of GUIDED, the repeats end
         if comp != AUTOPILOT:
             return
         for q in self._listeners.get(t, ()):
@@ -282,13 +289,33 @@ class PymavlinkVehicleLink(VehicleCore):
         return self.origin
 
     async def _send_target(self, ned, vel_ned, yaw_deg: float) -> None:
-        # MAVSDK's set_position_velocity_ned: type mask 0x09C0 (no acceleration, no yaw rate)
-        self.send(self.packer.set_position_target_local_ned_encode(
+        # MAVSDK's set_position_velocity_ned: type mask 0x09C0 (no acceleration, no yaw rate), sent
+        # at once and kept for the offboard repeats
+        self._target = self.packer.set_position_target_local_ned_encode(
             int(loop_now() * 1000) & 0xFFFFFFFF, self.target, AUTOPILOT, mavlink.MAV_FRAME_LOCAL_NED, 0x09C0,
-            *ned, *vel_ned, 0.0, 0.0, 0.0, math.radians(yaw_deg), 0.0))
+            *ned, *vel_ned, 0.0, 0.0, 0.0, math.radians(yaw_deg), 0.0)
+        self.send(self._target)
 
     async def _start_guided(self) -> None:
+        """GUIDED, then the last setpoint again every :data:`OFFBOARD_REPEAT_S` until the vehicle
+        leaves GUIDED: what MAVSDK's offboard start does (its tlogs show the repeats at 20 Hz
+        between the GCS's own setpoints, from the start until the heartbeat says RTL), so a
+        setpoint the GCS sends once (a hold, a step of the way out) keeps ArduCopter's
+        GUID_TIMEOUT from stopping the vehicle."""
         await self.set_mode("GUIDED")
+        self._stop_offboard()
+        self._offboard = asyncio.get_running_loop().create_task(self._repeat_target(), name=f"{self.sysid}-offboard")
+
+    async def _repeat_target(self) -> None:
+        while True:
+            await asyncio.sleep(OFFBOARD_REPEAT_S)
+            if self._target is not None:
+                self.send(self._target)
+
+    def _stop_offboard(self) -> None:
+        if self._offboard is not None:
+            self._offboard.cancel()
+            self._offboard = None
 
     async def send_direct(self, message: str, fields: dict) -> None:
         cls = getattr(mavlink, f"MAVLink_{message.lower()}_message")
@@ -435,6 +462,8 @@ class PymavlinkFleetLink(FleetCore):
 
     async def close(self, drain_s: float = 0.0) -> None:
         """Stop every task (nothing here can block: no call leaves the process)."""
+        for vl in self.vehicles.values():
+            vl._stop_offboard()
         self.vehicles = {}  # commands from now on say "not connected"
         await self._scope.close()
         self.event("link_closed", drain_s=0.0, drain_limit_s=drain_s, destroy_s=0.0, blocked_calls=0)

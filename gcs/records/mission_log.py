@@ -13,12 +13,13 @@ import asyncio
 import contextlib
 import json
 import math
-import time
 from pathlib import Path
 from typing import Any
 
 import aiofiles
 import numpy as np
+
+from ..tasks import loop_epoch
 
 TELEMETRY_COLUMNS = ["t", "mission_t", "east", "north", "up", "v_east", "v_north", "v_up", "sp_east", "sp_north",
                      "sp_up", "tracking_error", "mode", "armed", "landed", "battery_pct", "gps_fix", "satellites",
@@ -72,7 +73,7 @@ class MissionLog:
 
     def event(self, kind: str, **fields) -> dict:
         """Record one event (command, ack, phase, transition, safety...).  Returns the record."""
-        rec = {"t": round(time.time(), 3), "kind": kind, **jsonable(fields)}
+        rec = {"t": round(loop_epoch(), 3), "kind": kind, **jsonable(fields)}
         self.event_count += 1
         if self.dir is not None:
             self._events.append(json.dumps(rec))

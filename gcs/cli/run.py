@@ -142,6 +142,8 @@ async def _run(args, mp, faults, conditions, signals_out: dict) -> int:
         try:
             async with fs as ex:
                 sig.ex = ex
+                if args.interrupt_at is not None:
+                    _interrupt_at(ex, sig, args.interrupt_at)
                 progress = ProgressPrinter(ex) if not (args.quiet or args.json) else None
                 schedule_faults(ex, fleet_cfg, faults, in_process)
                 try:
@@ -184,6 +186,20 @@ async def _run(args, mp, faults, conditions, signals_out: dict) -> int:
         emit_json({"kind": "result", "outcome": res.outcome, "exit_code": res.exit_code, "summary": res.summary})
     _print_result(res, mp, log_dir, out=sys.stderr if args.json else sys.stdout)
     return res.exit_code
+
+
+def _interrupt_at(ex, sig: "_Signals", at_s: float) -> None:
+    """``--interrupt-at T``: the operator's Ctrl-C (the first SIGINT, through the same handler)
+    right after the setpoint tick at which the mission clock reached ``at_s`` (plan s): at the
+    same point of the flight whether it runs in real time or fast."""
+
+    def on_tick(clock: float) -> None:
+        if clock >= at_s and ex.mission_t0 is not None:
+            ex.tick_listeners.remove(on_tick)
+            ex.log.event("interrupt_at", clock=clock, asked=at_s)
+            sig._on_signal(signal.SIGINT)
+
+    ex.tick_listeners.append(on_tick)
 
 
 async def _download_onboard_logs(ex, log_dir, out) -> None:
@@ -312,6 +328,9 @@ def register(sub) -> None:
     p.add_argument("--fast", action="store_true",
                    help="(--sim) fly the simulated fleet in this process on simulated time, as fast as the CPU "
                         "allows: the same GCS logic, reached through pymavlink instead of MAVSDK and UDP (no tlogs)")
+    p.add_argument("--interrupt-at", type=float, default=None, metavar="T",
+                   help="(rehearsals) as if the operator pressed Ctrl-C once when the mission clock reaches T s: "
+                        "abort, hold, the mission's abort action; the same on real and simulated time")
     p.add_argument("--ready-delay", type=float, default=2.0, help="(--sim) simulated GPS/EKF warm-up, s")
     p.add_argument("--truth-dir", default=None, help="(--sim) folder for each vehicle's ground-truth CSV")
     p.add_argument("--download-logs", action="store_true",

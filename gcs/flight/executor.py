@@ -108,6 +108,7 @@ class MissionExecutor:
         self.left_alone: dict[int, str] = {}
         self.listeners: list[Callable[[str], None]] = []  # called with the new phase
         self.mission_start_listeners: list[Callable[[], None]] = []
+        self.tick_listeners: list[Callable[[float], None]] = []  # called with the clock after each tick's sends
         self.done = asyncio.Event()
         self._aborting = False
         self.gate_waits: list[dict] = []  # each time the clock stood at a transition boundary for the formation
@@ -301,6 +302,8 @@ class MissionExecutor:
             # once per tick: an abort may change the controlled while we send
             await stream.send(self.controlled, self.clock, clock.factor, now, self.monitor.setpoints,
                               lambda sysid, error: self.log.event("setpoint_error", sysid=sysid, error=error))
+            for cb in list(self.tick_listeners):  # after the tick's setpoints are all out
+                cb(self.clock)
             if clock.done:
                 self._end_task = asyncio.get_running_loop().create_task(self._complete(), name="complete")
                 return

@@ -1,5 +1,9 @@
 """``formation-gcs rehearse``: N simulated flights of one plan in the day's conditions.
 
+``--fast`` flies them on simulated time (a run a core), ``--cluster ADDRESS`` on a Dask cluster's
+workers (:mod:`gcs.rehearsal.fast_runs`); every run is judged on ground truth alike, and each
+record's replay command flies it again in real time.
+
 Exit 0: every run flew and none failed (aborts are results, not failures); 6: a run failed on
 ground truth (true separation below 2 r_Q, an obstacle struck, a crash) or could not be flown;
 2 bad input; 3 the mission's plan is infeasible.
@@ -8,6 +12,7 @@ ground truth (true separation below 2 r_Q, an obstacle struck, a crash) or could
 from __future__ import annotations
 
 import asyncio
+import os
 import sys
 import time
 from pathlib import Path
@@ -96,8 +101,13 @@ def _print_report(report: dict, out: Path) -> None:
         print(f"FAILED run {f['run']}: " + "; ".join(str(w) for w in f["why"]))
         print(f"  replay alone: {f['replay']}")
     print(f"rehearsal of {report['mission']} (plan digest {str(report['plan_digest'])[:12]}), {tot['runs']} runs in "
-          f"{report['wall_time_s']:.0f} s, {report['parallel']} at a time, wind {report['conditions']['wind_spec']}, "
-          f"GNSS {report['conditions']['gnss']}, battery {report['conditions']['battery_pct']:g} %")
+          f"{report['wall_time_s']:.0f} s, {report['parallel']} at a time on {report.get('engine', 'real time')}, wind "
+          f"{report['conditions']['wind_spec']}, GNSS {report['conditions']['gnss']}, battery "
+          f"{report['conditions']['battery_pct']:g} %")
+    flown = [r["sim_s"] for r in report["runs"] if r.get("sim_s")]
+    if flown and report["wall_time_s"] > 0:
+        print(f"  {sum(flown):.0f} simulated s flown in {report['wall_time_s']:.0f} s: "
+              f"{sum(flown) / report['wall_time_s']:.0f}x real time over the campaign")
     print(f"  completed {tot['completed']}, aborted {tot['aborted']}"
           + (f" ({', '.join(f'{k} {v}' for k, v in tot['abort_rules'].items())})" if tot["abort_rules"] else "")
           + f", refused {tot['refused']}, crashed {tot['crashed']}, errors {tot['errors']}; FAILED {tot['failures']}")
@@ -127,6 +137,43 @@ def _print_report(report: dict, out: Path) -> None:
     print(f"  report {out / 'rehearsal.json'}")
 
 
+def cores() -> int:
+    """The cores this process may use (a fast run keeps one busy)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+CONNECT_S = 20.0  # s a Dask scheduler has to answer
+
+
+def _connect(address: str):
+    """A Dask client of the scheduler at ``address`` (``tcp://HOST:PORT``); BadInput when none answers."""
+    try:
+        from distributed import Client
+    except ImportError:
+        raise BadInput("--cluster needs Dask's distributed package (pip install distributed)") from None
+    try:
+        return Client(address, timeout=CONNECT_S)
+    except (OSError, TimeoutError) as exc:
+        raise BadInput(f"--cluster {address}: no Dask scheduler answered within {CONNECT_S:.0f} s ({exc})") from None
+
+
+def _rehearse_fast(mp, bundle, specs, conditions, parallel: int, client, progress) -> list[dict]:
+    """The runs on simulated time: on this machine's cores (a process pool), or on the cluster of
+    ``client`` (the bundle's files scattered once to every worker)."""
+    from ..rehearsal.fast_runs import bundle_files, local_executor, rehearse_fast
+
+    if client is not None:
+        files = client.scatter([bundle_files(bundle)], broadcast=True)[0]
+        return asyncio.run(rehearse_fast(mp, bundle, specs, conditions, client.get_executor(), parallel=parallel,
+                                         files=files, on_start=progress.started, on_done=progress.done))
+    with local_executor(parallel) as pool:
+        return asyncio.run(rehearse_fast(mp, bundle, specs, conditions, pool, parallel=parallel,
+                                         on_start=progress.started, on_done=progress.done))
+
+
 def _cmd_rehearse(args) -> int:
     from ..link.mavsdk_runtime import exit_now_if_left_alive
     from ..exit_codes import EXIT_REHEARSAL_FAILED, EXIT_SIGINT
@@ -135,15 +182,21 @@ def _cmd_rehearse(args) -> int:
     check_plan_arguments(args)
     if args.runs < 1:
         raise BadInput(f"--runs {args.runs}: at least 1 run")
-    if args.parallel < 1:
+    if args.parallel is not None and args.parallel < 1:
         raise BadInput(f"--parallel {args.parallel}: at least 1")
-    cap = max_parallel()
-    parallel = args.parallel
-    if parallel > cap:
-        print(f"warning: --parallel {parallel} is more than this machine flies in real time ({cap}: 1.5 runs a "
-              f"core); flying {cap} at a time", file=sys.stderr)
-        parallel = cap
-    parallel = min(parallel, args.runs)
+    fast = args.fast or args.cluster is not None
+    if fast and args.rtk_base:
+        raise BadInput("--fast and --cluster fly on simulated time, which has no simulated RTK base: drop --rtk-base "
+                       "(or rehearse RTK corrections in real time, without --fast)")
+    if args.cluster is None:
+        cap = cores() if fast else max_parallel()
+        parallel = args.parallel if args.parallel is not None else (cap if fast else 1)
+        if parallel > cap:
+            how = "a run a core on simulated time" if fast else "1.5 runs a core in real time"
+            print(f"warning: --parallel {parallel} is more than this machine flies at once ({cap}: {how}); flying "
+                  f"{cap} at a time", file=sys.stderr)
+            parallel = cap
+        parallel = min(parallel, args.runs)
     conditions = conditions_from(args)
     out = writable_dir(args.out, "--out")
     if args.plan is None and args.faults:
@@ -158,22 +211,34 @@ def _cmd_rehearse(args) -> int:
         return EXIT_INFEASIBLE
     faults = _faults(args, mp.trajectories.n_uavs)
     specs = plan_runs(args.runs, args.seed, faults, mp, out, args.sim_param)
+    client = _connect(args.cluster) if args.cluster is not None else None
+    if client is not None:
+        parallel = min(args.runs, max(1, sum(client.nthreads().values())))
+    engine = (f"cluster {args.cluster}" if client is not None else "simulated time on this machine" if fast
+              else "real time")
     print(f"rehearsing {mp.mission.name} (plan digest {mp.provenance.short}, bundle {bundle}): {args.runs} run(s), "
-          f"{parallel} at a time, wind {conditions.wind.to_spec()}, GNSS {conditions.gnss}, battery "
+          f"{parallel} at a time on {engine}, wind {conditions.wind.to_spec()}, GNSS {conditions.gnss}, battery "
           f"{conditions.battery_pct:g} %" + (f", faults {faults if faults == 'random' else ' '.join(faults)}"
                                               if faults else ""), flush=True)
     progress = _Progress(len(specs))
     t0 = time.monotonic()
     try:
-        records = asyncio.run(rehearse(mp, bundle, specs, conditions, parallel=parallel, rtk_base=args.rtk_base,
-                                       on_start=progress.started, on_done=progress.done))
+        if fast:
+            records = _rehearse_fast(mp, bundle, specs, conditions, parallel, client, progress)
+        else:
+            records = asyncio.run(rehearse(mp, bundle, specs, conditions, parallel=parallel, rtk_base=args.rtk_base,
+                                           on_start=progress.started, on_done=progress.done))
     except KeyboardInterrupt:
         progress.close()
-        print("interrupted: the runs under way were aborted and landed", file=sys.stderr)
+        print("interrupted: the runs under way were aborted and landed" if not fast else
+              "interrupted: the runs under way were given up", file=sys.stderr)
         return EXIT_SIGINT
+    finally:
+        if client is not None:
+            client.close()
     progress.close()
     report = write_report(out, mp, bundle, records, conditions, faults=faults, seed=args.seed, parallel=parallel,
-                          wall_s=time.monotonic() - t0)
+                          wall_s=time.monotonic() - t0, engine=engine)
     if not args.no_plots:
         from ..rehearsal.plots import write_rehearsal_plots
 
@@ -190,8 +255,17 @@ def register(sub) -> None:
                                         "judged on ground truth")
     add_plan_arguments(p)
     p.add_argument("--runs", type=int, required=True, help="number of simulated flights")
-    p.add_argument("--parallel", type=int, default=1, help="flights at once (capped at what the machine flies in "
-                                                           "real time: 1.5 a core)")
+    p.add_argument("--parallel", type=int, default=None,
+                   help="flights at once (default 1 in real time, a core each with --fast; capped at what the machine "
+                        "flies: 1.5 a core in real time, 1 a core on simulated time)")
+    p.add_argument("--fast", action="store_true",
+                   help="fly the runs on simulated time, the simulated fleet in each worker's process: as fast as the "
+                        "cores allow (the same GCS logic through pymavlink instead of MAVSDK and UDP); each run's "
+                        "replay command flies it again in real time")
+    p.add_argument("--cluster", default=None, metavar="ADDRESS",
+                   help="fly the runs on simulated time on the workers of the Dask scheduler at ADDRESS "
+                        "(tcp://HOST:PORT): the plan bundle is sent to each worker once, results come back as they "
+                        "finish, a run whose worker dies is flown again elsewhere")
     p.add_argument("--faults", action="append", default=[], metavar="SPEC|random",
                    help="a fault every run gets (KIND:SYSID@T[+D],…, T on the mission clock; repeatable), or "
                         "'random': one fault a run drawn from a stated list at a random time")

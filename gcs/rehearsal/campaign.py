@@ -388,7 +388,7 @@ async def rehearse(mp: MissionPlan, bundle: Path, specs: list[RunSpec], conditio
 
 
 def write_report(out: Path, mp: MissionPlan, bundle: Path, records: list[dict], conditions: Conditions, *,
-                 faults, seed: int, parallel: int, wall_s: float) -> dict:
+                 faults, seed: int, parallel: int, wall_s: float, engine: str = "real time") -> dict:
     """rehearsal.json: failures first, then the totals and every run."""
     tot = totals(records, mp)
     report = {
@@ -403,6 +403,7 @@ def write_report(out: Path, mp: MissionPlan, bundle: Path, records: list[dict], 
         "random_fault_menu": RANDOM_FAULTS if faults == "random" else None,
         "seed": seed,
         "parallel": parallel,
+        "engine": engine,  # real time, simulated time on this machine, or the cluster's address
         "wall_time_s": round(wall_s, 1),
         "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "runs": records,

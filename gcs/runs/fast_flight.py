@@ -25,6 +25,18 @@ from ..sim.in_process_fleet import in_process_fleet
 from .mission_run import FlightResult, FlightSession, fly
 
 
+OPERATOR_END_S = 5.0  # s (simulated) the operator may take to finish after the flight ended
+
+
+class OperatorStillWaiting(RuntimeError):
+    """The flight ended while its operator still waited for something that did not come."""
+
+    def __init__(self, summary: dict):
+        self.summary = summary
+        super().__init__(f"the flight ended (outcome {summary.get('outcome')!r}, rule {summary.get('abort_rule')!r}: "
+                         f"{summary.get('abort_reason')}) while the operator still waited")
+
+
 @dataclass
 class FastFlight:
     """A flight's result (outcome, exit code, summary) and what it cost."""
@@ -60,7 +72,13 @@ def fly_fast(mp: MissionPlan, *, log_dir: Path | None = None, truth_dir: Path | 
                 schedule_faults(ex, cfg, list(faults or []), fleet)
                 op = asyncio.get_running_loop().create_task(operator(ex)) if operator is not None else None
                 try:
-                    return await fly(ex, preflight_wait=preflight_wait), ex
+                    res = await fly(ex, preflight_wait=preflight_wait)
+                    if op is not None:  # the operator's own end (an assertion of its own is raised here)
+                        try:
+                            await asyncio.wait_for(op, OPERATOR_END_S)
+                        except asyncio.TimeoutError:
+                            raise OperatorStillWaiting(ex.summary()) from None
+                    return res, ex
                 finally:
                     if op is not None and not op.done():
                         op.cancel()

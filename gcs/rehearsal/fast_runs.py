@@ -1,0 +1,157 @@
+"""Rehearsal runs on simulated time (issue 30): each run flown by :func:`gcs.runs.fast_flight.fly_fast`
+in a worker process -- this machine's cores (a process pool) or the workers of a Dask cluster --
+judged there on its ground truth exactly as a real-time run is (:func:`gcs.rehearsal.campaign.judge_run`),
+and its record sent back.  A record's replay commands fly the run again in real time
+(``formation-gcs run --plan ... --sim``, and the field UI's): the same plan, seed, conditions and
+faults.
+
+The plan bundle goes to each worker once: by its path on this machine, or (a cluster) as its
+files, scattered once to every worker and written into a folder of the worker's own, then loaded
+once per worker process and kept (:data:`_PLANS`, by digest).  A worker that dies loses only the
+runs it was flying: the cluster runs them again elsewhere, and each run's record is counted
+once, when its result comes back.
+
+Units: seconds (``sim_s`` simulated, ``wall_s`` the worker's wall clock).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Iterator
+
+from ..plan.mission_plan import MissionPlan
+from ..sim.simulator import Conditions, parse_fault
+from .campaign import RunSpec, judge_run
+
+_PLANS: dict[str, MissionPlan] = {}  # digest -> the plan, loaded once per worker process
+
+
+def bundle_files(bundle: Path) -> dict[str, bytes]:
+    """Every file of a plan bundle folder (relative path -> bytes): what a cluster's workers get."""
+    out = {}
+    for p in sorted(Path(bundle).rglob("*")):
+        if p.is_file():
+            out[str(p.relative_to(bundle))] = p.read_bytes()
+    return out
+
+
+def _plan(bundle: str, digest: str, files: dict[str, bytes] | None) -> MissionPlan:
+    """The plan of ``digest``: loaded once in this process, from ``bundle`` or (``files`` given: a
+    cluster's worker) from the files written into a folder of this worker's own."""
+    from ..plan.plan_bundle import load_bundle
+
+    mp = _PLANS.get(digest)
+    if mp is not None:
+        return mp
+    folder = Path(bundle)
+    if files is not None:
+        folder = Path(tempfile.gettempdir()) / f"formation-gcs-bundle-{digest[:16]}-{os.getpid()}"
+        for rel, data in files.items():
+            dest = folder / rel
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            dest.write_bytes(data)
+    mp = load_bundle(folder)
+    if mp.provenance is None or mp.provenance.digest != digest:
+        raise RuntimeError(f"the bundle at {bundle} is not plan {digest[:12]}")
+    _PLANS[digest] = mp
+    return mp
+
+
+@contextlib.contextmanager
+def _logged_to(path: Path) -> Iterator[None]:
+    """The run's log lines (warnings and worse) into ``path``, not the worker's terminal."""
+    root = logging.getLogger()
+    old, old_level = root.handlers[:], root.level
+    handler = logging.FileHandler(path)
+    handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+    root.handlers[:] = [handler]
+    root.setLevel(logging.WARNING)
+    try:
+        yield
+    finally:
+        root.handlers[:] = old
+        root.setLevel(old_level)
+        handler.close()
+
+
+def fly_one(spec: RunSpec, bundle: str, digest: str, conditions: Conditions,
+            files: dict[str, bytes] | None = None) -> dict:
+    """Fly one run on simulated time in this process and judge it: its record (as
+    :func:`gcs.rehearsal.campaign.judge_run` makes it, with ``sim_s``, ``wall_s`` and the worker
+    that flew it).  Never raises for a run that goes wrong: the record says so."""
+    from ..runs.fast_flight import fly_fast
+
+    t0 = time.perf_counter()
+    spec.folder.mkdir(parents=True, exist_ok=True)
+    worker = f"{os.uname().nodename}:{os.getpid()}"
+    with open(spec.folder / "attempts.txt", "a") as fh:  # a run a dead worker began shows two
+        fh.write(f"{worker}\n")
+    mp = _plan(bundle, digest, files)
+    try:
+        faults = [parse_fault(f) for f in (spec.fault or "").split(";") if f]
+        with _logged_to(spec.folder / "runner-log.txt"):
+            flight = fly_fast(mp, log_dir=spec.folder / "log", truth_dir=spec.folder / "truth", conditions=conditions,
+                              seed=spec.seed, params=list(spec.sim_params), faults=faults)
+        res = flight.result
+        result = {"outcome": res.outcome, "exit_code": res.exit_code, "summary": res.summary}
+        sim_s = flight.sim_s
+    except Exception as exc:  # noqa: BLE001 - the run's record carries it, the campaign goes on
+        result, sim_s = {"error": f"run {spec.index}: {type(exc).__name__}: {exc}"}, None
+    rec = judge_run(spec, result, mp, Path(bundle), conditions, False)
+    rec.update(sim_s=round(sim_s, 2) if sim_s is not None else None, wall_s=round(time.perf_counter() - t0, 2),
+               worker=worker)
+    return rec
+
+
+async def rehearse_fast(mp: MissionPlan, bundle: Path, specs: list[RunSpec], conditions: Conditions, executor, *,
+                        parallel: int, files=None, on_start=None, on_done=None) -> list[dict]:
+    """Fly every run on simulated time through ``executor`` (a ``concurrent.futures`` executor: a
+    process pool, or a Dask client's), ``parallel`` at a time; the records in run order.
+    ``files``: the bundle's files as the workers get them (a cluster), else they read ``bundle``."""
+    import asyncio
+
+    from .campaign import Tally
+
+    digest = mp.provenance.digest if mp.provenance is not None else ""
+    sem = asyncio.Semaphore(parallel)
+    tally = Tally(len(specs))
+    records: dict[int, dict] = {}
+
+    async def one(spec: RunSpec) -> None:
+        async with sem:
+            tally.running += 1
+            if on_start:
+                on_start(spec, tally)
+            try:
+                fut = executor.submit(fly_one, spec, str(bundle), digest, conditions, files)
+                rec = await asyncio.wrap_future(fut)
+            finally:
+                tally.running -= 1
+            tally.done += 1
+            tally.outcomes[rec["outcome"]] = tally.outcomes.get(rec["outcome"], 0) + 1
+            tally.failed += bool(rec.get("failures") or rec.get("error"))
+            records[spec.index] = rec
+            if on_done:
+                on_done(spec, rec, tally)
+
+    tasks = [asyncio.create_task(one(s), name=f"run-{s.index}") for s in specs]
+    try:
+        await asyncio.gather(*tasks)
+    finally:
+        for t in tasks:
+            t.cancel()
+        await asyncio.gather(*tasks, return_exceptions=True)
+    return [records[s.index] for s in specs if s.index in records]
+
+
+def local_executor(workers: int):
+    """A pool of ``workers`` processes (spawned: the caller's threads and loop stay its own)."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))

@@ -1,0 +1,128 @@
+"""``rehearse --fast`` and ``rehearse --cluster`` (issue 30, items 3 and 4): runs on simulated time,
+judged on ground truth as real-time runs are, with the campaign's failure bound and the worst
+runs' real-time replay commands; on a Dask cluster of two workers on 127.0.0.1, one of which is
+killed mid-campaign (its run is flown again elsewhere and counted once)."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from .load import cpu_slot
+
+ROOT = Path(__file__).resolve().parents[1]
+MISSION = ROOT / "missions" / "bridge-alignment.yaml"
+ENV = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
+
+
+def _report(out: Path) -> dict:
+    return json.loads((out / "rehearsal.json").read_text())
+
+
+def _judged_alike(report: dict, runs: int) -> None:
+    """Every run came back once, judged on its ground truth, with a real-time replay command."""
+    recs = report["runs"]
+    assert sorted(r["run"] for r in recs) == list(range(1, runs + 1))
+    for r in recs:
+        assert r["outcome"] in ("completed", "aborted"), r
+        assert r["truth"]["min_separation_m"] is not None and r["sim_s"] > 60, r
+        assert r["replay"].startswith("formation-gcs run --plan ") and "--fast" not in r["replay"]
+        assert (Path(r["folder"]) / "truth" / "truth-1.csv").is_file()
+    tot = report["totals"]
+    assert tot["runs"] == runs and tot["failure_rate_upper_95"] is not None
+    assert tot["failure_rate_upper_95"] >= 1 - 0.05 ** (1 / runs) - 1e-9  # at least the rule of three's bound
+    assert len(tot["worst_by_separation"]) == min(3, runs) and tot["worst_by_separation"][0]["replay"]
+
+
+@pytest.mark.slow
+def test_rehearse_fast_judges_every_run_on_ground_truth_and_bounds_the_failure_rate(tmp_path):
+    out = tmp_path / "R"
+    with cpu_slot():
+        p = subprocess.run([sys.executable, "-m", "gcs.cli", "rehearse", str(MISSION), "--runs", "4", "--fast",
+                            "--parallel", "1", "--wind", "5@270,gust=8", "--faults", "random", "--out", str(out),
+                            "--no-plots"], cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=600)
+    assert p.returncode in (0, 6), p.stdout[-2000:] + p.stderr[-2000:]
+    report = _report(out)
+    assert report["engine"] == "simulated time on this machine"
+    _judged_alike(report, 4)
+    assert "simulated s flown in" in p.stdout and "one-sided Clopper-Pearson" in p.stdout
+    # a run's figures are its truth's: the fast flight's truth CSVs are on the flight's own epoch
+    r = report["runs"][0]
+    assert r["abort_at_enu"] is None or len(r["abort_at_enu"]) == 3
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _start(cmd: list[str], log: Path) -> subprocess.Popen:
+    return subprocess.Popen(cmd, cwd=ROOT, env=ENV, stdout=open(log, "w"), stderr=subprocess.STDOUT,
+                            start_new_session=True)
+
+
+def _stop(p: subprocess.Popen) -> None:
+    if p.poll() is None:
+        os.killpg(p.pid, signal.SIGTERM)
+        try:
+            p.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait(10)
+
+
+@pytest.mark.slow
+def test_a_cluster_rehearsal_survives_a_worker_killed_mid_campaign(tmp_path):
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    scheduler = _start([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port",
+                        str(port), "--no-dashboard"], tmp_path / "scheduler.log")
+    workers = [_start([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1", "--no-nanny",
+                       "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{k}"], tmp_path / f"worker-{k}.log")
+               for k in (1, 2)]
+    out = tmp_path / "R"
+    runs = 4
+    try:
+        with cpu_slot():
+            rehearse = subprocess.Popen(
+                [sys.executable, "-m", "gcs.cli", "rehearse", str(MISSION), "--runs", str(runs), "--cluster", address,
+                 "--wind", "5@270,gust=8", "--faults", "random", "--out", str(out), "--no-plots"],
+                cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            killed = None
+            lines = []
+            deadline = time.monotonic() + 600
+            assert rehearse.stdout is not None
+            for line in rehearse.stdout:
+                lines.append(line)
+                # the first result is in: both workers are flying the next runs; kill the first one
+                if killed is None and line.startswith(("run ", "FAILED run ")) and ": " in line and "started" not in line:
+                    killed = workers[0].pid
+                    os.kill(killed, signal.SIGKILL)
+                assert time.monotonic() < deadline, "".join(lines[-20:])
+            rehearse.wait(60)
+    finally:
+        for p in [*workers, scheduler]:
+            _stop(p)
+    text = "".join(lines)
+    assert killed is not None, text
+    assert rehearse.returncode in (0, 6), text[-3000:]
+    report = _report(out)
+    assert report["engine"] == f"cluster {address}"
+    _judged_alike(report, runs)  # every run once, though one worker died under a run
+    attempts = {r["run"]: (Path(r["folder"]) / "attempts.txt").read_text().split() for r in report["runs"]}
+    again = {run: who for run, who in attempts.items() if len(who) > 1}
+    assert again, f"no run was flown again after worker {killed} was killed: {attempts}"
+    for run, who in again.items():
+        assert who[0].endswith(f":{killed}") and not who[-1].endswith(f":{killed}"), (run, who)
+        rec = next(r for r in report["runs"] if r["run"] == run)
+        assert rec["worker"] == who[-1]  # the record is the survivor's flight
+    assert text.count(" simulated s flown in ") == 1

@@ -61,6 +61,7 @@ AUTOPILOT = 1              # the vehicle's autopilot component
 COMMAND_TRY_S = 0.5        # s a command waits for its COMMAND_ACK before it is sent again (MAVSDK's)
 COMMAND_TRIES = 3
 PARAM_TRY_S = 0.5          # s a parameter read or write waits for PARAM_VALUE before it is sent again
+PARAM_S = 2.9              # s a parameter read or write may take in all (inside the core's CALL_S)
 MISSION_TRY_S = 0.5        # s a mission-protocol step waits for its answer before it is sent again
 MISSION_TRIES = 5
 CONNECTED_S = 3.0          # s without the autopilot's HEARTBEAT after which the vehicle is not connected
@@ -339,18 +340,27 @@ class PymavlinkVehicleLink(VehicleCore):
         raise RuntimeError("no AUTOPILOT_VERSION heard")
 
     async def _param(self, msg: mavlink.MAVLink_message, name: str, want: float | None) -> float:
-        """Send ``msg`` until a PARAM_VALUE of ``name`` answers (with ``want``, when given)."""
+        """Send ``msg`` every :data:`PARAM_TRY_S` until a PARAM_VALUE of ``name`` answers (with
+        ``want``, when given: a denied write is echoed with the old value); TimeoutError after
+        :data:`PARAM_S` (an unknown name is never answered, as ArduPilot).  Its own deadline, not
+        only the caller's: Python 3.11's ``wait_for`` drops a cancellation that comes in the same
+        loop pass as the answer, which on simulated time they do."""
         loop = asyncio.get_running_loop()
-        while True:  # the caller's timeout ends it (an unknown name is never answered, as ArduPilot)
+        deadline = loop_now() + PARAM_S
+        while (left := deadline - loop_now()) > 0:
             fut = loop.create_future()
             self._params.setdefault(name, []).append(fut)
             self.send(msg)
+            try_end = loop_now() + min(PARAM_TRY_S, left)
             try:
-                value = await asyncio.wait_for(fut, PARAM_TRY_S)
+                value = await asyncio.wait_for(fut, min(PARAM_TRY_S, left))
             except asyncio.TimeoutError:
                 continue
             if want is None or math.isclose(value, want, rel_tol=1e-6, abs_tol=1e-6):
                 return value
+            await asyncio.sleep(max(0.0, try_end - loop_now()))  # not the value written: ask again in turn
+        raise TimeoutError(f"PARAM_VALUE of {name}" + (f" = {want:g}" if want is not None else "")
+                           + f" not heard in {PARAM_S:g} s")
 
     async def _get_param(self, name: str, is_int: bool) -> float:
         return await self._param(self.packer.param_request_read_encode(self.target, AUTOPILOT, name.encode(), -1),

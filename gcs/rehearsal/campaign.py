@@ -28,7 +28,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Awaitable, Callable
 
 import numpy as np
 
@@ -350,14 +350,14 @@ class Tally:
         return f"done {self.done}/{self.total}, running {self.running}; {oc}; FAILED {self.failed}"
 
 
-async def rehearse(mp: MissionPlan, bundle: Path, specs: list[RunSpec], conditions: Conditions, *, parallel: int,
-                   rtk_base: bool = False, on_start: Callable[[RunSpec, Tally], None] | None = None,
-                   on_done: Callable[[RunSpec, dict, Tally], None] | None = None,
-                   on_line: Callable[[RunSpec, dict], None] | None = None) -> list[dict]:
-    """Fly every run, ``parallel`` at a time; returns their records in run order."""
+async def fly_all(specs: list[RunSpec], parallel: int, fly: Callable[[RunSpec], Awaitable[dict]], *,
+                  on_start: Callable[[RunSpec, Tally], None] | None = None,
+                  on_done: Callable[[RunSpec, dict, Tally], None] | None = None) -> list[dict]:
+    """Every run's record by ``await fly(spec)``, ``parallel`` at a time, with the running tally
+    for the progress display; the records in run order.  The real-time and the fast engines
+    differ only in ``fly``."""
     sem = asyncio.Semaphore(parallel)
     tally = Tally(len(specs))
-    timeout = float(mp.trajectories.duration_s) + RUN_SLACK_S
     records: dict[int, dict] = {}
 
     async def one(spec: RunSpec) -> None:
@@ -366,13 +366,12 @@ async def rehearse(mp: MissionPlan, bundle: Path, specs: list[RunSpec], conditio
             if on_start:
                 on_start(spec, tally)
             try:
-                result = await fly_run(spec, bundle, conditions, rtk_base=rtk_base, timeout_s=timeout, on_line=on_line)
-                rec = await asyncio.to_thread(judge_run, spec, result, mp, bundle, conditions, rtk_base)
+                rec = await fly(spec)
             finally:
                 tally.running -= 1
             tally.done += 1
             tally.outcomes[rec["outcome"]] = tally.outcomes.get(rec["outcome"], 0) + 1
-            tally.failed += bool(rec.get("failures"))
+            tally.failed += bool(rec.get("failures") or rec.get("error"))
             records[spec.index] = rec
             if on_done:
                 on_done(spec, rec, tally)
@@ -385,6 +384,20 @@ async def rehearse(mp: MissionPlan, bundle: Path, specs: list[RunSpec], conditio
             t.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
     return [records[s.index] for s in specs if s.index in records]
+
+
+async def rehearse(mp: MissionPlan, bundle: Path, specs: list[RunSpec], conditions: Conditions, *, parallel: int,
+                   rtk_base: bool = False, on_start: Callable[[RunSpec, Tally], None] | None = None,
+                   on_done: Callable[[RunSpec, dict, Tally], None] | None = None,
+                   on_line: Callable[[RunSpec, dict], None] | None = None) -> list[dict]:
+    """Fly every run in real time, ``parallel`` at a time; returns their records in run order."""
+    timeout = float(mp.trajectories.duration_s) + RUN_SLACK_S
+
+    async def fly(spec: RunSpec) -> dict:
+        result = await fly_run(spec, bundle, conditions, rtk_base=rtk_base, timeout_s=timeout, on_line=on_line)
+        return await asyncio.to_thread(judge_run, spec, result, mp, bundle, conditions, rtk_base)
+
+    return await fly_all(specs, parallel, fly, on_start=on_start, on_done=on_done)
 
 
 def write_report(out: Path, mp: MissionPlan, bundle: Path, records: list[dict], conditions: Conditions, *,

@@ -115,38 +115,14 @@ async def rehearse_fast(mp: MissionPlan, bundle: Path, specs: list[RunSpec], con
     ``files``: the bundle's files as the workers get them (a cluster), else they read ``bundle``."""
     import asyncio
 
-    from .campaign import Tally
+    from .campaign import fly_all
 
     digest = mp.provenance.digest if mp.provenance is not None else ""
-    sem = asyncio.Semaphore(parallel)
-    tally = Tally(len(specs))
-    records: dict[int, dict] = {}
 
-    async def one(spec: RunSpec) -> None:
-        async with sem:
-            tally.running += 1
-            if on_start:
-                on_start(spec, tally)
-            try:
-                fut = executor.submit(fly_one, spec, str(bundle), digest, conditions, files)
-                rec = await asyncio.wrap_future(fut)
-            finally:
-                tally.running -= 1
-            tally.done += 1
-            tally.outcomes[rec["outcome"]] = tally.outcomes.get(rec["outcome"], 0) + 1
-            tally.failed += bool(rec.get("failures") or rec.get("error"))
-            records[spec.index] = rec
-            if on_done:
-                on_done(spec, rec, tally)
+    async def fly(spec: RunSpec) -> dict:
+        return await asyncio.wrap_future(executor.submit(fly_one, spec, str(bundle), digest, conditions, files))
 
-    tasks = [asyncio.create_task(one(s), name=f"run-{s.index}") for s in specs]
-    try:
-        await asyncio.gather(*tasks)
-    finally:
-        for t in tasks:
-            t.cancel()
-        await asyncio.gather(*tasks, return_exceptions=True)
-    return [records[s.index] for s in specs if s.index in records]
+    return await fly_all(specs, parallel, fly, on_start=on_start, on_done=on_done)
 
 
 def local_executor(workers: int):

@@ -1,0 +1,91 @@
+"""The same flight, fast or slow (issue 30, item 2): for the same seed, wind, GNSS class and faults,
+``run --sim --fast`` (the GCS on simulated time, the fleet in its process, pymavlink) and
+``run --sim`` (real time, vehicle processes, UDP, MAVSDK) end the same way (outcome and abort
+rule), cross t1-t4 within 0.1 s of each other on the mission clock, and keep the same true
+minimum separation within 0.05 m (ground truth: the simulators' truth CSVs).
+
+Each case is a real-time flight the suite needs anyway (the behaviour only the real path shows:
+MAVSDK, UDP, the vehicle processes), flown once more on simulated time beside it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from gcs.records.ground_truth import read_truth, truth_figures
+from planning.mission_files import load_mission
+
+from .load import cpu_slot, slowdown
+
+ROOT = Path(__file__).resolve().parents[1]
+MISSION = ROOT / "missions" / "bridge-alignment.yaml"
+T_TOL_S = 0.1       # s: t1-t4, fast against real time
+SEP_TOL_M = 0.05    # m: the true minimum separation
+
+CASES = {
+    "calm": [],
+    "gusts": ["--wind", "5@270,gust=8"],
+    "link-drop": ["--inject", "link-drop:2@4+8"],
+    "gps-loss": ["--inject", "gps-loss:3@10.3+5", "--wind", "3@200"],
+    "ctrl-c": ["--interrupt-at", "12.0"],
+}
+# Chosen away from a knife edge.  Where the abort falls inside the alignment's 1.8 m column under
+# the deck (Ctrl-C at 24 s, GPS loss at 23 s), which vehicle's setpoint of the tick went out before
+# the hold, or whether the GPS report or the mode change is heard first, turns on a few ms; there
+# two real-time runs of one seed differed by 0.15 m in true minimum separation (1.124 and
+# 1.274 m), and the fast run (1.259 m) fell between them (docs/method.md, "Simulated time").
+
+
+def _fly(out: Path, extra: list[str], fast: bool) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "gcs.cli", "run", str(MISSION), "--sim", "--sim-seed", "3", "--quiet",
+           "--log", str(out / "log"), "--truth-dir", str(out / "truth"), *extra] + (["--fast"] if fast else [])
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+
+def _flown(p: subprocess.Popen, out: Path, timeout: float) -> dict:
+    """The flight's summary and its figures on ground truth."""
+    text, _ = p.communicate(timeout=timeout)
+    summary_path = out / "log" / "summary.json"
+    assert summary_path.is_file(), f"exit {p.returncode}, no summary:\n{text[-3000:]}"
+    s = json.loads(summary_path.read_text())
+    mission = load_mission(MISSION)
+    truths = [read_truth(f, int(f.stem.split("-")[1]), mission) for f in sorted((out / "truth").glob("truth-*.csv"))]
+    figures = truth_figures(truths, mission)
+    return {"exit": p.returncode, "outcome": s["outcome"], "rule": s.get("abort_rule"),
+            "times": [tr["actual"] for tr in s["transitions"]], "min_sep": figures.min_separation_m,
+            "armed_at_end": [t.sysid for t in truths if t.armed_at_end], "text": text}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", list(CASES))
+def test_a_fast_run_flies_as_the_real_time_run(case, tmp_path):
+    real = _fly(tmp_path / "real", CASES[case], fast=False)
+    r = _flown(real, tmp_path / "real", 420)  # alone first: the fast run would take a core from it
+    with cpu_slot():
+        f = _flown(_fly(tmp_path / "fast", CASES[case], fast=True), tmp_path / "fast", 300)
+    said = f"real: {r['text'][-1500:]}\nfast: {f['text'][-1500:]}"
+    print(f"{case}: real {r['outcome']} {r['rule']} {r['times']} true min separation {r['min_sep']:.3f} m; "
+          f"fast {f['outcome']} {f['rule']} {f['times']} {f['min_sep']:.3f} m")
+    assert (f["outcome"], f["rule"], f["exit"]) == (r["outcome"], r["rule"], r["exit"]), said
+    assert r["armed_at_end"] == f["armed_at_end"] == [], said
+    assert len(f["times"]) == len(r["times"]) == 1
+    assert set(f["times"][0]) == set(r["times"][0]), said
+    for k, t in r["times"][0].items():
+        assert abs(f["times"][0][k] - t) <= T_TOL_S, f"{k}: real {t:.3f} s, fast {f['times'][0][k]:.3f} s"
+    assert abs(f["min_sep"] - r["min_sep"]) <= SEP_TOL_M, (r["min_sep"], f["min_sep"])
+    expected = {"calm": ("completed", None), "gusts": ("completed", None), "link-drop": ("aborted", "link_lost"),
+                "gps-loss": ("aborted", "positioning"), "ctrl-c": ("aborted", "operator")}
+    assert (r["outcome"], r["rule"]) == expected[case], said  # the case flew what it is about
+    if case == "link-drop":
+        # what only real time shows: from the sample that broke the rule to every hold sent,
+        # through MAVSDK and UDP (a fast run's is 0 ms); scaled as the suite's few wall-time
+        # bounds are (tests/load.py): 56 ms alone, 253 ms once on a fresh-clone CI at five workers
+        latency = json.loads((tmp_path / "real" / "log" / "summary.json").read_text())["abort_latency_ms"]
+        assert latency < 200 * slowdown(), latency

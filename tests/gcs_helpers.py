@@ -13,12 +13,13 @@ import yaml
 from pymavlink import mavutil
 
 from gcs.plan.mission_plan import MissionPlan
+from gcs.runs.fast_flight import OperatorStillWaiting, fly_fast
 from gcs.runs.mission_run import FlightSession, fly
 from gcs.sim.fleet import schedule_faults, simulated_fleet
 from sitl.faults import parse_fault
 from wire.reframe import MAGIC_V1
 
-from .load import slowdown
+from .load import cpu_slot, slowdown
 from .truth import common_grid, load_truth, min_separation, obstacle_intrusions
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
@@ -60,12 +61,26 @@ class Flight:
 
 
 async def fly_sim(mp: MissionPlan, tmp_path: Path, *, faults: tuple[str, ...] = (), operator=None,
-                  params=SIM_FAST, firmware: str = "4x", **execution) -> Flight:
+                  params=SIM_FAST, firmware: str = "4x", fast: bool = False, **execution) -> Flight:
     """Preflight, take off, fly and return ``mp`` with three simulated vehicles (``firmware``:
-    ``solo`` for Solo-shaped ones); logs, tlogs and truth under tmp_path."""
+    ``solo`` for Solo-shaped ones); logs, tlogs and truth under tmp_path.  ``fast``: on simulated
+    time, the fleet in this process (gcs.runs.fast_flight: what ``run --sim --fast`` flies), in a
+    thread of its own; else in real time over UDP and MAVSDK."""
     if execution:
         mp = with_execution(mp, **execution)
     truth_dir, log_dir = tmp_path / "truth", tmp_path / "log"
+    if fast:
+        def flown_fast():
+            with cpu_slot():
+                return fly_fast(mp, log_dir=log_dir, truth_dir=truth_dir, params=list(params), firmware=firmware,
+                                faults=[parse_fault(f) for f in faults], ready_delay=1.0, preflight_wait=20.0,
+                                operator=operator)
+
+        try:
+            flown = await asyncio.to_thread(flown_fast)
+        except OperatorStillWaiting as exc:
+            raise AssertionError(str(exc)) from None
+        return _flight(flown.result, flown.executor, mp, log_dir, truth_dir)
     async with simulated_fleet(mp, ready_delay=1.0, truth_dir=truth_dir, params=list(params),
                                firmware=firmware) as (cfg, _fleet):
         async with FlightSession(mp, cfg, log_dir) as ex:
@@ -79,6 +94,10 @@ async def fly_sim(mp: MissionPlan, tmp_path: Path, *, faults: tuple[str, ...] = 
                     s = ex.summary()
                     raise AssertionError(f"the flight ended (outcome {s['outcome']!r}, rule {s['abort_rule']!r}: "
                                          f"{s['abort_reason']}) while the operator still waited") from None
+    return _flight(res, ex, mp, log_dir, truth_dir)
+
+
+def _flight(res, ex, mp: MissionPlan, log_dir: Path, truth_dir: Path) -> Flight:
     summary = json.loads((log_dir / "summary.json").read_text())
     events = [json.loads(line) for line in (log_dir / "events.jsonl").read_text().splitlines()]
     truth = [load_truth(truth_dir / f"truth-{n}.csv", mp.mission.frame) for n in range(1, mp.trajectories.n_uavs + 1)]

@@ -20,6 +20,7 @@ hang", so :func:`slowdown` fails the test as "machine too loaded to judge" rathe
 
 from __future__ import annotations
 
+import contextlib
 import os
 import statistics
 import threading
@@ -125,3 +126,25 @@ def _capped(x: float, cap: float = MAX_SLOWDOWN) -> float:
         pytest.fail(f"machine too loaded to judge: {x:.1f}x slower than at the session's start "
                     f"(a bound scaled beyond {cap:.0f}x proves nothing)", pytrace=False)
     return x
+
+
+@contextlib.contextmanager
+def cpu_slot():
+    """One flight on simulated time at a time across the suite's workers.
+
+    A fast flight keeps a core busy for its few seconds; two at once would take both cores from
+    the real-time flights beside them (vehicle processes at 50 Hz, a GCS at 20 Hz), which the
+    suite judges on their timing.  The slot is an exclusive ``flock`` on a file of this test
+    run's (every xdist worker of one run shares ``PYTEST_XDIST_TESTRUNUID``); the waiting
+    worker sleeps in the kernel."""
+    import fcntl
+    import tempfile
+
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID", f"solo-{os.getpid()}")
+    path = os.path.join(tempfile.gettempdir(), f"formation-gcs-cpu-slot-{run}")
+    with open(path, "a") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)

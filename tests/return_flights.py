@@ -24,6 +24,7 @@ import numpy as np
 from planning.mission_files import load_mission
 
 from .gcs_helpers import SIM_FAST
+from .load import cpu_slot
 from .sitl_cli import sitl_cli
 from .truth import load_truth
 
@@ -116,13 +117,28 @@ def _flown(mission_path: str, plan: Path | None) -> list[str]:
 
 
 def ctrl_c(mission_path: str, t: float, out: Path, fast: bool, extra: tuple[str, ...] = (),
-           plan: Path | None = None) -> dict:
-    """``formation-gcs run --sim`` (with ``extra`` arguments) interrupted at mission time t."""
+           plan: Path | None = None, simulated: bool = False) -> dict:
+    """``formation-gcs run --sim`` (with ``extra`` arguments) interrupted at mission time t
+    (``fast``: the quicker climbs and descents of SIM_FAST).  ``simulated``: on simulated time
+    (``--fast``), the Ctrl-C pressed by ``--interrupt-at t``; else in real time, SIGINT sent
+    when the mission has run t s."""
     d = out / f"ctrl-c-{t:g}"
     cmd = [sys.executable, "-m", "gcs.cli", "run", *_flown(mission_path, plan), "--sim", "--log", str(d / "log"),
            "--truth-dir", str(d / "truth"), "--ready-delay", "1", *extra]
     for prm in SIM_FAST if fast else []:
         cmd += ["--sim-param", prm]
+    if simulated:
+        with cpu_slot():
+            done = subprocess.run([*cmd, "--fast", "--interrupt-at", f"{t:g}"], cwd=ROOT, capture_output=True,
+                                  text=True, timeout=400)
+        asked = [e for e in _events(d / "log") if e["kind"] == "interrupt_at"]
+        if not asked:
+            return {"error": f"mission never reached t = {t:g} s", "exit": done.returncode,
+                    "output": (done.stdout + done.stderr)[-4000:]}
+        m = load_mission(mission_path)
+        res = judge_truths(_truths(d / "truth", m), m, asked[0]["t"])
+        res["exit"], res["output"] = done.returncode, done.stdout + done.stderr
+        return res
     p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     since = _wait_mission_time(d / "log", p, t)
     if since is None:

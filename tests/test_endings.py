@@ -56,7 +56,7 @@ async def test_a_vehicle_that_stays_armed_is_disarmed_and_one_that_refuses_is_na
     # UAV2 lands but never disarms by itself (accepts a GCS disarm); UAV3's land detector never
     # confirms the landing, so it refuses every GCS disarm, as ArduCopter does
     f = await fly_sim(mp, tmp_path, faults=("no-auto-disarm:2@0", "land-unsettled:3@0"), operator=operator,
-                      abort_action="land")
+                      abort_action="land", fast=True)
     s = f.summary
     assert f.result.outcome == "aborted" and f.result.exit_code == EXIT_LEFT_ARMED == 7
     # ground truth: 1 disarmed itself, 2 was disarmed by the GCS, 3 is still armed on the ground

@@ -139,7 +139,7 @@ def _truth_crossing(case: Case, mp, grid, pos, limit: float) -> float | None:
 async def test_rule_fires_alone(planned, tmp_path, case: Case):
     mp, execution = _prepare(planned(MISSION), case)
     fault = case.fault(mp)
-    f = await fly_sim(mp, tmp_path, faults=(fault,), **execution)
+    f = await fly_sim(mp, tmp_path, faults=(fault,), **execution, fast=True)
     s = f.summary
     assert f.result.outcome == "aborted" and f.result.exit_code == 4, s["abort_reason"]
     assert s["abort_rule"] == case.rule, f"{fault}: {s['abort_rule']} fired ({s['abort_reason']}), not {case.rule}"
@@ -207,7 +207,7 @@ async def test_separation_abort_in_a_line_parts_the_pair_clear_of_the_third(plan
     onto the third's hold, and the split's climb was undone."""
     mp, execution = _prepare(planned(MISSION), CASES[-1])
     fault = "rogue-setpoint:1@26+4," + course(mp, 1, 2, 26.0, 4.0, 0.55)
-    f = await fly_sim(mp, tmp_path, faults=(fault,), **execution)
+    f = await fly_sim(mp, tmp_path, faults=(fault,), **execution, fast=True)
     s = f.summary
     assert s["abort_rule"] == "separation" and s["abort_vehicles"] == [1, 2], s["abort_reason"]
     abort = f.events_of("abort")[0]

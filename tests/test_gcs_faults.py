@@ -7,6 +7,8 @@ import asyncio
 import numpy as np
 import pytest
 
+from gcs.flight import flight_time
+
 from .gcs_helpers import fly_sim
 from .load import slowdown
 from .truth import common_grid, min_separation
@@ -21,7 +23,7 @@ def _speed(tr, t0, t1, horizontal=False):
 @pytest.mark.slow
 async def test_link_drop_aborts_others_hold_then_rtl_all_land(planned, tmp_path):
     mp = planned("bridge-alignment")
-    f = await fly_sim(mp, tmp_path, faults=("link-drop:2@4+8",))
+    f = await fly_sim(mp, tmp_path, faults=("link-drop:2@4+8",), fast=True)
     assert f.result.outcome == "aborted" and f.result.exit_code == 4
     s = f.summary
     assert s["abort_rule"] == "link_lost" and s["abort_vehicles"] == [2]
@@ -64,7 +66,7 @@ async def test_link_drop_aborts_others_hold_then_rtl_all_land(planned, tmp_path)
 async def test_pilot_mode_change_aborts_and_leaves_that_vehicle_to_its_pilot(planned, tmp_path, mode):
     """A pilot takes vehicle 3: to LOITER, or to BRAKE (a Solo controller's Pause button)."""
     mp = planned("bridge-alignment")
-    f = await fly_sim(mp, tmp_path, faults=(f"mode-change:3@3,mode={mode}",), abort_action="land")
+    f = await fly_sim(mp, tmp_path, faults=(f"mode-change:3@3,mode={mode}",), abort_action="land", fast=True)
     assert f.result.outcome == "aborted"
     s = f.summary
     assert s["abort_rule"] == "mode" and s["abort_vehicles"] == [3]
@@ -72,7 +74,10 @@ async def test_pilot_mode_change_aborts_and_leaves_that_vehicle_to_its_pilot(pla
     assert "pilot" in s["vehicles"]["3"]
     for n in (0, 1):
         assert f.truth[n]["landed"][-1] == 1 and "LAND" in set(f.truth[n]["mode"])
-    assert "LAND" not in set(f.truth[2]["mode"]), "the GCS must not take the vehicle back from its pilot"
+    # while the GCS ran (a vehicle still in the air when it leaves flies on under its own
+    # failsafes: on simulated time the truth goes on until it has come down)
+    tr, end = f.truth[2], f.events[-1]["t"]
+    assert "LAND" not in set(tr["mode"][tr["t"] <= end]), "the GCS must not take the vehicle back from its pilot"
 
 
 @pytest.mark.slow
@@ -80,7 +85,7 @@ async def test_gust_toward_each_other_aborts_before_separation_is_lost(planned, 
     mp = planned("bridge-alignment")
     # the formation flies east: UAV2 is on the north side, UAV3 on the south side
     f = await fly_sim(mp, tmp_path, faults=("gust:2@6+3,mps=7,dir=180", "gust:3@6+3,mps=7,dir=0"),
-                      abort_action="land")
+                      abort_action="land", fast=True)
     s = f.summary
     assert s["outcome"] == "aborted"
     # the gusts close the pair at several m/s: the 1 s prediction sees it before the measured
@@ -100,10 +105,9 @@ async def test_pause_resume_keeps_the_formation_together(planned, tmp_path):
             await asyncio.sleep(0.05)
         assert ex.pause()
         record["pause"] = (asyncio.get_running_loop().time(), ex.clock)
-        import time
-        record["pause_wall"] = time.time()
+        record["pause_wall"] = flight_time.epoch()  # the flight's Unix time (simulated on a fast flight)
         await asyncio.sleep(6.0)
-        record["resume_wall"] = time.time()
+        record["resume_wall"] = flight_time.epoch()
         record["clock_at_resume"] = ex.clock
         assert ex.resume()
         while ex.clock < record["clock_at_resume"] + 5.0:
@@ -111,7 +115,7 @@ async def test_pause_resume_keeps_the_formation_together(planned, tmp_path):
         record["factor_after"] = ex.mclock.factor
         await ex.land()
 
-    f = await fly_sim(mp, tmp_path, operator=operator)
+    f = await fly_sim(mp, tmp_path, operator=operator, fast=True)
     assert f.summary["abort_rule"] == "operator"
     clock_pause = record["pause"][1]
     # the clock stopped within the rate-limited slow-down, then went on after the resume
@@ -138,7 +142,7 @@ async def test_formation_that_cannot_keep_up_slows_the_clock_then_aborts(planned
     mp = planned("bridge-alignment")
     from .gcs_helpers import SIM_FAST
     f = await fly_sim(mp, tmp_path, params=SIM_FAST + ["ANGLE_MAX=300"], lag_timeout=2.0, abort_action="land",
-                      end_action="land")
+                      end_action="land", fast=True)
     s = f.summary
     assert s["abort_rule"] == "lag", s["abort_reason"]
     assert "behind the plan" in s["abort_reason"]
@@ -155,7 +159,7 @@ async def test_formation_that_cannot_keep_up_slows_the_clock_then_aborts(planned
 async def test_motor_failure_is_reported_as_a_crash_with_the_firmware_messages(planned, tmp_path):
     mp = planned("bridge-alignment")
     # the others land where they hold (abort_action land): the report, not the way home, is judged here
-    f = await fly_sim(mp, tmp_path, faults=("motor-failure:2@6",), abort_action="land")
+    f = await fly_sim(mp, tmp_path, faults=("motor-failure:2@6",), abort_action="land", fast=True)
     assert f.result.outcome == "aborted" and f.result.exit_code == 4
     crash = f.summary["crashed"]["2"]
     assert set(f.summary["crashed"]) == {"2"}, "only UAV2 crashed"

@@ -14,6 +14,7 @@ import pytest
 from planning.mission_files import load_mission
 
 from .gcs_helpers import SIM_FAST
+from .load import cpu_slot
 from .truth import common_grid, load_truth, min_separation, obstacle_intrusions
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -27,7 +28,8 @@ def test_a_vehicle_that_refuses_the_brake_failsafe_aborts_before_the_deck(tmp_pa
            str(truth_dir), "--ready-delay", "1", "--quiet", "--sim-refuse-param", "2:FS_GCS_ENABLE=7"]
     for prm in SIM_FAST:
         cmd += ["--sim-param", prm]
-    p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=400)
+    with cpu_slot():  # on simulated time: the subject is the GCS's rule, not the link
+        p = subprocess.run([*cmd, "--fast"], cwd=ROOT, capture_output=True, text=True, timeout=400)
     assert p.returncode == 4, p.stdout + p.stderr
     summary = json.loads((log / "summary.json").read_text())
     assert summary["abort_rule"] == "overhead_failsafe", summary["abort_reason"]

@@ -12,6 +12,7 @@ import sys
 import pytest
 
 from .gcs_helpers import mission_copy
+from .load import cpu_slot
 from .sitl_cli import ROOT, sitl_cli
 
 CASES = {
@@ -120,9 +121,10 @@ def test_preflight_refusal_is_exit_5_one_line_each_and_nothing_armed(case, tmp_p
         lines = lines(load_bundle(bundle("bridge-alignment")))
         assert all(" 0 pictures" not in x for x in lines), lines  # every UAV has pictures to take
     log, truth = tmp_path / "log", tmp_path / "truth"
-    p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", "--plan", str(bundle("bridge-alignment")), "--sim", "--log",
-                        str(log), "--truth-dir", str(truth), "--ready-delay", "1", "--quiet", "--preflight-wait", "10",
-                        *extra], cwd=ROOT, capture_output=True, text=True, timeout=240)
+    with cpu_slot():  # on simulated time: preflight's judgement, not the link, is the subject
+        p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", "--plan", str(bundle("bridge-alignment")), "--sim",
+                            "--fast", "--log", str(log), "--truth-dir", str(truth), "--ready-delay", "1", "--quiet",
+                            "--preflight-wait", "10", *extra], cwd=ROOT, capture_output=True, text=True, timeout=240)
     assert p.returncode == 5, p.stdout + p.stderr
     for line in lines:
         assert line in p.stdout, p.stdout

@@ -25,6 +25,7 @@ from planning.mission_files import load_mission
 from sitl.wind import DEFAULT_TURB_FRACTION, SCALE_LENGTH_M
 
 from .gcs_helpers import SIM_FAST, mission_copy
+from .load import cpu_slot
 from .truth import load_truth
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -217,8 +218,9 @@ def test_every_shipped_mission_is_safe_in_the_advertised_wind(name, tmp_path):
     reading of the truth CSVs agrees, 2 r_Q kept between vehicles and r_Q from every surface.
     An abort is allowed (a result, not a failure); it must say its rule."""
     mission, out = mission_copy(tmp_path / "M", f"{name}.yaml", end_action="land"), tmp_path / "R"
-    p = _cli("rehearse", mission, "--runs", 1, "--wind", "5@270,gust=8", "--out", out, "--no-plots", *FAST,
-             timeout=900)
+    with cpu_slot():  # on simulated time (what a campaign flies: tests/test_fast_agreement.py holds it to real time)
+        p = _cli("rehearse", mission, "--runs", 1, "--fast", "--wind", "5@270,gust=8", "--out", out, "--no-plots",
+                 *FAST, timeout=900)
     report = json.loads((out / "rehearsal.json").read_text())
     assert p.returncode == 0 and report["failures"] == [], p.stdout[-3000:] + p.stderr[-2000:]
     (run,) = report["runs"]
@@ -236,8 +238,9 @@ def test_a_failed_run_leads_the_report_with_its_replay_command(tmp_path):
     out = tmp_path / "R"
     # the others land where they hold: the report of the failure is judged here, not the way home
     mission = mission_copy(tmp_path / "M", ALIGNMENT.name, abort_action="land")
-    p = _cli("rehearse", mission, "--runs", 1, "--faults", "motor-failure:2@5", "--out", out, "--no-plots", *FAST,
-             timeout=600)
+    with cpu_slot():
+        p = _cli("rehearse", mission, "--runs", 1, "--fast", "--faults", "motor-failure:2@5", "--out", out,
+                 "--no-plots", *FAST, timeout=600)
     assert p.returncode == 6, p.stdout[-3000:] + p.stderr[-2000:]
     report = json.loads((out / "rehearsal.json").read_text())
     assert report["failures"] and report["failures"][0]["run"] == 1
@@ -271,6 +274,7 @@ def test_bad_rehearsal_input_is_one_line_exit_2(tmp_path):
         assert not (tmp_path / "R" / "plan").exists(), args  # refused before anything was planned
     p = _cli("rehearse", ALIGNMENT, "--out", tmp_path / "R", "--runs", 2, "--parallel", 99, "--battery", "0")
     assert p.returncode == 2
-    assert "warning: --parallel 99 is more than this machine flies in real time" in p.stderr  # warned and capped
+    assert "warning: --parallel 99 is more than this machine flies at once" in p.stderr  # warned and capped
+    assert "1.5 runs a core in real time" in p.stderr
     p = _cli("rehearse", "--plan", tmp_path / "nothing", "--out", tmp_path / "R", "--runs", 2)
     assert p.returncode == 2 and "no such folder" in p.stderr

@@ -18,7 +18,7 @@ MISSION = str(ROOT / "missions" / "bridge-alignment.yaml")
 @pytest.mark.slow
 def test_ctrl_c_in_the_transition_holds_together_and_returns_in_turn(tmp_path, bundle):
     m = load_mission(MISSION)
-    r = ctrl_c(MISSION, 25.0, tmp_path, fast=True, plan=bundle("bridge-alignment"))
+    r = ctrl_c(MISSION, 25.0, tmp_path, fast=True, plan=bundle("bridge-alignment"), simulated=True)
     assert "error" not in r, r
     assert r["exit"] == 4
     assert r["min_separation_m"] >= 2 * m.constraints.r_q, r
@@ -52,6 +52,8 @@ def test_a_vehicle_blown_off_its_track_under_the_deck_moves_out_with_the_formati
     this was mended: -0.74 m, and 0.52 m from UAV 3).  The formation instead moves out from under
     together along the plan, UAV 2 first back to its slot, and climbs in the clear."""
     m = load_mission(MISSION)
+    # in real time: the gust takes UAV 2 to within a few cm of the 3 m tracking limit by 26 s, and
+    # on simulated time it crossed it at 25.1 s (a knife edge, docs/method.md "Simulated time")
     r = ctrl_c(MISSION, 26.0, tmp_path, True, ("--inject", "gust:2@23.5+2.5,mps=9,dir=180"),
                plan=bundle("bridge-alignment"))
     assert "error" not in r, r
@@ -80,7 +82,7 @@ def test_an_abort_in_a_gust_under_the_deck_moves_out_along_the_plan(tmp_path, bu
     2's straight line to itself (with a vehicle as slow to turn as the firmware: into pier 5)."""
     m = load_mission(MISSION)
     r = ctrl_c(MISSION, 24.5, tmp_path, True, ("--inject", "gust:2@23.5+2.5,mps=9,dir=180"),
-               plan=bundle("bridge-alignment"))
+               plan=bundle("bridge-alignment"), simulated=True)
     assert "error" not in r, r
     assert r["min_clearance_m"] >= m.constraints.r_q + m.execution.return_margin, r
     assert r["min_separation_m"] >= 2 * m.constraints.r_q, r

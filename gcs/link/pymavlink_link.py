@@ -461,6 +461,7 @@ class PymavlinkFleetLink(FleetCore):
         self._heartbeat = mavlink.MAVLink(None, srcSystem=config.gcs_sysid, srcComponent=GCS_COMPONENT)
         self._scope = TaskScope("pymavlink-link")
         self.frames_in = {v.sysid: 0 for v in config.vehicles}
+        self.closed = False
 
     async def __aenter__(self) -> "PymavlinkFleetLink":
         await self._scope.__aenter__()
@@ -472,6 +473,7 @@ class PymavlinkFleetLink(FleetCore):
 
     async def close(self, drain_s: float = 0.0) -> None:
         """Stop every task (nothing here can block: no call leaves the process)."""
+        self.closed = True  # what the vehicles still send is dropped (none is discovered again)
         for vl in self.vehicles.values():
             vl._stop_offboard()
         self.vehicles = {}  # commands from now on say "not connected"
@@ -487,7 +489,10 @@ class PymavlinkFleetLink(FleetCore):
             await asyncio.sleep(1.0)
 
     def receive(self, sysid: int, data: bytes) -> None:
-        """Bytes the vehicle ``sysid`` sent (one datagram: a frame or several)."""
+        """Bytes the vehicle ``sysid`` sent (one datagram: a frame or several); dropped once the
+        link has closed (the vehicles fly on, and a closed link starts no task)."""
+        if self.closed:
+            return
         msgs = self._parsers[sysid].parse_buffer(data) or []
         now = loop_now()
         for m in msgs:

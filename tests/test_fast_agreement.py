@@ -33,9 +33,12 @@ CASES = {
     "gusts": ["--wind", "5@270,gust=8"],
     "link-drop": ["--inject", "link-drop:2@4+8"],
     "gps-loss": ["--inject", "gps-loss:3@10.3+5", "--wind", "3@200"],
-    "ctrl-c": ["--interrupt-at", "12.0"],
+    "ctrl-c": ["--interrupt-at", "1.0"],
 }
-# Chosen away from a knife edge.  Where the abort falls inside the alignment's 1.8 m column under
+# Chosen away from a knife edge.  A Ctrl-C while the formation flies at 3 m/s brakes each vehicle
+# from where its tick left it: at 12 s a loaded CI's real-time run came 0.08 m closer than its
+# fast twin (3.48 against 3.56 m), so the case stops the formation a second into the mission,
+# still slow.  Where the abort falls inside the alignment's 1.8 m column under
 # the deck (Ctrl-C at 24 s, GPS loss at 23 s), which vehicle's setpoint of the tick went out before
 # the hold, or whether the GPS report or the mode change is heard first, turns on a few ms; there
 # two real-time runs of one seed differed by 0.15 m in true minimum separation (1.124 and

@@ -11,6 +11,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -80,6 +81,20 @@ def _stop(p: subprocess.Popen) -> None:
             p.wait(10)
 
 
+def _worker_in_flight(out: Path, pids: list[int]) -> int | None:
+    """The pid of a worker that has begun a run (its ``attempts.txt``) whose flight has not
+    ended (no ``summary.json`` yet), or None."""
+    for attempts in sorted((out / "runs").glob("run-*/attempts.txt")):
+        if (attempts.parent / "log" / "summary.json").exists():
+            continue
+        who = attempts.read_text().split()
+        if who:
+            pid = int(who[-1].rsplit(":", 1)[1])
+            if pid in pids:
+                return pid
+    return None
+
+
 @pytest.mark.slow
 def test_a_cluster_rehearsal_survives_a_worker_killed_mid_campaign(tmp_path):
     port = _free_port()
@@ -97,18 +112,21 @@ def test_a_cluster_rehearsal_survives_a_worker_killed_mid_campaign(tmp_path):
                 [sys.executable, "-m", "gcs.cli", "rehearse", str(MISSION), "--runs", str(runs), "--cluster", address,
                  "--wind", "5@270,gust=8", "--faults", "random", "--out", str(out), "--no-plots"],
                 cwd=ROOT, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            lines: list[str] = []
+            reader = threading.Thread(target=lambda: lines.extend(rehearse.stdout), daemon=True)
+            reader.start()
             killed = None
-            lines = []
             deadline = time.monotonic() + 600
-            assert rehearse.stdout is not None
-            for line in rehearse.stdout:
-                lines.append(line)
-                # the first result is in: both workers are flying the next runs; kill the first one
-                if killed is None and line.startswith(("run ", "FAILED run ")) and ": " in line and "started" not in line:
-                    killed = workers[0].pid
-                    os.kill(killed, signal.SIGKILL)
-                assert time.monotonic() < deadline, "".join(lines[-20:])
+            while rehearse.poll() is None and time.monotonic() < deadline:
+                if killed is None and any(": " in ln and "started" not in ln and ln.startswith(("run ", "FAILED run "))
+                                          for ln in list(lines)):
+                    # a result is in; kill a worker that has begun a run it has not finished
+                    killed = _worker_in_flight(out, [w.pid for w in workers])
+                    if killed is not None:
+                        os.kill(killed, signal.SIGKILL)
+                time.sleep(0.1)
             rehearse.wait(60)
+            reader.join(10)
     finally:
         for p in [*workers, scheduler]:
             _stop(p)

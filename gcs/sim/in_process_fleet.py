@@ -24,7 +24,6 @@ import time
 from pathlib import Path
 from typing import AsyncIterator
 
-from sitl.faults import BASE, Fault
 from sitl.fleet import parse_refusals
 from sitl.geodesy import Home
 from sitl.in_process import InProcessVehicle
@@ -56,8 +55,8 @@ class _LoopTime:
 class InProcessFleet:
     """The vehicles, the task that steps them, and the link's transport to them."""
 
-    def __init__(self, vehicles: list[InProcessVehicle], fleet: FleetConfig):
-        self.vehicles = {iv.vehicle.vehicle: iv for iv in vehicles}  # fleet sysid -> vehicle
+    def __init__(self, vehicles: dict[int, InProcessVehicle], fleet: FleetConfig):
+        self.vehicles = vehicles  # the GCS's sysid (fleet-unique, shared ids or not) -> vehicle
         self.fleet = fleet
         self.link: PymavlinkFleetLink | None = None
         self.dt = 1.0 / PHYSICS_HZ
@@ -96,12 +95,6 @@ class InProcessFleet:
         as its socket would."""
         iv = self.vehicles.get(sysid)
         return iv.vehicle._control(line) if iv is not None else f"error no vehicle {sysid}"
-
-    def inject(self, f: Fault) -> None:
-        """Fault ``f`` to its vehicle, T counted from now."""
-        if f.sysid == BASE or f.sysid not in self.vehicles:
-            raise ValueError(f"fault {f.to_spec()}: no such vehicle in the in-process fleet")
-        self.vehicles[f.sysid].vehicle.inject(f)
 
     async def land_the_rest(self) -> None:
         """Step vehicles still armed (no GCS any more) until each is down and disarmed."""
@@ -162,8 +155,7 @@ async def in_process_fleet(mp: MissionPlan, *, ready_delay: float = 1.5, firmwar
         vehicles.append(iv)
         entries.append(entry)
     cfg = parse_fleet({"gcs_sysid": GCS_SYSID, "vehicles": entries}, "in-process simulated fleet")
-    sim = InProcessFleet(vehicles, cfg)
-    sim.vehicles = {cfg_v.sysid: iv for cfg_v, iv in zip(cfg.vehicles, vehicles)}  # the GCS's ids (shared on a Solo fleet)
+    sim = InProcessFleet({v.sysid: iv for v, iv in zip(cfg.vehicles, vehicles)}, cfg)
     stepper = asyncio.get_running_loop().create_task(sim.run(), name="in-process-fleet")
     try:
         deadline = flight_time.now() + ready_timeout

@@ -10,6 +10,7 @@ MAVSDK, UDP, the vehicle processes), flown once more on simulated time beside it
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import subprocess
@@ -63,7 +64,26 @@ def _flown(p: subprocess.Popen, out: Path, timeout: float) -> dict:
     figures = truth_figures(truths, mission)
     return {"exit": p.returncode, "outcome": s["outcome"], "rule": s.get("abort_rule"),
             "times": [tr["actual"] for tr in s["transitions"]], "min_sep": figures.min_separation_m,
-            "armed_at_end": [t.sysid for t in truths if t.armed_at_end], "text": text}
+            "armed_at_end": [t.sysid for t in truths if t.armed_at_end], "text": text,
+            "where": _where(out, figures)}
+
+
+def _where(out: Path, figures) -> str:
+    """Where the true minimum separation fell (s after the first arming, the pair, the phase the GCS
+    was in) and how starved each vehicle's physics loop was (its truth CSV's ``stalled_s``): what a
+    disagreement needs to be read."""
+    rows = {int(f.stem.split("-")[1]): list(csv.DictReader(f.open())) for f in sorted((out / "truth").glob("truth-*.csv"))}
+    armed = [float(r["t"]) for rs in rows.values() for r in rs if r["armed"] == "1"]
+    t_arm = min(armed) if armed else float("nan")
+    phase = "?"
+    for line in (out / "log" / "events.jsonl").read_text().splitlines():
+        e = json.loads(line)
+        if e.get("kind") == "phase" and e["t"] <= (figures.min_separation_t or 0.0):
+            phase = e["phase"]
+    stalls = {s: float(rs[-1].get("stalled_s") or 0.0) for s, rs in rows.items()}
+    return (f"min separation {figures.min_separation_m:.3f} m of {figures.min_separation_pair} at "
+            f"{(figures.min_separation_t or t_arm) - t_arm:.2f} s after arming, in {phase}; "
+            f"physics stalled {stalls} s")
 
 
 @pytest.mark.slow
@@ -75,14 +95,14 @@ def test_a_fast_run_flies_as_the_real_time_run(case, tmp_path):
         f = _flown(_fly(tmp_path / "fast", CASES[case], fast=True), tmp_path / "fast", 300)
     said = f"real: {r['text'][-1500:]}\nfast: {f['text'][-1500:]}"
     print(f"{case}: real {r['outcome']} {r['rule']} {r['times']} true min separation {r['min_sep']:.3f} m; "
-          f"fast {f['outcome']} {f['rule']} {f['times']} {f['min_sep']:.3f} m")
+          f"fast {f['outcome']} {f['rule']} {f['times']} {f['min_sep']:.3f} m\n real: {r['where']}\n fast: {f['where']}")
     assert (f["outcome"], f["rule"], f["exit"]) == (r["outcome"], r["rule"], r["exit"]), said
     assert r["armed_at_end"] == f["armed_at_end"] == [], said
     assert len(f["times"]) == len(r["times"]) == 1
     assert set(f["times"][0]) == set(r["times"][0]), said
     for k, t in r["times"][0].items():
         assert abs(f["times"][0][k] - t) <= T_TOL_S, f"{k}: real {t:.3f} s, fast {f['times'][0][k]:.3f} s"
-    assert abs(f["min_sep"] - r["min_sep"]) <= SEP_TOL_M, (r["min_sep"], f["min_sep"])
+    assert abs(f["min_sep"] - r["min_sep"]) <= SEP_TOL_M, f"real: {r['where']}\nfast: {f['where']}"
     expected = {"calm": ("completed", None), "gusts": ("completed", None), "link-drop": ("aborted", "link_lost"),
                 "gps-loss": ("aborted", "positioning"), "ctrl-c": ("aborted", "operator")}
     assert (r["outcome"], r["rule"]) == expected[case], said  # the case flew what it is about

@@ -84,3 +84,31 @@ def test_the_setpoint_stream_ticks_on_simulated_time(planned):
     assert stream.ticks_skipped == 0 and max(stream.tick_lateness_ms) < 1e-3
     assert abs(detected - ticks[-1]) < 1e-6 and abs(epoch - (epoch0 + ticks[-1])) < 1e-6
     print(f"200 ticks, {ticks[-1] - ticks[0]:.2f} s of simulated time in {wall:.3f} s of wall time")
+
+
+def test_an_in_process_link_hears_nothing_until_it_is_open(planned):
+    """The session makes its link, then opens its logs (a thread's file I/O, during which simulated
+    time runs on and the in-process fleet steps and sends): what arrives before the link is entered
+    is not heard (no vehicle discovered, no task started in a scope not yet running: that raised in
+    the fleet's stepper and ended a run with a traceback on a loaded CI), and once it is entered
+    every vehicle is discovered within a few heartbeats."""
+    from gcs.sim.in_process_fleet import in_process_fleet
+
+    mp = planned("bridge-rotation")
+
+    async def fly() -> tuple[list[int], list[int], int]:
+        async with in_process_fleet(mp, ready_delay=0.5) as (cfg, fleet):
+            link = fleet.make_link(cfg, mp.mission.frame)
+            await asyncio.sleep(2.0)  # 100 physics steps, two heartbeats a vehicle, the link not yet open
+            before = sorted(s for s, st in link.states.items() if st.discovered)
+            async with link:
+                missing = await link.wait_discovered(3.0)
+            return before, missing, fleet.steps
+
+    loop = flight_time.simulated_loop(1_790_000_000.0)
+    try:
+        before, missing, steps = loop.run_until_complete(fly())
+    finally:
+        loop.close()
+    assert before == [] and missing == [], (before, missing)
+    assert steps >= 100

@@ -461,11 +461,13 @@ class PymavlinkFleetLink(FleetCore):
         self._heartbeat = mavlink.MAVLink(None, srcSystem=config.gcs_sysid, srcComponent=GCS_COMPONENT)
         self._scope = TaskScope("pymavlink-link")
         self.frames_in = {v.sysid: 0 for v in config.vehicles}
+        self.opened = False  # entered: until then what the vehicles send is not heard (a port not yet open)
         self.closed = False
 
     async def __aenter__(self) -> "PymavlinkFleetLink":
         await self._scope.__aenter__()
         self._scope.spawn(self._heartbeats(), "gcs-heartbeat")
+        self.opened = True
         return self
 
     async def __aexit__(self, *exc) -> None:
@@ -489,9 +491,11 @@ class PymavlinkFleetLink(FleetCore):
             await asyncio.sleep(1.0)
 
     def receive(self, sysid: int, data: bytes) -> None:
-        """Bytes the vehicle ``sysid`` sent (one datagram: a frame or several); dropped once the
-        link has closed (the vehicles fly on, and a closed link starts no task)."""
-        if self.closed:
+        """Bytes the vehicle ``sysid`` sent (one datagram: a frame or several); dropped before the
+        link is entered (the session opens its logs first, and the fleet steps meanwhile: a link
+        not yet open, like a port not yet bound, hears nothing) and once it has closed (the
+        vehicles fly on, and a closed link starts no task)."""
+        if self.closed or not self.opened:
             return
         msgs = self._parsers[sysid].parse_buffer(data) or []
         now = loop_now()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import os
 import signal
@@ -157,6 +158,18 @@ def _wait_event(log, pred, timeout):
     return None
 
 
+def _last_events(log, n: int = 8) -> list[str]:
+    """The kinds (and phases) of the event log's last ``n`` events: what a failure message needs."""
+    ev = log / "events.jsonl"
+    lines = ev.read_text().splitlines()[-n:] if ev.exists() else []
+    out = []
+    for line in lines:
+        with contextlib.suppress(json.JSONDecodeError):
+            e = json.loads(line)
+            out.append(f"{e.get('kind')}{':' + str(e['phase']) if 'phase' in e else ''}")
+    return out
+
+
 def _signal_and_wait(p: subprocess.Popen, sig: int, timeout: float = 60.0) -> tuple[str, float, float]:
     """Send ``sig``, wait for the process to end: (its output, seconds it took to end, how much
     slower the CPU ran while it did: :func:`tests.load.slowdown_while`)."""
@@ -184,7 +197,7 @@ def _left_at_once(log, out: str, took: float, slow: float) -> None:
     reason these tests exist, fails on any machine; a wait for a call's whole timeout fails in
     the close's own account."""
     closed = _wait_event(log, lambda e: e["kind"] == "link_closed", 5)
-    assert closed is not None, f"the link never said it closed\n{out}"
+    assert closed is not None, f"the link never said it closed (last events {_last_events(log)})\n{out}"
     assert closed["drain_limit_s"] == LEAVE_DRAIN_S and closed["drain_s"] <= LEAVE_DRAIN_S + 0.5, closed
     assert closed["destroy_s"] < DESTROY_S, closed  # MAVSDK destroyed, not left to time out
     assert "did not end on SIGTERM" not in out, out
@@ -234,8 +247,10 @@ def test_signal_before_take_off_leaves_at_once(tmp_path, bundle):
         assert _wait_event(log, lambda e: e["kind"] == "phase" and e["phase"] == "preflight", 60)
     finally:
         out, took, slow = _signal_and_wait(p, signal.SIGTERM)
+    # the exit code first: -15 (the signal's default action, no handler) and 143 (the run's own
+    # leaving) are told apart before the link's account is read
+    assert p.returncode == 143, (p.returncode, took, out, _last_events(log))
     _left_at_once(log, out, took, slow)
-    assert p.returncode == 143, out
     assert "nothing was airborne" in out and "Traceback" not in out
 
 

@@ -140,3 +140,26 @@ def test_fleet_ports_are_drawn_below_the_kernels_ephemeral_range():
     low = int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
     ports = free_udp_ports(60)
     assert len(set(ports)) == 60 and all(PORT_RANGE[0] <= p < min(PORT_RANGE[1], low) for p in ports)
+
+
+def test_preflight_takes_the_plans_own_proof_only_for_the_plans_own_question(planned):
+    """Preflight proves the return again with the fleet's speeds and batteries (1.3 s of CPU a
+    flight); when those are the mission's assumptions and every battery reads the same, the
+    question is the plan's own and the answer the plan's proof, which the same function gives
+    afresh.  A speed that differs, batteries that differ, or trajectories moved by a nanometre
+    are a new question."""
+    import copy
+    from dataclasses import replace
+
+    from planning.return_proof import ReturnParams, choose_return
+
+    mp = planned("bridge-rotation")
+    own = ReturnParams.from_mission(mp.mission)
+    level = {0: 87.0, 1: 87.0, 2: 87.0}
+    assert mp.plan_proof_answers(own, level) and mp.plan_proof_answers(own, {})
+    assert choose_return(mp.trajectories, mp.mission, own, level) == mp.return_proof
+    assert not mp.plan_proof_answers(replace(own, climb=own.climb * 0.8), level)
+    assert not mp.plan_proof_answers(own, {0: 100.0, 1: 60.0, 2: 100.0})
+    moved = copy.copy(mp.trajectories)
+    moved.pos = mp.trajectories.pos + 1e-9
+    assert not replace(mp, trajectories=moved).plan_proof_answers(own, level)

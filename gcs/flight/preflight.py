@@ -123,9 +123,12 @@ PROOFS_KEPT = 4
 
 async def _proven(mp: MissionPlan, params: ReturnParams, battery: dict[int, float]) -> ReturnProof:
     """:func:`planning.return_proof.choose_return` for these inputs, computed aside (a thread), or
-    the same proof again when this process proved exactly these inputs before: it is a pure
+    the same proof again when this process proved exactly these inputs before, or when they are the
+    plan's own (:meth:`gcs.plan.mission_plan.MissionPlan.plan_proof_answers`): it is a pure
     function of them, and a campaign's runs of one plan on one fleet ask it the same question
     (1.3 s of a fast flight's 5 s)."""
+    if mp.plan_proof_answers(params, battery):
+        return mp.return_proof  # the plan's own question (1.3 s of CPU saved in every flight process)
     inputs = (mp.mission.model_dump_json(), params, tuple(sorted(battery.items())))
     for traj, key, proof in _PROOFS:
         if traj is mp.trajectories and key == inputs:

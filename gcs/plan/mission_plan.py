@@ -9,13 +9,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from planning.capture import CapturePlan, capture_plan
 from planning.constraints import CheckReport, check_trajectories
 from planning.mission import Mission
 from planning.planner import CentroidPlan, plan_path
 from planning.positioning import PositioningNeed, positioning_need
 from planning.repair import Repair, repair_return
-from planning.return_proof import ReturnProof, choose_return
+from planning.return_proof import ReturnParams, ReturnProof, choose_return
 from planning.trajectory import Trajectories
 from planning.trajectory_build import build_trajectories
 
@@ -32,6 +34,23 @@ class MissionPlan:
     capture: CapturePlan       # every UAV's pictures and what they cover of each inspected surface
     repair: Repair = field(default_factory=Repair)  # where it is flown slower so that its return is provable
     provenance: Any = None  # gcs.plan.plan_bundle.Provenance: where the plan came from and its inputs' digest
+    # the trajectories' (t, pos, vel) that ``return_proof`` proved, as they were: preflight asks the
+    # plan's own question again when the fleet's speeds and batteries are the mission's assumptions,
+    # and the answer is this proof only while the flown arrays are these, bit for bit
+    proven_arrays: tuple | None = None
+
+    def plan_proof_answers(self, params: ReturnParams, battery: dict[int, float]) -> bool:
+        """Whether :func:`planning.return_proof.choose_return` of the flown trajectories with
+        ``params`` and ``battery`` (slot -> %) is ``return_proof``, without running it: the same
+        pure function of the same inputs.  True when ``params`` are the mission's own
+        (:meth:`ReturnParams.from_mission`), every battery reads the same (a battery term equal
+        for every slot orders no assignment differently) and the trajectories are the proven ones."""
+        if self.proven_arrays is None or params != ReturnParams.from_mission(self.mission):
+            return False
+        if len(set(battery.values())) > 1:
+            return False
+        tr = self.trajectories
+        return all(np.array_equal(a, b) for a, b in zip((tr.t, tr.pos, tr.vel), self.proven_arrays))
 
     @property
     def positioning(self) -> PositioningNeed:
@@ -63,4 +82,5 @@ def plan_mission(mission: Mission, *, seed: int | None = None, callback=None) ->
         traj, proof, repair = repair_return(plan, mission, traj, proof)
     check = check_trajectories(traj, mission)
     return MissionPlan(mission=mission, plan=plan, trajectories=traj, check=check, return_proof=proof,
-                       capture=capture_plan(traj, mission), repair=repair)
+                       capture=capture_plan(traj, mission), repair=repair,
+                       proven_arrays=(traj.t.copy(), traj.pos.copy(), traj.vel.copy()))

@@ -112,3 +112,20 @@ def test_an_in_process_link_hears_nothing_until_it_is_open(planned):
         loop.close()
     assert before == [] and missing == [], (before, missing)
     assert steps >= 100
+
+
+def test_a_process_on_simulated_time_yields_the_cpu_to_real_time_ones():
+    """``run --fast`` and ``rehearse --fast`` take niceness 10 (gcs.runs.fast_flight.FAST_NICE)
+    before they fly, and the processes they start from then on (the rehearsal's pool) have it too:
+    on a loaded machine the real-time flights beside them get the CPU first."""
+    import subprocess
+    import sys
+
+    code = ("import os, subprocess, sys; from gcs.runs.fast_flight import yield_cpu_to_real_time as y; "
+            "a = y(); b = y(); "
+            "c = subprocess.run([sys.executable, '-c', 'import os; print(os.nice(0))'], capture_output=True, "
+            "text=True).stdout.strip(); print(a, b, c)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60,
+                         env={**__import__("os").environ, "PYTHONPATH": str(ROOT)})
+    nice = str(max(10, __import__("os").nice(0)))  # a suite already nicer than 10 stays as nice
+    assert out.stdout.split() == [nice, nice, nice], out.stdout + out.stderr

@@ -224,6 +224,10 @@ def _cmd_rehearse(args) -> int:
     t0 = time.monotonic()
     try:
         if fast:
+            if client is None:
+                from ..runs.fast_flight import yield_cpu_to_real_time
+
+                yield_cpu_to_real_time()  # the pool's processes start from this one, as nice as it
             records = _rehearse_fast(mp, bundle, specs, conditions, parallel, client, progress)
         else:
             records = asyncio.run(rehearse(mp, bundle, specs, conditions, parallel=parallel, rtk_base=args.rtk_base,

@@ -308,6 +308,10 @@ def _cmd_run(args) -> int:
         # refused before any vehicle is started, connected or configured (preflight would refuse it too)
         print_refusal(mp, "; nothing was started or sent to a vehicle")
         return EXIT_INFEASIBLE
+    if args.fast:
+        from ..runs.fast_flight import yield_cpu_to_real_time
+
+        yield_cpu_to_real_time()  # simulated time waits for no one: real-time flights beside it go first
     signals_out: dict = {}
     try:
         code = _run_loop(_run(args, mp, faults, conditions, signals_out), args.fast)

@@ -12,6 +12,7 @@ this process's machine.
 from __future__ import annotations
 
 import asyncio
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,6 +27,21 @@ from .mission_run import FlightResult, FlightSession, fly
 
 
 OPERATOR_END_S = 5.0  # s (simulated) the operator may take to finish after the flight ended
+FAST_NICE = 10  # the niceness a process flying on simulated time takes (Unix; 0 is a normal process's)
+
+
+def yield_cpu_to_real_time() -> int:
+    """Make this process (and every process it starts from now on) nice ``FAST_NICE``: a flight
+    on simulated time is indifferent to when it gets the CPU, while real-time flights on the same
+    machine (a real-time rehearsal, SITL, the vehicle processes of ``run --sim``, the test suite's
+    real-time flights) are judged on their timing and must not wait behind it.  Never raises;
+    returns the niceness the process has now (unchanged where it is already nicer, or the system
+    does not allow it)."""
+    try:
+        now = os.nice(0)
+        return os.nice(FAST_NICE - now) if now < FAST_NICE else now
+    except (AttributeError, OSError):  # not Unix, or not permitted: stay as it is
+        return 0
 
 
 class OperatorStillWaiting(RuntimeError):

@@ -28,6 +28,11 @@ def _report(out: Path) -> dict:
     return json.loads((out / "rehearsal.json").read_text())
 
 
+def _exit_of(report: dict) -> int:
+    """The exit code a campaign's report calls for: 6 when any run failed on ground truth, else 0."""
+    return 6 if any(r["failures"] for r in report["runs"]) else 0
+
+
 def _judged_alike(report: dict, runs: int) -> None:
     """Every run came back once, judged on its ground truth, with a real-time replay command."""
     recs = report["runs"]
@@ -50,8 +55,9 @@ def test_rehearse_fast_judges_every_run_on_ground_truth_and_bounds_the_failure_r
         p = subprocess.run([sys.executable, "-m", "gcs.cli", "rehearse", str(MISSION), "--runs", "4", "--fast",
                             "--parallel", "1", "--wind", "5@270,gust=8", "--faults", "random", "--out", str(out),
                             "--no-plots"], cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=600)
-    assert p.returncode in (0, 6), p.stdout[-2000:] + p.stderr[-2000:]
     report = _report(out)
+    # 6 (EXIT_REHEARSAL_FAILED) exactly when a run failed on its ground truth, else 0
+    assert p.returncode == _exit_of(report), p.stdout[-2000:] + p.stderr[-2000:]
     assert report["engine"] == "simulated time on this machine"
     _judged_alike(report, 4)
     assert "simulated s flown in" in p.stdout and "one-sided Clopper-Pearson" in p.stdout
@@ -132,8 +138,8 @@ def test_a_cluster_rehearsal_survives_a_worker_killed_mid_campaign(tmp_path):
             _stop(p)
     text = "".join(lines)
     assert killed is not None, text
-    assert rehearse.returncode in (0, 6), text[-3000:]
     report = _report(out)
+    assert rehearse.returncode == _exit_of(report), text[-3000:]
     assert report["engine"] == f"cluster {address}"
     _judged_alike(report, runs)  # every run once, though one worker died under a run
     attempts = {r["run"]: (Path(r["folder"]) / "attempts.txt").read_text().split() for r in report["runs"]}

@@ -22,6 +22,7 @@ import pytest
 from gcs.records.ground_truth import read_truth, truth_figures
 from planning.mission_files import load_mission
 
+from .gcs_helpers import SIM_FAST
 from .load import cpu_slot, slowdown
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -29,12 +30,17 @@ MISSION = ROOT / "missions" / "bridge-alignment.yaml"
 T_TOL_S = 0.1       # s: t1-t4, fast against real time
 SEP_TOL_M = 0.05    # m: the true minimum separation
 
+# the suite's quicker climbs, descents and landings (tests/gcs_helpers.SIM_FAST), on both sides:
+# 35-45 s less of each real-time flight, and the return's end is not what these cases are about
+QUICK = [a for p in SIM_FAST for a in ("--sim-param", p)]
 CASES = {
-    "calm": [],
-    "gusts": ["--wind", "5@270,gust=8"],
+    "calm": QUICK,
+    "gusts": ["--wind", "5@270,gust=8", *QUICK],
+    # at the vehicles' own speeds: with the quicker climbs UAV 2's own failsafe return passes
+    # UAV 1 at 3.0 m, and the two sides parted by 0.033 m there on an unloaded machine
     "link-drop": ["--inject", "link-drop:2@4+8"],
-    "gps-loss": ["--inject", "gps-loss:3@10.3+5", "--wind", "3@200"],
-    "ctrl-c": ["--interrupt-at", "1.0"],
+    "gps-loss": ["--inject", "gps-loss:3@10.3+5", "--wind", "3@200", *QUICK],
+    "ctrl-c": ["--interrupt-at", "1.0", *QUICK],
 }
 # Chosen away from a knife edge.  A Ctrl-C while the formation flies at 3 m/s brakes each vehicle
 # from where its tick left it: at 12 s a loaded CI's real-time run came 0.08 m closer than its
@@ -81,9 +87,12 @@ def _where(out: Path, figures) -> str:
         if e.get("kind") == "phase" and e["t"] <= (figures.min_separation_t or 0.0):
             phase = e["phase"]
     stalls = {s: float(rs[-1].get("stalled_s") or 0.0) for s, rs in rows.items()}
+    s = json.loads((out / "log" / "summary.json").read_text())
     return (f"min separation {figures.min_separation_m:.3f} m of {figures.min_separation_pair} at "
             f"{(figures.min_separation_t or t_arm) - t_arm:.2f} s after arming, in {phase}; "
-            f"physics stalled {stalls} s")
+            f"physics stalled {stalls} s; GCS: setpoint jitter p99 {s.get('setpoint_jitter_p99_ms')} ms, "
+            f"{s.get('setpoint_ticks_skipped')} ticks skipped, stalled {s.get('stalled_s')} s, abort latency "
+            f"{s.get('abort_latency_ms')} ms, return guard {len(s.get('return_guard_actions') or [])} action(s)")
 
 
 @pytest.mark.slow

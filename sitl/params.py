@@ -19,7 +19,7 @@ COMMON = {
     "WPNAV_SPEED": (500.0, REAL32),
     "WPNAV_ACCEL": (250.0, REAL32),
     "PSC_JERK_XY": (5.0, REAL32),
-    "WPNAV_SPEED_UP": (150.0, REAL32),
+    "WPNAV_SPEED_UP": (250.0, REAL32),  # cm/s, ArduCopter's default (AC_WPNav: WPNAV_WP_SPEED_UP_CMS)
     "WPNAV_SPEED_DN": (150.0, REAL32),
     "LAND_SPEED": (50, INT16),
     "LAND_SPEED_HIGH": (0, INT16),

@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from gcs.link.fleet_file import parse_fleet
@@ -163,3 +164,8 @@ def test_preflight_takes_the_plans_own_proof_only_for_the_plans_own_question(pla
     moved = copy.copy(mp.trajectories)
     moved.pos = mp.trajectories.pos + 1e-9
     assert not replace(mp, trajectories=moved).plan_proof_answers(own, level)
+    signed = copy.copy(mp.trajectories)  # a zero velocity (the start's) turned to -0.0: equal, not the same bits
+    signed.vel = mp.trajectories.vel.copy()
+    k = np.flatnonzero(signed.vel == 0.0)[0]
+    signed.vel.flat[k] = -0.0
+    assert not replace(mp, trajectories=signed).plan_proof_answers(own, level)

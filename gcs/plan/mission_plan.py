@@ -50,7 +50,7 @@ class MissionPlan:
         if len(set(battery.values())) > 1:
             return False
         tr = self.trajectories
-        return all(np.array_equal(a, b) for a, b in zip((tr.t, tr.pos, tr.vel), self.proven_arrays))
+        return all(_same_bits(a, b) for a, b in zip((tr.t, tr.pos, tr.vel), self.proven_arrays))
 
     @property
     def positioning(self) -> PositioningNeed:
@@ -69,6 +69,12 @@ class MissionPlan:
     def reasons(self) -> list[str]:
         return (list(self.plan.reasons) + [v.message for v in self.check.violations]
                 + list(self.return_proof.violations) + self.capture.violations)
+
+
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    """The same array bit for bit (shape, dtype, every byte: -0.0 is not 0.0, NaN is itself)."""
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
 
 
 def plan_mission(mission: Mission, *, seed: int | None = None, callback=None) -> MissionPlan:

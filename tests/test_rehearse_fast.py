@@ -112,6 +112,7 @@ def test_a_cluster_rehearsal_survives_a_worker_killed_mid_campaign(tmp_path):
                for k in (1, 2)]
     out = tmp_path / "R"
     runs = 4
+    rehearse = None
     try:
         with cpu_slot():
             rehearse = subprocess.Popen(
@@ -134,6 +135,9 @@ def test_a_cluster_rehearsal_survives_a_worker_killed_mid_campaign(tmp_path):
             rehearse.wait(60)
             reader.join(10)
     finally:
+        if rehearse is not None and rehearse.poll() is None:  # past its deadline: never left running
+            rehearse.kill()
+            rehearse.wait(10)
         for p in [*workers, scheduler]:
             _stop(p)
     text = "".join(lines)

@@ -154,3 +154,30 @@ def test_a_cluster_rehearsal_survives_a_worker_killed_mid_campaign(tmp_path):
         rec = next(r for r in report["runs"] if r["run"] == run)
         assert rec["worker"] == who[-1]  # the record is the survivor's flight
     assert text.count(" simulated s flown in ") == 1
+
+
+def test_a_cluster_worker_checks_the_sent_bundle_and_keeps_no_copy_of_it(bundle):
+    """A cluster's worker gets the bundle's files, checks them as ``run --plan`` would and keeps
+    the plan in memory: the copy it checked is gone afterwards (a worker flies many campaigns;
+    each left a folder in the temp directory before), and the plan names the submitted bundle."""
+    import tempfile
+
+    from gcs.plan.plan_bundle import read_bundle
+    from gcs.rehearsal import fast_runs
+
+    src = bundle("bridge-alignment")
+    digest = read_bundle(src)["digest"]
+    tmp = Path(tempfile.gettempdir())
+    before = set(tmp.glob(f"formation-gcs-bundle-{digest[:16]}-*"))
+    fast_runs._PLANS.pop(digest, None)
+    try:
+        mp = fast_runs._plan(str(src), digest, fast_runs.bundle_files(src))
+    finally:
+        fast_runs._PLANS.pop(digest, None)
+    assert mp.provenance.digest == digest and mp.provenance.bundle == str(src)
+    assert set(tmp.glob(f"formation-gcs-bundle-{digest[:16]}-*")) == before
+    files = fast_runs.bundle_files(src)
+    files["trajectories.npz"] = files["trajectories.npz"][:-8] + bytes(8)  # not the bundle it says
+    with pytest.raises(Exception, match="trajectories.npz"):
+        fast_runs._plan(str(src), digest, files)
+    assert set(tmp.glob(f"formation-gcs-bundle-{digest[:16]}-*")) == before

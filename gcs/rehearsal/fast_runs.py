@@ -21,6 +21,7 @@ import logging
 import os
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Iterator
 
@@ -48,14 +49,18 @@ def _plan(bundle: str, digest: str, files: dict[str, bytes] | None) -> MissionPl
     mp = _PLANS.get(digest)
     if mp is not None:
         return mp
-    folder = Path(bundle)
-    if files is not None:
-        folder = Path(tempfile.gettempdir()) / f"formation-gcs-bundle-{digest[:16]}-{os.getpid()}"
-        for rel, data in files.items():
-            dest = folder / rel
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            dest.write_bytes(data)
-    mp = load_bundle(folder)
+    if files is None:
+        mp = load_bundle(Path(bundle))
+    else:  # checked from a copy that lasts only as long as the loading: the plan is in memory then
+        with tempfile.TemporaryDirectory(prefix=f"formation-gcs-bundle-{digest[:16]}-") as tmp:
+            for rel, data in files.items():
+                dest = Path(tmp) / rel
+                dest.parent.mkdir(parents=True, exist_ok=True)
+                dest.write_bytes(data)
+            mp = load_bundle(tmp)
+        if mp.provenance is not None:  # name the bundle the campaign was submitted with
+            mp.provenance = replace(mp.provenance, bundle=bundle,
+                                    source=f"plan bundle {bundle} (a copy sent to this worker)")
     if mp.provenance is None or mp.provenance.digest != digest:
         raise RuntimeError(f"the bundle at {bundle} is not plan {digest[:12]}")
     _PLANS[digest] = mp

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from .gcs_helpers import SIM_FAST
+from .load import slowdown_while
 
 ROOT = Path(__file__).resolve().parents[1]
 FIGURES = ("plan_view.png", "view_3d.png", "distances.png", "tracking.png", "altitude.png")
@@ -298,13 +299,24 @@ def check_the_cards(log: Path, tmp_path: Path, page, mp) -> None:
 @pytest.mark.slow
 def test_report_of_the_main_job(tmp_path, planned):
     log = tmp_path / "rotation-flight"
-    p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", "missions/bridge-rotation.yaml", "--sim", "--log",
-                        str(log), "--truth-dir", str(tmp_path / "truth"), "--ready-delay", "1", "--quiet",
-                        "--download-logs",
-                        *[a for prm in SIM_FAST for a in ("--sim-param", prm)]],
-                       cwd=ROOT, capture_output=True, text=True, timeout=400)
+    cmd = [sys.executable, "-m", "gcs.cli", "run", "missions/bridge-rotation.yaml", "--sim", "--log",
+           str(log), "--truth-dir", str(tmp_path / "truth"), "--ready-delay", "1", "--quiet",
+           "--download-logs", *[a for prm in SIM_FAST for a in ("--sim-param", prm)]]
+    p, slow = slowdown_while(lambda: subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=400),
+                             every_s=0.1)
     assert p.returncode == 0, p.stdout + p.stderr
     judge_the_main_job_on_truth(log, tmp_path / "truth", planned("bridge-rotation"))
+    # the stream keeps its schedule over MAVSDK: the rate is 20 Hz, whole ticks are skipped
+    # rarely, and 99 % of ticks come before the next was due (times how much slower the CPU ran
+    # over the flight: a tick's lateness is its wake-up's wait for a core), far inside
+    # GUID_TIMEOUT: a late tick runs the clock on as far as the vehicles' targets ran on, so
+    # lateness within GUID_TIMEOUT costs the flight nothing, and the tick order is what is left
+    # to keep (loaded fresh-clone CIs measured 13, 28 and 47 ms).  How small the jitter is on an
+    # idle machine is a benchmark figure (benchmarks/gcs.py: about 2 ms), not a test's
+    s = json.loads((log / "summary.json").read_text())
+    assert abs(s["setpoint_rate_hz"] - 20.0) < 0.4, s["setpoint_rate_hz"]
+    assert s["setpoint_ticks_skipped"] <= 0.02 * s["setpoint_ticks"], s
+    assert s["setpoint_jitter_p99_ms"] < 1000.0 / 20.0 * slow, f"{s['setpoint_jitter_p99_ms']} ms, {slow:.1f}x"
     n = len(planned("bridge-rotation").capture.shots)
     assert f"pictures of surface 1: {n} confirmed of {n} planned, " in p.stdout, p.stdout
     planned_cover = next(c.coverage for c in planned("bridge-rotation").capture.surfaces if c.surface == "1")

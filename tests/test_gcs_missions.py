@@ -17,20 +17,24 @@ import numpy as np
 import pytest
 
 from .gcs_helpers import SIM_FAST
-from .load import slowdown_while
+from .load import cpu_slot
 from .truth import common_grid, load_truth, min_separation, obstacle_intrusions
 
 
 @pytest.mark.slow
 def test_run_cli_shrink_mission_with_rtl(tmp_path, mission_path):
-    """``formation-gcs run --sim`` end to end in the README's wind (west 5 m/s gusting 8: this is
-    the shrink mission's proof that it is safe in it, as ``test_rehearsal.py`` gives the others'):
-    exit 0, summary/events/telemetry files, true separation and clearance kept, RTL home."""
+    """``formation-gcs run --sim --fast`` end to end in the README's wind (west 5 m/s gusting 8:
+    this is the shrink mission's proof that it is safe in it, as ``test_rehearsal.py`` gives the
+    others'): exit 0, summary/events/telemetry files, true separation and clearance kept, RTL
+    home.  On simulated time: its subject is the GCS's flight and the vehicles' return, which a
+    fast run flies unchanged (tests/test_fast_agreement.py holds it to real time); the setpoint
+    stream's timing over MAVSDK is the main job's to show (tests/test_flight_report.py)."""
     log = tmp_path / "log"
     cmd = [sys.executable, "-m", "gcs.cli", "run", str(mission_path("bridge-shrink")), "--sim", "--log", str(log),
-           "--truth-dir", str(tmp_path / "truth"), "--ready-delay", "1", "--wind", "5@270,gust=8"
-           ] + [a for p in SIM_FAST for a in ("--sim-param", p)]
-    p, slow = slowdown_while(lambda: subprocess.run(cmd, capture_output=True, text=True, timeout=400), every_s=0.1)
+           "--truth-dir", str(tmp_path / "truth"), "--ready-delay", "1", "--wind", "5@270,gust=8",
+           "--fast"] + [a for p in SIM_FAST for a in ("--sim-param", p)]
+    with cpu_slot():
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=400)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "COMPLETED" in p.stdout and "transition shrink" in p.stdout
     # it says what it is doing while it flies, in order, before the final report
@@ -45,16 +49,8 @@ def test_run_cli_shrink_mission_with_rtl(tmp_path, mission_path):
                 "transitions", "setpoint_rate_hz", "setpoint_jitter_p99_ms"):
         assert key in s
     assert s["outcome"] == "completed" and s["abort_reason"] is None
-    # the stream keeps its schedule: the rate is 20 Hz, whole ticks are skipped rarely, and 99 % of
-    # ticks come before the next was due (times how much slower the CPU ran over the flight: a
-    # tick's lateness is its wake-up's wait for a core), far inside GUID_TIMEOUT:
-    # a late tick runs the clock on as far as the vehicles' targets ran on, so lateness within
-    # GUID_TIMEOUT costs the flight nothing, and the tick order is what is left to keep (loaded
-    # fresh-clone CIs measured 13, 28 and 47 ms).  How small the jitter is on an idle machine is a
-    # benchmark figure (benchmarks/gcs.py: about 2 ms), not a test's
-    assert abs(s["setpoint_rate_hz"] - 20.0) < 0.4, s["setpoint_rate_hz"]
-    assert s["setpoint_ticks_skipped"] <= 0.02 * s["setpoint_ticks"], s
-    assert s["setpoint_jitter_p99_ms"] < 1000.0 / 20.0 * slow, f"{s['setpoint_jitter_p99_ms']} ms, {slow:.1f}x"
+    # the stream keeps its schedule on simulated time too: 20 Hz, no tick skipped
+    assert abs(s["setpoint_rate_hz"] - 20.0) < 0.4 and s["setpoint_ticks_skipped"] == 0, s
     events = [json.loads(x) for x in (log / "events.jsonl").read_text().splitlines()]
     assert [e["point"] for e in events if e["kind"] == "transition"] == ["t1", "t2", "t3", "t4"]
     assert any(e["kind"] == "command" and e["command"] == "rtl" for e in events)

@@ -61,8 +61,11 @@ def test_run_flies_the_bundle_in_the_days_conditions_and_talks_json(tmp_path):
     assert _cli("plan", mission, "--out", bundle, "--no-plots").returncode == 0
     digest = json.loads((bundle / "bundle.json").read_text())["digest"]
     log, truth = tmp_path / "L", tmp_path / "T"
-    p = _cli("run", "--plan", bundle, "--sim", "--json", "--battery", "70", "--wind", "3@90", "--log", log,
-             "--truth-dir", truth, "--ready-delay", "1", *FAST, timeout=400)
+    # on simulated time: the subject is the CLI's JSON lines and the day's conditions on the
+    # vehicles, which a fast run flies unchanged (the MAVSDK path: the main job, tests/test_flight_report.py)
+    with cpu_slot():
+        p = _cli("run", "--plan", bundle, "--sim", "--fast", "--json", "--battery", "70", "--wind", "3@90", "--log",
+                 log, "--truth-dir", truth, "--ready-delay", "1", *FAST, timeout=400)
     assert p.returncode == 0, p.stderr[-3000:]
     # --json: stdout is one JSON object per line and nothing else; the report went to stderr
     recs = [json.loads(line) for line in p.stdout.splitlines()]

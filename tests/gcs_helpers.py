@@ -55,6 +55,7 @@ class Flight:
     events: list[dict]
     truth: list[dict]
     executor: object
+    wire: dict[int, dict] | None = None  # a fast flight's: FastFlight.wire (a real-time one has tlogs)
 
     def events_of(self, kind: str) -> list[dict]:
         return [e for e in self.events if e["kind"] == kind]
@@ -80,7 +81,9 @@ async def fly_sim(mp: MissionPlan, tmp_path: Path, *, faults: tuple[str, ...] = 
             flown = await asyncio.to_thread(flown_fast)
         except OperatorStillWaiting as exc:
             raise AssertionError(str(exc)) from None
-        return _flight(flown.result, flown.executor, mp, log_dir, truth_dir)
+        flight = _flight(flown.result, flown.executor, mp, log_dir, truth_dir)
+        flight.wire = flown.wire
+        return flight
     async with simulated_fleet(mp, ready_delay=1.0, truth_dir=truth_dir, params=list(params),
                                firmware=firmware) as (cfg, _fleet):
         async with FlightSession(mp, cfg, log_dir) as ex:

@@ -176,20 +176,28 @@ async def _starve_once(ex) -> None:
     time.sleep(0.45)
 
 
+# through MAVSDK, the link adapter and UDP (the real path) for the alignment (with its stall) and
+# the two gaps (a turn, then a shrink); on simulated time for the rest, whose subject there is the
+# GCS flying Solo-shaped vehicles (the old firmware's parameters and fence, MAVLink 1 frames, no
+# h_acc), which a fast run flies unchanged: the adapter's wire is the same whatever the mission
+SOLO_FLIGHTS = [("bridge-alignment", False), ("bridge-rotation", True), ("bridge-shrink", True),
+                ("bridge-two-gaps", False), ("bridge-three-gaps", True), ("bridge-deck", True)]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["bridge-alignment", "bridge-rotation", "bridge-shrink", "bridge-two-gaps",
-                                  "bridge-three-gaps", "bridge-deck"])
-async def test_a_solo_fleet_flies_every_shipped_mission_with_only_mavlink1_on_its_wire(name, planned, tmp_path):
+@pytest.mark.parametrize("name, fast", SOLO_FLIGHTS, ids=[f"{n}-{'fast' if f else 'mavsdk'}" for n, f in SOLO_FLIGHTS])
+async def test_a_solo_fleet_flies_every_shipped_mission_with_only_mavlink1_on_its_wire(name, fast, planned, tmp_path):
     """Three simulated Solos (OpenSolo 4: ArduCopter 4.0, the old parameter names, all system id
     1, MAVLink 1, answering MAVLink 2 in MAVLink 2 as ArduPilot does) fly each shipped mission to
     completion with the on-board fence up through FENCE_POINT, judged on ground truth with
     t1..t4 within 0.1 s of plan (scaled by the machine's slowdown); the tlogs show not one
     MAVLink 2 frame crossed a vehicle's wire
-    (so none ever switched to MAVLink 2).  On the alignment the GCS's event loop is also
+    (so none ever switched to MAVLink 2; on simulated time, where there is no adapter and no
+    tlog, each vehicle says so itself).  On the alignment the GCS's event loop is also
     starved once for 0.45 s, inside GUID_TIMEOUT (0.5 s): the vehicles' targets run on with the
     last velocity, the clock runs on with them, and the flight keeps the same bound."""
     mp = planned(name)
-    flight = await fly_sim(mp, tmp_path, firmware="solo", end_action="land",
+    flight = await fly_sim(mp, tmp_path, firmware="solo", end_action="land", fast=fast,
                            operator=_starve_once if name == "bridge-alignment" else None)
     if name == "bridge-alignment":
         # a clock that ran on by two ticks only would have lost 0.35 s of the 0.45 here
@@ -209,11 +217,14 @@ async def test_a_solo_fleet_flies_every_shipped_mission_with_only_mavlink1_on_it
     assert stalled < 2.0, f"the flight's processes were stalled for {stalled:.2f} s: machine too loaded to judge"
     judge_completed(flight, mp, t_tol=0.1 * slowdown() + stalled)
     s = flight.summary
-    links = s["links"]
-    assert sorted(int(k) for k in links) == [1, 2, 3]
-    assert [links[k]["wire_sysid"] for k in sorted(links)] == [1, 1, 1]
-    assert all(links[k]["mavlink_heard"] == 1 and links[k]["foreign"] == {} for k in links), links
-    assert all(links[k]["autopilot"]["firmware"] == "ArduCopter 4.0.7" for k in links), links
+    if not fast:
+        links = s["links"]
+        assert sorted(int(k) for k in links) == [1, 2, 3]
+        assert [links[k]["wire_sysid"] for k in sorted(links)] == [1, 1, 1]
+        assert all(links[k]["mavlink_heard"] == 1 and links[k]["foreign"] == {} for k in links), links
+        assert all(links[k]["autopilot"]["firmware"] == "ArduCopter 4.0.7" for k in links), links
+    else:  # every vehicle still speaks MAVLink 1: not one MAVLink 2 frame reached it
+        assert flight.wire == {n: {"mavlink": 1, "v2_heard": 0} for n in (1, 2, 3)}, flight.wire
     # the positioning judged h_acc from the fix, and said so (GPS_RAW_INT over MAVLink 1 has none)
     assert all(v["h_acc_judged_from_fix"] for v in s["positioning"]["vehicles"].values())
     judged = [e for e in flight.events_of("preflight_item") if e["name"] == "positioning"]
@@ -223,7 +234,8 @@ async def test_a_solo_fleet_flies_every_shipped_mission_with_only_mavlink1_on_it
     assert len(fence) == 3 and all(e["ok"] and "by FENCE_POINT + FENCE_TOTAL" in e["reason"] for e in fence), fence
     enabled = [e for e in flight.events_of("preflight_item") if e["name"] == "param FENCE_ENABLE"]
     assert len(enabled) == 3 and all(e["ok"] and e["reason"] == "is 1" for e in enabled), enabled
-    assert_only_mavlink1_to_the_vehicles(tmp_path / "log", 3)
+    if not fast:
+        assert_only_mavlink1_to_the_vehicles(tmp_path / "log", 3)
     # every mission's pictures, over MAVLink 1: each triggered and confirmed by CAMERA_FEEDBACK and
     # judged on the true pose it was taken from, coverage within 5 points of the plan's
     judge_the_pictures_on_truth(tmp_path / "log", tmp_path / "truth", mp)

@@ -62,6 +62,9 @@ class FastFlight:
     wall_s: float
     cpu_s: float
     executor: object = None
+    # sysid -> what that vehicle spoke at the end (1 or 2) and how many MAVLink 2 frames it heard
+    # while it spoke MAVLink 1 (a Solo-shaped vehicle answers one in MAVLink 2 from then on)
+    wire: dict[int, dict] | None = None
 
     @property
     def speedup(self) -> float:
@@ -79,7 +82,7 @@ def fly_fast(mp: MissionPlan, *, log_dir: Path | None = None, truth_dir: Path | 
     ``epoch``: the Unix time of simulated 0 (now by default).  ``operator(executor)``: a coroutine
     run beside the flight (pauses, aborts: the operator's keys)."""
 
-    async def main() -> tuple[FlightResult, object]:
+    async def main() -> tuple[FlightResult, object, dict[int, dict]]:
         async with in_process_fleet(mp, ready_delay=ready_delay, firmware=firmware, seed=seed, truth_dir=truth_dir,
                                     params=list(params or []), wind=conditions.wind, gnss=conditions.gnss,
                                     battery_pct=conditions.battery_pct, refuse_params=list(refuse_params or []),
@@ -94,7 +97,9 @@ def fly_fast(mp: MissionPlan, *, log_dir: Path | None = None, truth_dir: Path | 
                             await asyncio.wait_for(op, OPERATOR_END_S)
                         except asyncio.TimeoutError:
                             raise OperatorStillWaiting(ex.summary()) from None
-                    return res, ex
+                    wire = {sysid: {"mavlink": 1 if iv.vehicle.wire_v1 else 2, "v2_heard": iv.vehicle.v2_heard}
+                            for sysid, iv in fleet.vehicles.items()}
+                    return res, ex, wire
                 finally:
                     if op is not None and not op.done():
                         op.cancel()
@@ -103,8 +108,8 @@ def fly_fast(mp: MissionPlan, *, log_dir: Path | None = None, truth_dir: Path | 
     loop = simulated_loop(time.time() if epoch is None else epoch)
     try:
         with asyncio.Runner(loop_factory=lambda: loop) as runner:
-            result, ex = runner.run(main())
+            result, ex, wire = runner.run(main())
             sim_s = loop.time()
     finally:
         loop.close()
-    return FastFlight(result, sim_s, time.perf_counter() - wall0, time.process_time() - cpu0, ex)
+    return FastFlight(result, sim_s, time.perf_counter() - wall0, time.process_time() - cpu0, ex, wire)

@@ -16,6 +16,7 @@ EXIT_PREFLIGHT = 5           # preflight refused: nothing armed
 EXIT_REHEARSAL_FAILED = 6    # a rehearsal had a failed run
 EXIT_LEFT_ARMED = 7          # the run ended with a vehicle armed or not confirmed disarmed
 EXIT_SIGINT, EXIT_SIGTERM = 130, 143  # left at once on a second signal (128 + signal number)
+EXIT_GCS_DIED = 137          # run --fast --gcs-dies-at: cut off as a killed GCS is (128 + SIGKILL)
 
 EXIT_CODES: dict[int, str] = {
     EXIT_OK: "success (a flight: completed, every vehicle landed and disarmed)",
@@ -28,6 +29,8 @@ EXIT_CODES: dict[int, str] = {
     EXIT_LEFT_ARMED: "a vehicle was left armed (or its disarm is not confirmed): make it safe first",
     EXIT_SIGINT: "left at once on a second Ctrl-C (each vehicle's own failsafe takes over)",
     EXIT_SIGTERM: "left at once on a second SIGTERM",
+    EXIT_GCS_DIED: "run --fast --gcs-dies-at: the GCS was cut off as a killed one is; the vehicles flew on "
+                   "under their own failsafes (as a shell reports a SIGKILLed process)",
 }
 
 
@@ -36,5 +39,5 @@ def exit_codes_text() -> str:
     return "\n".join(f"  {code:>3}  {what}" for code, what in EXIT_CODES.items())
 
 
-__all__ = ["EXIT_ABORTED", "EXIT_BAD_INPUT", "EXIT_CODES", "EXIT_INFEASIBLE", "EXIT_LEFT_ARMED", "EXIT_OK",
+__all__ = ["EXIT_ABORTED", "EXIT_BAD_INPUT", "EXIT_CODES", "EXIT_GCS_DIED", "EXIT_INFEASIBLE", "EXIT_LEFT_ARMED", "EXIT_OK",
            "EXIT_PREFLIGHT", "EXIT_REHEARSAL_FAILED", "EXIT_SIGINT", "EXIT_SIGTERM", "exit_codes_text"]

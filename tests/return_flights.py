@@ -156,9 +156,28 @@ def ctrl_c(mission_path: str, t: float, out: Path, fast: bool, extra: tuple[str,
 
 
 def killed(mission_path: str, t: float, out: Path, fast: bool, wait_s: float = 240.0,
-           plan: Path | None = None) -> dict:
+           plan: Path | None = None, simulated: bool = False) -> dict:
+    """The GCS killed at mission time t (``fast``: the quicker climbs and descents of SIM_FAST),
+    judged on ground truth from then on.  ``simulated``: on simulated time (``run --fast
+    --gcs-dies-at t``: the GCS cut off as a killed one is, the vehicles flown on to the ground in
+    the same process); else ``run --fleet`` on a ``sitl`` fleet, SIGKILLed when the mission has run t s."""
     d = out / f"killed-{t:g}"
     d.mkdir(parents=True, exist_ok=True)
+    if simulated:
+        cmd = [sys.executable, "-m", "gcs.cli", "run", *_flown(mission_path, plan), "--sim", "--fast", "--log",
+               str(d / "log"), "--truth-dir", str(d / "truth"), "--ready-delay", "1", "--gcs-dies-at", f"{t:g}"]
+        for prm in SIM_FAST if fast else []:
+            cmd += ["--sim-param", prm]
+        with cpu_slot():
+            done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=400)
+        died = [e for e in _events(d / "log") if e["kind"] == "gcs_dies_at"]
+        if not died:
+            return {"error": f"mission never reached t = {t:g} s", "exit": done.returncode,
+                    "output": (done.stdout + done.stderr)[-4000:]}
+        m = load_mission(mission_path)
+        res = judge_truths(_truths(d / "truth", m), m, died[0]["t"])
+        res["exit"], res["output"] = done.returncode, done.stdout + done.stderr
+        return res
     fleet_file = d / "fleet.yaml"
     args = ["--truth-dir", str(d / "truth"), "--ready-delay", "1"]
     for prm in SIM_FAST if fast else []:

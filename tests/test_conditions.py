@@ -99,6 +99,7 @@ def test_conditions_as_ardupilot_parameters():
     (["run", "missions/bridge-alignment.yaml", "--fleet", "f.yaml", "--wind", "5"], "need --sim"),
     (["sitl", "missions/bridge-alignment.yaml", "--wind", "5,gust=2"], "at least the mean"),
     (["tui", "missions/bridge-alignment.yaml", "--sim", "--wind", "99"], "above 25"),
+    (["run", "missions/bridge-alignment.yaml", "--sim", "--gcs-dies-at", "20"], "--gcs-dies-at cuts off the GCS"),
 ])
 def test_bad_conditions_are_one_line_exit_2(args, says):
     p = subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True, timeout=60)

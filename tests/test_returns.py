@@ -101,8 +101,11 @@ def test_gcs_killed_just_out_from_under_the_deck_they_return_home_one_by_one(tmp
     own RTL, apart and clear of the deck.  A kill inside the window (they brake and hover for
     their pilots, nobody climbs into the deck) is ``tests/test_brake_hover.py``'s flight."""
     m = load_mission(MISSION)
-    q = killed(MISSION, 31.0, tmp_path, True, plan=bundle("bridge-alignment"))
+    # on simulated time: the GCS cut off as a killed one is (the vehicles' failsafes, which this is
+    # about, fly unchanged; a GCS that leaves a real-time flight to them: tests/test_gcs_shutdown.py)
+    q = killed(MISSION, 31.0, tmp_path, True, plan=bundle("bridge-alignment"), simulated=True)
     assert "error" not in q, q
+    assert q["exit"] == 137 and "the GCS died (--gcs-dies-at)" in q["output"], q
     assert q["min_separation_m"] >= 2 * m.constraints.r_q, q
     assert q["min_clearance_m"] >= m.constraints.r_q, q
     assert q["all_down"] and q["worst_home_m"] < 2.0, q

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from ..exit_codes import (EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_INFEASIBLE, EXIT_OK,  # noqa: F401 - the CLI's names
-                          EXIT_PREFLIGHT, EXIT_SIGINT, EXIT_SIGTERM)
+                          EXIT_GCS_DIED, EXIT_PREFLIGHT, EXIT_SIGINT, EXIT_SIGTERM)
 
 
 class BadInput(ValueError):

@@ -144,6 +144,8 @@ async def _run(args, mp, faults, conditions, signals_out: dict) -> int:
                 sig.ex = ex
                 if args.interrupt_at is not None:
                     _interrupt_at(ex, sig, args.interrupt_at)
+                if args.gcs_dies_at is not None:
+                    _gcs_dies_at(ex, sig, in_process, args.gcs_dies_at)
                 progress = ProgressPrinter(ex) if not (args.quiet or args.json) else None
                 schedule_faults(ex, fleet_cfg, faults, in_process)
                 try:
@@ -202,6 +204,23 @@ def _interrupt_at(ex, sig: "_Signals", at_s: float) -> None:
     ex.tick_listeners.append(on_tick)
 
 
+def _gcs_dies_at(ex, sig: "_Signals", fleet, at_s: float) -> None:
+    """``--gcs-dies-at T`` (``--fast``): right after the setpoint tick at which the mission clock
+    reached ``at_s`` (plan s) the GCS is cut off from every vehicle, as a killed process is
+    (nothing more reaches a vehicle, no abort, no command), and the run leaves at once; the
+    in-process vehicles fly on under their own failsafes until each is down and disarmed."""
+
+    def on_tick(clock: float) -> None:
+        if clock >= at_s and ex.mission_t0 is not None:
+            ex.tick_listeners.remove(on_tick)
+            ex.log.event("gcs_dies_at", clock=clock, asked=at_s)
+            fleet.sever()
+            sig.left_on = signal.SIGKILL
+            sig.main_task.cancel()
+
+    ex.tick_listeners.append(on_tick)
+
+
 async def _download_onboard_logs(ex, log_dir, out) -> None:
     """After landing: each vehicle's newest on-board log into LOG/onboard/<vehicle>/."""
     from ..link.log_download import download_fleet_logs
@@ -224,12 +243,16 @@ async def _download_onboard_logs(ex, log_dir, out) -> None:
 
 def _left_at_once(signals_out: dict) -> int:
     """Say what happens to the vehicles when the run leaves at once; the exit code (128 + signal)."""
-    from .common import EXIT_SIGINT, EXIT_SIGTERM
+    from .common import EXIT_GCS_DIED, EXIT_SIGINT, EXIT_SIGTERM
 
     sig = signals_out.get("signals")
     fleet = signals_out.get("fleet")
     ex = sig.ex if sig else None
     airborne = bool(ex is not None and ex.airborne)
+    if sig is not None and sig.left_on == signal.SIGKILL:
+        print("the GCS died (--gcs-dies-at): the vehicles flew on under their own failsafes until they were down",
+              file=sys.stderr)
+        return EXIT_GCS_DIED
     if fleet is not None and fleet.detached:
         ids = ", ".join(str(s) for s in sorted(fleet.detached))
         print(f"left at once: simulated vehicle(s) {ids} fly on and land on their own GCS failsafe, then exit",
@@ -277,6 +300,9 @@ def _cmd_run(args) -> int:
         raise BadInput("--download-logs puts the vehicles' logs in the --log folder: give --log DIR")
     if args.fast and not args.sim:
         raise BadInput("--fast flies the simulated fleet in this process on simulated time: it needs --sim")
+    if args.gcs_dies_at is not None and not args.fast:
+        raise BadInput("--gcs-dies-at cuts off the GCS of a run on simulated time: it needs --sim --fast (in real "
+                       "time, kill the process)")
     if args.fast and (args.rtk_base or args.rtk or args.download_logs):
         raise BadInput("--fast has no simulated RTK base, corrections source or on-board log download (they are "
                        "the real-time run's): drop --fast, or drop --rtk-base/--rtk/--download-logs")
@@ -335,6 +361,9 @@ def register(sub) -> None:
     p.add_argument("--interrupt-at", type=float, default=None, metavar="T",
                    help="(rehearsals) as if the operator pressed Ctrl-C once when the mission clock reaches T s: "
                         "abort, hold, the mission's abort action; the same on real and simulated time")
+    p.add_argument("--gcs-dies-at", type=float, default=None, metavar="T",
+                   help="(--fast, rehearsals) as if the GCS were killed when the mission clock reaches T s: nothing "
+                        "more reaches a vehicle, and they fly on under their own failsafes until down; exit 137")
     p.add_argument("--ready-delay", type=float, default=2.0, help="(--sim) simulated GPS/EKF warm-up, s")
     p.add_argument("--truth-dir", default=None, help="(--sim) folder for each vehicle's ground-truth CSV")
     p.add_argument("--download-logs", action="store_true",

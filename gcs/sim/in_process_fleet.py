@@ -62,17 +62,26 @@ class InProcessFleet:
         self.dt = 1.0 / PHYSICS_HZ
         self.steps = 0
         self.detached: set[int] = set()  # as SimFleet's: vehicles that flew on after the run (none here)
+        self.severed = False  # the GCS is gone (sever): nothing more goes to or comes from the vehicles
 
     def transmit(self, sysid: int, data: bytes) -> None:
         """The GCS's frames to vehicle ``sysid`` (for its next step)."""
         iv = self.vehicles.get(sysid)
-        if iv is not None:
+        if iv is not None and not self.severed:
             iv.radio.deliver(data)
+
+    def sever(self) -> None:
+        """The GCS dies here, as a killed process does: from now on not one frame of its reaches a
+        vehicle and none of theirs reaches it; the vehicles fly on under their own failsafes."""
+        self.severed = True
+        self.link = None
 
     def make_link(self, fleet: FleetConfig, frame, on_event=None) -> PymavlinkFleetLink:
         """The fleet link to these vehicles (one at a time)."""
-        self.link = PymavlinkFleetLink(fleet, frame, self.transmit, on_event=on_event)
-        return self.link
+        link = PymavlinkFleetLink(fleet, frame, self.transmit, on_event=on_event)
+        if not self.severed:
+            self.link = link
+        return link
 
     def step(self) -> None:
         """One physics step of every vehicle; what each sent goes to the link."""
@@ -99,7 +108,7 @@ class InProcessFleet:
     async def land_the_rest(self) -> None:
         """Step vehicles still armed (no GCS any more) until each is down and disarmed."""
         end = flight_time.now() + AFTERLIFE_S
-        self.link = None
+        self.sever()
         while flight_time.now() < end and any(iv.vehicle.armed for iv in self.vehicles.values()):
             await asyncio.sleep(self.dt)
             self.step()

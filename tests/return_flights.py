@@ -232,66 +232,70 @@ PILOT_LANDS = "mode-change:{sysid}@0,mode=LAND"  # the pilot switches the vehicl
 BATTERY_RUNS_LOW = "low-battery:{sysid}@0,pct=24"  # below the simulated low-battery level (25 %)
 
 
-def killed_under_the_deck(mission_path: str, out: Path, *, into_window_s: float = 2.0, hover_s: float = 10.0,
-                          ends: dict[int, str] | None = None, sim_params: tuple[str, ...] = (),
-                          plan: Path | None = None) -> dict:
-    """The GCS SIGKILLed ``into_window_s`` into the first brake window its preflight named (the
-    ``brake_hover`` events): every vehicle should brake and hover under the deck on its own GCS
-    failsafe (FS_GCS_ENABLE 7); ``hover_s`` after the last one braked, each vehicle's hover ends
-    as ``ends`` says (sysid -> a fault on its control socket: :data:`PILOT_LANDS`, the default, or
-    :data:`BATTERY_RUNS_LOW`); ``sim_params``: more ``--sim-param`` values.
-    Judged on ground truth from the kill (:func:`judge`), plus: seconds from the kill to each
-    vehicle's BRAKE, its horizontal drift while braking (m), the modes it flew before its pilot
-    acted, and the preflight's words."""
-    import yaml
+def _braked_at(tr: dict, since: float) -> float:
+    """When (epoch s) a vehicle first flew BRAKE from ``since`` on (nan: never)."""
+    m = (tr["t"] >= since) & (tr["mode"] == "BRAKE")
+    return float(tr["t"][m][0]) if m.any() else math.nan
 
-    from sitl.fleet import send_control
 
-    d = out / "under-the-deck"
-    d.mkdir(parents=True, exist_ok=True)
-    fleet_file, log = d / "fleet.yaml", d / "log"
-    args = ["--truth-dir", str(d / "truth"), "--ready-delay", "1"]
-    for prm in (*SIM_FAST, *sim_params):
-        args += ["--sim-param", prm]
-    mission = load_mission(mission_path)
-    ends = ends or {}
-    with sitl_cli(mission_path, fleet_file, *args) as sitl:
-        if not fleet_file.exists():
-            return {"error": "the sitl fleet never became ready",
-                    "output": sitl.stdout.read() if sitl.poll() is not None else "(still starting)"}
-        run = subprocess.Popen([sys.executable, "-m", "gcs.cli", "run", *_flown(mission_path, plan), "--fleet",
-                                str(fleet_file), "--log", str(log)], cwd=ROOT, stdout=subprocess.PIPE,
-                               stderr=subprocess.STDOUT, text=True)
-        failed, said, window, since = _kill_in_brake_window(run, log, into_window_s)
-        if failed:
-            return failed
-        events = _events(log)
-        wait_until = time.monotonic() + 60
-        while True:
-            truths = _truths(d / "truth", mission)
-            if all(tr["mode"][-1] == "BRAKE" for tr in truths) or time.monotonic() > wait_until:
-                break
-            time.sleep(0.5)
-        braked = [float(tr["t"][(tr["t"] >= since) & (tr["mode"] == "BRAKE")][0])
-                  if ((tr["t"] >= since) & (tr["mode"] == "BRAKE")).any() else math.nan for tr in truths]
-        time.sleep(hover_s)
-        t_pilot = time.time()
-        replies = [send_control(v["control"], "inject " + ends.get(v["sysid"], PILOT_LANDS).format(sysid=v["sysid"]))
-                   for v in yaml.safe_load(fleet_file.read_text())["vehicles"]]
-        res = judge(d / "truth", mission, since, wait_s=120)
-        truths = _truths(d / "truth", mission)
+def _hover_figures(truths: list[dict], since: float, t_pilot: float) -> dict:
+    """A hover under the deck from the truths (epoch s: ``since`` the GCS died, ``t_pilot`` the
+    pilots acted): seconds from the death to each vehicle's BRAKE, its horizontal drift while
+    braking (m), the modes it flew before its pilot acted and after, how it ended (armed, landed)
+    and how far it came down from where it was when its pilot acted (m)."""
+    braked = [_braked_at(tr, since) for tr in truths]
     drift, modes = [], []
     for tr, b in zip(truths, braked):
         m = (tr["t"] >= b) & (tr["t"] <= t_pilot)
         p = tr["enu"][m][:, :2] if m.any() else np.zeros((1, 2))
         drift.append(float(np.linalg.norm(p - p[0], axis=1).max()))
         modes.append(sorted(set(tr["mode"][(tr["t"] >= since) & (tr["t"] <= t_pilot)])))
-    res.update(window_s=window, killed_at_clock_s=window[0] + into_window_s,
-               braked_after_s=[b - since for b in braked], hover_drift_m=drift, modes_before_pilot=modes,
-               pilot_replies=replies, said=said, preflight=[e for e in events if e["kind"] == "preflight_item"],
-               final_armed=[int(tr["armed"][-1]) for tr in truths], final_landed=[int(tr["landed"][-1]) for tr in truths],
-               modes_after_pilot=[sorted(set(tr["mode"][tr["t"] > t_pilot])) for tr in truths],
-               landing_drift_m=[_landing_drift(tr, t_pilot) for tr in truths])
+    return dict(braked_after_s=[b - since for b in braked], hover_drift_m=drift, modes_before_pilot=modes,
+                final_armed=[int(tr["armed"][-1]) for tr in truths], final_landed=[int(tr["landed"][-1]) for tr in truths],
+                modes_after_pilot=[sorted(set(tr["mode"][tr["t"] > t_pilot])) for tr in truths],
+                landing_drift_m=[_landing_drift(tr, t_pilot) for tr in truths],
+                hover_s=[t_pilot - b for b in braked])
+
+
+def killed_under_the_deck_fast(mission_path: str, out: Path, *, kill_at_s: float, pilot_at_s: float,
+                               ends: dict[int, str] | None = None, sim_params: tuple[str, ...] = (),
+                               plan: Path | None = None) -> dict:
+    """The GCS dead inside a brake window, on simulated time: ``run --fast --gcs-dies-at
+    kill_at_s`` (mission clock s); every vehicle should brake and hover under the deck on its own
+    GCS failsafe (FS_GCS_ENABLE 7), and at mission time ``pilot_at_s`` each one's hover ends as
+    ``ends`` says (sysid -> a fault: :data:`PILOT_LANDS`, the default, or
+    :data:`BATTERY_RUNS_LOW`), injected with the flight's faults (a vehicle's fault runs on its
+    own time, the GCS dead or not); ``sim_params``: more ``--sim-param`` values.  Judged on ground
+    truth from the death (:func:`judge_truths`), plus :func:`_hover_figures`, the first brake
+    window preflight named (``window_s``) and the preflight's words."""
+    d = out / "under-the-deck-fast"
+    log = d / "log"
+    ends = ends or {}
+    cmd = [sys.executable, "-m", "gcs.cli", "run", *_flown(mission_path, plan), "--sim", "--fast", "--log", str(log),
+           "--truth-dir", str(d / "truth"), "--ready-delay", "1", "--gcs-dies-at", f"{kill_at_s:g}", "--quiet"]
+    for prm in (*SIM_FAST, *sim_params):
+        cmd += ["--sim-param", prm]
+    for sysid in (1, 2, 3):
+        spec = ends.get(sysid, PILOT_LANDS).format(sysid=sysid)
+        kind, at = spec.split("@", 1)
+        cmd += ["--inject", f"{kind}@{pilot_at_s:g}{at[1:]}"]  # the spec's @0 becomes @pilot_at_s
+    with cpu_slot():
+        done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=400)
+    events = _events(log)
+    died = [e for e in events if e["kind"] == "gcs_dies_at"]
+    said = [e for e in events if e["kind"] == "brake_hover"]
+    starts = [e for e in events if e["kind"] == "mission_start"]
+    if not died or not said or not starts:
+        return {"error": f"the GCS never died at t = {kill_at_s:g} s", "exit": done.returncode,
+                "output": (done.stdout + done.stderr)[-4000:]}
+    mission = load_mission(mission_path)
+    truths = _truths(d / "truth", mission)
+    since = died[0]["t"]
+    t_pilot = starts[0]["t"] - starts[0]["clock"] + pilot_at_s
+    res = judge_truths(truths, mission, since)
+    res.update(_hover_figures(truths, since, t_pilot), window_s=said[0]["windows_s"][0],
+               killed_at_clock_s=died[0]["clock"], said=said, exit=done.returncode, output=done.stdout + done.stderr,
+               preflight=[e for e in events if e["kind"] == "preflight_item"])
     return res
 
 
@@ -306,7 +310,8 @@ def _landing_drift(tr: dict, t_from: float) -> float:
 
 def killed_under_the_deck_on_sitl(mission_path: str, out: Path, binary: str, *, into_window_s: float = 2.0,
                                   hover_s: float = 10.0, battery_sysid: int | None = 3) -> dict:
-    """:func:`killed_under_the_deck` on three real ArduCopter SITL instances: the GCS SIGKILLed
+    """The GCS dead under the deck (:func:`killed_under_the_deck_fast`) on three real ArduCopter
+    SITL instances: the GCS SIGKILLed
     ``into_window_s`` into the first brake window; its UDP ports then taken by the pilots' side
     (:class:`tests.sitl_pilot.SitlPilot`: SIM_STATE truth, mode switches).  ``hover_s`` after the
     last one braked, every pilot switches to LAND, except that vehicle ``battery_sysid``'s hover is

@@ -2,8 +2,9 @@
 
 Before take-off preflight says, per vehicle, which plan windows hold it in BRAKE, how long it can
 hover there and what its own battery failsafe then does; an RTL battery failsafe (it would climb
-into the deck) is refused by name.  Flown: the simulated fleet, the GCS SIGKILLed inside the
-window, judged on ground truth until each vehicle's pilot lands it, or, for one of them, until its
+into the deck) is refused by name.  Flown: the simulated fleet on simulated time, the GCS cut
+off inside the window as a killed one is (``run --fast --gcs-dies-at``), and real SITL with the
+GCS SIGKILLed there, judged on ground truth until each vehicle's pilot lands it, or, for one of them, until its
 low-battery failsafe does (BATT_FS_LOW_ACT 1, LAND: the end the return proof models)."""
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import pytest
 
 from gcs.flight.brake_hover import hover_end, stacking
 
-from .return_flights import BATTERY_RUNS_LOW, ROOT, killed_under_the_deck, killed_under_the_deck_on_sitl
+from .return_flights import BATTERY_RUNS_LOW, ROOT, killed_under_the_deck_fast, killed_under_the_deck_on_sitl
 
 MISSION = str(ROOT / "missions" / "bridge-alignment.yaml")
 
@@ -61,12 +62,23 @@ def test_stacked_vehicles_are_named_with_who_goes_out_first():
 
 
 @pytest.mark.slow
-def test_gcs_killed_under_the_deck_leaves_them_braking_until_their_pilots_land_them(tmp_path, bundle):
+def test_gcs_killed_under_the_deck_leaves_them_braking_until_their_pilots_land_them(tmp_path, bundle, planned):
+    """On simulated time (``run --fast --gcs-dies-at``: the vehicles' failsafes, which this is
+    about, fly unchanged; the real firmware's below), 2 s into the plan's first brake window; the
+    pilots act 10 s after the last vehicle's FS_GCS_TIMEOUT (staggered: the return order)."""
     # vehicles 1 and 2: their pilots switch them to LAND; vehicle 3: nobody acts, and its battery
     # runs low (BATT_FS_LOW_ACT 1 on every vehicle)
-    r = killed_under_the_deck(MISSION, tmp_path, into_window_s=2.0, hover_s=10.0, ends={3: BATTERY_RUNS_LOW},
-                              sim_params=("BATT_FS_LOW_ACT=1",), plan=bundle("bridge-alignment"))
+    proof = planned("bridge-alignment").return_proof
+    kill = proof.brake_windows[0][0] + 2.0
+    r = killed_under_the_deck_fast(MISSION, tmp_path, kill_at_s=kill, pilot_at_s=kill + max(proof.fs_gcs_timeouts) + 10.0,
+                                   ends={3: BATTERY_RUNS_LOW}, sim_params=("BATT_FS_LOW_ACT=1",),
+                                   plan=bundle("bridge-alignment"))
     assert "error" not in r, r.get("error", "") + r.get("output", "")
+    assert r["exit"] == 137, r["output"][-3000:]
+    # killed inside the window preflight named (with the vehicles' own climbs: not the plan's to
+    # the cent), and every vehicle hovered at least 8 s before its pilot acted
+    assert r["window_s"][0] < r["killed_at_clock_s"] < r["window_s"][1], (r["window_s"], r["killed_at_clock_s"])
+    assert min(r["hover_s"]) >= 8.0, r["hover_s"]
     # said before take-off, for every vehicle: the window, the hover, the battery failsafe
     said = {e["sysid"]: e for e in r["preflight"] if e["name"] == "GCS lost under the deck"}
     assert sorted(said) == [1, 2, 3] and all(e["ok"] for e in said.values())
@@ -79,7 +91,6 @@ def test_gcs_killed_under_the_deck_leaves_them_braking_until_their_pilots_land_t
     # ground truth from the kill until all were down: apart, clear of the deck and the piers,
     # landed and disarmed where their pilots put them down
     assert r["min_separation_m"] >= 2 * 0.5 and r["min_clearance_m"] >= 0.5, r
-    assert all(reply.startswith("ok") for reply in r["pilot_replies"]), r["pilot_replies"]
     assert r["all_down"] and r["final_armed"] == [0, 0, 0] and r["final_landed"] == [1, 1, 1], r
     assert r["max_drift_m"] <= 5.0  # landed under where they hovered (it flew on 0.5 s, then braked)
     # the hover's end as the return proof models it: each came straight down from its hover, the

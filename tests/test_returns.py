@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+from pathlib import Path
 
 import pytest
 
@@ -13,6 +14,10 @@ from planning.mission_files import load_mission
 from .return_flights import ROOT, ctrl_c, killed
 
 MISSION = str(ROOT / "missions" / "bridge-alignment.yaml")
+
+
+def _events_of(run: Path) -> list[dict]:
+    return [json.loads(x) for x in (run / "log" / "events.jsonl").read_text().splitlines()]
 
 
 @pytest.mark.slow
@@ -52,16 +57,19 @@ def test_a_vehicle_blown_off_its_track_under_the_deck_moves_out_with_the_formati
     this was mended: -0.74 m, and 0.52 m from UAV 3).  The formation instead moves out from under
     together along the plan, UAV 2 first back to its slot, and climbs in the clear."""
     m = load_mission(MISSION)
-    # in real time: the gust takes UAV 2 to within a few cm of the 3 m tracking limit by 26 s, and
-    # on simulated time it crossed it at 25.1 s (a knife edge, docs/method.md "Simulated time")
-    r = ctrl_c(MISSION, 26.0, tmp_path, True, ("--inject", "gust:2@23.5+2.5,mps=9,dir=180"),
-               plan=bundle("bridge-alignment"))
+    # on simulated time, where the flight is the same however loaded the machine: the gust takes
+    # UAV 2 2.6 m off its track by 25.0 s and past the 3 m tracking limit at 25.1 s.  (In real
+    # time, Ctrl-C at 26 s, a loaded machine decided which came first: docs/method.md "Simulated time")
+    r = ctrl_c(MISSION, 25.0, tmp_path, True, ("--inject", "gust:2@23.5+2.5,mps=9,dir=180"),
+               plan=bundle("bridge-alignment"), simulated=True)
     assert "error" not in r, r
     assert r["exit"] == 4
+    [abort] = [e for e in _events_of(tmp_path / "ctrl-c-25") if e["kind"] == "abort"]
+    assert abort["rule"] == "operator", abort  # the Ctrl-C, before the tracking limit
     assert r["min_clearance_m"] >= m.constraints.r_q + m.execution.return_margin, r  # the deck included
     assert r["min_separation_m"] >= 2 * m.constraints.r_q, r
     assert r["all_down"] and r["worst_home_m"] < 2.0, r
-    events = [json.loads(x) for x in (tmp_path / "ctrl-c-26" / "log" / "events.jsonl").read_text().splitlines()]
+    events = _events_of(tmp_path / "ctrl-c-25")
     out = [e for e in events if e["kind"] == "hold_out_from_under"]
     assert [(e["sysid"], e["ok"]) for e in out] == [(2, True)], out
     assert out[0]["tracking_error_m"] > 2 * m.execution.tracking_tolerance

@@ -39,9 +39,13 @@ CASES = {
     # at the vehicles' own speeds: with the quicker climbs UAV 2's own failsafe return passes
     # UAV 1 at 3.0 m, and the two sides parted by 0.033 m there on an unloaded machine
     "link-drop": ["--inject", "link-drop:2@4+8"],
-    "gps-loss": ["--inject", "gps-loss:3@10.3+5", "--wind", "3@200", *QUICK],
+    "gps-loss": ["--inject", "gps-loss:3@1.5+5", "--wind", "3@200", *QUICK],
     "ctrl-c": ["--interrupt-at", "1.0", *QUICK],
 }
+# The GPS loss comes 1.5 s into the mission, while the formation is still slow: at 10.3 s the
+# loss fell between the two paths' 2 Hz GPS report beats (0.115 s apart) and they aborted 0.39 s
+# apart, and at 10.6 s the real path's own skew (holds reaching the vehicles some 15 ms apart,
+# at 3 m/s) still closed pair 1-2 by 4-5 cm while braking (docs/method.md, "Simulated time").
 # Chosen away from a knife edge.  A Ctrl-C while the formation flies at 3 m/s brakes each vehicle
 # from where its tick left it: at 12 s a loaded CI's real-time run came 0.08 m closer than its
 # fast twin (3.48 against 3.56 m), so the case stops the formation a second into the mission,

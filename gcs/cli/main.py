@@ -13,7 +13,6 @@ from ..sim.simulator import FaultSpecError
 
 from ..rtk.corrections import CorrectionsError
 from ..link.fleet_file import ConnectionOpenError
-from ..plan.plan_bundle import PlanBundleError
 from . import keys, logs, photos, plan, rehearse, report, run, site, sitl, tui
 from ..exit_codes import EXIT_BAD_INPUT, EXIT_SIGINT, exit_codes_text
 from .common import BadInput
@@ -26,6 +25,14 @@ def _version() -> str:
         return version("formation-gcs")
     except PackageNotFoundError:  # run from a checkout that was never installed
         return "unknown (not installed)"
+
+
+def _is_bad_bundle(exc: BaseException) -> bool:
+    """A plan bundle that cannot be flown (:class:`gcs.plan.plan_bundle.PlanBundleError`), told
+    without importing the planner: a command that fails before it loads a bundle (bad input,
+    ``--help``) then starts in a fraction of the second the planner's numba kernels take to load."""
+    bundle = sys.modules.get("gcs.plan.plan_bundle")
+    return bundle is not None and isinstance(exc, bundle.PlanBundleError)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -47,7 +54,12 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.code or 0)
     try:
         return int(args.func(args))
-    except (MissionError, FaultSpecError, BadInput, CorrectionsError, PlanBundleError, ConnectionOpenError) as exc:
+    except (MissionError, FaultSpecError, BadInput, CorrectionsError, ConnectionOpenError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except Exception as exc:
+        if not _is_bad_bundle(exc):
+            raise
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

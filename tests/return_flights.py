@@ -116,6 +116,21 @@ def _flown(mission_path: str, plan: Path | None) -> list[str]:
     return ["--plan", str(plan)] if plan is not None else [mission_path]
 
 
+def _on_simulated_time(cmd: list[str], d: Path, mission_path: str, t: float, kind: str) -> dict:
+    """Fly ``cmd`` (a ``run --fast`` that ends the flight at mission time t, logging ``kind``
+    there) in the suite's CPU slot and judge its truths from that event on."""
+    with cpu_slot():
+        done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=400)
+    at = [e for e in _events(d / "log") if e["kind"] == kind]
+    if not at:
+        return {"error": f"mission never reached t = {t:g} s", "exit": done.returncode,
+                "output": (done.stdout + done.stderr)[-4000:]}
+    m = load_mission(mission_path)
+    res = judge_truths(_truths(d / "truth", m), m, at[0]["t"])
+    res["exit"], res["output"] = done.returncode, done.stdout + done.stderr
+    return res
+
+
 def ctrl_c(mission_path: str, t: float, out: Path, fast: bool, extra: tuple[str, ...] = (),
            plan: Path | None = None, simulated: bool = False) -> dict:
     """``formation-gcs run --sim`` (with ``extra`` arguments) interrupted at mission time t
@@ -128,17 +143,7 @@ def ctrl_c(mission_path: str, t: float, out: Path, fast: bool, extra: tuple[str,
     for prm in SIM_FAST if fast else []:
         cmd += ["--sim-param", prm]
     if simulated:
-        with cpu_slot():
-            done = subprocess.run([*cmd, "--fast", "--interrupt-at", f"{t:g}"], cwd=ROOT, capture_output=True,
-                                  text=True, timeout=400)
-        asked = [e for e in _events(d / "log") if e["kind"] == "interrupt_at"]
-        if not asked:
-            return {"error": f"mission never reached t = {t:g} s", "exit": done.returncode,
-                    "output": (done.stdout + done.stderr)[-4000:]}
-        m = load_mission(mission_path)
-        res = judge_truths(_truths(d / "truth", m), m, asked[0]["t"])
-        res["exit"], res["output"] = done.returncode, done.stdout + done.stderr
-        return res
+        return _on_simulated_time([*cmd, "--fast", "--interrupt-at", f"{t:g}"], d, mission_path, t, "interrupt_at")
     p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     since = _wait_mission_time(d / "log", p, t)
     if since is None:
@@ -168,16 +173,7 @@ def killed(mission_path: str, t: float, out: Path, fast: bool, wait_s: float = 2
                str(d / "log"), "--truth-dir", str(d / "truth"), "--ready-delay", "1", "--gcs-dies-at", f"{t:g}"]
         for prm in SIM_FAST if fast else []:
             cmd += ["--sim-param", prm]
-        with cpu_slot():
-            done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=400)
-        died = [e for e in _events(d / "log") if e["kind"] == "gcs_dies_at"]
-        if not died:
-            return {"error": f"mission never reached t = {t:g} s", "exit": done.returncode,
-                    "output": (done.stdout + done.stderr)[-4000:]}
-        m = load_mission(mission_path)
-        res = judge_truths(_truths(d / "truth", m), m, died[0]["t"])
-        res["exit"], res["output"] = done.returncode, done.stdout + done.stderr
-        return res
+        return _on_simulated_time(cmd, d, mission_path, t, "gcs_dies_at")
     fleet_file = d / "fleet.yaml"
     args = ["--truth-dir", str(d / "truth"), "--ready-delay", "1"]
     for prm in SIM_FAST if fast else []:

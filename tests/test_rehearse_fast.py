@@ -156,7 +156,7 @@ def test_a_cluster_rehearsal_survives_a_worker_killed_mid_campaign(tmp_path):
     assert text.count(" simulated s flown in ") == 1
 
 
-def test_a_cluster_worker_checks_the_sent_bundle_and_keeps_no_copy_of_it(bundle):
+def test_a_cluster_worker_checks_the_sent_bundle_and_keeps_no_copy_of_it(bundle, tmp_path, monkeypatch):
     """A cluster's worker gets the bundle's files, checks them as ``run --plan`` would and keeps
     the plan in memory: the copy it checked is gone afterwards (a worker flies many campaigns;
     each left a folder in the temp directory before), and the plan names the submitted bundle."""
@@ -165,19 +165,72 @@ def test_a_cluster_worker_checks_the_sent_bundle_and_keeps_no_copy_of_it(bundle)
     from gcs.plan.plan_bundle import read_bundle
     from gcs.rehearsal import fast_runs
 
+    tmp = tmp_path / "tmp"  # this test's own temp directory: other tests' workers use the machine's
+    tmp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
     src = bundle("bridge-alignment")
     digest = read_bundle(src)["digest"]
-    tmp = Path(tempfile.gettempdir())
-    before = set(tmp.glob(f"formation-gcs-bundle-{digest[:16]}-*"))
     fast_runs._PLANS.pop(digest, None)
     try:
         mp = fast_runs._plan(str(src), digest, fast_runs.bundle_files(src))
     finally:
         fast_runs._PLANS.pop(digest, None)
     assert mp.provenance.digest == digest and mp.provenance.bundle == str(src)
-    assert set(tmp.glob(f"formation-gcs-bundle-{digest[:16]}-*")) == before
+    assert list(tmp.iterdir()) == []
     files = fast_runs.bundle_files(src)
     files["trajectories.npz"] = files["trajectories.npz"][:-8] + bytes(8)  # not the bundle it says
     with pytest.raises(Exception, match="trajectories.npz"):
         fast_runs._plan(str(src), digest, files)
-    assert set(tmp.glob(f"formation-gcs-bundle-{digest[:16]}-*")) == before
+    assert list(tmp.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_a_cluster_that_loses_the_bundle_ships_it_again(tmp_path, bundle):
+    """Distributed's active memory manager keeps one replica of data no task waits for, so the
+    bundle scattered to both workers soon lives on one; that worker is killed before the run is
+    submitted.  The run fails with the files lost, the bundle is shipped again, and the run flies
+    (the CI of 2026-12-25 lost a whole campaign this way: its worker killed mid-campaign held the
+    only copy)."""
+    from distributed import Client
+
+    from gcs.plan.plan_bundle import load_bundle
+    from gcs.rehearsal.campaign import RunSpec
+    from gcs.rehearsal.fast_runs import ShippedBundle, bundle_files, rehearse_fast
+    from gcs.sim.simulator import Conditions
+
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    scheduler = _start([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port",
+                        str(port), "--no-dashboard"], tmp_path / "scheduler.log")
+    workers = [_start([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1", "--no-nanny",
+                       "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{k}"], tmp_path / f"worker-{k}.log")
+               for k in (1, 2)]
+    client = None
+    try:
+        client = Client(address, timeout=30)
+        client.wait_for_workers(2, timeout=60)
+        src = bundle("bridge-alignment")
+        shipped = ShippedBundle(client, bundle_files(src))
+        first = shipped.future
+        deadline = time.monotonic() + 30
+        while len(client.who_has(first).get(first.key, ())) != 1 and time.monotonic() < deadline:
+            time.sleep(0.2)
+        (holder,) = client.who_has(first)[first.key]
+        os.kill(client.run(os.getpid, workers=[holder])[holder], signal.SIGKILL)
+        while not shipped.lost() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert shipped.lost(), "the killed worker's copy was not lost"
+        import asyncio
+
+        mp = load_bundle(src)
+        spec = RunSpec(index=1, seed=1, fault=None, folder=tmp_path / "run-001")
+        with cpu_slot():
+            (rec,) = asyncio.run(rehearse_fast(mp, src, [spec], Conditions(), client.get_executor(), parallel=1,
+                                               files=shipped))
+        assert shipped.scatters == 2 and shipped.future is not first
+        assert rec["outcome"] == "completed" and rec["truth"]["min_separation_m"] is not None, rec
+    finally:
+        if client is not None:
+            client.close()
+        for p in [*workers, scheduler]:
+            _stop(p)

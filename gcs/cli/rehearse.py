@@ -163,10 +163,10 @@ def _connect(address: str):
 def _rehearse_fast(mp, bundle, specs, conditions, parallel: int, client, progress) -> list[dict]:
     """The runs on simulated time: on this machine's cores (a process pool), or on the cluster of
     ``client`` (the bundle's files scattered once to every worker)."""
-    from ..rehearsal.fast_runs import bundle_files, local_executor, rehearse_fast
+    from ..rehearsal.fast_runs import ShippedBundle, bundle_files, local_executor, rehearse_fast
 
     if client is not None:
-        files = client.scatter([bundle_files(bundle)], broadcast=True)[0]
+        files = ShippedBundle(client, bundle_files(bundle))
         return asyncio.run(rehearse_fast(mp, bundle, specs, conditions, client.get_executor(), parallel=parallel,
                                          files=files, on_start=progress.started, on_done=progress.done))
     with local_executor(parallel) as pool:

@@ -29,6 +29,8 @@ from ..plan.mission_plan import MissionPlan
 from ..sim.simulator import Conditions, parse_fault
 from .campaign import RunSpec, judge_run
 
+log = logging.getLogger("gcs.rehearsal")
+
 _PLANS: dict[str, MissionPlan] = {}  # digest -> the plan, loaded once per worker process
 
 
@@ -113,19 +115,62 @@ def fly_one(spec: RunSpec, bundle: str, digest: str, conditions: Conditions,
     return rec
 
 
+RESHIP_TRIES = 3  # times a run is submitted again after the cluster lost the bundle's files
+
+
+class ShippedBundle:
+    """A bundle's files on a Dask cluster: scattered once to every worker, and again only if the
+    cluster loses them.  Distributed's active memory manager (on by default) drops the replicas
+    of data no task is waiting for down to one, so the one worker holding the files may be the
+    one that dies; the runs waiting on them then fail with the files lost, not with an error of
+    their own."""
+
+    def __init__(self, client, files: dict[str, bytes]):
+        self.client, self.files = client, files
+        self.future = self._scatter()
+        self.scatters = 1
+
+    def _scatter(self):
+        return self.client.scatter([self.files], broadcast=True)[0]
+
+    def lost(self) -> bool:
+        return self.future.status != "finished"
+
+    def again(self, seen) -> None:
+        """Scatter the files again, unless another run already did since it saw ``seen``."""
+        if self.future is seen:
+            self.future = self._scatter()
+            self.scatters += 1
+
+
 async def rehearse_fast(mp: MissionPlan, bundle: Path, specs: list[RunSpec], conditions: Conditions, executor, *,
                         parallel: int, files=None, on_start=None, on_done=None) -> list[dict]:
     """Fly every run on simulated time through ``executor`` (a ``concurrent.futures`` executor: a
     process pool, or a Dask client's), ``parallel`` at a time; the records in run order.
-    ``files``: the bundle's files as the workers get them (a cluster), else they read ``bundle``."""
+    ``files``: the bundle's files as the workers get them (a cluster: a :class:`ShippedBundle`,
+    shipped again when the cluster loses them), else the workers read ``bundle``."""
     import asyncio
 
     from .campaign import fly_all
 
     digest = mp.provenance.digest if mp.provenance is not None else ""
+    reship = asyncio.Lock()
 
     async def fly(spec: RunSpec) -> dict:
-        return await asyncio.wrap_future(executor.submit(fly_one, spec, str(bundle), digest, conditions, files))
+        for attempt in range(RESHIP_TRIES + 1):
+            sent = files.future if isinstance(files, ShippedBundle) else files
+            try:
+                return await asyncio.wrap_future(executor.submit(fly_one, spec, str(bundle), digest, conditions, sent))
+            except BaseException:
+                task = asyncio.current_task()
+                if (not isinstance(files, ShippedBundle) or not files.lost() or attempt == RESHIP_TRIES
+                        or (task is not None and task.cancelling())):
+                    raise
+                log.warning("run %d: the cluster lost the bundle's files (the worker holding them died): "
+                            "shipping them again", spec.index)
+                async with reship:
+                    await asyncio.to_thread(files.again, sent)
+        raise AssertionError("unreachable")
 
     return await fly_all(specs, parallel, fly, on_start=on_start, on_done=on_done)
 

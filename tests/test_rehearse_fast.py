@@ -101,8 +101,9 @@ def _worker_in_flight(out: Path, pids: list[int]) -> int | None:
     return None
 
 
-@pytest.mark.slow
-def test_a_cluster_rehearsal_survives_a_worker_killed_mid_campaign(tmp_path):
+def _local_cluster(tmp_path: Path) -> tuple[str, subprocess.Popen, list[subprocess.Popen]]:
+    """A Dask scheduler and two one-thread workers on 127.0.0.1 (logs in ``tmp_path``): its
+    address and the processes (:func:`_stop` each)."""
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     scheduler = _start([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port",
@@ -110,6 +111,12 @@ def test_a_cluster_rehearsal_survives_a_worker_killed_mid_campaign(tmp_path):
     workers = [_start([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1", "--no-nanny",
                        "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{k}"], tmp_path / f"worker-{k}.log")
                for k in (1, 2)]
+    return address, scheduler, workers
+
+
+@pytest.mark.slow
+def test_a_cluster_rehearsal_survives_a_worker_killed_mid_campaign(tmp_path):
+    address, scheduler, workers = _local_cluster(tmp_path)
     out = tmp_path / "R"
     runs = 4
     rehearse = None
@@ -198,13 +205,7 @@ def test_a_cluster_that_loses_the_bundle_ships_it_again(tmp_path, bundle):
     from gcs.rehearsal.fast_runs import ShippedBundle, bundle_files, rehearse_fast
     from gcs.sim.simulator import Conditions
 
-    port = _free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    scheduler = _start([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1", "--port",
-                        str(port), "--no-dashboard"], tmp_path / "scheduler.log")
-    workers = [_start([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nthreads", "1", "--no-nanny",
-                       "--no-dashboard", "--host", "127.0.0.1", "--name", f"w{k}"], tmp_path / f"worker-{k}.log")
-               for k in (1, 2)]
+    address, scheduler, workers = _local_cluster(tmp_path)
     client = None
     try:
         client = Client(address, timeout=30)

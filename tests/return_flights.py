@@ -275,23 +275,19 @@ def killed_under_the_deck_fast(mission_path: str, out: Path, *, kill_at_s: float
         spec = ends.get(sysid, PILOT_LANDS).format(sysid=sysid)
         kind, at = spec.split("@", 1)
         cmd += ["--inject", f"{kind}@{pilot_at_s:g}{at[1:]}"]  # the spec's @0 becomes @pilot_at_s
-    with cpu_slot():
-        done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=400)
+    res = _on_simulated_time(cmd, d, mission_path, kill_at_s, "gcs_dies_at")
+    if "error" in res:
+        return res
     events = _events(log)
-    died = [e for e in events if e["kind"] == "gcs_dies_at"]
+    died = next(e for e in events if e["kind"] == "gcs_dies_at")  # there: _on_simulated_time found it
+    start = next(e for e in events if e["kind"] == "mission_start")  # before it
     said = [e for e in events if e["kind"] == "brake_hover"]
-    starts = [e for e in events if e["kind"] == "mission_start"]
-    if not died or not said or not starts:
-        return {"error": f"the GCS never died at t = {kill_at_s:g} s", "exit": done.returncode,
-                "output": (done.stdout + done.stderr)[-4000:]}
-    mission = load_mission(mission_path)
-    truths = _truths(d / "truth", mission)
-    since = died[0]["t"]
-    t_pilot = starts[0]["t"] - starts[0]["clock"] + pilot_at_s
-    res = judge_truths(truths, mission, since)
-    res.update(_hover_figures(truths, since, t_pilot), window_s=said[0]["windows_s"][0],
-               killed_at_clock_s=died[0]["clock"], said=said, exit=done.returncode, output=done.stdout + done.stderr,
-               preflight=[e for e in events if e["kind"] == "preflight_item"])
+    if not said:
+        return {**res, "error": "preflight named no brake window"}
+    truths = _truths(d / "truth", load_mission(mission_path))
+    t_pilot = start["t"] - start["clock"] + pilot_at_s
+    res.update(_hover_figures(truths, died["t"], t_pilot), window_s=said[0]["windows_s"][0],
+               killed_at_clock_s=died["clock"], said=said, preflight=[e for e in events if e["kind"] == "preflight_item"])
     return res
 
 

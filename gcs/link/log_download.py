@@ -16,6 +16,10 @@ from typing import Callable
 from .fleet_link import FleetLink
 
 RETRIES = 3
+# the log list is asked for more often: over a link losing 10 % of packets three attempts of
+# MAVSDK's get_entries all timed out once in a fresh-clone CI (2026-12-25), and another attempt
+# costs one request
+LIST_RETRIES = 6
 
 
 @dataclass
@@ -39,14 +43,15 @@ async def download_fleet_logs(link: FleetLink, out: Path, *, last_only: bool = F
         folder = out / name
         folder.mkdir(parents=True, exist_ok=True)
         entries = None
-        for attempt in range(1, retries + 1):
+        list_retries = max(retries, LIST_RETRIES)
+        for attempt in range(1, list_retries + 1):
             try:
                 entries = await link.log_entries(sysid)
                 break
             except (asyncio.TimeoutError, Exception) as exc:  # noqa: BLE001 - retried, then named; the next vehicle goes on
-                say(f"{name}: log list attempt {attempt}/{retries} failed ({type(exc).__name__}: {exc})")
-                if attempt == retries:
-                    res.error = (f"{name} (sysid {sysid}): the log list did not come after {retries} attempts "
+                say(f"{name}: log list attempt {attempt}/{list_retries} failed ({type(exc).__name__}: {exc})")
+                if attempt == list_retries:
+                    res.error = (f"{name} (sysid {sysid}): the log list did not come after {list_retries} attempts "
                                  f"({type(exc).__name__}: {exc})")
         if entries is None:
             continue

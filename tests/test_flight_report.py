@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from .agreement import assert_agree, fast_twin, figures
 from .gcs_helpers import SIM_FAST
 from .load import slowdown_while
 
@@ -299,13 +300,18 @@ def check_the_cards(log: Path, tmp_path: Path, page, mp) -> None:
 @pytest.mark.slow
 def test_report_of_the_main_job(tmp_path, planned):
     log = tmp_path / "rotation-flight"
-    cmd = [sys.executable, "-m", "gcs.cli", "run", "missions/bridge-rotation.yaml", "--sim", "--log",
-           str(log), "--truth-dir", str(tmp_path / "truth"), "--ready-delay", "1", "--quiet",
-           "--download-logs", *[a for prm in SIM_FAST for a in ("--sim-param", prm)]]
+    flight = ["run", "missions/bridge-rotation.yaml", "--sim", "--ready-delay", "1",
+              *[a for prm in SIM_FAST for a in ("--sim-param", prm)]]
+    cmd = [sys.executable, "-m", "gcs.cli", *flight, "--log", str(log), "--truth-dir", str(tmp_path / "truth"),
+           "--quiet", "--download-logs"]
     p, slow = slowdown_while(lambda: subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=400),
                              every_s=0.1)
     assert p.returncode == 0, p.stdout + p.stderr
     judge_the_main_job_on_truth(log, tmp_path / "truth", planned("bridge-rotation"))
+    # the agreement's calm case (tests/agreement.py): the same flight on simulated time
+    mission = ROOT / "missions" / "bridge-rotation.yaml"
+    real = figures(log, tmp_path / "truth", mission, p.returncode, p.stdout + p.stderr)
+    assert_agree("calm", real, fast_twin(flight, tmp_path / "fast", mission), ("completed", None))
     # the stream keeps its schedule over MAVSDK: the rate is 20 Hz, whole ticks are skipped
     # rarely, and 99 % of ticks come before the next was due (times how much slower the CPU ran
     # over the flight: a tick's lateness is its wake-up's wait for a core), far inside

@@ -27,7 +27,7 @@ def test_run_cli_shrink_mission_with_rtl(tmp_path, mission_path):
     this is the shrink mission's proof that it is safe in it, as ``test_rehearsal.py`` gives the
     others'): exit 0, summary/events/telemetry files, true separation and clearance kept, RTL
     home.  On simulated time: its subject is the GCS's flight and the vehicles' return, which a
-    fast run flies unchanged (tests/test_fast_agreement.py holds it to real time); the setpoint
+    fast run flies unchanged (tests/agreement.py holds it to real time); the setpoint
     stream's timing over MAVSDK is the main job's to show (tests/test_flight_report.py)."""
     log = tmp_path / "log"
     cmd = [sys.executable, "-m", "gcs.cli", "run", str(mission_path("bridge-shrink")), "--sim", "--log", str(log),

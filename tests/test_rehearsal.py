@@ -24,6 +24,7 @@ from gcs.cli.main import build_parser
 from planning.mission_files import load_mission
 from sitl.wind import DEFAULT_TURB_FRACTION, SCALE_LENGTH_M
 
+from .agreement import assert_agree, fast_twin, figures
 from .gcs_helpers import SIM_FAST, mission_copy
 from .load import cpu_slot
 from .truth import load_truth
@@ -209,6 +210,12 @@ def test_rehearsal_figures_agree_with_ground_truth(tmp_path):
     for fig in ("separation.png", "aborts.png"):
         assert (out / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert f"report {out / 'rehearsal.json'}" in p.stdout
+    # the agreement's gust case (tests/agreement.py): each run's replay, flown on simulated time
+    for r in runs:
+        folder = Path(r["folder"])
+        real = figures(folder / "log", folder / "truth", ALIGNMENT, r["exit_code"], p.stdout[-1500:])
+        fast = fast_twin(shlex.split(r["replay"])[1:], tmp_path / f"fast-{r['run']}", ALIGNMENT)
+        assert_agree(f"gusts, run {r['run']}", real, fast, ("completed", None))
 
 
 @pytest.mark.slow
@@ -221,7 +228,7 @@ def test_every_shipped_mission_is_safe_in_the_advertised_wind(name, tmp_path):
     reading of the truth CSVs agrees, 2 r_Q kept between vehicles and r_Q from every surface.
     An abort is allowed (a result, not a failure); it must say its rule."""
     mission, out = mission_copy(tmp_path / "M", f"{name}.yaml", end_action="land"), tmp_path / "R"
-    with cpu_slot():  # on simulated time (what a campaign flies: tests/test_fast_agreement.py holds it to real time)
+    with cpu_slot():  # on simulated time (what a campaign flies: tests/agreement.py holds it to real time)
         p = _cli("rehearse", mission, "--runs", 1, "--fast", "--wind", "5@270,gust=8", "--out", out, "--no-plots",
                  *FAST, timeout=900)
     report = json.loads((out / "rehearsal.json").read_text())

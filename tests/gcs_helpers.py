@@ -19,7 +19,7 @@ from gcs.sim.fleet import schedule_faults, simulated_fleet
 from sitl.faults import parse_fault
 from wire.reframe import MAGIC_V1
 
-from .load import cpu_slot, slowdown
+from .load import cpu_slot, niced, slowdown
 from .truth import common_grid, load_truth, min_separation, obstacle_intrusions
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
@@ -78,7 +78,7 @@ async def fly_sim(mp: MissionPlan, tmp_path: Path, *, faults: tuple[str, ...] = 
                                 operator=operator)
 
         try:
-            flown = await asyncio.to_thread(flown_fast)
+            flown = await asyncio.to_thread(niced, flown_fast)
         except OperatorStillWaiting as exc:
             raise AssertionError(str(exc)) from None
         flight = _flight(flown.result, flown.executor, mp, log_dir, truth_dir)

@@ -130,21 +130,64 @@ def _capped(x: float, cap: float = MAX_SLOWDOWN) -> float:
 
 @contextlib.contextmanager
 def cpu_slot():
-    """One flight on simulated time at a time across the suite's workers.
+    """A core for one flight on simulated time, across the suite's workers: at most one such
+    flight a core at a time.
 
-    A fast flight keeps a core busy for its few seconds; two at once would take both cores from
-    the real-time flights beside them (vehicle processes at 50 Hz, a GCS at 20 Hz), which the
-    suite judges on their timing.  The slot is an exclusive ``flock`` on a file of this test
-    run's (every xdist worker of one run shares ``PYTEST_XDIST_TESTRUNUID``); the waiting
-    worker sleeps in the kernel."""
+    A fast flight keeps a core busy for its few seconds.  It runs nice (``run --fast`` and
+    ``rehearse --fast`` make themselves nice, :func:`niced` does it for the flights a worker flies
+    in its own process), so the real-time flights beside it (vehicle processes at 50 Hz, a GCS at
+    20 Hz, which the suite judges on their timing) still get the CPU first; more fast flights than
+    cores would only wait for each other and hold their workers.  A slot is an exclusive ``flock``
+    on one of a file a core of this test run's (every xdist worker of one run shares
+    ``PYTEST_XDIST_TESTRUNUID``); a worker that finds every slot taken looks again every 50 ms.
+    (One slot for the whole suite held a worker idle 30-40 s at a time behind the others'.)"""
     import fcntl
     import tempfile
 
     run = os.environ.get("PYTEST_XDIST_TESTRUNUID", f"solo-{os.getpid()}")
-    path = os.path.join(tempfile.gettempdir(), f"formation-gcs-cpu-slot-{run}")
-    with open(path, "a") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:
+        cores = os.cpu_count() or 1
+    paths = [os.path.join(tempfile.gettempdir(), f"formation-gcs-cpu-slot-{run}-{k}") for k in range(max(1, cores))]
+    while True:
+        for path in paths:
+            with open(path, "a") as fh:
+                try:
+                    fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                except BlockingIOError:
+                    continue
+                try:
+                    yield
+                finally:
+                    fcntl.flock(fh, fcntl.LOCK_UN)
+                return
+        time.sleep(0.05)
+
+
+def niced(fn: Callable[[], T]) -> T:
+    """``fn()`` in a thread of its own made as nice as a fast flight's process
+    (:data:`gcs.runs.fast_flight.FAST_NICE`): a flight on simulated time that a worker flies in its
+    own process yields the CPU to the real-time flights beside it, as ``run --fast`` does.  On
+    Linux a thread's niceness is its own (``setpriority`` on its thread id); where that is not so,
+    or not allowed, the thread runs as it is."""
+    from gcs.runs.fast_flight import FAST_NICE
+
+    out: dict = {}
+
+    def body() -> None:
         try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), FAST_NICE)
+        except (AttributeError, OSError):
+            pass
+        try:
+            out["value"] = fn()
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller's thread
+            out["error"] = exc
+
+    th = threading.Thread(target=body, name="fast-flight")
+    th.start()
+    th.join()
+    if "error" in out:
+        raise out["error"]
+    return out["value"]

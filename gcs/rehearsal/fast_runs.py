@@ -90,9 +90,12 @@ def fly_one(spec: RunSpec, bundle: str, digest: str, conditions: Conditions,
             files: dict[str, bytes] | None = None) -> dict:
     """Fly one run on simulated time in this process and judge it: its record (as
     :func:`gcs.rehearsal.campaign.judge_run` makes it, with ``sim_s``, ``wall_s`` and the worker
-    that flew it).  Never raises for a run that goes wrong: the record says so."""
-    from ..runs.fast_flight import fly_fast
+    that flew it).  Never raises for a run that goes wrong: the record says so.  The process
+    flying it (a pool process, or a cluster's worker) is made nice first, as ``run --fast`` is:
+    real-time flights on the same machine go first."""
+    from ..runs.fast_flight import fly_fast, yield_cpu_to_real_time
 
+    yield_cpu_to_real_time()
     t0 = time.perf_counter()
     spec.folder.mkdir(parents=True, exist_ok=True)
     worker = f"{os.uname().nodename}:{os.getpid()}"

@@ -256,6 +256,7 @@ class _Samples:
     def __init__(self, traj: Trajectories):
         self.traj = traj
         self._memo: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self.pieces: dict[tuple, object] = {}  # paper-flight pieces that no RTL height changes (_shared)
 
     def __getattr__(self, name: str):
         return getattr(self.traj, name)
@@ -273,6 +274,19 @@ class _Samples:
 
 def _memoised(traj) -> _Samples:
     return traj if isinstance(traj, _Samples) else _Samples(traj)
+
+
+def _shared(traj, key: tuple, make):
+    """``make()`` once per ``key`` for a memoised plan (:class:`_Samples`): the pieces of the paper
+    flights that do not depend on the RTL heights (the brake along the plan, a failsafe's run-on
+    and stop) are flown alike for every height assignment :func:`choose_return` tries."""
+    pieces = getattr(traj, "pieces", None)
+    if pieces is None:
+        return make()
+    hit = pieces.get(key)
+    if hit is None:
+        hit = pieces[key] = make()
+    return hit
 
 
 class _Track:
@@ -299,9 +313,16 @@ class _Track:
         self.t.extend(np.maximum.accumulate(np.maximum(np.asarray(ts, dtype=float), self.end)).tolist())
         self.p.extend(np.asarray(ps, dtype=float))
 
+    def copy(self) -> "_Track":
+        """A track of its own with the same points (the points are never changed in place)."""
+        out = _Track.__new__(_Track)
+        out.t, out.p = list(self.t), list(self.p)
+        return out
+
     def move(self, p, speed: float) -> None:
         p = np.asarray(p, dtype=float)
-        d = float(np.linalg.norm(p - self.here))
+        step = p - self.here
+        d = math.sqrt(float(step.dot(step)))  # np.linalg.norm's value, without its overhead
         if d > 1e-9:
             self.at(self.end + d / speed, p)
 
@@ -330,7 +351,10 @@ class _Track:
     def sample(self, grid: np.ndarray) -> np.ndarray:
         t = np.asarray(self.t)
         p = np.asarray(self.p)
-        return np.stack([np.interp(grid, t, p[:, k]) for k in range(3)], axis=-1)
+        out = np.empty((grid.size, 3))
+        for k in range(3):
+            out[:, k] = np.interp(grid, t, p[:, k])
+        return out
 
 
 def _brake_tracks(traj: Trajectories, t_a: float, rp: ReturnParams, uavs, lead: tuple[float, float] | None = None,
@@ -339,7 +363,15 @@ def _brake_tracks(traj: Trajectories, t_a: float, rp: ReturnParams, uavs, lead: 
     """Each UAV's track braking along the plan from plan time t_a (to ``hold_until`` if that is
     later: see :func:`hold_time`).  ``lead`` = (plan time, wall s): the track first flies the plan
     from that plan time (at wall time 0) to t_a (at that wall time).  ``dz``: a height change (m)
-    each UAV makes while it brakes, at the climb speed (:func:`lost_offsets`)."""
+    each UAV makes while it brakes, at the climb speed (:func:`lost_offsets`).  The tracks are the
+    caller's to extend (copies of the ones every height assignment shares)."""
+    key = ("brake", float(t_a), rp, tuple(uavs), lead, hold_until, tuple(sorted((dz or {}).items())), covered)
+    shared = _shared(traj, key, lambda: _braked(traj, t_a, rp, uavs, lead, hold_until, dz, covered))
+    return {n: tr.copy() for n, tr in shared.items()}
+
+
+def _braked(traj, t_a, rp, uavs, lead, hold_until, dz, covered) -> dict[int, _Track]:
+    """:func:`_brake_tracks`, flown."""
     t_b = hold_time(traj, t_a, rp, hold_until, covered)
     tau_b = t_b - t_a
     stop_s = 2.0 * tau_b
@@ -423,6 +455,19 @@ def _failsafe(traj, t_a, rp, heights, homes, n, brake: bool = False) -> _Track:
     """UAV n on its own GCS failsafe after the GCS's last setpoint at plan time t_a: run on, stop,
     wait for FS_GCS_TIMEOUT, then RTL (or LAND with FS_GCS_ENABLE 5); ``brake``: FS_GCS_ENABLE 7
     is set (a brake window), so it brakes and hovers where it stopped, for the pilot."""
+    tr = _shared(traj, ("run-on", float(t_a), rp, n), lambda: _run_on(traj, t_a, rp, n)).copy()
+    tr.wait_until(float(failsafe_delays(heights, rp.fs_gcs_timeout, rp.fs_gcs_stagger)[n]))
+    if brake:
+        return tr
+    if rp.fs_land:
+        tr.land(rp)
+    else:
+        tr.rtl(heights[n], homes[n], rp)
+    return tr
+
+
+def _run_on(traj, t_a, rp, n) -> _Track:
+    """UAV n's run-on after its last setpoint at plan time t_a, and its stop (:func:`_failsafe`)."""
     pos, vel = traj.sample_at(t_a)
     tr = _Track(pos[n])
     hold = lost_hold(traj, t_a, rp.guid_timeout, n)  # the target runs on with the last velocity
@@ -434,13 +479,6 @@ def _failsafe(traj, t_a, rp, heights, homes, n, brake: bool = False) -> _Track:
         tr.move(hold, max(speed / 2.0, 0.5))
     else:
         tr.at(rp.guid_timeout, hold)
-    tr.wait_until(float(failsafe_delays(heights, rp.fs_gcs_timeout, rp.fs_gcs_stagger)[n]))
-    if brake:
-        return tr
-    if rp.fs_land:
-        tr.land(rp)
-    else:
-        tr.rtl(heights[n], homes[n], rp)
     return tr
 
 
@@ -582,6 +620,9 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
     t_first, t_last = (float(airborne_t[0]), float(airborne_t[-1])) if airborne_t.size else (0.0, 0.0)
     aborts = np.arange(t_first, t_last + 1e-9, step_s)
     proven, single, hover = _Tally(), _Tally(), _Tally()
+    pairs = list(itertools.combinations(range(N), 2))
+    pair_i = np.array([i for i, _ in pairs], dtype=int)
+    pair_j = np.array([j for _, j in pairs], dtype=int)
     stacked: dict[tuple[int, int], tuple[float, tuple[int, int]]] = {}
     for t_a in aborts:
         flights = []
@@ -596,16 +637,20 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
             if name == "failsafe" and in_windows(float(t_a), brake):
                 _judge_hover_end(pos[:, -1, :], site, float(t_a), limit, obstacle_limit, hover, stacked)
             tally = single if name.startswith("lost-") else proven
-            for i, j in itertools.combinations(range(N), 2):
-                both = up[i] & up[j]
-                if not both.any():
+            # every pair at once: (P, G) distances where both fly, each pair's closest sample
+            both = up[pair_i] & up[pair_j]
+            dists = np.where(both, np.linalg.norm(pos[pair_i] - pos[pair_j], axis=-1), np.inf)
+            closest = dists.argmin(axis=1)
+            flies = both.any(axis=1)
+            for q, (i, j) in enumerate(pairs):
+                if not flies[q]:
                     continue
-                d = np.where(both, np.linalg.norm(pos[i] - pos[j], axis=-1), np.inf)
-                g = int(np.argmin(d))
+                g = int(closest[q])
+                dg = dists[q, g]
                 info = {"uavs": [i + 1, j + 1], "t_abort": round(float(t_a), 2), "after_s": round(float(grid[g]), 2),
                         "scenario": name}
-                tally.pair_at(float(d[g]), info, limit, ("pair", i, j, name),
-                              lambda: f"return: UAV{i + 1} & UAV{j + 1} come {d[g]:.2f} m apart (limit 2*r_Q + "
+                tally.pair_at(float(dg), info, limit, ("pair", i, j, name),
+                              lambda: f"return: UAV{i + 1} & UAV{j + 1} come {dg:.2f} m apart (limit 2*r_Q + "
                                       f"return_margin = {limit:.2f} m) {grid[g]:.1f} s after an abort at t = "
                                       f"{t_a:.1f} s ({_what(name)})")
             if near is None:
@@ -632,6 +677,13 @@ def prove_return(traj: Trajectories, m: Mission, heights=None, params: ReturnPar
                        hover_warnings=hover.messages())
 
 
+def _measured(G: int) -> np.ndarray:
+    """The samples of a flight of G that :func:`_near_surfaces` measures first: every
+    :data:`COARSE`-th and the last, in order."""
+    c = np.arange(0, G, COARSE)
+    return c if c[-1] == G - 1 else np.append(c, G - 1)
+
+
 def _near_surfaces(site: SiteGeometry, flights: list, ups: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Each UAV's closest approach to a surface over each of one abort point's paper flights,
     where it is up: (distance m, sample, solid), each (N, F) for F flights (inf, 0, 0 where it is
@@ -652,31 +704,37 @@ def _near_surfaces(site: SiteGeometry, flights: list, ups: list[np.ndarray]) -> 
     F = len(flights)
     sizes = [f[1].size for f in flights]
     starts = np.cumsum([0] + sizes[:-1])
-    local = [np.unique(np.r_[np.arange(0, G, COARSE), G - 1]) for G in sizes]
+    local = [_measured(G) for G in sizes]
     coarse = np.concatenate([s0 + c for s0, c in zip(starts, local)])
     flight_of = np.repeat(np.arange(F), sizes)                # (Gt,)
     sc = site.surface_distance(pos[:, coarse])                # (N, C, K)
     dc = sc.min(axis=-1)                                      # (N, C)
-    refine_n, refine_g = [], []
-    c0 = 0
-    for s0, G, c in zip(starts, sizes, local):
-        m = c.size
-        d = dc[:, c0:c0 + m]
-        c0 += m
-        if m < 2:
-            continue
-        moved2 = (np.diff(pos[:, s0:s0 + G], axis=1) ** 2).sum(axis=-1)  # (N, G - 1) squared m a sample
-        step = np.sqrt(np.maximum.reduceat(moved2, c[:-1], axis=1)) + 1e-9  # (N, m - 1) the most, per stretch
-        best = np.where(up[:, s0 + c], d, np.inf).min(axis=1)                # (N,)
-        lower = (d[:, :-1] + d[:, 1:] - step * np.diff(c)[None, :]) / 2.0    # (N, m - 1)
-        need = (lower <= best[:, None] + 1e-9)[:, np.minimum(np.arange(G) // COARSE, m - 2)]  # (N, G)
-        need[:, c] = False
-        need &= up[:, s0:s0 + G]
-        n_, g_ = np.nonzero(need)
-        refine_n.append(n_)
-        refine_g.append(g_ + s0)
-    rn = np.concatenate(refine_n) if refine_n else np.zeros(0, dtype=int)
-    rg = np.concatenate(refine_g) if refine_g else np.zeros(0, dtype=int)
+    # the stretches between two measured samples of a flight, all flights at once (a flight of one
+    # sample has none): where each starts among the samples and among the measured ones, its length
+    c_start = np.cumsum([0] + [c.size for c in local[:-1]])   # each flight's first measured one
+    multi = [f for f in range(F) if local[f].size >= 2]
+    rn = rg = np.zeros(0, dtype=int)
+    if multi:
+        s_first = np.concatenate([starts[f] + local[f][:-1] for f in multi])  # (S,) sample a stretch starts at
+        s_coarse = np.concatenate([c_start[f] + np.arange(local[f].size - 1) for f in multi])  # (S,)
+        s_len = np.concatenate([np.diff(local[f]) for f in multi])            # (S,) samples
+        s_flight = np.concatenate([np.full(local[f].size - 1, f) for f in multi])
+        moved2 = (np.diff(pos, axis=1) ** 2).sum(axis=-1)     # (N, Gt - 1) squared m a sample
+        moved2[:, starts[1:] - 1] = 0.0  # no step from one flight's end to the next one's start
+        step = np.sqrt(np.maximum.reduceat(moved2, s_first, axis=1)) + 1e-9  # (N, S) the most, per stretch
+        best = np.minimum.reduceat(np.where(up[:, coarse], dc, np.inf), c_start, axis=1)  # (N, F)
+        lower = (dc[:, s_coarse] + dc[:, s_coarse + 1] - step * s_len[None, :]) / 2.0  # (N, S)
+        ok = lower <= best[:, s_flight] + 1e-9                # (N, S)
+        # each sample's stretch: the one its COARSE block starts, the last one for the flight's end
+        stretch = np.full(up.shape[1], -1)
+        s0_of = np.cumsum([0] + [local[f].size - 1 for f in multi])
+        for q, f in enumerate(multi):
+            G = sizes[f]
+            stretch[starts[f]:starts[f] + G] = s0_of[q] + np.minimum(np.arange(G) // COARSE, local[f].size - 2)
+        need = np.where(stretch >= 0, ok[:, np.maximum(stretch, 0)], False)  # (N, Gt)
+        need[:, coarse] = False
+        need &= up
+        rn, rg = np.nonzero(need)
     sr = site.surface_distance(pos[rn, rg]) if rn.size else np.zeros((0, len(site)))  # (M, K)
     # every measured sample where its UAV is up: (UAV, sample, its closest solid and distance)
     cn, cg = np.nonzero(up[:, coarse])

@@ -169,7 +169,7 @@ def _rehearse_fast(mp, bundle, specs, conditions, parallel: int, client, progres
         files = ShippedBundle(client, bundle_files(bundle))
         return asyncio.run(rehearse_fast(mp, bundle, specs, conditions, client.get_executor(), parallel=parallel,
                                          files=files, on_start=progress.started, on_done=progress.done))
-    with local_executor(parallel) as pool:
+    with local_executor(parallel, plan=mp, bundle=bundle) as pool:  # the plan checked here: not again a process
         return asyncio.run(rehearse_fast(mp, bundle, specs, conditions, pool, parallel=parallel,
                                          on_start=progress.started, on_done=progress.done))
 

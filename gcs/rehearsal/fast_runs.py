@@ -5,9 +5,12 @@ and its record sent back.  A record's replay commands fly the run again in real 
 (``formation-gcs run --plan ... --sim``, and the field UI's): the same plan, seed, conditions and
 faults.
 
-The plan bundle goes to each worker once: by its path on this machine, or (a cluster) as its
-files, scattered once to every worker and written into a folder of the worker's own, then loaded
-once per worker process and kept (:data:`_PLANS`, by digest).  A worker that dies loses only the
+The plan goes to each worker once.  A pool process on this machine is handed the plan its parent
+checked (or planned and wrote as the bundle) when it starts (:func:`local_executor`): the same
+code on the same machine would only plan the bundle again to the same numbers.  A cluster's worker
+gets the bundle's files, scattered once to every worker and written into a folder of the worker's
+own, and loads and checks them once per worker process.  Either way the plan is kept
+(:data:`_PLANS`, by digest).  A worker that dies loses only the
 runs it was flying: the cluster runs them again elsewhere, and each run's record is counted
 once, when its result comes back.
 
@@ -178,9 +181,23 @@ async def rehearse_fast(mp: MissionPlan, bundle: Path, specs: list[RunSpec], con
     return await fly_all(specs, parallel, fly, on_start=on_start, on_done=on_done)
 
 
-def local_executor(workers: int):
-    """A pool of ``workers`` processes (spawned: the caller's threads and loop stay its own)."""
+def _keep(mp: MissionPlan) -> None:
+    """A pool process's start: keep the plan its parent handed it (:func:`local_executor`)."""
+    _PLANS[mp.provenance.digest] = mp
+
+
+def local_executor(workers: int, plan: MissionPlan | None = None, bundle: Path | None = None):
+    """A pool of ``workers`` processes (spawned: the caller's threads and loop stay its own).
+    ``plan``: the plan of the bundle folder ``bundle``, checked by the caller; each process starts
+    with it, as :func:`_plan` would load it from the bundle (the bundle's own arrays, its
+    provenance), instead of loading and planning the bundle again (1.5-3 s of CPU a process)."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    start = {}
+    if plan is not None and plan.provenance is not None and bundle is not None:
+        where = str(bundle)
+        kept = replace(plan, provenance=replace(plan.provenance, source=f"plan bundle {where}", bundle=where,
+                                                replaced=None))
+        start = {"initializer": _keep, "initargs": (kept,)}
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"), **start)

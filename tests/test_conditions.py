@@ -15,6 +15,8 @@ from sitl.battery import Battery
 from sitl.conditions import Conditions, ConditionsError
 from sitl.wind import Air, Wind, WindSpecError, dryden_psd, parse_wind
 
+from .cli_in_process import cli
+
 
 def test_wind_spec_as_pilots_say_it():
     w = parse_wind("5@270,gust=8,turb=1.2")
@@ -102,7 +104,10 @@ def test_conditions_as_ardupilot_parameters():
     (["run", "missions/bridge-alignment.yaml", "--sim", "--gcs-dies-at", "20"], "--gcs-dies-at cuts off the GCS"),
 ])
 def test_bad_conditions_are_one_line_exit_2(args, says):
-    p = subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True, timeout=60)
+    if args[0] == "run":
+        p = cli(*args)  # refused before anything starts: in this process
+    else:  # the launcher's and the UI's in a process of their own, as a user runs them
+        p = subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True, timeout=60)
     assert p.returncode == 2, p.stderr
     assert says in p.stderr and "Traceback" not in p.stderr
     assert len(p.stderr.strip().splitlines()) == 1

@@ -8,12 +8,13 @@ import sys
 import time
 
 import numpy as np
-import pytest
 
 from gcs.link.fleet_file import parse_fleet
 from gcs.sim.fleet_launch import build_specs, start_slot_homes
 from gcs.runs.mission_run import FlightSession, fly
 from sitl.fleet import SimFleet
+
+from .cli_in_process import cli
 
 
 async def test_preflight_refuses_missing_vehicle_by_name_and_ignores_unknown_sysid(planned, tmp_path):
@@ -51,19 +52,14 @@ async def test_preflight_refuses_missing_vehicle_by_name_and_ignores_unknown_sys
 def test_run_cli_bad_inputs_exit_2(tmp_path, mission_path):
     bad_fleet = tmp_path / "fleet.yaml"
     bad_fleet.write_text("vehicles:\n  - {name: a, sysid: 1, url: 'nowhere', slot: 0}\n")
-    p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", str(mission_path("bridge-alignment")),
-                        "--fleet", str(bad_fleet)], capture_output=True, text=True, timeout=60)
+    p = cli("run", mission_path("bridge-alignment"), "--fleet", bad_fleet)
     assert p.returncode == 2 and "vehicles.0.url" in p.stderr and "Traceback" not in p.stderr
-    p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", str(mission_path("bridge-alignment")), "--sim",
-                        "--inject", "teleport:1@3"], capture_output=True, text=True, timeout=60)
+    p = cli("run", mission_path("bridge-alignment"), "--sim", "--inject", "teleport:1@3")
     assert p.returncode == 2 and "unknown kind" in p.stderr
-    missing = tmp_path / "nope.yaml"
-    p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", str(missing), "--sim"], capture_output=True, text=True,
-                       timeout=60)
+    p = cli("run", tmp_path / "nope.yaml", "--sim")
     assert p.returncode == 2 and "Traceback" not in p.stderr
 
 
-@pytest.mark.slow
 def test_bad_inputs_are_one_line_exit_2_before_anything_starts(tmp_path, mission_path):
     """Binary mission/fleet files, unwritable --log/--truth-dir, faults for absent vehicles, a
     two vehicles on one URL, ``mavlink: 3``, an interface this machine lacks: exit 2, one line
@@ -94,9 +90,12 @@ def test_bad_inputs_are_one_line_exit_2_before_anything_starts(tmp_path, mission
         (["run", m, "--fleet", str(no_if)], ["invalid fleet file", "vehicles.0.interface", "no network interface"]),
         (["plan", m, "--out", str(a_file)], ["--out", "not a folder"]),
     ]
-    for args, needles in cases:
+    for k, (args, needles) in enumerate(cases):
         t0 = time.monotonic()
-        p = subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True, timeout=60)
+        if k == 0:  # a process of its own, as a user runs it
+            p = subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True, timeout=60)
+        else:
+            p = cli(*args)
         assert p.returncode == 2, (args, p.stdout, p.stderr)
         lines = p.stderr.strip().splitlines()
         assert len(lines) == 1 and "Traceback" not in p.stderr, (args, p.stderr)

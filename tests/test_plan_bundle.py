@@ -16,6 +16,8 @@ import pytest
 
 from gcs.plan.plan_bundle import PlanBundleError, inputs_digest, load_bundle, plan_file, project_version, read_bundle
 
+from .cli_in_process import cli
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -186,10 +188,11 @@ def test_a_bundle_from_another_planner_is_refused(bundle_copy):
 
 def test_plan_arguments_are_checked(bundle_copy):
     out, _ = bundle_copy
-    for args, says in ((["run", "missions/bridge-rotation.yaml", "--plan", out, "--sim"], "one of the two"),
-                       (["run", "--sim"], "one of the two"),
-                       (["run", "--plan", out, "--sim", "--seed", "3"], "the bundle was planned with its own seed"),
-                       (["run", "missions/bridge-rotation.yaml", "--sim", "--replan"], "--replan goes with --plan"),
-                       (["run", "--plan", out / "nothing", "--sim"], "no such folder")):
-        p = _cli(*args)
+    cases = ((["run", "missions/bridge-rotation.yaml", "--plan", out, "--sim"], "one of the two"),
+             (["run", "--sim"], "one of the two"),
+             (["run", "--plan", out, "--sim", "--seed", "3"], "the bundle was planned with its own seed"),
+             (["run", "missions/bridge-rotation.yaml", "--sim", "--replan"], "--replan goes with --plan"),
+             (["run", "--plan", out / "nothing", "--sim"], "no such folder"))
+    for k, (args, says) in enumerate(cases):
+        p = (_cli if k == 0 else cli)(*args)  # the first in a process of its own, the others in this one
         assert p.returncode == 2 and says in p.stderr and "Traceback" not in p.stderr, (args, p.stderr)

@@ -25,6 +25,7 @@ from planning.mission_files import load_mission
 from sitl.wind import DEFAULT_TURB_FRACTION, SCALE_LENGTH_M
 
 from .agreement import assert_agree, fast_twin, figures
+from .cli_in_process import cli
 from .gcs_helpers import SIM_FAST, mission_copy
 from .load import cpu_slot
 from .truth import load_truth
@@ -272,19 +273,19 @@ def test_a_failed_run_leads_the_report_with_its_replay_command(tmp_path):
     assert 'href="run-001/report.html"' in (out / "report" / "index.html").read_text()
 
 
-@pytest.mark.slow
 def test_bad_rehearsal_input_is_one_line_exit_2(tmp_path):
     for args, says in ((["--runs", 0], "--runs 0: at least 1"),
                        (["--runs", 2, "--parallel", 0], "--parallel 0: at least 1"),
                        (["--runs", 2, "--faults", "random", "--faults", "link-drop:1@5+3"], "--faults random"),
                        (["--runs", 2, "--faults", "link-drop:7@5+3"], "vehicle 7"),
                        (["--runs", 2, "--wind", "5@west"], "--wind '5@west'")):
-        p = _cli("rehearse", ALIGNMENT, "--out", tmp_path / "R", "--no-plots", *args)
+        # the first in a process of its own, as a user runs it; the others in this one
+        p = (_cli if args[1] == 0 else cli)("rehearse", ALIGNMENT, "--out", tmp_path / "R", "--no-plots", *args)
         assert p.returncode == 2 and says in p.stderr and "Traceback" not in p.stderr, (args, p.stderr)
         assert not (tmp_path / "R" / "plan").exists(), args  # refused before anything was planned
-    p = _cli("rehearse", ALIGNMENT, "--out", tmp_path / "R", "--runs", 2, "--parallel", 99, "--battery", "0")
+    p = cli("rehearse", ALIGNMENT, "--out", tmp_path / "R", "--runs", 2, "--parallel", 99, "--battery", "0")
     assert p.returncode == 2
     assert "warning: --parallel 99 is more than this machine flies at once" in p.stderr  # warned and capped
     assert "1.5 runs a core in real time" in p.stderr
-    p = _cli("rehearse", "--plan", tmp_path / "nothing", "--out", tmp_path / "R", "--runs", 2)
+    p = cli("rehearse", "--plan", tmp_path / "nothing", "--out", tmp_path / "R", "--runs", 2)
     assert p.returncode == 2 and "no such folder" in p.stderr

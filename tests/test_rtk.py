@@ -20,6 +20,7 @@ from gcs.rtk.corrections import CorrectionsFeed, parse_source
 from planning.frames import LocalFrame
 from sitl.fleet import send_control
 
+from .cli_in_process import cli
 from .gcs_helpers import SIM_FAST, mission_copy
 from .sim_helpers import HOME, make_fleet
 from .truth import common_grid, load_truth, min_separation
@@ -184,8 +185,11 @@ def test_bad_rtk_input_is_one_line_and_exit_2(tmp_path, mission_path):
                         (["--rtk", "carrier-pigeon:1"], "unknown source"),
                         (["--rtk", "serial:/dev/ttyNOSUCH0"], "serial device /dev/ttyNOSUCH0 does not exist"),
                         (["--inject", "rtk-loss@20+30"], "add --rtk-base")):
-        r = subprocess.run(cmd + extra + ["--log", str(tmp_path / "l")], cwd=ROOT, env=env, capture_output=True,
-                           text=True, timeout=120)
+        if "nohost" in extra[1]:  # a process of its own, as a user runs it; the others in this one
+            r = subprocess.run(cmd + extra + ["--log", str(tmp_path / "l")], cwd=ROOT, env=env, capture_output=True,
+                               text=True, timeout=120)
+        else:
+            r = cli(*cmd[3:], *extra, "--log", tmp_path / "l")
         assert r.returncode == 2, (extra, r.stdout[-500:], r.stderr[-800:])
         lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
         assert len(lines) == 1 and text in lines[0] and "Traceback" not in r.stderr, (extra, r.stderr)

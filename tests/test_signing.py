@@ -23,6 +23,8 @@ from gcs.runs.mission_run import FlightSession
 from gcs.flight.preflight import run_preflight
 from sitl.fleet import SimFleet
 
+from .cli_in_process import cli
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # The stranger: unsigned MAVLink 2 from system 255 (the GCS's own id), as anyone on the Wi-Fi
@@ -54,7 +56,6 @@ def _keys_new(fleet_file: Path, *extra: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=60, cwd=ROOT)
 
 
-@pytest.mark.slow
 def test_keys_new_makes_owner_only_keys_and_the_fleet_file_refuses_bad_ones(tmp_path):
     fleet_file = tmp_path / "fleet.yaml"
     fleet_file.write_text(yaml.safe_dump({"vehicles": [
@@ -78,12 +79,11 @@ def test_keys_new_makes_owner_only_keys_and_the_fleet_file_refuses_bad_ones(tmp_
     # bad keys: one line, exit 2, before anything starts
     mission = str(ROOT / "missions" / "bridge-alignment.yaml")
 
-    def run_with(key: str) -> subprocess.CompletedProcess:
+    def run_with(key: str):
         f = tmp_path / "bad.yaml"
         f.write_text(yaml.safe_dump({"vehicles": [
             {"name": "solo-1", "sysid": 1, "url": "udpin://127.0.0.1:14551", "slot": 0, "key": key}]}))
-        return subprocess.run([sys.executable, "-m", "gcs.cli", "run", mission, "--fleet", str(f)],
-                              capture_output=True, text=True, timeout=60, cwd=ROOT)
+        return cli("run", mission, "--fleet", f)  # refused before anything starts: in this process
 
     os.chmod(k2, 0o644)
     (tmp_path / "keys" / "short.key").write_text("00ff\n")

@@ -26,6 +26,7 @@ from gcs.runs.mission_run import FlightSession, fly
 from sitl.fleet import SimFleet
 from wire.reframe import MAGIC_V1, MAGIC_V2
 
+from .cli_in_process import cli
 from .gcs_helpers import assert_only_mavlink1_to_the_vehicles, clock_diagnosis, fly_sim, judge_completed
 from .load import slowdown
 from .test_flight_report import judge_the_pictures_on_truth
@@ -147,9 +148,12 @@ def _fleet_file(tmp_path: Path, **second) -> Path:
     ({"mavlink": 3}, "vehicles.1.mavlink: 3: Input should be 1, 2 or 'auto'"),
 ])
 def test_bad_fleet_files_are_one_line_and_exit_2_before_anything_starts(tmp_path, second, says):
-    p = subprocess.run([sys.executable, "-m", "gcs.cli", "run", str(ROOT / "missions" / "bridge-alignment.yaml"),
-                        "--fleet", str(_fleet_file(tmp_path, **second))], capture_output=True, text=True, timeout=120,
-                       cwd=ROOT)
+    args = ["run", str(ROOT / "missions" / "bridge-alignment.yaml"), "--fleet", str(_fleet_file(tmp_path, **second))]
+    if "url" in second:  # a process of its own, as a user runs it; the others in this one
+        p = subprocess.run([sys.executable, "-m", "gcs.cli", *args], capture_output=True, text=True, timeout=120,
+                           cwd=ROOT)
+    else:
+        p = cli(*args)
     assert p.returncode == 2, p.stdout + p.stderr
     err = [line for line in (p.stdout + p.stderr).splitlines() if line.strip()]
     assert len(err) == 1 and says in err[0], err

@@ -77,6 +77,10 @@ async def test_fence_upload_guided_refusal_and_flyaway_ends_on_the_fence(tmp_pat
             await v.param.set_param_float("FENCE_ALT_MAX", 20.0)
             await v.param.set_param_int("FENCE_ACTION", 1)      # RTL
             await v.param.set_param_int("FENCE_ENABLE", 1)
+            # the way home at the suite's quicker descents (tests/gcs_helpers.SIM_FAST): the fence's
+            # RTL is the subject, not how slowly the last 10 m come down
+            await v.param.set_param_int("LAND_SPEED", 200)
+            await v.param.set_param_float("WPNAV_SPEED_DN", 300.0)
             await _takeoff(v, 8.0)
             # GUIDED does not take a destination outside the fence
             await v.offboard.set_position_ned(PositionNedYaw(0.0, 40.0, -8.0, 0.0))

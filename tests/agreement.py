@@ -84,8 +84,8 @@ def flown(p: subprocess.Popen, out: Path, mission: Path, timeout: float) -> dict
 
 
 def fast_twin(args: list[str], out: Path, mission: Path, timeout: float = 300.0) -> dict:
-    """The same flight on simulated time, one at a time across the suite's workers (after the
-    real-time run: a fast run beside it would take a core from it)."""
+    """The same flight on simulated time, in one of the suite's CPU slots (:func:`tests.load.cpu_slot`),
+    after the real-time run (a fast run beside it would take a core from it)."""
     with cpu_slot():
         return flown(fly(args, out, fast=True), out, mission, timeout)
 

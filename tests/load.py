@@ -144,12 +144,10 @@ def cpu_slot():
     import fcntl
     import tempfile
 
+    from gcs.rehearsal.campaign import usable_cores
+
     run = os.environ.get("PYTEST_XDIST_TESTRUNUID", f"solo-{os.getpid()}")
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:
-        cores = os.cpu_count() or 1
-    paths = [os.path.join(tempfile.gettempdir(), f"formation-gcs-cpu-slot-{run}-{k}") for k in range(max(1, cores))]
+    paths = [os.path.join(tempfile.gettempdir(), f"formation-gcs-cpu-slot-{run}-{k}") for k in range(usable_cores())]
     while True:
         for path in paths:
             with open(path, "a") as fh:

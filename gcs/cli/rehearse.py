@@ -12,7 +12,6 @@ ground truth (true separation below 2 r_Q, an obstacle struck, a crash) or could
 from __future__ import annotations
 
 import asyncio
-import os
 import sys
 import time
 from pathlib import Path
@@ -137,14 +136,6 @@ def _print_report(report: dict, out: Path) -> None:
     print(f"  report {out / 'rehearsal.json'}")
 
 
-def cores() -> int:
-    """The cores this process may use (a fast run keeps one busy)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:
-        return os.cpu_count() or 1
-
-
 CONNECT_S = 20.0  # s a Dask scheduler has to answer
 
 
@@ -177,7 +168,7 @@ def _rehearse_fast(mp, bundle, specs, conditions, parallel: int, client, progres
 def _cmd_rehearse(args) -> int:
     from ..link.mavsdk_runtime import exit_now_if_left_alive
     from ..exit_codes import EXIT_REHEARSAL_FAILED, EXIT_SIGINT
-    from ..rehearsal.campaign import max_parallel, plan_runs, rehearse, write_report
+    from ..rehearsal.campaign import max_parallel, plan_runs, rehearse, usable_cores, write_report
 
     check_plan_arguments(args)
     if args.runs < 1:
@@ -189,7 +180,7 @@ def _cmd_rehearse(args) -> int:
         raise BadInput("--fast and --cluster fly on simulated time, which has no simulated RTK base: drop --rtk-base "
                        "(or rehearse RTK corrections in real time, without --fast)")
     if args.cluster is None:
-        cap = cores() if fast else max_parallel()
+        cap = usable_cores() if fast else max_parallel()
         parallel = args.parallel if args.parallel is not None else (cap if fast else 1)
         if parallel > cap:
             how = "a run a core on simulated time" if fast else "1.5 runs a core in real time"

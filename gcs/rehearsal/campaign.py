@@ -53,14 +53,18 @@ FAULT_WINDOW_S = 5.0
 RUN_SLACK_S = 240.0  # s a run may take beyond the plan's duration (boot, preflight, climb, return, landing)
 
 
+def usable_cores() -> int:
+    """The cores this process may use (a run on simulated time keeps one busy)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
 def max_parallel() -> int:
     """How many runs this machine flies at once in real time: 1.5 per usable core (measured: two
     cores hold three runs at 20 Hz, each a GCS and three simulated vehicles)."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:
-        cores = os.cpu_count() or 1
-    return max(1, int(1.5 * cores))
+    return max(1, int(1.5 * usable_cores()))
 
 
 def draw_fault(rng: np.random.Generator, n_uavs: int, t_end: float) -> str | None:

@@ -14,6 +14,7 @@ SHAPE_TAU_S = 0.1  # s: how fast the shaped reference's velocity follows its dem
 REF_P = 0.5         # 1/s: position gain of the reference's square-root controller (PSC_POSXY_P)
 TRACK_P = 1.0       # 1/s: how hard the vehicle tracks the shaped reference
 ACCEL_FF_S = 0.3    # s: the reference acceleration fed forward into the velocity demand
+BRAKE_DECEL = 7.5   # m/s^2: ArduCopter's BRAKE_MODE_DECEL_RATE (750 cm/s^2)
 YAW_LAG_S = 0.25    # s: how far the heading lags its slewed target; ArduCopter 4.7 SITL, photographing
                     # the alignment's pier (turns of 20-55 deg/s), was 0.24-0.28 s behind (errors 6-15 deg)
 
@@ -47,7 +48,9 @@ class FlightControl:
                 self.target_kind = "hold"
             return self.target_pos, self.target_vel, wp_speed
         if self.mode in (LOITER, BRAKE, POSHOLD):
-            return self.target_pos, [0.0, 0.0, 0.0], wp_speed
+            if self.target_kind == "brake":
+                self._braked_target(dt)
+            return self.target_pos, list(self.target_vel), wp_speed
         if self.mode == RTL:
             est = self.estimate()[0]
             rtl_alt = max(self.param("RTL_ALT") / 100.0, -est[2])
@@ -106,8 +109,12 @@ class FlightControl:
         if h > hmax:
             v_cmd[0] *= hmax / h
             v_cmd[1] *= hmax / h
-        if not landing and tpos is not None:
+        if not landing and tpos is not None and self.mode not in (LOITER, BRAKE, POSHOLD):
             v_cmd[0], v_cmd[1] = self._shaped_reference(tpos, tvel, est_p, est_v, hmax, dt)
+        elif not landing and tpos is not None:
+            # the braked target is already the firmware's shaped trajectory: tracked as it is
+            self._ref = None
+            v_cmd[0], v_cmd[1] = (tvel[i] + TRACK_P * (tpos[i] - est_p[i]) for i in range(2))
         else:
             self._ref = None
         up, dn = self.param("WPNAV_SPEED_UP") / 100.0, self.param("WPNAV_SPEED_DN") / 100.0
@@ -147,6 +154,39 @@ class FlightControl:
                 self.yaw_ref = self.yaw
         elif math.hypot(self.vel[0], self.vel[1]) > 0.2:
             self.yaw = self.yaw_ref = math.atan2(self.vel[1], self.vel[0])
+
+    def _braked_target(self, dt: float) -> None:
+        """LOITER, POSHOLD and BRAKE as ArduCopter 4.7 enters them moving: the position target
+        starts where the vehicle is, with its velocity (sitl.protocol), and that velocity is
+        brought to zero while the target moves on with it; when it is zero the target holds.
+
+        BRAKE (ModeBrake: ``input_vel_accel_NE`` toward zero): AP_Math's velocity shaping, a
+        square-root controller of gain PSC_JERK_XY / BRAKE_MODE_DECEL_RATE limited to that rate
+        (7.5 m/s²), the deceleration built up at PSC_JERK_XY.  LOITER (and POSHOLD, taken as
+        LOITER) with the sticks centred (AC_Loiter::calc_desired_velocity): a drag of (tilt limit x
+        speed / LOIT_SPEED) plus a braking that builds up at LOIT_BRK_JERK to LOIT_BRK_ACCEL, shaped
+        by a square-root controller of gain PSC_VELXY_P / 2.  Measured from 3 m/s
+        (``benchmarks/mode_braking.py``): BRAKE goes on 5.0 m (ArduCopter 4.7 SITL 5.2 m), LOITER
+        3.1 m and rests 2.6 m on (SITL 3.2 and 3.1 m).  Horizontal, NED, m/s, m/s^2; ``dt`` s."""
+        tv = self.target_vel
+        speed = math.hypot(tv[0], tv[1])
+        if speed < 1e-3:
+            self.target_vel = [0.0, 0.0, 0.0]
+            self.target_kind = "hold"
+            return
+        if self.mode == BRAKE:
+            a_max, jerk = BRAKE_DECEL, self.param("PSC_JERK_XY")
+            want, drag = min(sqrt_controller(speed, jerk / a_max, jerk), a_max), 0.0
+        else:
+            a_max, jerk = self.param("LOIT_BRK_ACCEL") / 100.0, self.param("LOIT_BRK_JERK") / 100.0
+            want = min(sqrt_controller(speed, 0.5 * self.param("PSC_VELXY_P"), jerk), a_max)
+            a_tilt = G * math.tan(math.radians(self.param("ANGLE_MAX") / 100.0))
+            drag = a_tilt * speed / max(self.param("LOIT_SPEED") / 100.0, 0.2)
+        self.brake_accel += max(-jerk * dt, min(jerk * dt, want - self.brake_accel))
+        slower = max(speed - (drag + self.brake_accel) * dt, 0.0)
+        self.target_vel = [tv[0] * slower / speed, tv[1] * slower / speed, 0.0]
+        for i in range(2):
+            self.target_pos[i] += self.target_vel[i] * dt
 
     def _shaped_reference(self, tpos, tvel, est_p, est_v, vmax: float, dt: float) -> tuple[float, float]:
         """ArduCopter's position controller, horizontally: the target is not tracked directly but

@@ -26,6 +26,10 @@ COMMON = {
     "RTL_ALT": (1500, INT32),
     "RTL_SPEED": (0, INT16),
     "ANGLE_MAX": (3000, INT16),
+    "LOIT_SPEED": (1250.0, REAL32),      # cm/s: LOITER's top speed, which sets its drag (AC_Loiter)
+    "LOIT_BRK_ACCEL": (250.0, REAL32),   # cm/s^2: LOITER's braking with the sticks centred
+    "LOIT_BRK_JERK": (500.0, REAL32),    # cm/s^3: how fast that braking builds up
+    "PSC_VELXY_P": (2.0, REAL32),        # 1/s: the velocity loop's gain; LOITER brakes at half of it
     "ATC_SLEW_YAW": (6000.0, REAL32),  # cdeg/s: how fast a commanded heading is slewed to (GUIDED's yaw)
     "DISARM_DELAY": (10, INT8),
     "BATT_MONITOR": (4, INT8),

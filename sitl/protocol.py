@@ -301,13 +301,19 @@ class MavlinkProtocol:
             return False
         if mode == SMART_RTL:
             mode = RTL
+        if mode == self.mode and mode in (LOITER, BRAKE, POSHOLD):
+            return True  # ArduCopter does not start a mode again that it is already in
         self.mode = mode
         self.target_yaw = None  # a new mode starts from the heading the vehicle has
         if mode in (LOITER, BRAKE, POSHOLD):
-            # stop where braking ends: target = current position, zero velocity
-            self.target_pos = list(self.pos)
-            self.target_vel = [0.0, 0.0, 0.0]
-            self.target_kind = "hold"
+            # ArduCopter starts the position target where the vehicle is, moving as it moves, and
+            # brings the target's velocity to zero (sitl.flight_control.FlightControl._braked_target):
+            # the vehicle comes to rest on along its way and stays there, it does not come back
+            est_p, est_v = self.estimate()
+            self.target_pos = list(est_p)
+            self.target_vel = [est_v[0], est_v[1], 0.0]
+            self.target_kind = "brake"
+            self.brake_accel = 0.0
         elif mode == GUIDED:
             if self.target_pos is None or self.landed:
                 self.target_pos = list(self.pos)

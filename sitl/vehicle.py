@@ -187,6 +187,7 @@ class SimVehicle(MavlinkProtocol, Telemetry, FlightControl, CameraGimbal, Failsa
         self.target_pos: list[float] | None = None
         self.target_vel = [0.0, 0.0, 0.0]
         self.target_kind = None
+        self.brake_accel = 0.0  # m/s^2: the braking built up so far in LOITER/BRAKE (sitl.flight_control)
         self.target_time = 0.0
         self.target_yaw: float | None = None  # rad: the heading GUIDED was asked for (None: keep it)
         self.rtl_stage = None

@@ -64,3 +64,42 @@ def test_the_same_seed_flies_the_same_on_simulated_time():
     b, heard_b, _ = _fly(seed=5, seconds=8.0, wind="5@270,gust=8", gnss="standalone")
     assert a.pos == b.pos and a.vel == b.vel
     assert [m.get_msgbuf() for m in heard_a] == [m.get_msgbuf() for m in heard_b]
+
+
+def _switch_at_speed(mode: int, speed: float = 3.0) -> tuple[float, float]:
+    """One vehicle on simulated time: up to 5 m, GUIDED velocity setpoints north ramping at 1 m/s²
+    to ``speed`` (m/s), 5 s on at it, then its mode set to ``mode`` as a pilot's switch sets it.
+    Returns (how far north of the switch it went at most, where it was 8 s later), m, truth."""
+    clock = SimTime()
+    iv = InProcessVehicle(1, Home(*HOME[:3], 0.0), clock, seed=1, ready_delay=1.0)
+    gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    dt = 1.0 / RATE_HZ
+    vel_only = 0b0000_1111_1100_0111
+    t, t_go, n0, north = 0.0, 12.0, None, []
+    while t < t_go + speed + 5.0 + 8.0:
+        ground_station_step(iv, gcs, t, dt)
+        if t_go <= t < t_go + speed + 5.0 and round(t * RATE_HZ) % 5 == 0:  # 10 Hz setpoints
+            iv.send(gcs.set_position_target_local_ned_encode(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, vel_only, 0, 0, 0,
+                                                             min(t - t_go, speed), 0, 0, 0, 0, 0, 0, 0), gcs)
+        if n0 is None and t >= t_go + speed + 5.0:
+            iv.send(gcs.set_mode_encode(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode), gcs)
+            n0 = iv.vehicle.pos[0]
+        clock.advance(dt)
+        iv.step(dt)
+        t += dt
+        if n0 is not None:
+            north.append(iv.vehicle.pos[0] - n0)
+    assert iv.vehicle.mode == mode
+    return max(north), north[-1]
+
+
+def test_brake_and_loiter_come_to_rest_on_along_the_way_as_arducopter_does():
+    """A pilot's switch to BRAKE or LOITER at 3 m/s (`benchmarks/mode_braking.py` measures both
+    fleets the same way; ArduCopter 4.7 SITL: BRAKE went on 5.22 m and stayed, LOITER went on 3.22
+    m and rested 3.13 m on).  The vehicle must not fly back to where the switch was, into whoever
+    follows it, as the simulated one did (it went on 3.1 m and came back 2.9 m)."""
+    from sitl.modes import BRAKE, LOITER
+    on, rest = _switch_at_speed(BRAKE)
+    assert 4.7 <= on <= 5.7 and on - rest < 0.2, (on, rest)
+    on, rest = _switch_at_speed(LOITER)
+    assert 2.7 <= on <= 3.7 and rest >= 2.0, (on, rest)

@@ -9,6 +9,9 @@ each mode, from LOCAL_POSITION_NED over pymavlink (metres north of the switch, N
 it went at most, where it came to rest 8 s later, and so how far it came back.  ArduCopter 4.7
 (ModeBrake, AC_Loiter) starts the mode's target where the vehicle is, moving as it moves, and
 brings the target's velocity to zero: the vehicle comes to rest on along its way and stays.
+The switch point is the last position heard before the switch (20 Hz), so the figures carry up
+to about 0.15 m of that sampling at 3 m/s (3.01 or 3.14 m for the same simulated LOITER, run to
+run).
 """
 
 from __future__ import annotations
@@ -24,9 +27,9 @@ sys.path.insert(0, str(ROOT))
 
 from pymavlink import mavutil  # noqa: E402
 
-MODES = {"BRAKE": 17, "LOITER": 5}
-GUIDED = 4
-VEL_ONLY = 0b0000_1111_1100_0111  # SET_POSITION_TARGET_LOCAL_NED: use vx, vy, vz only
+from wire.ardupilot import MODE_NUMBERS, VELOCITY_ONLY_MASK  # noqa: E402
+
+MODES = ("BRAKE", "LOITER")
 
 
 def _fleet(binary: str | None, tmp: Path):
@@ -72,12 +75,12 @@ def fly(mode: str, speed: float, binary: str | None) -> dict:
                 m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
                 beat = time.monotonic()
 
-        m.set_mode(GUIDED)
+        m.set_mode(MODE_NUMBERS["GUIDED"])
         deadline = time.monotonic() + 120  # a cold SITL's EKF takes about 40 s before it arms
         armed = False
         while not armed and time.monotonic() < deadline:
             tick()
-            m.set_mode(GUIDED)
+            m.set_mode(MODE_NUMBERS["GUIDED"])
             _command(m, mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
             hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
             armed = bool(hb and hb.get_srcSystem() == 1 and hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -90,14 +93,14 @@ def fly(mode: str, speed: float, binary: str | None) -> dict:
         last = None
         while (t := time.monotonic() - t0) < ramp + 5.0:
             tick()
-            m.mav.set_position_target_local_ned_send(0, 1, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED, VEL_ONLY,
+            m.mav.set_position_target_local_ned_send(0, 1, 1, mavutil.mavlink.MAV_FRAME_LOCAL_NED, VELOCITY_ONLY_MASK,
                                                      0, 0, 0, min(t, ramp), 0, 0, 0, 0, 0, 0, 0)
             end = time.monotonic() + 0.1
             while time.monotonic() < end:
                 msg = m.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.05)
                 if msg is not None:
                     last = msg
-        m.set_mode(MODES[mode])
+        m.set_mode(MODE_NUMBERS[mode])
         at_switch = last
         north = []
         end = time.monotonic() + 8.0

@@ -14,6 +14,7 @@ from sitl.in_process import EPOCH0, InProcessVehicle, SimTime, ground_station_st
 from sitl.modes import GUIDED
 from sitl.vehicle import SimVehicle
 from sitl.wind import parse_wind
+from wire.ardupilot import VELOCITY_ONLY_MASK
 
 from .sim_helpers import HOME
 
@@ -74,12 +75,11 @@ def _switch_at_speed(mode: int, speed: float = 3.0) -> tuple[float, float]:
     iv = InProcessVehicle(1, Home(*HOME[:3], 0.0), clock, seed=1, ready_delay=1.0)
     gcs = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
     dt = 1.0 / RATE_HZ
-    vel_only = 0b0000_1111_1100_0111
     t, t_go, n0, north = 0.0, 12.0, None, []
     while t < t_go + speed + 5.0 + 8.0:
         ground_station_step(iv, gcs, t, dt)
         if t_go <= t < t_go + speed + 5.0 and round(t * RATE_HZ) % 5 == 0:  # 10 Hz setpoints
-            iv.send(gcs.set_position_target_local_ned_encode(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, vel_only, 0, 0, 0,
+            iv.send(gcs.set_position_target_local_ned_encode(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, VELOCITY_ONLY_MASK, 0, 0, 0,
                                                              min(t - t_go, speed), 0, 0, 0, 0, 0, 0, 0), gcs)
         if n0 is None and t >= t_go + speed + 5.0:
             iv.send(gcs.set_mode_encode(1, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode), gcs)

@@ -16,6 +16,13 @@ from pymavlink import mavutil
 COPTER_MODES: dict[int, str] = dict(mavutil.mode_mapping_acm)
 # the same, name -> custom_mode
 MODE_NUMBERS: dict[str, int] = {name: number for number, name in COPTER_MODES.items()}
+# SET_POSITION_TARGET_LOCAL_NED's type_mask for a velocity-only setpoint (position, acceleration
+# and yaw ignored), from pymavlink's own flags
+VELOCITY_ONLY_MASK: int = (mavutil.mavlink.POSITION_TARGET_TYPEMASK_X_IGNORE | mavutil.mavlink.POSITION_TARGET_TYPEMASK_Y_IGNORE
+                           | mavutil.mavlink.POSITION_TARGET_TYPEMASK_Z_IGNORE | mavutil.mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE
+                           | mavutil.mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE | mavutil.mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                           | mavutil.mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+                           | mavutil.mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 # the modes in which ArduCopter holds its place or comes down by itself, no stick needed
 HOLD_OR_RETURN_MODES = frozenset({"LOITER", "BRAKE", "RTL", "SMART_RTL", "LAND"})
 
